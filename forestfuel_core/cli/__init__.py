@@ -1,0 +1,54 @@
+"""The `forestfuel` command line. One module per subcommand, each with `register(subparsers)`.
+
+Errors a user can act on (`ForestFuelError`) print as one line and exit with status 2;
+nothing partial is left behind because every writer stages its output (atomic.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from forestfuel_core import __version__
+from forestfuel_core.errors import ForestFuelError
+from forestfuel_core.progress import make_progress
+
+COMMANDS = ("config",)
+"""Subcommand modules of this package, in the order `--help` lists them."""
+
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="forestfuel",
+        description="Forest fuel-load inventory from a Google Earth Studio virtual flight.",
+    )
+    parser.add_argument("--version", action="version", version=f"forestfuel {__version__}")
+    parser.add_argument("--progress", choices=("bar", "jsonl", "none"), default="bar",
+                        help="progress on stderr: a bar for people, JSON lines for programs")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"forestfuel_core.cli.{name}").register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    progress = make_progress(args.progress)
+    try:
+        return int(args.func(args, progress) or 0)
+    except ForestFuelError as exc:
+        progress.close()
+        print(f"forestfuel: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        progress.close()
+        print("forestfuel: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        progress.close()

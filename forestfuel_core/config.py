@@ -1,0 +1,161 @@
+"""Every parameter of the method, its two presets, and TOML reading and writing.
+
+The *paper* preset is the method exactly as published (method.md); the *default* preset is
+what ForestFuel recommends, each difference measured. A TOML file overrides any key of a
+preset; unknown keys are errors, so a typo never silently does nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from forestfuel_core.errors import InputError
+
+PRESETS = ("default", "paper")
+
+
+@dataclass
+class AlignConfig:
+    """Sim3 metric recovery (method.md section 3)."""
+
+    robust: bool = True
+    """Down-weight and reject outlier frames (default); False is plain Umeyama (paper)."""
+    outlier_threshold_m: float = 0.0
+    """Residual above which a frame is rejected; 0 picks it from the residuals (MAD rule)."""
+
+
+@dataclass
+class RasterConfig:
+    """Rasterisation and canopy definition (method.md section 4)."""
+
+    cell_size_m: float = 0.25
+    height_normalized: bool = False
+    """The cloud's z is already height above ground (airborne LiDAR tiles)."""
+    leveling: str = "none"
+    """"pca" levels the cloud by its principal axes first (paper), "none" trusts ENU up."""
+    canopy_threshold: str = "absolute"
+    """"absolute": canopy where CHM >= min_height_m; "relative": normalised height > 0.15."""
+    min_height_m: float = 2.0
+    relative_threshold: float = 0.15
+    fill_holes: bool = True
+
+
+@dataclass
+class SegmentationConfig:
+    """Tree crowns (method.md section 5)."""
+
+    method: str = "variable_window"
+    """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
+    min_tree_height_m: float = 2.0
+    core_alpha: float = 0.5
+    """Paper: tree cores are h > mu_h + core_alpha * sigma_h."""
+    window_slope: float = 0.06
+    """Default: treetop search radius = window_slope * h + window_intercept_m."""
+    window_intercept_m: float = 0.5
+    smoothing_sigma_m: float = 0.25
+
+
+@dataclass
+class FuelConfig:
+    """Species, LAI and fuel load (method.md section 6)."""
+
+    conifer_mean_ratio: float = 0.6
+    """Conifer when mean crown height > conifer_mean_ratio * max height ..."""
+    conifer_std_max_m: float = 2.0
+    """... and the crown's height standard deviation < this (delta)."""
+    lai_broadleaf: float = 5.5
+    lai_conifer: float = 3.0
+    rho_broadleaf: float = 3.8
+    rho_conifer: float = 2.5
+    alpha_geo_boreal: float = 0.85
+    """|latitude| >= 50 degrees."""
+    alpha_geo_tropical: float = 1.15
+    """|latitude| < 23.5 degrees."""
+    alpha_geo_temperate: float = 1.0
+
+
+@dataclass
+class ReconstructionConfig:
+    """Which backend makes the cloud, and its settings."""
+
+    backend: str = "auto"
+    """"auto" (pilong when weights are configured, else mvs), "mvs" or "pilong"."""
+    weights: str = ""
+    """Path to Pi3 model.safetensors; empty means the user cache."""
+    chunk_size: int = 60
+    chunk_overlap: int = 30
+    pilong_mode: str = "anchored"
+    """"anchored" (chunks aligned to GES centres) or "chain" (paper: chain + loop closure)."""
+
+
+@dataclass
+class Config:
+    preset: str = "default"
+    align: AlignConfig = field(default_factory=AlignConfig)
+    raster: RasterConfig = field(default_factory=RasterConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    fuel: FuelConfig = field(default_factory=FuelConfig)
+    reconstruction: ReconstructionConfig = field(default_factory=ReconstructionConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def preset(name: str) -> Config:
+    """The configuration of a named preset ("default" or "paper")."""
+    if name == "default":
+        return Config()
+    if name == "paper":
+        return Config(
+            preset="paper",
+            align=AlignConfig(robust=False),
+            raster=RasterConfig(leveling="pca", canopy_threshold="relative", fill_holes=False),
+            segmentation=SegmentationConfig(method="core_watershed"),
+            reconstruction=ReconstructionConfig(pilong_mode="chain"),
+        )
+    raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}",
+                     field="preset")
+
+
+def load_config(path: str | Path | None = None, preset_name: str | None = None) -> Config:
+    """The preset (from `preset_name`, else the file's `preset` key, else "default") with the
+    file's keys applied on top."""
+    overrides: dict[str, Any] = {}
+    if path is not None:
+        try:
+            overrides = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise InputError(f"cannot read config: {exc.strerror}", path) from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"not valid TOML: {exc}", path) from exc
+    name = preset_name or overrides.get("preset", "default")
+    config = preset(name)
+    for section, values in overrides.items():
+        if section == "preset":
+            continue
+        target = getattr(config, section, None)
+        if not dataclasses.is_dataclass(target) or not isinstance(values, dict):
+            raise InputError("unknown config section", path, section)
+        known = {f.name: f for f in dataclasses.fields(target)}
+        for key, value in values.items():
+            if key not in known:
+                raise InputError("unknown config key", path, f"{section}.{key}")
+            expected = type(getattr(target, key))
+            if expected is float and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if not isinstance(value, expected):
+                raise InputError(f"expected {expected.__name__}, got {value!r}", path,
+                                 f"{section}.{key}")
+            setattr(target, key, value)
+    return config
+
+
+def dump_config(config: Config) -> str:
+    """The configuration as TOML text (what `forestfuel config --dump` prints)."""
+    return tomli_w.dumps(config.to_dict())

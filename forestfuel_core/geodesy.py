@@ -1,0 +1,88 @@
+"""The scene's local east-north-up frame and its UTM zone, through PROJ.
+
+Heights are those of the input (GES altitudes are above mean sea level); no geoid is applied,
+so a height that goes in comes back out on the same datum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import pyproj
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """A topocentric ENU frame anchored at (lat0_deg, lon0_deg, h0_m) on WGS84.
+
+    `origin_source` says how the anchor was chosen (e.g. "track point 'Forest' (isOrigin)").
+    """
+
+    lat0_deg: float
+    lon0_deg: float
+    h0_m: float
+    origin_source: str = "given"
+
+    @cached_property
+    def _to_enu(self) -> pyproj.Transformer:
+        pipeline = (
+            "+proj=pipeline +step +proj=cart +ellps=WGS84 "
+            f"+step +proj=topocentric +ellps=WGS84 +lat_0={self.lat0_deg!r} "
+            f"+lon_0={self.lon0_deg!r} +h_0={self.h0_m!r}"
+        )
+        return pyproj.Transformer.from_pipeline(pipeline)
+
+    @cached_property
+    def utm_crs(self) -> pyproj.CRS:
+        """The WGS84 UTM zone that holds the anchor (EPSG 326zz north, 327zz south)."""
+        return utm_crs_for(self.lat0_deg, self.lon0_deg)
+
+    @cached_property
+    def _geodetic_to_utm(self) -> pyproj.Transformer:
+        return pyproj.Transformer.from_crs("EPSG:4326", self.utm_crs, always_xy=True)
+
+    def geodetic_to_enu(self, lat_deg, lon_deg, h_m) -> np.ndarray:
+        """WGS84 latitude, longitude (degrees) and height (m) -> (N, 3) east, north, up (m)."""
+        lat, lon, h = _float_arrays(lat_deg, lon_deg, h_m)
+        e, n, u = self._to_enu.transform(lon, lat, h)
+        return np.column_stack([e, n, u])
+
+    def enu_to_geodetic(self, enu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 3) ENU metres -> latitude, longitude (degrees), height (m)."""
+        enu = np.atleast_2d(np.asarray(enu, dtype=np.float64))
+        lon, lat, h = self._to_enu.transform(enu[:, 0], enu[:, 1], enu[:, 2],
+                                             direction=pyproj.enums.TransformDirection.INVERSE)
+        return lat, lon, h
+
+    def geodetic_to_utm(self, lat_deg, lon_deg, h_m) -> np.ndarray:
+        """Latitude, longitude, height -> (N, 3) UTM easting, northing (m) and the same height."""
+        lat, lon, h = _float_arrays(lat_deg, lon_deg, h_m)
+        x, y = self._geodetic_to_utm.transform(lon, lat)
+        return np.column_stack([x, y, h])
+
+    def enu_to_utm(self, enu) -> np.ndarray:
+        """(N, 3) ENU -> (N, 3) UTM easting, northing and height above the input datum (m).
+
+        Exact (ENU -> geodetic -> UTM); no flat-Earth approximation.
+        """
+        lat, lon, h = self.enu_to_geodetic(enu)
+        return self.geodetic_to_utm(lat, lon, h)
+
+    def ecef_to_enu_rotation(self) -> np.ndarray:
+        """3x3 rotation M0 taking ECEF-parallel vectors to this frame's E, N, U axes."""
+        lat, lon = math.radians(self.lat0_deg), math.radians(self.lon0_deg)
+        sl, cl, sp, cp = math.sin(lon), math.cos(lon), math.sin(lat), math.cos(lat)
+        return np.array([[-sl, cl, 0.0], [-sp * cl, -sp * sl, cp], [cp * cl, cp * sl, sp]])
+
+
+def utm_crs_for(lat_deg: float, lon_deg: float) -> pyproj.CRS:
+    """WGS84 / UTM CRS of the zone holding (lat, lon), by the standard 6-degree rule."""
+    zone = int(math.floor((lon_deg + 180.0) / 6.0)) % 60 + 1
+    return pyproj.CRS.from_epsg((32600 if lat_deg >= 0 else 32700) + zone)
+
+
+def _float_arrays(*values) -> tuple[np.ndarray, ...]:
+    return tuple(np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in values)

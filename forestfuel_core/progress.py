@@ -1,0 +1,108 @@
+"""Progress reporting for the pipeline and the CLI.
+
+Stages below the pipeline only call a plain `ProgressCallback(fraction, message)`; the pipeline
+wraps it in a `Progress` that knows the stage name and prints either a bar for people or one
+JSON object a line for programs (the QGIS plugin reads those).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from typing import TextIO
+
+ProgressCallback = Callable[[float, str], None]
+"""Called by a stage with the fraction of its work done (0..1) and a short message."""
+
+
+def no_progress(fraction: float, message: str = "") -> None:
+    """A `ProgressCallback` that ignores everything."""
+
+
+class Progress:
+    """Reports stage starts and fractions. The base class is silent."""
+
+    def __init__(self, stream: TextIO | None = None):
+        self.stream = stream if stream is not None else sys.stderr
+        self.stage_name = ""
+
+    def start(self, stage: str, message: str = "") -> ProgressCallback:
+        """Begin a stage and return the callback that its code should call."""
+        self.stage_name = stage
+        self.report(0.0, message)
+        return self.report
+
+    def report(self, fraction: float, message: str = "") -> None:
+        """Report progress inside the current stage."""
+
+    def info(self, message: str) -> None:
+        """A message for the user that is not a fraction (a warning, a result)."""
+        self.stream.write(f"{message}\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """Finish output (end the bar line)."""
+
+
+class JsonlProgress(Progress):
+    """One JSON object a line: {"stage", "fraction", "message"}; info lines have "level"."""
+
+    def report(self, fraction: float, message: str = "") -> None:
+        record = {"stage": self.stage_name, "fraction": round(float(fraction), 4),
+                  "message": message}
+        self.stream.write(json.dumps(record) + "\n")
+        self.stream.flush()
+
+    def info(self, message: str) -> None:
+        record = {"stage": self.stage_name, "level": "info", "message": message}
+        self.stream.write(json.dumps(record) + "\n")
+        self.stream.flush()
+
+
+class BarProgress(Progress):
+    """A one-line text bar per stage, redrawn at most ten times a second."""
+
+    width = 30
+
+    def __init__(self, stream: TextIO | None = None):
+        super().__init__(stream)
+        self._last_draw = 0.0
+        self._open_line = False
+
+    def start(self, stage: str, message: str = "") -> ProgressCallback:
+        self._end_line()
+        self._stage_started = time.monotonic()
+        return super().start(stage, message)
+
+    def report(self, fraction: float, message: str = "") -> None:
+        now = time.monotonic()
+        if 0.0 < fraction < 1.0 and now - self._last_draw < 0.1:
+            return
+        self._last_draw = now
+        fraction = min(max(float(fraction), 0.0), 1.0)
+        filled = int(round(fraction * self.width))
+        bar = "#" * filled + "-" * (self.width - filled)
+        elapsed = now - getattr(self, "_stage_started", now)
+        line = f"\r{self.stage_name:<14} [{bar}] {fraction:4.0%} {elapsed:6.1f}s {message}"
+        self.stream.write(line[:120].ljust(120))
+        self.stream.flush()
+        self._open_line = True
+
+    def info(self, message: str) -> None:
+        self._end_line()
+        super().info(message)
+
+    def close(self) -> None:
+        self._end_line()
+
+    def _end_line(self) -> None:
+        if self._open_line:
+            self.stream.write("\n")
+            self._open_line = False
+
+
+def make_progress(kind: str) -> Progress:
+    """`kind` is "bar", "jsonl" or "none" (the CLI's --progress)."""
+    return {"bar": BarProgress, "jsonl": JsonlProgress, "none": Progress}[kind]()
