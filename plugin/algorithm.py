@@ -1,0 +1,250 @@
+"""The one base class of the ForestFuel algorithms: it runs the engine and delivers outputs.
+
+A subclass declares its inputs and destinations in `initAlgorithm`, maps parameters to the
+engine's arguments in `engine_arguments`, and lists which staged files go to which
+destination (`deliveries`) and which layers to load with which style (`layers`). Everything
+else (engine lookup, configuration, progress, cancel, errors, styling) happens here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from qgis.core import (
+    QgsProcessingAlgorithm,
+    QgsProcessingContext,
+    QgsProcessingException,
+    QgsProcessingParameterFolderDestination,
+    QgsProcessingParameterRasterDestination,
+    QgsProcessingUtils,
+)
+from qgis.PyQt.QtGui import QIcon
+
+from .engine import EngineError
+from .outputs import deliver, staging_folder
+from .parameters import (
+    CONFIG_FILE,
+    PRESET,
+    PRESETS,
+    ConfigParameter,
+    config_parameters,
+    preset_and_file_parameters,
+    read_toml,
+    toml_text,
+)
+from .runner import run_engine
+from .styles import StyleLoader, icon_path
+
+PAPER = ("Wu, Gao, Sun, Xu, Sun, Xu, Chen et al.: Rapid Forest Fuel Load Estimation via "
+         "Virtual Remote Sensing and Metric-Scale Feed-Forward 3D Reconstruction")
+
+GROUPS = {
+    "acquisition": "1. Virtual acquisition",
+    "reconstruction": "2. Reconstruction",
+    "inventory": "3. Canopy, trees and fuel",
+    "pipeline": "Pipeline",
+}
+
+
+@dataclass(frozen=True)
+class Delivery:
+    """A file or folder the engine writes (relative to the staging folder) and the
+    destination parameter it is moved to."""
+
+    staged: str
+    parameter: str
+
+
+@dataclass(frozen=True)
+class OutputLayer:
+    """A layer in a delivered output, returned as `output` and loaded with `style`.
+
+    `inside` is its file inside a folder destination; `sublayer` its GeoPackage layer name.
+    A raster destination that is itself the layer has neither.
+    """
+
+    output: str
+    parameter: str
+    name: str
+    style: str | None = None
+    inside: str | None = None
+    sublayer: str | None = None
+    raster: bool = False
+
+
+class ForestFuelAlgorithm(QgsProcessingAlgorithm):
+    algorithm_id = ""
+    display_name = ""
+    group_key = ""
+    command = ""
+    """The engine subcommand."""
+    summary = ""
+    """What the algorithm does; the preset and paper notes are added to it."""
+    paper_section = ""
+    config_sections: tuple[str, ...] = ()
+    """Sections of `forestfuel config --dump` offered as (advanced) parameters."""
+    expected_stages = 1
+    deliveries: tuple[Delivery, ...] = ()
+    layers: tuple[OutputLayer, ...] = ()
+
+    def __init__(self, engine_config: dict[str, Any] | None = None):
+        super().__init__()
+        self.engine_config = engine_config or {}
+
+    # -- what a subclass provides --------------------------------------------------------
+    def engine_arguments(self, parameters: dict, context: QgsProcessingContext, feedback,
+                         stage: Path) -> list[str]:
+        """The subcommand's arguments; outputs go under `stage` (see `deliveries`)."""
+        raise NotImplementedError
+
+    # -- QgsProcessingAlgorithm ----------------------------------------------------------
+    def createInstance(self):
+        return type(self)(self.engine_config)
+
+    def name(self) -> str:
+        return self.algorithm_id
+
+    def displayName(self) -> str:
+        return self.display_name
+
+    def group(self) -> str:
+        return GROUPS[self.group_key]
+
+    def groupId(self) -> str:
+        return self.group_key
+
+    def icon(self) -> QIcon:
+        return QIcon(str(icon_path()))
+
+    def svgIconPath(self) -> str:
+        return str(icon_path())
+
+    def shortHelpString(self) -> str:
+        parts = [self.summary]
+        if self.config_sections:
+            parts.append("Advanced parameters are the engine's configuration (their "
+                         "defaults come from `forestfuel config --dump`). Left at their "
+                         "defaults they follow the preset: 'paper' is the published method "
+                         "exactly, 'default' is ForestFuel's measured improvement. A "
+                         "configuration file is applied on top of the preset, changed "
+                         "parameters on top of the file.")
+        parts.append(f"Runs <code>forestfuel {self.command}</code> as a separate process. "
+                     "Reference: " + PAPER
+                     + (f", section {self.paper_section}." if self.paper_section else "."))
+        return "<p>" + "</p><p>".join(parts) + "</p>"
+
+    def add_config_parameters(self) -> None:
+        """The preset, a configuration file and one advanced parameter per engine key."""
+        if not self.config_sections:
+            return
+        for definition in preset_and_file_parameters():
+            self.addParameter(definition)
+        for config_parameter in self._config_parameters():
+            self.addParameter(config_parameter.definition())
+
+    def processAlgorithm(self, parameters: dict, context: QgsProcessingContext, feedback):
+        from .provider import engine_command  # the provider's settings pick the engine
+
+        try:
+            command = engine_command()
+        except EngineError as exc:
+            raise QgsProcessingException(str(exc)) from None
+        destinations = self._destinations(parameters, context)
+        anchor = next(iter(destinations.values()), None)
+        beside = anchor.parent if anchor else Path(QgsProcessingUtils.tempFolder())
+        with staging_folder(beside) as stage:
+            arguments = [self.command, *self.engine_arguments(parameters, context, feedback,
+                                                              stage)]
+            arguments += self._config_arguments(parameters, context, stage)
+            try:
+                run_engine(command, arguments, feedback, self.expected_stages)
+            except EngineError as exc:
+                raise QgsProcessingException(str(exc)) from None
+            for delivery in self.deliveries:
+                if delivery.parameter not in destinations:
+                    continue
+                staged = stage / delivery.staged
+                if not staged.exists():
+                    raise QgsProcessingException(
+                        f"The engine finished but wrote no {delivery.staged}.")
+                deliver(staged, destinations[delivery.parameter])
+        results: dict[str, Any] = {name: str(path) for name, path in destinations.items()}
+        results.update(self._load_layers(destinations, context))
+        return results
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _config_parameters(self) -> list[ConfigParameter]:
+        return config_parameters(self.engine_config, self.config_sections)
+
+    def _config_arguments(self, parameters: dict, context, stage: Path) -> list[str]:
+        """--preset and, when anything differs from the defaults, --config with a TOML file:
+        the user's configuration file with the changed parameters on top."""
+        if not self.config_sections:
+            return []
+        preset = PRESETS[self.parameterAsEnum(parameters, PRESET, context)]
+        document: dict[str, Any] = {}
+        config_file = self.parameterAsFile(parameters, CONFIG_FILE, context)
+        if config_file:
+            try:
+                document = read_toml(Path(config_file))
+            except (OSError, ValueError) as exc:
+                raise QgsProcessingException(
+                    f"{config_file}: cannot read the configuration file: {exc}") from None
+        document.pop("preset", None)
+        for config_parameter in self._config_parameters():
+            value = config_parameter.engine_value(self, parameters, context)
+            if value != config_parameter.default:
+                document.setdefault(config_parameter.section, {})[config_parameter.key] = value
+        arguments = ["--preset", preset]
+        if document:
+            path = stage / "parameters.toml"
+            path.write_text(toml_text(document), encoding="utf-8")
+            arguments += ["--config", str(path)]
+        return arguments
+
+    def _destinations(self, parameters: dict, context) -> dict[str, Path]:
+        """Path of each requested destination parameter (optional ones may be skipped)."""
+        found = {}
+        for delivery in self.deliveries:
+            definition = self.parameterDefinition(delivery.parameter)
+            if isinstance(definition, QgsProcessingParameterRasterDestination):
+                value = self.parameterAsOutputLayer(parameters, delivery.parameter, context)
+            else:
+                value = self.parameterAsFileOutput(parameters, delivery.parameter, context)
+            if value:
+                found[delivery.parameter] = Path(value)
+        return found
+
+    def _load_layers(self, destinations: dict[str, Path], context) -> dict[str, str]:
+        """Register the output layers to be loaded, styled, when the algorithm finishes."""
+        results = {}
+        for layer in self.layers:
+            base = destinations.get(layer.parameter)
+            if base is None:
+                continue
+            path = base / layer.inside if layer.inside else base
+            if not path.exists():
+                continue
+            uri = f"{path}|layername={layer.sublayer}" if layer.sublayer else str(path)
+            results[layer.output] = uri
+            definition = self.parameterDefinition(layer.parameter)
+            own_destination = (layer.inside is None and layer.sublayer is None
+                               and not isinstance(definition,
+                                                  QgsProcessingParameterFolderDestination))
+            if own_destination:
+                # Processing loads a raster destination itself when the user asked for it.
+                if layer.style and context.willLoadLayerOnCompletion(str(path)):
+                    context.layerToLoadOnCompletionDetails(str(path)).setPostProcessor(
+                        StyleLoader(layer.style))
+                continue
+            details = QgsProcessingContext.LayerDetails(layer.name, context.project(),
+                                                        layer.output)
+            details.forceName = True
+            details.layerTypeHint = (QgsProcessingUtils.LayerHint.Raster if layer.raster
+                                     else QgsProcessingUtils.LayerHint.Vector)
+            if layer.style:
+                details.setPostProcessor(StyleLoader(layer.style))
+            context.addLayerToLoadOnCompletion(uri, details)
+        return results

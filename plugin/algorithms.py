@@ -1,0 +1,339 @@
+"""The ForestFuel algorithms: each maps its Processing parameters to one engine subcommand.
+
+Running, progress, cancel, configuration, delivery and styling live in the base class
+(algorithm.py); a class here only declares parameters and builds an argument list.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from qgis.core import (
+    QgsProcessing,
+    QgsProcessingException,
+    QgsProcessingOutputVectorLayer,
+    QgsProcessingParameterCrs,
+    QgsProcessingParameterFile,
+    QgsProcessingParameterFileDestination,
+    QgsProcessingParameterFolderDestination,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterRasterDestination,
+    QgsProcessingParameterRasterLayer,
+    QgsProcessingParameterVectorLayer,
+)
+
+from .algorithm import Delivery, ForestFuelAlgorithm, OutputLayer
+
+GEOPACKAGE = "GeoPackage (*.gpkg)"
+POINT_CLOUDS = "Point clouds (*.laz *.las *.ply)"
+
+
+def latitude_parameter() -> QgsProcessingParameterNumber:
+    return QgsProcessingParameterNumber(
+        "LATITUDE", "Latitude for the fuel factor α_geo (°; empty: from the data's position)",
+        QgsProcessingParameterNumber.Double, optional=True, minValue=-90.0, maxValue=90.0)
+
+
+def latitude_arguments(algorithm, parameters, context) -> list[str]:
+    if parameters.get("LATITUDE") in (None, ""):
+        return []
+    return ["--latitude", repr(algorithm.parameterAsDouble(parameters, "LATITUDE", context))]
+
+
+def raster_file(algorithm, parameters, name: str, context) -> str:
+    """The file behind a raster layer parameter (the engine reads files, not QGIS layers)."""
+    layer = algorithm.parameterAsRasterLayer(parameters, name, context)
+    if layer is None:
+        raise QgsProcessingException(f"{name}: no raster layer given")
+    path = layer.source().split("|")[0]
+    if layer.providerType() != "gdal" or not Path(path).is_file():
+        raise QgsProcessingException(f"{name}: {layer.name()} is not a raster file "
+                                     "(save it as a GeoTIFF first)")
+    return path
+
+
+class ImportTrack(ForestFuelAlgorithm):
+    algorithm_id = "track"
+    display_name = "Import GES camera track"
+    group_key = "acquisition"
+    command = "track"
+    paper_section = "II-A"
+    summary = ("Reads the 3D tracking JSON that Google Earth Studio exports beside the footage "
+               "and writes one point per frame (camera position, orientation, field of view) "
+               "and the flight path as GeoPackage layers in the scene's UTM zone.")
+    deliveries = (Delivery("cameras.gpkg", "OUTPUT"),)
+    layers = (
+        OutputLayer("CAMERAS", "OUTPUT", "GES cameras", "cameras", sublayer="cameras"),
+        OutputLayer("FLIGHT_PATH", "OUTPUT", "GES flight path", "flight_path",
+                    sublayer="flight_path"),
+    )
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterFile("TRACK", "GES 3D tracking JSON",
+                                                     extension="json"))
+        self.addParameter(QgsProcessingParameterFileDestination("OUTPUT", "Cameras",
+                                                                GEOPACKAGE))
+        self.addOutput(QgsProcessingOutputVectorLayer("CAMERAS", "Cameras",
+                                                      QgsProcessing.TypeVectorPoint))
+        self.addOutput(QgsProcessingOutputVectorLayer("FLIGHT_PATH", "Flight path",
+                                                      QgsProcessing.TypeVectorLine))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        return [self.parameterAsFile(parameters, "TRACK", context),
+                "--out", str(stage / "cameras.gpkg")]
+
+
+class Reconstruct(ForestFuelAlgorithm):
+    algorithm_id = "reconstruct"
+    display_name = "Reconstruct point cloud"
+    group_key = "reconstruction"
+    command = "reconstruct"
+    paper_section = "II-B"
+    summary = ("Makes a dense point cloud and per-frame camera poses from the GES footage. "
+               "Backends: 'pilong' is the paper's Pi-Long (Pi3 in chunks; needs the Pi3 "
+               "weights and, in practice, a GPU), 'mvs' is classical multi-view stereo from "
+               "the known GES poses (no weights, runs on a CPU), 'auto' picks pilong when "
+               "weights are configured. The folder holds camera_poses.txt and "
+               "pcd/combined_pcd.ply, as Pi-Long writes them; the cloud is not yet metric.")
+    config_sections = ("reconstruction",)
+    deliveries = (Delivery("reconstruction", "OUTPUT"),)
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterFile(
+            "EXPORT", "GES export folder (3D tracking JSON and footage/)",
+            behavior=QgsProcessingParameterFile.Folder))
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT",
+                                                                  "Reconstruction folder"))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        return [self.parameterAsFile(parameters, "EXPORT", context),
+                "--out", str(stage / "reconstruction")]
+
+
+class Align(ForestFuelAlgorithm):
+    algorithm_id = "align"
+    display_name = "Align to metric scale"
+    group_key = "reconstruction"
+    command = "align"
+    paper_section = "II-C"
+    summary = ("Recovers metric scale and georeference: the Sim(3) transform (Umeyama 1991) "
+               "that best maps the reconstructed camera centres onto the GES camera "
+               "centres, applied to the whole cloud. Writes cloud.laz (UTM) and "
+               "alignment.json with the transform and each camera's residual; the log "
+               "shows the RMSE in metres. Fewer than 3 cameras or collinear centres are "
+               "refused.")
+    config_sections = ("align",)
+    deliveries = (Delivery("aligned", "OUTPUT"),)
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterFile("TRACK", "GES 3D tracking JSON",
+                                                     extension="json"))
+        self.addParameter(QgsProcessingParameterFile(
+            "RECON", "Reconstruction folder (from Reconstruct point cloud)",
+            behavior=QgsProcessingParameterFile.Folder))
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT",
+                                                                  "Aligned cloud folder"))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        return [self.parameterAsFile(parameters, "TRACK", context),
+                self.parameterAsFile(parameters, "RECON", context),
+                "--out", str(stage / "aligned")]
+
+
+class CanopyHeightModel(ForestFuelAlgorithm):
+    algorithm_id = "canopy"
+    display_name = "Canopy height model"
+    group_key = "inventory"
+    command = "canopy"
+    paper_section = "II-D.1"
+    summary = ("Projects a metric point cloud onto a grid in the scene's UTM zone: surface "
+               "model (DSM, highest point per cell), terrain model (DTM, from the lowest "
+               "returns), canopy height model CHM = DSM − DTM, and point density. GeoTIFF "
+               "rasters, heights in metres.")
+    config_sections = ("raster",)
+    deliveries = (
+        Delivery("canopy/chm.tif", "CHM"),
+        Delivery("canopy/dsm.tif", "DSM"),
+        Delivery("canopy/dtm.tif", "DTM"),
+        Delivery("canopy/density.tif", "DENSITY"),
+    )
+    layers = (
+        OutputLayer("CHM", "CHM", "Canopy height model", "chm", raster=True),
+        OutputLayer("DSM", "DSM", "Surface model", raster=True),
+        OutputLayer("DTM", "DTM", "Terrain model", raster=True),
+        OutputLayer("DENSITY", "DENSITY", "Point density", raster=True),
+    )
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterFile("CLOUD", "Metric point cloud",
+                                                     fileFilter=POINT_CLOUDS))
+        self.addParameter(QgsProcessingParameterCrs(
+            "CRS", "CRS of the cloud (empty: the one the file declares)", optional=True))
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterRasterDestination(
+            "CHM", "Canopy height model (m)"))
+        for name, text in (("DSM", "Surface model (m)"), ("DTM", "Terrain model (m)"),
+                           ("DENSITY", "Point density (points per cell)")):
+            self.addParameter(QgsProcessingParameterRasterDestination(
+                name, text, optional=True, createByDefault=False))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        arguments = ["--cloud", self.parameterAsFile(parameters, "CLOUD", context),
+                     "--out", str(stage / "canopy")]
+        crs = self.parameterAsCrs(parameters, "CRS", context)
+        if crs.isValid():
+            arguments += ["--crs", crs.authid()]
+        return arguments
+
+
+class SegmentCrowns(ForestFuelAlgorithm):
+    algorithm_id = "segment"
+    display_name = "Segment tree crowns"
+    group_key = "inventory"
+    command = "segment"
+    paper_section = "II-D.2 and II-D.3"
+    summary = ("Finds one crown polygon per tree in a canopy height model, with its treetop. "
+               "'variable_window' (default) takes treetops as height maxima in a window "
+               "that grows with tree height and grows crowns by watershed on the smoothed, "
+               "hole-filled CHM; 'core_watershed' is the paper's two-stage watershed "
+               "(after Chen et al. 2006). Each crown gets its heights, area, species group "
+               "(Holmgren and Persson 2004), leaf area index and fuel load in kg.")
+    config_sections = ("segmentation", "fuel")
+    expected_stages = 2
+    deliveries = (Delivery("trees/trees.gpkg", "OUTPUT"), Delivery("trees/labels.tif", "LABELS"))
+    layers = (
+        OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", sublayer="crowns"),
+        OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", sublayer="treetops"),
+        OutputLayer("LABELS", "LABELS", "Crown labels", raster=True),
+    )
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterRasterLayer("CHM", "Canopy height model (m)"))
+        self.addParameter(latitude_parameter())
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterFileDestination(
+            "OUTPUT", "Tree crowns and treetops", GEOPACKAGE))
+        self.addParameter(QgsProcessingParameterRasterDestination(
+            "LABELS", "Crown label raster", optional=True, createByDefault=False))
+        self.addOutput(QgsProcessingOutputVectorLayer("CROWNS", "Tree crowns",
+                                                      QgsProcessing.TypeVectorPolygon))
+        self.addOutput(QgsProcessingOutputVectorLayer("TREETOPS", "Treetops",
+                                                      QgsProcessing.TypeVectorPoint))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        return ["--chm", raster_file(self, parameters, "CHM", context),
+                "--out", str(stage / "trees"),
+                *latitude_arguments(self, parameters, context)]
+
+
+class EstimateFuel(ForestFuelAlgorithm):
+    algorithm_id = "fuel"
+    display_name = "Estimate fuel load"
+    group_key = "inventory"
+    command = "fuel"
+    paper_section = "II-D.3"
+    summary = ("Recomputes species, leaf area index and fuel load of a crowns layer, for "
+               "instance after crowns were edited by hand: areas are scaled so that they "
+               "sum to the canopy footprint, and W = Σ A × α_geo × LAI × ρ (kg; the log "
+               "shows the stand totals in tonnes).")
+    config_sections = ("fuel",)
+    deliveries = (Delivery("fuel.gpkg", "OUTPUT"),)
+    layers = (OutputLayer("CROWNS", "OUTPUT", "Tree crowns (fuel)", "crowns",
+                          sublayer="crowns"),)
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterVectorLayer(
+            "CROWNS", "Tree crowns", [QgsProcessing.TypeVectorPolygon]))
+        self.addParameter(latitude_parameter())
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterFileDestination("OUTPUT", "Tree crowns",
+                                                                GEOPACKAGE))
+        self.addOutput(QgsProcessingOutputVectorLayer("CROWNS", "Tree crowns",
+                                                      QgsProcessing.TypeVectorPolygon))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        path, layer = self.parameterAsCompatibleSourceLayerPathAndLayerName(
+            parameters, "CROWNS", context, ["gpkg"], "gpkg", feedback)
+        return ["--crowns", path, *(["--layer", layer] if layer else []),
+                "--out", str(stage / "fuel.gpkg"),
+                *latitude_arguments(self, parameters, context)]
+
+
+class Pipeline(ForestFuelAlgorithm):
+    algorithm_id = "pipeline"
+    display_name = "Forest fuel pipeline"
+    group_key = "pipeline"
+    command = "run"
+    paper_section = "II"
+    summary = ("The whole method in one step, from whichever input you have: a GES export "
+               "(its 3D tracking JSON; reconstructed, or with an existing reconstruction "
+               "folder), a metric point cloud, or a canopy height model. Writes the rasters, "
+               "the tree crowns with species and fuel load, the treetops and a summary with "
+               "the stand totals into the output folder, and loads the layers styled.")
+    config_sections = ("reconstruction", "align", "raster", "segmentation", "fuel")
+    expected_stages = 5
+    deliveries = (Delivery("run", "OUTPUT"),)
+    layers = (
+        OutputLayer("CHM", "OUTPUT", "Canopy height model", "chm", inside="chm.tif",
+                    raster=True),
+        OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", inside="trees.gpkg",
+                    sublayer="crowns"),
+        OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", inside="trees.gpkg",
+                    sublayer="treetops"),
+        OutputLayer("CAMERAS", "OUTPUT", "GES cameras", "cameras", inside="cameras.gpkg",
+                    sublayer="cameras"),
+    )
+    SOURCES = ("TRACK", "CLOUD", "CHM")
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterFile(
+            "TRACK", "GES export: its 3D tracking JSON", extension="json", optional=True))
+        self.addParameter(QgsProcessingParameterFile(
+            "RECON", "Existing reconstruction folder (with the GES export)",
+            behavior=QgsProcessingParameterFile.Folder, optional=True))
+        self.addParameter(QgsProcessingParameterFile(
+            "CLOUD", "… or a metric point cloud", fileFilter=POINT_CLOUDS, optional=True))
+        self.addParameter(QgsProcessingParameterRasterLayer(
+            "CHM", "… or a canopy height model (m)", optional=True))
+        self.addParameter(QgsProcessingParameterCrs(
+            "CRS", "CRS of the cloud (empty: the one the file declares)", optional=True))
+        self.addParameter(latitude_parameter())
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT", "Output folder"))
+        for layer in self.layers:
+            if layer.raster:
+                continue
+            kind = (QgsProcessing.TypeVectorPolygon if layer.output == "CROWNS"
+                    else QgsProcessing.TypeVectorPoint)
+            self.addOutput(QgsProcessingOutputVectorLayer(layer.output, layer.name, kind))
+
+    def checkParameterValues(self, parameters, context):
+        given = [name for name in self.SOURCES if parameters.get(name) not in (None, "")]
+        if len(given) != 1:
+            return False, ("Give exactly one input: the GES export's tracking JSON, a point "
+                           "cloud or a canopy height model.")
+        if parameters.get("RECON") not in (None, "") and given != ["TRACK"]:
+            return False, "A reconstruction folder goes with the GES export's tracking JSON."
+        return super().checkParameterValues(parameters, context)
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        arguments = []
+        if parameters.get("TRACK") not in (None, ""):
+            arguments.append(self.parameterAsFile(parameters, "TRACK", context))
+            recon = self.parameterAsFile(parameters, "RECON", context)
+            arguments += ["--recon", recon] if recon else []
+        elif parameters.get("CLOUD") not in (None, ""):
+            arguments += ["--cloud", self.parameterAsFile(parameters, "CLOUD", context)]
+        else:
+            arguments += ["--chm", raster_file(self, parameters, "CHM", context)]
+        crs = self.parameterAsCrs(parameters, "CRS", context)
+        if crs.isValid():
+            arguments += ["--crs", crs.authid()]
+        return [*arguments, "--out", str(stage / "run"),
+                *latitude_arguments(self, parameters, context)]
+
+
+ALGORITHMS = (ImportTrack, Reconstruct, Align, CanopyHeightModel, SegmentCrowns, EstimateFuel,
+              Pipeline)

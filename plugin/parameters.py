@@ -1,0 +1,194 @@
+"""Processing parameters for the engine's configuration, made from `forestfuel config --dump`.
+
+Defaults and types come from the engine at provider load, so they are never copied here;
+this module only adds wording (with units) and the choices of text parameters. A key the
+engine gains later still gets a parameter, named after the key. Values the user leaves at
+their defaults are not passed on, so they follow the chosen preset.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from qgis.core import (
+    QgsProcessingParameterBoolean,
+    QgsProcessingParameterDefinition,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterFile,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterString,
+)
+
+PRESET = "PRESET"
+CONFIG_FILE = "CONFIG_FILE"
+PRESETS = ("default", "paper")
+"""The engine's presets: ForestFuel's recommended settings, and the paper's method exactly."""
+
+UNITS = {"_m": "m", "_m2": "m²", "_deg": "°", "_kg": "kg", "_s": "s", "_px": "px"}
+"""Key suffix -> unit shown in the parameter's description."""
+
+WORDING = {
+    "align.robust": "Robust alignment: down-weight and reject outlier frames "
+                    "(off: plain Umeyama, as in the paper)",
+    "align.outlier_threshold_m": "Outlier residual threshold (0: chosen from the residuals)",
+    "raster.cell_size_m": "Raster cell size",
+    "raster.height_normalized": "Cloud heights are already above ground (airborne LiDAR tile)",
+    "raster.leveling": "Levelling of the cloud before projection",
+    "raster.canopy_threshold": "Canopy rule",
+    "raster.min_height_m": "Minimum canopy height (absolute rule)",
+    "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
+                                 "range (relative rule)",
+    "raster.fill_holes": "Fill empty cells before segmentation",
+    "segmentation.method": "Segmentation method",
+    "segmentation.min_tree_height_m": "Minimum tree height",
+    "segmentation.core_alpha": "Tree core threshold α: cores are h > μ + α·σ (paper method)",
+    "segmentation.window_slope": "Treetop window growth with height: radius = slope × h + "
+                                 "intercept (m per m)",
+    "segmentation.window_intercept_m": "Treetop window radius at zero height",
+    "segmentation.smoothing_sigma_m": "Smoothing of the CHM before treetop search (Gaussian σ)",
+    "fuel.conifer_mean_ratio": "Conifer rule: mean crown height above this share of its "
+                               "maximum",
+    "fuel.conifer_std_max_m": "Conifer rule: crown height standard deviation below (δ)",
+    "fuel.lai_broadleaf": "Leaf area index, broadleaf (m²/m²)",
+    "fuel.lai_conifer": "Leaf area index, conifer (m²/m²)",
+    "fuel.rho_broadleaf": "Fuel coefficient ρ, broadleaf (kg per m² of leaf area)",
+    "fuel.rho_conifer": "Fuel coefficient ρ, conifer (kg per m² of leaf area)",
+    "fuel.alpha_geo_boreal": "Latitude factor α_geo for |latitude| ≥ 50°",
+    "fuel.alpha_geo_tropical": "Latitude factor α_geo for |latitude| < 23.5°",
+    "fuel.alpha_geo_temperate": "Latitude factor α_geo between 23.5° and 50°",
+    "reconstruction.backend": "Reconstruction backend",
+    "reconstruction.weights": "Pi3 weights file, model.safetensors (empty: the user cache)",
+    "reconstruction.chunk_size": "Pi-Long chunk length (frames)",
+    "reconstruction.chunk_overlap": "Pi-Long chunk overlap (frames)",
+    "reconstruction.pilong_mode": "Pi-Long chunk alignment",
+}
+
+CHOICES = {
+    "raster.leveling": ("none", "pca"),
+    "raster.canopy_threshold": ("absolute", "relative"),
+    "segmentation.method": ("variable_window", "core_watershed"),
+    "reconstruction.backend": ("auto", "mvs", "pilong"),
+    "reconstruction.pilong_mode": ("anchored", "chain"),
+}
+
+
+@dataclass(frozen=True)
+class ConfigParameter:
+    """One engine configuration key offered as a Processing parameter."""
+
+    section: str
+    key: str
+    default: Any
+
+    @property
+    def name(self) -> str:
+        return f"{self.section}_{self.key}".upper()
+
+    @property
+    def dotted(self) -> str:
+        return f"{self.section}.{self.key}"
+
+    @property
+    def choices(self) -> tuple[str, ...] | None:
+        choices = CHOICES.get(self.dotted)
+        return choices if choices and self.default in choices else None
+
+    def description(self) -> str:
+        text = WORDING.get(self.dotted, self.key.replace("_", " ").capitalize())
+        unit = next((unit for suffix, unit in UNITS.items() if self.key.endswith(suffix)), None)
+        return f"{text} ({unit})" if unit else text
+
+    def definition(self) -> QgsProcessingParameterDefinition:
+        name, text, default = self.name, self.description(), self.default
+        if self.choices:
+            param = QgsProcessingParameterEnum(name, text, list(self.choices),
+                                               defaultValue=self.choices.index(default))
+        elif isinstance(default, bool):
+            param = QgsProcessingParameterBoolean(name, text, defaultValue=default)
+        elif isinstance(default, int):
+            param = QgsProcessingParameterNumber(name, text, QgsProcessingParameterNumber.Integer,
+                                                 defaultValue=default)
+        elif isinstance(default, float):
+            param = QgsProcessingParameterNumber(name, text, QgsProcessingParameterNumber.Double,
+                                                 defaultValue=default)
+        else:
+            param = QgsProcessingParameterString(name, text, defaultValue=str(default),
+                                                 optional=True)
+        param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
+        return param
+
+    def engine_value(self, algorithm, parameters: dict, context) -> Any:
+        """The value the user chose, typed as the engine's configuration expects it."""
+        if self.choices:
+            return self.choices[algorithm.parameterAsEnum(parameters, self.name, context)]
+        if isinstance(self.default, bool):
+            return algorithm.parameterAsBoolean(parameters, self.name, context)
+        if isinstance(self.default, int):
+            return algorithm.parameterAsInt(parameters, self.name, context)
+        if isinstance(self.default, float):
+            return algorithm.parameterAsDouble(parameters, self.name, context)
+        return algorithm.parameterAsString(parameters, self.name, context)
+
+
+def config_parameters(engine_config: dict[str, Any], sections: tuple[str, ...]
+                      ) -> list[ConfigParameter]:
+    """The scalar keys of `sections` in the engine's configuration, in the engine's order."""
+    found = []
+    for section in sections:
+        for key, default in engine_config.get(section, {}).items():
+            if isinstance(default, bool | int | float | str):
+                found.append(ConfigParameter(section, key, default))
+    return found
+
+
+def preset_and_file_parameters() -> list[QgsProcessingParameterDefinition]:
+    preset = QgsProcessingParameterEnum(
+        PRESET, "Preset (parameters left at their defaults follow it)", list(PRESETS),
+        defaultValue=0)
+    config_file = QgsProcessingParameterFile(
+        CONFIG_FILE, "Configuration file (TOML, from `forestfuel config --dump`)",
+        extension="toml", optional=True)
+    config_file.setFlags(config_file.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
+    return [preset, config_file]
+
+
+def toml_text(document: dict[str, Any]) -> str:
+    """`document` (top-level scalars and one level of tables of scalars or lists) as TOML.
+
+    QGIS's Python has no TOML writer, and the engine's configuration needs nothing more.
+    """
+    lines = [f"{key} = {_toml_value(value)}" for key, value in document.items()
+             if not isinstance(value, dict)]
+    for section, table in document.items():
+        if isinstance(table, dict):
+            lines.append(f"\n[{section}]")
+            lines.extend(f"{key} = {_toml_value(value)}" for key, value in table.items())
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(item) for item in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} {value!r} as a TOML value")
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    with open(path, "rb") as stream:
+        return tomllib.load(stream)

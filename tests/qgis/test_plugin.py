@@ -1,0 +1,138 @@
+"""The plugin inside QGIS (pytest-qgis): it loads, registers its provider and algorithms once,
+their parameters are valid, and it unloads cleanly."""
+
+from __future__ import annotations
+
+import pytest
+from qgis.core import (
+    QgsApplication,
+    QgsProcessingContext,
+    QgsProcessingParameterDefinition,
+    QgsSettings,
+)
+
+import plugin
+
+EXPECTED_ALGORITHMS = {"track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
+
+
+@pytest.fixture
+def engine_setting(qgis_processing, engine_executable):
+    """The provider setting pointing at this checkout's engine, reset afterwards."""
+    from processing.core.ProcessingConfig import ProcessingConfig
+
+    from plugin.provider import ENGINE_SETTING
+
+    def set_engine(value: str) -> None:
+        if ENGINE_SETTING in ProcessingConfig.settings:
+            ProcessingConfig.setSettingValue(ENGINE_SETTING, value)
+
+    yield set_engine
+    set_engine("")
+    QgsSettings().remove(f"Processing/Configuration/{ENGINE_SETTING}")
+
+
+@pytest.fixture
+def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting):
+    instance = plugin.classFactory(qgis_iface)
+    instance.initGui()
+    engine_setting(str(engine_executable))
+    instance.provider.refreshAlgorithms()
+    yield instance
+    instance.unload()
+
+
+def forestfuel_provider():
+    return QgsApplication.processingRegistry().providerById("forestfuel")
+
+
+def test_class_factory_does_not_touch_iface(qgis_processing):
+    instance = plugin.classFactory(None)  # what qgis_process passes
+    instance.initProcessing()
+    try:
+        assert forestfuel_provider() is instance.provider
+    finally:
+        instance.unload()
+    assert forestfuel_provider() is None
+
+
+def test_provider_registered_once_and_removed_on_unload(qgis_processing, qgis_iface):
+    instance = plugin.classFactory(qgis_iface)
+    instance.initProcessing()
+    first = instance.provider
+    instance.initGui()  # the desktop calls both
+    instance.initProcessing()
+    ids = [provider.id() for provider in QgsApplication.processingRegistry().providers()]
+    assert ids.count("forestfuel") == 1
+    assert instance.provider is first
+    instance.unload()
+    assert forestfuel_provider() is None
+    instance.unload()  # twice is harmless
+
+
+def test_provider_identity(loaded_plugin):
+    provider = forestfuel_provider()
+    assert provider.name() == "ForestFuel"
+    assert not provider.icon().isNull()
+    assert provider.supportedOutputRasterLayerExtensions() == ["tif"]
+    assert provider.supportedOutputVectorLayerExtensions() == ["gpkg"]
+    assert provider.warningMessage() == ""
+
+
+def test_all_algorithms_registered(loaded_plugin):
+    ids = {algorithm.name() for algorithm in forestfuel_provider().algorithms()}
+    assert ids == EXPECTED_ALGORITHMS
+    for name in EXPECTED_ALGORITHMS:
+        algorithm = QgsApplication.processingRegistry().algorithmById(f"forestfuel:{name}")
+        assert algorithm is not None, name
+        assert algorithm.displayName()
+        assert "Rapid Forest Fuel Load Estimation" in algorithm.shortHelpString()
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_ALGORITHMS))
+def test_algorithm_parameters_valid(loaded_plugin, name):
+    algorithm = QgsApplication.processingRegistry().algorithmById(f"forestfuel:{name}")
+    assert algorithm.parameterDefinitions(), name
+    context = QgsProcessingContext()
+    for definition in algorithm.parameterDefinitions():
+        assert definition.name().isupper() or definition.name().replace("_", "").isupper()
+        assert definition.description(), definition.name()
+        default = definition.defaultValue()
+        if default is not None and not definition.isDestination():
+            assert definition.checkValueIsAcceptable(default, context), definition.name()
+    destinations = algorithm.destinationParameterDefinitions()
+    assert destinations, f"{name} has no destination"
+    outputs = {output.name() for output in algorithm.outputDefinitions()}
+    assert {destination.name() for destination in destinations} <= outputs
+
+
+def test_config_parameters_come_from_the_engine(loaded_plugin):
+    """Defaults are the engine's `config --dump` values, not copies in the plugin."""
+    from forestfuel_core.config import Config
+
+    defaults = Config()
+    algorithm = QgsApplication.processingRegistry().algorithmById("forestfuel:canopy")
+    cell = algorithm.parameterDefinition("RASTER_CELL_SIZE_M")
+    assert cell.defaultValue() == defaults.raster.cell_size_m
+    assert "(m)" in cell.description()
+    assert cell.flags() & QgsProcessingParameterDefinition.FlagAdvanced
+    leveling = algorithm.parameterDefinition("RASTER_LEVELING")
+    assert leveling.options()[leveling.defaultValue()] == defaults.raster.leveling
+    segment = QgsApplication.processingRegistry().algorithmById("forestfuel:segment")
+    assert segment.parameterDefinition("FUEL_RHO_CONIFER").defaultValue() == \
+        defaults.fuel.rho_conifer
+
+
+def test_without_engine_algorithms_still_listed_with_a_warning(loaded_plugin, engine_setting,
+                                                               tmp_path, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path))
+    not_a_program = tmp_path / "forestfuel"
+    not_a_program.write_text("not executable")
+    engine_setting(str(not_a_program))
+    provider = forestfuel_provider()
+    provider.refreshAlgorithms()
+    assert {algorithm.name() for algorithm in provider.algorithms()} == EXPECTED_ALGORITHMS
+    assert "cannot be run" in provider.warningMessage()
+    assert "forestfuel qgis install" in provider.warningMessage()
+    canopy = QgsApplication.processingRegistry().algorithmById("forestfuel:canopy")
+    assert canopy.parameterDefinition("RASTER_CELL_SIZE_M") is None
