@@ -68,7 +68,84 @@ def engine_executable(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def fake_engine(tmp_path_factory) -> Path:
+    """An executable running tests/qgis/fake_engine.py (the engine's protocol, no stages)."""
+    path = tmp_path_factory.mktemp("fake-engine") / "forestfuel"
+    path.write_text(f"#!{sys.executable}\n"
+                    f"import runpy\n"
+                    f"runpy.run_path({str(Path(__file__).with_name('fake_engine.py'))!r}, "
+                    f"run_name='__main__')\n", encoding="utf-8")
+    path.chmod(0o755)
+    return path
+
+
+@pytest.fixture(scope="session")
 def qgis_process() -> Path:
     if not QGIS_PROCESS.exists() and not shutil.which("qgis_process.bin"):
         missing("qgis_process.bin is not installed")
     return QGIS_PROCESS if QGIS_PROCESS.exists() else Path(shutil.which("qgis_process.bin"))
+
+
+@pytest.fixture
+def engine_setting(qgis_processing, engine_executable):
+    """Sets the provider's engine setting (while the provider is loaded); reset afterwards."""
+    from processing.core.ProcessingConfig import ProcessingConfig
+    from qgis.core import QgsSettings
+
+    from plugin.provider import ENGINE_SETTING
+
+    def set_engine(value: str) -> None:
+        if ENGINE_SETTING in ProcessingConfig.settings:
+            ProcessingConfig.setSettingValue(ENGINE_SETTING, value)
+
+    yield set_engine
+    set_engine("")
+    QgsSettings().remove(f"Processing/Configuration/{ENGINE_SETTING}")
+
+
+@pytest.fixture
+def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting):
+    """The plugin loaded as the desktop loads it, running this checkout's engine."""
+    import plugin
+
+    instance = plugin.classFactory(qgis_iface)
+    instance.initGui()
+    engine_setting(str(engine_executable))
+    instance.provider.refreshAlgorithms()
+    yield instance
+    instance.unload()
+
+
+TREES = ((12.0, 12.0, 14.0, 2.5), (28.0, 10.0, 18.0, 3.0), (20.0, 26.0, 9.0, 2.0),
+         (8.0, 32.0, 16.0, 2.8), (33.0, 31.0, 12.0, 2.2))
+"""Synthetic trees of `small_chm`: x_m, y_m from the north-west corner, height_m, crown radius_m."""
+SMALL_CHM_CRS = "EPSG:32633"
+
+
+@pytest.fixture(scope="session")
+def small_chm(tmp_path_factory) -> Path:
+    """A 40 m x 40 m canopy height model (0.5 m cells, UTM 33N) with five Gaussian crowns.
+
+    Written with QGIS's own GDAL bindings (pip's rasterio must not load into a QGIS process).
+    """
+    import numpy as np
+    from osgeo import gdal, osr
+
+    cell_m, size = 0.5, 80
+    centres = (np.arange(size) + 0.5) * cell_m
+    x, y = np.meshgrid(centres, centres)
+    height = np.zeros((size, size))
+    for tree_x, tree_y, tree_h, radius in TREES:
+        height = np.maximum(height, tree_h * np.exp(-((x - tree_x) ** 2 + (y - tree_y) ** 2)
+                                                    / (2 * (radius / 1.5) ** 2)))
+    path = tmp_path_factory.mktemp("chm") / "chm.tif"
+    dataset = gdal.GetDriverByName("GTiff").Create(str(path), size, size, 1, gdal.GDT_Float32)
+    dataset.SetGeoTransform((500000.0, cell_m, 0.0, 5400040.0, 0.0, -cell_m))
+    srs = osr.SpatialReference()
+    srs.SetFromUserInput(SMALL_CHM_CRS)
+    dataset.SetProjection(srs.ExportToWkt())
+    band = dataset.GetRasterBand(1)
+    band.SetNoDataValue(-9999.0)
+    band.WriteArray(height.astype(np.float32))
+    dataset = None
+    return path

@@ -8,38 +8,11 @@ from qgis.core import (
     QgsApplication,
     QgsProcessingContext,
     QgsProcessingParameterDefinition,
-    QgsSettings,
 )
 
 import plugin
 
 EXPECTED_ALGORITHMS = {"track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
-
-
-@pytest.fixture
-def engine_setting(qgis_processing, engine_executable):
-    """The provider setting pointing at this checkout's engine, reset afterwards."""
-    from processing.core.ProcessingConfig import ProcessingConfig
-
-    from plugin.provider import ENGINE_SETTING
-
-    def set_engine(value: str) -> None:
-        if ENGINE_SETTING in ProcessingConfig.settings:
-            ProcessingConfig.setSettingValue(ENGINE_SETTING, value)
-
-    yield set_engine
-    set_engine("")
-    QgsSettings().remove(f"Processing/Configuration/{ENGINE_SETTING}")
-
-
-@pytest.fixture
-def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting):
-    instance = plugin.classFactory(qgis_iface)
-    instance.initGui()
-    engine_setting(str(engine_executable))
-    instance.provider.refreshAlgorithms()
-    yield instance
-    instance.unload()
 
 
 def forestfuel_provider():

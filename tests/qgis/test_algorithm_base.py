@@ -1,0 +1,174 @@
+"""The algorithms' base class inside QGIS, with a fake engine: delivery of outputs, the
+configuration passed on, errors, and cancel leaving nothing behind. Plus each algorithm's
+mapping from parameters to engine arguments."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from qgis.core import (
+    QgsApplication,
+    QgsCoordinateReferenceSystem,
+    QgsProcessingContext,
+    QgsProcessingException,
+    QgsProcessingFeedback,
+    QgsProcessingParameterFileDestination,
+)
+
+from plugin import runner
+from plugin.algorithm import Delivery, ForestFuelAlgorithm
+
+ENGINE_CONFIG = {"preset": "default",
+                 "raster": {"cell_size_m": 0.25, "leveling": "none", "fill_holes": True,
+                            "min_height_m": 2.0}}
+
+
+class Echo(ForestFuelAlgorithm):
+    """Runs the fake engine's ACTION (the `command`) and delivers its result file."""
+
+    algorithm_id = "echo"
+    display_name = "Echo"
+    group_key = "pipeline"
+    command = "work"
+    config_sections = ("raster",)
+    deliveries = (Delivery("out/result.txt", "OUTPUT"),)
+
+    def initAlgorithm(self, config=None):
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterFileDestination("OUTPUT", "Result", "*.txt"))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        return ["--out", str(stage / "out")]
+
+
+def echo(command: str) -> ForestFuelAlgorithm:
+    return type("EchoCommand", (Echo,), {"command": command})(ENGINE_CONFIG).create()
+
+
+@pytest.fixture
+def with_fake_engine(loaded_plugin, engine_setting, fake_engine):
+    engine_setting(str(fake_engine))
+
+
+def leftovers(folder: Path) -> list[str]:
+    return sorted(path.name for path in folder.iterdir())
+
+
+def test_outputs_delivered_and_config_passed(with_fake_engine, tmp_path):
+    target = tmp_path / "result.txt"
+    feedback = QgsProcessingFeedback()
+    results, ok = echo("work").run(
+        {"OUTPUT": str(target), "RASTER_CELL_SIZE_M": 0.5, "RASTER_LEVELING": 1, "PRESET": 1},
+        QgsProcessingContext(), feedback)
+    assert ok
+    assert results["OUTPUT"] == str(target)
+    assert leftovers(tmp_path) == ["result.txt"]  # the staging folder is gone
+    engine = json.loads(target.read_text())
+    assert engine["args"][-2:] == ["--config", engine["args"][-1]]
+    assert engine["args"][engine["args"].index("--preset") + 1] == "paper"
+    # only the changed values, so the others follow the preset
+    assert engine["config"] == '\n[raster]\ncell_size_m = 0.5\nleveling = "pca"\n'
+
+
+def test_defaults_pass_no_config_file(with_fake_engine, tmp_path):
+    results, ok = echo("work").run({"OUTPUT": str(tmp_path / "r.txt")}, QgsProcessingContext(),
+                                   QgsProcessingFeedback())
+    assert ok
+    engine = json.loads((tmp_path / "r.txt").read_text())
+    assert "--config" not in engine["args"] and engine["config"] is None
+    assert engine["args"][-2:] == ["--preset", "default"]
+
+
+def test_user_config_file_is_the_base_of_the_overrides(with_fake_engine, tmp_path):
+    user = tmp_path / "mine.toml"
+    user.write_text('preset = "paper"\n[raster]\nmin_height_m = 3.0\nfill_holes = false\n'
+                    '[fuel]\nlai_conifer = 2.8\n')
+    echo("work").run({"OUTPUT": str(tmp_path / "r.txt"), "CONFIG_FILE": str(user),
+                      "RASTER_MIN_HEIGHT_M": 4.0}, QgsProcessingContext(),
+                     QgsProcessingFeedback())
+    config = json.loads((tmp_path / "r.txt").read_text())["config"]
+    assert "min_height_m = 4.0" in config and "fill_holes = false" in config
+    assert "lai_conifer = 2.8" in config and "preset" not in config
+
+
+def test_engine_error_becomes_processing_exception(with_fake_engine, tmp_path):
+    algorithm = echo("fail")
+    with pytest.raises(QgsProcessingException) as error:
+        algorithm.processAlgorithm({"OUTPUT": str(tmp_path / "r.txt")},
+                                   QgsProcessingContext(), QgsProcessingFeedback())
+    assert "forestfuel: error: bad.json: cameraFrames: missing" in str(error.value)
+    assert leftovers(tmp_path) == []
+
+
+def test_missing_engine_fails_with_install_hint(loaded_plugin, engine_setting, tmp_path,
+                                                monkeypatch):
+    not_a_program = tmp_path / "forestfuel"
+    not_a_program.write_text("")
+    engine_setting(str(not_a_program))
+    with pytest.raises(QgsProcessingException) as error:
+        echo("work").processAlgorithm({"OUTPUT": str(tmp_path / "out" / "r.txt")},
+                                      QgsProcessingContext(), QgsProcessingFeedback())
+    assert "forestfuel qgis install" in str(error.value)
+
+
+@pytest.mark.parametrize("action", ["hang", "stubborn"])
+def test_cancel_leaves_no_partial_output(with_fake_engine, tmp_path, monkeypatch, action):
+    monkeypatch.setattr(runner, "CANCEL_GRACE_S", 0.5)
+    feedback = QgsProcessingFeedback()
+    feedback.progressChanged.connect(lambda _: feedback.cancel())  # cancel at first progress
+    results, ok = echo(action).run({"OUTPUT": str(tmp_path / "r.txt")}, QgsProcessingContext(),
+                                   feedback)
+    assert not ok
+    assert feedback.isCanceled()
+    assert leftovers(tmp_path) == []  # no result, no staging folder, no partial file
+
+
+# -- parameter -> argument mapping of the real algorithms --------------------------------
+
+def algorithm(name: str):
+    return QgsApplication.processingRegistry().createAlgorithmById(f"forestfuel:{name}")
+
+
+def arguments(name: str, parameters: dict, stage: Path = Path("/stage")) -> list[str]:
+    return algorithm(name).engine_arguments(parameters, QgsProcessingContext(),
+                                            QgsProcessingFeedback(), stage)
+
+
+def test_canopy_arguments(loaded_plugin):
+    crs = QgsCoordinateReferenceSystem("EPSG:32611")
+    assert arguments("canopy", {"CLOUD": "/data/c.laz", "CRS": crs}) == [
+        "--cloud", "/data/c.laz", "--out", "/stage/canopy", "--crs", "EPSG:32611"]
+    assert arguments("canopy", {"CLOUD": "/data/c.laz"}) == [
+        "--cloud", "/data/c.laz", "--out", "/stage/canopy"]
+
+
+def test_track_and_align_arguments(loaded_plugin):
+    assert arguments("track", {"TRACK": "/e/t.json"}) == [
+        "/e/t.json", "--out", "/stage/cameras.gpkg"]
+    assert arguments("align", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
+        "/e/t.json", "/r", "--out", "/stage/aligned"]
+
+
+def test_segment_arguments_with_latitude(loaded_plugin, tmp_path, small_chm):
+    assert arguments("segment", {"CHM": str(small_chm), "LATITUDE": 49.5}) == [
+        "--chm", str(small_chm), "--out", "/stage/trees", "--latitude", "49.5"]
+    assert "--latitude" not in arguments("segment", {"CHM": str(small_chm)})
+
+
+def test_pipeline_sources(loaded_plugin, small_chm):
+    assert arguments("pipeline", {"TRACK": "/e/t.json", "RECON": "/r"})[:3] == [
+        "/e/t.json", "--recon", "/r"]
+    assert arguments("pipeline", {"CHM": str(small_chm)}) == [
+        "--chm", str(small_chm), "--out", "/stage/run"]
+    pipeline = algorithm("pipeline")
+    context = QgsProcessingContext()
+    ok, message = pipeline.checkParameterValues({"OUTPUT": "/o"}, context)
+    assert not ok and "exactly one input" in message
+    ok, message = pipeline.checkParameterValues(
+        {"CLOUD": "/c.laz", "CHM": str(small_chm), "OUTPUT": "/o"}, context)
+    assert not ok
+    ok, message = pipeline.checkParameterValues({"CLOUD": "/c.laz", "RECON": "/r",
+                                                 "OUTPUT": "/o"}, context)
+    assert not ok and "reconstruction folder" in message
