@@ -141,7 +141,8 @@ def _relay(line: str, feedback: Feedback, progress: StageProgress, tail: deque[s
     if record is None:
         if line.strip():
             tail.append(line)
-            feedback.pushConsoleInfo(line)
+            if not line.startswith("forestfuel: error:"):  # raised as the exception instead
+                feedback.pushConsoleInfo(line)
         return
     message = str(record.get("message", ""))
     stage = str(record.get("stage", ""))

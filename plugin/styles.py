@@ -32,12 +32,17 @@ def style_path(style: str) -> Path:
 class StyleLoader(QgsProcessingLayerPostProcessorInterface):
     """Loads one QML style into a layer once Processing has loaded it.
 
-    Ownership passes to the layer details (setPostProcessor), which delete it after use.
+    The layer details keep only a C++ pointer: without a Python reference the object would
+    be collected before Processing calls it, so every instance stays in `alive` (a few small
+    objects per algorithm run).
     """
+
+    alive: list[StyleLoader] = []
 
     def __init__(self, style: str):
         super().__init__()
         self.qml = style_path(style)
+        StyleLoader.alive.append(self)
 
     def postProcessLayer(self, layer, context, feedback) -> None:
         message, loaded = layer.loadNamedStyle(str(self.qml))

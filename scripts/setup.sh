@@ -16,7 +16,7 @@ for arg in "$@"; do
 done
 
 apt_packages=(python3-venv python3-pip python3-dev)
-[ "$with_qgis" = 1 ] && apt_packages+=(qgis python3-qgis)
+[ "$with_qgis" = 1 ] && apt_packages+=(qgis python3-qgis python3-gdal)
 
 missing=()
 for pkg in "${apt_packages[@]}"; do
@@ -38,11 +38,19 @@ python=/usr/bin/python3
 "$python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null || python=$(command -v python3.11)
 [ -x .venv/bin/python ] || "$python" -m venv --system-site-packages .venv
 
-stamp=$(sha256sum pyproject.toml scripts/setup.sh | sha256sum | cut -c1-16)
+# pytest-qgis imports qgis as soon as pytest loads it, so without QGIS it would break every
+# test run: it stays installed only where QGIS imports (tests/qgis then skip, or fail in CI).
+have_qgis=0
+.venv/bin/python -c 'import qgis.core' 2>/dev/null && have_qgis=1
+stamp=$({ sha256sum pyproject.toml scripts/setup.sh; echo "qgis=$have_qgis"; } | sha256sum | cut -c1-16)
 if [ "$(cat .venv/.setup-stamp 2>/dev/null)" != "$stamp" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   # torch 2.13.0 is the CPU build; an unpinned torch would pull a multi-GB CUDA build.
   .venv/bin/python -m pip install -q "torch==2.13.0"
   .venv/bin/python -m pip install -q -e ".[test]"
+  if [ "$have_qgis" = 0 ]; then
+    echo "setup.sh: QGIS is not importable; removing pytest-qgis (the QGIS tests will skip)" >&2
+    .venv/bin/python -m pip uninstall -q -y pytest-qgis
+  fi
   echo "$stamp" > .venv/.setup-stamp
 fi

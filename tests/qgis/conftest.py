@@ -35,11 +35,32 @@ def missing(what: str) -> None:
 
 try:
     import qgis.core  # noqa: F401
-except ImportError:
+
+    QGIS_MISSING = ""
+except ImportError as exc:
+    QGIS_MISSING = f"QGIS is not importable ({exc})"
     if qgis_required():
-        pytest.fail(f"QGIS is not importable; CI and root runs must not skip the QGIS tests: "
+        pytest.fail(f"{QGIS_MISSING}; CI and root runs must not skip the QGIS tests: "
                     f"{INSTALL_QGIS}", pytrace=False)
-    pytest.skip(f"QGIS is not importable: {INSTALL_QGIS}", allow_module_level=True)
+
+
+class QgisMissing(pytest.File):
+    """Stands for a test module that cannot be imported without QGIS, and skips it."""
+
+    def collect(self):
+        pytest.skip(f"{QGIS_MISSING}: {INSTALL_QGIS}")
+
+
+def pytest_pycollect_makemodule(module_path, parent):
+    if QGIS_MISSING:
+        return QgisMissing.from_parent(parent, path=module_path)
+    return None
+
+
+@pytest.fixture(autouse=True)
+def _pytest_qgis_loaded(request):
+    if not request.config.pluginmanager.hasplugin("pytest_qgis"):
+        missing("pytest-qgis is not installed")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -116,36 +137,10 @@ def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting
     instance.unload()
 
 
-TREES = ((12.0, 12.0, 14.0, 2.5), (28.0, 10.0, 18.0, 3.0), (20.0, 26.0, 9.0, 2.0),
-         (8.0, 32.0, 16.0, 2.8), (33.0, 31.0, 12.0, 2.2))
-"""Synthetic trees of `small_chm`: x_m, y_m from the north-west corner, height_m, crown radius_m."""
-SMALL_CHM_CRS = "EPSG:32633"
-
 
 @pytest.fixture(scope="session")
 def small_chm(tmp_path_factory) -> Path:
-    """A 40 m x 40 m canopy height model (0.5 m cells, UTM 33N) with five Gaussian crowns.
+    """A small synthetic canopy height model with five trees (see qgis_samples.py)."""
+    from qgis_samples import write_small_chm
 
-    Written with QGIS's own GDAL bindings (pip's rasterio must not load into a QGIS process).
-    """
-    import numpy as np
-    from osgeo import gdal, osr
-
-    cell_m, size = 0.5, 80
-    centres = (np.arange(size) + 0.5) * cell_m
-    x, y = np.meshgrid(centres, centres)
-    height = np.zeros((size, size))
-    for tree_x, tree_y, tree_h, radius in TREES:
-        height = np.maximum(height, tree_h * np.exp(-((x - tree_x) ** 2 + (y - tree_y) ** 2)
-                                                    / (2 * (radius / 1.5) ** 2)))
-    path = tmp_path_factory.mktemp("chm") / "chm.tif"
-    dataset = gdal.GetDriverByName("GTiff").Create(str(path), size, size, 1, gdal.GDT_Float32)
-    dataset.SetGeoTransform((500000.0, cell_m, 0.0, 5400040.0, 0.0, -cell_m))
-    srs = osr.SpatialReference()
-    srs.SetFromUserInput(SMALL_CHM_CRS)
-    dataset.SetProjection(srs.ExportToWkt())
-    band = dataset.GetRasterBand(1)
-    band.SetNoDataValue(-9999.0)
-    band.WriteArray(height.astype(np.float32))
-    dataset = None
-    return path
+    return write_small_chm(tmp_path_factory.mktemp("chm") / "chm.tif")

@@ -7,7 +7,8 @@ ACTION: `work` (two stages of progress, an info line, one line on stdout, writes
 PATH/result.txt with the arguments and the --config file's text), `fail` (an engine error),
 `crash` (a traceback), `hang` (writes PATH/partial.txt, then waits; an interrupt removes
 PATH and exits 130 as the real engine does), `stubborn` (like hang but ignores interrupts).
-Any other action behaves like `work`, so it also stands in for a real subcommand.
+Any other action behaves like `work` and also writes, empty, the files that the real
+subcommand of that name puts in its --out folder (FILES), so it stands in for it.
 """
 
 from __future__ import annotations
@@ -18,6 +19,12 @@ import signal
 import sys
 import time
 from pathlib import Path
+
+
+FILES = {
+    "canopy": ("chm.tif", "dsm.tif", "dtm.tif", "density.tif"),
+    "segment": ("trees.gpkg", "labels.tif"),
+}
 
 
 def emit(record: dict) -> None:
@@ -62,6 +69,8 @@ def main(argv: list[str]) -> int:
     print("result on stdout")
     config = option(args, "--config")
     out.mkdir(parents=True, exist_ok=True)
+    for name in FILES.get(action, ()):
+        (out / name).write_bytes(b"")
     (out / "result.txt").write_text(json.dumps({
         "action": action, "args": args,
         "config": Path(config).read_text(encoding="utf-8") if config else None}))

@@ -1,0 +1,96 @@
+"""The packaged plugin inside `qgis_process.bin`: found through QGIS_PLUGINPATH, enabled in a
+temporary profile, running this checkout's engine."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from qgis.core import QgsCoordinateReferenceSystem, QgsVectorLayer
+from qgis_samples import SMALL_CHM_CRS, TREES
+
+from forestfuel_core import qgis_package
+
+ALGORITHMS = {"track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
+CROWN_FIELDS = {"tree_id", "species", "fuel_kg", "area_m2"}
+
+
+@dataclass
+class QgisProcess:
+    """qgis_process.bin with an environment holding the plugin."""
+
+    executable: Path
+    env: dict[str, str]
+
+    def __call__(self, *arguments: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
+        return subprocess.run([str(self.executable), *arguments], env=self.env,
+                              capture_output=True, text=True, timeout=timeout_s,
+                              stdin=subprocess.DEVNULL)
+
+    def run_algorithm(self, algorithm: str, **parameters) -> subprocess.CompletedProcess:
+        arguments = [f"--{name}={value}" for name, value in parameters.items()]
+        return self("--json", "run", f"forestfuel:{algorithm}", *arguments)
+
+
+def json_answer(result: subprocess.CompletedProcess) -> dict:
+    """qgis_process --json prints a JSON document after possible log lines."""
+    return json.loads(result.stdout[result.stdout.index("{"):])
+
+
+@pytest.fixture(scope="module")
+def qgis(tmp_path_factory, qgis_process, engine_executable) -> QgisProcess:
+    """The plugin unzipped on QGIS_PLUGINPATH with this checkout's engine recorded, enabled
+    in a fresh profile."""
+    root = tmp_path_factory.mktemp("qgis-process")
+    with zipfile.ZipFile(qgis_package.build_zip(root / "dist")) as zipped:
+        zipped.extractall(root / "plugins")
+    (root / "plugins" / "forestfuel" / qgis_package.ENGINE_RECORD).write_text(
+        json.dumps({"command": [str(engine_executable)]}), encoding="utf-8")
+    env = {key: value for key, value in os.environ.items() if key != "QGIS_OPTIONS_PATH"}
+    env.update(QT_QPA_PLATFORM="offscreen", QGIS_CUSTOM_CONFIG_PATH=str(root / "config"),
+               QGIS_PLUGINPATH=str(root / "plugins"))
+    runner = QgisProcess(qgis_process, env)
+    enabled = runner("plugins", "enable", "forestfuel")
+    assert enabled.returncode == 0, enabled.stderr
+    return runner
+
+
+def test_all_algorithms_listed(qgis):
+    listed = qgis("--json", "list")
+    assert listed.returncode == 0, listed.stderr
+    providers = json_answer(listed)["providers"]
+    assert providers["forestfuel"]["name"] == "ForestFuel"
+    assert {name.split(":")[1] for name in providers["forestfuel"]["algorithms"]} == ALGORITHMS
+
+
+def test_pipeline_on_a_small_chm(qgis, small_chm, tmp_path):
+    out = tmp_path / "run"
+    result = qgis.run_algorithm("pipeline", CHM=small_chm, OUTPUT=out, LATITUDE=47.0)
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    assert Path(results["OUTPUT"]) == out
+    assert not [path for path in tmp_path.iterdir() if path.name.startswith(".")]
+    crowns = QgsVectorLayer(results["CROWNS"], "crowns", "ogr")
+    treetops = QgsVectorLayer(results["TREETOPS"], "treetops", "ogr")
+    for layer in (crowns, treetops):
+        assert layer.isValid(), layer.source()
+        assert layer.crs() == QgsCoordinateReferenceSystem(SMALL_CHM_CRS)
+    assert set(crowns.fields().names()) >= CROWN_FIELDS
+    assert crowns.featureCount() == len(TREES)
+    assert treetops.featureCount() == len(TREES)
+    assert all(feature["fuel_kg"] > 0 for feature in crowns.getFeatures())
+
+
+def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"cameraFrames": [')
+    result = qgis.run_algorithm("track", TRACK=broken, OUTPUT=tmp_path / "cameras.gpkg")
+    assert result.returncode != 0
+    assert "forestfuel: error:" in result.stdout + result.stderr
+    assert "broken.json" in result.stdout + result.stderr
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["broken.json"]
