@@ -20,7 +20,6 @@ import sys
 import time
 from pathlib import Path
 
-
 FILES = {
     "canopy": ("chm.tif", "dsm.tif", "dtm.tif", "density.tif"),
     "segment": ("trees.gpkg", "labels.tif"),
