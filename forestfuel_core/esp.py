@@ -1,0 +1,523 @@
+"""Google Earth Studio project files (.esp): read the camera keyframes, write a planned flight.
+
+An .esp file is JSON (sometimes minified). The camera lives in `scenes[0].attributes`, in the
+group of type "cameraGroup": position (longitude, latitude, altitude), camera target
+("cameraTargetEffect": enabled, poi = longitudePOI, latitudePOI, altitudePOI, influence),
+rotation (rotationX = pan, clockwise from north; rotationY = tilt, 0 straight down, 90 the
+horizon; rotationZ = roll) and lens ("fov", vertical, degrees). Every value is stored as
+`relative` in [0, 1]: `v = min + (max - min) * relative`, with `minValueRange/maxValueRange`
+on the attribute or GES's defaults (`DEFAULT_RANGES`). An altitude whose `logarithmic` flag is
+set (its own, else the scene's `animationModel.logarithmic`) is `min + (max - min) *
+relative**15`. Keyframe `time` is normalised to [0, 1] over `settings.duration`, which counts
+frames; seconds are `time * duration / frameRate`.
+
+Altitudes are metres above mean sea level, as GES shows them; no geoid is applied.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyproj
+
+from forestfuel_core.atomic import atomic_file
+from forestfuel_core.errors import InputError
+from forestfuel_core.geodesy import LocalFrame
+
+LOGARITHMIC_EXPONENT = 15
+"""A logarithmic altitude is `min + (max - min) * relative**15`."""
+
+WRITTEN_MODEL_VERSION = 17
+
+_RANGES_V17 = {
+    "longitude": (-180.0, 180.0),
+    "latitude": (-89.9999, 89.9999),
+    "altitude": (1.0, 65117481.0),
+    "rotationX": (0.0, 360.0),
+    "rotationY": (0.0, 180.0),
+    "rotationZ": (0.0, 360.0),
+    "fov": (1.0, 179.0),
+}
+DEFAULT_RANGES: dict[int, dict[str, tuple[float, float]]] = {
+    16: {**_RANGES_V17, "rotationX": (-180.0, 180.0)},
+    17: _RANGES_V17,
+}
+"""(min, max) of each camera attribute when the file gives none, by modelVersion.
+
+Longitude, latitude, altitude and fov are GES's documented defaults (ges-format.md). The
+rotation ranges of version 16 are the explicit ones of the LARD modelVersion-16 sample; for
+version 17 the pan range is [0, 360]: with it the NavLab sample's stored pan (178.70 deg) is
+the heading from its camera to its camera target (178.70 deg), where [-180, 180] would point
+the camera away from the target. A file of another version is read with the version-17 table
+and says so in its notes.
+"""
+
+DEFAULT_VALUES = {"rotationX": 0.0, "rotationY": 0.0, "rotationZ": 0.0, "fov": 20.0}
+"""Absolute value of a camera attribute that has neither keyframes nor a relative value."""
+
+_POI = {"longitudePOI": "longitude", "latitudePOI": "latitude", "altitudePOI": "altitude"}
+_ALTITUDES = ("altitude", "altitudePOI")
+
+
+def decode_relative(relative, lo: float, hi: float, logarithmic: bool = False) -> np.ndarray:
+    """GES relative value(s) in [0, 1] -> absolute value(s) in the attribute's units."""
+    relative = np.asarray(relative, dtype=np.float64)
+    if logarithmic:
+        relative = relative**LOGARITHMIC_EXPONENT
+    return lo + (hi - lo) * relative
+
+
+def encode_relative(value, lo: float, hi: float, logarithmic: bool = False) -> np.ndarray:
+    """Absolute value(s) -> GES relative value(s); the inverse of `decode_relative`."""
+    relative = (np.asarray(value, dtype=np.float64) - lo) / (hi - lo)
+    if logarithmic:
+        relative = np.sign(relative) * np.abs(relative) ** (1.0 / LOGARITHMIC_EXPONENT)
+    return relative
+
+
+@dataclass(frozen=True)
+class Attribute:
+    """One decoded camera attribute: its static value and keyframes, in absolute units."""
+
+    name: str
+    json_path: str
+    value_range: tuple[float, float]
+    logarithmic: bool
+    value: float | None
+    """The attribute's current value (`value.relative`), or None where the file has none."""
+    times: np.ndarray
+    """(K,) keyframe times, normalised to [0, 1], sorted."""
+    values: np.ndarray
+    """(K,) keyframe values, absolute."""
+
+    def at(self, times: np.ndarray) -> np.ndarray:
+        """Value at normalised `times`: exact at keyframes, linear between them (GES eases;
+        only the keyframes themselves are exact), the static value where there are none."""
+        if len(self.times):
+            return np.interp(times, self.times, self.values)
+        return np.full(len(times), np.nan if self.value is None else self.value)
+
+
+@dataclass(frozen=True)
+class TrackPoint:
+    """A point marked in GES for the 3D tracking export (`scenes[0].cameraExport`)."""
+
+    name: str
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float
+    is_origin: bool
+
+
+@dataclass(frozen=True)
+class CameraKeyframes:
+    """The camera at each keyframe, absolute units (degrees, metres above sea level).
+
+    `time` is normalised to [0, 1]; `target` is (K, 3) latitude, longitude, altitude of the
+    camera target where one is enabled, else None. `orientation` says where pan and tilt come
+    from: "rotation" (the rotation attributes) or "target" (the look-at toward the target,
+    which is what GES renders while the camera target is enabled).
+    """
+
+    time: np.ndarray
+    latitude_deg: np.ndarray
+    longitude_deg: np.ndarray
+    altitude_m: np.ndarray
+    pan_deg: np.ndarray
+    tilt_deg: np.ndarray
+    roll_deg: np.ndarray
+    fov_deg: np.ndarray
+    target: np.ndarray | None = None
+    orientation: str = "rotation"
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+
+@dataclass(frozen=True)
+class EspProject:
+    """What ForestFuel reads from and writes to a GES project file."""
+
+    name: str
+    frame_rate: float
+    width: int
+    height: int
+    duration_frames: float
+    """`settings.duration`: the number of frame intervals; GES renders duration + 1 frames."""
+    keyframes: CameraKeyframes
+    model_version: int | None = WRITTEN_MODEL_VERSION
+    track_points: tuple[TrackPoint, ...] = ()
+    source: Path | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def duration_s(self) -> float:
+        return self.duration_frames / self.frame_rate
+
+    def keyframe_frames(self) -> np.ndarray:
+        """Frame index (possibly fractional) of each keyframe."""
+        return self.keyframes.time * self.duration_frames
+
+    def keyframe_seconds(self) -> np.ndarray:
+        return self.keyframes.time * self.duration_s
+
+
+def look_angles_deg(camera, target) -> tuple[np.ndarray, np.ndarray]:
+    """GES pan and tilt (degrees) of cameras looking at targets.
+
+    camera, target: (N, 3) or (3,) latitude, longitude (degrees), altitude (m). Pan is the
+    heading clockwise from north and tilt the angle from straight down, both in each camera's
+    own east-north-up frame (WGS84 geometry; the altitude datum cancels out of a direction).
+    """
+    camera = np.atleast_2d(np.asarray(camera, dtype=np.float64))
+    target = np.broadcast_to(np.atleast_2d(np.asarray(target, dtype=np.float64)), camera.shape)
+    to_ecef = pyproj.Transformer.from_crs("EPSG:4979", "EPSG:4978", always_xy=True)
+    cam_ecef = np.column_stack(to_ecef.transform(camera[:, 1], camera[:, 0], camera[:, 2]))
+    tgt_ecef = np.column_stack(to_ecef.transform(target[:, 1], target[:, 0], target[:, 2]))
+    rotations = np.stack([LocalFrame(lat, lon, 0.0).ecef_to_enu_rotation()
+                          for lat, lon in camera[:, :2]])
+    d = np.einsum("nij,nj->ni", rotations, tgt_ecef - cam_ecef)
+    pan = np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360.0
+    tilt = np.degrees(np.arctan2(np.hypot(d[:, 0], d[:, 1]), -d[:, 2]))
+    return pan, tilt
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading
+
+
+def read_esp(path: str | Path) -> EspProject:
+    """Read a GES project file and decode its camera keyframes to absolute values."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read GES project: {exc.strerror}", path) from exc
+    except UnicodeDecodeError as exc:
+        raise InputError("not a GES project file (not UTF-8 text)", path) from exc
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
+                         path) from exc
+    return decode_esp(document, path)
+
+
+def decode_esp(document: Any, path: str | Path | None = None) -> EspProject:
+    """Decode an already parsed .esp document (see `read_esp`)."""
+    doc = _Json(document, "", Path(path) if path is not None else None)
+    notes: list[str] = []
+    version = doc.get("modelVersion")
+    model_version = None if version.value is None else int(version.number())
+    ranges = DEFAULT_RANGES.get(model_version)
+    if ranges is None:
+        ranges = DEFAULT_RANGES[17]
+        notes.append(f"modelVersion {model_version}: attributes without explicit ranges are "
+                     "read with the modelVersion-17 defaults")
+
+    settings = doc.key("settings")
+    frame_rate = settings.key("frameRate").number(positive=True)
+    dimensions = settings.key("dimensions")
+    width = int(dimensions.key("width").number(positive=True))
+    height = int(dimensions.key("height").number(positive=True))
+    duration = settings.key("duration").number(positive=True)
+    name = settings.get("name").value
+    name = str(name) if name is not None else (doc.path.stem if doc.path else "")
+
+    scenes = doc.key("scenes").items()
+    if not scenes:
+        raise InputError("no scene in the project", doc.path, "scenes")
+    scene = scenes[0]
+    scene_log = bool(scene.get("animationModel").get("logarithmic").value or False)
+    camera_group = _find_group(scene.key("attributes"), "cameraGroup")
+    attributes = {a.name: a for a in _camera_attributes(camera_group, ranges, scene_log)}
+    for required in ("longitude", "latitude", "altitude"):
+        attribute = attributes.get(required)
+        if attribute is None or (attribute.value is None and not len(attribute.times)):
+            raise InputError(f"the camera has no {required} (neither keyframes nor a value)",
+                             doc.path, attribute.json_path if attribute else camera_group.where)
+
+    keyframes, more_notes = _camera_keyframes(attributes)
+    notes.extend(more_notes)
+    export = scene.get("cameraExport")
+    track_points = tuple(_track_points(export, ranges, scene_log)) if export.value else ()
+    return EspProject(name=name, frame_rate=frame_rate, width=width, height=height,
+                      duration_frames=duration, keyframes=keyframes,
+                      model_version=model_version, track_points=track_points,
+                      source=doc.path, notes=tuple(notes))
+
+
+def _camera_attributes(group: _Json, ranges, scene_log: bool) -> Iterator[Attribute]:
+    """Every leaf attribute under the camera group that ForestFuel understands."""
+    wanted = set(ranges) | set(_POI) | {"enabled", "influence"}
+    seen: set[str] = set()
+    for node in _leaves(group):
+        kind = node.key("type").value
+        if kind not in wanted:
+            continue
+        if kind in seen:
+            raise InputError(f"a second {kind!r} attribute in the camera group", group.path,
+                             node.where)
+        seen.add(kind)
+        yield _decode_attribute(node, kind, ranges, scene_log)
+
+
+def _decode_attribute(node: _Json, kind: str, ranges, scene_log: bool) -> Attribute:
+    value = node.get("value")
+    default = ranges.get(_POI.get(kind, kind), (0.0, 1.0))
+    lo = value.get("minValueRange")
+    hi = value.get("maxValueRange")
+    value_range = (lo.number() if lo.value is not None else default[0],
+                   hi.number() if hi.value is not None else default[1])
+    if not value_range[1] > value_range[0]:
+        raise InputError(f"empty value range {value_range}", node.path,
+                         f"{value.where}.maxValueRange")
+    log_flag = value.get("logarithmic").value
+    logarithmic = kind in _ALTITUDES and (scene_log if log_flag is None else bool(log_flag))
+
+    relative = value.get("relative")
+    static = None
+    if relative.value is not None:
+        static = float(decode_relative(relative.number(), *value_range, logarithmic))
+    times, rel_values = [], []
+    for keyframe in node.get("keyframes").items():
+        time = keyframe.key("time").number()
+        if not -1e-9 <= time <= 1.0 + 1e-9:
+            raise InputError(f"keyframe time {time} outside [0, 1]", node.path,
+                             f"{keyframe.where}.time")
+        times.append(min(max(time, 0.0), 1.0))
+        rel_values.append(keyframe.key("value").number())
+    order = np.argsort(times, kind="stable")
+    return Attribute(
+        name=kind, json_path=node.where, value_range=value_range, logarithmic=logarithmic,
+        value=static, times=np.asarray(times, dtype=np.float64)[order],
+        values=decode_relative(np.asarray(rel_values, dtype=np.float64)[order], *value_range,
+                               logarithmic))
+
+
+def _camera_keyframes(attributes: dict[str, Attribute]) -> tuple[CameraKeyframes, list[str]]:
+    """One row per distinct position keyframe time, every attribute evaluated there."""
+    notes = []
+    times = np.unique(np.concatenate(
+        [attributes[k].times for k in ("longitude", "latitude", "altitude")]))
+    if not len(times):
+        times = np.zeros(1)
+    interpolated = sorted({a.name for a in attributes.values()
+                           if len(a.times) > 1 and not np.isin(times, a.times).all()})
+    if interpolated:
+        notes.append(f"{', '.join(interpolated)} interpolated linearly between their own "
+                     "keyframes to the position keyframe times (GES eases between keyframes)")
+
+    def values(kind: str) -> np.ndarray:
+        attribute = attributes.get(kind)
+        if attribute is None or (attribute.value is None and not len(attribute.times)):
+            return np.full(len(times), DEFAULT_VALUES.get(kind, np.nan))
+        return attribute.at(times)
+
+    camera = np.column_stack([values("latitude"), values("longitude"), values("altitude")])
+    pan, tilt = values("rotationX"), values("rotationY")
+    target, orientation = None, "rotation"
+    enabled = _target_enabled(attributes, times)
+    if enabled.any():
+        target = np.column_stack([values(k) for k in ("latitudePOI", "longitudePOI",
+                                                      "altitudePOI")])
+        if np.isfinite(target).all():
+            look_pan, look_tilt = look_angles_deg(camera, target)
+            pan = np.where(enabled, look_pan, pan)
+            tilt = np.where(enabled, look_tilt, tilt)
+            target[~enabled] = np.nan
+            orientation = "target"
+        else:
+            notes.append("the camera target is enabled but has no complete position: ignored")
+            target = None
+    keyframes = CameraKeyframes(
+        time=times, latitude_deg=camera[:, 0], longitude_deg=camera[:, 1],
+        altitude_m=camera[:, 2], pan_deg=pan % 360.0, tilt_deg=tilt,
+        roll_deg=(values("rotationZ") + 180.0) % 360.0 - 180.0, fov_deg=values("fov"),
+        target=target, orientation=orientation)
+    return keyframes, notes
+
+
+def _target_enabled(attributes: dict[str, Attribute], times: np.ndarray) -> np.ndarray:
+    """Where the camera target steers the camera: enabled, with full influence (the default)."""
+    enabled = attributes.get("enabled")
+    if enabled is None or (enabled.value is None and not len(enabled.times)):
+        return np.zeros(len(times), bool)
+    on = enabled.at(times) >= 0.5
+    influence = attributes.get("influence")
+    if influence is not None and (influence.value is not None or len(influence.times)):
+        on &= influence.at(times) >= 0.999
+    return on
+
+
+def _track_points(export: _Json, ranges, scene_log: bool) -> Iterator[TrackPoint]:
+    export_log = export.get("logarithmic").value
+    log = scene_log if export_log is None else bool(export_log)
+    for point in export.get("trackPoints").items():
+        coords = {}
+        for node in point.key("position").key("attributes").items():
+            kind = node.key("type").value
+            if kind in ("longitude", "latitude", "altitude"):
+                attribute = _decode_attribute(node, kind, ranges, log)
+                if attribute.value is None:
+                    raise InputError(f"track point {kind} has no value", export.path,
+                                     f"{node.where}.value.relative")
+                coords[kind] = attribute.value
+        missing = {"longitude", "latitude", "altitude"} - set(coords)
+        if missing:
+            raise InputError(f"track point lacks {', '.join(sorted(missing))}", export.path,
+                             f"{point.where}.position")
+        yield TrackPoint(name=str(point.get("name").value or ""),
+                         latitude_deg=coords["latitude"], longitude_deg=coords["longitude"],
+                         altitude_m=coords["altitude"],
+                         is_origin=bool(point.get("isOrigin").value or False))
+
+
+def _find_group(attributes: _Json, kind: str) -> _Json:
+    for node in attributes.items():
+        if node.get("type").value == kind:
+            return node
+    raise InputError(f"no attribute group of type {kind!r}", attributes.path, attributes.where)
+
+
+def _leaves(node: _Json) -> Iterator[_Json]:
+    children = node.get("attributes")
+    if children.value is None:
+        yield node
+        return
+    for child in children.items():
+        yield from _leaves(child)
+
+
+class _Json:
+    """A JSON value and where it sits (file, JSON path), for precise error messages."""
+
+    _MISSING = object()
+
+    def __init__(self, value: Any, where: str, path: Path | None):
+        self.value, self.where, self.path = value, where, path
+
+    def _child(self, key: str | int, value: Any) -> _Json:
+        where = f"{self.where}[{key}]" if isinstance(key, int) else (
+            f"{self.where}.{key}" if self.where else key)
+        return _Json(value, where, self.path)
+
+    def get(self, key: str) -> _Json:
+        """The member `key`, with value None when absent (or when this is not an object)."""
+        value = self.value.get(key) if isinstance(self.value, dict) else None
+        return self._child(key, value)
+
+    def key(self, key: str) -> _Json:
+        """The member `key`, which must exist."""
+        if not isinstance(self.value, dict):
+            raise InputError("expected a JSON object", self.path, self.where or "(top level)")
+        if key not in self.value:
+            raise InputError("missing", self.path, self._child(key, None).where)
+        return self._child(key, self.value[key])
+
+    def items(self) -> list[_Json]:
+        if self.value is None:
+            return []
+        if not isinstance(self.value, list):
+            raise InputError("expected a JSON array", self.path, self.where)
+        return [self._child(i, v) for i, v in enumerate(self.value)]
+
+    def number(self, positive: bool = False) -> float:
+        value = self.value
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+                value):
+            raise InputError(f"expected a finite number, got {value!r}", self.path, self.where)
+        if positive and value <= 0:
+            raise InputError(f"must be positive, got {value!r}", self.path, self.where)
+        return float(value)
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing
+
+
+def esp_document(project: EspProject) -> dict[str, Any]:
+    """The JSON document of a GES project laid out like GES's own files.
+
+    Every camera attribute carries explicit value ranges equal to GES's modelVersion-17
+    defaults (so the file decodes the same whether or not a reader honours them) and one
+    keyframe per row of `project.keyframes`. Where a camera target is given, the target effect
+    is enabled too, so GES keeps the camera on it whatever it does between keyframes.
+    """
+    k = project.keyframes
+    ranges = DEFAULT_RANGES[WRITTEN_MODEL_VERSION]
+
+    def attribute(kind: str, values: np.ndarray) -> dict[str, Any]:
+        lo, hi = ranges[_POI.get(kind, kind)]
+        relative = encode_relative(values, lo, hi)
+        value: dict[str, Any] = {"maxValueRange": hi, "minValueRange": lo,
+                                 "relative": float(relative[0])}
+        if kind in _ALTITUDES:
+            value["logarithmic"] = False
+        return {"type": kind, "value": value, "keyframes": [
+            {"time": float(t), "value": float(r)} for t, r in zip(k.time, relative, strict=True)
+        ], "visible": True}
+
+    position = {"type": "cameraPositionGroup", "attributes": [{
+        "type": "position", "attributes": [
+            attribute("longitude", k.longitude_deg), attribute("latitude", k.latitude_deg),
+            attribute("altitude", k.altitude_m)]}]}
+    camera = [position]
+    if k.target is not None:
+        camera.append({"type": "cameraTargetEffect", "attributes": [
+            {"type": "enabled", "value": {"relative": 1}},
+            {"type": "poi", "attributes": [
+                attribute("longitudePOI", k.target[:, 1]),
+                attribute("latitudePOI", k.target[:, 0]),
+                attribute("altitudePOI", k.target[:, 2])]},
+            {"type": "influence", "value": {"relative": 1}}]})
+    camera.append({"type": "cameraRotationGroup", "attributes": [
+        attribute("rotationX", k.pan_deg % 360.0), attribute("rotationY", k.tilt_deg),
+        attribute("rotationZ", k.roll_deg % 360.0)]})
+    camera.append({"type": "cameraLensGroup", "attributes": [attribute("fov", k.fov_deg)]})
+
+    settings = {"name": project.name, "frameRate": project.frame_rate,
+                "dimensions": {"width": project.width, "height": project.height},
+                "duration": project.duration_frames, "timeFormat": "frames"}
+    scene = {"animationModel": {"roving": False, "logarithmic": False, "groupedPosition": True},
+             "duration": project.duration_frames,
+             "attributes": [{"type": "cameraGroup", "attributes": camera},
+                            {"type": "environmentGroup", "attributes": [
+                                {"type": "planet", "value": {"world": "earth"}}]}]}
+    if project.track_points:
+        scene["cameraExport"] = {"trackPoints": [_track_point(p) for p in project.track_points],
+                                 "logarithmic": False}
+    return {"modelVersion": WRITTEN_MODEL_VERSION, "settings": settings, "scenes": [scene],
+            "playbackManager": {"range": {"start": 0, "end": project.duration_frames}}}
+
+
+def _track_point(point: TrackPoint) -> dict[str, Any]:
+    ranges = DEFAULT_RANGES[WRITTEN_MODEL_VERSION]
+    coords = {"longitude": point.longitude_deg, "latitude": point.latitude_deg,
+              "altitude": point.altitude_m}
+    attributes = []
+    for kind, v in coords.items():
+        lo, hi = ranges[kind]
+        value = {"maxValueRange": hi, "minValueRange": lo,
+                 "relative": float(encode_relative(v, lo, hi))}
+        if kind == "altitude":
+            value["logarithmic"] = False
+        attributes.append({"type": kind, "value": value})
+    return {"name": point.name, "visible": True,
+            "position": {"type": "position", "attributes": attributes},
+            "isOrigin": point.is_origin}
+
+
+def write_esp(path: str | Path, project: EspProject) -> Path:
+    """Write `project` as a GES project file (atomically). Returns the path."""
+    path = Path(path)
+    text = json.dumps(esp_document(project), indent=2, allow_nan=False)
+    with atomic_file(path) as tmp:
+        tmp.write_text(text + "\n", encoding="utf-8")
+    return path
