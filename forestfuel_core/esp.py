@@ -438,6 +438,42 @@ class _Json:
         return float(value)
 
 
+def keyframe_layers(project: EspProject) -> tuple[dict[str, Any], dict[str, str]]:
+    """GeoDataFrames (EPSG:4326, altitude above sea level as Z) of the keyframes and track
+    points, and their metadata."""
+    import geopandas as gpd
+    import shapely
+
+    k = project.keyframes
+    columns: dict[str, Any] = {
+        "time_s": project.keyframe_seconds(), "frame": project.keyframe_frames(),
+        "time_norm": k.time, "lat": k.latitude_deg, "lon": k.longitude_deg,
+        "alt_m": k.altitude_m, "pan_deg": k.pan_deg, "tilt_deg": k.tilt_deg,
+        "roll_deg": k.roll_deg, "fov_deg": k.fov_deg, "orientation": k.orientation}
+    if k.target is not None:
+        columns.update(target_lat=k.target[:, 0], target_lon=k.target[:, 1],
+                       target_alt_m=k.target[:, 2])
+    points = shapely.points(np.column_stack([k.longitude_deg, k.latitude_deg, k.altitude_m]))
+    layers = {"keyframes": gpd.GeoDataFrame(columns, geometry=points, crs="EPSG:4326")}
+    if project.track_points:
+        tp = project.track_points
+        layers["track_points"] = gpd.GeoDataFrame(
+            {"name": [p.name for p in tp], "alt_m": [p.altitude_m for p in tp],
+             "is_origin": [p.is_origin for p in tp]},
+            geometry=shapely.points([(p.longitude_deg, p.latitude_deg, p.altitude_m)
+                                     for p in tp]), crs="EPSG:4326")
+    metadata = {
+        "source": str(project.source or ""),
+        "project": (f"{project.name}: modelVersion {project.model_version}, "
+                    f"{project.width}x{project.height} px, {project.frame_rate:g} fps, "
+                    f"duration {project.duration_frames:g} frames"),
+        "heights": "alt_m: metres above mean sea level as in GES (Z holds the same value)",
+        "orientation": ("pan clockwise from north; tilt 0 = straight down, 90 = horizon; "
+                        "'target': the look-at toward the camera target, what GES renders"),
+        "notes": " | ".join(project.notes) or "none"}
+    return layers, metadata
+
+
 # ---------------------------------------------------------------------------------------------
 # Writing
 

@@ -1,0 +1,41 @@
+"""`forestfuel esp SCENE.esp --out keyframes.gpkg`: a GES project's camera keyframes on a map.
+
+Writes the point layer `keyframes` (WGS84, with altitude as Z): time_s, frame, lat, lon,
+alt_m, pan_deg, tilt_deg, roll_deg, fov_deg, orientation ("rotation", or "target" where the
+camera target steers the view) and target_lat/target_lon/target_alt_m where a target is set;
+plus the layer `track_points` when the project marks any.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from forestfuel_core.esp import keyframe_layers, read_esp
+from forestfuel_core.plan import write_geopackage
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("esp", help="map the camera keyframes of a GES project",
+                                   description=__doc__)
+    parser.add_argument("project", metavar="SCENE.esp", type=Path, help="GES project file")
+    parser.add_argument("--out", required=True, metavar="KEYFRAMES.gpkg", type=Path,
+                        help="GeoPackage to write")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace, progress) -> int:
+    report = progress.start("esp", f"reading {args.project.name}")
+    project = read_esp(args.project)
+    layers, metadata = keyframe_layers(project)
+    report(0.5, "writing")
+    write_geopackage(args.out, layers, metadata)
+    report(1.0, "done")
+    k = project.keyframes
+    progress.info(f"{project.name}: {len(k)} keyframes over {project.duration_frames:g} frames "
+                  f"({project.duration_s:.1f} s at {project.frame_rate:g} fps), "
+                  f"{project.width}x{project.height} px, altitude {k.altitude_m.min():.0f}-"
+                  f"{k.altitude_m.max():.0f} m; wrote {args.out}")
+    for note in project.notes:
+        progress.info(f"note: {note}")
+    return 0
