@@ -111,9 +111,10 @@ def read_track(path: str | Path, footage_dir: str | Path | None = None, *,
                require_frames: bool = False) -> CameraTrack:
     """Read a GES tracking JSON into a `CameraTrack` in the scene's local ENU frame.
 
-    Frames are looked for in `footage_dir`, by default `footage/` beside the JSON. Where that
-    folder does not exist the track is built from the JSON alone (`image_paths` is None)
-    unless `require_frames`; where it exists its frames must match the JSON one for one.
+    Frames are looked for in `footage_dir` (which must then exist), by default `footage/`
+    beside the JSON. Where that default folder does not exist the track is built from the
+    JSON alone (`image_paths` is None) unless `require_frames`; where a footage folder exists
+    its frames must match the JSON one for one.
     Intrinsics are rescaled when the frames on disk were resized.
     Raises `InputError` naming the file and field for anything malformed or inconsistent.
     """
@@ -123,6 +124,8 @@ def read_track(path: str | Path, footage_dir: str | Path | None = None, *,
 
     if footage_dir is None:
         footage_dir = tracking.path.parent / "footage"
+    elif not Path(footage_dir).is_dir():
+        raise InputError("footage folder not found", footage_dir)
     footage_dir = Path(footage_dir)
     image_paths = None
     intrinsics = [Intrinsics.from_vertical_fov(tracking.width, tracking.height, float(fov))

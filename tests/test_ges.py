@@ -244,6 +244,8 @@ def test_json_alone_and_required_frames(tmp_path):
     assert read_track(path).image_paths is None
     with pytest.raises(InputError, match="footage: no footage folder"):
         read_track(path, require_frames=True)
+    with pytest.raises(InputError, match="elsewhere: footage folder not found"):
+        read_track(path, tmp_path / "elsewhere")
 
 
 def test_find_frames_sorts_by_integer_suffix(tmp_path):
