@@ -276,29 +276,29 @@ class _Parser:
         space = self.coordinate_space(np.vstack([position, [p[2] for p in points]])
                                       if points else position)
         notes = []
-        origin_xyz = None
+        offset = np.zeros(3)  # added to `position` to make it a global sphere position
+        origin_known = space != "local"
         if space == "local":
             notes.append("'Local' coordinate-space export: position holds offsets from the "
                          "isOrigin track point")
             origin = next((p for p in points if p[3]), None)
-            if origin is None or origin[1] is None:
-                if np.isnan(coordinate).any() or any(p[1] is None for p in points):
-                    raise self.fail("trackPoints", "a 'Local' export without coordinate needs "
-                                    "a track point with isOrigin and a coordinate")
-            else:
-                origin_xyz = _sphere_xyz(*origin[1]) - origin[2]
+            if origin is not None and origin[1] is not None:
+                offset = _sphere_xyz(*origin[1])[0] - np.nan_to_num(origin[2])
+                origin_known = True
+            elif np.isnan(coordinate).any() or any(p[1] is None for p in points):
+                raise self.fail("trackPoints", "a 'Local' export without coordinate needs "
+                                "a track point with isOrigin and a coordinate")
 
         missing = np.isnan(coordinate[:, 0])
         if missing.any():
-            xyz = position[missing] + (origin_xyz if origin_xyz is not None else 0.0)
-            coordinate[missing] = _sphere_geodetic(xyz)
+            coordinate[missing] = _sphere_geodetic(position[missing] + offset)
             notes.append(f"{int(missing.sum())} of {n} frames have no 'coordinate': decoded "
                          f"from 'position' on the GES sphere (R = {GES_SPHERE_RADIUS_M:.0f} m)")
-        else:
-            notes.extend(self.position_disagreement(position, coordinate, origin_xyz))
+        elif origin_known:
+            notes.extend(self.position_disagreement(position + offset, coordinate))
         track_points = tuple(
-            TrackPoint(name, *(geo if geo is not None else _sphere_geodetic(
-                (pos + (origin_xyz if origin_xyz is not None else 0.0))[None])[0]), is_origin)
+            TrackPoint(name, *(geo if geo is not None else _sphere_geodetic(pos + offset)[0]),
+                       is_origin)
             for name, geo, pos, is_origin in points)
         return GesTracking(self.path, name, width, height, frame_rate, num_frames, duration_s,
                            coordinate, rotation, fov, track_points, space, tuple(notes))
@@ -341,14 +341,12 @@ class _Parser:
                         f"{known.min():.0f} m to {known.max():.0f} m")
 
     @staticmethod
-    def position_disagreement(position, coordinate, origin_xyz) -> list[str]:
-        """A note where `position` and `coordinate` disagree by more than a metre."""
+    def position_disagreement(position, coordinate) -> list[str]:
+        """A note where global `position` and `coordinate` disagree by more than a metre."""
         has = ~np.isnan(position[:, 0])
-        if not has.any() or (origin_xyz is None and np.linalg.norm(position[has], axis=1).max()
-                             < LOCAL_EXPORT_MAX_M):
+        if not has.any():
             return []
-        offset = origin_xyz if origin_xyz is not None else 0.0
-        gap = np.linalg.norm(position[has] + offset - _sphere_xyz(*coordinate[has].T), axis=1)
+        gap = np.linalg.norm(position[has] - _sphere_xyz(*coordinate[has].T), axis=1)
         worst = int(np.argmax(gap))
         if gap[worst] <= 1.0:
             return []

@@ -142,6 +142,21 @@ def test_coordinate_wins_over_position_and_disagreement_is_noted(tmp_path):
     assert np.allclose(read_track(path).c2w_enu, _orbit(3), atol=1e-8)
 
 
+def test_local_export_decodes_track_points_and_checks_positions(tmp_path):
+    doc = tracking_json_dict(_orbit(3), FRAME, width=64, height=36, coordinate_space="local",
+                             track_points=[TrackPoint("mast", 46.502, 7.249, 1250.0)])
+    del doc["trackPoints"][0]["position"]  # the origin's offset is zero by definition
+    del doc["trackPoints"][1]["coordinate"]  # only the offset: decoded via the origin
+    doc["cameraFrames"][2]["position"]["z"] -= 3.0
+    path = tmp_path / "local.json"
+    path.write_text(json.dumps(doc))
+    tracking = read_tracking_json(path)
+    mast = tracking.track_points[1]
+    assert (mast.latitude_deg, mast.longitude_deg) == pytest.approx((46.502, 7.249), abs=1e-11)
+    assert mast.altitude_m == pytest.approx(1250.0, abs=1e-6) and not mast.is_origin
+    assert any("disagree by up to 3.0 m (cameraFrames[2])" in n for n in tracking.notes)
+
+
 def test_anchor_at_look_at_centre_without_origin(tmp_path):
     target = np.array([120.0, -80.0, 35.0])
     path = write_tracking_json(tmp_path / "s.json", _orbit(24, 400, 300, target), FRAME,
