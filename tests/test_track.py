@@ -125,8 +125,8 @@ def test_bad_input_exits_2_and_leaves_nothing(tmp_path, capsys, case, message):
         extra = ["--require-frames"]
     code = main(["--progress", "none", "track", str(path), "--out", str(out), *extra])
     assert code == 2
-    err = capsys.readouterr().err
-    assert err.startswith("forestfuel: error: ") and message in err
+    last_line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last_line.startswith("forestfuel: error: ") and message in last_line
     assert not out.exists()
     assert not (out.parent.exists() and list(out.parent.iterdir()))
 
