@@ -23,6 +23,7 @@ import json
 import math
 import re
 import unicodedata
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -386,8 +387,6 @@ def matrix_to_ges_rotation(c2w_ecef) -> np.ndarray:
     At gimbal lock (y = +/-90 degrees, e.g. a nadir camera on the equator) the split between
     x and z is arbitrary; the angles still give back the same matrix.
     """
-    import warnings
-
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Gimbal lock detected")
         return Rotation.from_matrix(np.asarray(c2w_ecef, dtype=np.float64)).as_euler(
