@@ -47,20 +47,20 @@ class LocalFrame:
     def geodetic_to_enu(self, lat_deg, lon_deg, h_m) -> np.ndarray:
         """WGS84 latitude, longitude (degrees) and height (m) -> (N, 3) east, north, up (m)."""
         lat, lon, h = _float_arrays(lat_deg, lon_deg, h_m)
-        e, n, u = self._to_enu.transform(lon, lat, h)
+        e, n, u = transform_points(self._to_enu, lon, lat, h)
         return np.column_stack([e, n, u])
 
     def enu_to_geodetic(self, enu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N, 3) ENU metres -> latitude, longitude (degrees), height (m)."""
         enu = np.atleast_2d(np.asarray(enu, dtype=np.float64))
-        lon, lat, h = self._to_enu.transform(enu[:, 0], enu[:, 1], enu[:, 2],
-                                             direction=pyproj.enums.TransformDirection.INVERSE)
+        lon, lat, h = transform_points(self._to_enu, enu[:, 0], enu[:, 1], enu[:, 2],
+                                 direction=pyproj.enums.TransformDirection.INVERSE)
         return lat, lon, h
 
     def geodetic_to_utm(self, lat_deg, lon_deg, h_m) -> np.ndarray:
         """Latitude, longitude, height -> (N, 3) UTM easting, northing (m) and the same height."""
         lat, lon, h = _float_arrays(lat_deg, lon_deg, h_m)
-        x, y = self._geodetic_to_utm.transform(lon, lat)
+        x, y = transform_points(self._geodetic_to_utm, lon, lat)
         return np.column_stack([x, y, h])
 
     def enu_to_utm(self, enu) -> np.ndarray:
@@ -86,3 +86,12 @@ def utm_crs_for(lat_deg: float, lon_deg: float) -> pyproj.CRS:
 
 def _float_arrays(*values) -> tuple[np.ndarray, ...]:
     return tuple(np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in values)
+
+
+def transform_points(transformer: pyproj.Transformer, *coords: np.ndarray, **kwargs) -> tuple:
+    """`transformer.transform` on arrays, also for a single point (pyproj takes a scalar path
+    for one-element arrays, which numpy deprecates)."""
+    if coords[0].size == 1:
+        out = transformer.transform(*(np.repeat(c, 2) for c in coords), **kwargs)
+        return tuple(np.asarray(o)[:1] for o in out)
+    return transformer.transform(*coords, **kwargs)

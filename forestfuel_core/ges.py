@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.cameras import CameraTrack, Intrinsics
 from forestfuel_core.errors import InputError
-from forestfuel_core.geodesy import LocalFrame
+from forestfuel_core.geodesy import LocalFrame, transform_points
 
 GES_SPHERE_RADIUS_M = 6_371_010.0
 """Radius of the sphere GES uses for `position` (not WGS84)."""
@@ -456,13 +456,14 @@ def _sphere_xyz(lat_deg, lon_deg, alt_m) -> np.ndarray:
     """GES `position`: WGS84 degrees and altitude placed on the GES sphere -> (N, 3) metres."""
     lat, lon, alt = (np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in
                      (lat_deg, lon_deg, alt_m))
-    return np.column_stack(_sphere().transform(lon, lat, alt))
+    return np.column_stack(transform_points(_sphere(), lon, lat, alt))
 
 
 def _sphere_geodetic(xyz) -> np.ndarray:
     """Inverse of `_sphere_xyz`: (N, 3) sphere positions -> (N, 3) latitude, longitude, altitude."""
     xyz = np.atleast_2d(np.asarray(xyz, dtype=np.float64))
-    lon, lat, alt = _sphere().transform(*xyz.T, direction=pyproj.enums.TransformDirection.INVERSE)
+    lon, lat, alt = transform_points(_sphere(), *xyz.T,
+                                     direction=pyproj.enums.TransformDirection.INVERSE)
     return np.column_stack([lat, lon, alt])
 
 
