@@ -28,7 +28,7 @@ import pyproj
 
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
-from forestfuel_core.geodesy import LocalFrame
+from forestfuel_core.geodesy import LocalFrame, transform_points
 
 LOGARITHMIC_EXPONENT = 15
 """A logarithmic altitude is `min + (max - min) * relative**15`."""
@@ -178,14 +178,22 @@ def look_angles_deg(camera, target) -> tuple[np.ndarray, np.ndarray]:
     camera = np.atleast_2d(np.asarray(camera, dtype=np.float64))
     target = np.broadcast_to(np.atleast_2d(np.asarray(target, dtype=np.float64)), camera.shape)
     to_ecef = pyproj.Transformer.from_crs("EPSG:4979", "EPSG:4978", always_xy=True)
-    cam_ecef = np.column_stack(to_ecef.transform(camera[:, 1], camera[:, 0], camera[:, 2]))
-    tgt_ecef = np.column_stack(to_ecef.transform(target[:, 1], target[:, 0], target[:, 2]))
+    cam_ecef = np.column_stack(transform_points(to_ecef, camera[:, 1], camera[:, 0],
+                                                camera[:, 2]))
+    tgt_ecef = np.column_stack(transform_points(to_ecef, target[:, 1], target[:, 0],
+                                                target[:, 2]))
     rotations = np.stack([LocalFrame(lat, lon, 0.0).ecef_to_enu_rotation()
                           for lat, lon in camera[:, :2]])
     d = np.einsum("nij,nj->ni", rotations, tgt_ecef - cam_ecef)
-    pan = np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360.0
+    pan = _wrap360(np.degrees(np.arctan2(d[:, 0], d[:, 1])))
     tilt = np.degrees(np.arctan2(np.hypot(d[:, 0], d[:, 1]), -d[:, 2]))
     return pan, tilt
+
+
+def _wrap360(degrees: np.ndarray) -> np.ndarray:
+    """Angles in [0, 360) (a plain `% 360` returns 360.0 for tiny negative angles)."""
+    wrapped = np.asarray(degrees, dtype=np.float64) % 360.0
+    return np.where(wrapped >= 360.0, 0.0, wrapped)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -338,8 +346,8 @@ def _camera_keyframes(attributes: dict[str, Attribute]) -> tuple[CameraKeyframes
             target = None
     keyframes = CameraKeyframes(
         time=times, latitude_deg=camera[:, 0], longitude_deg=camera[:, 1],
-        altitude_m=camera[:, 2], pan_deg=pan % 360.0, tilt_deg=tilt,
-        roll_deg=(values("rotationZ") + 180.0) % 360.0 - 180.0, fov_deg=values("fov"),
+        altitude_m=camera[:, 2], pan_deg=_wrap360(pan), tilt_deg=tilt,
+        roll_deg=_wrap360(values("rotationZ") + 180.0) - 180.0, fov_deg=values("fov"),
         target=target, orientation=orientation)
     return keyframes, notes
 
@@ -514,8 +522,8 @@ def esp_document(project: EspProject) -> dict[str, Any]:
                 attribute("altitudePOI", k.target[:, 2])]},
             {"type": "influence", "value": {"relative": 1}}]})
     camera.append({"type": "cameraRotationGroup", "attributes": [
-        attribute("rotationX", k.pan_deg % 360.0), attribute("rotationY", k.tilt_deg),
-        attribute("rotationZ", k.roll_deg % 360.0)]})
+        attribute("rotationX", _wrap360(k.pan_deg)), attribute("rotationY", k.tilt_deg),
+        attribute("rotationZ", _wrap360(k.roll_deg))]})
     camera.append({"type": "cameraLensGroup", "attributes": [attribute("fov", k.fov_deg)]})
 
     settings = {"name": project.name, "frameRate": project.frame_rate,
@@ -534,14 +542,13 @@ def esp_document(project: EspProject) -> dict[str, Any]:
 
 
 def _track_point(point: TrackPoint) -> dict[str, Any]:
+    """A track point as GES writes it: relative values on the default ranges, no explicit ones."""
     ranges = DEFAULT_RANGES[WRITTEN_MODEL_VERSION]
     coords = {"longitude": point.longitude_deg, "latitude": point.latitude_deg,
               "altitude": point.altitude_m}
     attributes = []
     for kind, v in coords.items():
-        lo, hi = ranges[kind]
-        value = {"maxValueRange": hi, "minValueRange": lo,
-                 "relative": float(encode_relative(v, lo, hi))}
+        value = {"relative": float(encode_relative(v, *ranges[kind]))}
         if kind == "altitude":
             value["logarithmic"] = False
         attributes.append({"type": kind, "value": value})

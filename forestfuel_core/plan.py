@@ -33,7 +33,7 @@ from forestfuel_core.esp import (
     EspProject,
     look_angles_deg,
 )
-from forestfuel_core.geodesy import LocalFrame, utm_crs_for
+from forestfuel_core.geodesy import LocalFrame, transform_points, utm_crs_for
 from forestfuel_core.orbit import orbit_c2w
 
 PATTERNS = ("orbit", "spiral")
@@ -310,8 +310,8 @@ def sample_dem(path: str | Path, lat_deg, lon_deg) -> np.ndarray:
     with dataset:
         if dataset.crs is None:
             raise InputError("the DEM has no coordinate reference system", path)
-        x, y = pyproj.Transformer.from_crs("EPSG:4326", dataset.crs, always_xy=True).transform(
-            lon, lat)
+        to_dem = pyproj.Transformer.from_crs("EPSG:4326", dataset.crs, always_xy=True)
+        x, y = (np.asarray(c) for c in transform_points(to_dem, lon, lat))
         rows, cols = rasterio.transform.rowcol(dataset.transform, x, y)
         rows, cols = np.asarray(rows), np.asarray(cols)
         inside = (rows >= 0) & (rows < dataset.height) & (cols >= 0) & (cols < dataset.width)
