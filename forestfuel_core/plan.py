@@ -342,8 +342,9 @@ def resolve_geometry(params: FlightParams, aoi: AreaOfInterest) -> FlightParams:
 
     Two given: the third follows; three: they must agree (within 0.5 degrees of tilt). With one
     or none, tilt defaults to DEFAULT_TILT_DEG and, when neither radius nor height is given,
-    the camera stands at the distance where the AOI's radius fills half the narrower field of
-    view, so that every frame sees the whole AOI.
+    the camera stands at the slant distance R / sin(a) from the target (R the AOI's radius, a
+    half the narrower field of view), which puts the image's near edge at least R from the
+    target on flat ground, so that every frame sees the whole AOI.
     """
     r, h, tilt = params.radius_m, params.altitude_m, params.tilt_deg
     given = sum(v is not None for v in (r, h, tilt))
@@ -359,7 +360,7 @@ def resolve_geometry(params: FlightParams, aoi: AreaOfInterest) -> FlightParams:
             tilt = DEFAULT_TILT_DEG
         if r is None and h is None:
             half_fov = math.radians(min(params.fov_deg, _horizontal_fov_deg(params))) / 2.0
-            distance = aoi.radius_m / math.tan(half_fov)
+            distance = aoi.radius_m / math.sin(half_fov)
             r = distance * math.sin(math.radians(tilt))
             h = distance * math.cos(math.radians(tilt))
         elif r is None:

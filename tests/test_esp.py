@@ -98,7 +98,7 @@ def test_navlab_camera_target_and_track_point(data_dir):
     assert abs(k.tilt_deg[0] - stored_tilt) < 0.1
     # the camera circles the building: headings cover every direction, tilts stay oblique
     assert np.ptp(k.pan_deg) > 300
-    assert 40 < k.tilt_deg.min() and k.tilt_deg.max() < 70
+    assert k.tilt_deg.min() > 40 and k.tilt_deg.max() < 70
     (point,) = project.track_points
     assert point.name == "building_bottom" and point.is_origin
     assert point.altitude_m == pytest.approx(ALT_RANGE[0])  # relative 0
