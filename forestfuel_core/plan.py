@@ -20,6 +20,7 @@ from pathlib import Path
 import geopandas as gpd
 import numpy as np
 import pyproj
+import rasterio
 import shapely
 from shapely.geometry.base import BaseGeometry
 
@@ -298,8 +299,6 @@ def _bbox_centre(bounds: np.ndarray) -> tuple[float, float]:
 
 def sample_dem(path: str | Path, lat_deg, lon_deg) -> np.ndarray:
     """DEM heights (m) at points, nearest cell; NaN outside the DEM or on no-data cells."""
-    import rasterio  # only planning with a DEM needs it
-
     path = Path(path)
     lat = np.atleast_1d(np.asarray(lat_deg, dtype=np.float64))
     lon = np.atleast_1d(np.asarray(lon_deg, dtype=np.float64))

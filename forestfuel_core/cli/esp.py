@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from forestfuel_core.errors import InputError
 from forestfuel_core.esp import keyframe_layers, read_esp
 from forestfuel_core.plan import write_geopackage
 
@@ -25,6 +26,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    if args.out.suffix.lower() != ".gpkg":
+        raise InputError("the output must be a GeoPackage (.gpkg)", args.out)
     report = progress.start("esp", f"reading {args.project.name}")
     project = read_esp(args.project)
     layers, metadata = keyframe_layers(project)

@@ -73,7 +73,7 @@ def register(subparsers) -> None:
                         help="image height (default %(default)s)")
     flight.add_argument("--fov-deg", type=float, default=defaults.fov_deg, metavar="DEG",
                         help="vertical field of view (default %(default)g)")
-    flight.add_argument("--turns", type=float, default=defaults.turns,
+    flight.add_argument("--turns", type=float, default=defaults.turns, metavar="N",
                         help="spiral: revolutions (default %(default)g)")
     flight.add_argument("--inner-radius-m", type=float, metavar="M",
                         help="spiral: final radius (default a quarter of the radius)")
@@ -103,6 +103,12 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    out = args.out
+    preview = args.preview or out.with_name(f"{out.stem}_preview.gpkg")
+    if preview.suffix.lower() != ".gpkg":
+        raise InputError("the preview must be a GeoPackage (.gpkg)", preview)
+    if preview.resolve() == out.resolve():
+        raise InputError("the preview and the project must be different files", preview)
     report = progress.start("plan", "reading the target")
     aoi = _area_of_interest(args)
     if (args.ground_m is None) == (args.dem is None):
@@ -131,8 +137,6 @@ def run(args: argparse.Namespace, progress) -> int:
                                   ground_source=ground_source, terrain=terrain)
 
     report(0.8, "writing")
-    out = args.out
-    preview = args.preview or out.with_name(f"{out.stem}_preview.gpkg")
     with atomic_file(out) as esp_tmp, atomic_file(preview) as preview_tmp:
         write_esp(esp_tmp, flight.esp_project(args.name or out.stem))
         planning.write_preview(preview_tmp, flight)
@@ -143,8 +147,8 @@ def run(args: argparse.Namespace, progress) -> int:
         f"{p.pattern}: {len(flight)} frames, radius {p.radius_m:.0f} m"
         + (f" to {p.inner_radius_m:.0f} m" if p.pattern == "spiral" else "")
         + f", {p.altitude_m:.0f} m above ground ({flight.ground_m:.1f} m, {ground_source}), "
-        f"tilt {p.tilt_deg:.1f} deg; GSD at the target {flight.gsd_m.min():.2f}-"
-        f"{flight.gsd_m.max():.2f} m; consecutive overlap >= {np.nanmin(flight.overlap_next):.0%}"
+        f"tilt {p.tilt_deg:.1f} deg; GSD at the target {_span(flight.gsd_m, '.2f')} m; "
+        f"consecutive overlap >= {np.nanmin(flight.overlap_next):.0%}"
         f"; {flight.coverage:.0%} of the area seen by >= {thresholds.min_views} frames")
     for warning in flight.warnings:
         progress.info(f"warning: {warning}")
@@ -163,3 +167,9 @@ def _area_of_interest(args: argparse.Namespace) -> planning.AreaOfInterest:
         raise InputError("a point target needs both --lat and --lon", field="--lat")
     return planning.aoi_from_point(args.lat, args.lon, args.area_radius_m)
 
+
+
+def _span(values: np.ndarray, spec: str) -> str:
+    """"a" or "a-b" for the range of `values`."""
+    lo, hi = format(float(np.min(values)), spec), format(float(np.max(values)), spec)
+    return lo if lo == hi else f"{lo}-{hi}"
