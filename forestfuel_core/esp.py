@@ -191,9 +191,9 @@ def look_angles_deg(camera, target) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _wrap360(degrees: np.ndarray) -> np.ndarray:
-    """Angles in [0, 360) (a plain `% 360` returns 360.0 for tiny negative angles)."""
+    """Angles in [0, 360); a hair below 360 (rounding of a tiny negative angle) becomes 0."""
     wrapped = np.asarray(degrees, dtype=np.float64) % 360.0
-    return np.where(wrapped >= 360.0, 0.0, wrapped)
+    return np.where(wrapped >= 360.0 - 1e-9, 0.0, wrapped)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -491,8 +491,9 @@ def esp_document(project: EspProject) -> dict[str, Any]:
 
     Every camera attribute carries explicit value ranges equal to GES's modelVersion-17
     defaults (so the file decodes the same whether or not a reader honours them) and one
-    keyframe per row of `project.keyframes`. Where a camera target is given, the target effect
-    is enabled too, so GES keeps the camera on it whatever it does between keyframes.
+    keyframe per row of `project.keyframes`, or a single keyframe where it does not change.
+    Where a camera target is given, the target effect is enabled too, so GES keeps the camera
+    on it whatever it does between keyframes.
     """
     k = project.keyframes
     ranges = DEFAULT_RANGES[WRITTEN_MODEL_VERSION]
@@ -504,8 +505,9 @@ def esp_document(project: EspProject) -> dict[str, Any]:
                                  "relative": float(relative[0])}
         if kind in _ALTITUDES:
             value["logarithmic"] = False
+        rows = range(1) if np.all(relative == relative[0]) else range(len(relative))
         return {"type": kind, "value": value, "keyframes": [
-            {"time": float(t), "value": float(r)} for t, r in zip(k.time, relative, strict=True)
+            {"time": float(k.time[i]), "value": float(relative[i])} for i in rows
         ], "visible": True}
 
     position = {"type": "cameraPositionGroup", "attributes": [{
@@ -526,11 +528,12 @@ def esp_document(project: EspProject) -> dict[str, Any]:
         attribute("rotationZ", _wrap360(k.roll_deg))]})
     camera.append({"type": "cameraLensGroup", "attributes": [attribute("fov", k.fov_deg)]})
 
-    settings = {"name": project.name, "frameRate": project.frame_rate,
+    duration = _json_number(project.duration_frames)
+    settings = {"name": project.name, "frameRate": _json_number(project.frame_rate),
                 "dimensions": {"width": project.width, "height": project.height},
-                "duration": project.duration_frames, "timeFormat": "frames"}
+                "duration": duration, "timeFormat": "frames"}
     scene = {"animationModel": {"roving": False, "logarithmic": False, "groupedPosition": True},
-             "duration": project.duration_frames,
+             "duration": duration,
              "attributes": [{"type": "cameraGroup", "attributes": camera},
                             {"type": "environmentGroup", "attributes": [
                                 {"type": "planet", "value": {"world": "earth"}}]}]}
@@ -538,7 +541,12 @@ def esp_document(project: EspProject) -> dict[str, Any]:
         scene["cameraExport"] = {"trackPoints": [_track_point(p) for p in project.track_points],
                                  "logarithmic": False}
     return {"modelVersion": WRITTEN_MODEL_VERSION, "settings": settings, "scenes": [scene],
-            "playbackManager": {"range": {"start": 0, "end": project.duration_frames}}}
+            "playbackManager": {"range": {"start": 0, "end": duration}}}
+
+
+def _json_number(value: float) -> int | float:
+    """Whole numbers as JSON integers, as GES writes frame rates and durations."""
+    return int(value) if float(value).is_integer() else float(value)
 
 
 def _track_point(point: TrackPoint) -> dict[str, Any]:

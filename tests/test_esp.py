@@ -247,6 +247,13 @@ def test_write_then_read_round_trips(tmp_path, data_dir):
     assert (again.width, again.height, again.frame_rate, again.duration_frames) == (
         640, 480, 25.0, 1)
     assert [p.name for p in tmp_path.iterdir()] == ["copy.esp"]
+    navlab = read_esp(data_dir / NAVLAB)
+    again = read_esp(write_esp(tmp_path / "navlab.esp", navlab))
+    assert again.track_points[0].name == "building_bottom" and again.track_points[0].is_origin
+    for a, b in zip(again.track_points, navlab.track_points, strict=True):
+        assert (a.latitude_deg, a.longitude_deg, a.altitude_m) == pytest.approx(
+            (b.latitude_deg, b.longitude_deg, b.altitude_m), abs=1e-9)
+    np.testing.assert_allclose(again.keyframes.target, navlab.keyframes.target, atol=1e-9)
 
 
 @pytest.mark.parametrize(("edit", "field"), [

@@ -167,6 +167,10 @@ def test_planned_esp_decodes_back_to_the_planned_cameras(tmp_path, orbit):
     lo, hi = pan_attr["value"]["minValueRange"], pan_attr["value"]["maxValueRange"]
     stored_pan = lo + (hi - lo) * np.array([kf["value"] for kf in pan_attr["keyframes"]])
     assert angle_diff(stored_pan, orbit.pan_deg).max() < 1e-6
+    # what does not change (target, fov, roll) is one keyframe, as in GES's own files
+    target = document["scenes"][0]["attributes"][0]["attributes"][1]
+    assert target["type"] == "cameraTargetEffect"
+    assert [len(a["keyframes"]) for a in target["attributes"][1]["attributes"]] == [1, 1, 1]
 
 
 def test_preview_layers(tmp_path):
