@@ -226,8 +226,10 @@ def decode_esp(document: Any, path: str | Path | None = None) -> EspProject:
     ranges = DEFAULT_RANGES.get(model_version)
     if ranges is None:
         ranges = DEFAULT_RANGES[17]
-        notes.append(f"modelVersion {model_version}: attributes without explicit ranges are "
-                     "read with the modelVersion-17 defaults")
+        version_text = "no modelVersion" if model_version is None else (
+            f"modelVersion {model_version}")
+        notes.append(f"{version_text}: attributes without explicit ranges are read with the "
+                     "modelVersion-17 defaults")
 
     settings = doc.key("settings")
     frame_rate = settings.key("frameRate").number(positive=True)
