@@ -9,16 +9,24 @@ from __future__ import annotations
 from pathlib import Path
 
 from qgis.core import (
+    QgsCoordinateReferenceSystem,
+    QgsCoordinateTransform,
     QgsProcessing,
     QgsProcessingException,
     QgsProcessingOutputVectorLayer,
+    QgsProcessingParameterBoolean,
     QgsProcessingParameterCrs,
+    QgsProcessingParameterDefinition,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterFeatureSource,
     QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterFolderDestination,
     QgsProcessingParameterNumber,
+    QgsProcessingParameterPoint,
     QgsProcessingParameterRasterDestination,
     QgsProcessingParameterRasterLayer,
+    QgsProcessingParameterString,
     QgsProcessingParameterVectorLayer,
 )
 
@@ -71,6 +79,11 @@ class ImportTrack(ForestFuelAlgorithm):
     def initAlgorithm(self, config=None):
         self.addParameter(QgsProcessingParameterFile("TRACK", "GES 3D tracking JSON",
                                                      extension="json"))
+        self.addParameter(QgsProcessingParameterFile(
+            "FOOTAGE", "Folder of the rendered frames (empty: footage/ beside the JSON)",
+            behavior=QgsProcessingParameterFile.Folder, optional=True))
+        self.addParameter(QgsProcessingParameterBoolean(
+            "REQUIRE_FRAMES", "Fail when the frames are not on disk", defaultValue=False))
         self.addParameter(QgsProcessingParameterFileDestination("OUTPUT", "Cameras",
                                                                 GEOPACKAGE))
         self.addOutput(QgsProcessingOutputVectorLayer("CAMERAS", "Cameras",
@@ -79,8 +92,12 @@ class ImportTrack(ForestFuelAlgorithm):
                                                       QgsProcessing.TypeVectorLine))
 
     def engine_arguments(self, parameters, context, feedback, stage):
+        footage = self.parameterAsFile(parameters, "FOOTAGE", context)
         return [self.parameterAsFile(parameters, "TRACK", context),
-                "--out", str(stage / "cameras.gpkg")]
+                "--out", str(stage / "cameras.gpkg"),
+                *(["--footage", footage] if footage else []),
+                *(["--require-frames"] if self.parameterAsBoolean(parameters, "REQUIRE_FRAMES",
+                                                                  context) else [])]
 
 
 class Reconstruct(ForestFuelAlgorithm):
@@ -335,5 +352,139 @@ class Pipeline(ForestFuelAlgorithm):
                 *latitude_arguments(self, parameters, context)]
 
 
-ALGORITHMS = (ImportTrack, Reconstruct, Align, CanopyHeightModel, SegmentCrowns, EstimateFuel,
-              Pipeline)
+
+PLAN_OPTIONS = (
+    # (parameter, engine option, description, integer?, advanced?)
+    ("RADIUS_M", "--radius-m", "Horizontal distance from the target, a spiral's outer radius "
+                               "(m)", False, False),
+    ("ALTITUDE_M", "--altitude-m", "Camera height above the target's ground (m)", False, False),
+    ("TILT_DEG", "--tilt-deg", "Camera tilt: 0 straight down, 90 the horizon (°)", False, False),
+    ("FRAMES", "--frames", "Number of images", True, False),
+    ("FRAME_RATE", "--frame-rate", "Frame rate (frames per second)", False, True),
+    ("WIDTH", "--width", "Image width (px)", True, True),
+    ("HEIGHT", "--height", "Image height (px)", True, True),
+    ("FOV_DEG", "--fov-deg", "Vertical field of view (°)", False, True),
+    ("TURNS", "--turns", "Spiral: revolutions", False, True),
+    ("INNER_RADIUS_M", "--inner-radius-m", "Spiral: final radius (m)", False, True),
+    ("START_BEARING_DEG", "--start-bearing-deg", "Bearing of the first camera seen from the "
+                                                 "target, clockwise from north (°)", False, True),
+    ("AREA_RADIUS_M", "--area-radius-m", "Radius of the area around a point target (m)",
+     False, True),
+    ("MIN_OVERLAP", "--min-overlap", "Refuse below this ground overlap of consecutive frames "
+                                     "(fraction)", False, True),
+    ("MIN_COVERAGE", "--min-coverage", "Refuse below this share of the area seen by enough "
+                                       "frames (fraction)", False, True),
+    ("MIN_VIEWS", "--min-views", "Frames that must see a point of the area", True, True),
+    ("MAX_VIEW_STEP_DEG", "--max-view-step-deg", "Refuse above this angle between neighbouring "
+                                                 "views seen from the target (°)", False, True),
+)
+PATTERNS = ("orbit", "spiral")
+DIRECTIONS = ("cw", "ccw")
+
+
+class PlanOrbit(ForestFuelAlgorithm):
+    algorithm_id = "plan"
+    display_name = "Plan GES orbit"
+    group_key = "acquisition"
+    command = "plan"
+    paper_section = "II-A"
+    summary = ("Writes a Google Earth Studio project (.esp, File > Import in Earth Studio) for "
+               "an orbit, or a spiral tightening toward the centre, around a target: a point "
+               "clicked on the map or the polygons of a layer (the target is their centroid). "
+               "The camera always looks at the target on the ground, so radius, altitude and "
+               "tilt are tied (tan tilt = radius / altitude): give at most two of them. Ground "
+               "elevation is a number or is sampled from a DEM (metres above sea level, as GES "
+               "altitudes). The preview GeoPackage shows the cameras, each frame's footprint "
+               "with its overlap with the next, the path, the area and the target with the "
+               "ground sampling distance. The plan is refused when consecutive frames overlap "
+               "too little, too little of the area is seen by enough frames, or neighbouring "
+               "views are too far apart; empty parameters take the engine's defaults.")
+    deliveries = (Delivery("scene.esp", "OUTPUT"), Delivery("preview.gpkg", "PREVIEW"))
+    layers = (
+        OutputLayer("FOOTPRINTS", "PREVIEW", "Planned footprints", "footprints",
+                    sublayer="footprints"),
+        OutputLayer("AOI", "PREVIEW", "Planned area", "aoi", sublayer="aoi"),
+        OutputLayer("PATH", "PREVIEW", "Planned flight path", "flight_path", sublayer="path"),
+        OutputLayer("CAMERAS", "PREVIEW", "Planned cameras", "cameras", sublayer="cameras"),
+        OutputLayer("TARGET", "PREVIEW", "Planned target", "target", sublayer="target"),
+    )
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(QgsProcessingParameterPoint(
+            "TARGET", "Target point (click on the map)", optional=True))
+        self.addParameter(QgsProcessingParameterFeatureSource(
+            "AOI", "… or an area of interest (polygons)", [QgsProcessing.TypeVectorPolygon],
+            optional=True))
+        self.addParameter(QgsProcessingParameterNumber(
+            "GROUND_M", "Ground elevation at the target (m above sea level)",
+            QgsProcessingParameterNumber.Double, optional=True))
+        self.addParameter(QgsProcessingParameterRasterLayer(
+            "DEM", "… or a DEM to sample it from (m above sea level)", optional=True))
+        self.addParameter(QgsProcessingParameterEnum("PATTERN", "Flight pattern",
+                                                     list(PATTERNS), optional=True))
+        self.addParameter(QgsProcessingParameterEnum(
+            "DIRECTION", "Direction of flight seen from above (cw: clockwise)",
+            list(DIRECTIONS), optional=True))
+        for name, _, text, integer, advanced in PLAN_OPTIONS:
+            kind = (QgsProcessingParameterNumber.Integer if integer
+                    else QgsProcessingParameterNumber.Double)
+            param = QgsProcessingParameterNumber(name, text, kind, optional=True)
+            if advanced:
+                param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
+            self.addParameter(param)
+        self.addParameter(QgsProcessingParameterString(
+            "NAME", "Project name shown in GES (empty: the file name)", optional=True))
+        self.addParameter(QgsProcessingParameterFileDestination(
+            "OUTPUT", "GES project", "Earth Studio project (*.esp)"))
+        self.addParameter(QgsProcessingParameterFileDestination(
+            "PREVIEW", "Flight preview", GEOPACKAGE))
+        for layer in self.layers:
+            self.addOutput(QgsProcessingOutputVectorLayer(layer.output, layer.name))
+
+    def checkParameterValues(self, parameters, context):
+        def given(name):
+            return parameters.get(name) not in (None, "")
+
+        if given("TARGET") == given("AOI"):
+            return False, "Give the target as a point or as an area of interest (one of them)."
+        if given("GROUND_M") == given("DEM"):
+            return False, ("Give the ground elevation as a number or as a DEM (one of them): "
+                           "GES altitudes are above sea level.")
+        return super().checkParameterValues(parameters, context)
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        arguments = ["--out", str(stage / "scene.esp"), "--preview", str(stage / "preview.gpkg"),
+                     "--name", (self.parameterAsString(parameters, "NAME", context)
+                                or Path(self.parameterAsFileOutput(parameters, "OUTPUT",
+                                                                   context)).stem)]
+        if parameters.get("TARGET") not in (None, ""):
+            point = self.parameterAsPoint(parameters, "TARGET", context)
+            to_wgs84 = QgsCoordinateTransform(
+                self.parameterAsPointCrs(parameters, "TARGET", context),
+                QgsCoordinateReferenceSystem("EPSG:4326"), context.transformContext())
+            point = to_wgs84.transform(point)
+            arguments += ["--lat", repr(point.y()), "--lon", repr(point.x())]
+        else:
+            path, layer = self.parameterAsCompatibleSourceLayerPathAndLayerName(
+                parameters, "AOI", context, ["gpkg"], "gpkg", feedback)
+            arguments += ["--aoi", path, *(["--aoi-layer", layer] if layer else [])]
+        if parameters.get("DEM") not in (None, ""):
+            arguments += ["--dem", raster_file(self, parameters, "DEM", context)]
+        else:
+            arguments += ["--ground-m",
+                          repr(self.parameterAsDouble(parameters, "GROUND_M", context))]
+        for name, choices, option in (("PATTERN", PATTERNS, "--pattern"),
+                                      ("DIRECTION", DIRECTIONS, "--direction")):
+            if parameters.get(name) not in (None, ""):
+                arguments += [option, choices[self.parameterAsEnum(parameters, name, context)]]
+        for name, option, _, integer, _ in PLAN_OPTIONS:
+            if parameters.get(name) in (None, ""):
+                continue
+            value = (self.parameterAsInt(parameters, name, context) if integer
+                     else self.parameterAsDouble(parameters, name, context))
+            arguments += [option, repr(value)]
+        return arguments
+
+
+ALGORITHMS = (PlanOrbit, ImportTrack, Reconstruct, Align, CanopyHeightModel, SegmentCrowns,
+              EstimateFuel, Pipeline)

@@ -65,6 +65,9 @@ class ForestFuelProvider(QgsProcessingProvider):
         except EngineError as exc:
             self._warning = str(exc)
             QgsMessageLog.logMessage(self._warning, LOG_TAG, Qgis.Warning)
+        except Exception as exc:  # noqa: BLE001 (raising here from C++ would abort QGIS)
+            self._warning = f"Asking the ForestFuel engine for its parameters failed: {exc!r}"
+            QgsMessageLog.logMessage(self._warning, LOG_TAG, Qgis.Critical)
         for algorithm in ALGORITHMS:
             self.addAlgorithm(algorithm(config))
 

@@ -148,7 +148,7 @@ def _relay(line: str, feedback: Feedback, progress: StageProgress, tail: deque[s
     stage = str(record.get("stage", ""))
     level = record.get("level")
     if level is not None:
-        if level in ("warning", "error"):
+        if level in ("warning", "error") or message.startswith("warning:"):
             feedback.pushWarning(message)
         else:
             feedback.pushInfo(message)

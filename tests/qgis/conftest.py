@@ -124,8 +124,24 @@ def engine_setting(qgis_processing, engine_executable):
     QgsSettings().remove(f"Processing/Configuration/{ENGINE_SETTING}")
 
 
+@pytest.fixture(scope="session")
+def _engine_config_once():
+    """The provider asks the engine for `config --dump` on every load (seconds, as the engine
+    imports its stages); the tests ask each engine once."""
+    import functools
+
+    import plugin.provider
+
+    original = plugin.provider.engine_config
+    cached = functools.cache(lambda command: original(list(command)))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(plugin.provider, "engine_config", lambda command: cached(tuple(command)))
+        yield
+
+
 @pytest.fixture
-def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting):
+def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting,
+                  _engine_config_once):
     """The plugin loaded as the desktop loads it, running this checkout's engine."""
     import plugin
 

@@ -147,6 +147,8 @@ def test_canopy_arguments(loaded_plugin):
 def test_track_and_align_arguments(loaded_plugin):
     assert arguments("track", {"TRACK": "/e/t.json"}) == [
         "/e/t.json", "--out", "/stage/cameras.gpkg"]
+    assert arguments("track", {"TRACK": "/e/t.json", "FOOTAGE": "/f", "REQUIRE_FRAMES": True}) == [
+        "/e/t.json", "--out", "/stage/cameras.gpkg", "--footage", "/f", "--require-frames"]
     assert arguments("align", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
         "/e/t.json", "/r", "--out", "/stage/aligned"]
 
@@ -172,3 +174,30 @@ def test_pipeline_sources(loaded_plugin, small_chm):
     ok, message = pipeline.checkParameterValues({"CLOUD": "/c.laz", "RECON": "/r",
                                                  "OUTPUT": "/o"}, context)
     assert not ok and "reconstruction folder" in message
+
+
+def test_plan_arguments(loaded_plugin, small_chm):
+    point = "500000.0,5400000.0 [EPSG:32633]"  # on the central meridian of UTM 33N: 15° E
+    args = arguments("plan", {"TARGET": point, "GROUND_M": 312.5, "PATTERN": 1,
+                              "RADIUS_M": 120.0, "FRAMES": 90, "NAME": "Stand 4",
+                              "OUTPUT": "/o/scene.esp", "PREVIEW": "/o/p.gpkg"})
+    assert args[:6] == ["--out", "/stage/scene.esp", "--preview", "/stage/preview.gpkg",
+                        "--name", "Stand 4"]
+    assert float(args[args.index("--lon") + 1]) == pytest.approx(15.0)
+    assert float(args[args.index("--lat") + 1]) == pytest.approx(48.75, abs=0.01)
+    assert args[args.index("--ground-m") + 1] == "312.5"
+    assert args[args.index("--pattern") + 1] == "spiral"
+    assert args[args.index("--frames") + 1] == "90"
+    assert "--tilt-deg" not in args and "--direction" not in args  # engine defaults
+    with_dem = arguments("plan", {"TARGET": point, "DEM": str(small_chm),
+                                  "OUTPUT": "/o/my flight.esp"})
+    assert with_dem[with_dem.index("--dem") + 1] == str(small_chm)
+    assert with_dem[with_dem.index("--name") + 1] == "my flight"
+    plan = algorithm("plan")
+    context = QgsProcessingContext()
+    ok, message = plan.checkParameterValues({"GROUND_M": 1.0, "OUTPUT": "/o.esp",
+                                             "PREVIEW": "/p.gpkg"}, context)
+    assert not ok and "point or as an area" in message
+    ok, message = plan.checkParameterValues({"TARGET": point, "OUTPUT": "/o.esp",
+                                             "PREVIEW": "/p.gpkg"}, context)
+    assert not ok and "above sea level" in message

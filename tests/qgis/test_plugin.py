@@ -12,7 +12,8 @@ from qgis.core import (
 
 import plugin
 
-EXPECTED_ALGORITHMS = {"track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
+EXPECTED_ALGORITHMS = {"plan", "track", "reconstruct", "align", "canopy", "segment", "fuel",
+                       "pipeline"}
 
 
 def forestfuel_provider():
@@ -109,3 +110,17 @@ def test_without_engine_algorithms_still_listed_with_a_warning(loaded_plugin, en
     assert "forestfuel qgis install" in provider.warningMessage()
     canopy = QgsApplication.processingRegistry().algorithmById("forestfuel:canopy")
     assert canopy.parameterDefinition("RASTER_CELL_SIZE_M") is None
+
+
+def test_an_unexpected_engine_failure_does_not_take_qgis_down(loaded_plugin, monkeypatch):
+    """An exception escaping loadAlgorithms (called from C++) would abort QGIS."""
+    import plugin.provider
+
+    def broken(command):
+        raise UnicodeDecodeError("utf-8", b"\xff", 0, 1, "invalid start byte")
+
+    monkeypatch.setattr(plugin.provider, "engine_config", broken)
+    provider = forestfuel_provider()
+    provider.refreshAlgorithms()
+    assert "UnicodeDecodeError" in provider.warningMessage()
+    assert {algorithm.name() for algorithm in provider.algorithms()} == EXPECTED_ALGORITHMS

@@ -16,7 +16,7 @@ from qgis_samples import SMALL_CHM_CRS, TREES
 
 from forestfuel_core import qgis_package
 
-ALGORITHMS = {"track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
+ALGORITHMS = {"plan", "track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
 CROWN_FIELDS = {"tree_id", "species", "fuel_kg", "area_m2"}
 
 

@@ -21,7 +21,18 @@ LAYERS = {
     "treetops": ("Point?crs=EPSG:32633&field=tree_id:integer", "singleSymbol"),
     "cameras": ("Point?crs=EPSG:32633&field=frame:integer", "singleSymbol"),
     "flight_path": ("LineString?crs=EPSG:32633", "singleSymbol"),
+    "footprints": ("Polygon?crs=EPSG:32633&field=overlap_next:double"
+                   "&field=horizon_clamped:boolean", "RuleRenderer"),
+    "aoi": ("Polygon?crs=EPSG:32633", "singleSymbol"),
+    "target": ("Point?crs=EPSG:32633", "singleSymbol"),
 }
+
+
+def test_every_style_is_tested():
+    from plugin.styles import resources_dir
+
+    styles = {path.stem for path in (resources_dir() / "styles").glob("*.qml")}
+    assert styles == {*LAYERS, "chm"}
 
 
 @pytest.mark.parametrize("style", sorted(LAYERS))
