@@ -34,7 +34,7 @@ from .parameters import (
     read_toml,
     toml_text,
 )
-from .runner import run_engine
+from .runner import StageProgress, run_engine
 from .styles import StyleLoader, icon_path
 
 PAPER = ("Wu, Gao, Sun, Xu, Sun, Xu, Chen et al.: Rapid Forest Fuel Load Estimation via "
@@ -86,6 +86,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     config_sections: tuple[str, ...] = ()
     """Sections of `forestfuel config --dump` offered as (advanced) parameters."""
     expected_stages = 1
+    """Progress stages the engine reports (each restarts its fraction at 0)."""
     deliveries: tuple[Delivery, ...] = ()
     layers: tuple[OutputLayer, ...] = ()
 
@@ -98,6 +99,14 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                          stage: Path) -> list[str]:
         """The subcommand's arguments; outputs go under `stage` (see `deliveries`)."""
         raise NotImplementedError
+
+    def engine_steps(self, parameters: dict, context: QgsProcessingContext, feedback,
+                     stage: Path) -> list[list[str]]:
+        """The engine runs, in order: by default the one subcommand."""
+        return [[self.command, *self.engine_arguments(parameters, context, feedback, stage)]]
+
+    def stage_count(self, parameters: dict) -> int:
+        return self.expected_stages
 
     # -- QgsProcessingAlgorithm ----------------------------------------------------------
     def createInstance(self):
@@ -155,13 +164,15 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         anchor = next(iter(destinations.values()), None)
         beside = anchor.parent if anchor else Path(QgsProcessingUtils.tempFolder())
         with staging_folder(beside) as stage:
-            arguments = [self.command, *self.engine_arguments(parameters, context, feedback,
-                                                              stage)]
-            arguments += self._config_arguments(parameters, context, stage)
+            steps = self.engine_steps(parameters, context, feedback, stage)
+            config_arguments = self._config_arguments(parameters, context, stage)
+            progress = StageProgress(self.stage_count(parameters))
             try:
-                run_engine(command, arguments, feedback, self.expected_stages)
+                for step in steps:
+                    run_engine(command, [*step, *config_arguments], feedback, progress)
             except EngineError as exc:
                 raise QgsProcessingException(str(exc)) from None
+            feedback.setProgress(100.0)
             for delivery in self.deliveries:
                 if delivery.parameter not in destinations:
                     continue

@@ -6,6 +6,7 @@ Running, progress, cancel, configuration, delivery and styling live in the base 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from qgis.core import (
@@ -13,6 +14,9 @@ from qgis.core import (
     QgsCoordinateTransform,
     QgsProcessing,
     QgsProcessingException,
+    QgsProcessingOutputFile,
+    QgsProcessingOutputNumber,
+    QgsProcessingOutputRasterLayer,
     QgsProcessingOutputVectorLayer,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterCrs,
@@ -27,12 +31,15 @@ from qgis.core import (
     QgsProcessingParameterRasterDestination,
     QgsProcessingParameterRasterLayer,
     QgsProcessingParameterString,
-    QgsProcessingParameterVectorLayer,
+    QgsVectorFileWriter,
 )
 
 from .algorithm import Delivery, ForestFuelAlgorithm, OutputLayer
 
 GEOPACKAGE = "GeoPackage (*.gpkg)"
+CROWNS_LAYER = "tree_crowns"
+TOPS_LAYER = "tree_tops"
+"""The layers of the engine's trees.gpkg."""
 POINT_CLOUDS = "Point clouds (*.laz *.las *.ply)"
 
 
@@ -58,6 +65,25 @@ def raster_file(algorithm, parameters, name: str, context) -> str:
         raise QgsProcessingException(f"{name}: {layer.name()} is not a raster file "
                                      "(save it as a GeoTIFF first)")
     return path
+
+
+def save_as_geopackage(source, path: Path, layer: str, context, feedback) -> None:
+    """Write a feature source as `layer` of a new GeoPackage 1.2 (what QGIS 3.22 reads
+    without a warning), for an engine step that needs a file of its own."""
+    options = QgsVectorFileWriter.SaveVectorOptions()
+    options.driverName = "GPKG"
+    options.layerName = layer
+    options.fileEncoding = "UTF-8"
+    options.datasourceOptions = ["VERSION=1.2"]
+    writer = QgsVectorFileWriter.create(str(path), source.fields(), source.wkbType(),
+                                        source.sourceCrs(), context.transformContext(), options)
+    if writer.hasError() != QgsVectorFileWriter.NoError:
+        raise QgsProcessingException(f"{path}: {writer.errorMessage()}")
+    for feature in source.getFeatures():
+        if feedback.isCanceled():
+            break
+        writer.addFeature(feature)
+    del writer  # closes the file
 
 
 class ImportTrack(ForestFuelAlgorithm):
@@ -136,27 +162,56 @@ class Align(ForestFuelAlgorithm):
     paper_section = "II-C"
     summary = ("Recovers metric scale and georeference: the Sim(3) transform (Umeyama 1991) "
                "that best maps the reconstructed camera centres onto the GES camera "
-               "centres, applied to the whole cloud. Writes cloud.laz (UTM) and "
-               "alignment.json with the transform and each camera's residual; the log "
-               "shows the RMSE in metres. Fewer than 3 cameras or collinear centres are "
-               "refused.")
+               "centres, applied to the whole cloud. The folder receives cloud.laz (in the "
+               "scene's UTM CRS) and alignment.json with the transform, each frame's "
+               "residual and the rejected frames; scale, RMSE (m) and frame counts are also "
+               "returned as outputs. Fewer than 3 cameras or collinear centres are refused.")
     config_sections = ("align",)
     deliveries = (Delivery("aligned", "OUTPUT"),)
+    MATCH = ("auto", "name", "index")
+    REPORT = {"SCALE": "scale", "RMSE_M": "rmse_m", "INLIERS": "inlier_count",
+              "FRAMES": "frame_count"}
+    """Outputs read from alignment.json: output name -> key."""
 
     def initAlgorithm(self, config=None):
         self.addParameter(QgsProcessingParameterFile("TRACK", "GES 3D tracking JSON",
                                                      extension="json"))
         self.addParameter(QgsProcessingParameterFile(
-            "RECON", "Reconstruction folder (from Reconstruct point cloud)",
+            "RECON", "Reconstruction: Pi-Long folder or COLMAP text model folder",
             behavior=QgsProcessingParameterFile.Folder))
+        self.addParameter(QgsProcessingParameterFile(
+            "TRAJECTORY", "Trajectory of a cloud reconstruction (TUM or COLMAP images.txt)",
+            optional=True))
+        self.addParameter(QgsProcessingParameterEnum(
+            "MATCH", "Pair frames by", list(self.MATCH), defaultValue=0))
+        self.addParameter(QgsProcessingParameterBoolean(
+            "PLY", "Also write cloud.ply", defaultValue=False))
         self.add_config_parameters()
         self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT",
                                                                   "Aligned cloud folder"))
+        for name, text in (("SCALE", "Sim(3) scale"), ("RMSE_M", "Camera RMSE (m)"),
+                           ("INLIERS", "Frames used"), ("FRAMES", "Frames matched")):
+            self.addOutput(QgsProcessingOutputNumber(name, text))
+        self.addOutput(QgsProcessingOutputFile("ALIGNMENT", "Alignment report"))
+        self.addOutput(QgsProcessingOutputFile("CLOUD", "Metric cloud"))
 
     def engine_arguments(self, parameters, context, feedback, stage):
+        trajectory = self.parameterAsFile(parameters, "TRAJECTORY", context)
         return [self.parameterAsFile(parameters, "TRACK", context),
                 self.parameterAsFile(parameters, "RECON", context),
-                "--out", str(stage / "aligned")]
+                "--out", str(stage / "aligned"),
+                "--match", self.MATCH[self.parameterAsEnum(parameters, "MATCH", context)],
+                *(["--trajectory", trajectory] if trajectory else []),
+                *(["--ply"] if self.parameterAsBoolean(parameters, "PLY", context) else [])]
+
+    def processAlgorithm(self, parameters, context, feedback):
+        results = super().processAlgorithm(parameters, context, feedback)
+        folder = Path(results["OUTPUT"])
+        report = json.loads((folder / "alignment.json").read_text(encoding="utf-8"))
+        results.update({name: report.get(key) for name, key in self.REPORT.items()})
+        results.update(ALIGNMENT=str(folder / "alignment.json"),
+                       CLOUD=str(folder / "cloud.laz"))
+        return results
 
 
 class CanopyHeightModel(ForestFuelAlgorithm):
@@ -211,18 +266,18 @@ class SegmentCrowns(ForestFuelAlgorithm):
     group_key = "inventory"
     command = "segment"
     paper_section = "II-D.2 and II-D.3"
-    summary = ("Finds one crown polygon per tree in a canopy height model, with its treetop. "
-               "'variable_window' (default) takes treetops as height maxima in a window "
-               "that grows with tree height and grows crowns by watershed on the smoothed, "
-               "hole-filled CHM; 'core_watershed' is the paper's two-stage watershed "
-               "(after Chen et al. 2006). Each crown gets its heights, area, species group "
-               "(Holmgren and Persson 2004), leaf area index and fuel load in kg.")
+    summary = ("Finds one crown polygon per tree in a canopy height model (from Canopy height "
+               "model or another tool: metres above ground on a projected CRS), with its "
+               "treetop. 'variable_window' (default) takes treetops as height maxima in a "
+               "window that grows with tree height and grows crowns by watershed on the "
+               "smoothed, hole-filled CHM; 'core_watershed' is the paper's two-stage "
+               "watershed (after Chen et al. 2006). Each crown gets its heights, area, species "
+               "group, leaf area index and fuel load in kg; the log shows the stand totals.")
     config_sections = ("segmentation", "fuel")
-    expected_stages = 2
     deliveries = (Delivery("trees/trees.gpkg", "OUTPUT"), Delivery("trees/labels.tif", "LABELS"))
     layers = (
-        OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", sublayer="crowns"),
-        OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", sublayer="treetops"),
+        OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", sublayer=CROWNS_LAYER),
+        OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", sublayer=TOPS_LAYER),
         OutputLayer("LABELS", "LABELS", "Crown labels", raster=True),
     )
 
@@ -233,7 +288,8 @@ class SegmentCrowns(ForestFuelAlgorithm):
         self.addParameter(QgsProcessingParameterFileDestination(
             "OUTPUT", "Tree crowns and treetops", GEOPACKAGE))
         self.addParameter(QgsProcessingParameterRasterDestination(
-            "LABELS", "Crown label raster", optional=True, createByDefault=False))
+            "LABELS", "Crown label raster (tree_id per cell)", optional=True,
+            createByDefault=False))
         self.addOutput(QgsProcessingOutputVectorLayer("CROWNS", "Tree crowns",
                                                       QgsProcessing.TypeVectorPolygon))
         self.addOutput(QgsProcessingOutputVectorLayer("TREETOPS", "Treetops",
@@ -251,18 +307,20 @@ class EstimateFuel(ForestFuelAlgorithm):
     group_key = "inventory"
     command = "fuel"
     paper_section = "II-D.3"
-    summary = ("Recomputes species, leaf area index and fuel load of a crowns layer, for "
-               "instance after crowns were edited by hand: areas are scaled so that they "
-               "sum to the canopy footprint, and W = Σ A × α_geo × LAI × ρ (kg; the log "
-               "shows the stand totals in tonnes).")
+    summary = ("Recomputes leaf area index and fuel load of tree crowns from each crown's "
+               "polygon and `species` (conifer or broadleaf), for instance after species or "
+               "crowns were corrected by hand: areas are scaled so that they sum to the "
+               "canopy footprint, and W = Σ A × α_geo × LAI × ρ (kg; the log shows the stand "
+               "totals in tonnes). The input layer is left as it is; the result is a new "
+               "GeoPackage.")
     config_sections = ("fuel",)
-    deliveries = (Delivery("fuel.gpkg", "OUTPUT"),)
+    deliveries = (Delivery("trees.gpkg", "OUTPUT"),)
     layers = (OutputLayer("CROWNS", "OUTPUT", "Tree crowns (fuel)", "crowns",
-                          sublayer="crowns"),)
+                          sublayer=CROWNS_LAYER),)
 
     def initAlgorithm(self, config=None):
-        self.addParameter(QgsProcessingParameterVectorLayer(
-            "CROWNS", "Tree crowns", [QgsProcessing.TypeVectorPolygon]))
+        self.addParameter(QgsProcessingParameterFeatureSource(
+            "CROWNS", "Tree crowns (with a species field)", [QgsProcessing.TypeVectorPolygon]))
         self.addParameter(latitude_parameter())
         self.add_config_parameters()
         self.addParameter(QgsProcessingParameterFileDestination("OUTPUT", "Tree crowns",
@@ -271,11 +329,11 @@ class EstimateFuel(ForestFuelAlgorithm):
                                                       QgsProcessing.TypeVectorPolygon))
 
     def engine_arguments(self, parameters, context, feedback, stage):
-        path, layer = self.parameterAsCompatibleSourceLayerPathAndLayerName(
-            parameters, "CROWNS", context, ["gpkg"], "gpkg", feedback)
-        return ["--crowns", path, *(["--layer", layer] if layer else []),
-                "--out", str(stage / "fuel.gpkg"),
-                *latitude_arguments(self, parameters, context)]
+        # The engine updates the crowns layer of a GeoPackage in place: give it a copy.
+        crowns = stage / "trees.gpkg"
+        save_as_geopackage(self.parameterAsSource(parameters, "CROWNS", context), crowns,
+                           CROWNS_LAYER, context, feedback)
+        return ["--crowns", str(crowns), *latitude_arguments(self, parameters, context)]
 
 
 class Pipeline(ForestFuelAlgorithm):
@@ -285,46 +343,45 @@ class Pipeline(ForestFuelAlgorithm):
     command = "run"
     paper_section = "II"
     summary = ("The whole method in one step, from whichever input you have: a GES export "
-               "(its 3D tracking JSON; reconstructed, or with an existing reconstruction "
-               "folder), a metric point cloud, or a canopy height model. Writes the rasters, "
-               "the tree crowns with species and fuel load, the treetops and a summary with "
-               "the stand totals into the output folder, and loads the layers styled.")
+               "(its 3D tracking JSON; reconstructed first unless you give an existing "
+               "reconstruction), a georeferenced point cloud, or a canopy height model. The "
+               "output folder receives the canopy rasters (dsm, dtm, chm, density), trees.gpkg "
+               "(tree crowns with species and fuel load, treetops), labels.tif, summary.json "
+               "with the stand totals and report.png; from a GES export also cloud.laz and "
+               "alignment.json. The CHM, crowns and treetops are loaded, styled.")
     config_sections = ("reconstruction", "align", "raster", "segmentation", "fuel")
-    expected_stages = 5
     deliveries = (Delivery("run", "OUTPUT"),)
     layers = (
         OutputLayer("CHM", "OUTPUT", "Canopy height model", "chm", inside="chm.tif",
                     raster=True),
         OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", inside="trees.gpkg",
-                    sublayer="crowns"),
+                    sublayer=CROWNS_LAYER),
         OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", inside="trees.gpkg",
-                    sublayer="treetops"),
-        OutputLayer("CAMERAS", "OUTPUT", "GES cameras", "cameras", inside="cameras.gpkg",
-                    sublayer="cameras"),
+                    sublayer=TOPS_LAYER),
     )
     SOURCES = ("TRACK", "CLOUD", "CHM")
 
     def initAlgorithm(self, config=None):
         self.addParameter(QgsProcessingParameterFile(
-            "TRACK", "GES export: its 3D tracking JSON", extension="json", optional=True))
+            "TRACK", "GES export: its 3D tracking JSON (footage/ beside it)", extension="json",
+            optional=True))
         self.addParameter(QgsProcessingParameterFile(
-            "RECON", "Existing reconstruction folder (with the GES export)",
+            "RECON", "Existing reconstruction of the export (empty: reconstruct it)",
             behavior=QgsProcessingParameterFile.Folder, optional=True))
         self.addParameter(QgsProcessingParameterFile(
-            "CLOUD", "… or a metric point cloud", fileFilter=POINT_CLOUDS, optional=True))
+            "CLOUD", "… or a georeferenced point cloud", fileFilter=POINT_CLOUDS,
+            optional=True))
         self.addParameter(QgsProcessingParameterRasterLayer(
             "CHM", "… or a canopy height model (m)", optional=True))
         self.addParameter(QgsProcessingParameterCrs(
-            "CRS", "CRS of the cloud (empty: the one the file declares)", optional=True))
-        self.addParameter(latitude_parameter())
+            "CRS", "CRS of the point cloud (empty: the one the file declares)", optional=True))
         self.add_config_parameters()
         self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT", "Output folder"))
-        for layer in self.layers:
-            if layer.raster:
-                continue
-            kind = (QgsProcessing.TypeVectorPolygon if layer.output == "CROWNS"
-                    else QgsProcessing.TypeVectorPoint)
-            self.addOutput(QgsProcessingOutputVectorLayer(layer.output, layer.name, kind))
+        self.addOutput(QgsProcessingOutputRasterLayer("CHM", "Canopy height model"))
+        self.addOutput(QgsProcessingOutputVectorLayer("CROWNS", "Tree crowns",
+                                                      QgsProcessing.TypeVectorPolygon))
+        self.addOutput(QgsProcessingOutputVectorLayer("TREETOPS", "Treetops",
+                                                      QgsProcessing.TypeVectorPoint))
 
     def checkParameterValues(self, parameters, context):
         given = [name for name in self.SOURCES if parameters.get(name) not in (None, "")]
@@ -333,24 +390,35 @@ class Pipeline(ForestFuelAlgorithm):
                            "cloud or a canopy height model.")
         if parameters.get("RECON") not in (None, "") and given != ["TRACK"]:
             return False, "A reconstruction folder goes with the GES export's tracking JSON."
+        if parameters.get("CRS") not in (None, "") and given != ["CLOUD"]:
+            return False, "The CRS applies to a point cloud only (a track or CHM brings its own)."
         return super().checkParameterValues(parameters, context)
 
-    def engine_arguments(self, parameters, context, feedback, stage):
-        arguments = []
-        if parameters.get("TRACK") not in (None, ""):
-            arguments.append(self.parameterAsFile(parameters, "TRACK", context))
-            recon = self.parameterAsFile(parameters, "RECON", context)
-            arguments += ["--recon", recon] if recon else []
-        elif parameters.get("CLOUD") not in (None, ""):
-            arguments += ["--cloud", self.parameterAsFile(parameters, "CLOUD", context)]
-        else:
-            arguments += ["--chm", raster_file(self, parameters, "CHM", context)]
-        crs = self.parameterAsCrs(parameters, "CRS", context)
-        if crs.isValid():
-            arguments += ["--crs", crs.authid()]
-        return [*arguments, "--out", str(stage / "run"),
-                *latitude_arguments(self, parameters, context)]
+    def stage_count(self, parameters):
+        """align, rasters, trees, outputs from a track (plus reconstruction); else three."""
+        if parameters.get("TRACK") in (None, ""):
+            return 3
+        return 4 if parameters.get("RECON") not in (None, "") else 5
 
+    def engine_steps(self, parameters, context, feedback, stage):
+        if parameters.get("TRACK") in (None, ""):
+            return super().engine_steps(parameters, context, feedback, stage)
+        track = self.parameterAsFile(parameters, "TRACK", context)
+        recon = self.parameterAsFile(parameters, "RECON", context)
+        steps = []
+        if not recon:
+            recon = str(stage / "reconstruction")
+            steps.append(["reconstruct", str(Path(track).parent), "--out", recon])
+        return [*steps, ["run", track, "--recon", recon, "--out", str(stage / "run")]]
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        if parameters.get("CLOUD") not in (None, ""):
+            arguments = ["--cloud", self.parameterAsFile(parameters, "CLOUD", context)]
+            crs = self.parameterAsCrs(parameters, "CRS", context)
+            arguments += ["--crs", crs.authid()] if crs.isValid() else []
+        else:
+            arguments = ["--chm", raster_file(self, parameters, "CHM", context)]
+        return [*arguments, "--out", str(stage / "run")]
 
 
 PLAN_OPTIONS = (

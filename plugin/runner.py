@@ -72,12 +72,13 @@ class StageProgress:
 
 
 def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
-               expected_stages: int = 1) -> list[str]:
+               progress: StageProgress | None = None) -> list[str]:
     """Run `command --progress jsonl arguments...` and return what it printed on stdout.
 
-    Progress lines on stderr go to `feedback`; when `feedback.isCanceled()` turns true the
-    engine is interrupted (it removes its staged outputs) and killed after a grace period.
-    Raises `EngineCanceledError` on cancel and `EngineError` with the engine's message on failure.
+    Progress lines on stderr go to `feedback` (through `progress`, which may span several
+    runs); when `feedback.isCanceled()` turns true the engine is interrupted (it removes its
+    staged outputs) and killed after a grace period. Raises `EngineCanceledError` on cancel
+    and `EngineError` with the engine's message on failure.
     """
     argv = [*command, "--progress", "jsonl", *arguments]
     feedback.pushCommandInfo(shlex.join(argv))
@@ -96,7 +97,7 @@ def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
     for reader in readers:
         reader.start()
 
-    progress = StageProgress(expected_stages)
+    progress = progress or StageProgress()
     stdout: list[str] = []
     stderr_tail: deque[str] = deque(maxlen=50)
     open_streams = 2
@@ -124,7 +125,6 @@ def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
                              "was written.")
     if returncode != 0:
         raise EngineError(engine_message(list(stderr_tail), returncode))
-    feedback.setProgress(100.0)
     return stdout
 
 

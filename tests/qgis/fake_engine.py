@@ -38,7 +38,7 @@ def option(args: list[str], name: str) -> str | None:
 def main(argv: list[str]) -> int:
     assert argv[:2] == ["--progress", "jsonl"], argv
     action, args = argv[2], argv[3:]
-    out = Path(option(args, "--out") or ".")
+    out = Path(option(args, "--out") or "")
     if action == "fail":
         emit({"stage": "track", "fraction": 0.0, "message": "reading"})
         print("forestfuel: error: bad.json: cameraFrames: missing", file=sys.stderr)
@@ -68,6 +68,8 @@ def main(argv: list[str]) -> int:
     print("plain text on stderr", file=sys.stderr)
     print("result on stdout")
     config = option(args, "--config")
+    if not option(args, "--out"):
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     for name in FILES.get(action, ()):
         (out / name).write_bytes(b"")

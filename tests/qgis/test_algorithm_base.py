@@ -11,10 +11,13 @@ import pytest
 from qgis.core import (
     QgsApplication,
     QgsCoordinateReferenceSystem,
+    QgsFeature,
+    QgsGeometry,
     QgsProcessingContext,
     QgsProcessingException,
     QgsProcessingFeedback,
     QgsProcessingParameterFileDestination,
+    QgsVectorLayer,
 )
 
 from plugin import runner
@@ -150,7 +153,11 @@ def test_track_and_align_arguments(loaded_plugin):
     assert arguments("track", {"TRACK": "/e/t.json", "FOOTAGE": "/f", "REQUIRE_FRAMES": True}) == [
         "/e/t.json", "--out", "/stage/cameras.gpkg", "--footage", "/f", "--require-frames"]
     assert arguments("align", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
-        "/e/t.json", "/r", "--out", "/stage/aligned"]
+        "/e/t.json", "/r", "--out", "/stage/aligned", "--match", "auto"]
+    assert arguments("align", {"TRACK": "/e/t.json", "RECON": "/c.ply", "MATCH": 2,
+                               "TRAJECTORY": "/c.txt", "PLY": True}) == [
+        "/e/t.json", "/c.ply", "--out", "/stage/aligned", "--match", "index",
+        "--trajectory", "/c.txt", "--ply"]
 
 
 def test_segment_arguments_with_latitude(loaded_plugin, tmp_path, small_chm):
@@ -159,12 +166,25 @@ def test_segment_arguments_with_latitude(loaded_plugin, tmp_path, small_chm):
     assert "--latitude" not in arguments("segment", {"CHM": str(small_chm)})
 
 
+def steps(name: str, parameters: dict) -> list[list[str]]:
+    return algorithm(name).engine_steps(parameters, QgsProcessingContext(),
+                                        QgsProcessingFeedback(), Path("/stage"))
+
+
 def test_pipeline_sources(loaded_plugin, small_chm):
-    assert arguments("pipeline", {"TRACK": "/e/t.json", "RECON": "/r"})[:3] == [
-        "/e/t.json", "--recon", "/r"]
-    assert arguments("pipeline", {"CHM": str(small_chm)}) == [
-        "--chm", str(small_chm), "--out", "/stage/run"]
+    assert steps("pipeline", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
+        ["run", "/e/t.json", "--recon", "/r", "--out", "/stage/run"]]
+    assert steps("pipeline", {"TRACK": "/e/t.json"}) == [
+        ["reconstruct", "/e", "--out", "/stage/reconstruction"],
+        ["run", "/e/t.json", "--recon", "/stage/reconstruction", "--out", "/stage/run"]]
+    assert steps("pipeline", {"CHM": str(small_chm)}) == [
+        ["run", "--chm", str(small_chm), "--out", "/stage/run"]]
+    crs = QgsCoordinateReferenceSystem("EPSG:26912")
+    assert steps("pipeline", {"CLOUD": "/c.laz", "CRS": crs}) == [
+        ["run", "--cloud", "/c.laz", "--crs", "EPSG:26912", "--out", "/stage/run"]]
     pipeline = algorithm("pipeline")
+    assert [pipeline.stage_count(p) for p in ({"CHM": "x"}, {"TRACK": "t", "RECON": "r"},
+                                              {"TRACK": "t"})] == [3, 4, 5]
     context = QgsProcessingContext()
     ok, message = pipeline.checkParameterValues({"OUTPUT": "/o"}, context)
     assert not ok and "exactly one input" in message
@@ -174,6 +194,32 @@ def test_pipeline_sources(loaded_plugin, small_chm):
     ok, message = pipeline.checkParameterValues({"CLOUD": "/c.laz", "RECON": "/r",
                                                  "OUTPUT": "/o"}, context)
     assert not ok and "reconstruction folder" in message
+    ok, message = pipeline.checkParameterValues({"CHM": str(small_chm), "CRS": crs,
+                                                 "OUTPUT": "/o"}, context)
+    assert not ok and "point cloud only" in message
+
+
+def test_fuel_gives_the_engine_a_copy_of_the_crowns(with_fake_engine, tmp_path):
+    crowns = QgsVectorLayer("Polygon?crs=EPSG:32633&field=tree_id:integer&field=species:string",
+                            "edited", "memory")
+    for tree_id, species in ((1, "conifer"), (2, "broadleaf")):
+        feature = QgsFeature(crowns.fields())
+        feature.setGeometry(QgsGeometry.fromWkt(f"POLYGON(({tree_id} 0, {tree_id + 1} 0, "
+                                                f"{tree_id + 1} 1, {tree_id} 0))"))
+        feature["tree_id"], feature["species"] = tree_id, species
+        crowns.dataProvider().addFeature(feature)
+    out = tmp_path / "refuelled.gpkg"
+    feedback = QgsProcessingFeedback()
+    commands = []
+    feedback.pushCommandInfo = commands.append  # the Python side of the feedback is enough
+    results, ok = algorithm("fuel").run({"CROWNS": crowns, "OUTPUT": str(out)},
+                                        QgsProcessingContext(), feedback)
+    assert ok
+    written = QgsVectorLayer(results["CROWNS"], "crowns", "ogr")
+    assert written.isValid() and results["CROWNS"].endswith("|layername=tree_crowns")
+    assert sorted(f["species"] for f in written.getFeatures()) == ["broadleaf", "conifer"]
+    assert written.crs().authid() == "EPSG:32633"
+    assert leftovers(tmp_path) == ["refuelled.gpkg"]
 
 
 def test_plan_arguments(loaded_plugin, small_chm):

@@ -17,7 +17,8 @@ from qgis_samples import SMALL_CHM_CRS, TREES
 from forestfuel_core import qgis_package
 
 ALGORITHMS = {"plan", "track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
-CROWN_FIELDS = {"tree_id", "species", "fuel_kg", "area_m2"}
+CROWN_FIELDS = {"tree_id", "height_max_m", "area_m2", "area_corrected_m2", "species", "lai",
+                "fuel_kg"}
 
 
 @dataclass

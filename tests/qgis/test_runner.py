@@ -48,10 +48,10 @@ class FakeFeedback:
 def test_progress_and_messages_are_relayed(fake_engine, tmp_path):
     feedback = FakeFeedback()
     stdout = run_engine([str(fake_engine)], ["work", "--out", str(tmp_path / "out")], feedback,
-                        expected_stages=2)
+                        StageProgress(expected_stages=2))
     assert stdout == ["result on stdout"]
     assert feedback.progress == sorted(feedback.progress)  # never backwards
-    assert feedback.progress[-1] == 100.0
+    assert feedback.progress[-1] == 100.0  # both stages done
     assert 45.0 <= feedback.progress[len(feedback.progress) // 2] <= 55.0
     assert "[first] first 0.0" in feedback.infos and "[second] second 0.0" in feedback.infos
     assert "stand fuel 12.5 t" in feedback.infos

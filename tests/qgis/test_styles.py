@@ -99,8 +99,8 @@ def test_geopackage_layers_load_with_their_styles(with_fake_engine, tmp_path, sm
     results, ok = algorithm.run({"CHM": str(small_chm), "OUTPUT": str(trees)}, context,
                                 QgsProcessingFeedback())
     assert ok
-    assert results["CROWNS"] == f"{trees}|layername=crowns"
-    assert results["TREETOPS"] == f"{trees}|layername=treetops"
+    assert results["CROWNS"] == f"{trees}|layername=tree_crowns"
+    assert results["TREETOPS"] == f"{trees}|layername=tree_tops"
     to_load = context.layersToLoadOnCompletion()
     crowns = to_load[results["CROWNS"]]
     assert crowns.name == "Tree crowns"
