@@ -8,6 +8,7 @@ else (engine lookup, configuration, progress, cancel, errors, styling) happens h
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ from qgis.core import (
     QgsProcessingAlgorithm,
     QgsProcessingContext,
     QgsProcessingException,
+    QgsProcessingOutputNumber,
     QgsProcessingParameterFolderDestination,
     QgsProcessingParameterRasterDestination,
     QgsProcessingUtils,
@@ -74,6 +76,18 @@ class OutputLayer:
     raster: bool = False
 
 
+@dataclass(frozen=True)
+class ReportValue:
+    """A number the engine writes into a JSON report in a folder destination, returned as
+    a numeric output (for the results panel and for models)."""
+
+    output: str
+    description: str
+    parameter: str
+    file: str
+    key: str
+
+
 class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     algorithm_id = ""
     display_name = ""
@@ -89,6 +103,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     """Progress stages the engine reports (each restarts its fraction at 0)."""
     deliveries: tuple[Delivery, ...] = ()
     layers: tuple[OutputLayer, ...] = ()
+    report_values: tuple[ReportValue, ...] = ()
 
     def __init__(self, engine_config: dict[str, Any] | None = None):
         super().__init__()
@@ -153,6 +168,10 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         for config_parameter in self._config_parameters():
             self.addParameter(config_parameter.definition())
 
+    def add_report_outputs(self) -> None:
+        for value in self.report_values:
+            self.addOutput(QgsProcessingOutputNumber(value.output, value.description))
+
     def processAlgorithm(self, parameters: dict, context: QgsProcessingContext, feedback):
         from .provider import engine_command  # the provider's settings pick the engine
 
@@ -183,6 +202,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                 deliver(staged, destinations[delivery.parameter])
         results: dict[str, Any] = {name: str(path) for name, path in destinations.items()}
         results.update(self._load_layers(destinations, context))
+        results.update(self._read_report_values(destinations))
         return results
 
     # -- helpers ---------------------------------------------------------------------------
@@ -227,6 +247,19 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
             if value:
                 found[delivery.parameter] = Path(value)
         return found
+
+    def _read_report_values(self, destinations: dict[str, Path]) -> dict[str, Any]:
+        values, reports = {}, {}
+        for value in self.report_values:
+            path = destinations[value.parameter] / value.file
+            if path not in reports:
+                try:
+                    reports[path] = json.loads(path.read_text(encoding="utf-8"))
+                except (OSError, ValueError) as exc:
+                    raise QgsProcessingException(f"{path}: cannot read the engine's report: "
+                                                 f"{exc}") from None
+            values[value.output] = reports[path].get(value.key)
+        return values
 
     def _load_layers(self, destinations: dict[str, Path], context) -> dict[str, str]:
         """Register the output layers to be loaded, styled, when the algorithm finishes."""

@@ -6,7 +6,6 @@ Running, progress, cancel, configuration, delivery and styling live in the base 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from qgis.core import (
@@ -15,7 +14,6 @@ from qgis.core import (
     QgsProcessing,
     QgsProcessingException,
     QgsProcessingOutputFile,
-    QgsProcessingOutputNumber,
     QgsProcessingOutputRasterLayer,
     QgsProcessingOutputVectorLayer,
     QgsProcessingParameterBoolean,
@@ -34,7 +32,7 @@ from qgis.core import (
     QgsVectorFileWriter,
 )
 
-from .algorithm import Delivery, ForestFuelAlgorithm, OutputLayer
+from .algorithm import Delivery, ForestFuelAlgorithm, OutputLayer, ReportValue
 
 GEOPACKAGE = "GeoPackage (*.gpkg)"
 CROWNS_LAYER = "tree_crowns"
@@ -169,9 +167,11 @@ class Align(ForestFuelAlgorithm):
     config_sections = ("align",)
     deliveries = (Delivery("aligned", "OUTPUT"),)
     MATCH = ("auto", "name", "index")
-    REPORT = {"SCALE": "scale", "RMSE_M": "rmse_m", "INLIERS": "inlier_count",
-              "FRAMES": "frame_count"}
-    """Outputs read from alignment.json: output name -> key."""
+    report_values = tuple(
+        ReportValue(output, text, "OUTPUT", "alignment.json", key) for output, text, key in (
+            ("SCALE", "Sim(3) scale", "scale"), ("RMSE_M", "Camera RMSE (m)", "rmse_m"),
+            ("INLIERS", "Frames used", "inlier_count"),
+            ("FRAMES", "Frames matched", "frame_count")))
 
     def initAlgorithm(self, config=None):
         self.addParameter(QgsProcessingParameterFile("TRACK", "GES 3D tracking JSON",
@@ -189,9 +189,7 @@ class Align(ForestFuelAlgorithm):
         self.add_config_parameters()
         self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT",
                                                                   "Aligned cloud folder"))
-        for name, text in (("SCALE", "Sim(3) scale"), ("RMSE_M", "Camera RMSE (m)"),
-                           ("INLIERS", "Frames used"), ("FRAMES", "Frames matched")):
-            self.addOutput(QgsProcessingOutputNumber(name, text))
+        self.add_report_outputs()
         self.addOutput(QgsProcessingOutputFile("ALIGNMENT", "Alignment report"))
         self.addOutput(QgsProcessingOutputFile("CLOUD", "Metric cloud"))
 
@@ -207,11 +205,8 @@ class Align(ForestFuelAlgorithm):
     def processAlgorithm(self, parameters, context, feedback):
         results = super().processAlgorithm(parameters, context, feedback)
         folder = Path(results["OUTPUT"])
-        report = json.loads((folder / "alignment.json").read_text(encoding="utf-8"))
-        results.update({name: report.get(key) for name, key in self.REPORT.items()})
-        results.update(ALIGNMENT=str(folder / "alignment.json"),
-                       CLOUD=str(folder / "cloud.laz"))
-        return results
+        return {**results, "ALIGNMENT": str(folder / "alignment.json"),
+                "CLOUD": str(folder / "cloud.laz")}
 
 
 class CanopyHeightModel(ForestFuelAlgorithm):
@@ -359,6 +354,11 @@ class Pipeline(ForestFuelAlgorithm):
         OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", inside="trees.gpkg",
                     sublayer=TOPS_LAYER),
     )
+    report_values = tuple(
+        ReportValue(output, text, "OUTPUT", "summary.json", key) for output, text, key in (
+            ("TREE_COUNT", "Trees", "tree_count"),
+            ("FOREST_AREA_M2", "Canopy area (m²)", "forest_area_m2"),
+            ("FUEL_LOAD_T", "Fuel load (t)", "fuel_load_t")))
     SOURCES = ("TRACK", "CLOUD", "CHM")
 
     def initAlgorithm(self, config=None):
@@ -382,6 +382,7 @@ class Pipeline(ForestFuelAlgorithm):
                                                       QgsProcessing.TypeVectorPolygon))
         self.addOutput(QgsProcessingOutputVectorLayer("TREETOPS", "Treetops",
                                                       QgsProcessing.TypeVectorPoint))
+        self.add_report_outputs()
 
     def checkParameterValues(self, parameters, context):
         given = [name for name in self.SOURCES if parameters.get(name) not in (None, "")]

@@ -36,45 +36,71 @@ WORDING = {
     "align.robust": "Robust alignment: down-weight and reject outlier frames "
                     "(off: plain Umeyama, as in the paper)",
     "align.outlier_threshold_m": "Outlier residual threshold (0: chosen from the residuals)",
+    "align.outlier_sigmas": "Outlier rule: reject beyond this many robust σ of the residuals",
+    "align.min_outlier_threshold_m": "Outlier rule: never reject a frame with a residual below",
     "raster.cell_size_m": "Raster cell size",
     "raster.height_normalized": "Cloud heights are already above ground (airborne LiDAR tile)",
-    "raster.leveling": "Levelling of the cloud before projection",
-    "raster.canopy_threshold": "Canopy rule",
+    "raster.leveling": "Levelling of the cloud before projection (pca: the paper's)",
+    "raster.terrain": "Terrain model (lowest: flat ground at the lowest cell, the paper's)",
+    "raster.ground_cell_size_m": "Ground filter: cell size of the lowest-point grid",
+    "raster.ground_max_window_m": "Ground filter: largest window (wider than any canopy gap "
+                                  "with no ground seen)",
+    "raster.ground_slope": "Ground filter: terrain slope tolerated (m per m)",
+    "raster.ground_initial_distance_m": "Ground filter: height above the opened surface that "
+                                        "ends ground, smallest window",
+    "raster.ground_max_distance_m": "Ground filter: largest such height",
+    "raster.canopy_threshold": "Canopy rule (relative: the paper's)",
     "raster.min_height_m": "Minimum canopy height (absolute rule)",
     "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
                                  "range (relative rule)",
-    "raster.fill_holes": "Fill empty cells before segmentation",
-    "segmentation.method": "Segmentation method",
+    "raster.fill_holes": "Fill empty CHM cells before segmentation",
+    "raster.fill_max_distance_m": "Leave no-data where the nearest point is farther than",
+    "segmentation.method": "Segmentation method (core_watershed: the paper's)",
     "segmentation.min_tree_height_m": "Minimum tree height",
+    "segmentation.fill_holes": "Fill empty CHM cells enclosed by data",
+    "segmentation.max_hole_area_m2": "Largest enclosed empty area to fill",
     "segmentation.core_alpha": "Tree core threshold α: cores are h > μ + α·σ (paper method)",
     "segmentation.window_slope": "Treetop window growth with height: radius = slope × h + "
                                  "intercept (m per m)",
     "segmentation.window_intercept_m": "Treetop window radius at zero height",
-    "segmentation.smoothing_sigma_m": "Smoothing of the CHM before treetop search (Gaussian σ)",
-    "fuel.conifer_mean_ratio": "Conifer rule: mean crown height above this share of its "
-                               "maximum",
-    "fuel.conifer_std_max_m": "Conifer rule: crown height standard deviation below (δ)",
+    "segmentation.window_max_radius_m": "Largest treetop window radius",
+    "segmentation.smoothing_sigma_m": "Gaussian smoothing σ of the CHM before the treetop "
+                                      "search",
+    "segmentation.watershed_halo_m": "Watershed tile overlap (0: one flood of the whole "
+                                     "raster)",
+    "fuel.species_rule": "Species rule (height_stats: the paper's)",
+    "fuel.conifer_apex_slope_min": "Crown shape rule: conifer when the crown falls off from "
+                                   "its top by at least (m per m)",
+    "fuel.conifer_mean_ratio": "Height rule: conifer when mean crown height exceeds this "
+                               "share of its maximum",
+    "fuel.conifer_std_max_m": "Height rule: … and its height standard deviation is below (δ)",
     "fuel.lai_broadleaf": "Leaf area index, broadleaf (m²/m²)",
     "fuel.lai_conifer": "Leaf area index, conifer (m²/m²)",
     "fuel.rho_broadleaf": "Fuel coefficient ρ, broadleaf (kg per m² of leaf area)",
     "fuel.rho_conifer": "Fuel coefficient ρ, conifer (kg per m² of leaf area)",
-    "fuel.alpha_geo_boreal": "Latitude factor α_geo for |latitude| ≥ 50°",
-    "fuel.alpha_geo_tropical": "Latitude factor α_geo for |latitude| < 23.5°",
-    "fuel.alpha_geo_temperate": "Latitude factor α_geo between 23.5° and 50°",
+    "fuel.alpha_geo_boreal": "Latitude factor α_geo, boreal latitudes",
+    "fuel.alpha_geo_tropical": "Latitude factor α_geo, tropical latitudes",
+    "fuel.alpha_geo_temperate": "Latitude factor α_geo, temperate latitudes",
+    "fuel.boreal_latitude_deg": "Boreal from |latitude|",
+    "fuel.tropical_latitude_deg": "Tropical below |latitude|",
     "reconstruction.backend": "Reconstruction backend",
     "reconstruction.weights": "Pi3 weights file, model.safetensors (empty: the user cache)",
     "reconstruction.chunk_size": "Pi-Long chunk length (frames)",
     "reconstruction.chunk_overlap": "Pi-Long chunk overlap (frames)",
-    "reconstruction.pilong_mode": "Pi-Long chunk alignment",
+    "reconstruction.pilong_mode": "Pi-Long chunk alignment (chain: the paper's)",
 }
+"""Wording of the engine's configuration keys; a key missing here is named after itself."""
 
 CHOICES = {
     "raster.leveling": ("none", "pca"),
+    "raster.terrain": ("ground_filter", "lowest"),
     "raster.canopy_threshold": ("absolute", "relative"),
     "segmentation.method": ("variable_window", "core_watershed"),
+    "fuel.species_rule": ("crown_shape", "height_stats"),
     "reconstruction.backend": ("auto", "mvs", "pilong"),
     "reconstruction.pilong_mode": ("anchored", "chain"),
 }
+"""The values of the engine's text keys that take one of a few; others are free text."""
 
 
 @dataclass(frozen=True)

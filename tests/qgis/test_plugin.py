@@ -124,3 +124,19 @@ def test_an_unexpected_engine_failure_does_not_take_qgis_down(loaded_plugin, mon
     provider.refreshAlgorithms()
     assert "UnicodeDecodeError" in provider.warningMessage()
     assert {algorithm.name() for algorithm in provider.algorithms()} == EXPECTED_ALGORITHMS
+
+
+def test_every_engine_parameter_is_worded(loaded_plugin, engine_executable):
+    """A key the engine gains still gets a parameter named after itself; this keeps the
+    wording (what it means, for which rule, in which unit) complete."""
+    from plugin.engine import engine_config
+    from plugin.parameters import CHOICES, WORDING
+
+    dump = engine_config([str(engine_executable)])
+    keys = {f"{section}.{key}" for section, table in dump.items() if isinstance(table, dict)
+            for key in table}
+    assert not keys - set(WORDING), "add these keys to plugin/parameters.py WORDING"
+    for key, choices in CHOICES.items():
+        section, name = key.split(".")
+        if key in keys:
+            assert dump[section][name] in choices, key

@@ -85,6 +85,9 @@ def test_pipeline_on_a_small_chm(qgis, small_chm, tmp_path):
     assert crowns.featureCount() == len(TREES)
     assert treetops.featureCount() == len(TREES)
     assert all(feature["fuel_kg"] > 0 for feature in crowns.getFeatures())
+    assert results["TREE_COUNT"] == len(TREES)
+    assert results["FUEL_LOAD_T"] == pytest.approx(
+        sum(feature["fuel_kg"] for feature in crowns.getFeatures()) / 1000)
 
 
 def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
