@@ -28,6 +28,11 @@ class AlignConfig:
     """Down-weight and reject outlier frames (default); False is plain Umeyama (paper)."""
     outlier_threshold_m: float = 0.0
     """Residual above which a frame is rejected; 0 picks it from the residuals (MAD rule)."""
+    outlier_sigmas: float = 4.0
+    """MAD rule: reject beyond this many robust sigmas (sigma = median residual / 1.538);
+    4 keeps 99.9 % of frames whose error is Gaussian."""
+    min_outlier_threshold_m: float = 0.01
+    """MAD rule: never reject a frame closer than this, however small the median residual."""
 
 
 @dataclass
