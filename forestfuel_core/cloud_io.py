@@ -523,13 +523,13 @@ class LazWriter(_StagedWriter):
     """Write chunks to a LAZ (or, by suffix, uncompressed LAS) file.
 
     LAS 1.4, point format 7 with colours (16-bit: value * 257), else 6; `confidence` becomes
-    an extra-bytes float32 dimension; the CRS is a WKT VLR (WKT1, which every LAS reader
-    understands). `offsets_m` default to the first chunk's minimum floored to whole metres;
-    with 1 mm scales that leaves +-2,147 km of room, and a point beyond it is an error.
-    The header's creation date is laspy's default (today).
+    an extra-bytes float32 dimension; the CRS (None for a cloud in an arbitrary frame) is a
+    WKT VLR (WKT1, which every LAS reader understands). `offsets_m` default to the first
+    chunk's minimum floored to whole metres; with 1 mm scales that leaves +-2,147 km of room,
+    and a point beyond it is an error. The header's creation date is laspy's default (today).
     """
 
-    def __init__(self, path: str | Path, crs: pyproj.CRS, *, offsets_m=None,
+    def __init__(self, path: str | Path, crs: pyproj.CRS | None, *, offsets_m=None,
                  scale_m: float = LAZ_SCALE_M):
         super().__init__(path)
         self.crs = crs
@@ -549,8 +549,9 @@ class LazWriter(_StagedWriter):
                 "confidence", np.float32, description="reconstruction confidence"))
         header.scales = np.full(3, self.scale_m)
         header.offsets = self.offsets_m if self.offsets_m is not None else np.zeros(3)
-        header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(
-            self.crs.to_wkt("WKT1_GDAL")))
+        if self.crs is not None:
+            header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(
+                self.crs.to_wkt("WKT1_GDAL")))
         header.global_encoding.wkt = True
         header.generating_software = f"ForestFuel {__version__}"
         header.system_identifier = "ForestFuel"
@@ -637,7 +638,7 @@ class PlyWriter(_StagedWriter):
         self._file.write(self._header())
 
 
-def write_laz(path: str | Path, chunks: Iterable[CloudChunk], crs: pyproj.CRS,
+def write_laz(path: str | Path, chunks: Iterable[CloudChunk], crs: pyproj.CRS | None,
               **options) -> int:
     """Write all `chunks` with a `LazWriter` (options: offsets_m, scale_m); returns the
     number of points written."""

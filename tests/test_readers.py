@@ -166,7 +166,8 @@ def test_cloud_with_tum_beside_it(tmp_path, suffix):
     if suffix == ".ply":
         cloud_io.write_ply(cloud_path, [cloud])
     else:
-        cloud_io.write_laz(cloud_path, [cloud], crs=cloud_io.pyproj.CRS.from_epsg(32633))
+        cloud_io.write_laz(cloud_path, [cloud], crs=None)
+        assert cloud_io.read_cloud_crs(cloud_path) is None
     write_tum(tmp_path / "dense.tum", np.arange(8) * 2.0, c2w)
     recon = read_reconstruction(cloud_path)
     assert recon.backend == "cloud+tum" and recon.info["frame_naming"] == "number"
