@@ -249,14 +249,13 @@ def align_reconstruction(track: CameraTrack, recon: Reconstruction,
     """Match the reconstruction's frames to the track's (by image name or index, see
     `match_frames`) and fit the Sim3 from the reconstruction frame to the track's ENU frame."""
     recon_path = recon.info.get("poses_path")
-    track_idx, recon_idx = match_frames(recon, track.frame_names(), track.frame_rate,
-                                        mode=match, track_path=track.source)
-    names = [track.frame_names()[i] for i in track_idx]
+    track_names = track.frame_names()
+    track_idx, recon_idx = match_frames(recon, track_names, track.frame_rate, mode=match)
+    names = [track_names[i] for i in track_idx]
     result = estimate_sim3(np.asarray(recon.centers)[recon_idx], track.centers_enu[track_idx],
                            config, frame_names=names, source_path=recon_path,
                            target_path=track.source)
-    return AlignmentResult(result.sim3, result.frame_names, result.residuals_m, result.inliers,
-                           result.method, result.threshold_m, np.asarray(track_idx))
+    return dataclasses.replace(result, track_indices=np.asarray(track_idx))
 
 
 def iter_metric_chunks(recon: Reconstruction, sim3: Sim3, frame: LocalFrame,

@@ -1,8 +1,9 @@
 """Point clouds on disk: PLY and LAS/LAZ, read and written in chunks.
 
-Reading never needs the whole cloud in memory: binary PLY is memory-mapped (the pages are the
-file's own, so a 50-million-point PLY costs about its size at most), LAS/LAZ is decoded by laspy
-chunk by chunk, ASCII PLY is parsed a block of lines at a time. Every reader yields
+Reading never needs the whole cloud in memory: binary PLY is streamed with sequential reads (or
+memory-mapped by `map_ply`/`read_cloud`, whose pages are the file's own, so a 50-million-point
+PLY costs about its size at most), LAS/LAZ is decoded by laspy chunk by chunk, ASCII PLY is
+parsed a block of lines at a time. Every reader yields
 `CloudChunk`s of float64 coordinates with the points that have NaN or infinite coordinates
 dropped; a cloud with no finite point is an error that names the file.
 
@@ -221,9 +222,14 @@ def map_ply(path: str | Path) -> PlyArrays:
 
 def _iter_ply_records(path: Path, layout: _PlyLayout, chunk_points: int) -> Iterator[np.ndarray]:
     if layout.encoding != "ascii":
-        vertices = _ply_memmap(path, layout)
-        for start in range(0, layout.vertex_count, chunk_points):
-            yield vertices[start:start + chunk_points]
+        # Plain sequential reads rather than the memory map: resident memory stays at one
+        # chunk, where touched map pages would stay resident until the map is dropped.
+        _ply_memmap(path, layout)  # checks the size
+        with open(path, "rb") as f:
+            f.seek(layout.header_bytes + layout.skip_before)
+            for start in range(0, layout.vertex_count, chunk_points):
+                count = min(chunk_points, layout.vertex_count - start)
+                yield np.fromfile(f, dtype=layout.vertex_dtype, count=count)
         return
     with open(path, "rb") as f:
         f.seek(layout.header_bytes)

@@ -166,6 +166,15 @@ def test_align_recovers_metric_utm_cloud(tmp_path, lat, lon, scale, epsg):
     assert sorted(p.name for p in out.iterdir()) == ["alignment.json", "cloud.laz"]
 
 
+@pytest.mark.parametrize(("lat", "lon", "epsg"), [(-37.81, 145.22, 32755), (64.85, -147.7, 32606)])
+def test_noise_free_alignment_is_exact_to_the_millimetre(tmp_path, lat, lon, epsg):
+    scene = Scene(tmp_path, lat, lon, scale=0.05, seed=8, outlier_fraction=0.0, noise_m=0.0)
+    out = tmp_path / "out"
+    assert run_align(scene.track, scene.write_pilong(tmp_path / "r"), "--out", out) == 0
+    _, error = assert_recovered(scene, out, epsg)
+    assert error.max() < 0.001  # LAZ steps are 1 mm
+
+
 def test_zone_edge_scene_crosses_the_edge_and_stays_in_the_scene_zone(tmp_path):
     scene = Scene(tmp_path, 45.3, 11.9985, scale=0.37, seed=3)
     _, lon, _ = scene.frame.enu_to_geodetic(scene.known_enu)

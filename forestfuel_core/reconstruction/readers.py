@@ -263,8 +263,7 @@ def _with_cloud(cloud_path: Path, c2w: np.ndarray, names: list[str], backend: st
 
 
 def match_frames(recon: Reconstruction, track_names: list[str], frame_rate: float = 30.0, *,
-                 mode: str = "auto",
-                 track_path: str | Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 mode: str = "auto") -> tuple[np.ndarray, np.ndarray]:
     """Pair the reconstruction's frames with GES frames: (track indices, recon indices),
     sorted by track index.
 
