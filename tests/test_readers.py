@@ -91,6 +91,7 @@ def test_pilong_folder(tmp_path):
     assert not recon.points.flags.owndata  # memory-mapped, not loaded
     # the poses file itself is accepted as the path too
     assert read_reconstruction(tmp_path / "run" / "camera_poses.txt").backend == "pilong"
+    assert read_reconstruction(tmp_path / "run" / "pcd" / "combined_pcd.ply").backend == "pilong"
 
 
 def test_c2w_lines_errors(tmp_path):

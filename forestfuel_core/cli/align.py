@@ -33,10 +33,17 @@ def register(subparsers) -> None:
                         help="pair frames by image name or by order (default: what the "
                              "reconstruction format implies)")
     parser.add_argument("--ply", action="store_true", help="also write DIR/cloud.ply")
-    parser.add_argument("--chunk-points", type=int, default=DEFAULT_CHUNK_POINTS,
+    parser.add_argument("--chunk-points", type=_positive_int, default=DEFAULT_CHUNK_POINTS,
                         metavar="N", help="points transformed per step (memory bound)")
     add_config_options(parser)
     parser.set_defaults(func=run)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
 
 
 def run(args: argparse.Namespace, progress) -> int:

@@ -67,6 +67,9 @@ def read_reconstruction(path: str | Path, trajectory: str | Path | None = None) 
         return read_cloud_with_trajectory(path, trajectory)
     if path.is_file() and path.name in (PILONG_POSES, "images.txt"):
         path = path.parent
+    elif path.is_file() and path.parts[-2:] == PILONG_CLOUD.parts \
+            and (path.parent.parent / PILONG_POSES).is_file():
+        path = path.parent.parent
     for reader in READERS:
         if reader.detect(path):
             return reader.read(path)
