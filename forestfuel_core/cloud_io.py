@@ -157,7 +157,8 @@ def _parse_ply_header(path: Path) -> _PlyLayout:
     raise InputError("PLY file has no vertex element", path, "element vertex")
 
 
-def _ply_memmap(path: Path, layout: _PlyLayout) -> np.memmap:
+def _vertex_offset(path: Path, layout: _PlyLayout) -> int:
+    """Byte offset of the first vertex of a binary PLY, once the file is known to hold them."""
     offset = layout.header_bytes + layout.skip_before
     needed = layout.vertex_count * layout.vertex_dtype.itemsize
     available = path.stat().st_size - offset
@@ -165,8 +166,12 @@ def _ply_memmap(path: Path, layout: _PlyLayout) -> np.memmap:
         raise InputError(f"file is truncated: the header declares {layout.vertex_count} "
                          f"vertices ({needed} bytes) but only {max(available, 0)} bytes follow",
                          path, "element vertex")
-    return np.memmap(path, dtype=layout.vertex_dtype, mode="r", offset=offset,
-                     shape=(layout.vertex_count,))
+    return offset
+
+
+def _ply_memmap(path: Path, layout: _PlyLayout) -> np.memmap:
+    return np.memmap(path, dtype=layout.vertex_dtype, mode="r",
+                     offset=_vertex_offset(path, layout), shape=(layout.vertex_count,))
 
 
 def _color_names(names: tuple[str, ...]) -> tuple[str, str, str] | None:
@@ -224,9 +229,9 @@ def _iter_ply_records(path: Path, layout: _PlyLayout, chunk_points: int) -> Iter
     if layout.encoding != "ascii":
         # Plain sequential reads rather than the memory map: resident memory stays at one
         # chunk, where touched map pages would stay resident until the map is dropped.
-        _ply_memmap(path, layout)  # checks the size
+        offset = _vertex_offset(path, layout)
         with open(path, "rb") as f:
-            f.seek(layout.header_bytes + layout.skip_before)
+            f.seek(offset)
             for start in range(0, layout.vertex_count, chunk_points):
                 count = min(chunk_points, layout.vertex_count - start)
                 yield np.fromfile(f, dtype=layout.vertex_dtype, count=count)

@@ -384,7 +384,8 @@ READERS = (
                          lambda p: p.is_dir() and (p / PILONG_POSES).is_file(), read_pilong),
     ReconstructionReader("colmap", "a COLMAP text model folder (images.txt, points3D.txt)",
                          lambda p: _colmap_dir(p) is not None, read_colmap),
-    ReconstructionReader("cloud", "a PLY/LAS/LAZ cloud with a TUM trajectory beside it",
+    ReconstructionReader("cloud", "a PLY/LAS/LAZ cloud with a TUM trajectory beside it (or "
+                         "a TUM file or COLMAP images.txt given as its trajectory)",
                          lambda p: p.is_file() and p.suffix.lower() in CLOUD_SUFFIXES,
                          read_cloud_with_trajectory),
 )
