@@ -98,3 +98,19 @@ def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
     assert "forestfuel: error:" in result.stdout + result.stderr
     assert "broken.json" in result.stdout + result.stderr
     assert sorted(path.name for path in tmp_path.iterdir()) == ["broken.json"]
+
+
+def test_plan_an_orbit_around_a_clicked_point(qgis, tmp_path):
+    esp, preview = tmp_path / "stand 4.esp", tmp_path / "stand 4.gpkg"
+    result = qgis.run_algorithm("plan", TARGET="-119.5,49.2 [EPSG:4326]", GROUND_M=900,
+                                FRAMES=72, OUTPUT=esp, PREVIEW=preview)
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    project = json.loads(esp.read_text())
+    assert project["scenes"] and "stand 4" in esp.read_text()
+    cameras = QgsVectorLayer(results["CAMERAS"], "cameras", "ogr")
+    footprints = QgsVectorLayer(results["FOOTPRINTS"], "footprints", "ogr")
+    assert cameras.isValid() and footprints.isValid()
+    assert cameras.featureCount() == 72 and footprints.featureCount() == 72
+    assert cameras.crs() == QgsCoordinateReferenceSystem("EPSG:32611")  # UTM 11N at 119.5° W
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["stand 4.esp", "stand 4.gpkg"]
