@@ -16,16 +16,43 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+STAGING_PREFIX = ".forestfuel-"
+
 
 @contextmanager
 def staging_folder(beside: Path) -> Iterator[Path]:
-    """A new hidden folder in `beside` (created if needed), deleted with all it holds after."""
+    """A new hidden folder in `beside` (created if needed), deleted with all it holds after.
+
+    Its name holds this process's id, so that folders left by a QGIS that died are removed
+    by the next run in the same place.
+    """
     beside.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".forestfuel-", dir=beside))
+    remove_orphaned_staging(beside)
+    stage = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", dir=beside))
     try:
         yield stage
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def remove_orphaned_staging(folder: Path) -> None:
+    """Delete staging folders in `folder` whose process no longer exists (POSIX only)."""
+    if os.name != "posix":
+        return
+    for candidate in folder.glob(f"{STAGING_PREFIX}*-*"):
+        pid = candidate.name[len(STAGING_PREFIX):].split("-", 1)[0]
+        if candidate.is_dir() and pid.isdigit() and not _process_exists(int(pid)):
+            shutil.rmtree(candidate, ignore_errors=True)
+
+
+def _process_exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process
+    return True
 
 
 def deliver(staged: Path, destination: Path) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import queue
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -80,13 +81,16 @@ def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
     staged outputs) and killed after a grace period. Raises `EngineCanceledError` on cancel
     and `EngineError` with the engine's message on failure.
     """
+    if shutil.which(command[0]) is None:
+        raise EngineNotFoundError(f"The ForestFuel engine {command[0]} does not exist or "
+                                  "cannot be run. " + INSTALL_HINT)
     argv = [*command, "--progress", "jsonl", *arguments]
     feedback.pushCommandInfo(shlex.join(argv))
     try:
-        child = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True, encoding="utf-8",
-                                 errors="replace", env=engine_environment(), bufsize=1,
-                                 creationflags=subprocess_flags())
+        child = subprocess.Popen(_stopped_with_parent(argv), stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                 encoding="utf-8", errors="replace", env=engine_environment(),
+                                 bufsize=1, creationflags=subprocess_flags())
     except OSError as exc:
         raise EngineNotFoundError(f"Cannot run the ForestFuel engine {command[0]}: {exc}. "
                              + INSTALL_HINT) from exc
@@ -126,6 +130,13 @@ def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
     if returncode != 0:
         raise EngineError(engine_message(list(stderr_tail), returncode))
     return stdout
+
+
+def _stopped_with_parent(argv: list[str]) -> list[str]:
+    """On Linux the engine is started through util-linux's setpriv so that it is
+    interrupted (and removes its staged files) if QGIS dies while it runs."""
+    setpriv = shutil.which("setpriv") if sys.platform.startswith("linux") else None
+    return [setpriv, "--pdeathsig", "INT", *argv] if setpriv else argv
 
 
 def _read_lines(name: str, stream, lines: queue.Queue) -> None:

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
 from plugin import runner
 from plugin.engine import EngineError, EngineNotFoundError
+from plugin.outputs import STAGING_PREFIX, staging_folder
 from plugin.runner import EngineCanceledError, StageProgress, run_engine
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 class FakeFeedback:
@@ -109,3 +118,39 @@ def test_stage_progress_spreads_stages_and_never_goes_back():
     for stage in ("c", "d", "e"):
         progress.update(stage, 0.0)
     assert progress.update("e", 1.0)[0] == 100.0
+
+
+def test_engine_stops_and_cleans_up_when_qgis_dies(fake_engine, tmp_path):
+    """A stand-in for QGIS runs the engine and is killed; the engine is interrupted."""
+    if shutil.which("setpriv") is None:
+        pytest.skip("util-linux setpriv is not installed")
+    out = tmp_path / "out"
+    host = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(REPO_ROOT)!r})
+        from plugin.runner import run_engine
+        from test_runner import FakeFeedback
+        run_engine([{str(fake_engine)!r}], ["hang", "--out", {str(out)!r}], FakeFeedback())
+        """)], cwd=Path(__file__).parent, env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+    deadline = time.monotonic() + 60
+    while not (out / "partial.txt").exists():
+        assert time.monotonic() < deadline and host.poll() is None, "the engine never started"
+        time.sleep(0.05)
+    host.kill()
+    host.wait()
+    while out.exists():
+        assert time.monotonic() < deadline, "the engine outlived QGIS"
+        time.sleep(0.05)
+
+
+def test_staging_left_by_a_dead_qgis_is_removed(tmp_path):
+    finished = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True)
+    dead = tmp_path / f"{STAGING_PREFIX}{finished.stdout.strip()}-abc"
+    alive = tmp_path / f"{STAGING_PREFIX}{os.getpid()}-def"
+    for folder in (dead, alive):
+        (folder / "canopy").mkdir(parents=True)
+    with staging_folder(tmp_path) as stage:
+        assert stage.name.startswith(f"{STAGING_PREFIX}{os.getpid()}-")
+        assert not dead.exists() and alive.exists()
+    assert not stage.exists()
