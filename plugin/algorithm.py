@@ -117,8 +117,13 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
 
     def engine_steps(self, parameters: dict, context: QgsProcessingContext, feedback,
                      stage: Path) -> list[list[str]]:
-        """The engine runs, in order: by default the one subcommand."""
+        """The engine runs, in order: by default the one subcommand. The configuration
+        options go to the steps whose subcommand is in `configured_commands`."""
         return [[self.command, *self.engine_arguments(parameters, context, feedback, stage)]]
+
+    @property
+    def configured_commands(self) -> set[str]:
+        return {self.command}
 
     def stage_count(self, parameters: dict) -> int:
         return self.expected_stages
@@ -188,7 +193,9 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
             progress = StageProgress(self.stage_count(parameters))
             try:
                 for step in steps:
-                    run_engine(command, [*step, *config_arguments], feedback, progress)
+                    configured = step[0] in self.configured_commands
+                    run_engine(command, [*step, *(config_arguments if configured else [])],
+                               feedback, progress)
             except EngineError as exc:
                 raise QgsProcessingException(str(exc)) from None
             feedback.setProgress(100.0)

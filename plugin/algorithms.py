@@ -343,7 +343,8 @@ class Pipeline(ForestFuelAlgorithm):
                "output folder receives the canopy rasters (dsm, dtm, chm, density), trees.gpkg "
                "(tree crowns with species and fuel load, treetops), labels.tif, summary.json "
                "with the stand totals and report.png; from a GES export also cloud.laz and "
-               "alignment.json. The CHM, crowns and treetops are loaded, styled.")
+               "alignment.json, and cameras.gpkg with the GES cameras and flight path. The "
+               "CHM, crowns, treetops and cameras are loaded, styled.")
     config_sections = ("reconstruction", "align", "raster", "segmentation", "fuel")
     deliveries = (Delivery("run", "OUTPUT"),)
     layers = (
@@ -353,7 +354,12 @@ class Pipeline(ForestFuelAlgorithm):
                     sublayer=CROWNS_LAYER),
         OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", inside="trees.gpkg",
                     sublayer=TOPS_LAYER),
+        OutputLayer("CAMERAS", "OUTPUT", "GES cameras", "cameras", inside="cameras.gpkg",
+                    sublayer="cameras"),
+        OutputLayer("FLIGHT_PATH", "OUTPUT", "GES flight path", "flight_path",
+                    inside="cameras.gpkg", sublayer="flight_path"),
     )
+    configured_commands = {"reconstruct", "run"}
     report_values = tuple(
         ReportValue(output, text, "OUTPUT", "summary.json", key) for output, text, key in (
             ("TREE_COUNT", "Trees", "tree_count"),
@@ -382,6 +388,10 @@ class Pipeline(ForestFuelAlgorithm):
                                                       QgsProcessing.TypeVectorPolygon))
         self.addOutput(QgsProcessingOutputVectorLayer("TREETOPS", "Treetops",
                                                       QgsProcessing.TypeVectorPoint))
+        self.addOutput(QgsProcessingOutputVectorLayer("CAMERAS", "GES cameras",
+                                                      QgsProcessing.TypeVectorPoint))
+        self.addOutput(QgsProcessingOutputVectorLayer("FLIGHT_PATH", "GES flight path",
+                                                      QgsProcessing.TypeVectorLine))
         self.add_report_outputs()
 
     def checkParameterValues(self, parameters, context):
@@ -396,10 +406,11 @@ class Pipeline(ForestFuelAlgorithm):
         return super().checkParameterValues(parameters, context)
 
     def stage_count(self, parameters):
-        """align, rasters, trees, outputs from a track (plus reconstruction); else three."""
+        """rasters, trees, outputs; from a track also reconstruction, align and the camera
+        layers."""
         if parameters.get("TRACK") in (None, ""):
             return 3
-        return 4 if parameters.get("RECON") not in (None, "") else 5
+        return 5 if parameters.get("RECON") not in (None, "") else 6
 
     def engine_steps(self, parameters, context, feedback, stage):
         if parameters.get("TRACK") in (None, ""):
@@ -410,7 +421,8 @@ class Pipeline(ForestFuelAlgorithm):
         if not recon:
             recon = str(stage / "reconstruction")
             steps.append(["reconstruct", str(Path(track).parent), "--out", recon])
-        return [*steps, ["run", track, "--recon", recon, "--out", str(stage / "run")]]
+        return [*steps, ["run", track, "--recon", recon, "--out", str(stage / "run")],
+                ["track", track, "--out", str(stage / "run" / "cameras.gpkg")]]
 
     def engine_arguments(self, parameters, context, feedback, stage):
         if parameters.get("CLOUD") not in (None, ""):

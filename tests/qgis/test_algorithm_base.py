@@ -96,6 +96,26 @@ def test_user_config_file_is_the_base_of_the_overrides(with_fake_engine, tmp_pat
     assert "lai_conifer = 2.8" in config and "preset" not in config
 
 
+class EchoTwice(Echo):
+    """Two engine runs; only the first takes the configuration."""
+
+    def engine_steps(self, parameters, context, feedback, stage):
+        return [["work", "--out", str(stage / "first")], ["plain", "--out", str(stage / "out")]]
+
+
+def test_steps_run_in_order_with_the_configuration_where_it_applies(with_fake_engine,
+                                                                     tmp_path):
+    feedback = QgsProcessingFeedback()
+    commands = []
+    feedback.pushCommandInfo = commands.append
+    results, ok = EchoTwice(ENGINE_CONFIG).create().run(
+        {"OUTPUT": str(tmp_path / "r.txt"), "PRESET": 1}, QgsProcessingContext(), feedback)
+    assert ok
+    assert [command.split()[3] for command in commands] == ["work", "plain"]
+    assert "--preset paper" in commands[0] and "--preset" not in commands[1]
+    assert json.loads((tmp_path / "r.txt").read_text())["action"] == "plain"
+
+
 def test_engine_error_becomes_processing_exception(with_fake_engine, tmp_path):
     algorithm = echo("fail")
     with pytest.raises(QgsProcessingException) as error:
@@ -172,11 +192,13 @@ def steps(name: str, parameters: dict) -> list[list[str]]:
 
 
 def test_pipeline_sources(loaded_plugin, small_chm):
+    cameras = ["track", "/e/t.json", "--out", "/stage/run/cameras.gpkg"]
     assert steps("pipeline", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
-        ["run", "/e/t.json", "--recon", "/r", "--out", "/stage/run"]]
+        ["run", "/e/t.json", "--recon", "/r", "--out", "/stage/run"], cameras]
     assert steps("pipeline", {"TRACK": "/e/t.json"}) == [
         ["reconstruct", "/e", "--out", "/stage/reconstruction"],
-        ["run", "/e/t.json", "--recon", "/stage/reconstruction", "--out", "/stage/run"]]
+        ["run", "/e/t.json", "--recon", "/stage/reconstruction", "--out", "/stage/run"],
+        cameras]
     assert steps("pipeline", {"CHM": str(small_chm)}) == [
         ["run", "--chm", str(small_chm), "--out", "/stage/run"]]
     crs = QgsCoordinateReferenceSystem("EPSG:26912")
@@ -184,7 +206,7 @@ def test_pipeline_sources(loaded_plugin, small_chm):
         ["run", "--cloud", "/c.laz", "--crs", "EPSG:26912", "--out", "/stage/run"]]
     pipeline = algorithm("pipeline")
     assert [pipeline.stage_count(p) for p in ({"CHM": "x"}, {"TRACK": "t", "RECON": "r"},
-                                              {"TRACK": "t"})] == [3, 4, 5]
+                                              {"TRACK": "t"})] == [3, 5, 6]
     context = QgsProcessingContext()
     ok, message = pipeline.checkParameterValues({"OUTPUT": "/o"}, context)
     assert not ok and "exactly one input" in message
