@@ -89,9 +89,26 @@ class ReconstructionConfig:
     weights: str = ""
     """Path to Pi3 model.safetensors; empty means the user cache."""
     chunk_size: int = 60
+    """Pi-Long: frames per Pi3 run."""
     chunk_overlap: int = 30
+    """Pi-Long: frames shared by neighbouring chunks (they tie the chunks together)."""
     pilong_mode: str = "anchored"
-    """"anchored" (chunks aligned to GES centres) or "chain" (paper: chain + loop closure)."""
+    """"anchored" (each chunk Sim3-aligned to the GES camera centres, no drift) or "chain"
+    (paper: chunk-to-chunk alignment + loop closure; metric scale comes from `align`)."""
+    pilong_image_width: int = 504
+    """Frames are resized to this width (height to the aspect ratio, multiples of 14)."""
+    pilong_loop_closure: bool = True
+    """Chain mode: loop chunks between revisits found from the GES camera geometry."""
+    pilong_loop_chunk_size: int = 20
+    """Frames taken around each end of a loop pair (a loop chunk has twice as many)."""
+    pilong_conf_threshold_coef: float = 0.75
+    """Keep points with confidence >= coef x the chunk's mean confidence."""
+    pilong_sample_ratio: float = 0.015
+    """Fraction of the confident points kept (random, seeded); 1.0 keeps all."""
+    pilong_precision: str = "bfloat16"
+    """Pi3 trunk precision: "bfloat16" (autocast) or "float32"; output heads are float32."""
+    pilong_device: str = "auto"
+    """"auto" (CUDA when available, else CPU), or a torch device such as "cuda:1"."""
 
 
 @dataclass

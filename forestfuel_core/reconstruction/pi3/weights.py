@@ -37,7 +37,8 @@ def expected_shapes(config: Pi3Config | None = None) -> dict[str, tuple[int, ...
 
 def verify_weights_file(path: str | Path, config: Pi3Config | None = None) -> int:
     """Check that `path` is a safetensors file with exactly the architecture's keys, shapes and
-    floating-point tensors; return its number of parameters. Reads only the header."""
+    floating-point tensors; return its number of parameters. Reads only the header
+    (safetensors itself refuses a file shorter than its header says, e.g. a cut download)."""
     from safetensors import safe_open
 
     path = Path(path)
@@ -64,12 +65,7 @@ def verify_weights_file(path: str | Path, config: Pi3Config | None = None) -> in
             raise InputError(f"shape {list(shape)}, expected {list(shapes[key])}", path, key)
         if dtype not in ("F32", "F16", "BF16"):
             raise InputError(f"dtype {dtype}, expected a floating-point tensor", path, key)
-    n_params = sum(torch.Size(s).numel() for s, _ in found.values())
-    min_bytes = sum(torch.Size(s).numel() * (4 if d == "F32" else 2) for s, d in found.values())
-    if path.stat().st_size < min_bytes:
-        raise InputError(f"file is truncated: {path.stat().st_size} bytes, its tensors need "
-                         f"{min_bytes}", path)
-    return n_params
+    return sum(torch.Size(shape).numel() for shape, _ in found.values())
 
 
 def load_pi3(path: str | Path, device: str | torch.device = "cpu",
