@@ -101,6 +101,9 @@ class ReconstructionConfig:
     """Chain mode: loop chunks between revisits found from the GES camera geometry."""
     pilong_loop_chunk_size: int = 20
     """Frames taken around each end of a loop pair (a loop chunk has twice as many)."""
+    pilong_outlier_refit: bool = True
+    """Finish each chunk alignment by refitting without outlier pixels (paper: Huber IRLS
+    only, whose scale is ~2.5 % off with 20 % wrong pixels; the refit brings it to 0.01 %)."""
     pilong_conf_threshold_coef: float = 0.75
     """Keep points with confidence >= coef x the chunk's mean confidence."""
     pilong_sample_ratio: float = 0.015
@@ -134,7 +137,7 @@ def preset(name: str) -> Config:
             align=AlignConfig(robust=False),
             raster=RasterConfig(leveling="pca", canopy_threshold="relative", fill_holes=False),
             segmentation=SegmentationConfig(method="core_watershed"),
-            reconstruction=ReconstructionConfig(pilong_mode="chain"),
+            reconstruction=ReconstructionConfig(pilong_mode="chain", pilong_outlier_refit=False),
         )
     raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}",
                      field="preset")

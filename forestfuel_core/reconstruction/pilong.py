@@ -198,7 +198,8 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
                 _centre_rmse(t, store.load(f"chunk_{k}", "c2w"), track.c2w_enu[s:e])
                 for k, (t, (s, e)) in enumerate(zip(transforms, chunks, strict=True))]
         else:
-            transforms = _chain_transforms(store, chunks, loop_runs, info)
+            transforms = _chain_transforms(store, chunks, loop_runs,
+                                           config.pilong_outlier_refit, info)
         on_progress(0.95, "merging chunks")
         names = track.frame_names() if track is not None else [p.name for p in images]
         recon = _merge(store, chunks, transforms, config, names, info)
@@ -212,8 +213,11 @@ def _centre_rmse(sim: Sim3, pred_c2w: np.ndarray, gt_c2w: np.ndarray) -> float:
 
 
 def _chain_transforms(store: PredictionStore, chunks: list[tuple[int, int]],
-                      loop_runs: list[LoopRun], info: dict) -> list[Sim3]:
+                      loop_runs: list[LoopRun], outlier_refit: bool, info: dict) -> list[Sim3]:
     """Chunk k -> chunk 0 transforms from the overlaps and the loop chunks."""
+
+    def align(ref: tuple[np.ndarray, np.ndarray], new: tuple[np.ndarray, np.ndarray]) -> Sim3:
+        return align_overlap(*ref, *new, outlier_refit=outlier_refit)
 
     def frames_of(name: str, offset: int, count: int) -> tuple[np.ndarray, np.ndarray]:
         return (store.load(name, "points")[offset:offset + count],
@@ -225,18 +229,16 @@ def _chain_transforms(store: PredictionStore, chunks: list[tuple[int, int]],
         shared = prev_end - start
         ref = frames_of(f"chunk_{k - 1}", start - prev_start, shared)
         new = frames_of(f"chunk_{k}", 0, shared)
-        relative.append(align_overlap(*ref, *new))
+        relative.append(align(ref, new))
     loops = []
     for run in loop_runs:
         len_a = run.window_a[1] - run.window_a[0]
         len_b = run.window_b[1] - run.window_b[0]
         chunk_a, chunk_b = chunks[run.chunk_a], chunks[run.chunk_b]
-        loop_to_a = align_overlap(
-            *frames_of(f"chunk_{run.chunk_a}", run.window_a[0] - chunk_a[0], len_a),
-            *frames_of(run.name, 0, len_a))
-        loop_to_b = align_overlap(
-            *frames_of(f"chunk_{run.chunk_b}", run.window_b[0] - chunk_b[0], len_b),
-            *frames_of(run.name, len_a, len_b))
+        loop_to_a = align(frames_of(f"chunk_{run.chunk_a}", run.window_a[0] - chunk_a[0], len_a),
+                          frames_of(run.name, 0, len_a))
+        loop_to_b = align(frames_of(f"chunk_{run.chunk_b}", run.window_b[0] - chunk_b[0], len_b),
+                          frames_of(run.name, len_a, len_b))
         loops.append(Sim3Edge(run.chunk_a, run.chunk_b, loop_to_a.compose(loop_to_b.inverse())))
     info["loop_chunks"] = [(r.chunk_a, r.window_a, r.chunk_b, r.window_b) for r in loop_runs]
     info["relative_scales"] = [round(s.scale, 6) for s in relative]

@@ -3,7 +3,8 @@
 Neighbouring chunks share `overlap` frames. Pi3 predicts a point for every pixel of those frames
 in both chunks, so the same pixels give point correspondences without any matching; the Sim3
 is a confidence-weighted Umeyama fit refined by iteratively reweighted least squares with a
-Huber weight (Pi-Long: delta 0.1, 5 iterations).
+Huber weight (Pi-Long: delta 0.1, 5 iterations), optionally finished by a refit without the
+outliers (ForestFuel's default; see `robust_sim3`).
 """
 
 from __future__ import annotations
@@ -37,15 +38,27 @@ def chunk_ranges(n_frames: int, chunk_size: int = 60, overlap: int = 30
 
 
 def robust_sim3(source: np.ndarray, target: np.ndarray, weights: np.ndarray,
-                delta: float = HUBER_DELTA, iterations: int = IRLS_ITERATIONS) -> Sim3:
+                delta: float = HUBER_DELTA, iterations: int = IRLS_ITERATIONS,
+                outlier_refit: bool = True) -> Sim3:
     """Sim3 taking source (N, 3) onto target (N, 3): weighted Umeyama, then `iterations` rounds
     of IRLS where each point's weight is its prior weight times the Huber weight
-    min(1, delta / residual) of its current residual."""
+    min(1, delta / residual) of its current residual (Pi-Long).
+
+    outlier_refit: finish with one Umeyama fit on the points whose residual is within
+    max(delta, 3 x median residual). Huber weights bound each outlier's pull but never remove
+    it: with 20 % grossly wrong pixels the Huber-only scale is about 2.5 % low, after the
+    refit it is within 0.01 % (tests/test_pilong.py).
+    """
     sim = umeyama(source, target, weights)
     for _ in range(iterations):
         residuals = np.linalg.norm(sim.apply(source) - target, axis=1)
         huber = np.minimum(1.0, delta / np.maximum(residuals, 1e-12))
         sim = umeyama(source, target, weights * huber)
+    if outlier_refit:
+        residuals = np.linalg.norm(sim.apply(source) - target, axis=1)
+        inliers = residuals <= max(delta, 3.0 * float(np.median(residuals)))
+        if inliers.sum() >= 3:
+            sim = umeyama(source[inliers], target[inliers], weights[inliers])
     return sim
 
 
@@ -68,7 +81,7 @@ def overlap_correspondences(points_ref: np.ndarray, conf_ref: np.ndarray,
 
 def align_overlap(points_ref: np.ndarray, conf_ref: np.ndarray, points_new: np.ndarray,
                   conf_new: np.ndarray, delta: float = HUBER_DELTA,
-                  iterations: int = IRLS_ITERATIONS) -> Sim3:
+                  iterations: int = IRLS_ITERATIONS, outlier_refit: bool = True) -> Sim3:
     """The Sim3 taking the new chunk's frame onto the reference chunk's frame, from their
     shared frames (see `overlap_correspondences`)."""
     source, target, weights = overlap_correspondences(points_ref, conf_ref, points_new,
@@ -76,4 +89,4 @@ def align_overlap(points_ref: np.ndarray, conf_ref: np.ndarray, points_new: np.n
     if len(source) < 3 or weights.sum() <= 0:
         raise DegenerateInputError(f"only {len(source)} confident pixels shared by two "
                                    "overlapping chunks; cannot align them")
-    return robust_sim3(source, target, weights, delta, iterations)
+    return robust_sim3(source, target, weights, delta, iterations, outlier_refit)
