@@ -171,8 +171,10 @@ def test_missing_weights_say_how_to_get_them(tmp_path, monkeypatch):
     assert "CC BY-NC 4.0" in text
     with pytest.raises(InputError, match="reconstruction.weights: Pi3 weights not found"):
         weights.resolve_weights_path(str(tmp_path / "nowhere.safetensors"))
+    assert not weights.weights_available("")
     configured = save_tiny_checkpoint(tmp_path / "mine.safetensors", tiny_model())
     assert weights.resolve_weights_path(str(configured)) == configured
+    assert weights.weights_available(str(configured))
 
 
 def test_weights_download_command_states_the_licence_and_checks_the_file(

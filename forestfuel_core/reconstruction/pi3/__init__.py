@@ -1,7 +1,12 @@
-"""Pi3, the feed-forward multi-view reconstruction network behind the Pi-Long backend.
+"""Pi3, the feed-forward multi-view reconstruction network, and the Pi-Long machinery around it.
 
-`Pi3` is a clean-room implementation that loads the official checkpoint with strict=True;
-`weights` finds, checks and loads that checkpoint; `preprocess` resizes frames as upstream does.
+- `model`: a clean-room Pi3 that loads the official checkpoint with strict=True;
+- `weights`: finds, checks (safetensors only) and loads that checkpoint, and the synthetic
+  weights of the parity fixture; `preprocess` resizes frames as Pi-Long does;
+  `inference` runs the network (bf16 autocast, fp32 heads);
+- `chunks`, `loops`, `pose_graph`: Pi-Long's chunk schedule and overlap Sim3, loop pairs from
+  the GES geometry, and the chunk-level Sim3 pose graph. `reconstruction.pilong` strings them
+  together into the backend.
 """
 
 from forestfuel_core.reconstruction.pi3.model import Pi3, Pi3Config, Pi3Output

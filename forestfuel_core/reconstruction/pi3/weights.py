@@ -99,6 +99,16 @@ def resolve_weights_path(configured: str = "") -> Path:
                      field="reconstruction.weights")
 
 
+def weights_available(configured: str = "") -> bool:
+    """Whether `resolve_weights_path(configured)` finds a file (backend "auto" picks pilong
+    then). Does not check the file's contents."""
+    try:
+        resolve_weights_path(configured)
+    except InputError:
+        return False
+    return True
+
+
 def download_pi3_weights(force: bool = False, config: Pi3Config | None = None) -> Path:
     """Fetch the official checkpoint into the Hugging Face user cache and check it."""
     from huggingface_hub import hf_hub_download
