@@ -17,6 +17,7 @@ from forestfuel_core.cameras import CameraTrack, Intrinsics
 from forestfuel_core.config import ReconstructionConfig
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame
+from forestfuel_core.orbit import look_at_c2w, orbit_c2w
 from forestfuel_core.reconstruction.pi3 import Pi3Output
 from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges
 from forestfuel_core.reconstruction.pi3.loops import find_loop_pairs, home_chunk, loop_window
@@ -35,24 +36,10 @@ from forestfuel_core.sim3 import Sim3, umeyama
 # --- synthetic flights ---
 
 
-def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Camera-to-world, OpenCV axes (x right, y down, z forward)."""
-    forward = (target - eye) / np.linalg.norm(target - eye)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    c2w = np.eye(4)
-    c2w[:3, :3] = np.column_stack([right, np.cross(forward, right), forward])
-    c2w[:3, 3] = eye
-    return c2w
-
-
 def orbit_track(n_frames: int, frames_per_rev: float, radius_m: float = 100.0,
                 altitude_m: float = 60.0, image_paths=None,
                 size: tuple[int, int] = (112, 84)) -> CameraTrack:
-    angles = 2 * np.pi * np.arange(n_frames) / frames_per_rev
-    eyes = np.column_stack([radius_m * np.cos(angles), radius_m * np.sin(angles),
-                            np.full(n_frames, altitude_m)])
-    c2w = np.stack([look_at(e, np.zeros(3)) for e in eyes])
+    c2w = orbit_c2w(n_frames, radius_m, altitude_m, sweep_deg=360.0 * n_frames / frames_per_rev)
     return make_track(c2w, image_paths, size)
 
 
@@ -246,7 +233,7 @@ def test_an_orbit_flown_one_and_a_half_times_closes_on_itself():
 
 
 def test_a_single_pass_has_no_loop_pairs():
-    straight = np.stack([look_at(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 0.0, 0.0]))
+    straight = np.stack([look_at_c2w(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 0.0, 0.0]))
                          for x in np.linspace(0, 500, 80)])
     assert find_loop_pairs(make_track(straight), chunk_ranges(80, 20, 10)) == []
     # half an orbit: the far ends look at the centre from opposite sides
@@ -338,7 +325,7 @@ def test_anchored_beats_chain_on_the_same_drift():
 
 
 def test_anchoring_a_straight_flight_line_uses_the_camera_orientations():
-    line = np.stack([look_at(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 20.0, 0.0]))
+    line = np.stack([look_at_c2w(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 20.0, 0.0]))
                      for x in np.linspace(0, 100, 10)])
     truth = Sim3(0.02, Rotation.from_euler("xyz", [10, -20, 30], degrees=True).as_matrix(),
                  np.array([1.0, 2.0, 3.0]))
