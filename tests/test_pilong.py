@@ -3,7 +3,6 @@ end (with a tiny Pi3 and with a stand-in model that returns the true geometry), 
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +18,8 @@ from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.orbit import look_at_c2w, orbit_c2w
 from forestfuel_core.reconstruction.pi3 import Pi3Output
-from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges
-from forestfuel_core.reconstruction.pi3.loops import find_loop_pairs, home_chunk, loop_window
+from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges, home_chunk
+from forestfuel_core.reconstruction.pi3.loops import find_loop_pairs, loop_window
 from forestfuel_core.reconstruction.pi3.pose_graph import (
     Sim3Edge,
     chain_to_absolute,
@@ -461,6 +460,7 @@ def test_without_weights_the_error_says_how_to_get_them(flight, monkeypatch):
 def test_cpu_warning_states_the_expected_time():
     from forestfuel_core.reconstruction.pi3.inference import cpu_time_warning
 
-    text = cpu_time_warning(600, 19, 60, 504 * 280, "bfloat16")
+    text = cpu_time_warning(60, 19 * 60, 19, 504 * 280, "bfloat16")
     assert "about 7 min per 60-frame chunk in bfloat16" in text
-    assert f"about {math.floor(7 * 19)} min for 19 Pi3 runs" in text
+    assert "about 133 min for all 19 Pi3 runs (1140 frames)" in text
+    assert "about 19 min per 60-frame chunk" in cpu_time_warning(60, 60, 1, 504 * 280, "float32")

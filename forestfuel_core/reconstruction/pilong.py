@@ -32,7 +32,7 @@ from forestfuel_core.config import ReconstructionConfig
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.reconstruction.base import Reconstruction
-from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges
+from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges, home_chunk
 from forestfuel_core.reconstruction.pi3.inference import (
     PRECISIONS,
     FramePredictions,
@@ -40,7 +40,7 @@ from forestfuel_core.reconstruction.pi3.inference import (
     predict,
     select_device,
 )
-from forestfuel_core.reconstruction.pi3.loops import find_loop_pairs, home_chunk, loop_window
+from forestfuel_core.reconstruction.pi3.loops import find_loop_pairs, loop_window
 from forestfuel_core.reconstruction.pi3.model import Pi3
 from forestfuel_core.reconstruction.pi3.pose_graph import Sim3Edge, optimize_pose_graph
 from forestfuel_core.reconstruction.pi3.preprocess import frame_size, load_frames, target_size
@@ -167,17 +167,18 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
         model = load_pi3(weights_path, device)
     else:
         model = model.to(device).eval()
-    n_runs = len(chunks) + len(loop_runs)
+    runs = [(f"chunk_{k}", [range(*c)]) for k, c in enumerate(chunks)]
+    runs += [(r.name, [range(*r.window_a), range(*r.window_b)]) for r in loop_runs]
+    n_runs = len(runs)
     if device.type == "cpu":
-        warnings.warn(cpu_time_warning(len(images), n_runs, config.chunk_size,
+        frames_processed = sum(len(frames) for _, ranges in runs for frames in ranges)
+        warnings.warn(cpu_time_warning(config.chunk_size, frames_processed, n_runs,
                                        size[0] * size[1], config.pilong_precision),
                       RuntimeWarning, stacklevel=2)
 
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="forestfuel-pilong-") as tmp:
         store = PredictionStore(Path(tmp))
-        runs = [(f"chunk_{k}", [range(*c)]) for k, c in enumerate(chunks)]
-        runs += [(r.name, [range(*r.window_a), range(*r.window_b)]) for r in loop_runs]
         for done, (name, ranges) in enumerate(runs):
             on_progress(0.9 * done / n_runs, f"Pi3 on {name.replace('_', ' ')} "
                                              f"({done + 1}/{n_runs})")

@@ -37,6 +37,19 @@ def chunk_ranges(n_frames: int, chunk_size: int = 60, overlap: int = 30
     return [(i * step, min(i * step + chunk_size, n_frames)) for i in range(n_chunks)]
 
 
+def home_chunk(frame: int, chunks: list[tuple[int, int]]) -> int:
+    """The chunk in which `frame` lies furthest from the chunk's ends (earlier on ties)."""
+    best, best_margin = -1, -1
+    for index, (start, end) in enumerate(chunks):
+        if start <= frame < end:
+            margin = min(frame - start, end - 1 - frame)
+            if margin > best_margin:
+                best, best_margin = index, margin
+    if best < 0:
+        raise ValueError(f"frame {frame} is in no chunk")
+    return best
+
+
 def robust_sim3(source: np.ndarray, target: np.ndarray, weights: np.ndarray,
                 delta: float = HUBER_DELTA, iterations: int = IRLS_ITERATIONS,
                 outlier_refit: bool = True) -> Sim3:

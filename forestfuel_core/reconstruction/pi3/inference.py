@@ -34,15 +34,15 @@ def select_device(requested: str = "auto") -> torch.device:
     return torch.device(requested)
 
 
-def cpu_time_warning(n_frames: int, n_chunks: int, chunk_size: int, pixels: int,
+def cpu_time_warning(chunk_size: int, frames_processed: int, n_runs: int, pixels: int,
                      precision: str) -> str:
-    """The warning a CPU run gets: the expected duration from the upstream CPU figures
-    (cost grows with frames x pixels per chunk; global attention adds to it on long chunks)."""
-    per_chunk = CPU_MINUTES_PER_CHUNK[precision] * (chunk_size / 60) * (pixels / (504 * 280))
-    total = per_chunk * n_chunks
-    return (f"Pi3 is running on the CPU: expect about {per_chunk:.0f} min per "
-            f"{chunk_size}-frame chunk in {precision}, about {total:.0f} min for {n_chunks} "
-            f"Pi3 runs over {n_frames} frames; a CUDA GPU takes seconds per chunk")
+    """The warning a CPU run gets: its expected duration, scaled from the upstream CPU figure
+    by frames and pixels (global attention makes long chunks somewhat dearer still)."""
+    per_frame = CPU_MINUTES_PER_CHUNK[precision] / 60 * pixels / (504 * 280)
+    return (f"Pi3 is running on the CPU: expect about {per_frame * chunk_size:.0f} min per "
+            f"{chunk_size}-frame chunk in {precision}, about {per_frame * frames_processed:.0f} "
+            f"min for all {n_runs} Pi3 runs ({frames_processed} frames); a CUDA GPU takes "
+            "seconds per chunk")
 
 
 def predict(model: Pi3, frames: np.ndarray, device: torch.device,

@@ -86,16 +86,3 @@ def loop_window(chunk: tuple[int, int], frame: int, half_window: int) -> tuple[i
     begin, end = chunk
     start = min(max(frame - half_window, begin), max(end - 2 * half_window, begin))
     return start, min(start + 2 * half_window, end)
-
-
-def home_chunk(frame: int, chunks: list[tuple[int, int]]) -> int:
-    """The chunk in which `frame` lies furthest from the chunk's ends (earlier on ties)."""
-    best, best_margin = -1, -1
-    for index, (start, end) in enumerate(chunks):
-        if start <= frame < end:
-            margin = min(frame - start, end - 1 - frame)
-            if margin > best_margin:
-                best, best_margin = index, margin
-    if best < 0:
-        raise ValueError(f"frame {frame} is in no chunk")
-    return best
