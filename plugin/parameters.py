@@ -88,6 +88,17 @@ WORDING = {
     "reconstruction.chunk_size": "Pi-Long chunk length (frames)",
     "reconstruction.chunk_overlap": "Pi-Long chunk overlap (frames)",
     "reconstruction.pilong_mode": "Pi-Long chunk alignment (chain: the paper's)",
+    "reconstruction.pilong_image_width": "Pi-Long: frame width fed to Pi3 (px)",
+    "reconstruction.pilong_loop_closure": "Pi-Long chain mode: close loops between revisits",
+    "reconstruction.pilong_loop_chunk_size": "Pi-Long: frames taken around each end of a loop "
+                                             "pair",
+    "reconstruction.pilong_outlier_refit": "Pi-Long: refit chunk alignments without outlier "
+                                           "pixels (off: the paper's)",
+    "reconstruction.pilong_conf_threshold_coef": "Pi-Long: keep points with confidence ≥ this "
+                                                 "× the chunk's mean",
+    "reconstruction.pilong_sample_ratio": "Pi-Long: share of the confident points kept",
+    "reconstruction.pilong_precision": "Pi3 trunk precision",
+    "reconstruction.pilong_device": "Torch device (auto: CUDA when available, else CPU)",
 }
 """Wording of the engine's configuration keys; a key missing here is named after itself."""
 
@@ -99,6 +110,7 @@ CHOICES = {
     "fuel.species_rule": ("crown_shape", "height_stats"),
     "reconstruction.backend": ("auto", "mvs", "pilong"),
     "reconstruction.pilong_mode": ("anchored", "chain"),
+    "reconstruction.pilong_precision": ("bfloat16", "float32"),
 }
 """The values of the engine's text keys that take one of a few; others are free text."""
 
