@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from qgis.core import QgsCoordinateReferenceSystem, QgsVectorLayer
+from qgis.core import QgsCoordinateReferenceSystem, QgsRasterLayer, QgsVectorLayer
 from qgis_samples import SMALL_CHM_CRS, TREES
 
 from forestfuel_core import qgis_package
@@ -69,13 +70,19 @@ def test_all_algorithms_listed(qgis):
     assert {name.split(":")[1] for name in providers["forestfuel"]["algorithms"]} == ALGORITHMS
 
 
-def test_pipeline_on_a_small_chm(qgis, small_chm, tmp_path):
-    out = tmp_path / "run"
-    result = qgis.run_algorithm("pipeline", CHM=small_chm, OUTPUT=out, LATITUDE=47.0)
+@pytest.fixture(scope="module")
+def pipeline_run(qgis, small_chm, tmp_path_factory) -> tuple[Path, dict]:
+    """The pipeline algorithm run once on the small CHM: (its parent folder, its results)."""
+    parent = tmp_path_factory.mktemp("pipeline")
+    result = qgis.run_algorithm("pipeline", CHM=small_chm, OUTPUT=parent / "run")
     assert result.returncode == 0, result.stdout + result.stderr
-    results = json_answer(result)["results"]
-    assert Path(results["OUTPUT"]) == out
-    assert not [path for path in tmp_path.iterdir() if path.name.startswith(".")]
+    return parent, json_answer(result)["results"]
+
+
+def test_pipeline_on_a_small_chm(pipeline_run):
+    parent, results = pipeline_run
+    assert Path(results["OUTPUT"]) == parent / "run"
+    assert sorted(path.name for path in parent.iterdir()) == ["run"]  # no staging left
     crowns = QgsVectorLayer(results["CROWNS"], "crowns", "ogr")
     treetops = QgsVectorLayer(results["TREETOPS"], "treetops", "ogr")
     for layer in (crowns, treetops):
@@ -88,6 +95,34 @@ def test_pipeline_on_a_small_chm(qgis, small_chm, tmp_path):
     assert results["TREE_COUNT"] == len(TREES)
     assert results["FUEL_LOAD_T"] == pytest.approx(
         sum(feature["fuel_kg"] for feature in crowns.getFeatures()) / 1000)
+    chm = QgsRasterLayer(results["CHM"], "chm")
+    assert chm.isValid() and chm.crs() == QgsCoordinateReferenceSystem(SMALL_CHM_CRS)
+
+
+def test_fuel_of_crowns_edited_by_hand(qgis, pipeline_run, tmp_path):
+    """Species corrected to broadleaf: LAI 5.5 and ρ 3.8 instead of the conifer's 3.0 and 2.5."""
+    _, results = pipeline_run
+    edited = tmp_path / "edited.gpkg"
+    shutil.copy(results["CROWNS"].split("|")[0], edited)
+    crowns = QgsVectorLayer(f"{edited}|layername=tree_crowns", "crowns", "ogr")
+    before = {feature["tree_id"]: (feature["species"], feature["fuel_kg"])
+              for feature in crowns.getFeatures()}
+    species = crowns.fields().indexOf("species")
+    assert crowns.startEditing()
+    for feature in crowns.getFeatures():
+        crowns.changeAttributeValue(feature.id(), species, "broadleaf")
+    assert crowns.commitChanges()
+    del crowns
+    out = tmp_path / "refuelled.gpkg"
+    result = qgis.run_algorithm("fuel", CROWNS=f"{edited}|layername=tree_crowns", OUTPUT=out)
+    assert result.returncode == 0, result.stdout + result.stderr
+    after = QgsVectorLayer(json_answer(result)["results"]["CROWNS"], "after", "ogr")
+    assert after.isValid() and after.featureCount() == len(before)
+    for feature in after.getFeatures():
+        old_species, old_fuel = before[feature["tree_id"]]
+        ratio = (5.5 * 3.8) / (3.0 * 2.5) if old_species == "conifer" else 1.0
+        assert feature["species"] == "broadleaf"
+        assert feature["fuel_kg"] == pytest.approx(old_fuel * ratio, rel=1e-6)
 
 
 def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
