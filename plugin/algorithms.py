@@ -1,4 +1,4 @@
-"""The ForestFuel algorithms: each maps its Processing parameters to one engine subcommand.
+"""The ForestFuel algorithms: each maps its Processing parameters to engine subcommands.
 
 Running, progress, cancel, configuration, delivery and styling live in the base class
 (algorithm.py); a class here only declares parameters and builds an argument list.
