@@ -53,18 +53,31 @@ class SegmentationConfig:
     method: str = "variable_window"
     """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
     min_tree_height_m: float = 2.0
+    """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
+    fill_holes: bool = True
+    """Fill empty (NaN) CHM cells enclosed by data from their nearest neighbour first."""
+    max_hole_area_m2: float = 100.0
+    """Enclosed empty areas larger than this stay empty (water, a data gap, not a pit)."""
     core_alpha: float = 0.5
-    """Paper: tree cores are h > mu_h + core_alpha * sigma_h."""
+    """Paper: tree cores are h > mu_h + core_alpha * sigma_h over the canopy cells."""
     window_slope: float = 0.06
-    """Default: treetop search radius = window_slope * h + window_intercept_m."""
-    window_intercept_m: float = 0.5
-    smoothing_sigma_m: float = 0.25
+    """Default: treetop search radius = window_slope * h + window_intercept_m ..."""
+    window_intercept_m: float = 0.8
+    window_max_radius_m: float = 8.0
+    """... capped at this radius (bounds the work on very tall trees)."""
+    smoothing_sigma_m: float = 0.2
+    """Gaussian smoothing of the CHM before the treetop search and the watershed; 0 is none."""
 
 
 @dataclass
 class FuelConfig:
     """Species, LAI and fuel load (method.md section 6)."""
 
+    species_rule: str = "crown_shape"
+    """"crown_shape" (default: sharp apex = conifer) or "height_stats" (paper)."""
+    conifer_apex_ratio_min: float = 0.6
+    """crown_shape: conifer when the crown's apex ratio is at least this (cone 0.91,
+    paraboloid 0.5, ellipsoid 0.35; see trees.crown_apex_ratio)."""
     conifer_mean_ratio: float = 0.6
     """Conifer when mean crown height > conifer_mean_ratio * max height ..."""
     conifer_std_max_m: float = 2.0
@@ -72,12 +85,15 @@ class FuelConfig:
     lai_broadleaf: float = 5.5
     lai_conifer: float = 3.0
     rho_broadleaf: float = 3.8
+    """Fuel per unit leaf area (kg m-2), broadleaf."""
     rho_conifer: float = 2.5
     alpha_geo_boreal: float = 0.85
-    """|latitude| >= 50 degrees."""
+    """|latitude| >= boreal_latitude_deg."""
     alpha_geo_tropical: float = 1.15
-    """|latitude| < 23.5 degrees."""
+    """|latitude| < tropical_latitude_deg."""
     alpha_geo_temperate: float = 1.0
+    boreal_latitude_deg: float = 50.0
+    tropical_latitude_deg: float = 23.5
 
 
 @dataclass
@@ -116,7 +132,9 @@ def preset(name: str) -> Config:
             preset="paper",
             align=AlignConfig(robust=False),
             raster=RasterConfig(leveling="pca", canopy_threshold="relative", fill_holes=False),
-            segmentation=SegmentationConfig(method="core_watershed"),
+            segmentation=SegmentationConfig(method="core_watershed", min_tree_height_m=0.0,
+                                            fill_holes=False, smoothing_sigma_m=0.0),
+            fuel=FuelConfig(species_rule="height_stats"),
             reconstruction=ReconstructionConfig(pilong_mode="chain"),
         )
     raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}",

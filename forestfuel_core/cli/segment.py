@@ -1,0 +1,40 @@
+"""`forestfuel segment --chm CHM.tif --out DIR`: tree crowns, species and fuel from a CHM.
+
+Writes DIR/trees.gpkg (layers tree_crowns and tree_tops) and DIR/labels.tif (crown ids).
+The CHM may come from `forestfuel canopy` or another tool (lidR, ODM, a LiDAR provider):
+heights in metres on a projected CRS in metres.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.cli.options import add_config_options, config_from_args
+from forestfuel_core.trees import delineate_trees, read_chm, write_tree_outputs
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("segment", help="tree crowns, species and fuel from a CHM",
+                                   description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--chm", required=True, metavar="CHM.tif",
+                        help="canopy height model (GeoTIFF, metres above ground)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--latitude", type=float, metavar="DEG",
+                        help="latitude for the fuel factor alpha_geo (default: the CHM's centre)")
+    add_config_options(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace, progress) -> int:
+    config = config_from_args(args)
+    chm, grid = read_chm(args.chm)
+    inventory = delineate_trees(chm, grid, latitude_deg=args.latitude, config=config,
+                                on_progress=progress.start("segment"))
+    with atomic_output_dir(args.out) as stage:
+        write_tree_outputs(inventory, stage)
+    totals = inventory.totals
+    progress.info(f"{totals['tree_count']} trees, forest area {totals['forest_area_m2']:.1f} m2, "
+                  f"fuel load {totals['fuel_load_t']:.2f} t ({config.preset} preset) -> {args.out}")
+    return 0

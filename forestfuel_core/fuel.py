@@ -1,0 +1,131 @@
+"""Species group, leaf area index and fuel load per crown (method.md section 6).
+
+    W_fuel = sum_j A_j_corrected * alpha_geo * LAI_sp * rho_sp      (kg)
+
+A_j_corrected are the crown areas scaled so that they sum to the canopy footprint (area
+consistency), alpha_geo depends on latitude and multiplies the LAI (a conifer at >= 50 deg
+gets LAI 3.0 * 0.85 = 2.55), LAI_sp and rho_sp are per species group. Every constant is a
+FuelConfig field.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from forestfuel_core.config import FuelConfig
+from forestfuel_core.errors import InputError
+
+BROADLEAF = "broadleaf"
+CONIFER = "conifer"
+SPECIES = (BROADLEAF, CONIFER)
+SPECIES_RULES = ("height_stats", "crown_shape")
+
+
+def classify_species(height_max_m: np.ndarray, height_mean_m: np.ndarray,
+                     height_std_m: np.ndarray, apex_ratio: np.ndarray | None = None,
+                     config: FuelConfig | None = None) -> np.ndarray:
+    """Species group per crown: an array of "conifer" / "broadleaf".
+
+    "height_stats" (paper, after Holmgren and Persson 2004): conifer when
+    mean > conifer_mean_ratio * max and std < conifer_std_max_m.
+    "crown_shape" (default): conifer when the crown's top is sharp, i.e. its `apex_ratio`
+    (see trees.crown_apex_ratio) is at least `conifer_apex_ratio_min`: a cone falls off
+    linearly from its apex (ratio 0.91), a paraboloid or ellipsoid crown is rounded
+    (0.5, 0.35).
+    """
+    config = config or FuelConfig()
+    if config.species_rule == "height_stats":
+        tall_mean = np.asarray(height_mean_m) > config.conifer_mean_ratio * np.asarray(height_max_m)
+        conifer = tall_mean & (np.asarray(height_std_m) < config.conifer_std_max_m)
+    elif config.species_rule == "crown_shape":
+        if apex_ratio is None:
+            raise InputError("the crown_shape rule needs each crown's apex ratio",
+                             field="fuel.species_rule")
+        conifer = np.asarray(apex_ratio) >= config.conifer_apex_ratio_min
+    else:
+        raise InputError(f"unknown species rule {config.species_rule!r}; choose one of "
+                         f"{', '.join(SPECIES_RULES)}", field="fuel.species_rule")
+    return np.where(conifer, CONIFER, BROADLEAF).astype(object)
+
+
+def alpha_geo(latitude_deg: float, config: FuelConfig | None = None) -> float:
+    """Latitude factor on LAI: boreal (|lat| >= 50) 0.85, tropical (|lat| < 23.5) 1.15,
+    else 1.0 (defaults)."""
+    config = config or FuelConfig()
+    if not np.isfinite(latitude_deg) or abs(latitude_deg) > 90:
+        raise InputError(f"latitude must be within -90..90 degrees, got {latitude_deg}",
+                         field="latitude")
+    lat = abs(latitude_deg)
+    if lat >= config.boreal_latitude_deg:
+        return config.alpha_geo_boreal
+    if lat < config.tropical_latitude_deg:
+        return config.alpha_geo_tropical
+    return config.alpha_geo_temperate
+
+
+def corrected_areas(area_m2: np.ndarray, footprint_area_m2: float) -> np.ndarray:
+    """Crown areas scaled so that they sum to the canopy footprint (area consistency)."""
+    area_m2 = np.asarray(area_m2, dtype=np.float64)
+    total = area_m2.sum()
+    if total <= 0:
+        return np.zeros_like(area_m2)
+    return area_m2 * (footprint_area_m2 / total)
+
+
+def validate_species(species: np.ndarray, where: str | None = None) -> np.ndarray:
+    """`species` as an object array, or an InputError naming the first value that is not a
+    known species group."""
+    species = np.asarray(species, dtype=object)
+    bad = ~np.isin(species, SPECIES)
+    if bad.any():
+        first = int(np.nonzero(bad)[0][0])
+        raise InputError(f"unknown species {species[first]!r} in row {first + 1} "
+                         f"({int(bad.sum())} rows); expected one of {', '.join(SPECIES)}",
+                         where, "species")
+    return species
+
+
+def assigned_lai(species: np.ndarray, latitude_deg: float,
+                 config: FuelConfig | None = None) -> np.ndarray:
+    """LAI per crown: the species' LAI times alpha_geo."""
+    config = config or FuelConfig()
+    species = validate_species(species)
+    lai = np.where(species == CONIFER, config.lai_conifer, config.lai_broadleaf)
+    return lai.astype(np.float64) * alpha_geo(latitude_deg, config)
+
+
+def fuel_load_kg(area_corrected_m2: np.ndarray, species: np.ndarray, latitude_deg: float,
+                 config: FuelConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(lai, fuel_kg) per crown: fuel_kg = A_corrected * alpha_geo * LAI_sp * rho_sp."""
+    config = config or FuelConfig()
+    lai = assigned_lai(species, latitude_deg, config)
+    rho = np.where(np.asarray(species) == CONIFER, config.rho_conifer, config.rho_broadleaf)
+    return lai, np.asarray(area_corrected_m2, dtype=np.float64) * lai * rho
+
+
+def stand_totals(species: np.ndarray, area_corrected_m2: np.ndarray, lai: np.ndarray,
+                 fuel_kg: np.ndarray, forest_area_m2: float | None = None) -> dict[str, Any]:
+    """Stand totals as summary.json holds them: tree_count, forest_area_m2 (the canopy
+    footprint; by default the sum of the corrected crown areas), fuel_load_t and per species
+    tree_count, area_m2, lai (area-weighted mean), fuel_t."""
+    species = validate_species(species)
+    area = np.asarray(area_corrected_m2, dtype=np.float64)
+    per_species = {}
+    for name in SPECIES:
+        sel = species == name
+        sp_area = float(area[sel].sum())
+        per_species[name] = {
+            "tree_count": int(sel.sum()),
+            "area_m2": round(sp_area, 3),
+            "lai": round(float((lai[sel] * area[sel]).sum() / sp_area), 4) if sp_area else 0.0,
+            "fuel_t": round(float(np.asarray(fuel_kg)[sel].sum()) / 1000.0, 4),
+        }
+    return {
+        "tree_count": int(len(species)),
+        "forest_area_m2": round(float(area.sum() if forest_area_m2 is None
+                                      else forest_area_m2), 3),
+        "fuel_load_t": round(float(np.sum(fuel_kg)) / 1000.0, 4),
+        "species": per_species,
+    }

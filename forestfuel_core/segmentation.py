@@ -1,0 +1,266 @@
+"""Individual tree crowns from a canopy height model (method.md section 5).
+
+Functions over arrays: a CHM (float32, metres above ground, NaN = no data), its cell size in
+metres and a canopy mask in; a label raster (int32, 0 = no tree, crown ids 1..n) and one
+treetop cell per crown out.
+
+Two methods:
+- ``core_watershed`` (paper preset, after Chen et al. 2006): tree cores are the canopy cells
+  with h > mu_h + alpha * sigma_h; the local maxima of the cores' Euclidean distance
+  transform are the markers; a watershed from them fills the canopy mask.
+- ``variable_window`` (default preset): treetops are cells that are the highest within a
+  radius that grows with their height (variable window filter, Popescu and Wynne 2004) on
+  the hole-filled, lightly smoothed CHM; a watershed on the inverted CHM grows them into
+  crowns inside the canopy mask.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage as ndi
+from skimage.morphology import local_maxima
+from skimage.segmentation import watershed
+
+from forestfuel_core.config import SegmentationConfig
+from forestfuel_core.errors import InputError
+from forestfuel_core.progress import ProgressCallback, no_progress
+
+METHODS = ("variable_window", "core_watershed")
+
+
+@dataclass(frozen=True)
+class Crowns:
+    """Crowns on the CHM grid. Crown ``i`` (1-based) has its treetop at
+    ``(top_rows[i - 1], top_cols[i - 1])``; ids follow the treetops' raster order."""
+
+    labels: np.ndarray
+    """(rows, cols) int32, 0 = no tree."""
+    top_rows: np.ndarray
+    """(n,) int64."""
+    top_cols: np.ndarray
+    surface: np.ndarray
+    """(rows, cols) float32: the CHM the crowns were delineated on (holes filled when the
+    configuration fills them, not smoothed); NaN where there is no data."""
+    canopy: np.ndarray
+    """(rows, cols) bool: the canopy mask the crowns fill (with its holes filled too)."""
+
+    @property
+    def count(self) -> int:
+        return len(self.top_rows)
+
+
+def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
+                   config: SegmentationConfig | None = None,
+                   on_progress: ProgressCallback | None = None) -> Crowns:
+    """Delineate tree crowns in `chm` (metres) inside `canopy_mask` with `config.method`."""
+    config = config or SegmentationConfig()
+    report = on_progress or no_progress
+    chm, canopy_mask = _checked(chm, cell_size_m, canopy_mask, config)
+    if config.fill_holes:
+        chm, canopy_mask = fill_holes(chm, config.max_hole_area_m2 / cell_size_m**2,
+                                      canopy_mask)
+    canopy = canopy_mask & np.isfinite(chm)
+    report(0.1, "treetops")
+    if config.method == "variable_window":
+        surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
+        rows, cols = variable_window_maxima(
+            surface, cell_size_m, canopy & (surface >= config.min_tree_height_m),
+            config.window_slope, config.window_intercept_m, config.window_max_radius_m)
+        markers = _marker_image(chm.shape, rows, cols)
+        report(0.4, f"{len(rows)} treetops; growing crowns")
+        labels = watershed(_flood_surface(surface), markers, mask=canopy, connectivity=1)
+    else:
+        surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
+        markers, distance = core_markers(surface, canopy, config.core_alpha)
+        report(0.4, f"{markers.max()} tree cores; growing crowns")
+        labels = watershed(-distance, markers, mask=canopy, connectivity=1)
+        rows, cols = highest_cells(surface, labels, int(markers.max()))
+    report(0.9, "crown heights")
+    labels, rows, cols = _keep_trees(labels, rows, cols, chm, config.min_tree_height_m)
+    report(1.0, f"{len(rows)} crowns")
+    return Crowns(labels, rows, cols, chm.astype(np.float32, copy=False), canopy)
+
+
+def fill_holes(chm: np.ndarray, max_hole_cells: float = np.inf,
+               *companions: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Fill empty (NaN) cells of `chm` from the nearest cell with data, where they form holes
+    enclosed by data of at most `max_hole_cells` cells. Empty areas that touch the raster's
+    edge (outside the surveyed area) or are larger stay NaN.
+
+    Returns the filled CHM and each of `companions` (arrays of the same shape, such as the
+    canopy mask) filled from the same cells, so a filled cell is canopy when its source is.
+    """
+    empty = ~np.isfinite(chm)
+    if not empty.any() or empty.all():
+        return (chm, *companions)
+    holes, _ = ndi.label(empty)
+    sizes = np.bincount(holes.ravel())
+    keep_empty = sizes > max_hole_cells
+    edge = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
+    keep_empty[edge] = True
+    keep_empty[0] = True  # label 0 is the data itself
+    fill = ~keep_empty[holes]
+    if not fill.any():
+        return (chm, *companions)
+    nearest = ndi.distance_transform_edt(empty, return_distances=False, return_indices=True)
+    source = (nearest[0][fill], nearest[1][fill])
+    out = []
+    for array in (chm, *companions):
+        filled = array.copy()
+        filled[fill] = array[source]
+        out.append(filled)
+    return tuple(out)
+
+
+def smooth(chm: np.ndarray, sigma_cells: float) -> np.ndarray:
+    """Gaussian smoothing that ignores NaN cells (normalised convolution) and keeps them NaN."""
+    if sigma_cells <= 0:
+        return chm
+    valid = np.isfinite(chm)
+    values = ndi.gaussian_filter(np.where(valid, chm, 0).astype(np.float32), sigma_cells)
+    weights = ndi.gaussian_filter(valid.astype(np.float32), sigma_cells)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = values / weights
+    out[~valid] = np.nan
+    return out
+
+
+def variable_window_maxima(surface: np.ndarray, cell_size_m: float, candidates: np.ndarray,
+                           slope: float, intercept_m: float,
+                           max_radius_m: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Cells (rows, cols) of `candidates` that are the highest of `surface` within a circle of
+    radius slope * h + intercept_m (metres, capped at max_radius_m) around them.
+
+    Only 3x3 local maxima can pass, so they are tested first; each is then compared with every
+    cell of its own circle. Of equal heights inside one circle the first in raster order wins,
+    so a flat top gives one treetop.
+    """
+    height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float32)
+    peaks = candidates & (height == ndi.maximum_filter(height, size=3, mode="nearest"))
+    rows, cols = np.nonzero(peaks)
+    if len(rows) == 0:
+        return rows, cols
+    h = height[rows, cols]
+    radius_cells = np.minimum(slope * h + intercept_m, max_radius_m) / cell_size_m
+    reach = int(np.ceil(radius_cells.max()))
+    padded = np.pad(height, reach, mode="constant", constant_values=-np.inf)
+    stride = padded.shape[1]
+    centre = (rows + reach) * stride + (cols + reach)
+    flat = padded.ravel()
+    # Offsets inside the circle change only where radius^2 passes an integer, so the
+    # candidates fall into a few groups with identical circles.
+    dy, dx = np.mgrid[-reach:reach + 1, -reach:reach + 1]
+    d2 = (dy**2 + dx**2).ravel()
+    linear = (dy * stride + dx).ravel()
+    ring = d2 > 0
+    d2, linear = d2[ring], linear[ring]
+    order = np.argsort(d2, kind="stable")
+    d2, linear = d2[order], linear[order]
+    r2_floor = np.floor(radius_cells**2 + 1e-9).astype(np.int64)
+    keep = np.zeros(len(rows), dtype=bool)
+    for r2 in np.unique(r2_floor):
+        members = np.nonzero(r2_floor == r2)[0]
+        offsets = linear[: np.searchsorted(d2, r2, side="right")]
+        keep[members] = _highest_in_circle(flat, centre[members], h[members], offsets)
+    return rows[keep], cols[keep]
+
+
+def _highest_in_circle(flat: np.ndarray, centre: np.ndarray, h: np.ndarray,
+                       offsets: np.ndarray, chunk: int = 8192) -> np.ndarray:
+    """Whether each centre is higher than every cell at `offsets` from it (ties: cells
+    earlier in raster order win)."""
+    keep = np.empty(len(centre), dtype=bool)
+    before = offsets < 0
+    for start in range(0, len(centre), chunk):
+        stop = start + chunk
+        neighbours = flat[centre[start:stop, None] + offsets[None, :]]
+        top = h[start:stop, None]
+        beaten = (neighbours > top) | ((neighbours == top) & before[None, :])
+        keep[start:stop] = ~beaten.any(axis=1)
+    return keep
+
+
+def core_markers(chm: np.ndarray, canopy: np.ndarray,
+                 alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """Paper markers: tree cores h > mu_h + alpha * sigma_h (statistics over the canopy
+    cells), the Euclidean distance transform of the core mask, and its regional maxima
+    (a flat maximum is one marker). Returns (markers int32, distance float)."""
+    heights = chm[canopy]
+    if heights.size == 0:
+        return np.zeros(chm.shape, np.int32), np.zeros(chm.shape)
+    threshold = heights.mean(dtype=np.float64) + alpha * heights.std(dtype=np.float64)
+    core = canopy & (np.nan_to_num(chm, nan=-np.inf) > threshold)
+    distance = ndi.distance_transform_edt(core)
+    peaks = local_maxima(distance, connectivity=2, allow_borders=True) & core
+    markers, _ = ndi.label(peaks, structure=np.ones((3, 3)))
+    return markers.astype(np.int32), distance
+
+
+def highest_cells(chm: np.ndarray, labels: np.ndarray,
+                  count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (row, col) of the highest cell of each label 1..count (first in raster order on
+    ties); labels with no cells get (-1, -1)."""
+    flat_labels = labels.ravel()
+    inside = np.nonzero(flat_labels > 0)[0]
+    h = np.nan_to_num(chm.ravel()[inside], nan=-np.inf)
+    order = np.lexsort((inside, -h, flat_labels[inside]))
+    sorted_labels = flat_labels[inside][order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = sorted_labels[1:] != sorted_labels[:-1]
+    best = np.full(count + 1, -1, dtype=np.int64)
+    best[sorted_labels[first]] = inside[order][first]
+    best = best[1:]
+    rows = np.where(best >= 0, best // labels.shape[1], -1)
+    cols = np.where(best >= 0, best % labels.shape[1], -1)
+    return rows, cols
+
+
+def _keep_trees(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, chm: np.ndarray,
+                min_height_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drop crowns without cells or lower than `min_height_m`; renumber 1..n by treetop."""
+    count = len(rows)
+    present = rows >= 0
+    top_height = np.full(count, -np.inf)
+    top_height[present] = chm[rows[present], cols[present]]
+    keep = present & (np.nan_to_num(top_height, nan=-np.inf) >= min_height_m)
+    # treetop raster order gives ids that do not depend on how the markers were numbered
+    kept = np.nonzero(keep)[0]
+    kept = kept[np.lexsort((cols[kept], rows[kept]))]
+    new_id = np.zeros(count + 1, dtype=np.int32)
+    new_id[kept + 1] = np.arange(1, len(kept) + 1, dtype=np.int32)
+    return new_id[labels], rows[kept], cols[kept]
+
+
+def _marker_image(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    markers = np.zeros(shape, dtype=np.int32)
+    markers[rows, cols] = np.arange(1, len(rows) + 1, dtype=np.int32)
+    return markers
+
+
+def _flood_surface(surface: np.ndarray) -> np.ndarray:
+    """Inverted heights for the watershed (NaN cells are outside the mask anyway)."""
+    return -np.nan_to_num(surface, nan=0.0)
+
+
+def _checked(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
+             config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+    chm = np.asarray(chm)
+    if chm.ndim != 2 or chm.size == 0:
+        raise InputError(f"CHM must be a non-empty 2-D array, got shape {chm.shape}",
+                         field="chm")
+    if not np.issubdtype(chm.dtype, np.floating):
+        chm = chm.astype(np.float32)
+    if not np.isfinite(chm).any():
+        raise InputError("CHM has no cells with data (all NaN)", field="chm")
+    if not (np.isfinite(cell_size_m) and cell_size_m > 0):
+        raise InputError(f"cell size must be positive, got {cell_size_m}", field="cell_size_m")
+    canopy_mask = np.asarray(canopy_mask, dtype=bool)
+    if canopy_mask.shape != chm.shape:
+        raise InputError(f"canopy mask shape {canopy_mask.shape} differs from the CHM's "
+                         f"{chm.shape}", field="canopy_mask")
+    if config.method not in METHODS:
+        raise InputError(f"unknown segmentation method {config.method!r}; choose one of "
+                         f"{', '.join(METHODS)}", field="segmentation.method")
+    return chm, canopy_mask

@@ -1,0 +1,415 @@
+"""The tree inventory: crowns as polygons with heights, species and fuel, treetops as points.
+
+`delineate_trees` runs segmentation (segmentation.py) and fuel (fuel.py) on a CHM on a
+GridSpec and returns a `TreeInventory`; `write_tree_outputs` writes `trees.gpkg` (layers
+`tree_crowns` and `tree_tops`, GeoPackage 1.2) and `labels.tif` (crown ids).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import geopandas as gpd
+import numpy as np
+import pandas as pd
+import pyproj
+import rasterio
+import rasterio.errors
+import rasterio.features
+import shapely
+from scipy import ndimage as ndi
+
+from forestfuel_core import fuel
+from forestfuel_core.atomic import atomic_file
+from forestfuel_core.config import Config, FuelConfig, RasterConfig
+from forestfuel_core.errors import InputError
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.segmentation import Crowns, segment_crowns
+
+CROWNS_LAYER = "tree_crowns"
+TOPS_LAYER = "tree_tops"
+TREES_FILE = "trees.gpkg"
+LABELS_FILE = "labels.tif"
+GPKG_OPTIONS = {"VERSION": "1.2"}
+FIXED_GPKG_DATE = "2000-01-01T00:00:00.000Z"
+"""GeoPackages record a modification time; a fixed one keeps reruns byte-identical."""
+
+CROWN_COLUMNS = ("tree_id", "height_max_m", "height_mean_m", "height_std_m", "area_m2",
+                 "area_corrected_m2", "crown_diameter_m", "species", "lai", "fuel_kg")
+
+
+@dataclass
+class TreeInventory:
+    """Crowns and treetops of one scene, the label raster they came from, and the totals."""
+
+    crowns: gpd.GeoDataFrame
+    """One polygon per crown, columns CROWN_COLUMNS, ordered by tree_id."""
+    tops: gpd.GeoDataFrame
+    """One point per crown: tree_id, height_m."""
+    labels: np.ndarray
+    """(rows, cols) int32 crown ids on `grid`, 0 = no tree."""
+    grid: GridSpec
+    footprint_area_m2: float
+    """Area of the canopy mask: what the crown areas are corrected to."""
+    latitude_deg: float
+    totals: dict[str, Any] = field(default_factory=dict)
+    """fuel.stand_totals: tree_count, forest_area_m2, fuel_load_t, species."""
+
+
+def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | None = None,
+                    latitude_deg: float | None = None, config: Config | None = None,
+                    on_progress: ProgressCallback | None = None) -> TreeInventory:
+    """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
+    and compute their fuel load.
+
+    `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`;
+    `latitude_deg` defaults to the latitude of the grid's centre (from its CRS).
+    """
+    config = config or Config()
+    report = on_progress or no_progress
+    if tuple(np.shape(chm)) != grid.shape:
+        raise InputError(f"CHM shape {np.shape(chm)} differs from the grid's {grid.shape}",
+                         field="chm")
+    if canopy_mask is None:
+        canopy_mask = canopy_from_chm(np.asarray(chm), config.raster)
+    if latitude_deg is None:
+        latitude_deg = grid_latitude(grid)
+    crowns = segment_crowns(chm, grid.cell_size_m, canopy_mask, config.segmentation,
+                            on_progress=lambda f, m: report(0.7 * f, m))
+    report(0.7, "crown polygons")
+    footprint_m2 = float(np.count_nonzero(crowns.canopy) * grid.cell_area_m2)
+    stats = crown_statistics(crowns, grid.cell_size_m)
+    species = fuel.classify_species(stats["height_max_m"], stats["height_mean_m"],
+                                    stats["height_std_m"], stats["apex_ratio"], config.fuel)
+    area_corrected = fuel.corrected_areas(stats["area_m2"], footprint_m2)
+    lai, fuel_kg = fuel.fuel_load_kg(area_corrected, species, latitude_deg, config.fuel)
+    polygons = crown_polygons(crowns.labels, grid)
+    report(0.95, "tables")
+    columns = {
+        "tree_id": np.arange(1, crowns.count + 1, dtype=np.int32),
+        "height_max_m": stats["height_max_m"],
+        "height_mean_m": stats["height_mean_m"],
+        "height_std_m": stats["height_std_m"],
+        "area_m2": stats["area_m2"],
+        "area_corrected_m2": area_corrected,
+        "crown_diameter_m": stats["crown_diameter_m"],
+        "species": species.astype(str),
+        "lai": lai,
+        "fuel_kg": fuel_kg,
+    }
+    crowns_gdf = gpd.GeoDataFrame(columns, geometry=gpd.GeoSeries(polygons, crs=grid.crs))
+    x, y = grid.cell_centers(crowns.top_rows, crowns.top_cols)
+    tops_gdf = gpd.GeoDataFrame(
+        {"tree_id": columns["tree_id"], "height_m": stats["height_max_m"]},
+        geometry=gpd.GeoSeries(shapely.points(x, y), crs=grid.crs))
+    totals = fuel.stand_totals(species, area_corrected, lai, fuel_kg, footprint_m2)
+    report(1.0, f"{crowns.count} trees, {totals['fuel_load_t']:.1f} t fuel")
+    return TreeInventory(crowns_gdf, tops_gdf, crowns.labels, grid, footprint_m2,
+                         float(latitude_deg), totals)
+
+
+def canopy_from_chm(chm: np.ndarray, config: RasterConfig | None = None) -> np.ndarray:
+    """The canopy mask of method.md section 4: CHM >= min_height_m ("absolute"), or the
+    normalised height (h - min) / (max - min) > relative_threshold ("relative", paper)."""
+    config = config or RasterConfig()
+    valid = np.isfinite(chm)
+    if not valid.any():
+        raise InputError("CHM has no cells with data (all NaN)", field="chm")
+    if config.canopy_threshold == "absolute":
+        return valid & (np.where(valid, chm, -np.inf) >= config.min_height_m)
+    if config.canopy_threshold == "relative":
+        low, high = float(np.min(chm[valid])), float(np.max(chm[valid]))
+        span = high - low
+        if span <= 0:
+            return np.zeros(chm.shape, dtype=bool)
+        return valid & ((np.where(valid, chm, low) - low) / span > config.relative_threshold)
+    raise InputError(f"unknown canopy threshold {config.canopy_threshold!r}; choose "
+                     "absolute or relative", field="raster.canopy_threshold")
+
+
+def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
+    """Per crown (index i is tree_id i + 1): height_max_m, height_mean_m, height_std_m
+    (population), area_m2, crown_diameter_m (of the circle of equal area) and apex_ratio."""
+    n = crowns.count
+    flat = crowns.labels.ravel()
+    inside = np.nonzero(flat)[0]
+    ids = flat[inside]
+    h = crowns.surface.ravel()[inside].astype(np.float64)
+    has_height = np.isfinite(h)
+    count = np.bincount(ids, minlength=n + 1)[1:].astype(np.float64)
+    counted = np.bincount(ids[has_height], minlength=n + 1)[1:].astype(np.float64)
+    h0 = np.where(has_height, h, 0.0)
+    total = np.bincount(ids, weights=h0, minlength=n + 1)[1:]
+    squares = np.bincount(ids, weights=h0 * h0, minlength=n + 1)[1:]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = total / counted
+        std = np.sqrt(np.maximum(squares / counted - mean**2, 0.0))
+    if n:
+        maximum = ndi.maximum(np.where(has_height, h, -np.inf), ids, np.arange(1, n + 1))
+    else:
+        maximum = np.zeros(0)
+    area = count * cell_size_m**2
+    rows, cols = np.divmod(inside, crowns.labels.shape[1])
+    distance_m = np.hypot(rows - crowns.top_rows[ids - 1],
+                          cols - crowns.top_cols[ids - 1]) * cell_size_m
+    return {
+        "height_max_m": np.asarray(maximum, dtype=np.float64),
+        "height_mean_m": mean,
+        "height_std_m": std,
+        "area_m2": area,
+        "crown_diameter_m": 2.0 * np.sqrt(area / np.pi),
+        "apex_ratio": crown_apex_ratio(ids, h, distance_m, area, n),
+    }
+
+
+def crown_apex_ratio(ids: np.ndarray, height_m: np.ndarray, distance_m: np.ndarray,
+                     area_m2: np.ndarray, count: int) -> np.ndarray:
+    """How sharp each crown's top is, from its height profile away from the treetop.
+
+    The crown's cells are split by distance from the treetop, relative to the radius of
+    the circle of the crown's area, into rings [0, 1/3), [1/3, 2/3), [2/3, ...). The ratio
+    is (mean height drop from the inner to the middle ring) / (drop from the middle to the
+    outer ring): 0.91 for a cone (straight sides), 0.5 for a paraboloid, 0.35 for an
+    ellipsoid (rounded top). Crowns too small to have three rings get 0.
+    """
+    radius = np.sqrt(area_m2 / np.pi)
+    rel = distance_m / np.maximum(radius[ids - 1], 1e-9)
+    ring = np.minimum((rel * 3).astype(np.int64), 2)
+    valid = np.isfinite(height_m)
+    slot = (ids - 1) * 3 + ring
+    sums = np.bincount(slot[valid], weights=height_m[valid], minlength=3 * count)
+    cells = np.bincount(slot[valid], minlength=3 * count)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        means = (sums / cells).reshape(count, 3)
+        upper = means[:, 0] - means[:, 1]
+        lower = means[:, 1] - means[:, 2]
+        ratio = np.where(lower > 0, upper / lower, np.where(upper > 0, np.inf, 0.0))
+    return np.nan_to_num(ratio, nan=0.0, posinf=10.0)
+
+
+def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
+    """One shapely polygon per crown id 1..labels.max() (cell outlines, so each polygon's
+    area is its cell count times the cell area; crowns never overlap). A crown in several
+    pieces becomes a MultiPolygon; an id with no cells gets an empty polygon."""
+    count = int(labels.max(initial=0))
+    parts: list[list[shapely.Polygon]] = [[] for _ in range(count)]
+    for geometry, value in rasterio.features.shapes(labels, mask=labels > 0, connectivity=4,
+                                                    transform=grid.transform):
+        parts[int(value) - 1].append(shapely.geometry.shape(geometry))
+    out = np.empty(count, dtype=object)
+    for i, pieces in enumerate(parts):
+        if len(pieces) == 1:
+            out[i] = pieces[0]
+        elif pieces:
+            out[i] = shapely.MultiPolygon(pieces)
+        else:
+            out[i] = shapely.Polygon()
+    return out
+
+
+def grid_latitude(grid: GridSpec) -> float:
+    """Latitude (degrees) of the grid's centre."""
+    if grid.crs is None:
+        raise InputError("the grid has no CRS, so its latitude is unknown; give the latitude",
+                         field="latitude")
+    x, y = grid.cell_centers(np.array([grid.height / 2 - 0.5]), np.array([grid.width / 2 - 0.5]))
+    to_geographic = pyproj.Transformer.from_crs(grid.crs, grid.crs.geodetic_crs, always_xy=True)
+    _, lat = to_geographic.transform(float(x[0]), float(y[0]))
+    if not np.isfinite(lat):
+        raise InputError("cannot find the latitude of the grid from its CRS", field="crs")
+    return float(lat)
+
+
+def write_tree_outputs(inventory: TreeInventory, out_dir: str | Path) -> list[Path]:
+    """Write `trees.gpkg` and `labels.tif` into `out_dir`, each atomically."""
+    out_dir = Path(out_dir)
+    return [write_trees_gpkg(inventory, out_dir / TREES_FILE),
+            write_labels_tif(inventory, out_dir / LABELS_FILE)]
+
+
+def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
+    """`tree_crowns` and `tree_tops` layers in one GeoPackage 1.2, written atomically."""
+    path = Path(path)
+    with atomic_file(path) as tmp:
+        write_layers(tmp, {CROWNS_LAYER: (inventory.crowns, "Polygon"),
+                           TOPS_LAYER: (inventory.tops, "Point")})
+    return path
+
+
+def write_layers(path: Path, layers: dict[str, tuple[Any, str | None]]) -> None:
+    """Write {name: (frame, geometry type)} as the layers of a new GeoPackage 1.2 at `path`,
+    deterministically. The type is an OGR name ("Polygon", "Point", ...) or None for a table
+    without geometry; a Polygon layer holding a MultiPolygon is written as MultiPolygon."""
+    import pyogrio
+
+    pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": FIXED_GPKG_DATE})
+    try:
+        for name, (frame, kind) in layers.items():
+            multi = False
+            if kind is not None and not kind.startswith("Multi"):
+                multi = bool(frame.geometry.geom_type.str.startswith("Multi").any())
+                kind = f"Multi{kind}" if multi else kind
+            pyogrio.write_dataframe(frame, path, layer=name, driver="GPKG",
+                                    geometry_type=kind, promote_to_multi=multi,
+                                    dataset_options=GPKG_OPTIONS)
+    finally:
+        pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": None})
+
+
+def read_layers(path: Path) -> dict[str, tuple[Any, str | None]]:
+    """Every layer of a GeoPackage as {name: (frame, geometry type or None)}, in file order."""
+    import pyogrio
+
+    try:
+        listed = pyogrio.list_layers(path)
+    except (pyogrio.errors.DataSourceError, OSError) as exc:
+        raise InputError(f"cannot open as a GeoPackage: {exc}", path) from exc
+    return {str(name): (pyogrio.read_dataframe(path, layer=str(name)),
+                        None if kind is None else str(kind))
+            for name, kind in listed}
+
+
+def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
+    """The crown-id raster as a Cloud-Optimised GeoTIFF (int32, 0 = no tree = nodata)."""
+    path = Path(path)
+    grid = inventory.grid
+    profile = {"driver": "COG", "width": grid.width, "height": grid.height, "count": 1,
+               "dtype": "int32", "crs": grid.crs, "transform": grid.transform, "nodata": 0,
+               "compress": "DEFLATE", "predictor": 2}
+    with atomic_file(path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
+        dst.write(inventory.labels.astype(np.int32, copy=False), 1)
+        dst.set_band_description(1, "tree_id")
+    return path
+
+
+def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
+    """A canopy height model GeoTIFF (band 1, metres; nodata -> NaN) and its grid. Refuses
+    rasters without a projected CRS in metres, or with rotated or non-square cells."""
+    path = Path(path)
+    try:
+        with rasterio.open(path) as src:
+            chm = src.read(1, masked=True).astype(np.float32).filled(np.nan)
+            transform, crs, width, height = src.transform, src.crs, src.width, src.height
+    except rasterio.errors.RasterioIOError as exc:
+        raise InputError(f"cannot read as a raster: {exc}", path) from exc
+    if crs is None:
+        raise InputError("the CHM has no CRS; assign its projected CRS (e.g. with gdal_edit "
+                         "-a_srs EPSG:326NN) first", path, "crs")
+    crs = pyproj.CRS.from_user_input(crs.to_wkt())
+    if not crs.is_projected or crs.axis_info[0].unit_name not in ("metre", "meter"):
+        raise InputError(f"the CHM's CRS ({crs.name}) is not projected in metres; reproject "
+                         "it to a UTM zone first", path, "crs")
+    if transform.b != 0 or transform.d != 0 or not np.isclose(transform.a, -transform.e):
+        raise InputError(f"cells must be square and north-up, got transform {tuple(transform)}",
+                         path, "transform")
+    if not np.isfinite(chm).any():
+        raise InputError("the CHM has no cells with data (all nodata or NaN)", path, "band 1")
+    return chm, GridSpec(transform.c, transform.f, transform.a, width, height, crs)
+
+
+SUMMARY_FILE = "summary.json"
+
+
+def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
+                  config: FuelConfig | None = None) -> dict[str, Any]:
+    """Recompute `lai`, `fuel_kg`, `area_m2` and `area_corrected_m2` of the `tree_crowns`
+    layer of `path` in place from each crown's `species` and polygon (after species were
+    corrected by hand, say), and update `summary.json` beside it if there is one.
+
+    Areas come from the polygons; the area consistency factor of the original run
+    (area_corrected_m2 / area_m2) is kept, or 1 when those fields are missing. The latitude
+    defaults to that of the layer's centre. Every other layer and column is kept as it was.
+    The file is rewritten atomically. Returns the stand totals.
+    """
+    path = Path(path)
+    config = config or FuelConfig()
+    layers = read_layers(path)
+    if CROWNS_LAYER not in layers:
+        raise InputError(f"no {CROWNS_LAYER!r} layer (layers: {', '.join(layers) or 'none'})",
+                         path, "layer")
+    crowns, crowns_kind = layers[CROWNS_LAYER]
+    if "species" not in crowns.columns:
+        raise InputError("the crowns have no species column", path,
+                         f"{CROWNS_LAYER}.species")
+    species = fuel.validate_species(
+        crowns["species"].map(lambda v: v.strip().lower() if isinstance(v, str) else v),
+        where=f"{path}: {CROWNS_LAYER}")
+    if latitude_deg is None:
+        latitude_deg = _layer_latitude(crowns, path)
+    area = _polygon_areas_m2(crowns, path)
+    factor = _area_correction_factor(crowns)
+    lai, fuel_kg = fuel.fuel_load_kg(area * factor, species, latitude_deg, config)
+    crowns = crowns.copy()
+    crowns["species"] = species.astype(str)
+    crowns["area_m2"] = area
+    crowns["area_corrected_m2"] = area * factor
+    crowns["lai"] = lai
+    crowns["fuel_kg"] = fuel_kg
+    layers[CROWNS_LAYER] = (crowns, crowns_kind)
+    summary_path = path.parent / SUMMARY_FILE
+    summary = _read_summary(summary_path)
+    totals = fuel.stand_totals(species, area * factor, lai, fuel_kg,
+                               summary.get("forest_area_m2") if summary else None)
+    with atomic_file(path) as tmp:
+        write_layers(tmp, layers)
+    if summary is not None:
+        summary.update(totals)
+        summary["fuel_recomputed"] = {"latitude_deg": float(latitude_deg),
+                                      "alpha_geo": fuel.alpha_geo(latitude_deg, config)}
+        if isinstance(summary.get("parameters"), dict):
+            summary["parameters"]["fuel"] = dataclasses.asdict(config)
+        with atomic_file(summary_path) as tmp:
+            tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return totals
+
+
+def _layer_latitude(crowns: gpd.GeoDataFrame, path: Path) -> float:
+    """Latitude of the centre of the layer's extent."""
+    if crowns.crs is None:
+        raise InputError("the crowns layer has no CRS, so its latitude is unknown; give "
+                         "--latitude", path, f"{CROWNS_LAYER}.crs")
+    if crowns.empty:
+        raise InputError("the crowns layer is empty, so its latitude is unknown; give "
+                         "--latitude", path, CROWNS_LAYER)
+    x0, y0, x1, y1 = crowns.total_bounds
+    centre = gpd.GeoSeries(shapely.points([(x0 + x1) / 2], [(y0 + y1) / 2]), crs=crowns.crs)
+    return float(centre.to_crs(crowns.crs.geodetic_crs).y.iloc[0])
+
+
+def _polygon_areas_m2(crowns: gpd.GeoDataFrame, path: Path) -> np.ndarray:
+    """Polygon areas in square metres (in the local UTM zone for a geographic CRS)."""
+    if crowns.crs is None:
+        raise InputError("the crowns layer has no CRS, so its areas are unknown", path,
+                         f"{CROWNS_LAYER}.crs")
+    geometry = crowns.geometry
+    if not crowns.crs.is_projected or crowns.crs.axis_info[0].unit_name not in ("metre", "meter"):
+        geometry = geometry.to_crs(crowns.estimate_utm_crs())
+    return geometry.area.fillna(0.0).to_numpy(dtype=np.float64)
+
+
+def _area_correction_factor(crowns: gpd.GeoDataFrame) -> float:
+    """The original run's area consistency factor (area_corrected_m2 / area_m2), or 1."""
+    if not {"area_m2", "area_corrected_m2"} <= set(crowns.columns):
+        return 1.0
+    area = pd.to_numeric(crowns["area_m2"], errors="coerce").to_numpy(dtype=np.float64)
+    corrected = pd.to_numeric(crowns["area_corrected_m2"],
+                              errors="coerce").to_numpy(dtype=np.float64)
+    usable = np.isfinite(area) & np.isfinite(corrected) & (area > 0) & (corrected > 0)
+    return float(np.median(corrected[usable] / area[usable])) if usable.any() else 1.0
+
+
+def _read_summary(path: Path) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read the summary beside the crowns: {exc}", path) from exc
+    if not isinstance(summary, dict):
+        raise InputError("not a JSON object", path)
+    return summary
