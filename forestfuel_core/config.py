@@ -67,6 +67,10 @@ class SegmentationConfig:
     """... capped at this radius (bounds the work on very tall trees)."""
     smoothing_sigma_m: float = 0.2
     """Gaussian smoothing of the CHM before the treetop search and the watershed; 0 is none."""
+    watershed_halo_m: float = 20.0
+    """The watershed floods 512-cell tiles with this much overlap (fast, and equal to one
+    flood of the whole raster for crowns up to about this radius); 0 floods it at once
+    (paper: its flood crosses flat ground between the cores, so it is not local)."""
 
 
 @dataclass
@@ -75,9 +79,9 @@ class FuelConfig:
 
     species_rule: str = "crown_shape"
     """"crown_shape" (default: sharp apex = conifer) or "height_stats" (paper)."""
-    conifer_apex_ratio_min: float = 0.6
-    """crown_shape: conifer when the crown's apex ratio is at least this (cone 0.91,
-    paraboloid 0.5, ellipsoid 0.35; see trees.crown_apex_ratio)."""
+    conifer_apex_slope_min: float = 1.0
+    """crown_shape: conifer when the crown falls off from its top by at least this many
+    metres per metre (45 degrees) over the inner half of its radius (trees.crown_apex_slope)."""
     conifer_mean_ratio: float = 0.6
     """Conifer when mean crown height > conifer_mean_ratio * max height ..."""
     conifer_std_max_m: float = 2.0
@@ -133,7 +137,8 @@ def preset(name: str) -> Config:
             align=AlignConfig(robust=False),
             raster=RasterConfig(leveling="pca", canopy_threshold="relative", fill_holes=False),
             segmentation=SegmentationConfig(method="core_watershed", min_tree_height_m=0.0,
-                                            fill_holes=False, smoothing_sigma_m=0.0),
+                                            fill_holes=False, smoothing_sigma_m=0.0,
+                                            watershed_halo_m=0.0),
             fuel=FuelConfig(species_rule="height_stats"),
             reconstruction=ReconstructionConfig(pilong_mode="chain"),
         )

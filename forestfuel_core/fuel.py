@@ -24,26 +24,26 @@ SPECIES_RULES = ("height_stats", "crown_shape")
 
 
 def classify_species(height_max_m: np.ndarray, height_mean_m: np.ndarray,
-                     height_std_m: np.ndarray, apex_ratio: np.ndarray | None = None,
+                     height_std_m: np.ndarray, apex_slope: np.ndarray | None = None,
                      config: FuelConfig | None = None) -> np.ndarray:
     """Species group per crown: an array of "conifer" / "broadleaf".
 
     "height_stats" (paper, after Holmgren and Persson 2004): conifer when
     mean > conifer_mean_ratio * max and std < conifer_std_max_m.
-    "crown_shape" (default): conifer when the crown's top is sharp, i.e. its `apex_ratio`
-    (see trees.crown_apex_ratio) is at least `conifer_apex_ratio_min`: a cone falls off
-    linearly from its apex (ratio 0.91), a paraboloid or ellipsoid crown is rounded
-    (0.5, 0.35).
+    "crown_shape" (default): conifer when the crown's top is pointed, i.e. its `apex_slope`
+    (mean drop per metre from the treetop over the inner half of the crown, see
+    trees.crown_apex_slope) is at least `conifer_apex_slope_min`: a cone's sides are
+    steep (3-4 for spruce-like crowns), a broadleaf crown is rounded, nearly flat on top.
     """
     config = config or FuelConfig()
     if config.species_rule == "height_stats":
         tall_mean = np.asarray(height_mean_m) > config.conifer_mean_ratio * np.asarray(height_max_m)
         conifer = tall_mean & (np.asarray(height_std_m) < config.conifer_std_max_m)
     elif config.species_rule == "crown_shape":
-        if apex_ratio is None:
-            raise InputError("the crown_shape rule needs each crown's apex ratio",
+        if apex_slope is None:
+            raise InputError("the crown_shape rule needs each crown's apex slope",
                              field="fuel.species_rule")
-        conifer = np.asarray(apex_ratio) >= config.conifer_apex_ratio_min
+        conifer = np.asarray(apex_slope) >= config.conifer_apex_slope_min
     else:
         raise InputError(f"unknown species rule {config.species_rule!r}; choose one of "
                          f"{', '.join(SPECIES_RULES)}", field="fuel.species_rule")

@@ -16,6 +16,8 @@ Two methods:
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +30,8 @@ from forestfuel_core.errors import InputError
 from forestfuel_core.progress import ProgressCallback, no_progress
 
 METHODS = ("variable_window", "core_watershed")
+TILE_CELLS = 512
+"""Side of the tiles the watershed floods one at a time (see `flood`)."""
 
 
 @dataclass(frozen=True)
@@ -70,12 +74,13 @@ def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
             config.window_slope, config.window_intercept_m, config.window_max_radius_m)
         markers = _marker_image(chm.shape, rows, cols)
         report(0.4, f"{len(rows)} treetops; growing crowns")
-        labels = watershed(_flood_surface(surface), markers, mask=canopy, connectivity=1)
+        labels = flood(_flood_surface(surface), markers, canopy,
+                       round(config.watershed_halo_m / cell_size_m))
     else:
         surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
         markers, distance = core_markers(surface, canopy, config.core_alpha)
         report(0.4, f"{markers.max()} tree cores; growing crowns")
-        labels = watershed(-distance, markers, mask=canopy, connectivity=1)
+        labels = flood(-distance, markers, canopy, round(config.watershed_halo_m / cell_size_m))
         rows, cols = highest_cells(surface, labels, int(markers.max()))
     report(0.9, "crown heights")
     labels, rows, cols = _keep_trees(labels, rows, cols, chm, config.min_tree_height_m)
@@ -231,6 +236,40 @@ def _keep_trees(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, chm: np.
     new_id = np.zeros(count + 1, dtype=np.int32)
     new_id[kept + 1] = np.arange(1, len(kept) + 1, dtype=np.int32)
     return new_id[labels], rows[kept], cols[kept]
+
+
+def flood(image: np.ndarray, markers: np.ndarray, mask: np.ndarray, halo_cells: int,
+          tile_cells: int = TILE_CELLS) -> np.ndarray:
+    """Marker-controlled watershed of `image` inside `mask` (4-connected), tile by tile.
+
+    Each tile of `tile_cells` square is flooded with `halo_cells` of its surroundings and
+    keeps its own cells; tiles run in parallel threads. A crown's flooding stays within a
+    few crown radii, so with a halo of some 20 m the result equals flooding the whole raster
+    at once (measured: no cell differs on the synthetic and real test stands), while small
+    tiles are several times faster (the flooding queue fits in the CPU cache). The tiling
+    is fixed by the raster, so the result does not depend on the number of CPUs.
+    halo_cells <= 0 floods the whole raster at once.
+    """
+    rows, cols = image.shape
+    if halo_cells <= 0 or (rows <= tile_cells and cols <= tile_cells):
+        return watershed(image, markers, mask=mask, connectivity=1)
+    labels = np.zeros(image.shape, dtype=np.int32)
+
+    def flood_tile(corner: tuple[int, int]) -> None:
+        r0, c0 = corner
+        r1, c1 = min(r0 + tile_cells, rows), min(c0 + tile_cells, cols)
+        a0, b0 = max(r0 - halo_cells, 0), max(c0 - halo_cells, 0)
+        a1, b1 = min(r1 + halo_cells, rows), min(c1 + halo_cells, cols)
+        window = (slice(a0, a1), slice(b0, b1))
+        if not mask[r0:r1, c0:c1].any():
+            return
+        tile = watershed(image[window], markers[window], mask=mask[window], connectivity=1)
+        labels[r0:r1, c0:c1] = tile[r0 - a0:r1 - a0, c0 - b0:c1 - b0]
+
+    corners = [(r, c) for r in range(0, rows, tile_cells) for c in range(0, cols, tile_cells)]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        list(pool.map(flood_tile, corners))
+    return labels
 
 
 def _marker_image(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

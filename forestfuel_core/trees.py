@@ -85,7 +85,7 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     footprint_m2 = float(np.count_nonzero(crowns.canopy) * grid.cell_area_m2)
     stats = crown_statistics(crowns, grid.cell_size_m)
     species = fuel.classify_species(stats["height_max_m"], stats["height_mean_m"],
-                                    stats["height_std_m"], stats["apex_ratio"], config.fuel)
+                                    stats["height_std_m"], stats["apex_slope"], config.fuel)
     area_corrected = fuel.corrected_areas(stats["area_m2"], footprint_m2)
     lai, fuel_kg = fuel.fuel_load_kg(area_corrected, species, latitude_deg, config.fuel)
     polygons = crown_polygons(crowns.labels, grid)
@@ -134,7 +134,7 @@ def canopy_from_chm(chm: np.ndarray, config: RasterConfig | None = None) -> np.n
 
 def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
     """Per crown (index i is tree_id i + 1): height_max_m, height_mean_m, height_std_m
-    (population), area_m2, crown_diameter_m (of the circle of equal area) and apex_ratio."""
+    (population), area_m2, crown_diameter_m (of the circle of equal area) and apex_slope."""
     n = crowns.count
     flat = crowns.labels.ravel()
     inside = np.nonzero(flat)[0]
@@ -155,6 +155,7 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
         maximum = np.zeros(0)
     area = count * cell_size_m**2
     rows, cols = np.divmod(inside, crowns.labels.shape[1])
+    top_height = crowns.surface[crowns.top_rows, crowns.top_cols].astype(np.float64)
     distance_m = np.hypot(rows - crowns.top_rows[ids - 1],
                           cols - crowns.top_cols[ids - 1]) * cell_size_m
     return {
@@ -163,33 +164,32 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
         "height_std_m": std,
         "area_m2": area,
         "crown_diameter_m": 2.0 * np.sqrt(area / np.pi),
-        "apex_ratio": crown_apex_ratio(ids, h, distance_m, area, n),
+        "apex_slope": crown_apex_slope(ids, h, distance_m, top_height, area, cell_size_m),
     }
 
 
-def crown_apex_ratio(ids: np.ndarray, height_m: np.ndarray, distance_m: np.ndarray,
-                     area_m2: np.ndarray, count: int) -> np.ndarray:
-    """How sharp each crown's top is, from its height profile away from the treetop.
+def crown_apex_slope(ids: np.ndarray, height_m: np.ndarray, distance_m: np.ndarray,
+                     top_height_m: np.ndarray, area_m2: np.ndarray, cell_size_m: float,
+                     inner_fraction: float = 0.5, min_cells: float = 2.0) -> np.ndarray:
+    """How steeply each crown falls off from its treetop: the mean height drop per metre of
+    distance over the crown's inner part (cells within `inner_fraction` of the radius of
+    the circle of its area, at least `min_cells` cells from the top).
 
-    The crown's cells are split by distance from the treetop, relative to the radius of
-    the circle of the crown's area, into rings [0, 1/3), [1/3, 2/3), [2/3, ...). The ratio
-    is (mean height drop from the inner to the middle ring) / (drop from the middle to the
-    outer ring): 0.91 for a cone (straight sides), 0.5 for a paraboloid, 0.35 for an
-    ellipsoid (rounded top). Crowns too small to have three rings get 0.
+    A cone's slope is its side's, whatever its size (about 3-4 for a spruce-like crown
+    whose length is four times its radius); a rounded crown is nearly flat on top (0.5 for
+    an ellipsoid as deep as it is wide). Crowns with no cells around their top get 0.
+    ids: crown id per cell (1..count); height_m, distance_m: per cell; top_height_m and
+    area_m2: per crown.
     """
-    radius = np.sqrt(area_m2 / np.pi)
-    rel = distance_m / np.maximum(radius[ids - 1], 1e-9)
-    ring = np.minimum((rel * 3).astype(np.int64), 2)
-    valid = np.isfinite(height_m)
-    slot = (ids - 1) * 3 + ring
-    sums = np.bincount(slot[valid], weights=height_m[valid], minlength=3 * count)
-    cells = np.bincount(slot[valid], minlength=3 * count)
+    count = len(area_m2)
+    reach = np.maximum(inner_fraction * np.sqrt(area_m2 / np.pi), min_cells * cell_size_m)
+    near = (distance_m > 0) & (distance_m <= reach[ids - 1]) & np.isfinite(height_m)
+    drop = np.bincount(ids[near], weights=top_height_m[ids[near] - 1] - height_m[near],
+                       minlength=count + 1)[1:]
+    run = np.bincount(ids[near], weights=distance_m[near], minlength=count + 1)[1:]
     with np.errstate(invalid="ignore", divide="ignore"):
-        means = (sums / cells).reshape(count, 3)
-        upper = means[:, 0] - means[:, 1]
-        lower = means[:, 1] - means[:, 2]
-        ratio = np.where(lower > 0, upper / lower, np.where(upper > 0, np.inf, 0.0))
-    return np.nan_to_num(ratio, nan=0.0, posinf=10.0)
+        slope = drop / run
+    return np.nan_to_num(slope, nan=0.0)
 
 
 def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:

@@ -1,0 +1,84 @@
+"""Segmentation and tree outputs on a 1 km x 1 km synthetic stand at 0.25 m (16 M cells).
+
+Run from the repository root: python bench/bench_trees.py [--size-m 1000] [--cell 0.25]
+Prints the time of each step and the detection scores against the known trees.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pyproj
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from forestfuel_core.config import preset  # noqa: E402
+from forestfuel_core.evaluation import match_treetops  # noqa: E402
+from forestfuel_core.grid import GridSpec  # noqa: E402
+from forestfuel_core.segmentation import segment_crowns  # noqa: E402
+from forestfuel_core.trees import (  # noqa: E402
+    canopy_from_chm,
+    delineate_trees,
+    write_tree_outputs,
+)
+from tests.synthetic_stand import make_stand  # noqa: E402
+
+
+def mosaic(size_m: float, cell_size_m: float, tile_m: float = 100.0):
+    """A large stand as a mosaic of independently generated tiles (fast to make)."""
+    n_tiles = int(round(size_m / tile_m))
+    tile_cells = int(round(tile_m / cell_size_m))
+    chm = np.empty((n_tiles * tile_cells,) * 2, np.float32)
+    xy, species = [], []
+    for i in range(n_tiles):
+        for j in range(n_tiles):
+            stand = make_stand(tile_m, cell_size_m, density_per_ha=300, seed=i * n_tiles + j)
+            rows = slice(i * tile_cells, (i + 1) * tile_cells)
+            chm[rows, j * tile_cells:(j + 1) * tile_cells] = stand.chm
+            xy.append(stand.cell_xy() + [j * tile_m, -i * tile_m])
+            species.append(stand.species)
+    return chm, np.concatenate(xy), np.concatenate(species)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--size-m", type=float, default=1000.0)
+    parser.add_argument("--cell", type=float, default=0.25)
+    args = parser.parse_args()
+    t = time.perf_counter()
+    chm, truth_xy, truth_species = mosaic(args.size_m, args.cell)
+    print(f"stand: {chm.shape[0]} x {chm.shape[1]} cells ({chm.size / 1e6:.1f} M), "
+          f"{len(truth_xy)} trees, made in {time.perf_counter() - t:.1f} s")
+    grid = GridSpec(500000.0, 5000000.0, args.cell, chm.shape[1], chm.shape[0],
+                    pyproj.CRS(32632))
+    truth_xy = truth_xy + [grid.x_min, grid.y_max]
+    for name in ("default", "paper"):
+        config = preset(name)
+        canopy = canopy_from_chm(chm, config.raster)
+        t = time.perf_counter()
+        crowns = segment_crowns(chm, args.cell, canopy, config.segmentation)
+        t_seg = time.perf_counter() - t
+        t = time.perf_counter()
+        inventory = delineate_trees(chm, grid, canopy, config=config)
+        t_all = time.perf_counter() - t
+        with tempfile.TemporaryDirectory() as out:
+            t = time.perf_counter()
+            write_tree_outputs(inventory, out)
+            t_write = time.perf_counter() - t
+        xy = np.c_[inventory.tops.geometry.x, inventory.tops.geometry.y]
+        match = match_treetops(xy, truth_xy, 3.0)
+        found = inventory.crowns.species.to_numpy()[match.detected]
+        right = found == truth_species[match.reference]
+        print(f"{name}: segment_crowns {t_seg:.2f} s ({crowns.count} crowns); "
+              f"delineate_trees (segmentation, statistics, species, fuel, polygons) "
+              f"{t_all:.2f} s; write trees.gpkg + labels.tif {t_write:.2f} s")
+        print(f"  {match.summary()}; species accuracy {right.mean():.3f}")
+
+
+if __name__ == "__main__":
+    main()
