@@ -60,12 +60,14 @@ class SegmentationConfig:
     """Enclosed empty areas larger than this stay empty (water, a data gap, not a pit)."""
     core_alpha: float = 0.5
     """Paper: tree cores are h > mu_h + core_alpha * sigma_h over the canopy cells."""
-    window_slope: float = 0.06
-    """Default: treetop search radius = window_slope * h + window_intercept_m ..."""
+    window_slope: float = 0.07
+    """Default: treetop search radius = window_slope * h + window_intercept_m (ForestTools'
+    window for its Kootenay example; measured better than 0.06 h + 0.5 m on MixedConifer,
+    Kootenay and the synthetic stands) ..."""
     window_intercept_m: float = 0.8
     window_max_radius_m: float = 8.0
     """... capped at this radius (bounds the work on very tall trees)."""
-    smoothing_sigma_m: float = 0.2
+    smoothing_sigma_m: float = 0.1
     """Gaussian smoothing of the CHM before the treetop search and the watershed; 0 is none."""
     watershed_halo_m: float = 20.0
     """The watershed floods 512-cell tiles with this much overlap (fast, and equal to one

@@ -90,33 +90,49 @@ def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
 
 def fill_holes(chm: np.ndarray, max_hole_cells: float = np.inf,
                *companions: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Fill empty (NaN) cells of `chm` from the nearest cell with data, where they form holes
-    enclosed by data of at most `max_hole_cells` cells. Empty areas that touch the raster's
-    edge (outside the surveyed area) or are larger stay NaN.
+    """Fill the empty (NaN) cells of `chm` that form holes enclosed by data of at most
+    `max_hole_cells` cells, from the hole's rim inwards: each cell takes the mean of its
+    neighbours (8-connected) that have data. Empty areas that touch the raster's edge
+    (outside the surveyed area) or are larger stay NaN.
 
-    Returns the filled CHM and each of `companions` (arrays of the same shape, such as the
-    canopy mask) filled from the same cells, so a filled cell is canopy when its source is.
+    Returns the filled CHM and each boolean array of `companions` (such as the canopy mask)
+    filled from the same neighbours by majority, so a filled cell is canopy when most of the
+    cells it was filled from are.
     """
     empty = ~np.isfinite(chm)
     if not empty.any() or empty.all():
         return (chm, *companions)
     holes, _ = ndi.label(empty)
-    sizes = np.bincount(holes.ravel())
-    keep_empty = sizes > max_hole_cells
-    edge = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
-    keep_empty[edge] = True
-    keep_empty[0] = True  # label 0 is the data itself
-    fill = ~keep_empty[holes]
-    if not fill.any():
+    empty_cells = np.flatnonzero(empty)  # only these: counting over every cell is slow
+    hole_of_cell = holes.ravel()[empty_cells]
+    stays_empty = np.bincount(hole_of_cell) > max_hole_cells
+    stays_empty[np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]])] = True
+    to_fill = empty_cells[~stays_empty[hole_of_cell]]
+    if not to_fill.size:
         return (chm, *companions)
-    nearest = ndi.distance_transform_edt(empty, return_distances=False, return_indices=True)
-    source = (nearest[0][fill], nearest[1][fill])
-    out = []
-    for array in (chm, *companions):
-        filled = array.copy()
-        filled[fill] = array[source]
-        out.append(filled)
-    return tuple(out)
+    # Work on flat, one-cell padded copies so that every cell has eight neighbours.
+    width = chm.shape[1] + 2
+    values = np.pad(chm.astype(np.float32), 1, constant_values=np.nan).ravel()
+    others = [np.pad(np.asarray(c, dtype=np.float32), 1).ravel() for c in companions]
+    offsets = np.array([-width - 1, -width, -width + 1, -1, 1, width - 1, width, width + 1])
+    rows, cols = np.divmod(to_fill, chm.shape[1])
+    todo = (rows + 1) * width + (cols + 1)
+    while todo.size:
+        around = todo[:, None] + offsets
+        neighbours = values[around]
+        known = np.isfinite(neighbours)
+        count = known.sum(axis=1)
+        ready = count > 0
+        weights = known[ready] / count[ready, None]
+        values[todo[ready]] = (np.where(known[ready], neighbours[ready], 0) * weights).sum(1)
+        for other in others:
+            other[todo[ready]] = (other[around[ready]] * weights).sum(1) >= 0.5
+        todo = todo[~ready]
+    shape = (chm.shape[0] + 2, width)
+    unpad = (slice(1, -1), slice(1, -1))
+    filled = values.reshape(shape)[unpad].astype(chm.dtype, copy=False)
+    return (filled, *(o.reshape(shape)[unpad].astype(c.dtype)
+                      for o, c in zip(others, companions, strict=True)))
 
 
 def smooth(chm: np.ndarray, sigma_cells: float) -> np.ndarray:
@@ -208,17 +224,18 @@ def highest_cells(chm: np.ndarray, labels: np.ndarray,
     """The (row, col) of the highest cell of each label 1..count (first in raster order on
     ties); labels with no cells get (-1, -1)."""
     flat_labels = labels.ravel()
-    inside = np.nonzero(flat_labels > 0)[0]
+    inside = np.flatnonzero(flat_labels)
+    ids = flat_labels[inside].astype(np.intp)
     h = np.nan_to_num(chm.ravel()[inside], nan=-np.inf)
-    order = np.lexsort((inside, -h, flat_labels[inside]))
-    sorted_labels = flat_labels[inside][order]
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = sorted_labels[1:] != sorted_labels[:-1]
-    best = np.full(count + 1, -1, dtype=np.int64)
-    best[sorted_labels[first]] = inside[order][first]
+    top = np.full(count + 1, -np.inf, dtype=h.dtype)
+    np.maximum.at(top, ids, h)
+    at_top = h == top[ids]
+    best = np.full(count + 1, flat_labels.size, dtype=np.int64)
+    np.minimum.at(best, ids[at_top], inside[at_top])
     best = best[1:]
-    rows = np.where(best >= 0, best // labels.shape[1], -1)
-    cols = np.where(best >= 0, best % labels.shape[1], -1)
+    found = best < flat_labels.size
+    rows = np.where(found, best // labels.shape[1], -1)
+    cols = np.where(found, best % labels.shape[1], -1)
     return rows, cols
 
 

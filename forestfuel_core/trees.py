@@ -21,7 +21,6 @@ import rasterio
 import rasterio.errors
 import rasterio.features
 import shapely
-from scipy import ndimage as ndi
 
 from forestfuel_core import fuel
 from forestfuel_core.atomic import atomic_file
@@ -138,7 +137,7 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
     n = crowns.count
     flat = crowns.labels.ravel()
     inside = np.nonzero(flat)[0]
-    ids = flat[inside]
+    ids = flat[inside].astype(np.intp)
     h = crowns.surface.ravel()[inside].astype(np.float64)
     has_height = np.isfinite(h)
     count = np.bincount(ids, minlength=n + 1)[1:].astype(np.float64)
@@ -149,13 +148,11 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = total / counted
         std = np.sqrt(np.maximum(squares / counted - mean**2, 0.0))
-    if n:
-        maximum = ndi.maximum(np.where(has_height, h, -np.inf), ids, np.arange(1, n + 1))
-    else:
-        maximum = np.zeros(0)
+    maximum = np.full(n + 1, -np.inf)
+    np.maximum.at(maximum, ids, np.where(has_height, h, -np.inf))  # far faster than ndi
+    maximum = maximum[1:]
     area = count * cell_size_m**2
     rows, cols = np.divmod(inside, crowns.labels.shape[1])
-    top_height = crowns.surface[crowns.top_rows, crowns.top_cols].astype(np.float64)
     distance_m = np.hypot(rows - crowns.top_rows[ids - 1],
                           cols - crowns.top_cols[ids - 1]) * cell_size_m
     return {
@@ -164,32 +161,37 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
         "height_std_m": std,
         "area_m2": area,
         "crown_diameter_m": 2.0 * np.sqrt(area / np.pi),
-        "apex_slope": crown_apex_slope(ids, h, distance_m, top_height, area, cell_size_m),
+        "apex_slope": crown_apex_slope(ids, h, distance_m, area, cell_size_m),
     }
 
 
 def crown_apex_slope(ids: np.ndarray, height_m: np.ndarray, distance_m: np.ndarray,
-                     top_height_m: np.ndarray, area_m2: np.ndarray, cell_size_m: float,
-                     inner_fraction: float = 0.5, min_cells: float = 2.0) -> np.ndarray:
-    """How steeply each crown falls off from its treetop: the mean height drop per metre of
-    distance over the crown's inner part (cells within `inner_fraction` of the radius of
-    the circle of its area, at least `min_cells` cells from the top).
+                     area_m2: np.ndarray, cell_size_m: float, inner_fraction: float = 0.5,
+                     min_cells: float = 2.0) -> np.ndarray:
+    """How steeply each crown falls off from its treetop: the least-squares slope (metres
+    of height lost per metre of distance from the treetop) over the crown's inner part,
+    the cells within `inner_fraction` of the radius of the circle of its area and at least
+    `min_cells` cells. A fitted line, not the drop from the top cell, so that noise on the
+    top does not make a flat crown look pointed.
 
-    A cone's slope is its side's, whatever its size (about 3-4 for a spruce-like crown
-    whose length is four times its radius); a rounded crown is nearly flat on top (0.5 for
-    an ellipsoid as deep as it is wide). Crowns with no cells around their top get 0.
-    ids: crown id per cell (1..count); height_m, distance_m: per cell; top_height_m and
-    area_m2: per crown.
+    A cone's slope is its side's, whatever its size (3-4 for a spruce-like crown four
+    times as long as its radius); a rounded crown is nearly flat on top (about 0.5 for an
+    ellipsoid as deep as it is wide). Crowns with too few cells get 0.
+    ids: crown id per cell (1..n); height_m, distance_m: per cell; area_m2: per crown.
     """
     count = len(area_m2)
     reach = np.maximum(inner_fraction * np.sqrt(area_m2 / np.pi), min_cells * cell_size_m)
-    near = (distance_m > 0) & (distance_m <= reach[ids - 1]) & np.isfinite(height_m)
-    drop = np.bincount(ids[near], weights=top_height_m[ids[near] - 1] - height_m[near],
-                       minlength=count + 1)[1:]
-    run = np.bincount(ids[near], weights=distance_m[near], minlength=count + 1)[1:]
+    near = (distance_m <= reach[ids - 1]) & np.isfinite(height_m)
+    crown, d, h = ids[near], distance_m[near], height_m[near]
+
+    def total(weights: np.ndarray | None) -> np.ndarray:
+        return np.bincount(crown, weights=weights, minlength=count + 1)[1:]
+
+    n, sum_d, sum_h = total(None), total(d), total(h)
+    spread = n * total(d * d) - sum_d**2
     with np.errstate(invalid="ignore", divide="ignore"):
-        slope = drop / run
-    return np.nan_to_num(slope, nan=0.0)
+        slope = -(n * total(d * h) - sum_d * sum_h) / spread
+    return np.where((n >= 3) & (spread > 1e-12), np.nan_to_num(slope), 0.0)
 
 
 def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
@@ -197,18 +199,31 @@ def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
     area is its cell count times the cell area; crowns never overlap). A crown in several
     pieces becomes a MultiPolygon; an id with no cells gets an empty polygon."""
     count = int(labels.max(initial=0))
-    parts: list[list[shapely.Polygon]] = [[] for _ in range(count)]
+    rings, ring_ends, part_ends, part_ids = [], [], [], []
     for geometry, value in rasterio.features.shapes(labels, mask=labels > 0, connectivity=4,
                                                     transform=grid.transform):
-        parts[int(value) - 1].append(shapely.geometry.shape(geometry))
-    out = np.empty(count, dtype=object)
-    for i, pieces in enumerate(parts):
-        if len(pieces) == 1:
-            out[i] = pieces[0]
-        elif pieces:
-            out[i] = shapely.MultiPolygon(pieces)
-        else:
-            out[i] = shapely.Polygon()
+        for ring in geometry["coordinates"]:
+            rings.append(np.asarray(ring, dtype=np.float64))
+            ring_ends.append(len(rings))
+        part_ends.append(len(rings))
+        part_ids.append(int(value))
+    out = np.array([shapely.Polygon()] * count, dtype=object)
+    if not rings:
+        return out
+    # Building all polygons at once from flat coordinate arrays is several times faster
+    # than converting GeoJSON-like dicts one by one.
+    ring_sizes = np.array([len(r) for r in rings])
+    ring_offsets = np.concatenate([[0], np.cumsum(ring_sizes)])
+    part_offsets = np.concatenate([[0], part_ends])
+    parts = shapely.from_ragged_array(shapely.GeometryType.POLYGON, np.concatenate(rings),
+                                      (ring_offsets, part_offsets))
+    part_ids = np.asarray(part_ids)
+    order = np.argsort(part_ids, kind="stable")
+    ids, first, pieces = np.unique(part_ids[order], return_index=True, return_counts=True)
+    single = pieces == 1
+    out[ids[single] - 1] = parts[order[first[single]]]
+    for crown_id, start, n in zip(ids[~single], first[~single], pieces[~single], strict=True):
+        out[crown_id - 1] = shapely.MultiPolygon(list(parts[order[start:start + n]]))
     return out
 
 
