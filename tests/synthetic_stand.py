@@ -29,11 +29,19 @@ class Stand:
     crown_radius_m: np.ndarray
     species: np.ndarray
     """"conifer" / "broadleaf" per tree."""
+    visible: np.ndarray
+    """Per tree: its top is the highest point of the canopy within 1 m (in elevation).
+    Trees whose top is a shoulder on a taller neighbour's crown cannot be told apart in a
+    CHM by any method; detection is scored against the visible trees."""
 
     def cell_xy(self) -> np.ndarray:
-        """Stem positions in the map frame of a grid whose top-left corner is (0, 0):
-        x = column * cell, y = -row * cell."""
-        return np.c_[self.x_m, -self.y_m]
+        """Positions of the visible trees in the map frame of a grid whose top-left corner
+        is (0, 0): x = column * cell, y = -row * cell."""
+        return np.c_[self.x_m, -self.y_m][self.visible]
+
+    @property
+    def visible_species(self) -> np.ndarray:
+        return self.species[self.visible]
 
     @property
     def true_canopy_area_m2(self) -> float:
@@ -75,10 +83,8 @@ def make_stand(size_m: float = 100.0, cell_size_m: float = 0.25, density_per_ha:
     terrain = _terrain(gx, gy, slope)
     surface = terrain.copy()
     for i in range(len(x)):
-        reach = int(np.ceil(r[i] / cell_size_m)) + 1
-        c0, r0 = int(x[i] / cell_size_m), int(y[i] / cell_size_m)
-        rows = slice(max(r0 - reach, 0), min(r0 + reach + 1, n_cells))
-        cols = slice(max(c0 - reach, 0), min(c0 + reach + 1, n_cells))
+        rows, cols = _window(x[i], y[i], int(np.ceil(r[i] / cell_size_m)) + 1, cell_size_m,
+                             n_cells)
         d = np.hypot(gx[rows, cols] - x[i], gy[rows, cols] - y[i]) / r[i]
         base = _terrain(x[i], y[i], slope)
         if species[i] == "conifer":
@@ -90,6 +96,13 @@ def make_stand(size_m: float = 100.0, cell_size_m: float = 0.25, density_per_ha:
         crown = np.where(d <= 1, base + crown, -np.inf)
         np.maximum(surface[rows, cols], crown, out=surface[rows, cols])
     true_chm = (surface - terrain).astype(np.float32)
+    visible = np.zeros(len(x), dtype=bool)
+    reach = int(np.ceil(1.0 / cell_size_m)) + 1
+    for i in range(len(x)):
+        rows, cols = _window(x[i], y[i], reach, cell_size_m, n_cells)
+        near = np.hypot(gx[rows, cols] - x[i], gy[rows, cols] - y[i]) <= 1.0
+        top = _terrain(x[i], y[i], slope) + h[i]
+        visible[i] = surface[rows, cols][near].max(initial=-np.inf) <= top + 1e-6
 
     observed = ndi.gaussian_filter(surface, blur_m / cell_size_m) if blur_m > 0 else surface
     observed = observed + rng.normal(0, noise_m, observed.shape)
@@ -99,7 +112,15 @@ def make_stand(size_m: float = 100.0, cell_size_m: float = 0.25, density_per_ha:
         seeds = rng.random(chm.shape) < hole_fraction / 5
         holes = ndi.binary_dilation(seeds, iterations=1) & (rng.random(chm.shape) < 0.6)
         chm[holes] = np.nan
-    return Stand(chm, true_chm, cell_size_m, x, y, h, r, species)
+    return Stand(chm, true_chm, cell_size_m, x, y, h, r, species, visible)
+
+
+def _window(x: float, y: float, reach: int, cell_size_m: float,
+            n_cells: int) -> tuple[slice, slice]:
+    """Rows and columns within `reach` cells of the point (x, y)."""
+    c0, r0 = int(x / cell_size_m), int(y / cell_size_m)
+    return (slice(max(r0 - reach, 0), min(r0 + reach + 1, n_cells)),
+            slice(max(c0 - reach, 0), min(c0 + reach + 1, n_cells)))
 
 
 def _terrain(x, y, slope: float):

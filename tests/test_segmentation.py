@@ -1,0 +1,272 @@
+"""Tree crowns from a CHM: the building blocks, synthetic stands and real data.
+
+Detection scores are printed (pytest -s shows them) for both presets; the default preset
+must reach the targets of the issue, the paper preset is reported beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import laspy
+import numpy as np
+import pytest
+import rasterio
+from scipy import ndimage as ndi
+
+from forestfuel_core.config import SegmentationConfig, preset
+from forestfuel_core.errors import InputError
+from forestfuel_core.evaluation import match_treetops
+from forestfuel_core.segmentation import (
+    core_markers,
+    fill_holes,
+    flood,
+    highest_cells,
+    segment_crowns,
+    smooth,
+    variable_window_maxima,
+)
+from forestfuel_core.trees import canopy_from_chm
+from tests.synthetic_stand import make_stand
+
+
+def cone(shape, row, col, height_m, radius_cells):
+    rr, cc = np.indices(shape)
+    return np.clip(height_m * (1 - np.hypot(rr - row, cc - col) / radius_cells), 0, None)
+
+
+def test_variable_window_keeps_a_peak_outside_the_taller_ones_window():
+    # A 12 m tree 9 cells from a 30 m one, whose flank is higher than 12 m within 6 cells
+    # of its top: at 0.1 h (1.2 cells) the small tree is found, at 0.5 h (6 cells) it is not.
+    chm = np.maximum(cone((40, 40), 10, 10, 30.0, 10), cone((40, 40), 10, 19, 12.0, 3))
+    chm = np.maximum(chm, cone((40, 40), 30, 30, 15.0, 4))
+    rows, cols = variable_window_maxima(chm, 1.0, chm >= 2, 0.1, 0.0)
+    assert sorted(zip(rows.tolist(), cols.tolist(), strict=True)) == [(10, 10), (10, 19),
+                                                                     (30, 30)]
+    rows, cols = variable_window_maxima(chm, 1.0, chm >= 2, 0.5, 0.0)
+    assert sorted(zip(rows.tolist(), cols.tolist(), strict=True)) == [(10, 10), (30, 30)]
+
+
+def test_variable_window_gives_one_treetop_for_a_flat_top():
+    chm = np.zeros((20, 20), np.float32)
+    chm[5:10, 5:10] = 12.0
+    rows, cols = variable_window_maxima(chm, 0.5, chm >= 2, 0.06, 0.5)
+    assert list(zip(rows.tolist(), cols.tolist(), strict=True)) == [(5, 5)]
+
+
+def test_variable_window_ignores_cells_outside_the_candidates_and_nan():
+    chm = cone((20, 20), 10, 10, 10.0, 6).astype(np.float32)
+    chm[0, 0] = np.nan
+    assert variable_window_maxima(chm, 1.0, chm >= 20, 0.06, 0.5)[0].size == 0
+    rows, _ = variable_window_maxima(chm, 1.0, chm >= 2, 0.06, 0.5)
+    assert rows.tolist() == [10]
+
+
+def test_fill_holes_fills_enclosed_holes_only():
+    chm = np.full((8, 8), 10.0, np.float32)
+    chm[3:5, 3:5] = np.nan       # enclosed, 4 cells
+    chm[0, 6:] = np.nan          # touches the edge: outside the survey
+    chm[6, 1] = np.nan           # enclosed, 1 cell
+    canopy = np.ones((8, 8), bool)
+    canopy[:, :4] = False
+    filled, canopy_filled = fill_holes(chm, 4, canopy)
+    assert np.isnan(filled[0, 6:]).all()
+    assert np.isfinite(filled[1:]).all() and (filled[1:] == 10.0).all()
+    assert canopy_filled[3, 4] and not canopy_filled[6, 1]
+    # holes larger than the limit stay empty
+    assert np.isnan(fill_holes(chm, 3)[0][3:5, 3:5]).all()
+
+
+def test_fill_holes_takes_the_mean_of_the_rim():
+    chm = np.arange(25, dtype=np.float32).reshape(5, 5)
+    chm[2, 2] = np.nan
+    (filled,) = fill_holes(chm)
+    assert filled[2, 2] == pytest.approx(12.0)
+
+
+def test_smooth_keeps_nan_cells_empty_and_does_not_spread_them():
+    chm = np.full((9, 9), 5.0, np.float32)
+    chm[4, 4] = np.nan
+    out = smooth(chm, 1.0)
+    assert np.isnan(out[4, 4]) and np.allclose(np.delete(out.ravel(), 40), 5.0)
+
+
+def test_core_markers_are_the_paper_rule():
+    chm = np.maximum(cone((30, 60), 15, 15, 20.0, 10), cone((30, 60), 15, 45, 18.0, 10))
+    canopy = chm > 1.0
+    markers, distance = core_markers(chm, canopy, alpha=0.5)
+    heights = chm[canopy]
+    core = canopy & (chm > heights.mean() + 0.5 * heights.std())
+    assert ((distance > 0) == core).all()
+    assert markers.max() == 2
+    assert markers[15, 15] == 1 and markers[15, 45] == 2
+
+
+def test_highest_cells_per_label():
+    chm = np.array([[1, 5, 2], [7, 3, 7]], np.float32)
+    labels = np.array([[1, 1, 2], [1, 2, 2]], np.int32)
+    rows, cols = highest_cells(chm, labels, 3)
+    assert rows.tolist() == [1, 1, -1] and cols.tolist() == [0, 2, -1]
+
+
+def test_tiled_flood_equals_one_flood_of_the_whole_raster():
+    stand = make_stand(size_m=60, cell_size_m=0.25, seed=4)
+    config = preset("default").segmentation
+    canopy = canopy_from_chm(stand.chm)
+    whole = segment_crowns(stand.chm, 0.25, canopy,
+                           dataclasses.replace(config, watershed_halo_m=0))
+    surface = -np.nan_to_num(smooth(whole.surface, config.smoothing_sigma_m / 0.25))
+    markers = np.zeros(whole.labels.shape, np.int32)
+    markers[whole.top_rows, whole.top_cols] = np.arange(1, whole.count + 1)
+    tiled = flood(surface, markers, whole.canopy, halo_cells=80, tile_cells=64)
+    assert (tiled == whole.labels).all()
+
+
+def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():
+    stand = make_stand(size_m=50, seed=5)
+    canopy = canopy_from_chm(stand.chm)
+    crowns = segment_crowns(stand.chm, 0.25, canopy)
+    labels = crowns.labels
+    assert labels.dtype == np.int32 and labels.shape == stand.chm.shape
+    assert not labels[~crowns.canopy].any()
+    assert (labels[crowns.top_rows, crowns.top_cols] == np.arange(1, crowns.count + 1)).all()
+    order = crowns.top_rows * labels.shape[1] + crowns.top_cols
+    assert (np.diff(order) > 0).all()  # ids follow the treetops' raster order
+    assert (crowns.surface[crowns.top_rows, crowns.top_cols] >= 2.0).all()
+    # enclosed holes were filled (only empty areas touching the edge are left), and
+    # filled cells joined the canopy
+    left, _ = ndi.label(np.isnan(crowns.surface))
+    edge = np.unique(np.r_[left[0], left[-1], left[:, 0], left[:, -1]])
+    assert np.isin(left[left > 0], edge).all()
+    assert np.isnan(stand.chm).sum() > np.isnan(crowns.surface).sum()
+    assert crowns.canopy.sum() > canopy.sum()
+
+
+def test_min_tree_height_drops_low_crowns():
+    chm = np.maximum(cone((40, 40), 10, 10, 12.0, 8), cone((40, 40), 30, 30, 3.0, 6))
+    canopy = chm >= 1.0
+    config = SegmentationConfig(min_tree_height_m=5.0, smoothing_sigma_m=0)
+    crowns = segment_crowns(chm, 1.0, canopy, config)
+    assert crowns.count == 1 and crowns.labels[30, 30] == 0
+
+
+def test_deterministic():
+    stand = make_stand(size_m=40, seed=6)
+    canopy = canopy_from_chm(stand.chm)
+    for name in ("default", "paper"):
+        config = preset(name).segmentation
+        a = segment_crowns(stand.chm, 0.25, canopy, config)
+        b = segment_crowns(stand.chm.copy(), 0.25, canopy.copy(), config)
+        assert (a.labels == b.labels).all()
+
+
+@pytest.mark.parametrize("chm, cell, mask_shape, message", [
+    (np.full((5, 5), np.nan), 0.5, (5, 5), "all NaN"),
+    (np.zeros((2, 5, 5)), 0.5, (5, 5), "2-D"),
+    (np.zeros((0, 5)), 0.5, (0, 5), "non-empty"),
+    (np.ones((5, 5)), 0.0, (5, 5), "cell size"),
+    (np.ones((5, 5)), 0.5, (4, 5), "canopy mask shape"),
+])
+def test_bad_input(chm, cell, mask_shape, message):
+    with pytest.raises(InputError, match=message):
+        segment_crowns(chm, cell, np.ones(mask_shape, bool))
+
+
+def test_unknown_method_is_named():
+    with pytest.raises(InputError, match="segmentation.method"):
+        segment_crowns(np.ones((5, 5)), 1.0, np.ones((5, 5), bool),
+                       SegmentationConfig(method="magic"))
+
+
+def test_no_canopy_gives_no_crowns():
+    crowns = segment_crowns(np.ones((10, 10)), 1.0, np.zeros((10, 10), bool))
+    assert crowns.count == 0 and not crowns.labels.any()
+
+
+# --- detection scores -----------------------------------------------------------------
+
+def score(chm, cell_size_m, x0, y1, reference_xy, preset_name, canopy=None):
+    config = preset(preset_name)
+    if canopy is None:
+        canopy = canopy_from_chm(chm, config.raster)
+    crowns = segment_crowns(chm, cell_size_m, canopy, config.segmentation)
+    xy = np.c_[x0 + (crowns.top_cols + 0.5) * cell_size_m,
+               y1 - (crowns.top_rows + 0.5) * cell_size_m]
+    return match_treetops(xy, reference_xy, 3.0), crowns
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"seed": 11},
+    {"seed": 12, "conifer_fraction": 0.3, "slope": 0.3},
+    {"seed": 13, "cell_size_m": 0.5, "noise_m": 0.3},
+], ids=["mixed", "broadleaf-steep", "coarse-noisy"])
+def test_synthetic_stand_detection(kwargs, capsys):
+    from forestfuel_core.fuel import classify_species
+    from forestfuel_core.trees import crown_statistics
+
+    stand = make_stand(**kwargs)
+    lines = []
+    for name in ("default", "paper"):
+        match, crowns = score(stand.chm, stand.cell_size_m, 0.0, 0.0, stand.cell_xy(), name)
+        area = crowns.labels.astype(bool).sum() * stand.cell_size_m**2
+        area_error = area / stand.true_canopy_area_m2 - 1
+        stats = crown_statistics(crowns, stand.cell_size_m)
+        species = classify_species(stats["height_max_m"], stats["height_mean_m"],
+                                   stats["height_std_m"], stats["apex_slope"],
+                                   preset(name).fuel)
+        accuracy = np.mean(species[match.detected] == stand.visible_species[match.reference])
+        lines.append(f"{name}: {match.summary()}, canopy area {area_error:+.1%}, "
+                     f"species accuracy {accuracy:.3f}")
+        if name == "default":
+            assert match.f1 >= 0.9
+            assert abs(area_error) <= 0.03
+            if stand.cell_size_m <= 0.25:
+                assert accuracy >= 0.9
+    with capsys.disabled():
+        print(f"\nsynthetic {kwargs}:\n  " + "\n  ".join(lines))
+
+
+def mixed_conifer_chm(data_dir, cell_size_m=0.5):
+    """Highest return per cell, as lidR's p2r() does; holes are left for the segmentation to
+    fill. Reference treetops: the highest point of each treeID."""
+    las = laspy.read(data_dir / "MixedConifer.laz")
+    x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z, dtype=np.float32)
+    x0 = np.floor(x.min() / cell_size_m) * cell_size_m
+    y1 = np.ceil(y.max() / cell_size_m) * cell_size_m
+    col = ((x - x0) / cell_size_m).astype(int)
+    row = ((y1 - y) / cell_size_m).astype(int)
+    chm = np.full((row.max() + 1, col.max() + 1), np.nan, np.float32)
+    np.fmax.at(chm, (row, col), z)
+    tree = np.asarray(las["treeID"])
+    tagged = np.flatnonzero(tree < 1e300)
+    order = tagged[np.lexsort((-z[tagged], tree[tagged]))]
+    first = np.r_[True, tree[order][1:] != tree[order][:-1]]
+    tops = order[first]
+    return chm, x0, y1, np.c_[x[tops], y[tops]]
+
+
+def test_mixed_conifer_against_lidr_reference(data_dir, capsys):
+    chm, x0, y1, reference = mixed_conifer_chm(data_dir)
+    assert len(reference) == 205
+    default, _ = score(chm, 0.5, x0, y1, reference, "default")
+    paper, _ = score(chm, 0.5, x0, y1, reference, "paper")
+    with capsys.disabled():
+        print(f"\nMixedConifer (lidR treeID reference, 3 m one-to-one):\n"
+              f"  default: {default.summary()}\n  paper:   {paper.summary()}")
+    assert default.f1 >= 0.85
+
+
+def test_kootenay_against_foresttools_treetops(data_dir, capsys):
+    with rasterio.open(data_dir / "kootenayCHM.tif") as src:
+        chm = src.read(1, masked=True).filled(np.nan).astype(np.float32)
+        transform = src.transform
+    features = json.loads((data_dir / "kootenayTrees.geojson").read_text())["features"]
+    reference = np.array([f["geometry"]["coordinates"] for f in features])
+    assert len(reference) == 891
+    default, _ = score(chm, transform.a, transform.c, transform.f, reference, "default")
+    paper, _ = score(chm, transform.a, transform.c, transform.f, reference, "paper")
+    with capsys.disabled():
+        print(f"\nKootenay (ForestTools vwf treetops, 3 m one-to-one):\n"
+              f"  default: {default.summary()}\n  paper:   {paper.summary()}")
+    assert default.f1 >= 0.9  # the same kind of method: a regression guard, not a target
