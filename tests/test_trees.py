@@ -1,0 +1,310 @@
+"""The tree inventory: crowns and treetops, trees.gpkg and labels.tif, `segment` and `fuel`."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sqlite3
+
+import geopandas as gpd
+import numpy as np
+import pyogrio
+import pyproj
+import pytest
+import rasterio
+import shapely
+
+from forestfuel_core.cli import main
+from forestfuel_core.config import Config, preset
+from forestfuel_core.errors import InputError
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.trees import (
+    CROWN_COLUMNS,
+    TreeInventory,
+    delineate_trees,
+    read_chm,
+    refuel_crowns,
+    write_tree_outputs,
+)
+from tests.synthetic_stand import make_stand
+
+UTM32 = pyproj.CRS(32632)
+
+
+@pytest.fixture(scope="module")
+def stand_inventory() -> tuple[TreeInventory, np.ndarray]:
+    stand = make_stand(size_m=60, seed=21)
+    grid = GridSpec(500_000.0, 5_000_000.0, 0.25, *stand.chm.shape[::-1], UTM32)
+    return delineate_trees(stand.chm, grid, config=Config()), stand.chm
+
+
+def write_chm(path, chm, crs="EPSG:32611", transform=None, nodata=np.nan):
+    transform = transform or rasterio.transform.from_origin(439_689.0, 5_526_562.5, 0.5, 0.5)
+    with rasterio.open(path, "w", driver="GTiff", width=chm.shape[1], height=chm.shape[0],
+                       count=1, dtype="float32", crs=crs, transform=transform,
+                       nodata=nodata) as dst:
+        dst.write(chm.astype(np.float32), 1)
+    return path
+
+
+def test_crowns_table(stand_inventory):
+    inventory, _ = stand_inventory
+    crowns, tops = inventory.crowns, inventory.tops
+    assert list(crowns.columns) == [*CROWN_COLUMNS, "geometry"]
+    n = len(crowns)
+    assert n > 50 and inventory.totals["tree_count"] == n
+    assert crowns.tree_id.tolist() == list(range(1, n + 1))
+    assert set(crowns.species) <= {"conifer", "broadleaf"}
+    assert (crowns.height_max_m >= crowns.height_mean_m).all()
+    assert (crowns.height_max_m >= 2.0).all() and (crowns.height_std_m >= 0).all()
+    assert np.allclose(crowns.crown_diameter_m, 2 * np.sqrt(crowns.area_m2 / np.pi))
+    assert crowns.area_corrected_m2.sum() == pytest.approx(inventory.footprint_area_m2)
+    alpha = 1.0  # 45 degrees north
+    lai = np.where(crowns.species == "conifer", 3.0, 5.5) * alpha
+    rho = np.where(crowns.species == "conifer", 2.5, 3.8)
+    assert np.allclose(crowns.lai, lai)
+    assert np.allclose(crowns.fuel_kg, crowns.area_corrected_m2 * lai * rho)
+    assert inventory.latitude_deg == pytest.approx(45.15, abs=0.01)
+    assert tops.tree_id.tolist() == crowns.tree_id.tolist()
+    assert np.allclose(tops.height_m, crowns.height_max_m)
+
+
+def test_polygons_are_valid_disjoint_and_match_the_labels(stand_inventory):
+    inventory, _ = stand_inventory
+    geometry = inventory.crowns.geometry.to_numpy()
+    assert shapely.is_valid(geometry).all()
+    assert (inventory.crowns.geom_type == "Polygon").all()
+    cells = np.bincount(inventory.labels.ravel(), minlength=len(geometry) + 1)[1:]
+    assert np.allclose(shapely.area(geometry), cells * 0.0625)
+    assert np.allclose(inventory.crowns.area_m2, cells * 0.0625)
+    union = shapely.union_all(geometry)
+    assert union.area == pytest.approx(shapely.area(geometry).sum())  # no overlaps
+    # every treetop lies in its own crown
+    assert shapely.contains(geometry, inventory.tops.geometry.to_numpy()).all()
+
+
+def test_write_outputs_gpkg_and_labels(stand_inventory, tmp_path):
+    inventory, _ = stand_inventory
+    written = write_tree_outputs(inventory, tmp_path / "out")
+    gpkg, labels_tif = written
+    assert [p.name for p in written] == ["trees.gpkg", "labels.tif"]
+    layers = dict(pyogrio.list_layers(gpkg))
+    assert layers == {"tree_crowns": "Polygon", "tree_tops": "Point"}
+    with sqlite3.connect(gpkg) as db:
+        assert db.execute("PRAGMA application_id").fetchone()[0] == 0x47504B47  # "GPKG"
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 10200          # 1.2
+    crowns = gpd.read_file(gpkg, layer="tree_crowns")
+    assert crowns.crs == UTM32 and len(crowns) == len(inventory.crowns)
+    assert crowns.drop(columns="geometry").equals(inventory.crowns.drop(columns="geometry"))
+    with rasterio.open(labels_tif) as src:
+        assert src.dtypes == ("int32",) and src.nodata == 0 and src.crs == "EPSG:32632"
+        assert src.transform == inventory.grid.transform
+        assert src.descriptions == ("tree_id",)
+        assert (src.read(1) == inventory.labels).all()
+    assert not list((tmp_path / "out").glob(".*"))  # no staging files left
+
+
+def test_outputs_are_byte_identical_on_rerun(stand_inventory, tmp_path):
+    _, chm = stand_inventory
+    grid = GridSpec(500_000.0, 5_000_000.0, 0.25, *chm.shape[::-1], UTM32)
+    for name in ("a", "b"):
+        write_tree_outputs(delineate_trees(chm, grid), tmp_path / name)
+    for file in ("trees.gpkg", "labels.tif"):
+        assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes()
+
+
+def test_stand_without_trees_writes_empty_layers(tmp_path):
+    chm = np.full((40, 40), 0.5, np.float32)
+    grid = GridSpec(500_000.0, 5_000_000.0, 0.5, 40, 40, UTM32)
+    inventory = delineate_trees(chm, grid)
+    assert len(inventory.crowns) == 0 and inventory.totals["fuel_load_t"] == 0
+    gpkg, _ = write_tree_outputs(inventory, tmp_path)
+    assert dict(pyogrio.list_layers(gpkg)) == {"tree_crowns": "Polygon", "tree_tops": "Point"}
+
+
+def test_paper_preset_runs_on_an_unfilled_chm(stand_inventory):
+    _, chm = stand_inventory
+    grid = GridSpec(500_000.0, 5_000_000.0, 0.25, *chm.shape[::-1], UTM32)
+    inventory = delineate_trees(chm, grid, config=preset("paper"), latitude_deg=55.0)
+    assert len(inventory.crowns) > 0
+    assert shapely.is_valid(inventory.crowns.geometry.to_numpy()).all()
+    assert np.allclose(inventory.crowns.lai[inventory.crowns.species == "conifer"], 2.55)
+
+
+def test_grid_without_crs_needs_a_latitude():
+    chm = np.full((10, 10), 5.0, np.float32)
+    grid = GridSpec(0.0, 10.0, 1.0, 10, 10, None)
+    with pytest.raises(InputError, match="latitude"):
+        delineate_trees(chm, grid)
+    assert delineate_trees(chm, grid, latitude_deg=45.0).totals["tree_count"] == 1
+
+
+def test_chm_and_grid_must_agree():
+    with pytest.raises(InputError, match="grid"):
+        delineate_trees(np.ones((5, 5)), GridSpec(0.0, 5.0, 1.0, 6, 5, UTM32))
+
+
+# --- reading a CHM and `forestfuel segment` -------------------------------------------
+
+@pytest.mark.parametrize("kwargs, message, field", [
+    ({"crs": None}, "no CRS", "crs"),
+    ({"crs": "EPSG:4326"}, "not projected in metres", "crs"),
+    ({"crs": "EPSG:2227"}, "not projected in metres", "crs"),  # US survey feet
+    ({"transform": rasterio.Affine(0.5, 0, 0, 0, -1.0, 0)}, "square", "transform"),
+])
+def test_read_chm_refuses_unusable_rasters(tmp_path, kwargs, message, field):
+    path = write_chm(tmp_path / "chm.tif", np.ones((5, 5)), **kwargs)
+    with pytest.raises(InputError, match=message) as info:
+        read_chm(path)
+    assert info.value.field == field and info.value.path == path
+
+
+def test_read_chm_nodata_and_all_nan(tmp_path):
+    chm = np.full((4, 4), 7.0)
+    chm[0, 0] = -9999
+    values, grid = read_chm(write_chm(tmp_path / "a.tif", chm, nodata=-9999))
+    assert np.isnan(values[0, 0]) and values[1, 1] == 7.0 and grid.cell_size_m == 0.5
+    with pytest.raises(InputError, match="no cells with data"):
+        read_chm(write_chm(tmp_path / "b.tif", np.full((4, 4), np.nan)))
+    (tmp_path / "c.tif").write_text("not a raster")
+    with pytest.raises(InputError, match="cannot read"):
+        read_chm(tmp_path / "c.tif")
+
+
+def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
+    out = tmp_path / "trees"
+    assert main(["--progress", "none", "segment", "--chm", str(data_dir / "kootenayCHM.tif"),
+                 "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["labels.tif", "trees.gpkg"]
+    crowns = gpd.read_file(out / "trees.gpkg", layer="tree_crowns")
+    assert 800 < len(crowns) < 1100 and crowns.crs == "EPSG:32611"
+    # Kootenay is at 49.9 N: alpha_geo 1.0, so a conifer's LAI is 3.0
+    assert np.allclose(crowns.lai[crowns.species == "conifer"], 3.0)
+    assert "trees" in capsys.readouterr().err
+    # an explicit latitude wins
+    assert main(["--progress", "none", "segment", "--chm", str(data_dir / "kootenayCHM.tif"),
+                 "--out", str(out), "--latitude", "60"]) == 0
+    crowns = gpd.read_file(out / "trees.gpkg", layer="tree_crowns")
+    assert np.allclose(crowns.lai[crowns.species == "conifer"], 2.55)
+
+
+def test_segment_command_bad_chm_leaves_nothing(tmp_path, capsys):
+    chm = write_chm(tmp_path / "chm.tif", np.ones((5, 5)), crs=None)
+    out = tmp_path / "out"
+    assert main(["--progress", "none", "segment", "--chm", str(chm), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "forestfuel: error:" in err and "chm.tif: crs: the CHM has no CRS" in err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["chm.tif"]
+
+
+# --- `forestfuel fuel` ------------------------------------------------------------------
+
+@pytest.fixture
+def segmented(data_dir, tmp_path):
+    out = tmp_path / "run"
+    assert main(["--progress", "none", "segment", "--chm", str(data_dir / "kootenayCHM.tif"),
+                 "--out", str(out)]) == 0
+    return out / "trees.gpkg"
+
+
+def set_species(gpkg, rows, species):
+    crowns = gpd.read_file(gpkg, layer="tree_crowns")
+    tops = gpd.read_file(gpkg, layer="tree_tops")
+    crowns.loc[rows, "species"] = species
+    crowns.to_file(gpkg, layer="tree_crowns", driver="GPKG", engine="pyogrio")
+    tops.to_file(gpkg, layer="tree_tops", driver="GPKG", engine="pyogrio")
+    return crowns
+
+
+def test_fuel_recomputes_after_species_edits(segmented, capsys):
+    before = gpd.read_file(segmented, layer="tree_crowns")
+    edited = set_species(segmented, slice(0, 9), "broadleaf")
+    edited.loc[10, "species"] = " Conifer "  # what a person may type
+    edited.to_file(segmented, layer="tree_crowns", driver="GPKG", engine="pyogrio")
+    assert main(["--progress", "none", "fuel", "--crowns", str(segmented)]) == 0
+    after = gpd.read_file(segmented, layer="tree_crowns")
+    assert after.species.iloc[:10].eq("broadleaf").all() and after.species.iloc[10] == "conifer"
+    lai = np.where(after.species == "conifer", 3.0, 5.5)
+    rho = np.where(after.species == "conifer", 2.5, 3.8)
+    assert np.allclose(after.lai, lai)
+    assert np.allclose(after.fuel_kg, after.area_corrected_m2 * lai * rho)
+    assert np.allclose(after.area_corrected_m2, before.area_corrected_m2)
+    assert np.allclose(after.area_m2, before.area_m2)
+    assert after.geometry.equals(before.geometry)
+    assert dict(pyogrio.list_layers(segmented)) == {"tree_crowns": "Polygon",
+                                                    "tree_tops": "Point"}
+    assert "fuel load" in capsys.readouterr().err
+
+
+def test_fuel_needs_only_species_and_polygons(segmented):
+    crowns = gpd.read_file(segmented, layer="tree_crowns")[["species", "geometry"]]
+    crowns.to_file(segmented, layer="tree_crowns", driver="GPKG", engine="pyogrio")
+    totals = refuel_crowns(segmented, latitude_deg=10.0)
+    after = gpd.read_file(segmented, layer="tree_crowns")
+    assert np.allclose(after.area_m2, crowns.area) and np.allclose(after.area_corrected_m2,
+                                                                   crowns.area)
+    assert np.allclose(after.lai, np.where(after.species == "conifer", 3.45, 6.325))
+    assert totals["tree_count"] == len(crowns)
+
+
+def test_fuel_updates_the_summary_beside_the_crowns(segmented):
+    summary_path = segmented.parent / "summary.json"
+    summary_path.write_text(json.dumps({"tree_count": 1, "forest_area_m2": 1234.5,
+                                        "fuel_load_t": 0.0, "preset": "default",
+                                        "parameters": {"fuel": {}, "raster": {"x": 1}}}))
+    set_species(segmented, slice(None), "conifer")
+    totals = refuel_crowns(segmented, latitude_deg=55.0)
+    summary = json.loads(summary_path.read_text())
+    assert summary["tree_count"] == totals["tree_count"] > 800
+    assert summary["fuel_load_t"] == totals["fuel_load_t"]
+    assert summary["forest_area_m2"] == 1234.5  # the canopy footprint, from the rasters
+    assert summary["species"]["broadleaf"]["tree_count"] == 0
+    assert summary["species"]["conifer"]["lai"] == pytest.approx(2.55)
+    assert summary["parameters"]["fuel"]["lai_conifer"] == 3.0
+    assert summary["parameters"]["raster"] == {"x": 1}
+    assert summary["fuel_recomputed"] == {"latitude_deg": 55.0, "alpha_geo": 0.85}
+
+
+def test_fuel_refuses_unknown_species_and_changes_nothing(segmented, capsys):
+    set_species(segmented, [3], "oak")
+    before = segmented.read_bytes()
+    assert main(["--progress", "none", "fuel", "--crowns", str(segmented)]) == 2
+    err = capsys.readouterr().err
+    assert "tree_crowns: species: unknown species 'oak' in row 4" in err
+    assert segmented.read_bytes() == before
+    assert sorted(p.name for p in segmented.parent.iterdir()) == ["labels.tif", "trees.gpkg"]
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("no_layer", "no 'tree_crowns' layer"),
+    ("no_species", "no species column"),
+    ("no_crs", "no CRS"),
+    ("not_gpkg", "cannot open"),
+])
+def test_fuel_bad_files(segmented, damage, message):
+    if damage == "not_gpkg":
+        segmented.write_text("nonsense")
+    else:
+        crowns = gpd.read_file(segmented, layer="tree_crowns")
+        segmented.unlink()
+        if damage == "no_layer":
+            crowns.to_file(segmented, layer="crowns", driver="GPKG", engine="pyogrio")
+        elif damage == "no_species":
+            crowns.drop(columns="species").to_file(segmented, layer="tree_crowns",
+                                                   driver="GPKG", engine="pyogrio")
+        else:
+            crowns.set_crs(None, allow_override=True).to_file(
+                segmented, layer="tree_crowns", driver="GPKG", engine="pyogrio")
+    with pytest.raises(InputError, match=message):
+        refuel_crowns(segmented)
+
+
+def test_fuel_latitude_from_a_geographic_layer(segmented, tmp_path):
+    crowns = gpd.read_file(segmented, layer="tree_crowns").to_crs(4326)
+    path = tmp_path / "geo.gpkg"
+    crowns.to_file(path, layer="tree_crowns", driver="GPKG", engine="pyogrio")
+    refuel_crowns(path)
+    after = gpd.read_file(path, layer="tree_crowns")
+    assert np.allclose(after.area_m2, gpd.read_file(segmented, layer="tree_crowns").area,
+                       rtol=1e-3)
+    shutil.rmtree(tmp_path / "run", ignore_errors=True)
