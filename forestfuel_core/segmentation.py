@@ -165,27 +165,44 @@ def variable_window_maxima(surface: np.ndarray, cell_size_m: float, candidates: 
         return rows, cols
     h = height[rows, cols]
     radius_cells = np.minimum(slope * h + intercept_m, max_radius_m) / cell_size_m
-    reach = int(np.ceil(radius_cells.max()))
-    padded = np.pad(height, reach, mode="constant", constant_values=-np.inf)
-    stride = padded.shape[1]
-    centre = (rows + reach) * stride + (cols + reach)
-    flat = padded.ravel()
-    # Offsets inside the circle change only where radius^2 passes an integer, so the
-    # candidates fall into a few groups with identical circles.
-    dy, dx = np.mgrid[-reach:reach + 1, -reach:reach + 1]
-    d2 = (dy**2 + dx**2).ravel()
-    linear = (dy * stride + dx).ravel()
-    ring = d2 > 0
-    d2, linear = d2[ring], linear[ring]
-    order = np.argsort(d2, kind="stable")
-    d2, linear = d2[order], linear[order]
-    r2_floor = np.floor(radius_cells**2 + 1e-9).astype(np.int64)
+    circles = CircleOffsets(height.shape, radius_cells.max())
+    flat = circles.pad(height, -np.inf).ravel()
+    centre = circles.centres(rows, cols)
     keep = np.zeros(len(rows), dtype=bool)
-    for r2 in np.unique(r2_floor):
-        members = np.nonzero(r2_floor == r2)[0]
-        offsets = linear[: np.searchsorted(d2, r2, side="right")]
+    for members, offsets, _ in circles.groups(radius_cells, include_centre=False):
         keep[members] = _highest_in_circle(flat, centre[members], h[members], offsets)
     return rows[keep], cols[keep]
+
+
+class CircleOffsets:
+    """The cells within a circle around many centres of one raster, as offsets into the
+    raster flattened with a margin of `max_radius_cells` (so no circle leaves it)."""
+
+    def __init__(self, shape: tuple[int, int], max_radius_cells: float):
+        self.margin = int(np.ceil(max_radius_cells))
+        self.stride = shape[1] + 2 * self.margin
+        dy, dx = np.mgrid[-self.margin:self.margin + 1, -self.margin:self.margin + 1]
+        d2 = (dy**2 + dx**2).ravel()
+        order = np.argsort(d2, kind="stable")
+        self.d2 = d2[order]
+        self.linear = (dy * self.stride + dx).ravel()[order]
+
+    def pad(self, array: np.ndarray, value) -> np.ndarray:
+        return np.pad(array, self.margin, mode="constant", constant_values=value)
+
+    def centres(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Flat indices of cells (rows, cols) in the padded raster."""
+        return (rows + self.margin) * self.stride + (cols + self.margin)
+
+    def groups(self, radius_cells: np.ndarray, include_centre: bool = True):
+        """Yield (member indices, linear offsets, squared distances in cells) for groups of
+        centres that share one circle: the cells inside change only where radius^2 passes
+        an integer, so the centres fall into a few groups. Offsets go outwards."""
+        r2_floor = np.floor(np.asarray(radius_cells) ** 2 + 1e-9).astype(np.int64)
+        first = 0 if include_centre else 1
+        for r2 in np.unique(r2_floor):
+            stop = np.searchsorted(self.d2, r2, side="right")
+            yield np.nonzero(r2_floor == r2)[0], self.linear[first:stop], self.d2[first:stop]
 
 
 def _highest_in_circle(flat: np.ndarray, centre: np.ndarray, h: np.ndarray,

@@ -28,7 +28,7 @@ from forestfuel_core.config import Config, FuelConfig, RasterConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.progress import ProgressCallback, no_progress
-from forestfuel_core.segmentation import Crowns, segment_crowns
+from forestfuel_core.segmentation import CircleOffsets, Crowns, segment_crowns
 
 CROWNS_LAYER = "tree_crowns"
 TOPS_LAYER = "tree_tops"
@@ -136,62 +136,62 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
     (population), area_m2, crown_diameter_m (of the circle of equal area) and apex_slope."""
     n = crowns.count
     flat = crowns.labels.ravel()
-    inside = np.nonzero(flat)[0]
+    inside = np.flatnonzero(flat)
     ids = flat[inside].astype(np.intp)
-    h = crowns.surface.ravel()[inside].astype(np.float64)
-    has_height = np.isfinite(h)
+    h = crowns.surface.ravel()[inside].astype(np.float64)  # crowns hold only cells with data
     count = np.bincount(ids, minlength=n + 1)[1:].astype(np.float64)
-    counted = np.bincount(ids[has_height], minlength=n + 1)[1:].astype(np.float64)
-    h0 = np.where(has_height, h, 0.0)
-    total = np.bincount(ids, weights=h0, minlength=n + 1)[1:]
-    squares = np.bincount(ids, weights=h0 * h0, minlength=n + 1)[1:]
+    total = np.bincount(ids, weights=h, minlength=n + 1)[1:]
+    squares = np.bincount(ids, weights=h * h, minlength=n + 1)[1:]
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = total / counted
-        std = np.sqrt(np.maximum(squares / counted - mean**2, 0.0))
+        mean = total / count
+        std = np.sqrt(np.maximum(squares / count - mean**2, 0.0))
     maximum = np.full(n + 1, -np.inf)
-    np.maximum.at(maximum, ids, np.where(has_height, h, -np.inf))  # far faster than ndi
-    maximum = maximum[1:]
+    np.maximum.at(maximum, ids, h)  # far faster than scipy.ndimage.maximum
     area = count * cell_size_m**2
-    rows, cols = np.divmod(inside, crowns.labels.shape[1])
-    distance_m = np.hypot(rows - crowns.top_rows[ids - 1],
-                          cols - crowns.top_cols[ids - 1]) * cell_size_m
     return {
-        "height_max_m": np.asarray(maximum, dtype=np.float64),
+        "height_max_m": maximum[1:],
         "height_mean_m": mean,
         "height_std_m": std,
         "area_m2": area,
         "crown_diameter_m": 2.0 * np.sqrt(area / np.pi),
-        "apex_slope": crown_apex_slope(ids, h, distance_m, area, cell_size_m),
+        "apex_slope": crown_apex_slope(crowns, area, cell_size_m),
     }
 
 
-def crown_apex_slope(ids: np.ndarray, height_m: np.ndarray, distance_m: np.ndarray,
-                     area_m2: np.ndarray, cell_size_m: float, inner_fraction: float = 0.5,
-                     min_cells: float = 2.0) -> np.ndarray:
+def crown_apex_slope(crowns: Crowns, area_m2: np.ndarray, cell_size_m: float,
+                     inner_fraction: float = 0.5, min_cells: float = 2.0) -> np.ndarray:
     """How steeply each crown falls off from its treetop: the least-squares slope (metres
     of height lost per metre of distance from the treetop) over the crown's inner part,
-    the cells within `inner_fraction` of the radius of the circle of its area and at least
-    `min_cells` cells. A fitted line, not the drop from the top cell, so that noise on the
-    top does not make a flat crown look pointed.
+    its cells within `inner_fraction` of the radius of the circle of its area (at least
+    `min_cells` cells) of the treetop. A fitted line, not the drop from the top cell, so
+    that noise on the top does not make a flat crown look pointed.
 
     A cone's slope is its side's, whatever its size (3-4 for a spruce-like crown four
     times as long as its radius); a rounded crown is nearly flat on top (about 0.5 for an
-    ellipsoid as deep as it is wide). Crowns with too few cells get 0.
-    ids: crown id per cell (1..n); height_m, distance_m: per cell; area_m2: per crown.
+    ellipsoid as deep as it is wide). Crowns with fewer than 3 such cells get 0.
     """
-    count = len(area_m2)
-    reach = np.maximum(inner_fraction * np.sqrt(area_m2 / np.pi), min_cells * cell_size_m)
-    near = (distance_m <= reach[ids - 1]) & np.isfinite(height_m)
-    crown, d, h = ids[near], distance_m[near], height_m[near]
-
-    def total(weights: np.ndarray | None) -> np.ndarray:
-        return np.bincount(crown, weights=weights, minlength=count + 1)[1:]
-
-    n, sum_d, sum_h = total(None), total(d), total(h)
-    spread = n * total(d * d) - sum_d**2
-    with np.errstate(invalid="ignore", divide="ignore"):
-        slope = -(n * total(d * h) - sum_d * sum_h) / spread
-    return np.where((n >= 3) & (spread > 1e-12), np.nan_to_num(slope), 0.0)
+    count = crowns.count
+    slope = np.zeros(count)
+    if count == 0:
+        return slope
+    reach = np.maximum(inner_fraction * np.sqrt(area_m2 / np.pi) / cell_size_m, min_cells)
+    circles = CircleOffsets(crowns.labels.shape, reach.max())
+    labels = circles.pad(crowns.labels, 0).ravel()
+    heights = circles.pad(crowns.surface, np.nan).ravel()
+    centre = circles.centres(crowns.top_rows, crowns.top_cols)
+    ids = np.arange(1, count + 1)
+    for members, offsets, d2 in circles.groups(reach):
+        cells = centre[members, None] + offsets[None, :]
+        own = labels[cells] == ids[members, None]
+        d = np.sqrt(d2)[None, :] * cell_size_m
+        h = np.where(own, heights[cells], 0.0)
+        n = own.sum(axis=1)
+        sum_d, sum_h = (own * d).sum(axis=1), h.sum(axis=1)
+        spread = n * (own * d * d).sum(axis=1) - sum_d**2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fitted = -(n * (h * d).sum(axis=1) - sum_d * sum_h) / spread
+        slope[members] = np.where((n >= 3) & (spread > 1e-12), np.nan_to_num(fitted), 0.0)
+    return slope
 
 
 def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
