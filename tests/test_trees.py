@@ -308,3 +308,29 @@ def test_fuel_latitude_from_a_geographic_layer(segmented, tmp_path):
     assert np.allclose(after.area_m2, gpd.read_file(segmented, layer="tree_crowns").area,
                        rtol=1e-3)
     shutil.rmtree(tmp_path / "run", ignore_errors=True)
+
+
+def test_fuel_keeps_other_layers_such_as_qgis_styles(segmented):
+    import pandas as pd
+
+    styles = pd.DataFrame({"f_table_name": ["tree_crowns"], "styleQML": ["<qgis/>"]})
+    pyogrio.write_dataframe(styles, segmented, layer="layer_styles", driver="GPKG")
+    refuel_crowns(segmented)
+    assert dict(pyogrio.list_layers(segmented))["layer_styles"] is None
+    assert pyogrio.read_dataframe(segmented, layer="layer_styles").equals(styles)
+
+
+def test_a_crown_in_pieces_is_one_multipolygon(tmp_path):
+    from forestfuel_core.trees import crown_polygons, write_layers
+
+    labels = np.zeros((6, 6), np.int32)
+    labels[0:2, 0:2] = 1
+    labels[4:6, 4:6] = 1  # the same crown, a second piece
+    labels[0:2, 4:6] = 2
+    grid = GridSpec(0.0, 6.0, 1.0, 6, 6, UTM32)
+    polygons = crown_polygons(labels, grid)
+    assert [p.geom_type for p in polygons] == ["MultiPolygon", "Polygon"]
+    assert [p.area for p in polygons] == [8.0, 4.0]
+    frame = gpd.GeoDataFrame({"tree_id": [1, 2]}, geometry=list(polygons), crs=UTM32)
+    write_layers(tmp_path / "t.gpkg", {"tree_crowns": (frame, "Polygon")})
+    assert dict(pyogrio.list_layers(tmp_path / "t.gpkg")) == {"tree_crowns": "MultiPolygon"}
