@@ -290,12 +290,14 @@ def read_layers(path: Path) -> dict[str, tuple[Any, str | None]]:
 
 
 def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
-    """The crown-id raster as a Cloud-Optimised GeoTIFF (int32, 0 = no tree = nodata)."""
+    """The crown-id raster as a Cloud-Optimised GeoTIFF (int32, 0 = no tree = nodata;
+    overviews by nearest neighbour, so they hold real ids)."""
     path = Path(path)
     grid = inventory.grid
     profile = {"driver": "COG", "width": grid.width, "height": grid.height, "count": 1,
                "dtype": "int32", "crs": grid.crs, "transform": grid.transform, "nodata": 0,
-               "compress": "DEFLATE", "predictor": 2}
+               "compress": "DEFLATE", "predictor": 2, "blocksize": 512,
+               "overview_resampling": "NEAREST"}
     with atomic_file(path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
         dst.write(inventory.labels.astype(np.int32, copy=False), 1)
         dst.set_band_description(1, "tree_id")

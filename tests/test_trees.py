@@ -334,3 +334,16 @@ def test_a_crown_in_pieces_is_one_multipolygon(tmp_path):
     frame = gpd.GeoDataFrame({"tree_id": [1, 2]}, geometry=list(polygons), crs=UTM32)
     write_layers(tmp_path / "t.gpkg", {"tree_crowns": (frame, "Polygon")})
     assert dict(pyogrio.list_layers(tmp_path / "t.gpkg")) == {"tree_crowns": "MultiPolygon"}
+
+
+def test_labels_overviews_hold_real_ids(tmp_path):
+    from forestfuel_core.trees import write_labels_tif
+
+    labels = (np.arange(1100)[:, None] // 7 * 200 + np.arange(1100)[None, :] // 7 + 1)
+    labels = labels.astype(np.int32)
+    grid = GridSpec(0.0, 1100.0, 1.0, 1100, 1100, UTM32)
+    inventory = TreeInventory(gpd.GeoDataFrame(), gpd.GeoDataFrame(), labels, grid, 0.0, 45.0)
+    with rasterio.open(write_labels_tif(inventory, tmp_path / "labels.tif")) as src:
+        assert src.overviews(1) == [2, 4]
+        coarse = src.read(1, out_shape=(275, 275))
+    assert np.isin(coarse, labels).all()
