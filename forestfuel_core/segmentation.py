@@ -67,20 +67,19 @@ def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
                                       canopy_mask)
     canopy = canopy_mask & np.isfinite(chm)
     report(0.1, "treetops")
+    surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
+    halo_cells = round(config.watershed_halo_m / cell_size_m)
     if config.method == "variable_window":
-        surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
         rows, cols = variable_window_maxima(
             surface, cell_size_m, canopy & (surface >= config.min_tree_height_m),
             config.window_slope, config.window_intercept_m, config.window_max_radius_m)
         markers = _marker_image(chm.shape, rows, cols)
         report(0.4, f"{len(rows)} treetops; growing crowns")
-        labels = flood(_flood_surface(surface), markers, canopy,
-                       round(config.watershed_halo_m / cell_size_m))
+        labels = flood(-np.nan_to_num(surface, nan=0.0), markers, canopy, halo_cells)
     else:
-        surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
         markers, distance = core_markers(surface, canopy, config.core_alpha)
         report(0.4, f"{markers.max()} tree cores; growing crowns")
-        labels = flood(-distance, markers, canopy, round(config.watershed_halo_m / cell_size_m))
+        labels = flood(-distance, markers, canopy, halo_cells)
         rows, cols = highest_cells(surface, labels, int(markers.max()))
     report(0.9, "crown heights")
     labels, rows, cols = _keep_trees(labels, rows, cols, chm, config.min_tree_height_m)
@@ -140,6 +139,8 @@ def smooth(chm: np.ndarray, sigma_cells: float) -> np.ndarray:
     if sigma_cells <= 0:
         return chm
     valid = np.isfinite(chm)
+    if valid.all():
+        return ndi.gaussian_filter(chm.astype(np.float32), sigma_cells)
     values = ndi.gaussian_filter(np.where(valid, chm, 0).astype(np.float32), sigma_cells)
     weights = ndi.gaussian_filter(valid.astype(np.float32), sigma_cells)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -310,11 +311,6 @@ def _marker_image(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) ->
     markers = np.zeros(shape, dtype=np.int32)
     markers[rows, cols] = np.arange(1, len(rows) + 1, dtype=np.int32)
     return markers
-
-
-def _flood_surface(surface: np.ndarray) -> np.ndarray:
-    """Inverted heights for the watershed (NaN cells are outside the mask anyway)."""
-    return -np.nan_to_num(surface, nan=0.0)
 
 
 def _checked(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
