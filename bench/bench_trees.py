@@ -41,7 +41,7 @@ def mosaic(size_m: float, cell_size_m: float, tile_m: float = 100.0):
             rows = slice(i * tile_cells, (i + 1) * tile_cells)
             chm[rows, j * tile_cells:(j + 1) * tile_cells] = stand.chm
             xy.append(stand.cell_xy() + [j * tile_m, -i * tile_m])
-            species.append(stand.species)
+            species.append(stand.visible_species)
     return chm, np.concatenate(xy), np.concatenate(species)
 
 
@@ -53,7 +53,7 @@ def main() -> None:
     t = time.perf_counter()
     chm, truth_xy, truth_species = mosaic(args.size_m, args.cell)
     print(f"stand: {chm.shape[0]} x {chm.shape[1]} cells ({chm.size / 1e6:.1f} M), "
-          f"{len(truth_xy)} trees, made in {time.perf_counter() - t:.1f} s")
+          f"{len(truth_xy)} trees visible from above, made in {time.perf_counter() - t:.1f} s")
     grid = GridSpec(500000.0, 5000000.0, args.cell, chm.shape[1], chm.shape[0],
                     pyproj.CRS(32632))
     truth_xy = truth_xy + [grid.x_min, grid.y_max]
