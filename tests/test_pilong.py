@@ -30,6 +30,7 @@ from forestfuel_core.reconstruction.pilong import (
     reconstruct_pilong,
     write_pilong_folder,
 )
+from forestfuel_core.reconstruction.readers import read_reconstruction
 from forestfuel_core.sim3 import Sim3, umeyama
 
 # --- synthetic flights ---
@@ -407,12 +408,16 @@ def test_tiny_pi3_runs_the_whole_backend_and_writes_pi_long_files(flight, tmp_pa
     header, body = data.split(b"end_header\n", 1)
     assert b"format binary_little_endian 1.0" in header
     assert f"element vertex {len(recon.points)}".encode() in header
+    # Pi-Long's layout (float xyz, uchar rgb) first; our confidence follows as an extra property
     vertex = np.frombuffer(body, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-                                        ("r", "u1"), ("g", "u1"), ("b", "u1")])
+                                        ("r", "u1"), ("g", "u1"), ("b", "u1"), ("c", "<f4")])
     assert np.array_equal(np.column_stack([vertex["x"], vertex["y"], vertex["z"]]),
                           recon.points)
     assert np.array_equal(np.column_stack([vertex["r"], vertex["g"], vertex["b"]]),
                           recon.colors)
+    assert np.allclose(vertex["c"], recon.confidence)
+    again = read_reconstruction(out)
+    assert np.array_equal(again.points, recon.points) and np.allclose(again.c2w, recon.c2w)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cameras import CameraTrack
+from forestfuel_core.cloud_io import CloudChunk, write_ply
 from forestfuel_core.config import ReconstructionConfig
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.progress import ProgressCallback, no_progress
@@ -288,23 +289,7 @@ def write_pilong_folder(recon: Reconstruction, out_dir: str | Path) -> Path:
             for pose in np.asarray(recon.c2w, dtype=np.float64):
                 f.write(" ".join(repr(float(v)) for v in pose.reshape(-1)) + "\n")
         (stage / CLOUD_FILE).parent.mkdir(parents=True, exist_ok=True)
-        write_ply(stage / CLOUD_FILE, recon.points, recon.colors)
+        chunk = CloudChunk(np.asarray(recon.points, dtype=np.float64), recon.colors,
+                           recon.confidence)
+        write_ply(stage / CLOUD_FILE, [chunk])
     return Path(out_dir)
-
-
-def write_ply(path: Path, points: np.ndarray, colors: np.ndarray | None) -> None:
-    """Binary little-endian PLY with float x, y, z and uchar red, green, blue."""
-    vertex = np.empty(len(points), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-                                          ("red", "u1"), ("green", "u1"), ("blue", "u1")])
-    for axis, name in enumerate("xyz"):
-        vertex[name] = points[:, axis]
-    rgb = np.zeros((len(points), 3), np.uint8) if colors is None else colors
-    for channel, name in enumerate(("red", "green", "blue")):
-        vertex[name] = rgb[:, channel]
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {len(points)}\n"
-              "property float x\nproperty float y\nproperty float z\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
-    with open(path, "wb") as f:
-        f.write(header.encode("ascii"))
-        vertex.tofile(f)
