@@ -230,7 +230,7 @@ def test_synthetic_stand_detection(kwargs, capsys):
 def mixed_conifer_chm(data_dir, cell_size_m=0.5):
     """Highest return per cell, as lidR's p2r() does; holes are left for the segmentation to
     fill. Reference treetops: the highest point of each treeID."""
-    las = laspy.read(data_dir / "MixedConifer.laz")
+    las = laspy.read(data_dir / "lidR" / "MixedConifer.laz")
     x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z, dtype=np.float32)
     x0 = np.floor(x.min() / cell_size_m) * cell_size_m
     y1 = np.ceil(y.max() / cell_size_m) * cell_size_m
@@ -258,10 +258,11 @@ def test_mixed_conifer_against_lidr_reference(data_dir, capsys):
 
 
 def test_kootenay_against_foresttools_treetops(data_dir, capsys):
-    with rasterio.open(data_dir / "kootenayCHM.tif") as src:
+    with rasterio.open(data_dir / "ForestTools" / "kootenayCHM.tif") as src:
         chm = src.read(1, masked=True).filled(np.nan).astype(np.float32)
         transform = src.transform
-    features = json.loads((data_dir / "kootenayTrees.geojson").read_text())["features"]
+    trees_file = data_dir / "ForestTools" / "kootenayTrees.geojson"
+    features = json.loads(trees_file.read_text())["features"]
     reference = np.array([f["geometry"]["coordinates"] for f in features])
     assert len(reference) == 891
     default, _ = score(chm, transform.a, transform.c, transform.f, reference, "default")

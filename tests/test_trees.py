@@ -29,6 +29,7 @@ from forestfuel_core.trees import (
 from tests.synthetic_stand import make_stand
 
 UTM32 = pyproj.CRS(32632)
+KOOTENAY_CHM = "ForestTools/kootenayCHM.tif"
 
 
 @pytest.fixture(scope="module")
@@ -173,7 +174,7 @@ def test_read_chm_nodata_and_all_nan(tmp_path):
 
 def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     out = tmp_path / "trees"
-    assert main(["--progress", "none", "segment", "--chm", str(data_dir / "kootenayCHM.tif"),
+    assert main(["--progress", "none", "segment", "--chm", str(data_dir / KOOTENAY_CHM),
                  "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["labels.tif", "trees.gpkg"]
     crowns = gpd.read_file(out / "trees.gpkg", layer="tree_crowns")
@@ -182,7 +183,7 @@ def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     assert np.allclose(crowns.lai[crowns.species == "conifer"], 3.0)
     assert "trees" in capsys.readouterr().err
     # an explicit latitude wins
-    assert main(["--progress", "none", "segment", "--chm", str(data_dir / "kootenayCHM.tif"),
+    assert main(["--progress", "none", "segment", "--chm", str(data_dir / KOOTENAY_CHM),
                  "--out", str(out), "--latitude", "60"]) == 0
     crowns = gpd.read_file(out / "trees.gpkg", layer="tree_crowns")
     assert np.allclose(crowns.lai[crowns.species == "conifer"], 2.55)
@@ -202,7 +203,7 @@ def test_segment_command_bad_chm_leaves_nothing(tmp_path, capsys):
 @pytest.fixture
 def segmented(data_dir, tmp_path):
     out = tmp_path / "run"
-    assert main(["--progress", "none", "segment", "--chm", str(data_dir / "kootenayCHM.tif"),
+    assert main(["--progress", "none", "segment", "--chm", str(data_dir / KOOTENAY_CHM),
                  "--out", str(out)]) == 0
     return out / "trees.gpkg"
 
