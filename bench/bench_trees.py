@@ -1,15 +1,19 @@
-"""Segmentation and tree outputs on a 1 km x 1 km synthetic stand at 0.25 m (16 M cells).
+"""Trees on a 1 km x 1 km synthetic stand at 0.25 m (16 M cells), step by step.
 
 Run from the repository root: python bench/bench_trees.py [--size-m 1000] [--cell 0.25]
-Prints the time of each step and the detection scores against the known trees.
+Prints wall and CPU seconds of each step (CPU time is what to compare on a machine shared
+with other jobs; the watershed runs on all cores, so its wall time can be below its CPU
+time) and the detection scores against the trees of the stand visible from above.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +27,8 @@ from forestfuel_core.grid import GridSpec  # noqa: E402
 from forestfuel_core.segmentation import segment_crowns  # noqa: E402
 from forestfuel_core.trees import (  # noqa: E402
     canopy_from_chm,
+    crown_polygons,
+    crown_statistics,
     delineate_trees,
     write_tree_outputs,
 )
@@ -45,6 +51,14 @@ def mosaic(size_m: float, cell_size_m: float, tile_m: float = 100.0):
     return chm, np.concatenate(xy), np.concatenate(species)
 
 
+@contextmanager
+def timed(label: str):
+    wall, cpu = time.perf_counter(), time.process_time()
+    yield
+    print(f"  {label:<58} {time.perf_counter() - wall:6.2f} s wall "
+          f"{time.process_time() - cpu:6.2f} s CPU")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--size-m", type=float, default=1000.0)
@@ -53,31 +67,32 @@ def main() -> None:
     t = time.perf_counter()
     chm, truth_xy, truth_species = mosaic(args.size_m, args.cell)
     print(f"stand: {chm.shape[0]} x {chm.shape[1]} cells ({chm.size / 1e6:.1f} M), "
-          f"{len(truth_xy)} trees visible from above, made in {time.perf_counter() - t:.1f} s")
+          f"{len(truth_xy)} trees visible from above, made in {time.perf_counter() - t:.1f} s; "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
     grid = GridSpec(500000.0, 5000000.0, args.cell, chm.shape[1], chm.shape[0],
                     pyproj.CRS(32632))
     truth_xy = truth_xy + [grid.x_min, grid.y_max]
     for name in ("default", "paper"):
         config = preset(name)
-        canopy = canopy_from_chm(chm, config.raster)
-        t = time.perf_counter()
-        crowns = segment_crowns(chm, args.cell, canopy, config.segmentation)
-        t_seg = time.perf_counter() - t
-        t = time.perf_counter()
-        inventory = delineate_trees(chm, grid, canopy, config=config)
-        t_all = time.perf_counter() - t
-        with tempfile.TemporaryDirectory() as out:
-            t = time.perf_counter()
+        print(f"{name} preset:")
+        with timed("canopy mask"):
+            canopy = canopy_from_chm(chm, config.raster)
+        with timed("segment_crowns (treetops + watershed)"):
+            crowns = segment_crowns(chm, args.cell, canopy, config.segmentation)
+        with timed("crown_statistics"):
+            crown_statistics(crowns, args.cell)
+        with timed("crown_polygons"):
+            crown_polygons(crowns.labels, grid)
+        with timed("delineate_trees (all above + species, fuel, tables)"):
+            inventory = delineate_trees(chm, grid, canopy, config=config)
+        with tempfile.TemporaryDirectory() as out, timed("write trees.gpkg + labels.tif"):
             write_tree_outputs(inventory, out)
-            t_write = time.perf_counter() - t
         xy = np.c_[inventory.tops.geometry.x, inventory.tops.geometry.y]
         match = match_treetops(xy, truth_xy, 3.0)
         found = inventory.crowns.species.to_numpy()[match.detected]
         right = found == truth_species[match.reference]
-        print(f"{name}: segment_crowns {t_seg:.2f} s ({crowns.count} crowns); "
-              f"delineate_trees (segmentation, statistics, species, fuel, polygons) "
-              f"{t_all:.2f} s; write trees.gpkg + labels.tif {t_write:.2f} s")
-        print(f"  {match.summary()}; species accuracy {right.mean():.3f}")
+        print(f"  {crowns.count} crowns; {match.summary()}; species accuracy {right.mean():.3f}")
+        print(f"  load average now {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
