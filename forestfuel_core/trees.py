@@ -49,7 +49,8 @@ class TreeInventory:
     crowns: gpd.GeoDataFrame
     """One polygon per crown, columns CROWN_COLUMNS, ordered by tree_id."""
     tops: gpd.GeoDataFrame
-    """One point per crown: tree_id, height_m."""
+    """One point per crown at its treetop cell: tree_id, height_m (the crown's highest
+    CHM value, the tree's height)."""
     labels: np.ndarray
     """(rows, cols) int32 crown ids on `grid`, 0 = no tree."""
     grid: GridSpec
@@ -376,6 +377,8 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
         write_layers(tmp, layers)
     if summary is not None:
         summary.update(totals)
+        if "latitude_deg" in summary:  # as the pipeline writes it
+            summary["latitude_deg"] = round(float(latitude_deg), 6)
         summary["fuel_recomputed"] = {"latitude_deg": float(latitude_deg),
                                       "alpha_geo": fuel.alpha_geo(latitude_deg, config)}
         if isinstance(summary.get("parameters"), dict):

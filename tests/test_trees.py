@@ -251,6 +251,7 @@ def test_fuel_needs_only_species_and_polygons(segmented):
 def test_fuel_updates_the_summary_beside_the_crowns(segmented):
     summary_path = segmented.parent / "summary.json"
     summary_path.write_text(json.dumps({"tree_count": 1, "forest_area_m2": 1234.5,
+                                        "latitude_deg": 49.9,
                                         "fuel_load_t": 0.0, "preset": "default",
                                         "parameters": {"fuel": {}, "raster": {"x": 1}}}))
     set_species(segmented, slice(None), "conifer")
@@ -264,6 +265,7 @@ def test_fuel_updates_the_summary_beside_the_crowns(segmented):
     assert summary["parameters"]["fuel"]["lai_conifer"] == 3.0
     assert summary["parameters"]["raster"] == {"x": 1}
     assert summary["fuel_recomputed"] == {"latitude_deg": 55.0, "alpha_geo": 0.85}
+    assert summary["latitude_deg"] == 55.0
 
 
 def test_fuel_refuses_unknown_species_and_changes_nothing(segmented, capsys):
