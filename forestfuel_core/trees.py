@@ -234,10 +234,15 @@ def grid_latitude(grid: GridSpec) -> float:
         raise InputError("the grid has no CRS, so its latitude is unknown; give the latitude",
                          field="latitude")
     x, y = grid.cell_centers(np.array([grid.height / 2 - 0.5]), np.array([grid.width / 2 - 0.5]))
-    to_geographic = pyproj.Transformer.from_crs(grid.crs, grid.crs.geodetic_crs, always_xy=True)
-    _, lat = to_geographic.transform(float(x[0]), float(y[0]))
+    return latitude_of(grid.crs, float(x[0]), float(y[0]))
+
+
+def latitude_of(crs: pyproj.CRS, x: float, y: float) -> float:
+    """Latitude (degrees) of the point (x, y) of `crs`."""
+    to_geographic = pyproj.Transformer.from_crs(crs, crs.geodetic_crs, always_xy=True)
+    _, lat = to_geographic.transform(x, y)
     if not np.isfinite(lat):
-        raise InputError("cannot find the latitude of the grid from its CRS", field="crs")
+        raise InputError("cannot find the latitude from the CRS", field="crs")
     return float(lat)
 
 
@@ -397,8 +402,7 @@ def _layer_latitude(crowns: gpd.GeoDataFrame, path: Path) -> float:
         raise InputError("the crowns layer is empty, so its latitude is unknown; give "
                          "--latitude", path, CROWNS_LAYER)
     x0, y0, x1, y1 = crowns.total_bounds
-    centre = gpd.GeoSeries(shapely.points([(x0 + x1) / 2], [(y0 + y1) / 2]), crs=crowns.crs)
-    return float(centre.to_crs(crowns.crs.geodetic_crs).y.iloc[0])
+    return latitude_of(crowns.crs, float(x0 + x1) / 2, float(y0 + y1) / 2)
 
 
 def _polygon_areas_m2(crowns: gpd.GeoDataFrame, path: Path) -> np.ndarray:
