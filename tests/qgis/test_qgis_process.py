@@ -99,9 +99,31 @@ def test_pipeline_on_a_small_chm(pipeline_run):
     assert chm.isValid() and chm.crs() == QgsCoordinateReferenceSystem(SMALL_CHM_CRS)
 
 
-def test_fuel_of_crowns_edited_by_hand(qgis, pipeline_run, tmp_path):
-    """Species corrected to broadleaf: LAI 5.5 and ρ 3.8 instead of the conifer's 3.0 and 2.5."""
-    _, results = pipeline_run
+@pytest.fixture(scope="module")
+def segment_run(qgis, small_chm, tmp_path_factory) -> dict:
+    """The segment algorithm run once on the small CHM, at a given latitude."""
+    trees = tmp_path_factory.mktemp("segment") / "trees.gpkg"
+    result = qgis.run_algorithm("segment", CHM=small_chm, LATITUDE=55.0, OUTPUT=trees)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return json_answer(result)["results"]
+
+
+def test_segment_crowns(segment_run):
+    crowns = QgsVectorLayer(segment_run["CROWNS"], "crowns", "ogr")
+    treetops = QgsVectorLayer(segment_run["TREETOPS"], "treetops", "ogr")
+    assert crowns.isValid() and treetops.isValid()
+    assert crowns.featureCount() == treetops.featureCount() == len(TREES)
+    assert crowns.crs() == QgsCoordinateReferenceSystem(SMALL_CHM_CRS)
+    assert CROWN_FIELDS <= set(crowns.fields().names())
+    heights = sorted(round(feature["height_max_m"]) for feature in crowns.getFeatures())
+    assert heights == sorted(round(tree[2]) for tree in TREES)
+    assert "LABELS" not in segment_run  # not asked for
+
+
+def test_fuel_of_crowns_edited_by_hand(qgis, segment_run, tmp_path):
+    """Species corrected to broadleaf: LAI 5.5 and ρ 3.8 instead of the conifer's 3.0 and 2.5
+    (the same boreal α_geo for both at 55°)."""
+    results = segment_run
     edited = tmp_path / "edited.gpkg"
     shutil.copy(results["CROWNS"].split("|")[0], edited)
     crowns = QgsVectorLayer(f"{edited}|layername=tree_crowns", "crowns", "ogr")
@@ -114,7 +136,8 @@ def test_fuel_of_crowns_edited_by_hand(qgis, pipeline_run, tmp_path):
     assert crowns.commitChanges()
     del crowns
     out = tmp_path / "refuelled.gpkg"
-    result = qgis.run_algorithm("fuel", CROWNS=f"{edited}|layername=tree_crowns", OUTPUT=out)
+    result = qgis.run_algorithm("fuel", CROWNS=f"{edited}|layername=tree_crowns",
+                                LATITUDE=55.0, OUTPUT=out)
     assert result.returncode == 0, result.stdout + result.stderr
     after = QgsVectorLayer(json_answer(result)["results"]["CROWNS"], "after", "ogr")
     assert after.isValid() and after.featureCount() == len(before)
