@@ -32,18 +32,37 @@ class AlignConfig:
 
 @dataclass
 class RasterConfig:
-    """Rasterisation and canopy definition (method.md section 4)."""
+    """Rasterisation, terrain and canopy definition (method.md section 4)."""
 
     cell_size_m: float = 0.25
+    """Raster cell size; 0.25 m suits photogrammetric clouds, 0.5 m airborne LiDAR."""
     height_normalized: bool = False
-    """The cloud's z is already height above ground (airborne LiDAR tiles)."""
+    """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
     leveling: str = "none"
-    """"pca" levels the cloud by its principal axes first (paper), "none" trusts ENU up."""
+    """"pca" subtracts the plane normal to the cloud's least principal axis from z (paper);
+    "none" trusts the georeferenced up axis."""
+    terrain: str = "ground_filter"
+    """"ground_filter": progressive morphological filter on the lowest points, interpolated
+    under the canopy (default); "lowest": a flat ground at the lowest surface cell (paper)."""
+    ground_cell_size_m: float = 1.0
+    """Cell size of the grid of lowest points the ground filter works on."""
+    ground_max_window_m: float = 33.0
+    """Largest opening window: wider than the widest patch of canopy with no ground seen."""
+    ground_slope: float = 0.3
+    """Terrain slope (rise over run) the ground filter tolerates between window sizes."""
+    ground_initial_distance_m: float = 0.3
+    """Height above the opened surface at which a cell stops being ground, smallest window."""
+    ground_max_distance_m: float = 2.5
+    """Cap on that height for large windows (objects lower than this may stay ground)."""
     canopy_threshold: str = "absolute"
-    """"absolute": canopy where CHM >= min_height_m; "relative": normalised height > 0.15."""
+    """"absolute": canopy where CHM >= min_height_m; "relative": normalised height >
+    relative_threshold (paper)."""
     min_height_m: float = 2.0
     relative_threshold: float = 0.15
     fill_holes: bool = True
+    """Fill empty CHM cells before segmentation (unfilled holes fragment tree cores)."""
+    fill_max_distance_m: float = 2.0
+    """Cells farther than this from any point stay no-data (outside the survey)."""
 
 
 @dataclass
@@ -115,7 +134,8 @@ def preset(name: str) -> Config:
         return Config(
             preset="paper",
             align=AlignConfig(robust=False),
-            raster=RasterConfig(leveling="pca", canopy_threshold="relative", fill_holes=False),
+            raster=RasterConfig(leveling="pca", terrain="lowest", canopy_threshold="relative",
+                                fill_holes=False),
             segmentation=SegmentationConfig(method="core_watershed"),
             reconstruction=ReconstructionConfig(pilong_mode="chain"),
         )

@@ -1,0 +1,119 @@
+"""Cloud-Optimised GeoTIFF output and CHM input.
+
+Every raster ForestFuel writes is a COG (GDAL's COG driver): tiled 256 x 256, DEFLATE with a
+predictor, internal overviews, nodata set, a band description and a unit, the grid's CRS.
+Files are written atomically and contain no timestamps, so equal arrays give equal bytes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyproj
+import rasterio
+import rasterio.shutil
+from rasterio.errors import RasterioIOError
+from rasterio.io import MemoryFile
+
+from forestfuel_core.atomic import atomic_file
+from forestfuel_core.errors import InputError
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.rasters import CanopyRasters
+
+NODATA = -9999.0
+"""No-data value of float rasters on disk (NaN in memory)."""
+
+BLOCK_SIZE = 256
+
+CANOPY_LAYERS = {
+    "dsm": ("dsm_m", "surface height (highest point per cell)", "m"),
+    "dtm": ("dtm_m", "terrain height (ground filter, interpolated under canopy)", "m"),
+    "chm": ("chm_m", "canopy height above terrain", "m"),
+    "density": ("density_per_m2", "point density", "points/m2"),
+}
+"""File stem -> (CanopyRasters attribute, band description, unit)."""
+
+
+def write_cog(path: str | Path, array: np.ndarray, grid: GridSpec, *, description: str,
+              unit: str, nodata: float | int = NODATA, resampling: str = "average",
+              tags: dict[str, str] | None = None) -> Path:
+    """Write one band as a Cloud-Optimised GeoTIFF, atomically.
+
+    Float arrays keep their NaN cells as `nodata`; integer arrays (labels) are written as
+    they are, with `nodata` marking the background. `resampling` builds the overviews
+    ("average" for heights, "nearest" for labels).
+    """
+    path = Path(path)
+    if array.shape != grid.shape:
+        raise ValueError(f"array shape {array.shape} is not the grid's {grid.shape}")
+    if np.issubdtype(array.dtype, np.floating):
+        array = np.where(np.isnan(array), nodata, array).astype(np.float32)
+    profile = {"driver": "GTiff", "width": grid.width, "height": grid.height, "count": 1,
+               "dtype": array.dtype.name, "crs": grid.crs.to_wkt(),
+               "transform": grid.transform, "nodata": nodata}
+    with atomic_file(path) as tmp, MemoryFile() as memory, memory.open(**profile) as dataset:
+        dataset.write(array, 1)
+        dataset.set_band_description(1, description)
+        dataset.set_band_unit(1, unit)
+        dataset.update_tags(AREA_OR_POINT="Area", **(tags or {}))
+        rasterio.shutil.copy(dataset, tmp, driver="COG", COMPRESS="DEFLATE",
+                             PREDICTOR="YES", LEVEL="6", BLOCKSIZE=str(BLOCK_SIZE),
+                             OVERVIEWS="AUTO", RESAMPLING=resampling.upper(),
+                             NUM_THREADS="1")
+    return path
+
+
+def write_canopy_rasters(rasters: CanopyRasters, out_dir: str | Path,
+                         tags: dict[str, str] | None = None) -> dict[str, Path]:
+    """dsm.tif, dtm.tif, chm.tif and density.tif in `out_dir`; returns stem -> path."""
+    out_dir = Path(out_dir)
+    written = {}
+    for stem, (attribute, description, unit) in CANOPY_LAYERS.items():
+        written[stem] = write_cog(out_dir / f"{stem}.tif", getattr(rasters, attribute),
+                                  rasters.grid, description=description, unit=unit, tags=tags)
+    return written
+
+
+def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
+    """A canopy height model from any GDAL raster: (float32 heights in metres, NaN = no data;
+    its grid). Refuses what would silently give wrong crowns: no or geographic CRS, units
+    other than metres, rotated, south-up or non-square cells, several bands."""
+    path = Path(path)
+    try:
+        dataset = rasterio.open(path)
+    except RasterioIOError as exc:
+        raise InputError(f"cannot read raster: {exc}", path) from exc
+    with dataset:
+        if dataset.count != 1:
+            raise InputError(f"a CHM has one band, this raster has {dataset.count}", path,
+                             "bands")
+        if dataset.crs is None:
+            raise InputError("the raster has no CRS; assign one (e.g. gdal_edit.py -a_srs "
+                             "EPSG:326xx)", path, "crs")
+        crs = pyproj.CRS.from_wkt(dataset.crs.to_wkt())
+        if not crs.is_projected:
+            raise InputError(f"the CRS {crs.name} is geographic; a CHM must be in a projected "
+                             "CRS in metres (e.g. UTM)", path, "crs")
+        crs_unit = crs.axis_info[0].unit_name if crs.axis_info else "metre"
+        if crs_unit not in ("metre", "meter"):
+            raise InputError(f"the CRS {crs.name} is in {crs_unit}; a CHM must be in metres",
+                             path, "crs")
+        t = dataset.transform
+        if t.b != 0 or t.d != 0:
+            raise InputError("the raster is rotated; warp it north-up first", path, "transform")
+        if t.e >= 0:
+            raise InputError("the raster is not north-up (positive row step); warp it first",
+                             path, "transform")
+        if not np.isclose(t.a, -t.e, rtol=1e-6):
+            raise InputError(f"cells are not square ({t.a} x {-t.e} m); resample the CHM first",
+                             path, "transform")
+        unit = (dataset.units[0] or "").strip().lower()
+        if unit not in ("", "m", "metre", "meter", "metres", "meters"):
+            raise InputError(f"heights are in {unit!r}; a CHM must hold metres", path, "units")
+        heights = dataset.read(1, masked=True).astype(np.float32).filled(np.nan)
+        grid = GridSpec(t.c, t.f, float(t.a), dataset.width, dataset.height, crs)
+    heights[~np.isfinite(heights)] = np.nan
+    if np.isnan(heights).all():
+        raise InputError("every cell is no-data", path, "band 1")
+    return heights, grid
