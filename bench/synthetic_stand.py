@@ -26,12 +26,14 @@ class Stand:
     tree_radius_m: np.ndarray
     conifer: np.ndarray
     """bool per tree."""
+    undulation_m: float = 1.5
+    """Amplitude of the terrain's waves on top of the slope."""
 
     def terrain(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Ground height at map coordinates."""
         u, v = np.asarray(x) - ORIGIN_E, np.asarray(y) - ORIGIN_N
         return (100.0 + self.slope[0] * u + self.slope[1] * v
-                + 1.5 * np.sin(u / 60.0) * np.cos(v / 80.0))
+                + self.undulation_m * np.sin(u / 60.0) * np.cos(v / 80.0))
 
     def canopy_height(self, x: np.ndarray, y: np.ndarray, bucket_m: float = 10.0) -> np.ndarray:
         """Height of the tallest crown surface above the ground at each (x, y), 0 in gaps."""
@@ -79,7 +81,7 @@ class Stand:
 def make_stand(size_m: float = 100.0, trees_per_ha: float = 300.0,
                height_range_m: tuple[float, float] = (5.0, 30.0),
                slope: tuple[float, float] = (0.15, -0.08), conifer_share: float = 0.5,
-               seed: int = 0) -> Stand:
+               undulation_m: float = 1.5, seed: int = 0) -> Stand:
     """Trees on a jittered grid (about `trees_per_ha`), heights uniform in `height_range_m`."""
     rng = np.random.default_rng(seed)
     spacing = np.sqrt(10_000.0 / trees_per_ha)
@@ -90,7 +92,7 @@ def make_stand(size_m: float = 100.0, trees_per_ha: float = 300.0,
     conifer = rng.random(gx.size) < conifer_share
     radius = np.where(conifer, 0.12 * height + 0.6, 0.16 * height + 1.0)
     return Stand(size_m, slope, ORIGIN_E + gx.ravel() + jitter[0],
-                 ORIGIN_N + gy.ravel() + jitter[1], height, radius, conifer)
+                 ORIGIN_N + gy.ravel() + jitter[1], height, radius, conifer, undulation_m)
 
 
 def sample_points(stand: Stand, points_per_m2: float, noise_m: float = 0.05,

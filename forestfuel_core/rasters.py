@@ -239,11 +239,20 @@ def progressive_morphological_ground(z_min: np.ndarray, cell_size_m: float,
         threshold = (config.ground_initial_distance_m if k == 0 else
                      min(config.ground_initial_distance_m + config.ground_slope * growth_m,
                          config.ground_max_distance_m))
-        surface = ndimage.grey_opening(surface, size=(window, window), mode="nearest")
+        surface = _opening(surface, window)
         ground &= (z_min - surface) <= threshold
         if window >= max_window:
             return ground
         previous, k = window, k + 1
+
+
+def _opening(surface: np.ndarray, window: int) -> np.ndarray:
+    """Grey opening with a square window; the edges are extended linearly (odd reflection)
+    so that a slope running out of the grid is not cut down at its high side."""
+    pad = window
+    padded = np.pad(surface, pad, mode="reflect", reflect_type="odd")
+    opened = ndimage.grey_opening(padded, size=(window, window), mode="nearest")
+    return opened[pad:-pad, pad:-pad]
 
 
 def harmonic_fill(values: np.ndarray, known: np.ndarray) -> np.ndarray:

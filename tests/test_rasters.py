@@ -1,0 +1,218 @@
+"""Canopy rasters on clouds with known surfaces: DSM, density, DTM, CHM, holes, presets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyproj
+import pytest
+
+from bench.synthetic_stand import chunked, make_stand, sample_points
+from forestfuel_core.config import RasterConfig, preset
+from forestfuel_core.errors import InputError
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.rasters import (
+    SurfaceAccumulator,
+    canopy_mask,
+    canopy_rasters,
+    harmonic_fill,
+    normalized_height,
+    progressive_morphological_ground,
+    rasterize_points,
+    scan_cloud,
+)
+
+UTM33 = pyproj.CRS.from_epsg(32633)
+
+
+def truth_on_grid(stand, grid):
+    rows, cols = np.indices(grid.shape)
+    x, y = grid.cell_centers(rows, cols)
+    terrain = stand.terrain(x, y)
+    canopy = stand.canopy_height(x.ravel(), y.ravel()).reshape(x.shape)
+    return terrain, canopy
+
+
+@pytest.fixture(scope="module")
+def photogrammetric_stand():
+    """A 60 m stand on a 15 % slope, top surface only, noise and holes."""
+    stand = make_stand(size_m=60.0, seed=3)
+    xyz = sample_points(stand, points_per_m2=25.0, noise_m=0.05, holes=12, seed=4)
+    return stand, xyz
+
+
+def test_dsm_density_and_lowest_points_per_cell():
+    grid = GridSpec(0.0, 2.0, 1.0, 2, 2, UTM33)
+    xyz = np.array([[0.2, 1.8, 5.0], [0.7, 1.1, 7.5], [0.5, 1.5, 6.0],  # cell (0, 0)
+                    [1.5, 0.5, 2.0]])                                   # cell (1, 1)
+    points = rasterize_points(chunked(xyz, 2), grid)
+    assert points.z_max[0, 0] == 7.5 and points.z_min[0, 0] == 5.0
+    assert points.z_max[1, 1] == 2.0 and points.count.tolist() == [[3, 0], [0, 1]]
+    assert np.isnan(points.z_max[0, 1]) and np.isnan(points.z_min[1, 0])
+
+
+def test_accumulation_does_not_depend_on_chunking(photogrammetric_stand):
+    _, xyz = photogrammetric_stand
+    scan = scan_cloud(chunked(xyz))
+    grid = GridSpec.covering(*scan.bounds, 0.5, UTM33)
+    one = rasterize_points(chunked(xyz, len(xyz)), grid)
+    many = rasterize_points(chunked(xyz, 777), grid)
+    for a, b in ((one.z_max, many.z_max), (one.z_min, many.z_min), (one.count, many.count)):
+        np.testing.assert_array_equal(a, b)
+    # against a plain per-cell reference
+    row, col = grid.cell_of(xyz[:, 0], xyz[:, 1])
+    cell = row * grid.width + col
+    order = np.lexsort((xyz[:, 2], cell))
+    last = np.r_[cell[order][1:] != cell[order][:-1], True]
+    reference = np.full(grid.width * grid.height, np.nan, dtype=np.float32)
+    reference[cell[order][last]] = xyz[order, 2][last]
+    np.testing.assert_array_equal(one.z_max.ravel(), reference)
+    assert one.count.sum() == len(xyz)
+
+
+def test_default_preset_recovers_sloped_terrain_and_canopy(photogrammetric_stand):
+    stand, xyz = photogrammetric_stand
+    rasters = canopy_rasters(chunked(xyz, 50_000), UTM33, RasterConfig())
+    terrain, canopy = truth_on_grid(stand, rasters.grid)
+    inner = np.zeros(rasters.grid.shape, dtype=bool)
+    inner[8:-8, 8:-8] = True  # the stand's edge cells are partly outside the sampled area
+    dtm_error = np.abs(rasters.dtm_m - terrain)[inner]
+    chm_error = np.abs(rasters.chm_m - canopy)[inner]
+    assert np.median(dtm_error) < 0.15 and np.percentile(dtm_error, 95) < 0.5
+    assert np.median(chm_error) < 0.3 and np.percentile(chm_error, 90) < 1.0
+    true_canopy = (canopy >= 2.0)[inner]
+    assert abs(rasters.canopy[inner].mean() - true_canopy.mean()) < 0.03 * true_canopy.mean()
+    np.testing.assert_allclose(rasters.chm_m, np.clip(rasters.dsm_m - rasters.dtm_m, 0, None),
+                               atol=1e-3)
+    density = rasters.density_per_m2[inner].mean()
+    assert 15.0 < density < 30.0  # 25 points per m2 less the holes
+    assert rasters.chm_m.dtype == np.float32 and rasters.info["point_count"] == len(xyz)
+
+
+def test_holes_are_filled_only_when_asked(photogrammetric_stand):
+    _, xyz = photogrammetric_stand
+    filled = canopy_rasters(chunked(xyz), UTM33, RasterConfig())
+    raw = canopy_rasters(chunked(xyz), UTM33, RasterConfig(fill_holes=False))
+    holes = raw.density_per_m2 == 0
+    assert holes.sum() > 100 and np.isnan(raw.chm_m[holes]).all()
+    assert np.isfinite(filled.chm_m).all() and filled.info["filled_cells"] == holes.sum()
+    assert np.isfinite(filled.dsm_m[holes]).all()
+
+
+def test_fill_keeps_no_data_far_from_points():
+    xyz = np.array([[0.1, 0.1, 1.0], [0.2, 0.9, 1.0], [0.9, 0.5, 1.0],
+                    [30.0, 30.0, 1.0], [29.5, 29.0, 1.0]])
+    rasters = canopy_rasters(chunked(xyz), UTM33,
+                             RasterConfig(cell_size_m=1.0, height_normalized=True,
+                                          fill_max_distance_m=3.0))
+    assert np.isnan(rasters.chm_m[15, 15]) and np.isnan(rasters.dtm_m[15, 15])
+    assert np.isfinite(rasters.chm_m[-1, 2])  # two cells from a point: filled
+
+
+def test_height_normalized_input_has_zero_terrain():
+    stand = make_stand(size_m=30.0, slope=(0.0, 0.0), undulation_m=0.0, seed=1)
+    xyz = sample_points(stand, 20.0, noise_m=0.0)
+    xyz[:, 2] -= 100.0  # heights above ground
+    rasters = canopy_rasters(chunked(xyz), UTM33, RasterConfig(height_normalized=True))
+    assert np.all(rasters.dtm_m[np.isfinite(rasters.dtm_m)] == 0.0)
+    valid = rasters.density_per_m2 > 0
+    np.testing.assert_allclose(rasters.chm_m[valid], np.clip(rasters.dsm_m[valid], 0, None))
+
+
+def test_paper_preset_levels_by_pca_and_uses_relative_threshold():
+    stand = make_stand(size_m=80.0, slope=(0.2, 0.1), undulation_m=0.0, seed=5)
+    xyz = sample_points(stand, 16.0, noise_m=0.02, ground_fraction=0.3, seed=6)
+    config = preset("paper").raster
+    rasters = canopy_rasters(chunked(xyz), UTM33, config)
+    plane = rasters.info["level_plane"]
+    # the least principal axis of a forest on a planar slope is close to the slope's normal
+    assert plane["slope_x"] == pytest.approx(0.2, abs=0.03)
+    assert plane["slope_y"] == pytest.approx(0.1, abs=0.03)
+    assert np.isnan(rasters.chm_m).any()  # the paper does not fill holes
+    normalized = normalized_height(rasters.chm_m)
+    np.testing.assert_array_equal(rasters.canopy, np.nan_to_num(normalized) > 0.15)
+
+
+def test_canopy_mask_rules():
+    chm = np.array([[0.0, 1.9, 2.0], [10.0, np.nan, 20.0]], dtype=np.float32)
+    absolute = canopy_mask(chm, RasterConfig())
+    assert absolute.tolist() == [[False, False, True], [True, False, True]]
+    relative = canopy_mask(chm, RasterConfig(canopy_threshold="relative",
+                                             relative_threshold=0.15))
+    assert relative.tolist() == [[False, False, False], [True, False, True]]
+    with pytest.raises(InputError, match="raster.canopy_threshold"):
+        canopy_mask(chm, RasterConfig(canopy_threshold="median"))
+
+
+def test_harmonic_fill_is_exact_on_planes_and_bounded_at_edges():
+    rows, cols = np.indices((40, 50))
+    plane = 3.0 + 0.4 * cols - 0.25 * rows
+    known = np.ones(plane.shape, dtype=bool)
+    known[5:30, 10:40] = False
+    np.testing.assert_allclose(harmonic_fill(np.where(known, plane, np.nan), known), plane,
+                               atol=1e-9)
+    known[:, 45:] = False  # touching the edge: mirror boundary, stays within the known range
+    filled = harmonic_fill(np.where(known, plane, np.nan), known)
+    assert plane[known].min() - 1e-9 <= filled.min() and filled.max() <= plane[known].max()
+
+
+def test_ground_filter_removes_objects_and_keeps_slopes():
+    rows, cols = np.indices((80, 80))
+    ground = 0.3 * cols + 0.1 * rows
+    z = ground.copy()
+    z[20:32, 20:32] += 15.0  # a 12 m building-sized crown
+    z[50:53, 60:63] += 4.0
+    z[70, 10] = np.nan
+    is_ground = progressive_morphological_ground(z, 1.0, RasterConfig())
+    assert not is_ground[20:32, 20:32].any() and not is_ground[50:53, 60:63].any()
+    assert not is_ground[70, 10]
+    assert is_ground.sum() == 80 * 80 - 144 - 9 - 1
+
+
+def test_header_bounds_skip_the_scan_and_stale_bounds_are_refused():
+    xyz = np.array([[0.5, 0.5, 1.0], [3.5, 3.5, 2.0], [2.0, 1.0, 1.5], [1.0, 3.0, 1.0]])
+    calls = []
+
+    def chunks():
+        calls.append(1)
+        yield xyz
+
+    canopy_rasters(chunks, UTM33, RasterConfig(cell_size_m=1.0), bounds=(0, 0, 4, 4))
+    assert len(calls) == 1
+    with pytest.raises(InputError, match="outside the grid"):
+        canopy_rasters(chunks, UTM33, RasterConfig(cell_size_m=1.0), bounds=(0, 0, 2, 2))
+
+
+def test_nonfinite_points_are_dropped_and_counted():
+    xyz = np.array([[0.5, 0.5, 1.0], [3.5, 3.5, 2.0], [np.nan, 1.0, 1.0], [2.0, 2.0, np.inf],
+                    [1.0, 3.0, 1.0]])
+    rasters = canopy_rasters(chunked(xyz), UTM33, RasterConfig(cell_size_m=1.0))
+    assert rasters.info["point_count"] == 3 and rasters.info["nonfinite_points_dropped"] == 2
+
+
+@pytest.mark.parametrize(("xyz", "message"), [
+    (np.empty((0, 3)), "no points"),
+    (np.full((10, 3), np.nan), "all 10 points have NaN"),
+    (np.array([[1.0, 2.0, 3.0]]), "1 point"),
+    (np.array([[1.0, 2.0, 3.0], [1.0, 5.0, 3.0], [1.0, 9.0, 4.0]]), "covers no area"),
+    (np.array([[0.0, 0.0, 0.0], [1e7, 1e7, 0.0], [5.0, 5.0, 1.0]]), "2,147,483,648"),
+    (np.zeros((4, 2)), "shape"),
+])
+def test_bad_clouds_are_refused_clearly(xyz, message):
+    with pytest.raises(InputError, match=message):
+        canopy_rasters(chunked(xyz), UTM33, RasterConfig())
+
+
+def test_crs_must_be_projected_metres():
+    xyz = np.array([[0.5, 0.5, 1.0], [3.5, 3.5, 2.0], [2.0, 1.0, 1.5]])
+    with pytest.raises(InputError, match="no CRS"):
+        canopy_rasters(chunked(xyz), None, RasterConfig())
+    with pytest.raises(InputError, match="projected CRS"):
+        canopy_rasters(chunked(xyz), pyproj.CRS.from_epsg(4326), RasterConfig())
+    with pytest.raises(InputError, match="metres"):
+        canopy_rasters(chunked(xyz), pyproj.CRS.from_epsg(2227), RasterConfig())  # US feet
+
+
+def test_accumulator_refuses_wrong_shapes():
+    acc = SurfaceAccumulator(GridSpec(0.0, 1.0, 1.0, 1, 1, UTM33))
+    with pytest.raises(InputError, match="shape"):
+        acc.add(np.zeros((3, 4)))
