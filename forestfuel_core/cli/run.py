@@ -1,0 +1,82 @@
+"""`forestfuel run`: the whole pipeline into one folder.
+
+  forestfuel run TRACK_OR_EXPORT --recon RECON --out DIR   GES track + reconstruction
+  forestfuel run --cloud CLOUD.laz --out DIR               a georeferenced cloud
+  forestfuel run --chm CHM.tif --out DIR                   a CHM made by another tool
+
+DIR receives the canopy rasters (COG), trees.gpkg (tree_crowns, tree_tops), labels.tif,
+summary.json and report.png; from a track also cloud.laz and alignment.json. Nothing is
+written unless the whole run succeeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from forestfuel_core.cli.canopy import add_raster_options, raster_config_from_args
+from forestfuel_core.cli.options import add_config_options
+from forestfuel_core.errors import InputError
+from forestfuel_core.pipeline import run_chm, run_cloud, run_track
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "run", help="GES flight, cloud or CHM -> rasters, tree crowns, fuel load, report",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("track", nargs="?", metavar="TRACK_OR_EXPORT",
+                        help="GES 3D tracking JSON, or the GES export folder holding it")
+    parser.add_argument("--recon", metavar="RECON",
+                        help="reconstruction of the track's frames (Pi-Long folder, COLMAP "
+                             "model, or a cloud with a TUM trajectory)")
+    parser.add_argument("--trajectory", metavar="FILE",
+                        help="trajectory of a RECON cloud file (default: found beside it)")
+    parser.add_argument("--cloud", metavar="CLOUD", help="georeferenced LAS/LAZ/PLY cloud")
+    parser.add_argument("--chm", metavar="CHM.tif", help="canopy height model GeoTIFF")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    add_raster_options(parser)
+    add_config_options(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace, progress) -> int:
+    sources = [name for name, given in (("TRACK_OR_EXPORT", args.track),
+                                        ("--cloud", args.cloud), ("--chm", args.chm)) if given]
+    if len(sources) != 1:
+        raise InputError("give exactly one of TRACK_OR_EXPORT (with --recon), --cloud or "
+                         f"--chm; got {', '.join(sources) or 'none'}", field="run")
+    config = raster_config_from_args(args)
+    if args.track:
+        if not args.recon:
+            raise InputError("a GES track needs --recon RECON (the reconstruction of its "
+                             "frames)", args.track, "--recon")
+        _refuse(args, "--crs", "--height-normalized", reason="the track fixes the CRS and the "
+                "cloud is never height-normalised")
+        run_track(track_json(args.track), args.recon, args.out, config,
+                  trajectory=args.trajectory, progress=progress)
+    elif args.cloud:
+        _refuse(args, "--recon", "--trajectory", reason="--cloud is already georeferenced")
+        run_cloud(args.cloud, args.out, config, crs=args.crs, progress=progress)
+    else:
+        _refuse(args, "--recon", "--trajectory", "--crs", "--height-normalized", "--cell-size",
+                reason="a CHM brings its own grid and CRS")
+        run_chm(args.chm, args.out, config, progress=progress)
+    return 0
+
+
+def track_json(path: str | Path) -> Path:
+    """The tracking JSON itself, or the one JSON at the top of a GES export folder."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    candidates = sorted(p for p in path.glob("*.json") if not p.name.startswith("."))
+    if len(candidates) != 1:
+        found = ", ".join(p.name for p in candidates) or "none"
+        raise InputError(f"a GES export folder holds one tracking JSON; found {found}", path)
+    return candidates[0]
+
+
+def _refuse(args: argparse.Namespace, *options: str, reason: str) -> None:
+    for option in options:
+        if getattr(args, option.lstrip("-").replace("-", "_"), None):
+            raise InputError(f"{option} does not apply here: {reason}", field=option)

@@ -1,0 +1,140 @@
+"""report.png: the CHM with crown outlines and treetops, a scale bar, a north arrow and the
+stand totals, so a person can check a run at a glance (matplotlib, Agg, no display)."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyproj
+from matplotlib import patheffects
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+with warnings.catch_warnings():
+    # Debian's system mpl_toolkits beside a pip matplotlib: 3-D axes (unused here) are missing
+    warnings.filterwarnings("ignore", message="Unable to import Axes3D")
+    from matplotlib.figure import Figure
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+from skimage.segmentation import find_boundaries
+
+from forestfuel_core.atomic import atomic_file
+from forestfuel_core.grid import GridSpec
+
+DPI = 110
+
+
+def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, inventory,
+                 summary: dict[str, Any]) -> Path:
+    """Draw the report for a `trees.TreeInventory` and its summary, atomically."""
+    figure = Figure(figsize=(12.0, 8.0), dpi=DPI)
+    FigureCanvasAgg(figure)
+    chm_ax = figure.add_axes((0.06, 0.08, 0.60, 0.82))
+    bar_ax = figure.add_axes((0.67, 0.08, 0.015, 0.82))
+    table_ax = figure.add_axes((0.74, 0.08, 0.25, 0.82))
+    _draw_map(chm_ax, bar_ax, chm_m, grid, inventory)
+    _draw_totals(table_ax, summary)
+    figure.suptitle(f"ForestFuel: {summary['tree_count']:,} trees, "
+                    f"{summary['fuel_load_t']:,.1f} t of fuel", x=0.06, ha="left",
+                    fontsize=15)
+    with atomic_file(path) as tmp:
+        figure.savefig(tmp, format="png", dpi=DPI)
+    return Path(path)
+
+
+def _draw_map(ax, bar_ax, chm_m: np.ndarray, grid: GridSpec, inventory) -> None:
+    x0, y1 = grid.x_min, grid.y_max
+    x1, y0 = x0 + grid.width * grid.cell_size_m, y1 - grid.height * grid.cell_size_m
+    extent = (x0, x1, y0, y1)
+    finite = chm_m[np.isfinite(chm_m)]
+    top = float(np.percentile(finite, 99.5)) if finite.size else 1.0
+    image = ax.imshow(chm_m, extent=extent, origin="upper", cmap="viridis", vmin=0.0,
+                      vmax=max(top, 1.0), interpolation="antialiased")
+    figure = ax.get_figure()
+    figure.colorbar(image, cax=bar_ax, label="canopy height (m)")
+    outlines = find_boundaries(inventory.labels, mode="inner")
+    overlay = np.zeros((*outlines.shape, 4), dtype=np.float32)
+    overlay[outlines] = (1.0, 1.0, 1.0, 0.85)
+    ax.imshow(overlay, extent=extent, origin="upper", interpolation="nearest")
+    tops = inventory.tops
+    if len(tops):
+        size = float(np.clip(3000.0 / len(tops), 1.0, 16.0))
+        ax.scatter(tops.geometry.x, tops.geometry.y, s=size, c="#e8172c", marker="o",
+                   linewidths=0, label="treetop")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.tick_params(labelsize=8)
+    name = grid.crs.name if grid.crs is not None else "unknown CRS"
+    ax.set_xlabel(f"easting (m), {name}", fontsize=9)
+    ax.set_ylabel("northing (m)", fontsize=9)
+    length = _scale_length(x1 - x0)
+    ax.add_artist(AnchoredSizeBar(ax.transData, length, _metres(length), "lower left",
+                                  pad=0.5, borderpad=0.8, sep=4, frameon=True,
+                                  size_vertical=(y1 - y0) / 150, color="black"))
+    _north_arrow(ax, grid)
+
+
+def _scale_length(width_m: float) -> float:
+    """A round length (1, 2 or 5 x 10^k m) near a fifth of the map's width."""
+    target = width_m / 5.0
+    power = 10.0 ** math.floor(math.log10(target))
+    return max(step * power for step in (1.0, 2.0, 5.0) if step * power <= target)
+
+
+def _metres(length_m: float) -> str:
+    return f"{length_m / 1000:g} km" if length_m >= 1000 else f"{length_m:g} m"
+
+
+def _north_arrow(ax, grid: GridSpec) -> None:
+    """An arrow to true north: in a UTM grid it differs from grid north by the meridian
+    convergence (up to a few degrees), so it is computed, not assumed."""
+    dx, dy = 0.0, 1.0
+    if grid.crs is not None and grid.crs.is_projected:
+        cx = grid.x_min + grid.width * grid.cell_size_m / 2
+        cy = grid.y_max - grid.height * grid.cell_size_m / 2
+        to_geo = pyproj.Transformer.from_crs(grid.crs, grid.crs.geodetic_crs, always_xy=True)
+        lon, lat = to_geo.transform(cx, cy)
+        north_x, north_y = to_geo.transform(lon, lat + 1e-3, direction="INVERSE")
+        if math.isfinite(north_x) and math.isfinite(north_y):
+            norm = math.hypot(north_x - cx, north_y - cy)
+            dx, dy = (north_x - cx) / norm, (north_y - cy) / norm
+    halo = [patheffects.withStroke(linewidth=3, foreground="black")]
+    tip = (0.94, 0.90)
+    ax.annotate("", xy=tip, xycoords="axes fraction", xytext=(-dx * 36, -dy * 36),
+                textcoords="offset points",
+                arrowprops={"arrowstyle": "-|>,head_width=0.4,head_length=0.8",
+                            "color": "white", "lw": 2.5, "path_effects": halo})
+    ax.annotate("N", xy=tip, xycoords="axes fraction", xytext=(dx * 10, dy * 10),
+                textcoords="offset points", ha="center", va="center", fontsize=13,
+                fontweight="bold", color="white", path_effects=halo)
+
+
+def _draw_totals(ax, summary: dict[str, Any]) -> None:
+    ax.axis("off")
+    rows = [["trees", f"{summary['tree_count']:,}"],
+            ["canopy area", f"{summary['forest_area_m2'] / 1e4:,.2f} ha"],
+            ["fuel load", f"{summary['fuel_load_t']:,.1f} t"]]
+    for species, totals in summary.get("species", {}).items():
+        rows += [[f"{species}: trees", f"{totals['tree_count']:,}"],
+                 [f"{species}: area", f"{totals['area_m2'] / 1e4:,.2f} ha"],
+                 [f"{species}: LAI", f"{totals['lai']:.2f}"],
+                 [f"{species}: fuel", f"{totals['fuel_t']:,.1f} t"]]
+    table = ax.table(cellText=rows, colLabels=["stand totals", ""], loc="upper left",
+                     cellLoc="left", colLoc="left", colWidths=[0.6, 0.4])
+    table.auto_set_font_size(False)
+    table.set_fontsize(10)
+    table.scale(1.0, 1.5)
+    grid = summary.get("grid", {})
+    lines = [f"preset: {summary.get('preset', '')}",
+             f"CRS: {grid.get('crs', '')}, cells {grid.get('cell_size_m', '')} m",
+             f"latitude: {summary.get('latitude_deg', float('nan')):.3f} deg",
+             f"forestfuel {summary.get('versions', {}).get('forestfuel', '')}"]
+    alignment = summary.get("alignment")
+    if alignment:
+        lines.append(f"Sim3 RMSE: {alignment.get('rmse_m', float('nan')):.3f} m")
+    ax.text(0.0, 0.02, "\n".join(lines), transform=ax.transAxes, fontsize=9, va="bottom",
+            family="monospace")
