@@ -1,0 +1,141 @@
+"""COG output (tiling, overviews, nodata, descriptions, units, CRS, determinism, atomicity)
+and the CHM reader's refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyproj
+import pytest
+import rasterio
+from rasterio.transform import Affine, from_origin
+
+from forestfuel_core import raster_io
+from forestfuel_core.errors import InputError
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.raster_io import NODATA, read_chm, write_canopy_rasters, write_cog
+from forestfuel_core.rasters import CanopyRasters
+
+UTM33 = pyproj.CRS.from_epsg(32633)
+GRID = GridSpec(500_000.0, 5_000_130.0, 0.25, 600, 520, UTM33)
+
+
+def synthetic_rasters() -> CanopyRasters:
+    rows, cols = np.indices(GRID.shape)
+    dtm = (100 + 0.01 * cols).astype(np.float32)
+    chm = (10 + 5 * np.sin(rows / 20.0) * np.cos(cols / 15.0)).astype(np.float32)
+    chm[:40, :30] = np.nan  # outside the survey
+    dsm = np.where(np.isnan(chm), np.nan, dtm + chm).astype(np.float32)
+    dtm[np.isnan(chm)] = np.nan
+    density = np.full(GRID.shape, 16.0, dtype=np.float32)
+    return CanopyRasters(GRID, dsm, dtm, chm, density, chm >= 2.0, {})
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cog")
+    rasters = synthetic_rasters()
+    return rasters, write_canopy_rasters(rasters, out, tags={"FORESTFUEL_PRESET": "default"})
+
+
+@pytest.mark.parametrize("stem", ["dsm", "dtm", "chm", "density"])
+def test_canopy_rasters_are_cloud_optimised_geotiffs(written, stem):
+    rasters, paths = written
+    attribute, description, unit = raster_io.CANOPY_LAYERS[stem]
+    with rasterio.open(paths[stem]) as dataset:
+        assert dataset.tags(ns="IMAGE_STRUCTURE")["LAYOUT"] == "COG"
+        assert dataset.profile["tiled"] and dataset.block_shapes == [(256, 256)]
+        assert dataset.compression.name.lower() == "deflate"
+        assert dataset.overviews(1) == [2, 4]
+        assert dataset.dtypes == ("float32",) and dataset.nodata == NODATA
+        assert dataset.descriptions == (description,) and dataset.units == (unit,)
+        assert pyproj.CRS.from_wkt(dataset.crs.to_wkt()).equals(UTM33)
+        assert dataset.transform == GRID.transform
+        assert dataset.tags()["FORESTFUEL_PRESET"] == "default"
+        band = dataset.read(1, masked=True)
+    expected = getattr(rasters, attribute)
+    np.testing.assert_array_equal(band.mask, np.isnan(expected))
+    np.testing.assert_array_equal(band.filled(np.nan), expected)
+
+
+def test_gdal_validator_accepts_the_cogs(written):
+    validator = pytest.importorskip("osgeo_utils.samples.validate_cloud_optimized_geotiff")
+    _, paths = written
+    for path in paths.values():
+        errors, warnings, _ = validator.validate(str(path))
+        assert errors == [] and warnings == []
+
+
+def test_same_array_gives_the_same_bytes(tmp_path):
+    rasters = synthetic_rasters()
+    a = write_cog(tmp_path / "a.tif", rasters.chm_m, GRID, description="x", unit="m")
+    b = write_cog(tmp_path / "b.tif", rasters.chm_m, GRID, description="x", unit="m")
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_integer_rasters_keep_their_type(tmp_path):
+    labels = np.zeros(GRID.shape, dtype=np.int32)
+    labels[100:200, 100:300] = 7
+    path = write_cog(tmp_path / "labels.tif", labels, GRID, description="tree_id", unit="",
+                     nodata=0, resampling="nearest")
+    with rasterio.open(path) as dataset:
+        assert dataset.dtypes == ("int32",) and dataset.nodata == 0
+        np.testing.assert_array_equal(dataset.read(1), labels)
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    def broken_copy(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(raster_io.rasterio.shutil, "copy", broken_copy)
+    with pytest.raises(RuntimeError):
+        write_cog(tmp_path / "chm.tif", synthetic_rasters().chm_m, GRID, description="x",
+                  unit="m")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_read_chm_round_trip(written):
+    rasters, paths = written
+    heights, grid = read_chm(paths["chm"])
+    np.testing.assert_array_equal(heights, rasters.chm_m)
+    assert grid.shape == GRID.shape and grid.transform == GRID.transform
+    assert grid.cell_size_m == 0.25 and grid.crs.equals(UTM33)
+
+
+def write_plain(path, array, *, crs="EPSG:32633", transform=None, count=1, unit=None,
+                nodata=-9999.0):
+    transform = transform or from_origin(500_000, 5_000_010, 0.5, 0.5)
+    with rasterio.open(path, "w", driver="GTiff", width=array.shape[-1],
+                       height=array.shape[-2], count=count, dtype="float32", crs=crs,
+                       transform=transform, nodata=nodata) as dataset:
+        dataset.write(np.broadcast_to(array, (count, *array.shape[-2:])).astype(np.float32))
+        if unit:
+            dataset.set_band_unit(1, unit)
+    return path
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    ({"crs": None}, "no CRS"),
+    ({"crs": "EPSG:4326"}, "geographic"),
+    ({"crs": "EPSG:2227"}, "US survey foot"),
+    ({"transform": Affine(0.5, 0, 500_000, 0, -0.25, 5_000_010)}, "not square"),
+    ({"transform": Affine(0.5, 0.1, 500_000, 0.1, -0.5, 5_000_010)}, "rotated"),
+    ({"transform": Affine(0.5, 0, 500_000, 0, 0.5, 5_000_010)}, "not north-up"),
+    ({"count": 3}, "one band"),
+    ({"unit": "ft"}, "'ft'"),
+])
+def test_read_chm_refuses_rasters_that_would_give_wrong_crowns(tmp_path, options, message):
+    path = write_plain(tmp_path / "chm.tif", np.ones((20, 20)), **options)
+    with pytest.raises(InputError, match=message) as caught:
+        read_chm(path)
+    assert caught.value.path == path
+
+
+def test_read_chm_refuses_missing_and_empty_rasters(tmp_path):
+    with pytest.raises(InputError, match="cannot read raster"):
+        read_chm(tmp_path / "missing.tif")
+    (tmp_path / "text.tif").write_text("not a raster")
+    with pytest.raises(InputError, match="cannot read raster"):
+        read_chm(tmp_path / "text.tif")
+    path = write_plain(tmp_path / "empty.tif", np.full((5, 5), -9999.0))
+    with pytest.raises(InputError, match="every cell is no-data"):
+        read_chm(path)
