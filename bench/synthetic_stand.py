@@ -97,17 +97,20 @@ def make_stand(size_m: float = 100.0, trees_per_ha: float = 300.0,
 
 def sample_points(stand: Stand, points_per_m2: float, noise_m: float = 0.05,
                   ground_fraction: float = 0.0, holes: int = 0, hole_radius_m: float = 1.0,
-                  seed: int = 1, shuffle: bool = True) -> np.ndarray:
+                  seed: int = 1, shuffle: bool = True,
+                  rows_m: tuple[float, float] | None = None) -> np.ndarray:
     """(n, 3) float64 points on the stand's top surface.
 
     `ground_fraction` of the points under crowns are returned from the ground instead (LiDAR
     penetration; 0 for photogrammetry); `holes` discs of `hole_radius_m` have no points.
     Without `shuffle` the points come in scan-line order (north to south strips), like a file.
+    `rows_m` = (south, north) offsets samples only that strip of the stand.
     """
     rng = np.random.default_rng(seed)
-    n = int(stand.size_m**2 * points_per_m2)
+    south, north = rows_m or (0.0, stand.size_m)
+    n = int(stand.size_m * (north - south) * points_per_m2)
     x = ORIGIN_E + rng.uniform(0, stand.size_m, n)
-    y = ORIGIN_N + rng.uniform(0, stand.size_m, n)
+    y = ORIGIN_N + rng.uniform(south, north, n)
     if holes:
         hx = ORIGIN_E + rng.uniform(0, stand.size_m, holes)
         hy = ORIGIN_N + rng.uniform(0, stand.size_m, holes)
@@ -126,6 +129,32 @@ def sample_points(stand: Stand, points_per_m2: float, noise_m: float = 0.05,
     if not shuffle:
         xyz = xyz[np.lexsort((xyz[:, 0], -np.floor(xyz[:, 1] / 20.0)))]
     return xyz
+
+
+def write_stand_laz(path, stand: Stand, points_per_m2: float, strip_m: float = 50.0,
+                    seed: int = 1, **options) -> int:
+    """Stream the stand into a LAZ file strip by strip (scan order, memory bounded by one
+    strip); the CRS is WGS 84 / UTM 33N. Returns the number of points."""
+    import laspy
+    import pyproj
+
+    header = laspy.LasHeader(point_format=6, version="1.4")
+    header.scales = [0.001, 0.001, 0.001]
+    header.offsets = [ORIGIN_E, ORIGIN_N, 0.0]
+    header.add_crs(pyproj.CRS.from_epsg(32633))
+    count = 0
+    with laspy.open(path, mode="w", header=header) as writer:
+        south = 0.0
+        while south < stand.size_m:
+            north = min(south + strip_m, stand.size_m)
+            xyz = sample_points(stand, points_per_m2, seed=seed + int(south), shuffle=False,
+                                rows_m=(south, north), **options)
+            points = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=header)
+            points.x, points.y, points.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+            writer.write_points(points)
+            count += len(xyz)
+            south = north
+    return count
 
 
 def chunked(xyz: np.ndarray, chunk_points: int = 1_000_000):

@@ -174,18 +174,23 @@ class SurfaceAccumulator:
         np.add.at(self._count, cell, self._one)
 
     def cells_and_heights(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Flat int32 cell index (row * width + col) and float32 (levelled) z of each point."""
+        """Flat int32 cell index (row * width + col) and float32 (levelled) z of each point.
+
+        A point exactly on a cell edge goes to the cell east / south of it (to either
+        neighbour when 1 / cell size is not exact in binary, e.g. 0.3 m cells).
+        """
         grid = self.grid
         x, y = xyz[:, 0], xyz[:, 1]
-        col = np.divide(x - grid.x_min, grid.cell_size_m)
-        row = np.divide(grid.y_max - y, grid.cell_size_m)
-        np.floor(col, out=col)
-        np.floor(row, out=row)
+        per_m = 1.0 / grid.cell_size_m
+        col = x - grid.x_min
+        col *= per_m
+        row = grid.y_max - y
+        row *= per_m
         if (col.min() < 0 or row.min() < 0 or col.max() >= grid.width
                 or row.max() >= grid.height):
             raise InputError("points lie outside the grid extent (the file's header bounds "
                              "are wrong?)", field="bounds")
-        cell = row.astype(np.int32)
+        cell = row.astype(np.int32)  # truncation is floor here: every value is >= 0
         cell *= np.int32(grid.width)
         cell += col.astype(np.int32)
         z = xyz[:, 2] if self.level is None else xyz[:, 2] - self.level.height(x, y)
@@ -255,13 +260,60 @@ def _opening(surface: np.ndarray, window: int) -> np.ndarray:
     return opened[pad:-pad, pad:-pad]
 
 
+DIRECT_UNKNOWNS = 65_536
+"""harmonic_fill solves exactly (sparse LU) up to this many unknown cells, else coarse to fine."""
+SOR_SWEEPS = 20
+SOR_OMEGA = 1.8
+
+
 def harmonic_fill(values: np.ndarray, known: np.ndarray) -> np.ndarray:
     """Fill the unknown cells with the harmonic (Laplace) interpolant of the known ones.
 
     Solves the 5-point Laplace equation on the unknown cells with the known cells as boundary
     values (mirror boundary at the grid edges): exact on planes, smooth and bounded by the
-    surrounding values elsewhere, so terrain under a crown follows its slope.
+    surrounding values elsewhere, so terrain under a crown follows its slope. Small systems
+    are solved directly; large ones coarse to fine (the half-resolution solution, upsampled,
+    refined by red-black over-relaxation), which agrees with the direct solution to
+    millimetres at a fraction of the cost and memory.
     """
+    if np.count_nonzero(~known) <= DIRECT_UNKNOWNS:
+        return _harmonic_direct(values, known)
+    coarse_values, coarse_known = _block_mean(values, known)
+    coarse = harmonic_fill(coarse_values, coarse_known)
+    out = np.where(known, values, _upsample(coarse, 2, values.shape)).astype(np.float64)
+    rows, cols = np.indices(values.shape)
+    colours = [~known & ((rows + cols) % 2 == parity) for parity in (0, 1)]
+    for _ in range(SOR_SWEEPS):
+        for free in colours:
+            p = np.pad(out, 1, mode="edge")
+            mean = (p[:-2, 1:-1] + p[2:, 1:-1] + p[1:-1, :-2] + p[1:-1, 2:]) * 0.25
+            out[free] += SOR_OMEGA * (mean[free] - out[free])
+    return out
+
+
+def _block_mean(values: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Half-resolution grid: mean of the known cells of each 2 x 2 block."""
+    height, width = values.shape
+    rows, cols = -(-height // 2), -(-width // 2)
+    total = np.zeros((rows * 2, cols * 2))
+    count = np.zeros((rows * 2, cols * 2))
+    total[:height, :width] = np.where(known, values, 0.0)
+    count[:height, :width] = known
+    total = total.reshape(rows, 2, cols, 2).sum(axis=(1, 3))
+    count = count.reshape(rows, 2, cols, 2).sum(axis=(1, 3))
+    return total / np.maximum(count, 1), count > 0
+
+
+def _upsample(coarse: np.ndarray, factor: int, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear resampling of a grid `factor` times coarser (cell centres aligned)."""
+    rows = (np.arange(shape[0]) + 0.5) / factor - 0.5
+    cols = (np.arange(shape[1]) + 0.5) / factor - 0.5
+    return ndimage.map_coordinates(coarse, np.meshgrid(rows, cols, indexing="ij"), order=1,
+                                   mode="nearest")
+
+
+def _harmonic_direct(values: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The Laplace system on the unknown cells, solved by sparse LU."""
     height, width = values.shape
     unknown = np.flatnonzero(~known.ravel())
     out = np.where(known, values, 0.0).astype(np.float64).ravel()
@@ -305,12 +357,7 @@ def terrain_model(z_min: np.ndarray, cell_size_m: float, config: RasterConfig) -
     if not ground.any():
         raise DegenerateInputError("the ground filter found no ground cells", field="terrain")
     coarse_dtm = harmonic_fill(coarse, ground)
-    if factor == 1:
-        return coarse_dtm
-    rows = (np.arange(z_min.shape[0]) + 0.5) / factor - 0.5
-    cols = (np.arange(z_min.shape[1]) + 0.5) / factor - 0.5
-    return ndimage.map_coordinates(coarse_dtm, np.meshgrid(rows, cols, indexing="ij"),
-                                   order=1, mode="nearest")
+    return coarse_dtm if factor == 1 else _upsample(coarse_dtm, factor, z_min.shape)
 
 
 def fill_holes(surface: np.ndarray, max_distance_cells: float) -> np.ndarray:

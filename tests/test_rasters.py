@@ -11,7 +11,9 @@ from forestfuel_core.config import RasterConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.rasters import (
+    DIRECT_UNKNOWNS,
     SurfaceAccumulator,
+    _harmonic_direct,
     canopy_mask,
     canopy_rasters,
     harmonic_fill,
@@ -153,6 +155,19 @@ def test_harmonic_fill_is_exact_on_planes_and_bounded_at_edges():
     known[:, 45:] = False  # touching the edge: mirror boundary, stays within the known range
     filled = harmonic_fill(np.where(known, plane, np.nan), known)
     assert plane[known].min() - 1e-9 <= filled.min() and filled.max() <= plane[known].max()
+
+
+def test_coarse_to_fine_fill_agrees_with_the_direct_solution():
+    stand = make_stand(size_m=300.0, seed=21)
+    rows, cols = np.indices((300, 300)) + 0.5
+    x, y = 500_000.0 + cols, 5_000_300.0 - rows
+    known = stand.canopy_height(x.ravel(), y.ravel()).reshape(x.shape) < 0.5
+    assert np.count_nonzero(~known) > DIRECT_UNKNOWNS
+    terrain = stand.terrain(x, y)
+    fast = harmonic_fill(terrain, known)
+    exact = _harmonic_direct(terrain, known)
+    assert np.abs(fast - exact).max() < 0.02
+    np.testing.assert_array_equal(fast[known], terrain[known])
 
 
 def test_ground_filter_removes_objects_and_keeps_slopes():

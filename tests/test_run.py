@@ -1,0 +1,187 @@
+"""`forestfuel canopy` and `forestfuel run` end to end on small data: outputs, summary,
+determinism, real CHM and LiDAR inputs, and bad input refused with nothing left behind."""
+
+from __future__ import annotations
+
+import json
+
+import laspy
+import numpy as np
+import pyproj
+import pytest
+import rasterio
+
+from bench.synthetic_stand import make_stand, sample_points
+from forestfuel_core.cli import main
+
+UTM33 = pyproj.CRS.from_epsg(32633)
+RASTERS = ("chm.tif", "density.tif", "dsm.tif", "dtm.tif")
+RUN_OUTPUTS = {*RASTERS, "labels.tif", "report.png", "summary.json", "trees.gpkg"}
+
+
+def write_las(path, xyz, crs=UTM33):
+    header = laspy.LasHeader(point_format=6, version="1.4")
+    header.scales = [0.001, 0.001, 0.001]
+    header.offsets = np.floor(xyz.min(axis=0)) if len(xyz) else [0.0, 0.0, 0.0]
+    if crs is not None:
+        header.add_crs(crs)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    las.write(path)
+    return path
+
+
+def write_ply(path, xyz):
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(xyz)}\n"
+              "property float x\nproperty float y\nproperty float z\nend_header\n")
+    path.write_bytes(header.encode() + xyz.astype("<f4").tobytes())
+    return path
+
+
+@pytest.fixture(scope="module")
+def stand_laz(tmp_path_factory):
+    stand = make_stand(size_m=50.0, seed=11)
+    xyz = sample_points(stand, points_per_m2=12.0, holes=4, seed=12)
+    return write_las(tmp_path_factory.mktemp("cloud") / "stand.laz", xyz)
+
+
+@pytest.fixture(scope="module")
+def stand_run(stand_laz, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "out"
+    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out",
+                 str(out)]) == 0
+    return out
+
+
+def test_run_cloud_writes_every_output(stand_run):
+    assert {p.name for p in stand_run.iterdir()} == RUN_OUTPUTS
+    summary = json.loads((stand_run / "summary.json").read_text())
+    assert summary["tree_count"] > 20
+    assert set(summary["species"]) == {"broadleaf", "conifer"}
+    for totals in summary["species"].values():
+        assert set(totals) >= {"tree_count", "area_m2", "lai", "fuel_t"}
+    assert summary["fuel_load_t"] == pytest.approx(
+        sum(s["fuel_t"] for s in summary["species"].values()), abs=1e-3)
+    assert summary["preset"] == "default" and "alignment" not in summary
+    assert summary["parameters"]["raster"]["cell_size_m"] == 0.25
+    assert {"forestfuel", "gdal", "proj", "numpy"} <= set(summary["versions"])
+    assert summary["inputs"]["crs"] == "EPSG:32633"
+    with rasterio.open(stand_run / "chm.tif") as chm, rasterio.open(stand_run / "labels.tif") \
+            as labels:
+        assert chm.crs == labels.crs and chm.transform == labels.transform
+        forest_m2 = np.count_nonzero(chm.read(1) >= 2.0) * 0.25**2
+    assert summary["forest_area_m2"] == pytest.approx(forest_m2, rel=1e-6)
+
+
+def test_rerun_gives_byte_identical_outputs(stand_laz, stand_run, tmp_path):
+    again = tmp_path / "again"
+    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out",
+                 str(again)]) == 0
+    for name in RUN_OUTPUTS:
+        assert (again / name).read_bytes() == (stand_run / name).read_bytes(), name
+
+
+def test_canopy_cli_writes_the_four_rasters(stand_laz, tmp_path, capsys):
+    out = tmp_path / "canopy"
+    assert main(["--progress", "jsonl", "canopy", "--cloud", str(stand_laz), "--out",
+                 str(out), "--cell-size", "0.5"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == list(RASTERS)
+    with rasterio.open(out / "chm.tif") as dataset:
+        assert dataset.res == (0.5, 0.5) and dataset.units == ("m",)
+        assert json.loads(dataset.tags()["FORESTFUEL_RASTER_PARAMETERS"])["cell_size_m"] == 0.5
+    records = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
+    assert records[0]["stage"] == "rasters" and records[-1]["level"] == "info"
+    assert all(set(r) >= {"stage", "message"} for r in records)
+
+
+def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):
+    xyz = sample_points(make_stand(size_m=20.0, seed=2), 8.0, seed=3)
+    cloud = write_las(tmp_path / "nocrs.laz", xyz, crs=None)
+    out = tmp_path / "out"
+    assert main(["--progress", "none", "canopy", "--cloud", str(cloud), "--out", str(out)]) == 2
+    assert "declares no CRS" in capsys.readouterr().err and not out.exists()
+    assert main(["--progress", "none", "canopy", "--cloud", str(cloud), "--out", str(out),
+                 "--crs", "EPSG:32633"]) == 0
+    with rasterio.open(out / "dsm.tif") as dataset:
+        assert dataset.crs.to_epsg() == 32633
+
+
+def test_run_chm_on_kootenay(data_dir, tmp_path):
+    out = tmp_path / "kootenay"
+    assert main(["--progress", "none", "run", "--chm", str(data_dir / "kootenayCHM.tif"),
+                 "--out", str(out)]) == 0
+    assert {p.name for p in out.iterdir()} == {"chm.tif", "labels.tif", "report.png",
+                                               "summary.json", "trees.gpkg"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inputs"]["crs"] == "EPSG:32611"
+    assert 49.0 < summary["latitude_deg"] < 51.0  # Kootenay, British Columbia
+    assert 300 < summary["tree_count"] < 2000  # ForestTools finds 891
+
+
+def test_run_height_normalized_lidar(data_dir, tmp_path):
+    out = tmp_path / "mixed"
+    assert main(["--progress", "none", "run", "--cloud", str(data_dir / "MixedConifer.laz"),
+                 "--height-normalized", "--cell-size", "0.5", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inputs"]["crs"] == "EPSG:26912"
+    assert summary["inputs"]["height_normalized"] is True
+    with rasterio.open(out / "dtm.tif") as dtm:
+        assert np.all(dtm.read(1, masked=True).compressed() == 0.0)
+    assert 120 < summary["tree_count"] < 300  # lidR's segmentation has 205
+
+
+def test_paper_preset_runs_and_is_recorded(stand_laz, tmp_path):
+    out = tmp_path / "paper"
+    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out", str(out),
+                 "--preset", "paper"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["preset"] == "paper" and "level_plane" in summary["rasters"]
+    assert summary["parameters"]["raster"]["canopy_threshold"] == "relative"
+
+
+def bad_clouds(tmp_path):
+    one = np.array([[500_000.0, 5_000_000.0, 100.0]])
+    far = np.array([[500_000.0, 5_000_000.0, 100.0], [520_000.0, 5_020_000.0, 100.0],
+                    [500_010.0, 5_000_010.0, 101.0]])
+    return {
+        "empty": (write_las(tmp_path / "empty.laz", np.empty((0, 3))), "no points"),
+        "nan": (write_ply(tmp_path / "nan.ply", np.full((50, 3), np.nan)), "no finite points"),
+        "one point": (write_las(tmp_path / "one.laz", one), "1 point"),
+        "absurd extent": (write_las(tmp_path / "far.laz", far), "cells (limit 2,147,483,648)"),
+    }
+
+
+@pytest.mark.parametrize("case", ["empty", "nan", "one point", "absurd extent"])
+@pytest.mark.parametrize("command", ["canopy", "run"])
+def test_bad_clouds_fail_clearly_and_write_nothing(tmp_path, capsys, case, command):
+    cloud, message = bad_clouds(tmp_path)[case]
+    out = tmp_path / "out"
+    args = ["--progress", "none", command, "--cloud", str(cloud), "--out", str(out)]
+    if cloud.suffix == ".ply":
+        args += ["--crs", "EPSG:32633"]
+    assert main(args) == 2
+    error = capsys.readouterr().err
+    assert message in error and cloud.name in error
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_failed_run_leaves_an_existing_folder_untouched(stand_run, tmp_path, capsys):
+    out = tmp_path / "existing"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    cloud = write_las(tmp_path / "one.laz", np.array([[500_000.0, 5_000_000.0, 1.0]]))
+    assert main(["--progress", "none", "run", "--cloud", str(cloud), "--out", str(out)]) == 2
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--cloud", "a.laz", "--chm", "b.tif"], "exactly one of"),
+    ([], "exactly one of"),
+    (["track.json"], "needs --recon"),
+    (["--chm", "b.tif", "--crs", "EPSG:32633"], "--crs does not apply"),
+    (["--cloud", "a.laz", "--recon", "r"], "--recon does not apply"),
+])
+def test_run_refuses_inconsistent_sources(tmp_path, capsys, args, message):
+    assert main(["--progress", "none", "run", *args, "--out", str(tmp_path / "o")]) == 2
+    assert message in capsys.readouterr().err
