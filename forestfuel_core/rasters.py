@@ -280,15 +280,31 @@ def harmonic_fill(values: np.ndarray, known: np.ndarray) -> np.ndarray:
         return _harmonic_direct(values, known)
     coarse_values, coarse_known = _block_mean(values, known)
     coarse = harmonic_fill(coarse_values, coarse_known)
-    out = np.where(known, values, _upsample(coarse, 2, values.shape)).astype(np.float64)
+    padded = np.pad(np.where(known, values, _upsample(coarse, 2, values.shape)), 1,
+                    mode="edge").astype(np.float64)
+    out = padded[1:-1, 1:-1]
     rows, cols = np.indices(values.shape)
-    colours = [~known & ((rows + cols) % 2 == parity) for parity in (0, 1)]
+    steps = [np.where(~known & ((rows + cols) % 2 == parity), SOR_OMEGA, 0.0)
+             for parity in (0, 1)]
     for _ in range(SOR_SWEEPS):
-        for free in colours:
-            p = np.pad(out, 1, mode="edge")
-            mean = (p[:-2, 1:-1] + p[2:, 1:-1] + p[1:-1, :-2] + p[1:-1, 2:]) * 0.25
-            out[free] += SOR_OMEGA * (mean[free] - out[free])
-    return out
+        for step in steps:
+            mean = padded[:-2, 1:-1] + padded[2:, 1:-1]
+            mean += padded[1:-1, :-2]
+            mean += padded[1:-1, 2:]
+            mean *= 0.25
+            mean -= out
+            mean *= step
+            out += mean
+            _refresh_edges(padded)
+    return out.copy()
+
+
+def _refresh_edges(padded: np.ndarray) -> None:
+    """Copy the border cells into the one-cell frame around them (zero-gradient boundary)."""
+    padded[0, :] = padded[1, :]
+    padded[-1, :] = padded[-2, :]
+    padded[:, 0] = padded[:, 1]
+    padded[:, -1] = padded[:, -2]
 
 
 def _block_mean(values: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
