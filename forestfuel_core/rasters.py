@@ -521,10 +521,12 @@ def _scan_from_surfaces(points: PointSurfaces) -> CloudScan:
     """The counts and extent a scan would have found, from the rasterised cells."""
     scan = CloudScan(point_count=int(points.count.sum(dtype=np.int64)),
                      nonfinite_count=points.nonfinite_count)
-    rows, cols = np.nonzero(points.count)
+    rows = np.flatnonzero(points.count.any(axis=1))
+    cols = np.flatnonzero(points.count.any(axis=0))
     if rows.size:
-        x, y = points.grid.cell_centers(rows, cols)
-        scan.x_min, scan.x_max, scan.y_min, scan.y_max = x.min(), x.max(), y.min(), y.max()
+        x, y = points.grid.cell_centers(rows[[-1, 0]], cols[[0, -1]])
+        scan.y_min, scan.y_max = float(y[0]), float(y[1])
+        scan.x_min, scan.x_max = float(x[0]), float(x[1])
     return scan
 
 
