@@ -108,7 +108,7 @@ def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):
 
 def test_run_chm_on_kootenay(data_dir, tmp_path):
     out = tmp_path / "kootenay"
-    assert main(["--progress", "none", "run", "--chm", str(data_dir / "kootenayCHM.tif"),
+    assert main(["--progress", "none", "run", "--chm", str(data_dir / "ForestTools" / "kootenayCHM.tif"),
                  "--out", str(out)]) == 0
     assert {p.name for p in out.iterdir()} == {"chm.tif", "labels.tif", "report.png",
                                                "summary.json", "trees.gpkg"}
@@ -120,7 +120,7 @@ def test_run_chm_on_kootenay(data_dir, tmp_path):
 
 def test_run_height_normalized_lidar(data_dir, tmp_path):
     out = tmp_path / "mixed"
-    assert main(["--progress", "none", "run", "--cloud", str(data_dir / "MixedConifer.laz"),
+    assert main(["--progress", "none", "run", "--cloud", str(data_dir / "lidR" / "MixedConifer.laz"),
                  "--height-normalized", "--cell-size", "0.5", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["inputs"]["crs"] == "EPSG:26912"
