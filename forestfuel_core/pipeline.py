@@ -71,7 +71,9 @@ def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config:
                      ("scale", "rotation", "translation", "rmse_m", "rejected_frames", "crs")
                      if key in record}
         alignment["file"] = "alignment.json"
-        return _cloud_to_outputs(stage / "cloud.laz", stage, config, None, progress, alignment)
+        inputs = {"track": str(track), "reconstruction": str(recon)}
+        return _cloud_to_outputs(stage / "cloud.laz", stage, config, None, progress, alignment,
+                                 inputs)
 
 
 def run_chm(chm: str | Path, out_dir: str | Path, config: Config, *,
@@ -142,8 +144,14 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
 
 
 def _cloud_to_outputs(cloud: Path, stage: Path, config: Config, crs, progress: Progress,
-                      alignment: dict[str, Any] | None) -> dict[str, Any]:
-    rasters, inputs = _rasterize(cloud, config, crs, progress)
+                      alignment: dict[str, Any] | None,
+                      inputs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Rasters, trees, summary and report of `cloud` into `stage`; `inputs` (the track and
+    reconstruction a staged cloud came from) replace the cloud's path in the summary."""
+    rasters, cloud_inputs = _rasterize(cloud, config, crs, progress)
+    if inputs is not None:
+        cloud_inputs["cloud"] = cloud.name
+    inputs = {**(inputs or {}), **cloud_inputs}
     write_canopy_rasters(rasters, stage, tags=_tags(config))
     return _trees_and_summary(stage, rasters.chm_m, rasters.grid, rasters.canopy, config,
                               progress, inputs, raster_info=rasters.info, alignment=alignment)

@@ -10,9 +10,16 @@ import numpy as np
 import pyproj
 import pytest
 import rasterio
+from scipy.spatial.transform import Rotation
 
-from bench.synthetic_stand import make_stand, sample_points
+from bench.synthetic_stand import ORIGIN_E, ORIGIN_N, make_stand, sample_points
+from forestfuel_core import cloud_io
 from forestfuel_core.cli import main
+from forestfuel_core.cloud_io import CloudChunk
+from forestfuel_core.geodesy import LocalFrame
+from forestfuel_core.ges import write_tracking_json
+from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.sim3 import Sim3
 
 UTM33 = pyproj.CRS.from_epsg(32633)
 RASTERS = ("chm.tif", "density.tif", "dsm.tif", "dtm.tif")
@@ -108,8 +115,8 @@ def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):
 
 def test_run_chm_on_kootenay(data_dir, tmp_path):
     out = tmp_path / "kootenay"
-    assert main(["--progress", "none", "run", "--chm", str(data_dir / "ForestTools" / "kootenayCHM.tif"),
-                 "--out", str(out)]) == 0
+    chm = data_dir / "ForestTools" / "kootenayCHM.tif"
+    assert main(["--progress", "none", "run", "--chm", str(chm), "--out", str(out)]) == 0
     assert {p.name for p in out.iterdir()} == {"chm.tif", "labels.tif", "report.png",
                                                "summary.json", "trees.gpkg"}
     summary = json.loads((out / "summary.json").read_text())
@@ -120,8 +127,9 @@ def test_run_chm_on_kootenay(data_dir, tmp_path):
 
 def test_run_height_normalized_lidar(data_dir, tmp_path):
     out = tmp_path / "mixed"
-    assert main(["--progress", "none", "run", "--cloud", str(data_dir / "lidR" / "MixedConifer.laz"),
-                 "--height-normalized", "--cell-size", "0.5", "--out", str(out)]) == 0
+    cloud = data_dir / "lidR" / "MixedConifer.laz"
+    assert main(["--progress", "none", "run", "--cloud", str(cloud), "--height-normalized",
+                 "--cell-size", "0.5", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["inputs"]["crs"] == "EPSG:26912"
     assert summary["inputs"]["height_normalized"] is True
@@ -137,6 +145,51 @@ def test_paper_preset_runs_and_is_recorded(stand_laz, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["preset"] == "paper" and "level_plane" in summary["rasters"]
     assert summary["parameters"]["raster"]["canopy_threshold"] == "relative"
+
+
+@pytest.fixture(scope="module")
+def ges_scene(tmp_path_factory):
+    """A GES orbit over a 50 m stand (in the scene's ENU frame) and a Pi-Long-style
+    reconstruction of both in an arbitrary similarity frame."""
+    root = tmp_path_factory.mktemp("ges")
+    export = root / "export"
+    export.mkdir()
+    frame = LocalFrame(46.5, 7.9, 900.0)
+    c2w = orbit_c2w(36, 120.0, 150.0)
+    write_tracking_json(export / "Forest.json", c2w, frame, width=1920, height=1080,
+                        name="Forest")
+    xyz = sample_points(make_stand(size_m=50.0, seed=31), 12.0, seed=32)
+    enu = xyz - [ORIGIN_E + 25.0, ORIGIN_N + 25.0, 100.0]
+    to_recon = Sim3(0.037, Rotation.random(random_state=3).as_matrix(),
+                    np.array([4.0, -2.0, 9.0])).inverse()
+    recon = root / "recon"
+    (recon / "pcd").mkdir(parents=True)
+    np.savetxt(recon / "camera_poses.txt", to_recon.apply_to_poses(c2w).reshape(-1, 16),
+               fmt="%.17g")
+    cloud_io.write_ply(recon / "pcd" / "combined_pcd.ply", [CloudChunk(to_recon.apply(enu))])
+    return export, recon
+
+
+def test_run_from_a_ges_export_and_reconstruction(ges_scene, tmp_path):
+    export, recon = ges_scene
+    out = tmp_path / "out"
+    assert main(["--progress", "none", "run", str(export), "--recon", str(recon), "--out",
+                 str(out)]) == 0
+    assert {p.name for p in out.iterdir()} == RUN_OUTPUTS | {"cloud.laz", "alignment.json"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["alignment"]["scale"] == pytest.approx(0.037, rel=1e-6)
+    assert summary["alignment"]["rmse_m"] < 1e-3
+    assert summary["inputs"]["crs"] == "EPSG:32632"  # 7.9 deg E
+    assert summary["inputs"]["cloud"] == "cloud.laz"
+    assert summary["inputs"]["track"] == str(export / "Forest.json")
+    assert summary["tree_count"] > 20
+    with rasterio.open(out / "dtm.tif") as dtm:  # the stand's ground is 900 m above the datum
+        assert np.nanmedian(dtm.read(1, masked=True).compressed()) == pytest.approx(900, abs=5)
+    again = tmp_path / "again"
+    assert main(["--progress", "none", "run", str(export), "--recon", str(recon), "--out",
+                 str(again)]) == 0
+    for name in ("summary.json", "trees.gpkg", "chm.tif", "cloud.laz"):
+        assert (again / name).read_bytes() == (out / name).read_bytes(), name
 
 
 def bad_clouds(tmp_path):
