@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pyproj
 
-from forestfuel_core import __version__, cloud_io, report, trees
+from forestfuel_core import __version__, cloud_io
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.config import Config
 from forestfuel_core.errors import InputError
@@ -161,6 +161,10 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
                        config: Config, progress: Progress, inputs: dict[str, Any], *,
                        raster_info: dict[str, Any],
                        alignment: dict[str, Any] | None = None) -> dict[str, Any]:
+    # imported here: the CLI imports every command module at start-up, and `canopy` and
+    # `config` should not pay for geopandas and matplotlib
+    from forestfuel_core import report, trees
+
     on_progress = progress.start("trees", "segmenting crowns")
     inventory = trees.delineate_trees(chm_m, grid, canopy, config=config,
                                       on_progress=on_progress)
