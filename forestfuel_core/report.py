@@ -12,18 +12,21 @@ import numpy as np
 import pyproj
 from matplotlib import patheffects
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.offsetbox import AnchoredOffsetbox, AuxTransformBox, TextArea, VPacker
+from matplotlib.patches import Rectangle
 
 with warnings.catch_warnings():
     # Debian's system mpl_toolkits beside a pip matplotlib: 3-D axes (unused here) are missing
     warnings.filterwarnings("ignore", message="Unable to import Axes3D")
     from matplotlib.figure import Figure
-from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 from skimage.segmentation import find_boundaries
 
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.grid import GridSpec
 
 DPI = 110
+OUTLINE_PIXELS = 1600
+"""Crown outlines are traced on a raster about this many pixels across."""
 
 
 def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, inventory,
@@ -31,10 +34,9 @@ def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, inventory,
     """Draw the report for a `trees.TreeInventory` and its summary, atomically."""
     figure = Figure(figsize=(12.0, 8.0), dpi=DPI)
     FigureCanvasAgg(figure)
-    chm_ax = figure.add_axes((0.06, 0.08, 0.60, 0.82))
-    bar_ax = figure.add_axes((0.67, 0.08, 0.015, 0.82))
-    table_ax = figure.add_axes((0.74, 0.08, 0.25, 0.82))
-    _draw_map(chm_ax, bar_ax, chm_m, grid, inventory)
+    chm_ax = figure.add_axes((0.09, 0.08, 0.60, 0.82))
+    table_ax = figure.add_axes((0.76, 0.08, 0.23, 0.82))
+    _draw_map(chm_ax, chm_m, grid, inventory)
     _draw_totals(table_ax, summary)
     figure.suptitle(f"ForestFuel: {summary['tree_count']:,} trees, "
                     f"{summary['fuel_load_t']:,.1f} t of fuel", x=0.06, ha="left",
@@ -44,7 +46,7 @@ def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, inventory,
     return Path(path)
 
 
-def _draw_map(ax, bar_ax, chm_m: np.ndarray, grid: GridSpec, inventory) -> None:
+def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, inventory) -> None:
     x0, y1 = grid.x_min, grid.y_max
     x1, y0 = x0 + grid.width * grid.cell_size_m, y1 - grid.height * grid.cell_size_m
     extent = (x0, x1, y0, y1)
@@ -52,11 +54,14 @@ def _draw_map(ax, bar_ax, chm_m: np.ndarray, grid: GridSpec, inventory) -> None:
     top = float(np.percentile(finite, 99.5)) if finite.size else 1.0
     image = ax.imshow(chm_m, extent=extent, origin="upper", cmap="viridis", vmin=0.0,
                       vmax=max(top, 1.0), interpolation="antialiased")
-    figure = ax.get_figure()
-    figure.colorbar(image, cax=bar_ax, label="canopy height (m)")
-    outlines = find_boundaries(inventory.labels, mode="inner")
+    bar_ax = ax.inset_axes((1.02, 0.0, 0.03, 1.0))  # follows the map's drawn height
+    ax.get_figure().colorbar(image, cax=bar_ax, label="canopy height (m)")
+    # outlines drawn on a finer raster, so they stay thin on small grids
+    factor = max(1, OUTLINE_PIXELS // max(grid.width, grid.height))
+    labels = np.repeat(np.repeat(inventory.labels, factor, axis=0), factor, axis=1)
+    outlines = find_boundaries(labels, mode="inner")
     overlay = np.zeros((*outlines.shape, 4), dtype=np.float32)
-    overlay[outlines] = (1.0, 1.0, 1.0, 0.85)
+    overlay[outlines] = (1.0, 1.0, 1.0, 0.8)
     ax.imshow(overlay, extent=extent, origin="upper", interpolation="nearest")
     tops = inventory.tops
     if len(tops):
@@ -72,9 +77,12 @@ def _draw_map(ax, bar_ax, chm_m: np.ndarray, grid: GridSpec, inventory) -> None:
     ax.set_xlabel(f"easting (m), {name}", fontsize=9)
     ax.set_ylabel("northing (m)", fontsize=9)
     length = _scale_length(x1 - x0)
-    ax.add_artist(AnchoredSizeBar(ax.transData, length, _metres(length), "lower left",
-                                  pad=0.5, borderpad=0.8, sep=4, frameon=True,
-                                  size_vertical=(y1 - y0) / 150, color="black"))
+    bar = AuxTransformBox(ax.transData)
+    bar.add_artist(Rectangle((0, 0), length, (y1 - y0) / 150, facecolor="black"))
+    scale_bar = AnchoredOffsetbox(
+        "lower left", child=VPacker(children=[bar, TextArea(_metres(length))], align="center",
+                                    pad=0, sep=4), pad=0.5, borderpad=0.8, frameon=True)
+    ax.add_artist(scale_bar)
     _north_arrow(ax, grid)
 
 
