@@ -59,6 +59,9 @@ class RasterConfig:
     """Height above the opened surface at which a cell stops being ground, smallest window."""
     ground_max_distance_m: float = 2.5
     """Cap on that height for large windows (objects lower than this may stay ground)."""
+    ground_low_outlier_m: float = 1.0
+    """A cell whose lowest point is this far below the lowest point of each neighbouring
+    cell holds a stray point, not terrain (0 keeps every cell)."""
     canopy_threshold: str = "absolute"
     """"absolute": canopy where CHM >= min_height_m; "relative": normalised height >
     relative_threshold (paper)."""

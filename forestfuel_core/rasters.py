@@ -361,13 +361,27 @@ def _harmonic_direct(values: np.ndarray, known: np.ndarray) -> np.ndarray:
     return out.reshape(values.shape)
 
 
+def low_outliers(z_min: np.ndarray, threshold_m: float) -> np.ndarray:
+    """Cells whose lowest point is more than `threshold_m` below the lowest point of every
+    neighbour that has data (3 x 3): a lone point under the surface, which photogrammetry
+    makes and a lowest-point grid would take for terrain. 0 flags nothing."""
+    if threshold_m <= 0:
+        return np.zeros(z_min.shape, dtype=bool)
+    ring = np.ones((3, 3), dtype=bool)
+    ring[1, 1] = False
+    neighbours = ndimage.grey_erosion(np.where(np.isfinite(z_min), z_min, np.inf),
+                                      footprint=ring, mode="constant", cval=np.inf)
+    return np.isfinite(neighbours) & (z_min < neighbours - threshold_m)
+
+
 def terrain_model(z_min: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.ndarray:
     """DTM (float64, whole grid) from the per-cell lowest points at `cell_size_m`.
 
-    The lowest points are pooled to `ground_cell_size_m`, ground-filtered, interpolated under
-    the canopy and resampled bilinearly back to the fine grid.
+    Lone low points are dropped, the rest pooled to `ground_cell_size_m`, ground-filtered,
+    interpolated under the canopy and resampled bilinearly back to the fine grid.
     """
     factor = max(1, round(config.ground_cell_size_m / cell_size_m))
+    z_min = np.where(low_outliers(z_min, config.ground_low_outlier_m), np.nan, z_min)
     coarse = _min_pool(z_min, factor)
     ground = progressive_morphological_ground(coarse, cell_size_m * factor, config)
     if not ground.any():

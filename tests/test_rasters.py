@@ -90,6 +90,19 @@ def test_default_preset_recovers_sloped_terrain_and_canopy(photogrammetric_stand
     assert rasters.chm_m.dtype == np.float32 and rasters.info["point_count"] == len(xyz)
 
 
+def test_low_outliers_do_not_pull_the_terrain_down(photogrammetric_stand):
+    stand, xyz = photogrammetric_stand
+    rng = np.random.default_rng(9)
+    gaps = xyz[stand.canopy_height(xyz[:, 0], xyz[:, 1]) == 0]
+    stray = gaps[rng.choice(len(gaps), 20, replace=False)] - [0.0, 0.0, 8.0]
+    clean = canopy_rasters(chunked(xyz), UTM33, RasterConfig())
+    noisy = canopy_rasters(chunked(np.vstack([xyz, stray])), UTM33, RasterConfig())
+    assert np.nanmax(np.abs(noisy.dtm_m - clean.dtm_m)) < 0.5
+    unguarded = canopy_rasters(chunked(np.vstack([xyz, stray])), UTM33,
+                               RasterConfig(ground_low_outlier_m=0.0))
+    assert np.nanmax(np.abs(unguarded.dtm_m - clean.dtm_m)) > 5.0
+
+
 def test_holes_are_filled_only_when_asked(photogrammetric_stand):
     _, xyz = photogrammetric_stand
     filled = canopy_rasters(chunked(xyz), UTM33, RasterConfig())
