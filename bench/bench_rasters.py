@@ -27,12 +27,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.synthetic_stand import ORIGIN_E, ORIGIN_N, make_stand, write_stand_laz  # noqa: E402
 from forestfuel_core.grid import GridSpec  # noqa: E402
-from forestfuel_core.rasters import SurfaceAccumulator  # noqa: E402
+from forestfuel_core.rasters import BLOCK_POINTS, SurfaceAccumulator  # noqa: E402
 
 UTM33 = pyproj.CRS.from_epsg(32633)
 
 
-def throughput(points: int = 10_000_000, chunk: int = 1_000_000, repeats: int = 3) -> None:
+def throughput(points: int = 10_000_000, chunk: int = 1_000_000, repeats: int = 5) -> None:
     rng = np.random.default_rng(0)
     xyz = np.column_stack([ORIGIN_E + rng.uniform(0, 1000, points),
                            ORIGIN_N + rng.uniform(0, 1000, points),
@@ -47,8 +47,8 @@ def throughput(points: int = 10_000_000, chunk: int = 1_000_000, repeats: int = 
             acc = SurfaceAccumulator(grid)
             dsm = np.full(grid.width * grid.height, -np.inf, dtype=np.float32)
             clocks = _clocks()
-            for s in range(0, points, chunk):
-                cell, z = acc.cells_and_heights(cloud[s:s + chunk])
+            for s in range(0, points, BLOCK_POINTS):  # as SurfaceAccumulator.add does
+                cell, z = acc.cells_and_heights(cloud[s:s + BLOCK_POINTS])
                 np.maximum.at(dsm, cell, z)
             dsm_only.append(_since(clocks))
             clocks = _clocks()

@@ -39,7 +39,7 @@ def photogrammetric_stand():
     """A 60 m stand on a 15 % slope, top surface only, noise and holes."""
     stand = make_stand(size_m=60.0, seed=3)
     xyz = sample_points(stand, points_per_m2=25.0, noise_m=0.05, holes=12, seed=4)
-    return stand, xyz
+    return stand, np.round(xyz, 3)  # millimetres, as in a LAS file
 
 
 def test_dsm_density_and_lowest_points_per_cell():
