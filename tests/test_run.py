@@ -3,7 +3,6 @@ determinism, real CHM and LiDAR inputs, and bad input refused with nothing left 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import laspy
@@ -23,8 +22,6 @@ from forestfuel_core.orbit import orbit_c2w
 from forestfuel_core.sim3 import Sim3
 
 UTM33 = pyproj.CRS.from_epsg(32633)
-needs_trees = pytest.mark.skipif(importlib.util.find_spec("forestfuel_core.trees") is None,
-                                 reason="forestfuel_core.trees (segmentation) is not merged yet")
 RASTERS = ("chm.tif", "density.tif", "dsm.tif", "dtm.tif")
 RUN_OUTPUTS = {*RASTERS, "labels.tif", "report.png", "summary.json", "trees.gpkg"}
 
@@ -63,7 +60,6 @@ def stand_run(stand_laz, tmp_path_factory):
     return out
 
 
-@needs_trees
 def test_run_cloud_writes_every_output(stand_run):
     assert {p.name for p in stand_run.iterdir()} == RUN_OUTPUTS
     summary = json.loads((stand_run / "summary.json").read_text())
@@ -84,7 +80,6 @@ def test_run_cloud_writes_every_output(stand_run):
     assert summary["forest_area_m2"] == pytest.approx(forest_m2, rel=1e-6)
 
 
-@needs_trees
 def test_rerun_gives_byte_identical_outputs(stand_laz, stand_run, tmp_path):
     again = tmp_path / "again"
     assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out",
@@ -118,7 +113,6 @@ def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):
         assert dataset.crs.to_epsg() == 32633
 
 
-@needs_trees
 def test_run_chm_on_kootenay(data_dir, tmp_path):
     out = tmp_path / "kootenay"
     chm = data_dir / "ForestTools" / "kootenayCHM.tif"
@@ -131,7 +125,6 @@ def test_run_chm_on_kootenay(data_dir, tmp_path):
     assert 300 < summary["tree_count"] < 2000  # ForestTools finds 891
 
 
-@needs_trees
 def test_run_height_normalized_lidar(data_dir, tmp_path):
     out = tmp_path / "mixed"
     cloud = data_dir / "lidR" / "MixedConifer.laz"
@@ -145,7 +138,6 @@ def test_run_height_normalized_lidar(data_dir, tmp_path):
     assert 120 < summary["tree_count"] < 300  # lidR's segmentation has 205
 
 
-@needs_trees
 def test_paper_preset_runs_and_is_recorded(stand_laz, tmp_path):
     out = tmp_path / "paper"
     assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out", str(out),
@@ -178,7 +170,6 @@ def ges_scene(tmp_path_factory):
     return export, recon
 
 
-@needs_trees
 def test_run_from_a_ges_export_and_reconstruction(ges_scene, tmp_path):
     export, recon = ges_scene
     out = tmp_path / "out"
