@@ -55,16 +55,16 @@ def main() -> None:
     config = Config()
     config.raster.cell_size_m = args.cell_size
     timer = StageTimer()
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     summary = run_cloud(args.laz, out, config, progress=timer)
-    end = time.perf_counter()
+    end, cpu = time.perf_counter(), time.process_time() - cpu_start
     print(f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
           f"{stand.tree_x.size} true trees, cells {args.cell_size} m")
     marks = [*timer.starts, ("end", end)]
     for (stage, t0), (_, t1) in zip(marks, marks[1:], strict=False):
         print(f"  {stage:8s} {t1 - t0:6.2f} s")
-    print(f"cloud -> trees.gpkg (+ rasters, labels, summary, report): {end - start:.2f} s, "
-          f"{summary['tree_count']} trees found")
+    print(f"cloud -> trees.gpkg (+ rasters, labels, summary, report): {end - start:.2f} s "
+          f"wall, {cpu:.2f} s CPU (all threads), {summary['tree_count']} trees found")
 
 
 if __name__ == "__main__":
