@@ -49,6 +49,8 @@ WORDING = {
     "raster.ground_initial_distance_m": "Ground filter: height above the opened surface that "
                                         "ends ground, smallest window",
     "raster.ground_max_distance_m": "Ground filter: largest such height",
+    "raster.ground_low_outlier_m": "Ground filter: drop a lowest point this far below all its "
+                                   "neighbours' (0: keep every cell)",
     "raster.canopy_threshold": "Canopy rule (relative: the paper's)",
     "raster.min_height_m": "Minimum canopy height (absolute rule)",
     "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
