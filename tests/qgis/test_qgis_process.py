@@ -172,3 +172,19 @@ def test_plan_an_orbit_around_a_clicked_point(qgis, tmp_path):
     assert cameras.featureCount() == 72 and footprints.featureCount() == 72
     assert cameras.crs() == QgsCoordinateReferenceSystem("EPSG:32611")  # UTM 11N at 119.5° W
     assert sorted(path.name for path in tmp_path.iterdir()) == ["stand 4.esp", "stand 4.gpkg"]
+
+
+def test_canopy_of_an_airborne_lidar_tile(qgis, tmp_path):
+    """MixedConifer (lidR): heights already above ground, CRS from the LAS GeoKeys."""
+    cloud = Path(__file__).parents[1] / "data" / "lidR" / "MixedConifer.laz"
+    result = qgis.run_algorithm("canopy", CLOUD=cloud, RASTER_HEIGHT_NORMALIZED="true",
+                                RASTER_CELL_SIZE_M=0.5, CHM=tmp_path / "chm.tif",
+                                DTM=tmp_path / "dtm.tif")
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["chm.tif", "dtm.tif"]
+    chm = QgsRasterLayer(results["CHM"], "chm")
+    assert chm.isValid() and chm.crs() == QgsCoordinateReferenceSystem("EPSG:26912")
+    assert chm.rasterUnitsPerPixelX() == pytest.approx(0.5)  # the changed parameter arrived
+    stats = chm.dataProvider().bandStatistics(1)
+    assert 25.0 < stats.maximumValue < 35.0  # the stand's tallest trees, in metres
