@@ -15,7 +15,8 @@ from forestfuel_core import __version__
 from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import make_progress
 
-COMMANDS = ("info", "config", "track", "align", "canopy", "segment", "fuel", "run", "plan", "esp", "weights", "qgis")
+COMMANDS = ("info", "config", "track", "align", "canopy", "segment", "fuel", "run", "plan",
+            "esp", "weights", "qgis")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
 EXIT_USER_ERROR = 2

@@ -114,7 +114,7 @@ def test_segment_crowns(segment_run):
     assert crowns.isValid() and treetops.isValid()
     assert crowns.featureCount() == treetops.featureCount() == len(TREES)
     assert crowns.crs() == QgsCoordinateReferenceSystem(SMALL_CHM_CRS)
-    assert CROWN_FIELDS <= set(crowns.fields().names())
+    assert set(crowns.fields().names()) >= CROWN_FIELDS
     heights = sorted(round(feature["height_max_m"]) for feature in crowns.getFeatures())
     assert heights == sorted(round(tree[2]) for tree in TREES)
     assert "LABELS" not in segment_run  # not asked for
