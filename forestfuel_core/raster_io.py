@@ -90,8 +90,8 @@ def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
             raise InputError(f"a CHM has one band, this raster has {dataset.count}", path,
                              "bands")
         if dataset.crs is None:
-            raise InputError("the raster has no CRS; assign one (e.g. gdal_edit.py -a_srs "
-                             "EPSG:326xx)", path, "crs")
+            raise InputError("the CHM has no CRS; assign its projected CRS (e.g. gdal_edit.py "
+                             "-a_srs EPSG:326xx)", path, "crs")
         crs = pyproj.CRS.from_wkt(dataset.crs.to_wkt())
         if not crs.is_projected:
             raise InputError(f"the CRS {crs.name} is geographic; a CHM must be in a projected "

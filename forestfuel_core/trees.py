@@ -18,7 +18,6 @@ import numpy as np
 import pandas as pd
 import pyproj
 import rasterio
-import rasterio.errors
 import rasterio.features
 import shapely
 
@@ -308,31 +307,6 @@ def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
         dst.write(inventory.labels.astype(np.int32, copy=False), 1)
         dst.set_band_description(1, "tree_id")
     return path
-
-
-def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
-    """A canopy height model GeoTIFF (band 1, metres; nodata -> NaN) and its grid. Refuses
-    rasters without a projected CRS in metres, or with rotated or non-square cells."""
-    path = Path(path)
-    try:
-        with rasterio.open(path) as src:
-            chm = src.read(1, masked=True).astype(np.float32).filled(np.nan)
-            transform, crs, width, height = src.transform, src.crs, src.width, src.height
-    except rasterio.errors.RasterioIOError as exc:
-        raise InputError(f"cannot read as a raster: {exc}", path) from exc
-    if crs is None:
-        raise InputError("the CHM has no CRS; assign its projected CRS (e.g. with gdal_edit "
-                         "-a_srs EPSG:326NN) first", path, "crs")
-    crs = pyproj.CRS.from_user_input(crs.to_wkt())
-    if not crs.is_projected or crs.axis_info[0].unit_name not in ("metre", "meter"):
-        raise InputError(f"the CHM's CRS ({crs.name}) is not projected in metres; reproject "
-                         "it to a UTM zone first", path, "crs")
-    if transform.b != 0 or transform.d != 0 or not np.isclose(transform.a, -transform.e):
-        raise InputError(f"cells must be square and north-up, got transform {tuple(transform)}",
-                         path, "transform")
-    if not np.isfinite(chm).any():
-        raise InputError("the CHM has no cells with data (all nodata or NaN)", path, "band 1")
-    return chm, GridSpec(transform.c, transform.f, transform.a, width, height, crs)
 
 
 SUMMARY_FILE = "summary.json"

@@ -113,21 +113,33 @@ def write_plain(path, array, *, crs="EPSG:32633", transform=None, count=1, unit=
     return path
 
 
-@pytest.mark.parametrize(("options", "message"), [
-    ({"crs": None}, "no CRS"),
-    ({"crs": "EPSG:4326"}, "geographic"),
-    ({"crs": "EPSG:2227"}, "US survey foot"),
-    ({"transform": Affine(0.5, 0, 500_000, 0, -0.25, 5_000_010)}, "not square"),
-    ({"transform": Affine(0.5, 0.1, 500_000, 0.1, -0.5, 5_000_010)}, "rotated"),
-    ({"transform": Affine(0.5, 0, 500_000, 0, 0.5, 5_000_010)}, "not north-up"),
-    ({"count": 3}, "one band"),
-    ({"unit": "ft"}, "'ft'"),
+@pytest.mark.parametrize(("options", "message", "field"), [
+    ({"crs": None}, "the CHM has no CRS", "crs"),
+    ({"crs": "EPSG:4326"}, "geographic", "crs"),
+    ({"crs": "EPSG:2227"}, "US survey foot", "crs"),
+    ({"transform": Affine(0.5, 0, 500_000, 0, -0.25, 5_000_010)}, "not square", "transform"),
+    ({"transform": Affine(0.5, 0.1, 500_000, 0.1, -0.5, 5_000_010)}, "rotated", "transform"),
+    ({"transform": Affine(0.5, 0, 500_000, 0, 0.5, 5_000_010)}, "not north-up", "transform"),
+    ({"count": 3}, "one band", "bands"),
+    ({"unit": "ft"}, "'ft'", "units"),
 ])
-def test_read_chm_refuses_rasters_that_would_give_wrong_crowns(tmp_path, options, message):
+def test_read_chm_refuses_rasters_that_would_give_wrong_crowns(tmp_path, options, message,
+                                                               field):
     path = write_plain(tmp_path / "chm.tif", np.ones((20, 20)), **options)
     with pytest.raises(InputError, match=message) as caught:
         read_chm(path)
-    assert caught.value.path == path
+    assert caught.value.path == path and caught.value.field == field
+
+
+def test_read_chm_nodata_becomes_nan(tmp_path):
+    heights = np.full((4, 4), 7.0)
+    heights[0, 0] = -9999.0
+    for nodata in (-9999.0, np.nan):
+        values, grid = read_chm(write_plain(tmp_path / "chm.tif",
+                                            np.where(heights < 0, nodata, heights),
+                                            nodata=nodata))
+        assert np.isnan(values[0, 0]) and values[1, 1] == 7.0 and grid.cell_size_m == 0.5
+        assert values.dtype == np.float32
 
 
 def test_read_chm_refuses_missing_and_empty_rasters(tmp_path):
@@ -136,6 +148,8 @@ def test_read_chm_refuses_missing_and_empty_rasters(tmp_path):
     (tmp_path / "text.tif").write_text("not a raster")
     with pytest.raises(InputError, match="cannot read raster"):
         read_chm(tmp_path / "text.tif")
-    path = write_plain(tmp_path / "empty.tif", np.full((5, 5), -9999.0))
-    with pytest.raises(InputError, match="every cell is no-data"):
-        read_chm(path)
+    for nodata in (-9999.0, np.nan):
+        path = write_plain(tmp_path / "empty.tif", np.full((5, 5), nodata), nodata=nodata)
+        with pytest.raises(InputError, match="every cell is no-data") as caught:
+            read_chm(path)
+        assert caught.value.path == path and caught.value.field == "band 1"

@@ -22,7 +22,6 @@ from forestfuel_core.trees import (
     CROWN_COLUMNS,
     TreeInventory,
     delineate_trees,
-    read_chm,
     refuel_crowns,
     write_tree_outputs,
 )
@@ -145,32 +144,7 @@ def test_chm_and_grid_must_agree():
         delineate_trees(np.ones((5, 5)), GridSpec(0.0, 5.0, 1.0, 6, 5, UTM32))
 
 
-# --- reading a CHM and `forestfuel segment` -------------------------------------------
-
-@pytest.mark.parametrize("kwargs, message, field", [
-    ({"crs": None}, "no CRS", "crs"),
-    ({"crs": "EPSG:4326"}, "not projected in metres", "crs"),
-    ({"crs": "EPSG:2227"}, "not projected in metres", "crs"),  # US survey feet
-    ({"transform": rasterio.Affine(0.5, 0, 0, 0, -1.0, 0)}, "square", "transform"),
-])
-def test_read_chm_refuses_unusable_rasters(tmp_path, kwargs, message, field):
-    path = write_chm(tmp_path / "chm.tif", np.ones((5, 5)), **kwargs)
-    with pytest.raises(InputError, match=message) as info:
-        read_chm(path)
-    assert info.value.field == field and info.value.path == path
-
-
-def test_read_chm_nodata_and_all_nan(tmp_path):
-    chm = np.full((4, 4), 7.0)
-    chm[0, 0] = -9999
-    values, grid = read_chm(write_chm(tmp_path / "a.tif", chm, nodata=-9999))
-    assert np.isnan(values[0, 0]) and values[1, 1] == 7.0 and grid.cell_size_m == 0.5
-    with pytest.raises(InputError, match="no cells with data"):
-        read_chm(write_chm(tmp_path / "b.tif", np.full((4, 4), np.nan)))
-    (tmp_path / "c.tif").write_text("not a raster")
-    with pytest.raises(InputError, match="cannot read"):
-        read_chm(tmp_path / "c.tif")
-
+# --- `forestfuel segment` -------------------------------------------
 
 def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     out = tmp_path / "trees"

@@ -11,7 +11,8 @@ import argparse
 
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cli.options import add_config_options, config_from_args
-from forestfuel_core.trees import delineate_trees, read_chm, write_tree_outputs
+from forestfuel_core.raster_io import read_chm
+from forestfuel_core.trees import delineate_trees, write_tree_outputs
 
 
 def register(subparsers) -> None:
