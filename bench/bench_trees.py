@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from forestfuel_core.config import preset  # noqa: E402
 from forestfuel_core.evaluation import match_treetops  # noqa: E402
 from forestfuel_core.grid import GridSpec  # noqa: E402
+from forestfuel_core.rasters import canopy_mask  # noqa: E402
 from forestfuel_core.segmentation import segment_crowns  # noqa: E402
 from forestfuel_core.trees import (  # noqa: E402
-    canopy_from_chm,
     crown_polygons,
     crown_statistics,
     delineate_trees,
@@ -76,7 +76,7 @@ def main() -> None:
         config = preset(name)
         print(f"{name} preset:")
         with timed("canopy mask"):
-            canopy = canopy_from_chm(chm, config.raster)
+            canopy = canopy_mask(chm, config.raster)
         with timed("segment_crowns (treetops + watershed)"):
             crowns = segment_crowns(chm, args.cell, canopy, config.segmentation)
         with timed("crown_statistics"):

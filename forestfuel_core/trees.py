@@ -21,9 +21,9 @@ import rasterio
 import rasterio.features
 import shapely
 
-from forestfuel_core import fuel
+from forestfuel_core import fuel, rasters
 from forestfuel_core.atomic import atomic_file
-from forestfuel_core.config import Config, FuelConfig, RasterConfig
+from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.progress import ProgressCallback, no_progress
@@ -66,8 +66,9 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
     and compute their fuel load.
 
-    `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`;
-    `latitude_deg` defaults to the latitude of the grid's centre (from its CRS).
+    `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`
+    (rasters.canopy_mask); `latitude_deg` defaults to the latitude of the grid's centre
+    (from its CRS).
     """
     config = config or Config()
     report = on_progress or no_progress
@@ -75,7 +76,7 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
         raise InputError(f"CHM shape {np.shape(chm)} differs from the grid's {grid.shape}",
                          field="chm")
     if canopy_mask is None:
-        canopy_mask = canopy_from_chm(np.asarray(chm), config.raster)
+        canopy_mask = rasters.canopy_mask(np.asarray(chm), config.raster)
     if latitude_deg is None:
         latitude_deg = grid_latitude(grid)
     crowns = segment_crowns(chm, grid.cell_size_m, canopy_mask, config.segmentation,
@@ -110,25 +111,6 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     report(1.0, f"{crowns.count} trees, {totals['fuel_load_t']:.1f} t fuel")
     return TreeInventory(crowns_gdf, tops_gdf, crowns.labels, grid, footprint_m2,
                          float(latitude_deg), totals)
-
-
-def canopy_from_chm(chm: np.ndarray, config: RasterConfig | None = None) -> np.ndarray:
-    """The canopy mask of method.md section 4: CHM >= min_height_m ("absolute"), or the
-    normalised height (h - min) / (max - min) > relative_threshold ("relative", paper)."""
-    config = config or RasterConfig()
-    valid = np.isfinite(chm)
-    if not valid.any():
-        raise InputError("CHM has no cells with data (all NaN)", field="chm")
-    if config.canopy_threshold == "absolute":
-        return valid & (np.where(valid, chm, -np.inf) >= config.min_height_m)
-    if config.canopy_threshold == "relative":
-        low, high = float(np.min(chm[valid])), float(np.max(chm[valid]))
-        span = high - low
-        if span <= 0:
-            return np.zeros(chm.shape, dtype=bool)
-        return valid & ((np.where(valid, chm, low) - low) / span > config.relative_threshold)
-    raise InputError(f"unknown canopy threshold {config.canopy_threshold!r}; choose "
-                     "absolute or relative", field="raster.canopy_threshold")
 
 
 def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:

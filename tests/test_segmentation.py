@@ -15,9 +15,10 @@ import pytest
 import rasterio
 from scipy import ndimage as ndi
 
-from forestfuel_core.config import SegmentationConfig, preset
+from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation import match_treetops
+from forestfuel_core.rasters import canopy_mask
 from forestfuel_core.segmentation import (
     core_markers,
     fill_holes,
@@ -27,7 +28,6 @@ from forestfuel_core.segmentation import (
     smooth,
     variable_window_maxima,
 )
-from forestfuel_core.trees import canopy_from_chm
 from tests.synthetic_stand import make_stand
 
 
@@ -113,7 +113,7 @@ def test_highest_cells_per_label():
 def test_tiled_flood_equals_one_flood_of_the_whole_raster():
     stand = make_stand(size_m=60, cell_size_m=0.25, seed=4)
     config = preset("default").segmentation
-    canopy = canopy_from_chm(stand.chm)
+    canopy = canopy_mask(stand.chm, RasterConfig())
     whole = segment_crowns(stand.chm, 0.25, canopy,
                            dataclasses.replace(config, watershed_halo_m=0))
     surface = -np.nan_to_num(smooth(whole.surface, config.smoothing_sigma_m / 0.25))
@@ -125,7 +125,7 @@ def test_tiled_flood_equals_one_flood_of_the_whole_raster():
 
 def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():
     stand = make_stand(size_m=50, seed=5)
-    canopy = canopy_from_chm(stand.chm)
+    canopy = canopy_mask(stand.chm, RasterConfig())
     crowns = segment_crowns(stand.chm, 0.25, canopy)
     labels = crowns.labels
     assert labels.dtype == np.int32 and labels.shape == stand.chm.shape
@@ -153,7 +153,7 @@ def test_min_tree_height_drops_low_crowns():
 
 def test_deterministic():
     stand = make_stand(size_m=40, seed=6)
-    canopy = canopy_from_chm(stand.chm)
+    canopy = canopy_mask(stand.chm, RasterConfig())
     for name in ("default", "paper"):
         config = preset(name).segmentation
         a = segment_crowns(stand.chm, 0.25, canopy, config)
@@ -189,7 +189,7 @@ def test_no_canopy_gives_no_crowns():
 def score(chm, cell_size_m, x0, y1, reference_xy, preset_name, canopy=None):
     config = preset(preset_name)
     if canopy is None:
-        canopy = canopy_from_chm(chm, config.raster)
+        canopy = canopy_mask(chm, config.raster)
     crowns = segment_crowns(chm, cell_size_m, canopy, config.segmentation)
     xy = np.c_[x0 + (crowns.top_cols + 0.5) * cell_size_m,
                y1 - (crowns.top_rows + 0.5) * cell_size_m]
