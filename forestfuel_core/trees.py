@@ -27,6 +27,7 @@ from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.raster_io import write_cog
 from forestfuel_core.segmentation import CircleOffsets, Crowns, segment_crowns
 
 CROWNS_LAYER = "tree_crowns"
@@ -277,18 +278,10 @@ def read_layers(path: Path) -> dict[str, tuple[Any, str | None]]:
 
 
 def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
-    """The crown-id raster as a Cloud-Optimised GeoTIFF (int32, 0 = no tree = nodata;
-    overviews by nearest neighbour, so they hold real ids)."""
-    path = Path(path)
-    grid = inventory.grid
-    profile = {"driver": "COG", "width": grid.width, "height": grid.height, "count": 1,
-               "dtype": "int32", "crs": grid.crs, "transform": grid.transform, "nodata": 0,
-               "compress": "DEFLATE", "predictor": 2, "blocksize": 512,
-               "overview_resampling": "NEAREST"}
-    with atomic_file(path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
-        dst.write(inventory.labels.astype(np.int32, copy=False), 1)
-        dst.set_band_description(1, "tree_id")
-    return path
+    """The crown-id raster as a Cloud-Optimised GeoTIFF (raster_io.write_cog): int32,
+    0 = no tree = nodata, overviews by nearest neighbour so that they hold real ids."""
+    return write_cog(path, inventory.labels.astype(np.int32, copy=False), inventory.grid,
+                     description="tree_id", unit="", nodata=0, resampling="nearest")
 
 
 SUMMARY_FILE = "summary.json"

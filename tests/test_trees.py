@@ -321,6 +321,8 @@ def test_labels_overviews_hold_real_ids(tmp_path):
     grid = GridSpec(0.0, 1100.0, 1.0, 1100, 1100, UTM32)
     inventory = TreeInventory(gpd.GeoDataFrame(), gpd.GeoDataFrame(), labels, grid, 0.0, 45.0)
     with rasterio.open(write_labels_tif(inventory, tmp_path / "labels.tif")) as src:
-        assert src.overviews(1) == [2, 4]
-        coarse = src.read(1, out_shape=(275, 275))
-    assert np.isin(coarse, labels).all()
+        assert src.overviews(1) == [2, 4, 8]  # 256-cell tiles, as every COG ForestFuel writes
+        assert src.tags(ns="IMAGE_STRUCTURE")["LAYOUT"] == "COG"
+        for factor in src.overviews(1):
+            coarse = src.read(1, out_shape=(-(-1100 // factor),) * 2)
+            assert np.isin(coarse, labels).all()
