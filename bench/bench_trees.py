@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from forestfuel_core.config import preset  # noqa: E402
 from forestfuel_core.evaluation import match_treetops  # noqa: E402
 from forestfuel_core.grid import GridSpec  # noqa: E402
-from forestfuel_core.rasters import canopy_mask  # noqa: E402
+from forestfuel_core.rasters import canopy_mask, fill_chm  # noqa: E402
 from forestfuel_core.segmentation import segment_crowns  # noqa: E402
 from forestfuel_core.trees import (  # noqa: E402
     crown_polygons,
@@ -75,16 +75,18 @@ def main() -> None:
     for name in ("default", "paper"):
         config = preset(name)
         print(f"{name} preset:")
+        with timed("fill holes"):
+            filled = fill_chm(chm, args.cell, config.raster)
         with timed("canopy mask"):
-            canopy = canopy_mask(chm, config.raster)
+            canopy = canopy_mask(filled, config.raster)
         with timed("segment_crowns (treetops + watershed)"):
-            crowns = segment_crowns(chm, args.cell, canopy, config.segmentation)
+            crowns = segment_crowns(filled, args.cell, canopy, config.segmentation)
         with timed("crown_statistics"):
             crown_statistics(crowns, args.cell)
         with timed("crown_polygons"):
             crown_polygons(crowns.labels, grid)
         with timed("delineate_trees (all above + species, fuel, tables)"):
-            inventory = delineate_trees(chm, grid, canopy, config=config)
+            inventory = delineate_trees(filled, grid, canopy, config=config)
         with tempfile.TemporaryDirectory() as out, timed("write trees.gpkg + labels.tif"):
             write_tree_outputs(inventory, out)
         xy = np.c_[inventory.tops.geometry.x, inventory.tops.geometry.y]

@@ -81,10 +81,6 @@ class SegmentationConfig:
     """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
     min_tree_height_m: float = 2.0
     """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
-    fill_holes: bool = True
-    """Fill empty (NaN) CHM cells enclosed by data from their nearest neighbour first."""
-    max_hole_area_m2: float = 100.0
-    """Enclosed empty areas larger than this stay empty (water, a data gap, not a pit)."""
     core_alpha: float = 0.5
     """Paper: tree cores are h > mu_h + core_alpha * sigma_h over the canopy cells."""
     window_slope: float = 0.07
@@ -187,8 +183,7 @@ def preset(name: str) -> Config:
             raster=RasterConfig(leveling="pca", terrain="lowest", canopy_threshold="relative",
                                 fill_holes=False),
             segmentation=SegmentationConfig(method="core_watershed", min_tree_height_m=0.0,
-                                            fill_holes=False, smoothing_sigma_m=0.0,
-                                            watershed_halo_m=0.0),
+                                            smoothing_sigma_m=0.0, watershed_halo_m=0.0),
             fuel=FuelConfig(species_rule="height_stats"),
             reconstruction=ReconstructionConfig(pilong_mode="chain", pilong_outlier_refit=False),
         )

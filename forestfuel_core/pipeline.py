@@ -25,13 +25,18 @@ import pyproj
 
 from forestfuel_core import __version__, cloud_io
 from forestfuel_core.atomic import atomic_output_dir
-from forestfuel_core.config import Config
+from forestfuel_core.config import Config, RasterConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.progress import Progress
 from forestfuel_core.raster_io import read_chm, write_canopy_rasters, write_cog
-from forestfuel_core.rasters import CanopyRasters, ChunkSource, canopy_mask, canopy_rasters
-from forestfuel_core.rasters import fill_holes as fill_chm_holes
+from forestfuel_core.rasters import (
+    CanopyRasters,
+    ChunkSource,
+    canopy_mask,
+    canopy_rasters,
+    fill_chm,
+)
 
 SUMMARY_FILE = "summary.json"
 REPORT_FILE = "report.png"
@@ -79,17 +84,12 @@ def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config:
 def run_chm(chm: str | Path, out_dir: str | Path, config: Config, *,
             progress: Progress | None = None) -> dict[str, Any]:
     """A CHM GeoTIFF another tool made (lidR, ODM, a LiDAR provider) -> trees, summary and
-    report. Holes are filled as for a cloud (`raster.fill_holes`); chm.tif is rewritten as a
-    COG with the filled heights."""
+    report. Holes are filled as for a cloud (`load_chm`); chm.tif is rewritten as a COG with
+    the filled heights."""
     progress = progress or Progress()
     chm = Path(chm)
     on_progress = progress.start("rasters", f"reading {chm.name}")
-    heights, grid = read_chm(chm)
-    empty = int(np.count_nonzero(np.isnan(heights)))
-    if config.raster.fill_holes:
-        heights = fill_chm_holes(heights, config.raster.fill_max_distance_m / grid.cell_size_m)
-    raster_info = {"empty_cells": empty,
-                   "filled_cells": empty - int(np.count_nonzero(np.isnan(heights)))}
+    heights, grid, raster_info = load_chm(chm, config.raster)
     mask = canopy_mask(heights, config.raster)
     on_progress(1.0, f"{grid.width} x {grid.height} cells")
     inputs = {"chm": str(chm), "crs": _crs_name(grid.crs)}
@@ -98,6 +98,18 @@ def run_chm(chm: str | Path, out_dir: str | Path, config: Config, *,
                   tags=_tags(config))
         return _trees_and_summary(stage, heights, grid, mask, config, progress, inputs,
                                   raster_info=raster_info)
+
+
+def load_chm(path: str | Path, config: RasterConfig) -> tuple[np.ndarray, GridSpec,
+                                                               dict[str, int]]:
+    """A CHM GeoTIFF (raster_io.read_chm) with its holes filled as a cloud's CHM is
+    (rasters.fill_chm), its grid, and the counts of empty and filled cells. `forestfuel run
+    --chm` and `forestfuel segment` both start here, so they segment the same surface."""
+    heights, grid = read_chm(path)
+    empty = int(np.count_nonzero(np.isnan(heights)))
+    heights = fill_chm(heights, grid.cell_size_m, config)
+    return heights, grid, {"empty_cells": empty,
+                           "filled_cells": empty - int(np.count_nonzero(np.isnan(heights)))}
 
 
 def make_canopy(cloud: str | Path, out_dir: str | Path, config: Config, *,

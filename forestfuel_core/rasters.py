@@ -408,6 +408,15 @@ def fill_holes(surface: np.ndarray, max_distance_cells: float) -> np.ndarray:
     return filled.astype(surface.dtype)
 
 
+def fill_chm(chm_m: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.ndarray:
+    """The CHM with its holes filled as `config` says (`fill_holes`, `fill_max_distance_m`):
+    what `canopy_rasters` does to a cloud's CHM, and the pipeline to a CHM from elsewhere,
+    so that segmentation always sees the same surface. A copy, or `chm_m` when unfilled."""
+    if not config.fill_holes:
+        return chm_m
+    return fill_holes(chm_m, config.fill_max_distance_m / cell_size_m)
+
+
 def canopy_mask(chm_m: np.ndarray, config: RasterConfig) -> np.ndarray:
     """Canopy cells of a CHM: `chm >= min_height_m` (absolute, default) or, as the paper does,
     normalised height `(h - min) / (max - min) > relative_threshold` (relative)."""
@@ -492,7 +501,7 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
     if config.fill_holes:
         on_progress(0.9, "filling holes")
-        chm = fill_holes(chm, config.fill_max_distance_m / grid.cell_size_m)
+    chm = fill_chm(chm, grid.cell_size_m, config)
     filled = np.isnan(surface) & np.isfinite(chm)
     info["filled_cells"] = int(np.count_nonzero(filled))
     if level is not None:

@@ -1,8 +1,9 @@
 """Individual tree crowns from a canopy height model (method.md section 5).
 
-Functions over arrays: a CHM (float32, metres above ground, NaN = no data), its cell size in
-metres and a canopy mask in; a label raster (int32, 0 = no tree, crown ids 1..n) and one
-treetop cell per crown out.
+Functions over arrays: a CHM (float32, metres above ground, NaN = no data; its holes already
+filled as the configuration says, rasters.fill_chm), its cell size in metres and a canopy
+mask in; a label raster (int32, 0 = no tree, crown ids 1..n) and one treetop cell per crown
+out.
 
 Two methods:
 - ``core_watershed`` (paper preset, after Chen et al. 2006): tree cores are the canopy cells
@@ -45,10 +46,10 @@ class Crowns:
     """(n,) int64."""
     top_cols: np.ndarray
     surface: np.ndarray
-    """(rows, cols) float32: the CHM the crowns were delineated on (holes filled when the
-    configuration fills them, not smoothed); NaN where there is no data."""
+    """(rows, cols) float32: the CHM the crowns were delineated on (not smoothed); NaN where
+    there is no data."""
     canopy: np.ndarray
-    """(rows, cols) bool: the canopy mask the crowns fill (with its holes filled too)."""
+    """(rows, cols) bool: the canopy mask the crowns fill (cells with data only)."""
 
     @property
     def count(self) -> int:
@@ -62,9 +63,6 @@ def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
     config = config or SegmentationConfig()
     report = on_progress or no_progress
     chm, canopy_mask = _checked(chm, cell_size_m, canopy_mask, config)
-    if config.fill_holes:
-        chm, canopy_mask = fill_holes(chm, config.max_hole_area_m2 / cell_size_m**2,
-                                      canopy_mask)
     canopy = canopy_mask & np.isfinite(chm)
     report(0.1, "treetops")
     surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
@@ -85,53 +83,6 @@ def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
     labels, rows, cols = _keep_trees(labels, rows, cols, chm, config.min_tree_height_m)
     report(1.0, f"{len(rows)} crowns")
     return Crowns(labels, rows, cols, chm.astype(np.float32, copy=False), canopy)
-
-
-def fill_holes(chm: np.ndarray, max_hole_cells: float = np.inf,
-               *companions: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Fill the empty (NaN) cells of `chm` that form holes enclosed by data of at most
-    `max_hole_cells` cells, from the hole's rim inwards: each cell takes the mean of its
-    neighbours (8-connected) that have data. Empty areas that touch the raster's edge
-    (outside the surveyed area) or are larger stay NaN.
-
-    Returns the filled CHM and each boolean array of `companions` (such as the canopy mask)
-    filled from the same neighbours by majority, so a filled cell is canopy when most of the
-    cells it was filled from are.
-    """
-    empty = ~np.isfinite(chm)
-    if not empty.any() or empty.all():
-        return (chm, *companions)
-    holes, _ = ndi.label(empty)
-    empty_cells = np.flatnonzero(empty)  # only these: counting over every cell is slow
-    hole_of_cell = holes.ravel()[empty_cells]
-    stays_empty = np.bincount(hole_of_cell) > max_hole_cells
-    stays_empty[np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]])] = True
-    to_fill = empty_cells[~stays_empty[hole_of_cell]]
-    if not to_fill.size:
-        return (chm, *companions)
-    # Work on flat, one-cell padded copies so that every cell has eight neighbours.
-    width = chm.shape[1] + 2
-    values = np.pad(chm.astype(np.float32), 1, constant_values=np.nan).ravel()
-    others = [np.pad(np.asarray(c, dtype=np.float32), 1).ravel() for c in companions]
-    offsets = np.array([-width - 1, -width, -width + 1, -1, 1, width - 1, width, width + 1])
-    rows, cols = np.divmod(to_fill, chm.shape[1])
-    todo = (rows + 1) * width + (cols + 1)
-    while todo.size:
-        around = todo[:, None] + offsets
-        neighbours = values[around]
-        known = np.isfinite(neighbours)
-        count = known.sum(axis=1)
-        ready = count > 0
-        weights = known[ready] / count[ready, None]
-        values[todo[ready]] = (np.where(known[ready], neighbours[ready], 0) * weights).sum(1)
-        for other in others:
-            other[todo[ready]] = (other[around[ready]] * weights).sum(1) >= 0.5
-        todo = todo[~ready]
-    shape = (chm.shape[0] + 2, width)
-    unpad = (slice(1, -1), slice(1, -1))
-    filled = values.reshape(shape)[unpad].astype(chm.dtype, copy=False)
-    return (filled, *(o.reshape(shape)[unpad].astype(c.dtype)
-                      for o, c in zip(others, companions, strict=True)))
 
 
 def smooth(chm: np.ndarray, sigma_cells: float) -> np.ndarray:

@@ -65,7 +65,8 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
                     latitude_deg: float | None = None, config: Config | None = None,
                     on_progress: ProgressCallback | None = None) -> TreeInventory:
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
-    and compute their fuel load.
+    and compute their fuel load. `chm` is used as it is: fill its holes first as
+    `config.raster` says (rasters.fill_chm), as `canopy_rasters` and `pipeline.load_chm` do.
 
     `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`
     (rasters.canopy_mask); `latitude_deg` defaults to the latitude of the grid's centre

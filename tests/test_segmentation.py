@@ -13,15 +13,13 @@ import laspy
 import numpy as np
 import pytest
 import rasterio
-from scipy import ndimage as ndi
 
 from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation import match_treetops
-from forestfuel_core.rasters import canopy_mask
+from forestfuel_core.rasters import canopy_mask, fill_chm
 from forestfuel_core.segmentation import (
     core_markers,
-    fill_holes,
     flood,
     highest_cells,
     segment_crowns,
@@ -61,28 +59,6 @@ def test_variable_window_ignores_cells_outside_the_candidates_and_nan():
     assert variable_window_maxima(chm, 1.0, chm >= 20, 0.06, 0.5)[0].size == 0
     rows, _ = variable_window_maxima(chm, 1.0, chm >= 2, 0.06, 0.5)
     assert rows.tolist() == [10]
-
-
-def test_fill_holes_fills_enclosed_holes_only():
-    chm = np.full((8, 8), 10.0, np.float32)
-    chm[3:5, 3:5] = np.nan       # enclosed, 4 cells
-    chm[0, 6:] = np.nan          # touches the edge: outside the survey
-    chm[6, 1] = np.nan           # enclosed, 1 cell
-    canopy = np.ones((8, 8), bool)
-    canopy[:, :4] = False
-    filled, canopy_filled = fill_holes(chm, 4, canopy)
-    assert np.isnan(filled[0, 6:]).all()
-    assert np.isfinite(filled[1:]).all() and (filled[1:] == 10.0).all()
-    assert canopy_filled[3, 4] and not canopy_filled[6, 1]
-    # holes larger than the limit stay empty
-    assert np.isnan(fill_holes(chm, 3)[0][3:5, 3:5]).all()
-
-
-def test_fill_holes_takes_the_mean_of_the_rim():
-    chm = np.arange(25, dtype=np.float32).reshape(5, 5)
-    chm[2, 2] = np.nan
-    (filled,) = fill_holes(chm)
-    assert filled[2, 2] == pytest.approx(12.0)
 
 
 def test_smooth_keeps_nan_cells_empty_and_does_not_spread_them():
@@ -125,8 +101,9 @@ def test_tiled_flood_equals_one_flood_of_the_whole_raster():
 
 def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():
     stand = make_stand(size_m=50, seed=5)
-    canopy = canopy_mask(stand.chm, RasterConfig())
-    crowns = segment_crowns(stand.chm, 0.25, canopy)
+    chm = fill_chm(stand.chm, 0.25, RasterConfig())
+    canopy = canopy_mask(chm, RasterConfig())
+    crowns = segment_crowns(chm, 0.25, canopy)
     labels = crowns.labels
     assert labels.dtype == np.int32 and labels.shape == stand.chm.shape
     assert not labels[~crowns.canopy].any()
@@ -134,13 +111,10 @@ def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():
     order = crowns.top_rows * labels.shape[1] + crowns.top_cols
     assert (np.diff(order) > 0).all()  # ids follow the treetops' raster order
     assert (crowns.surface[crowns.top_rows, crowns.top_cols] >= 2.0).all()
-    # enclosed holes were filled (only empty areas touching the edge are left), and
-    # filled cells joined the canopy
-    left, _ = ndi.label(np.isnan(crowns.surface))
-    edge = np.unique(np.r_[left[0], left[-1], left[:, 0], left[:, -1]])
-    assert np.isin(left[left > 0], edge).all()
-    assert np.isnan(stand.chm).sum() > np.isnan(crowns.surface).sum()
-    assert crowns.canopy.sum() > canopy.sum()
+    # crowns grow over the filled holes: the filled cells above 2 m joined the canopy
+    filled = np.isnan(stand.chm)
+    assert filled.any() and not np.isnan(crowns.surface).any()
+    assert crowns.canopy[filled].sum() == np.count_nonzero(chm[filled] >= 2.0) > 0
 
 
 def test_min_tree_height_drops_low_crowns():
@@ -186,10 +160,12 @@ def test_no_canopy_gives_no_crowns():
 
 # --- detection scores -----------------------------------------------------------------
 
-def score(chm, cell_size_m, x0, y1, reference_xy, preset_name, canopy=None):
+def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
+    """Treetop matching of a preset's crowns on `chm`, holes filled and canopy masked as the
+    pipeline does."""
     config = preset(preset_name)
-    if canopy is None:
-        canopy = canopy_mask(chm, config.raster)
+    chm = fill_chm(chm, cell_size_m, config.raster)
+    canopy = canopy_mask(chm, config.raster)
     crowns = segment_crowns(chm, cell_size_m, canopy, config.segmentation)
     xy = np.c_[x0 + (crowns.top_cols + 0.5) * cell_size_m,
                y1 - (crowns.top_rows + 0.5) * cell_size_m]
@@ -228,8 +204,8 @@ def test_synthetic_stand_detection(kwargs, capsys):
 
 
 def mixed_conifer_chm(data_dir, cell_size_m=0.5):
-    """Highest return per cell, as lidR's p2r() does; holes are left for the segmentation to
-    fill. Reference treetops: the highest point of each treeID."""
+    """Highest return per cell, as lidR's p2r() does; holes are left for `score` to fill.
+    Reference treetops: the highest point of each treeID."""
     las = laspy.read(data_dir / "lidR" / "MixedConifer.laz")
     x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z, dtype=np.float32)
     x0 = np.floor(x.min() / cell_size_m) * cell_size_m

@@ -15,9 +15,10 @@ import rasterio
 import shapely
 
 from forestfuel_core.cli import main
-from forestfuel_core.config import Config, preset
+from forestfuel_core.config import Config, RasterConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
+from forestfuel_core.rasters import fill_chm
 from forestfuel_core.trees import (
     CROWN_COLUMNS,
     TreeInventory,
@@ -33,9 +34,12 @@ KOOTENAY_CHM = "ForestTools/kootenayCHM.tif"
 
 @pytest.fixture(scope="module")
 def stand_inventory() -> tuple[TreeInventory, np.ndarray]:
+    """The inventory of a synthetic stand's CHM, filled as the pipeline fills it, and the
+    unfilled CHM."""
     stand = make_stand(size_m=60, seed=21)
     grid = GridSpec(500_000.0, 5_000_000.0, 0.25, *stand.chm.shape[::-1], UTM32)
-    return delineate_trees(stand.chm, grid, config=Config()), stand.chm
+    chm = fill_chm(stand.chm, grid.cell_size_m, RasterConfig())
+    return delineate_trees(chm, grid, config=Config()), stand.chm
 
 
 def write_chm(path, chm, crs="EPSG:32611", transform=None, nodata=np.nan):
@@ -161,6 +165,15 @@ def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
                  "--out", str(out), "--latitude", "60"]) == 0
     crowns = gpd.read_file(out / "trees.gpkg", layer="tree_crowns")
     assert np.allclose(crowns.lai[crowns.species == "conifer"], 2.55)
+
+
+def test_segment_gives_the_crowns_of_run_chm(data_dir, tmp_path):
+    chm = str(data_dir / KOOTENAY_CHM)
+    assert main(["--progress", "none", "segment", "--chm", chm, "--out",
+                 str(tmp_path / "segment")]) == 0
+    assert main(["--progress", "none", "run", "--chm", chm, "--out", str(tmp_path / "run")]) == 0
+    for name in ("trees.gpkg", "labels.tif"):
+        assert (tmp_path / "segment" / name).read_bytes() == (tmp_path / "run" / name).read_bytes()
 
 
 def test_segment_command_bad_chm_leaves_nothing(tmp_path, capsys):

@@ -2,7 +2,8 @@
 
 Writes DIR/trees.gpkg (layers tree_crowns and tree_tops) and DIR/labels.tif (crown ids).
 The CHM may come from `forestfuel canopy` or another tool (lidR, ODM, a LiDAR provider):
-heights in metres on a projected CRS in metres.
+heights in metres on a projected CRS in metres. Its holes are filled as `forestfuel run
+--chm` fills them (raster.fill_holes, raster.fill_max_distance_m).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import argparse
 
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cli.options import add_config_options, config_from_args
-from forestfuel_core.raster_io import read_chm
+from forestfuel_core.pipeline import load_chm
 from forestfuel_core.trees import delineate_trees, write_tree_outputs
 
 
@@ -30,7 +31,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace, progress) -> int:
     config = config_from_args(args)
-    chm, grid = read_chm(args.chm)
+    chm, grid, _ = load_chm(args.chm, config.raster)
     inventory = delineate_trees(chm, grid, latitude_deg=args.latitude, config=config,
                                 on_progress=progress.start("segment"))
     with atomic_output_dir(args.out) as stage:
