@@ -19,10 +19,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.synthetic_stand import make_stand, write_stand_laz  # noqa: E402
 from forestfuel_core.config import Config  # noqa: E402
 from forestfuel_core.pipeline import run_cloud  # noqa: E402
 from forestfuel_core.progress import Progress  # noqa: E402
+from tests.synthetic_stand import make_stand, write_stand_laz  # noqa: E402
 
 
 class StageTimer(Progress):
@@ -46,7 +46,7 @@ def main() -> None:
     parser.add_argument("--cell-size", type=float, default=0.5)
     parser.add_argument("--laz", type=Path, default=Path("/tmp/forestfuel_bench_stand.laz"))
     args = parser.parse_args()
-    stand = make_stand(size_m=1000.0, trees_per_ha=300.0, height_range_m=(5.0, 30.0), seed=21)
+    stand = make_stand(size_m=1000.0, density_per_ha=300.0, height_range_m=(5.0, 30.0), seed=21)
     if not args.laz.exists():
         written = write_stand_laz(args.laz, stand, args.points / 1e6, ground_fraction=0.1)
         print(f"generated {args.laz}: {written / 1e6:.1f} M points")
@@ -59,7 +59,7 @@ def main() -> None:
     summary = run_cloud(args.laz, out, config, progress=timer)
     end, cpu = time.perf_counter(), time.process_time() - cpu_start
     print(f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
-          f"{stand.tree_x.size} true trees, cells {args.cell_size} m")
+          f"{stand.x.size} true trees, cells {args.cell_size} m")
     marks = [*timer.starts, ("end", end)]
     for (stage, t0), (_, t1) in zip(marks, marks[1:], strict=False):
         print(f"  {stage:8s} {t1 - t0:6.2f} s")

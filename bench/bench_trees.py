@@ -17,13 +17,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-import pyproj
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from forestfuel_core.config import preset  # noqa: E402
 from forestfuel_core.evaluation import match_treetops  # noqa: E402
-from forestfuel_core.grid import GridSpec  # noqa: E402
 from forestfuel_core.rasters import canopy_mask, fill_chm  # noqa: E402
 from forestfuel_core.segmentation import segment_crowns  # noqa: E402
 from forestfuel_core.trees import (  # noqa: E402
@@ -32,23 +30,7 @@ from forestfuel_core.trees import (  # noqa: E402
     delineate_trees,
     write_tree_outputs,
 )
-from tests.synthetic_stand import make_stand  # noqa: E402
-
-
-def mosaic(size_m: float, cell_size_m: float, tile_m: float = 100.0):
-    """A large stand as a mosaic of independently generated tiles (fast to make)."""
-    n_tiles = int(round(size_m / tile_m))
-    tile_cells = int(round(tile_m / cell_size_m))
-    chm = np.empty((n_tiles * tile_cells,) * 2, np.float32)
-    xy, species = [], []
-    for i in range(n_tiles):
-        for j in range(n_tiles):
-            stand = make_stand(tile_m, cell_size_m, density_per_ha=300, seed=i * n_tiles + j)
-            rows = slice(i * tile_cells, (i + 1) * tile_cells)
-            chm[rows, j * tile_cells:(j + 1) * tile_cells] = stand.chm
-            xy.append(stand.cell_xy() + [j * tile_m, -i * tile_m])
-            species.append(stand.visible_species)
-    return chm, np.concatenate(xy), np.concatenate(species)
+from tests.synthetic_stand import make_stand, photogrammetric_chm  # noqa: E402
 
 
 @contextmanager
@@ -65,13 +47,12 @@ def main() -> None:
     parser.add_argument("--cell", type=float, default=0.25)
     args = parser.parse_args()
     t = time.perf_counter()
-    chm, truth_xy, truth_species = mosaic(args.size_m, args.cell)
+    stand = photogrammetric_chm(make_stand(args.size_m, density_per_ha=300, seed=0), args.cell)
+    chm, grid = stand.chm, stand.grid
+    truth_xy, truth_species = stand.visible_xy, stand.visible_species
     print(f"stand: {chm.shape[0]} x {chm.shape[1]} cells ({chm.size / 1e6:.1f} M), "
           f"{len(truth_xy)} trees visible from above, made in {time.perf_counter() - t:.1f} s; "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
-    grid = GridSpec(500000.0, 5000000.0, args.cell, chm.shape[1], chm.shape[0],
-                    pyproj.CRS(32632))
-    truth_xy = truth_xy + [grid.x_min, grid.y_max]
     for name in ("default", "paper"):
         config = preset(name)
         print(f"{name} preset:")

@@ -1,10 +1,18 @@
-"""Synthetic forest stands with known trees, as canopy height models (arrays).
+"""Synthetic forest stands with known terrain and trees, for tests and benchmarks.
 
-Conifers are cones (narrow, long crowns), broadleaf trees are half-ellipsoid caps (wide,
-rounded). Trees stand on sloped, undulating terrain: the surface is the highest crown over
-each cell in absolute elevation, and the CHM is that surface minus the terrain, as after
-height normalisation (crowns on a slope come out skewed). A photogrammetric look is added:
-matching blur, height noise, and empty (NaN) holes in small clusters.
+A stand is a square of side `size_m` in UTM zone 33N with its south-west corner at
+(ORIGIN_E, ORIGIN_N). Terrain is a sloped plane with gentle waves; conifers are cones
+(narrow, long crowns), broadleaf trees half-ellipsoid caps (wide, rounded). Each crown
+stands on the terrain at its stem, so on a slope it comes out skewed in a CHM, as real
+crowns do. Trees are placed by dart throwing: crowns may touch at their edges, but no stem
+stands under another crown.
+
+Two views of one stand:
+- `photogrammetric_chm`: a canopy height model with matching blur, height noise and small
+  empty (NaN) holes, beside the noise-free truth and the treetops visible from above;
+- `sample_points` / `write_stand_laz`: a cloud of the top surface (what photogrammetry sees)
+  with optional height noise, holes and ground returns under crowns (what LiDAR adds).
+Everything is vectorised, so a 1 km stand of 10 million points takes seconds.
 """
 
 from __future__ import annotations
@@ -12,117 +20,318 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pyproj
 from scipy import ndimage as ndi
+from scipy.spatial import cKDTree
+
+from forestfuel_core.grid import GridSpec
+
+ORIGIN_E, ORIGIN_N = 500_000.0, 5_000_000.0
+"""Map position of every stand's south-west corner."""
+CRS = pyproj.CRS.from_epsg(32633)
+GROUND_M = 100.0
+"""Terrain height at the south-west corner."""
+CONIFER_CROWN_LENGTH = 0.6
+"""A conifer's cone falls from its top by this share of its height at the crown's edge."""
+BROADLEAF_CROWN_DEPTH = 0.35
+"""A broadleaf cap is this share of the tree's height deep."""
+VISIBLE_WITHIN_M = 1.0
 
 
 @dataclass(frozen=True)
 class Stand:
+    """Trees (map coordinates of their stems, heights, crown radii, species) on a terrain."""
+
+    size_m: float
+    x: np.ndarray
+    y: np.ndarray
+    height_m: np.ndarray
+    crown_radius_m: np.ndarray
+    species: np.ndarray
+    """"conifer" / "broadleaf" per tree (object array)."""
+    slope: tuple[float, float]
+    """Terrain rise per metre to the east and to the north."""
+    undulation_m: float
+    """Amplitude of the terrain's waves."""
+
+    @property
+    def conifer(self) -> np.ndarray:
+        return self.species == "conifer"
+
+    def terrain(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Ground height at map coordinates."""
+        u, v = np.asarray(x) - ORIGIN_E, np.asarray(y) - ORIGIN_N
+        return (GROUND_M + self.slope[0] * u + self.slope[1] * v
+                + self.undulation_m * np.sin(u / 60.0) * np.cos(v / 80.0))
+
+    def surface(self, x: np.ndarray, y: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+        """Height of the top surface (the highest crown, else the ground) at map
+        coordinates, in chunks of `chunk` points so that memory stays bounded."""
+        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        shape = np.broadcast_shapes(x.shape, y.shape)
+        x, y = np.broadcast_to(x, shape).ravel(), np.broadcast_to(y, shape).ravel()
+        lookup = _CrownLookup(self)
+        out = np.empty(x.size)
+        for start in range(0, x.size, chunk):
+            part = slice(start, start + chunk)
+            out[part] = lookup.surface(x[part], y[part])
+        return out.reshape(shape)
+
+    def canopy_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Height of the top surface above the ground (0 in gaps)."""
+        return self.surface(x, y) - self.terrain(x, y)
+
+    def crown_elevation(self, tree: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
+        """Height of the crowns of `tree` at horizontal distances from their stems (-inf
+        outside the crown)."""
+        h, r = self.height_m[tree], self.crown_radius_m[tree]
+        d = distance_m / r
+        cone = h - CONIFER_CROWN_LENGTH * h * d
+        depth = BROADLEAF_CROWN_DEPTH * h
+        cap = h - depth + depth * np.sqrt(np.clip(1 - d**2, 0, None))
+        crown = np.where(self.conifer[tree], cone, cap)
+        return np.where(d <= 1, self.terrain(self.x[tree], self.y[tree]) + crown, -np.inf)
+
+    def visible(self) -> np.ndarray:
+        """Per tree: its top is the highest point of the surface within 1 m of its stem.
+        Trees whose top is a shoulder on a taller neighbour's crown cannot be told apart in a
+        CHM by any method; detection is scored against the visible trees."""
+        top = self.terrain(self.x, self.y) + self.height_m
+        reach = self.crown_radius_m.max(initial=0.0) + VISIBLE_WITHIN_M
+        pairs = cKDTree(np.c_[self.x, self.y]).query_pairs(reach, output_type="ndarray")
+        visible = np.ones(len(self.x), dtype=bool)
+        for i, j in (pairs.T, pairs.T[::-1]):  # does crown j rise above top i near stem i?
+            gap = np.hypot(self.x[i] - self.x[j], self.y[i] - self.y[j])
+            nearest = np.maximum(gap - VISIBLE_WITHIN_M, 0.0)  # crowns fall off from the stem
+            above = self.crown_elevation(j, nearest) > top[i] + 1e-6
+            visible[i[above]] = False
+        return visible
+
+
+class _CrownLookup:
+    """The trees whose crowns may reach each cell of a coarse bucket grid."""
+
+    def __init__(self, stand: Stand):
+        self.stand = stand
+        self.bucket_m = max(10.0, float(stand.crown_radius_m.max(initial=0.0)))
+        self.n = int(np.ceil(stand.size_m / self.bucket_m))
+        bx, by = self._buckets(stand.x, stand.y)
+        offsets = np.arange(-1, 2)  # a crown reaches at most one bucket beyond its stem's
+        ox, oy = (o.ravel() for o in np.meshgrid(offsets, offsets))
+        bx, by = (bx[:, None] + ox).ravel(), (by[:, None] + oy).ravel()
+        tree = np.repeat(np.arange(stand.x.size), ox.size)
+        inside = (bx >= 0) & (bx < self.n) & (by >= 0) & (by < self.n)
+        bucket, tree = by[inside] * self.n + bx[inside], tree[inside]
+        order = np.argsort(bucket, kind="stable")
+        bucket, tree = bucket[order], tree[order]
+        starts = np.searchsorted(bucket, np.arange(self.n * self.n + 1))
+        self.slots = int(np.diff(starts).max(initial=0))
+        self.table = np.full((self.n * self.n, max(self.slots, 1)), -1)
+        self.table[bucket, np.arange(bucket.size) - starts[bucket]] = tree
+
+    def _buckets(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        col = np.clip(((x - ORIGIN_E) // self.bucket_m).astype(int), 0, self.n - 1)
+        row = np.clip(((y - ORIGIN_N) // self.bucket_m).astype(int), 0, self.n - 1)
+        return col, row
+
+    def surface(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        bx, by = self._buckets(x, y)
+        candidates = self.table[by * self.n + bx]
+        height = self.stand.terrain(x, y)
+        for slot in range(self.slots):
+            tree = candidates[:, slot]
+            has = np.flatnonzero(tree >= 0)
+            t = tree[has]
+            d = np.hypot(x[has] - self.stand.x[t], y[has] - self.stand.y[t])
+            height[has] = np.maximum(height[has], self.stand.crown_elevation(t, d))
+        return height
+
+
+def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
+               height_range_m: tuple[float, float] = (8.0, 30.0),
+               conifer_fraction: float = 0.5, slope: tuple[float, float] = (0.15, -0.08),
+               undulation_m: float = 1.5, crown_spacing: float = 0.8,
+               seed: int = 0) -> Stand:
+    """A square stand of side `size_m` with about `density_per_ha` trees, heights uniform in
+    `height_range_m`, crown radii 0.12-0.18 x height (conifers) or 0.2-0.28 x (broadleaf).
+
+    Dart throwing: candidate trees come one after another, and one is kept when its stem is
+    at least `crown_spacing` x the sum of the two crown radii and 0.5 m more than the larger
+    radius from every stem kept before it, so crowns never cover another stem; at 0.8 they
+    overlap only at their edges (an open stand), at 0.5 the canopy closes. Candidates are
+    drawn and tested in batches (vectorised), kept in their order.
+    """
+    rng = np.random.default_rng(seed)
+    target = int(density_per_ha * size_m**2 / 10_000)
+    reach = 2 * crown_spacing * 0.28 * height_range_m[1] + 0.5  # farther stems never clash
+    kept = np.zeros((0, 5))  # x, y, height, radius, conifer
+    tries = 0
+    while len(kept) < target and tries < target * 200:
+        n = min(DART_BATCH, target * 200 - tries)
+        tries += n
+        conifer = rng.random(n) < conifer_fraction
+        height = rng.uniform(*height_range_m, n)
+        radius = height * np.where(conifer, rng.uniform(0.12, 0.18, n), rng.uniform(0.2, 0.28, n))
+        batch = np.c_[rng.uniform(2.0, size_m - 2.0, (n, 2)), height, radius, conifer]
+        if len(kept):
+            i, j = _close_pairs(cKDTree(batch[:, :2]), cKDTree(kept[:, :2]), reach)
+            batch = np.delete(batch, i[_clash(batch, kept, i, j, crown_spacing)], axis=0)
+        i, j = _close_pairs(cKDTree(batch[:, :2]), None, reach)
+        clash = _clash(batch, batch, i, j, crown_spacing)
+        earlier = [[] for _ in range(len(batch))]
+        for a, b in zip(np.minimum(i, j)[clash], np.maximum(i, j)[clash], strict=True):
+            earlier[b].append(a)
+        keep = np.zeros(len(batch), dtype=bool)
+        for b in range(len(batch)):
+            keep[b] = not any(keep[a] for a in earlier[b])
+        kept = np.vstack([kept, batch[keep][:target - len(kept)]])
+    x, y, height, radius, conifer = kept.T
+    species = np.where(conifer > 0, "conifer", "broadleaf").astype(object)
+    return Stand(float(size_m), ORIGIN_E + x, ORIGIN_N + y, height, radius, species,
+                 tuple(slope), float(undulation_m))
+
+
+DART_BATCH = 2048
+"""Candidates drawn at once by make_stand (part of what a seed gives)."""
+
+
+def _close_pairs(a: cKDTree, b: cKDTree | None, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (into a, into b) of points within `reach`; b=None: pairs within a."""
+    if b is None:
+        pairs = a.query_pairs(reach, output_type="ndarray").reshape(-1, 2)
+        return pairs[:, 0], pairs[:, 1]
+    pairs = a.sparse_distance_matrix(b, reach, output_type="ndarray")
+    return pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
+
+
+def _clash(a: np.ndarray, b: np.ndarray, i: np.ndarray, j: np.ndarray,
+           crown_spacing: float) -> np.ndarray:
+    """Whether trees a[i] and b[j] stand too close (the dart throwing rule)."""
+    gap = np.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1])
+    ri, rj = a[i, 3], b[j, 3]
+    return gap < np.maximum(crown_spacing * (ri + rj), np.maximum(ri, rj) + 0.5)
+
+
+@dataclass(frozen=True)
+class StandCHM:
+    """A stand's canopy height model as photogrammetry gives it, and the truth."""
+
+    stand: Stand
+    grid: GridSpec
     chm: np.ndarray
     """(rows, cols) float32, NaN = empty cell."""
     true_chm: np.ndarray
     """The noise-free CHM (no blur, noise or holes)."""
-    cell_size_m: float
-    x_m: np.ndarray
-    """Stem positions, metres from the top-left corner (x east, y south... see xy())."""
-    y_m: np.ndarray
-    height_m: np.ndarray
-    crown_radius_m: np.ndarray
-    species: np.ndarray
-    """"conifer" / "broadleaf" per tree."""
     visible: np.ndarray
-    """Per tree: its top is the highest point of the canopy within 1 m (in elevation).
-    Trees whose top is a shoulder on a taller neighbour's crown cannot be told apart in a
-    CHM by any method; detection is scored against the visible trees."""
+    """Stand.visible()."""
 
-    def cell_xy(self) -> np.ndarray:
-        """Positions of the visible trees in the map frame of a grid whose top-left corner
-        is (0, 0): x = column * cell, y = -row * cell."""
-        return np.c_[self.x_m, -self.y_m][self.visible]
+    @property
+    def cell_size_m(self) -> float:
+        return self.grid.cell_size_m
+
+    @property
+    def visible_xy(self) -> np.ndarray:
+        """Map positions of the visible trees' stems (their tops)."""
+        return np.c_[self.stand.x, self.stand.y][self.visible]
 
     @property
     def visible_species(self) -> np.ndarray:
-        return self.species[self.visible]
+        return self.stand.species[self.visible]
 
     @property
     def true_canopy_area_m2(self) -> float:
         return float(np.count_nonzero(self.true_chm >= 2.0) * self.cell_size_m**2)
 
 
-def make_stand(size_m: float = 100.0, cell_size_m: float = 0.25, density_per_ha: float = 250,
-               conifer_fraction: float = 0.5, slope: float = 0.15, noise_m: float = 0.15,
-               blur_m: float = 0.1, hole_fraction: float = 0.02, seed: int = 0) -> Stand:
-    """A square stand of side `size_m`. Trees are placed by dart throwing; crowns may overlap
-    at their edges but no treetop lies under another tree's crown, so every tree is visible
-    from above."""
+def photogrammetric_chm(stand: Stand, cell_size_m: float = 0.25, noise_m: float = 0.15,
+                        blur_m: float = 0.1, hole_fraction: float = 0.02,
+                        seed: int = 1) -> StandCHM:
+    """The stand's CHM on a grid of `cell_size_m` covering it: the top surface at the cell
+    centres, blurred (Gaussian, `blur_m`) as image matching blurs it, with Gaussian height
+    noise of `noise_m`, minus the terrain; `hole_fraction` of the cells empty (NaN), in
+    small clusters."""
     rng = np.random.default_rng(seed)
-    n_cells = int(round(size_m / cell_size_m))
-    target = int(density_per_ha * size_m**2 / 10_000)
-    xs, ys, hs, rs, sp = [], [], [], [], []
-    tries = 0
-    while len(xs) < target and tries < target * 200:
-        tries += 1
-        conifer = rng.random() < conifer_fraction
-        h = rng.uniform(8.0, 30.0)
-        r = h * (rng.uniform(0.12, 0.18) if conifer else rng.uniform(0.2, 0.28))
-        x, y = rng.uniform(2.0, size_m - 2.0, 2)
-        if xs:
-            gap = np.hypot(np.array(xs) - x, np.array(ys) - y)
-            others = np.array(rs)
-            if np.any(gap < np.maximum(0.8 * (others + r), np.maximum(others, r) + 0.5)):
-                continue
-        xs.append(x)
-        ys.append(y)
-        hs.append(h)
-        rs.append(r)
-        sp.append("conifer" if conifer else "broadleaf")
-    x, y, h, r = map(np.asarray, (xs, ys, hs, rs))
-    species = np.asarray(sp, dtype=object)
-
-    centres = (np.arange(n_cells) + 0.5) * cell_size_m
-    gx, gy = np.meshgrid(centres, centres)
-    terrain = _terrain(gx, gy, slope)
-    surface = terrain.copy()
-    for i in range(len(x)):
-        rows, cols = _window(x[i], y[i], int(np.ceil(r[i] / cell_size_m)) + 1, cell_size_m,
-                             n_cells)
-        d = np.hypot(gx[rows, cols] - x[i], gy[rows, cols] - y[i]) / r[i]
-        base = _terrain(x[i], y[i], slope)
-        if species[i] == "conifer":
-            crown_length = 0.6 * h[i]
-            crown = h[i] - crown_length * d
-        else:
-            depth = 0.35 * h[i]
-            crown = h[i] - depth + depth * np.sqrt(np.clip(1 - d**2, 0, None))
-        crown = np.where(d <= 1, base + crown, -np.inf)
-        np.maximum(surface[rows, cols], crown, out=surface[rows, cols])
+    n_cells = int(round(stand.size_m / cell_size_m))
+    grid = GridSpec(ORIGIN_E, ORIGIN_N + n_cells * cell_size_m, cell_size_m, n_cells, n_cells,
+                    CRS)
+    x, y = grid.cell_centers(*np.indices(grid.shape))
+    terrain = stand.terrain(x, y)
+    surface = stand.surface(x, y)
     true_chm = (surface - terrain).astype(np.float32)
-    visible = np.zeros(len(x), dtype=bool)
-    reach = int(np.ceil(1.0 / cell_size_m)) + 1
-    for i in range(len(x)):
-        rows, cols = _window(x[i], y[i], reach, cell_size_m, n_cells)
-        near = np.hypot(gx[rows, cols] - x[i], gy[rows, cols] - y[i]) <= 1.0
-        top = _terrain(x[i], y[i], slope) + h[i]
-        visible[i] = surface[rows, cols][near].max(initial=-np.inf) <= top + 1e-6
-
     observed = ndi.gaussian_filter(surface, blur_m / cell_size_m) if blur_m > 0 else surface
     observed = observed + rng.normal(0, noise_m, observed.shape)
-    chm = (observed - terrain).astype(np.float32)
-    chm = np.maximum(chm, 0)
+    chm = np.maximum(observed - terrain, 0).astype(np.float32)
     if hole_fraction > 0:
         seeds = rng.random(chm.shape) < hole_fraction / 5
         holes = ndi.binary_dilation(seeds, iterations=1) & (rng.random(chm.shape) < 0.6)
         chm[holes] = np.nan
-    return Stand(chm, true_chm, cell_size_m, x, y, h, r, species, visible)
+    return StandCHM(stand, grid, chm, true_chm, stand.visible())
 
 
-def _window(x: float, y: float, reach: int, cell_size_m: float,
-            n_cells: int) -> tuple[slice, slice]:
-    """Rows and columns within `reach` cells of the point (x, y)."""
-    c0, r0 = int(x / cell_size_m), int(y / cell_size_m)
-    return (slice(max(r0 - reach, 0), min(r0 + reach + 1, n_cells)),
-            slice(max(c0 - reach, 0), min(c0 + reach + 1, n_cells)))
+def sample_points(stand: Stand, points_per_m2: float, noise_m: float = 0.05,
+                  ground_fraction: float = 0.0, holes: int = 0, hole_radius_m: float = 1.0,
+                  seed: int = 1, shuffle: bool = True,
+                  rows_m: tuple[float, float] | None = None) -> np.ndarray:
+    """(n, 3) float64 points on the stand's top surface, uniform over the stand.
+
+    `ground_fraction` of the points are returned from the ground instead (LiDAR
+    penetration; 0 for photogrammetry); `holes` discs of `hole_radius_m` have no points.
+    Without `shuffle` the points come in scan-line order (north to south strips), like a file.
+    `rows_m` = (south, north) offsets samples only that strip of the stand.
+    """
+    rng = np.random.default_rng(seed)
+    south, north = rows_m or (0.0, stand.size_m)
+    n = int(stand.size_m * (north - south) * points_per_m2)
+    x = ORIGIN_E + rng.uniform(0, stand.size_m, n)
+    y = ORIGIN_N + rng.uniform(south, north, n)
+    if holes:
+        hx = ORIGIN_E + rng.uniform(0, stand.size_m, holes)
+        hy = ORIGIN_N + rng.uniform(0, stand.size_m, holes)
+        keep = np.ones(n, dtype=bool)
+        cell = 4 * hole_radius_m
+        for cx, cy in zip(hx, hy, strict=True):
+            near = (np.abs(x - cx) < cell) & (np.abs(y - cy) < cell)
+            idx = np.flatnonzero(near)
+            keep[idx[np.hypot(x[idx] - cx, y[idx] - cy) < hole_radius_m]] = False
+        x, y = x[keep], y[keep]
+    z = stand.surface(x, y)
+    if ground_fraction > 0:
+        ground = rng.random(x.size) < ground_fraction
+        z[ground] = stand.terrain(x[ground], y[ground])
+    xyz = np.column_stack([x, y, z + rng.normal(0.0, noise_m, x.size)])
+    if not shuffle:
+        xyz = xyz[np.lexsort((xyz[:, 0], -np.floor(xyz[:, 1] / 20.0)))]
+    return xyz
 
 
-def _terrain(x, y, slope: float):
-    """A plane rising `slope` (m/m) to the east with gentle waves."""
-    return 200.0 + slope * x + 0.05 * slope * y + 1.5 * np.sin(x / 23.0) * np.cos(y / 31.0)
+def write_stand_laz(path, stand: Stand, points_per_m2: float, strip_m: float = 50.0,
+                    seed: int = 1, **options) -> int:
+    """Stream the stand into a LAZ file strip by strip (scan order, memory bounded by one
+    strip) in the stand's CRS. Returns the number of points."""
+    import laspy
+
+    header = laspy.LasHeader(point_format=6, version="1.4")
+    header.scales = [0.001, 0.001, 0.001]
+    header.offsets = [ORIGIN_E, ORIGIN_N, 0.0]
+    header.add_crs(CRS)
+    count = 0
+    with laspy.open(path, mode="w", header=header) as writer:
+        south = 0.0
+        while south < stand.size_m:
+            north = min(south + strip_m, stand.size_m)
+            xyz = sample_points(stand, points_per_m2, seed=seed + int(south), shuffle=False,
+                                rows_m=(south, north), **options)
+            points = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=header)
+            points.x, points.y, points.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+            writer.write_points(points)
+            count += len(xyz)
+            south = north
+    return count
+
+
+def chunked(xyz: np.ndarray, chunk_points: int = 1_000_000):
+    """A ChunkSource over an in-memory array."""
+    def chunks():
+        for start in range(0, len(xyz), chunk_points):
+            yield xyz[start:start + chunk_points]
+    return chunks

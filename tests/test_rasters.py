@@ -6,7 +6,6 @@ import numpy as np
 import pyproj
 import pytest
 
-from bench.synthetic_stand import chunked, make_stand, sample_points
 from forestfuel_core.config import RasterConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
@@ -22,8 +21,13 @@ from forestfuel_core.rasters import (
     rasterize_points,
     scan_cloud,
 )
+from tests.synthetic_stand import chunked, make_stand, sample_points
 
 UTM33 = pyproj.CRS.from_epsg(32633)
+CLOSED_CANOPY = {"density_per_ha": 300, "crown_spacing": 0.6}
+"""A closed stand (about 80 % canopy cover). Highest-point rasters put a crown's edge cell in
+the canopy when any point in it is on the crown: on an open stand of separate crowns that
+adds about 3 % to the canopy at 0.25 m, 2 % here."""
 
 
 def truth_on_grid(stand, grid):
@@ -34,12 +38,21 @@ def truth_on_grid(stand, grid):
     return terrain, canopy
 
 
-@pytest.fixture(scope="module")
-def photogrammetric_stand():
+def photogrammetric_cloud(**stand_options):
     """A 60 m stand on a 15 % slope, top surface only, noise and holes."""
-    stand = make_stand(size_m=60.0, seed=3)
+    stand = make_stand(size_m=60.0, seed=3, **stand_options)
     xyz = sample_points(stand, points_per_m2=25.0, noise_m=0.05, holes=12, seed=4)
     return stand, np.round(xyz, 3)  # millimetres, as in a LAS file
+
+
+@pytest.fixture(scope="module")
+def photogrammetric_stand():
+    return photogrammetric_cloud()
+
+
+@pytest.fixture(scope="module")
+def closed_photogrammetric_stand():
+    return photogrammetric_cloud(**CLOSED_CANOPY)
 
 
 def test_dsm_density_and_lowest_points_per_cell():
@@ -71,8 +84,8 @@ def test_accumulation_does_not_depend_on_chunking(photogrammetric_stand):
     assert one.count.sum() == len(xyz)
 
 
-def test_default_preset_recovers_sloped_terrain_and_canopy(photogrammetric_stand):
-    stand, xyz = photogrammetric_stand
+def test_default_preset_recovers_sloped_terrain_and_canopy(closed_photogrammetric_stand):
+    stand, xyz = closed_photogrammetric_stand
     rasters = canopy_rasters(chunked(xyz, 50_000), UTM33, RasterConfig())
     terrain, canopy = truth_on_grid(stand, rasters.grid)
     inner = np.zeros(rasters.grid.shape, dtype=bool)
@@ -171,7 +184,7 @@ def test_harmonic_fill_is_exact_on_planes_and_bounded_at_edges():
 
 
 def test_coarse_to_fine_fill_agrees_with_the_direct_solution():
-    stand = make_stand(size_m=300.0, seed=21)
+    stand = make_stand(size_m=300.0, seed=21, **CLOSED_CANOPY)
     rows, cols = np.indices((300, 300)) + 0.5
     x, y = 500_000.0 + cols, 5_000_300.0 - rows
     known = stand.canopy_height(x.ravel(), y.ravel()).reshape(x.shape) < 0.5

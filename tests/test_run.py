@@ -12,7 +12,6 @@ import pytest
 import rasterio
 from scipy.spatial.transform import Rotation
 
-from bench.synthetic_stand import ORIGIN_E, ORIGIN_N, make_stand, sample_points
 from forestfuel_core import cloud_io
 from forestfuel_core.cli import main
 from forestfuel_core.cloud_io import CloudChunk
@@ -20,6 +19,7 @@ from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.ges import write_tracking_json
 from forestfuel_core.orbit import orbit_c2w
 from forestfuel_core.sim3 import Sim3
+from tests.synthetic_stand import ORIGIN_E, ORIGIN_N, make_stand, sample_points
 
 UTM33 = pyproj.CRS.from_epsg(32633)
 RASTERS = ("chm.tif", "density.tif", "dsm.tif", "dtm.tif")

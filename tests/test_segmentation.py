@@ -26,7 +26,7 @@ from forestfuel_core.segmentation import (
     smooth,
     variable_window_maxima,
 )
-from tests.synthetic_stand import make_stand
+from tests.synthetic_stand import make_stand, photogrammetric_chm
 
 
 def cone(shape, row, col, height_m, radius_cells):
@@ -87,7 +87,7 @@ def test_highest_cells_per_label():
 
 
 def test_tiled_flood_equals_one_flood_of_the_whole_raster():
-    stand = make_stand(size_m=60, cell_size_m=0.25, seed=4)
+    stand = photogrammetric_chm(make_stand(size_m=60, seed=4), cell_size_m=0.25)
     config = preset("default").segmentation
     canopy = canopy_mask(stand.chm, RasterConfig())
     whole = segment_crowns(stand.chm, 0.25, canopy,
@@ -100,7 +100,7 @@ def test_tiled_flood_equals_one_flood_of_the_whole_raster():
 
 
 def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():
-    stand = make_stand(size_m=50, seed=5)
+    stand = photogrammetric_chm(make_stand(size_m=50, seed=5))
     chm = fill_chm(stand.chm, 0.25, RasterConfig())
     canopy = canopy_mask(chm, RasterConfig())
     crowns = segment_crowns(chm, 0.25, canopy)
@@ -126,7 +126,7 @@ def test_min_tree_height_drops_low_crowns():
 
 
 def test_deterministic():
-    stand = make_stand(size_m=40, seed=6)
+    stand = photogrammetric_chm(make_stand(size_m=40, seed=6))
     canopy = canopy_mask(stand.chm, RasterConfig())
     for name in ("default", "paper"):
         config = preset(name).segmentation
@@ -172,19 +172,20 @@ def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
     return match_treetops(xy, reference_xy, 3.0), crowns
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"seed": 11},
-    {"seed": 12, "conifer_fraction": 0.3, "slope": 0.3},
-    {"seed": 13, "cell_size_m": 0.5, "noise_m": 0.3},
+@pytest.mark.parametrize("trees, chm", [
+    ({"seed": 11}, {}),
+    ({"seed": 12, "conifer_fraction": 0.3, "slope": (0.3, 0.0)}, {}),
+    ({"seed": 13}, {"cell_size_m": 0.5, "noise_m": 0.3}),
 ], ids=["mixed", "broadleaf-steep", "coarse-noisy"])
-def test_synthetic_stand_detection(kwargs, capsys):
+def test_synthetic_stand_detection(trees, chm, capsys):
     from forestfuel_core.fuel import classify_species
     from forestfuel_core.trees import crown_statistics
 
-    stand = make_stand(**kwargs)
+    stand = photogrammetric_chm(make_stand(**trees), **chm)
     lines = []
     for name in ("default", "paper"):
-        match, crowns = score(stand.chm, stand.cell_size_m, 0.0, 0.0, stand.cell_xy(), name)
+        match, crowns = score(stand.chm, stand.cell_size_m, stand.grid.x_min,
+                              stand.grid.y_max, stand.visible_xy, name)
         area = crowns.labels.astype(bool).sum() * stand.cell_size_m**2
         area_error = area / stand.true_canopy_area_m2 - 1
         stats = crown_statistics(crowns, stand.cell_size_m)
@@ -200,7 +201,7 @@ def test_synthetic_stand_detection(kwargs, capsys):
             if stand.cell_size_m <= 0.25:
                 assert accuracy >= 0.9
     with capsys.disabled():
-        print(f"\nsynthetic {kwargs}:\n  " + "\n  ".join(lines))
+        print(f"\nsynthetic {trees} {chm}:\n  " + "\n  ".join(lines))
 
 
 def mixed_conifer_chm(data_dir, cell_size_m=0.5):

@@ -26,7 +26,7 @@ from forestfuel_core.trees import (
     refuel_crowns,
     write_tree_outputs,
 )
-from tests.synthetic_stand import make_stand
+from tests.synthetic_stand import make_stand, photogrammetric_chm
 
 UTM32 = pyproj.CRS(32632)
 KOOTENAY_CHM = "ForestTools/kootenayCHM.tif"
@@ -36,7 +36,7 @@ KOOTENAY_CHM = "ForestTools/kootenayCHM.tif"
 def stand_inventory() -> tuple[TreeInventory, np.ndarray]:
     """The inventory of a synthetic stand's CHM, filled as the pipeline fills it, and the
     unfilled CHM."""
-    stand = make_stand(size_m=60, seed=21)
+    stand = photogrammetric_chm(make_stand(size_m=60, seed=21))
     grid = GridSpec(500_000.0, 5_000_000.0, 0.25, *stand.chm.shape[::-1], UTM32)
     chm = fill_chm(stand.chm, grid.cell_size_m, RasterConfig())
     return delineate_trees(chm, grid, config=Config()), stand.chm
