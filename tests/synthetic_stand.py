@@ -18,6 +18,7 @@ Everything is vectorised, so a 1 km stand of 10 million points takes seconds.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pyproj
@@ -54,9 +55,14 @@ class Stand:
     undulation_m: float
     """Amplitude of the terrain's waves."""
 
-    @property
+    @cached_property
     def conifer(self) -> np.ndarray:
         return self.species == "conifer"
+
+    @cached_property
+    def stem_ground_m(self) -> np.ndarray:
+        """Ground height at each stem: the base its crown stands on."""
+        return self.terrain(self.x, self.y)
 
     def terrain(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Ground height at map coordinates."""
@@ -77,6 +83,22 @@ class Stand:
             out[part] = lookup.surface(x[part], y[part])
         return out.reshape(shape)
 
+    def surface_on(self, grid: GridSpec) -> np.ndarray:
+        """`surface` at the cell centres of `grid`, crown by crown over the cells it covers
+        (the same values, many times faster than `surface` for a raster)."""
+        x, _ = grid.cell_centers(np.zeros(grid.width), np.arange(grid.width))
+        _, y = grid.cell_centers(np.arange(grid.height), np.zeros(grid.height))
+        out = self.terrain(x[None, :], y[:, None])
+        cell = grid.cell_size_m
+        for tree in range(len(self.x)):
+            r = self.crown_radius_m[tree]
+            c0, c1 = np.searchsorted(x, [self.x[tree] - r - cell, self.x[tree] + r + cell])
+            r0, r1 = np.searchsorted(-y, [-self.y[tree] - r - cell, -self.y[tree] + r + cell])
+            d = np.hypot(x[None, c0:c1] - self.x[tree], y[r0:r1, None] - self.y[tree])
+            window = out[r0:r1, c0:c1]
+            np.maximum(window, self.crown_elevation(tree, d), out=window)
+        return out
+
     def canopy_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height of the top surface above the ground (0 in gaps)."""
         return self.surface(x, y) - self.terrain(x, y)
@@ -90,13 +112,13 @@ class Stand:
         depth = BROADLEAF_CROWN_DEPTH * h
         cap = h - depth + depth * np.sqrt(np.clip(1 - d**2, 0, None))
         crown = np.where(self.conifer[tree], cone, cap)
-        return np.where(d <= 1, self.terrain(self.x[tree], self.y[tree]) + crown, -np.inf)
+        return np.where(d <= 1, self.stem_ground_m[tree] + crown, -np.inf)
 
     def visible(self) -> np.ndarray:
         """Per tree: its top is the highest point of the surface within 1 m of its stem.
         Trees whose top is a shoulder on a taller neighbour's crown cannot be told apart in a
         CHM by any method; detection is scored against the visible trees."""
-        top = self.terrain(self.x, self.y) + self.height_m
+        top = self.stem_ground_m + self.height_m
         reach = self.crown_radius_m.max(initial=0.0) + VISIBLE_WITHIN_M
         pairs = cKDTree(np.c_[self.x, self.y]).query_pairs(reach, output_type="ndarray")
         visible = np.ones(len(self.x), dtype=bool)
@@ -113,7 +135,7 @@ class _CrownLookup:
 
     def __init__(self, stand: Stand):
         self.stand = stand
-        self.bucket_m = max(10.0, float(stand.crown_radius_m.max(initial=0.0)))
+        self.bucket_m = max(1.0, float(stand.crown_radius_m.max(initial=0.0)))
         self.n = int(np.ceil(stand.size_m / self.bucket_m))
         bx, by = self._buckets(stand.x, stand.y)
         offsets = np.arange(-1, 2)  # a crown reaches at most one bucket beyond its stem's
@@ -125,8 +147,8 @@ class _CrownLookup:
         order = np.argsort(bucket, kind="stable")
         bucket, tree = bucket[order], tree[order]
         starts = np.searchsorted(bucket, np.arange(self.n * self.n + 1))
-        self.slots = int(np.diff(starts).max(initial=0))
-        self.table = np.full((self.n * self.n, max(self.slots, 1)), -1)
+        self.count = np.diff(starts)
+        self.table = np.full((self.n * self.n, max(self.count.max(initial=0), 1)), -1)
         self.table[bucket, np.arange(bucket.size) - starts[bucket]] = tree
 
     def _buckets(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,15 +158,21 @@ class _CrownLookup:
 
     def surface(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         bx, by = self._buckets(x, y)
-        candidates = self.table[by * self.n + bx]
+        bucket = by * self.n + bx
+        # points ordered by how many crowns may reach them, most first, so that the points
+        # with a k-th candidate crown are a prefix
+        order = np.argsort(-self.count[bucket], kind="stable")
+        x, y, bucket = x[order], y[order], bucket[order]
+        with_more = np.searchsorted(-self.count[bucket], -np.arange(self.table.shape[1]),
+                                    side="left")
         height = self.stand.terrain(x, y)
-        for slot in range(self.slots):
-            tree = candidates[:, slot]
-            has = np.flatnonzero(tree >= 0)
-            t = tree[has]
-            d = np.hypot(x[has] - self.stand.x[t], y[has] - self.stand.y[t])
-            height[has] = np.maximum(height[has], self.stand.crown_elevation(t, d))
-        return height
+        for slot, end in enumerate(with_more):
+            tree = self.table[bucket[:end], slot]
+            d = np.hypot(x[:end] - self.stand.x[tree], y[:end] - self.stand.y[tree])
+            np.maximum(height[:end], self.stand.crown_elevation(tree, d), out=height[:end])
+        out = np.empty_like(height)
+        out[order] = height
+        return out
 
 
 def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
@@ -256,7 +284,7 @@ def photogrammetric_chm(stand: Stand, cell_size_m: float = 0.25, noise_m: float 
                     CRS)
     x, y = grid.cell_centers(*np.indices(grid.shape))
     terrain = stand.terrain(x, y)
-    surface = stand.surface(x, y)
+    surface = stand.surface_on(grid)
     true_chm = (surface - terrain).astype(np.float32)
     observed = ndi.gaussian_filter(surface, blur_m / cell_size_m) if blur_m > 0 else surface
     observed = observed + rng.normal(0, noise_m, observed.shape)
