@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 
 from forestfuel_core.cli.options import add_config_options, config_from_args
-from forestfuel_core.trees import refuel_crowns
 
 
 def register(subparsers) -> None:
@@ -26,6 +25,9 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    # imported here: the CLI imports every command module at start-up
+    from forestfuel_core.trees import refuel_crowns
+
     config = config_from_args(args)
     progress.start("fuel")
     totals = refuel_crowns(args.crowns, args.latitude, config.fuel)

@@ -13,7 +13,6 @@ import argparse
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.pipeline import load_chm
-from forestfuel_core.trees import delineate_trees, write_tree_outputs
 
 
 def register(subparsers) -> None:
@@ -30,6 +29,9 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    # imported here: the CLI imports every command module at start-up
+    from forestfuel_core.trees import delineate_trees, write_tree_outputs
+
     config = config_from_args(args)
     chm, grid, _ = load_chm(args.chm, config.raster)
     inventory = delineate_trees(chm, grid, latitude_deg=args.latitude, config=config,
