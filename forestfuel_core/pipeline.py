@@ -24,7 +24,7 @@ import numpy as np
 import pyproj
 
 from forestfuel_core import __version__, cloud_io
-from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.atomic import atomic_file, atomic_output_dir
 from forestfuel_core.config import Config, RasterConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
@@ -199,11 +199,18 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
         + [REPORT_FILE, SUMMARY_FILE],
     }
     report.write_report(stage / REPORT_FILE, chm_m, grid, inventory, summary)
-    (stage / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    write_summary(stage / SUMMARY_FILE, summary)
     on_progress(1.0, f"{summary['tree_count']} trees, {summary['fuel_load_t']:.1f} t fuel")
     progress.info(f"{summary['tree_count']} trees on {summary['forest_area_m2'] / 1e4:.2f} ha "
                   f"of canopy, {summary['fuel_load_t']:.1f} t of fuel")
     return summary
+
+
+def write_summary(path: str | Path, summary: dict[str, Any]) -> Path:
+    """summary.json (indented, one trailing newline), atomically."""
+    with atomic_file(path) as tmp:
+        tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return Path(path)
 
 
 def versions() -> dict[str, str]:

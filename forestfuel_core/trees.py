@@ -26,6 +26,7 @@ from forestfuel_core.atomic import atomic_file
 from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
+from forestfuel_core.pipeline import SUMMARY_FILE, write_summary
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.raster_io import write_cog
 from forestfuel_core.segmentation import CircleOffsets, Crowns, segment_crowns
@@ -285,9 +286,6 @@ def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
                      description="tree_id", unit="", nodata=0, resampling="nearest")
 
 
-SUMMARY_FILE = "summary.json"
-
-
 def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
                   config: FuelConfig | None = None) -> dict[str, Any]:
     """Recompute `lai`, `fuel_kg`, `area_m2` and `area_corrected_m2` of the `tree_crowns`
@@ -338,8 +336,7 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
                                       "alpha_geo": fuel.alpha_geo(latitude_deg, config)}
         if isinstance(summary.get("parameters"), dict):
             summary["parameters"]["fuel"] = dataclasses.asdict(config)
-        with atomic_file(summary_path) as tmp:
-            tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        write_summary(summary_path, summary)
     return totals
 
 
