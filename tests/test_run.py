@@ -4,12 +4,16 @@ determinism, real CHM and LiDAR inputs, and bad input refused with nothing left 
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
+import geopandas as gpd
 import laspy
 import numpy as np
 import pyproj
 import pytest
 import rasterio
+import shapely
 from scipy.spatial.transform import Rotation
 
 from forestfuel_core import cloud_io
@@ -113,16 +117,75 @@ def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):
         assert dataset.crs.to_epsg() == 32633
 
 
-def test_run_chm_on_kootenay(data_dir, tmp_path):
-    out = tmp_path / "kootenay"
-    chm = data_dir / "ForestTools" / "kootenayCHM.tif"
+@pytest.fixture(scope="module")
+def kootenay_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("kootenay") / "out"
+    chm = Path(__file__).parent / "data" / "ForestTools" / "kootenayCHM.tif"
     assert main(["--progress", "none", "run", "--chm", str(chm), "--out", str(out)]) == 0
+    return out
+
+
+def test_run_chm_on_kootenay(kootenay_run):
+    out = kootenay_run
     assert {p.name for p in out.iterdir()} == {"chm.tif", "labels.tif", "report.png",
                                                "summary.json", "trees.gpkg"}
     summary = json.loads((out / "summary.json").read_text())
     assert summary["inputs"]["crs"] == "EPSG:32611"
     assert 49.0 < summary["latitude_deg"] < 51.0  # Kootenay, British Columbia
     assert 300 < summary["tree_count"] < 2000  # ForestTools finds 891
+
+
+def test_written_crowns_are_valid_disjoint_and_agree_with_labels_tif(kootenay_run):
+    crowns = gpd.read_file(kootenay_run / "trees.gpkg", layer="tree_crowns")
+    tops = gpd.read_file(kootenay_run / "trees.gpkg", layer="tree_tops")
+    with rasterio.open(kootenay_run / "labels.tif") as src:
+        labels, cell_m2 = src.read(1), src.res[0] * src.res[1]
+        assert src.crs == crowns.crs
+    geometry = crowns.geometry.to_numpy()
+    assert shapely.is_valid(geometry).all() and len(crowns) == labels.max()
+    cells = np.bincount(labels.ravel(), minlength=len(crowns) + 1)[crowns.tree_id]
+    np.testing.assert_allclose(shapely.area(geometry), cells * cell_m2)
+    np.testing.assert_allclose(crowns.area_m2, cells * cell_m2)
+    assert shapely.union_all(geometry).area == pytest.approx(shapely.area(geometry).sum())
+    assert shapely.contains(geometry, tops.geometry.to_numpy()).all()
+
+
+def test_fuel_after_a_run_updates_its_summary(kootenay_run, tmp_path):
+    out = tmp_path / "edited"
+    shutil.copytree(kootenay_run, out)
+    gpkg = out / "trees.gpkg"
+    crowns = gpd.read_file(gpkg, layer="tree_crowns")
+    tops = gpd.read_file(gpkg, layer="tree_tops")
+    crowns["species"] = "broadleaf"  # a person reclassifies every crown in QGIS
+    crowns.to_file(gpkg, layer="tree_crowns", driver="GPKG", engine="pyogrio")
+    tops.to_file(gpkg, layer="tree_tops", driver="GPKG", engine="pyogrio")
+    before = json.loads((out / "summary.json").read_text())
+    assert main(["--progress", "none", "fuel", "--crowns", str(gpkg)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    after = gpd.read_file(gpkg, layer="tree_crowns")
+    assert summary["species"]["conifer"]["tree_count"] == 0
+    assert summary["species"]["broadleaf"]["tree_count"] == summary["tree_count"] == len(after)
+    assert summary["fuel_load_t"] == pytest.approx(after.fuel_kg.sum() / 1000, abs=1e-3)
+    assert summary["fuel_load_t"] > before["fuel_load_t"]  # broadleaf: LAI 5.5, rho 3.8
+    assert summary["forest_area_m2"] == before["forest_area_m2"]
+    assert summary["latitude_deg"] == pytest.approx(before["latitude_deg"], abs=1e-6)
+    assert {key: summary[key] for key in ("inputs", "grid", "preset", "versions")} == \
+        {key: before[key] for key in ("inputs", "grid", "preset", "versions")}
+
+
+def test_jsonl_progress_is_one_object_a_line(stand_laz, tmp_path, capsys):
+    assert main(["--progress", "jsonl", "run", "--cloud", str(stand_laz), "--out",
+                 str(tmp_path / "out")]) == 0
+    records = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
+    progress = [r for r in records if "level" not in r]
+    assert all(set(r) == {"stage", "fraction", "message"} for r in progress)
+    assert all(0.0 <= r["fraction"] <= 1.0 for r in progress)
+    stages = list(dict.fromkeys(r["stage"] for r in progress))
+    assert stages == ["rasters", "trees", "outputs"]
+    for stage in stages:
+        fractions = [r["fraction"] for r in progress if r["stage"] == stage]
+        assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert all(set(r) == {"stage", "level", "message"} for r in records if "level" in r)
 
 
 def test_run_height_normalized_lidar(data_dir, tmp_path):
@@ -196,15 +259,19 @@ def bad_clouds(tmp_path):
     one = np.array([[500_000.0, 5_000_000.0, 100.0]])
     far = np.array([[500_000.0, 5_000_000.0, 100.0], [520_000.0, 5_020_000.0, 100.0],
                     [500_010.0, 5_000_010.0, 101.0]])
+    near = np.array([[500_000.0, 5_000_000.0, 100.0], [500_010.0, 5_000_010.0, 101.0],
+                     [500_015.0, 5_000_010.0, 101.0]])
     return {
         "empty": (write_las(tmp_path / "empty.laz", np.empty((0, 3))), "no points"),
         "nan": (write_ply(tmp_path / "nan.ply", np.full((50, 3), np.nan)), "no finite points"),
         "one point": (write_las(tmp_path / "one.laz", one), "1 point"),
         "absurd extent": (write_las(tmp_path / "far.laz", far), "cells (limit 2,147,483,648)"),
+        "no crs": (write_las(tmp_path / "nocrs.laz", near, crs=None),
+                   "declares no CRS and there is no GES track"),
     }
 
 
-@pytest.mark.parametrize("case", ["empty", "nan", "one point", "absurd extent"])
+@pytest.mark.parametrize("case", ["empty", "nan", "one point", "absurd extent", "no crs"])
 @pytest.mark.parametrize("command", ["canopy", "run"])
 def test_bad_clouds_fail_clearly_and_write_nothing(tmp_path, capsys, case, command):
     cloud, message = bad_clouds(tmp_path)[case]

@@ -198,8 +198,7 @@ def test_synthetic_stand_detection(trees, chm, capsys):
         if name == "default":
             assert match.f1 >= 0.9
             assert abs(area_error) <= 0.03
-            if stand.cell_size_m <= 0.25:
-                assert accuracy >= 0.9
+            assert accuracy >= 0.9
     with capsys.disabled():
         print(f"\nsynthetic {trees} {chm}:\n  " + "\n  ".join(lines))
 
