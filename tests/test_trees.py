@@ -27,6 +27,7 @@ from forestfuel_core.trees import (
     write_tree_outputs,
 )
 from tests.synthetic_stand import make_stand, photogrammetric_chm
+from tests.test_raster_io import write_plain
 
 UTM32 = pyproj.CRS(32632)
 KOOTENAY_CHM = "ForestTools/kootenayCHM.tif"
@@ -40,15 +41,6 @@ def stand_inventory() -> tuple[TreeInventory, np.ndarray]:
     grid = GridSpec(500_000.0, 5_000_000.0, 0.25, *stand.chm.shape[::-1], UTM32)
     chm = fill_chm(stand.chm, grid.cell_size_m, RasterConfig())
     return delineate_trees(chm, grid, config=Config()), stand.chm
-
-
-def write_chm(path, chm, crs="EPSG:32611", transform=None, nodata=np.nan):
-    transform = transform or rasterio.transform.from_origin(439_689.0, 5_526_562.5, 0.5, 0.5)
-    with rasterio.open(path, "w", driver="GTiff", width=chm.shape[1], height=chm.shape[0],
-                       count=1, dtype="float32", crs=crs, transform=transform,
-                       nodata=nodata) as dst:
-        dst.write(chm.astype(np.float32), 1)
-    return path
 
 
 def test_crowns_table(stand_inventory):
@@ -177,7 +169,7 @@ def test_segment_gives_the_crowns_of_run_chm(data_dir, tmp_path):
 
 
 def test_segment_command_bad_chm_leaves_nothing(tmp_path, capsys):
-    chm = write_chm(tmp_path / "chm.tif", np.ones((5, 5)), crs=None)
+    chm = write_plain(tmp_path / "chm.tif", np.ones((5, 5)), crs=None)
     out = tmp_path / "out"
     assert main(["--progress", "none", "segment", "--chm", str(chm), "--out", str(out)]) == 2
     err = capsys.readouterr().err
