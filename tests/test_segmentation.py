@@ -17,7 +17,7 @@ import rasterio
 from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation import match_treetops
-from forestfuel_core.rasters import canopy_mask, fill_chm
+from forestfuel_core.rasters import canopy_mask, canopy_rasters, fill_chm
 from forestfuel_core.segmentation import (
     core_markers,
     flood,
@@ -26,7 +26,7 @@ from forestfuel_core.segmentation import (
     smooth,
     variable_window_maxima,
 )
-from tests.synthetic_stand import make_stand, photogrammetric_chm
+from tests.synthetic_stand import chunked, make_stand, photogrammetric_chm
 
 
 def cone(shape, row, col, height_m, radius_cells):
@@ -204,22 +204,19 @@ def test_synthetic_stand_detection(trees, chm, capsys):
 
 
 def mixed_conifer_chm(data_dir, cell_size_m=0.5):
-    """Highest return per cell, as lidR's p2r() does; holes are left for `score` to fill.
-    Reference treetops: the highest point of each treeID."""
+    """The CHM of the height-normalised MixedConifer.laz as `forestfuel canopy
+    --height-normalized` makes it (highest return per cell, as lidR's p2r() does), holes left
+    for `score` to fill. Reference treetops: the highest point of each treeID."""
     las = laspy.read(data_dir / "lidR" / "MixedConifer.laz")
-    x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z, dtype=np.float32)
-    x0 = np.floor(x.min() / cell_size_m) * cell_size_m
-    y1 = np.ceil(y.max() / cell_size_m) * cell_size_m
-    col = ((x - x0) / cell_size_m).astype(int)
-    row = ((y1 - y) / cell_size_m).astype(int)
-    chm = np.full((row.max() + 1, col.max() + 1), np.nan, np.float32)
-    np.fmax.at(chm, (row, col), z)
+    x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)
+    config = RasterConfig(cell_size_m=cell_size_m, height_normalized=True, fill_holes=False)
+    rasters = canopy_rasters(chunked(np.c_[x, y, z]), las.header.parse_crs(), config)
     tree = np.asarray(las["treeID"])
     tagged = np.flatnonzero(tree < 1e300)
     order = tagged[np.lexsort((-z[tagged], tree[tagged]))]
     first = np.r_[True, tree[order][1:] != tree[order][:-1]]
     tops = order[first]
-    return chm, x0, y1, np.c_[x[tops], y[tops]]
+    return rasters.chm_m, rasters.grid.x_min, rasters.grid.y_max, np.c_[x[tops], y[tops]]
 
 
 def test_mixed_conifer_against_lidr_reference(data_dir, capsys):
