@@ -4,15 +4,16 @@ A stand is a square of side `size_m` in UTM zone 33N with its south-west corner 
 (ORIGIN_E, ORIGIN_N). Terrain is a sloped plane with gentle waves; conifers are cones
 (narrow, long crowns), broadleaf trees half-ellipsoid caps (wide, rounded). Each crown
 stands on the terrain at its stem, so on a slope it comes out skewed in a CHM, as real
-crowns do. Trees are placed by dart throwing: crowns may touch at their edges, but no stem
-stands under another crown.
+crowns do. Trees are placed by dart throwing: crowns may overlap (`crown_spacing` sets how
+much), but no stem stands under another crown.
 
 Two views of one stand:
 - `photogrammetric_chm`: a canopy height model with matching blur, height noise and small
   empty (NaN) holes, beside the noise-free truth and the treetops visible from above;
 - `sample_points` / `write_stand_laz`: a cloud of the top surface (what photogrammetry sees)
   with optional height noise, holes and ground returns under crowns (what LiDAR adds).
-Everything is vectorised, so a 1 km stand of 10 million points takes seconds.
+Everything is vectorised: on 2 cores a 1 km stand of 30,000 trees takes 2 s, its CHM at
+0.25 m 5 s, 10 million of its points 17 s.
 """
 
 from __future__ import annotations
