@@ -13,7 +13,6 @@ from pathlib import Path
 
 from forestfuel_core.errors import InputError
 from forestfuel_core.ges import read_track
-from forestfuel_core.track_layers import write_camera_layers
 
 
 def register(subparsers) -> None:
@@ -37,6 +36,8 @@ def run(args: argparse.Namespace, progress) -> int:
     report = progress.start("track", f"reading {args.track_json}")
     track = read_track(args.track_json, args.footage, require_frames=args.require_frames)
     report(0.5, "writing layers")
+    from forestfuel_core.track_layers import write_camera_layers  # geopandas: only when used
+
     write_camera_layers(track, args.out)
     report(1.0, "done")
     frames = ("frames checked on disk" if track.image_paths is not None

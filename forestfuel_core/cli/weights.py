@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import argparse
 
-from forestfuel_core.reconstruction.pi3 import weights
-
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("weights", help="download or check Pi3 weights",
@@ -27,6 +25,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    from forestfuel_core.reconstruction.pi3 import weights  # torch: only when used
+
     if args.action == "download":
         if getattr(args, "progress", "bar") != "bar":
             from huggingface_hub.utils import disable_progress_bars
