@@ -99,6 +99,8 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     paper_section = ""
     config_sections: tuple[str, ...] = ()
     """Sections of `forestfuel config --dump` offered as (advanced) parameters."""
+    main_config_keys: tuple[str, ...] = ()
+    """Configuration keys ("section.key") shown outside the dialog's Advanced section."""
     expected_stages = 1
     """Progress stages the engine reports (each restarts its fraction at 0)."""
     deliveries: tuple[Delivery, ...] = ()
@@ -165,13 +167,15 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         return "<p>" + "</p><p>".join(parts) + "</p>"
 
     def add_config_parameters(self) -> None:
-        """The preset, a configuration file and one advanced parameter per engine key."""
+        """The preset, a configuration file and one parameter per engine key (advanced but
+        for `main_config_keys`)."""
         if not self.config_sections:
             return
         for definition in preset_and_file_parameters():
             self.addParameter(definition)
         for config_parameter in self._config_parameters():
-            self.addParameter(config_parameter.definition())
+            self.addParameter(config_parameter.definition(
+                advanced=config_parameter.dotted not in self.main_config_keys))
 
     def add_report_outputs(self) -> None:
         for value in self.report_values:

@@ -137,6 +137,7 @@ class Reconstruct(ForestFuelAlgorithm):
                "weights are configured. The folder holds camera_poses.txt and "
                "pcd/combined_pcd.ply, as Pi-Long writes them; the cloud is not yet metric.")
     config_sections = ("reconstruction",)
+    main_config_keys = ("reconstruction.backend",)
     deliveries = (Delivery("reconstruction", "OUTPUT"),)
 
     def initAlgorithm(self, config=None):
@@ -220,6 +221,7 @@ class CanopyHeightModel(ForestFuelAlgorithm):
                "returns), canopy height model CHM = DSM − DTM, and point density. GeoTIFF "
                "rasters, heights in metres.")
     config_sections = ("raster",)
+    main_config_keys = ("raster.cell_size_m", "raster.height_normalized")
     deliveries = (
         Delivery("canopy/chm.tif", "CHM"),
         Delivery("canopy/dsm.tif", "DSM"),
@@ -269,6 +271,7 @@ class SegmentCrowns(ForestFuelAlgorithm):
                "watershed (after Chen et al. 2006). Each crown gets its heights, area, species "
                "group, leaf area index and fuel load in kg; the log shows the stand totals.")
     config_sections = ("segmentation", "fuel")
+    main_config_keys = ("segmentation.method",)
     deliveries = (Delivery("trees/trees.gpkg", "OUTPUT"), Delivery("trees/labels.tif", "LABELS"))
     layers = (
         OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", sublayer=CROWNS_LAYER),
@@ -346,6 +349,8 @@ class Pipeline(ForestFuelAlgorithm):
                "alignment.json, and cameras.gpkg with the GES cameras and flight path. The "
                "CHM, crowns, treetops and cameras are loaded, styled.")
     config_sections = ("reconstruction", "align", "raster", "segmentation", "fuel")
+    main_config_keys = ("reconstruction.backend", "raster.cell_size_m",
+                        "raster.height_normalized", "segmentation.method")
     deliveries = (Delivery("run", "OUTPUT"),)
     layers = (
         OutputLayer("CHM", "OUTPUT", "Canopy height model", "chm", inside="chm.tif",

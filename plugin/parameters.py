@@ -143,7 +143,8 @@ class ConfigParameter:
         unit = next((unit for suffix, unit in UNITS.items() if self.key.endswith(suffix)), None)
         return f"{text} ({unit})" if unit else text
 
-    def definition(self) -> QgsProcessingParameterDefinition:
+    def definition(self, advanced: bool = True) -> QgsProcessingParameterDefinition:
+        """The Processing parameter; `advanced` ones sit in the dialog's Advanced section."""
         name, text, default = self.name, self.description(), self.default
         if self.choices:
             param = QgsProcessingParameterEnum(name, text, list(self.choices),
@@ -159,7 +160,8 @@ class ConfigParameter:
         else:
             param = QgsProcessingParameterString(name, text, defaultValue=str(default),
                                                  optional=True)
-        param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
+        if advanced:
+            param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
         return param
 
     def engine_value(self, algorithm, parameters: dict, context) -> Any:

@@ -89,7 +89,9 @@ def test_config_parameters_come_from_the_engine(loaded_plugin):
     cell = algorithm.parameterDefinition("RASTER_CELL_SIZE_M")
     assert cell.defaultValue() == defaults.raster.cell_size_m
     assert "(m)" in cell.description()
-    assert cell.flags() & QgsProcessingParameterDefinition.FlagAdvanced
+    assert not cell.flags() & QgsProcessingParameterDefinition.FlagAdvanced  # a main choice
+    threshold = algorithm.parameterDefinition("RASTER_MIN_HEIGHT_M")
+    assert threshold.flags() & QgsProcessingParameterDefinition.FlagAdvanced
     leveling = algorithm.parameterDefinition("RASTER_LEVELING")
     assert leveling.options()[leveling.defaultValue()] == defaults.raster.leveling
     segment = QgsApplication.processingRegistry().algorithmById("forestfuel:segment")
@@ -136,6 +138,10 @@ def test_every_engine_parameter_is_worded(loaded_plugin, engine_executable):
     keys = {f"{section}.{key}" for section, table in dump.items() if isinstance(table, dict)
             for key in table}
     assert not keys - set(WORDING), "add these keys to plugin/parameters.py WORDING"
+    from plugin.algorithms import ALGORITHMS
+
+    for algorithm in ALGORITHMS:
+        assert set(algorithm.main_config_keys) <= keys, algorithm.algorithm_id
     for key, choices in CHOICES.items():
         section, name = key.split(".")
         if key in keys:
