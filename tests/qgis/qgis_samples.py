@@ -36,3 +36,30 @@ def write_small_chm(path: Path) -> Path:
     band.WriteArray(height.astype(np.float32))
     dataset = None
     return path
+
+
+GES_TRACK_FRAMES = 36
+GES_TRACK_CRS = "EPSG:32632"
+"""`write_ges_track` flies over 46.5° N 7.5° E: UTM zone 32 N."""
+
+
+def write_ges_track(path: Path, repo_root: Path) -> Path:
+    """A GES 3D tracking JSON of a 36-frame orbit, written by the engine's own GES writer.
+
+    The writer runs in a child Python: the engine's pyproj must not load into a QGIS process.
+    """
+    import subprocess
+    import sys
+
+    script = f"""
+import sys
+sys.path.insert(0, {str(repo_root)!r})
+from forestfuel_core.geodesy import LocalFrame
+from forestfuel_core.ges import write_tracking_json
+from forestfuel_core.orbit import orbit_c2w
+frame = LocalFrame(46.5, 7.5, 900.0, "test orbit centre")
+write_tracking_json({str(path)!r}, orbit_c2w({GES_TRACK_FRAMES}, 120.0, 150.0), frame,
+                    width=640, height=360, name="orbit")
+"""
+    subprocess.run([sys.executable, "-c", script], check=True, capture_output=True, text=True)
+    return path

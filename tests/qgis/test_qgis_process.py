@@ -13,11 +13,18 @@ from pathlib import Path
 
 import pytest
 from qgis.core import QgsCoordinateReferenceSystem, QgsRasterLayer, QgsVectorLayer
-from qgis_samples import SMALL_CHM_CRS, TREES
+from qgis_samples import (
+    GES_TRACK_CRS,
+    GES_TRACK_FRAMES,
+    SMALL_CHM_CRS,
+    TREES,
+    write_ges_track,
+)
 
 from forestfuel_core import qgis_package
 
 ALGORITHMS = {"plan", "track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
+REPO_ROOT = Path(__file__).resolve().parents[2]
 CROWN_FIELDS = {"tree_id", "height_max_m", "area_m2", "area_corrected_m2", "species", "lai",
                 "fuel_kg"}
 
@@ -146,6 +153,20 @@ def test_fuel_of_crowns_edited_by_hand(qgis, segment_run, tmp_path):
         ratio = (5.5 * 3.8) / (3.0 * 2.5) if old_species == "conifer" else 1.0
         assert feature["species"] == "broadleaf"
         assert feature["fuel_kg"] == pytest.approx(old_fuel * ratio, rel=1e-6)
+
+
+def test_import_a_ges_camera_track(qgis, tmp_path):
+    track = write_ges_track(tmp_path / "orbit.json", REPO_ROOT)
+    result = qgis.run_algorithm("track", TRACK=track, OUTPUT=tmp_path / "cameras.gpkg")
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    cameras = QgsVectorLayer(results["CAMERAS"], "cameras", "ogr")
+    path = QgsVectorLayer(results["FLIGHT_PATH"], "path", "ogr")
+    assert cameras.isValid() and path.isValid()
+    assert cameras.featureCount() == GES_TRACK_FRAMES and path.featureCount() == 1
+    assert cameras.crs() == QgsCoordinateReferenceSystem(GES_TRACK_CRS)
+    assert {"frame", "alt_m", "heading_deg", "tilt_deg"} <= set(cameras.fields().names())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cameras.gpkg", "orbit.json"]
 
 
 def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
