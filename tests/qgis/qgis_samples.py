@@ -63,3 +63,49 @@ write_tracking_json({str(path)!r}, orbit_c2w({GES_TRACK_FRAMES}, 120.0, 150.0), 
 """
     subprocess.run([sys.executable, "-c", script], check=True, capture_output=True, text=True)
     return path
+
+
+PILONG_SCALE = 0.02
+"""The reconstruction of `write_pilong_reconstruction` is this many units per metre."""
+CONE_CENTRES_M = ((-18.0, -18.0), (18.0, -18.0), (0.0, 0.0), (-18.0, 18.0), (18.0, 18.0))
+"""East, north of the cone-shaped trees (15 m tall, 4 m crown radius) from the orbit centre."""
+
+
+def write_pilong_reconstruction(folder: Path, repo_root: Path) -> Path:
+    """A Pi-Long output folder for `write_ges_track`'s orbit: its exact cameras and a small
+    cloud (flat ground and five cone-shaped trees at CONE_CENTRES_M), all moved by a
+    similarity of scale PILONG_SCALE, as a feed-forward network gives them (arbitrary frame
+    and scale). Written by the engine's Pi-Long writer in a child Python."""
+    import subprocess
+    import sys
+
+    script = f"""
+import sys
+import numpy as np
+sys.path.insert(0, {str(repo_root)!r})
+CONE_CENTRES_M = {CONE_CENTRES_M!r}
+from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.reconstruction.base import Reconstruction
+from forestfuel_core.reconstruction.pilong import write_pilong_folder
+c2w = orbit_c2w({GES_TRACK_FRAMES}, 120.0, 150.0)
+rng = np.random.default_rng(0)
+ground = np.column_stack([rng.uniform(-30, 30, (8000, 2)), np.zeros(8000)])
+cones = []
+for x, y in CONE_CENTRES_M:
+    r, theta = 4.0 * np.sqrt(rng.uniform(0, 1, 3000)), rng.uniform(0, 2 * np.pi, 3000)
+    cones.append(np.column_stack([x + r * np.cos(theta), y + r * np.sin(theta),
+                                  15.0 * (1 - r / 4.0)]))
+points = np.vstack([ground, *cones])
+angle = np.radians(30.0)
+R = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+s, t = {PILONG_SCALE}, np.array([5.0, -3.0, 2.0])
+moved = c2w.copy()
+moved[:, :3, :3] = R @ c2w[:, :3, :3]
+moved[:, :3, 3] = s * c2w[:, :3, 3] @ R.T + t
+recon = Reconstruction(points=(s * points @ R.T + t).astype(np.float32), c2w=moved,
+                       frame_names=[str(i) for i in range(len(c2w))], backend="pilong",
+                       colors=np.full((len(points), 3), 120, np.uint8))
+write_pilong_folder(recon, {str(folder)!r})
+"""
+    subprocess.run([sys.executable, "-c", script], check=True, capture_output=True, text=True)
+    return folder

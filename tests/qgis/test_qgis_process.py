@@ -14,11 +14,14 @@ from pathlib import Path
 import pytest
 from qgis.core import QgsCoordinateReferenceSystem, QgsRasterLayer, QgsVectorLayer
 from qgis_samples import (
+    CONE_CENTRES_M,
     GES_TRACK_CRS,
     GES_TRACK_FRAMES,
+    PILONG_SCALE,
     SMALL_CHM_CRS,
     TREES,
     write_ges_track,
+    write_pilong_reconstruction,
 )
 
 from forestfuel_core import qgis_package
@@ -155,6 +158,14 @@ def test_fuel_of_crowns_edited_by_hand(qgis, segment_run, tmp_path):
         assert feature["fuel_kg"] == pytest.approx(old_fuel * ratio, rel=1e-6)
 
 
+@pytest.fixture(scope="module")
+def ges_scene(tmp_path_factory) -> tuple[Path, Path]:
+    """A GES track and its (non-metric) Pi-Long reconstruction, made by the engine."""
+    folder = tmp_path_factory.mktemp("ges")
+    return (write_ges_track(folder / "orbit.json", REPO_ROOT),
+            write_pilong_reconstruction(folder / "pilong", REPO_ROOT))
+
+
 def test_import_a_ges_camera_track(qgis, tmp_path):
     track = write_ges_track(tmp_path / "orbit.json", REPO_ROOT)
     result = qgis.run_algorithm("track", TRACK=track, OUTPUT=tmp_path / "cameras.gpkg")
@@ -167,6 +178,39 @@ def test_import_a_ges_camera_track(qgis, tmp_path):
     assert cameras.crs() == QgsCoordinateReferenceSystem(GES_TRACK_CRS)
     assert {"frame", "alt_m", "heading_deg", "tilt_deg"} <= set(cameras.fields().names())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cameras.gpkg", "orbit.json"]
+
+
+def test_align_a_reconstruction_to_the_ges_cameras(qgis, ges_scene, tmp_path):
+    track, recon = ges_scene
+    result = qgis.run_algorithm("align", TRACK=track, RECON=recon, OUTPUT=tmp_path / "aligned")
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    assert results["SCALE"] == pytest.approx(1 / PILONG_SCALE, rel=1e-6)
+    assert results["RMSE_M"] < 1e-3
+    assert results["INLIERS"] == results["FRAMES"] == GES_TRACK_FRAMES
+    assert Path(results["CLOUD"]).stat().st_size > 0
+    report = json.loads(Path(results["ALIGNMENT"]).read_text())
+    assert report["crs"] == GES_TRACK_CRS
+
+
+def test_pipeline_from_a_ges_track_and_its_reconstruction(qgis, ges_scene, tmp_path):
+    track, recon = ges_scene
+    result = qgis.run_algorithm("pipeline", TRACK=track, RECON=recon, OUTPUT=tmp_path / "run")
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    layers = {name: QgsVectorLayer(results[name], name, "ogr")
+              for name in ("CROWNS", "TREETOPS", "CAMERAS", "FLIGHT_PATH")}
+    for name, layer in layers.items():
+        assert layer.isValid(), name
+        assert layer.crs() == QgsCoordinateReferenceSystem(GES_TRACK_CRS), name
+    assert layers["CROWNS"].featureCount() == len(CONE_CENTRES_M) == results["TREE_COUNT"]
+    assert set(layers["CROWNS"].fields().names()) >= CROWN_FIELDS
+    assert layers["CAMERAS"].featureCount() == GES_TRACK_FRAMES
+    assert QgsRasterLayer(results["CHM"], "chm").crs() == QgsCoordinateReferenceSystem(
+        GES_TRACK_CRS)
+    assert {"cloud.laz", "alignment.json", "summary.json"} <= {
+        path.name for path in (tmp_path / "run").iterdir()}
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["run"]
 
 
 def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
