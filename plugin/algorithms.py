@@ -134,10 +134,13 @@ class Reconstruct(ForestFuelAlgorithm):
                "Backends: 'pilong' is the paper's Pi-Long (Pi3 in chunks; needs the Pi3 "
                "weights and, in practice, a GPU), 'mvs' is classical multi-view stereo from "
                "the known GES poses (no weights, runs on a CPU), 'auto' picks pilong when "
-               "weights are configured. The folder holds camera_poses.txt and "
-               "pcd/combined_pcd.ply, as Pi-Long writes them; the cloud is not yet metric.")
+               "weights are found. The folder holds camera_poses.txt and "
+               "pcd/combined_pcd.ply, as Pi-Long writes them, and reconstruction.json (backend, "
+               "frames, parameters). A Pi-Long cloud has an arbitrary frame and scale until "
+               "Align to metric scale; an mvs cloud is already metric.")
     config_sections = ("reconstruction",)
     main_config_keys = ("reconstruction.backend",)
+    expected_stages = 2
     deliveries = (Delivery("reconstruction", "OUTPUT"),)
 
     def initAlgorithm(self, config=None):
@@ -415,7 +418,7 @@ class Pipeline(ForestFuelAlgorithm):
         layers."""
         if parameters.get("TRACK") in (None, ""):
             return 3
-        return 5 if parameters.get("RECON") not in (None, "") else 6
+        return 5 if parameters.get("RECON") not in (None, "") else 7
 
     def engine_steps(self, parameters, context, feedback, stage):
         if parameters.get("TRACK") in (None, ""):
@@ -425,7 +428,7 @@ class Pipeline(ForestFuelAlgorithm):
         steps = []
         if not recon:
             recon = str(stage / "reconstruction")
-            steps.append(["reconstruct", str(Path(track).parent), "--out", recon])
+            steps.append(["reconstruct", track, "--out", recon])
         return [*steps, ["run", track, "--recon", recon, "--out", str(stage / "run")],
                 ["track", track, "--out", str(stage / "run" / "cameras.gpkg")]]
 

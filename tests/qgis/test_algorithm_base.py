@@ -196,7 +196,7 @@ def test_pipeline_sources(loaded_plugin, small_chm):
     assert steps("pipeline", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
         ["run", "/e/t.json", "--recon", "/r", "--out", "/stage/run"], cameras]
     assert steps("pipeline", {"TRACK": "/e/t.json"}) == [
-        ["reconstruct", "/e", "--out", "/stage/reconstruction"],
+        ["reconstruct", "/e/t.json", "--out", "/stage/reconstruction"],
         ["run", "/e/t.json", "--recon", "/stage/reconstruction", "--out", "/stage/run"],
         cameras]
     assert steps("pipeline", {"CHM": str(small_chm)}) == [
@@ -206,7 +206,7 @@ def test_pipeline_sources(loaded_plugin, small_chm):
         ["run", "--cloud", "/c.laz", "--crs", "EPSG:26912", "--out", "/stage/run"]]
     pipeline = algorithm("pipeline")
     assert [pipeline.stage_count(p) for p in ({"CHM": "x"}, {"TRACK": "t", "RECON": "r"},
-                                              {"TRACK": "t"})] == [3, 5, 6]
+                                              {"TRACK": "t"})] == [3, 5, 7]
     context = QgsProcessingContext()
     ok, message = pipeline.checkParameterValues({"OUTPUT": "/o"}, context)
     assert not ok and "exactly one input" in message
