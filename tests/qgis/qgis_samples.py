@@ -109,3 +109,19 @@ write_pilong_folder(recon, {str(folder)!r})
 """
     subprocess.run([sys.executable, "-c", script], check=True, capture_output=True, text=True)
     return folder
+
+
+SYNTH_OPTIONS = ("--size", "30", "--trees", "6", "--frames", "16", "--size-px", "240", "136",
+                 "--radius", "40", "--height", "50")
+"""A small synthetic GES export: 6 trees on 30 m x 30 m, 16 frames of 240 x 136 px."""
+
+
+def write_ges_export(folder: Path, engine: Path) -> Path:
+    """A synthetic GES export (tracking JSON, footage/, truth/) rendered by `forestfuel
+    synth`; returns its tracking JSON."""
+    import subprocess
+
+    subprocess.run([str(engine), "--progress", "none", "synth", str(folder), *SYNTH_OPTIONS],
+                   check=True, capture_output=True, text=True)
+    (track,) = folder.glob("*.json")
+    return track

@@ -20,6 +20,7 @@ from qgis_samples import (
     PILONG_SCALE,
     SMALL_CHM_CRS,
     TREES,
+    write_ges_export,
     write_ges_track,
     write_pilong_reconstruction,
 )
@@ -210,6 +211,42 @@ def test_pipeline_from_a_ges_track_and_its_reconstruction(qgis, ges_scene, tmp_p
         GES_TRACK_CRS)
     assert {"cloud.laz", "alignment.json", "summary.json"} <= {
         path.name for path in (tmp_path / "run").iterdir()}
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["run"]
+
+
+@pytest.fixture(scope="module")
+def ges_export(tmp_path_factory, engine_executable) -> Path:
+    """The tracking JSON of a small synthetic GES export with its footage."""
+    return write_ges_export(tmp_path_factory.mktemp("export") / "stand", engine_executable)
+
+
+def test_reconstruct_a_ges_export(qgis, ges_export, tmp_path):
+    mvs = 1  # RECONSTRUCTION_BACKEND choices: auto, mvs, pilong
+    result = qgis.run_algorithm("reconstruct", EXPORT=ges_export.parent,
+                                RECONSTRUCTION_BACKEND=mvs, OUTPUT=tmp_path / "recon")
+    assert result.returncode == 0, result.stdout + result.stderr
+    folder = Path(json_answer(result)["results"]["OUTPUT"])
+    record = json.loads((folder / "reconstruction.json").read_text())
+    assert record["backend"] == "mvs" and record["points"] > 1000
+    poses = (folder / "camera_poses.txt").read_text().splitlines()
+    assert len(poses) == len(list((ges_export.parent / "footage").iterdir()))
+    assert (folder / "pcd" / "combined_pcd.ply").stat().st_size > 0
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["recon"]
+
+
+def test_pipeline_from_a_ges_export(qgis, ges_export, tmp_path):
+    """GES export -> reconstruction -> everything, in one algorithm."""
+    result = qgis.run_algorithm("pipeline", TRACK=ges_export, RECONSTRUCTION_BACKEND=1,
+                                OUTPUT=tmp_path / "run")
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    crowns = QgsVectorLayer(results["CROWNS"], "crowns", "ogr")
+    cameras = QgsVectorLayer(results["CAMERAS"], "cameras", "ogr")
+    utm = QgsVectorLayer(results["FLIGHT_PATH"], "path", "ogr").crs()
+    assert crowns.isValid() and cameras.isValid()
+    assert utm.authid().startswith("EPSG:326") and crowns.crs() == utm == cameras.crs()
+    assert crowns.featureCount() == results["TREE_COUNT"] > 0
+    assert cameras.featureCount() == len(list((ges_export.parent / "footage").iterdir()))
     assert sorted(path.name for path in tmp_path.iterdir()) == ["run"]
 
 
