@@ -15,7 +15,7 @@ from forestfuel_core import __version__
 from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import make_progress
 
-COMMANDS = ("config",)
+COMMANDS = ("config", "synth")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
 EXIT_USER_ERROR = 2

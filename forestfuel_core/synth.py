@@ -1,0 +1,719 @@
+"""A synthetic GES export of a forest stand whose every tree is known.
+
+A procedural stand (conifers with conical crowns, broadleaf trees with rounded, overlapping
+crowns) on sloped, gently rolling terrain is ray-cast with open3d from a GES-like orbit into a
+folder laid out like a GES export, with the ground truth beside it:
+
+    OUT/<name>.json               GES 3D camera tracking JSON (`ges.write_tracking_json`)
+    OUT/footage/<name>_<i>.jpeg   the rendered frames
+    OUT/truth.gpkg                layers "trees" (one point per stem) and "crowns" (the
+                                  visible part of each crown, as seen from straight above)
+    OUT/truth_chm.tif             canopy height model (m), UTM grid; truth_dtm.tif (m above
+                                  sea level) and truth_labels.tif (tree_id of the visible crown)
+    OUT/scene.json                the parameters and seed that made it, and stand totals
+
+Surfaces carry procedural solid textures (value noise in world coordinates, so every view sees
+the same surface) and are lit by a sun with cast shadows: stereo needs texture, as on real
+imagery. Everything is deterministic from the seed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import geopandas as gpd
+import numpy as np
+import open3d as o3d
+import pyproj
+import rasterio
+import rasterio.features
+import shapely
+from PIL import Image
+from scipy.ndimage import map_coordinates
+from scipy.spatial.transform import Rotation
+
+from forestfuel_core import __version__
+from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.cameras import Intrinsics
+from forestfuel_core.errors import InputError
+from forestfuel_core.geodesy import LocalFrame
+from forestfuel_core.ges import write_tracking_json
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.progress import ProgressCallback, no_progress
+
+CONIFER, BROADLEAF = "conifer", "broadleaf"
+CANOPY_MIN_HEIGHT_M = 2.0
+"""Truth canopy: CHM >= this (the forestry convention the default preset uses)."""
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+@dataclass(frozen=True)
+class StandSpec:
+    """The forest: where it is, its terrain and its trees."""
+
+    latitude_deg: float = 44.2167
+    longitude_deg: float = -122.2500
+    """Default: H.J. Andrews Experimental Forest, Oregon (temperate: alpha_geo = 1)."""
+    ground_altitude_m: float = 700.0
+    """Ground height above sea level at the stand centre (the scene's ENU origin)."""
+    size_m: float = 90.0
+    """Side of the square stand, centred on the origin, sides along east and north."""
+    slope_deg: float = 10.0
+    downslope_azimuth_deg: float = 225.0
+    """Compass direction the slope falls towards."""
+    relief_m: float = 1.5
+    """Amplitude of the rolling terrain on top of the plane slope."""
+    n_trees: int = 100
+    conifer_fraction: float = 0.5
+    conifer_height_m: tuple[float, float] = (12.0, 28.0)
+    broadleaf_height_m: tuple[float, float] = (8.0, 22.0)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class OrbitSpec:
+    """A GES-style circular orbit around the stand centre."""
+
+    radius_m: float = 90.0
+    height_m: float = 130.0
+    """Camera height above the stand centre's ground."""
+    tilt_deg: float | None = None
+    """GES tilt (0 = straight down); None looks at the stand centre."""
+    frames: int = 40
+    fov_vertical_deg: float = 35.0
+    width: int = 640
+    height: int = 360
+    start_azimuth_deg: float = 180.0
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """Everything that decides the rendered export; equal specs give identical files."""
+
+    stand: StandSpec = field(default_factory=StandSpec)
+    orbit: OrbitSpec = field(default_factory=OrbitSpec)
+    name: str = "forestfuel_synthetic"
+    supersample: int = 2
+    """Rays per pixel along each axis (anti-aliasing)."""
+    truth_cell_size_m: float = 0.25
+    jpeg_quality: int = 92
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> SceneSpec:
+        stand = dict(values.get("stand", {}))
+        for key in ("conifer_height_m", "broadleaf_height_m"):
+            if key in stand:
+                stand[key] = tuple(stand[key])
+        rest = {k: v for k, v in values.items() if k not in ("stand", "orbit")}
+        return cls(StandSpec(**stand), OrbitSpec(**values.get("orbit", {})), **rest)
+
+
+# --------------------------------------------------------------------------- the stand
+
+
+@dataclass(frozen=True)
+class Stand:
+    """The trees of a stand, in the scene's ENU frame (metres), one entry per tree.
+
+    x_m, y_m: stem position; ground_z_m: terrain height there; height_m: apex above that
+    ground; crown_radius_m: widest horizontal crown radius; crown_base_m: height of the crown's
+    lowest point above the ground; species: "conifer" or "broadleaf".
+    """
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    ground_z_m: np.ndarray
+    height_m: np.ndarray
+    crown_radius_m: np.ndarray
+    crown_base_m: np.ndarray
+    species: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.x_m)
+
+
+class Terrain:
+    """Ground height z(x, y) in ENU metres: a plane slope plus smooth rolling relief."""
+
+    def __init__(self, spec: StandSpec, rng: np.random.Generator):
+        azimuth = math.radians(spec.downslope_azimuth_deg)
+        self.gradient = -math.tan(math.radians(spec.slope_deg)) * np.array(
+            [math.sin(azimuth), math.cos(azimuth)])
+        n_waves = 6
+        wavelength_m = rng.uniform(25.0, 80.0, n_waves)
+        direction = rng.uniform(0.0, 2.0 * math.pi, n_waves)
+        self.wave_vectors = (2.0 * math.pi / wavelength_m)[:, None] * np.column_stack(
+            [np.cos(direction), np.sin(direction)])
+        self.phases = rng.uniform(0.0, 2.0 * math.pi, n_waves)
+        self.amplitude_m = spec.relief_m / math.sqrt(n_waves / 2.0)
+        self.offset_m = 0.0
+        self.offset_m = -float(self.height_at(np.zeros(1), np.zeros(1))[0])  # z(0, 0) = 0
+
+    def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        xy = np.stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)], -1)
+        waves = np.sin(xy @ self.wave_vectors.T + self.phases).sum(axis=-1)
+        return xy @ self.gradient + self.amplitude_m * waves + self.offset_m
+
+
+def make_stand(spec: StandSpec, terrain: Terrain, rng: np.random.Generator) -> Stand:
+    """Place trees by dart throwing: crowns may touch (conifers) or overlap (broadleaf), but
+    treetops stay far enough apart, and clear enough of their neighbours' crowns, to be told
+    apart on a canopy height model."""
+    half = spec.size_m / 2.0
+    x, y, h, r, base, conifer = ([] for _ in range(6))
+    attempts = 0
+    while len(x) < spec.n_trees and attempts < 200 * spec.n_trees:
+        attempts += 1
+        is_conifer = bool(rng.random() < spec.conifer_fraction)
+        if is_conifer:
+            height = rng.uniform(*spec.conifer_height_m)
+            radius = 0.13 * height + rng.uniform(0.5, 1.0)
+            crown_base = height * rng.uniform(0.3, 0.45)
+        else:
+            height = rng.uniform(*spec.broadleaf_height_m)
+            radius = 0.22 * height + rng.uniform(0.5, 1.5)
+            crown_base = height * rng.uniform(0.35, 0.5)
+        px, py = rng.uniform(-half + 2.0, half - 2.0, 2)
+        if x and not _fits(px, py, height, radius, crown_base, is_conifer,
+                           *(np.array(a) for a in (x, y, h, r, base, conifer))):
+            continue
+        for values, value in zip((x, y, h, r, base, conifer),
+                                 (px, py, height, radius, crown_base, is_conifer), strict=True):
+            values.append(value)
+    if len(x) < spec.n_trees:
+        raise InputError(f"only {len(x)} of {spec.n_trees} trees fit in a "
+                         f"{spec.size_m:g} m stand; ask for fewer trees or a larger stand",
+                         field="n_trees")
+    x_m, y_m = np.array(x), np.array(y)
+    return Stand(x_m=x_m, y_m=y_m, ground_z_m=terrain.height_at(x_m, y_m),
+                 height_m=np.array(h), crown_radius_m=np.array(r), crown_base_m=np.array(base),
+                 species=np.where(np.array(conifer), CONIFER, BROADLEAF))
+
+
+_MIN_TOP_SPACING_M = 4.0
+_MIN_TOP_CLEARANCE_M = 1.5
+
+
+def _fits(px, py, height, radius, crown_base, is_conifer, x, y, h, r, base, conifer) -> bool:
+    """May a tree go at (px, py) beside the trees already placed (arrays)?"""
+    dist = np.hypot(x - px, y - py)
+    factor = np.where(conifer & is_conifer, 0.95,
+                      np.where(~conifer & (not is_conifer), 0.75, 0.85))
+    if np.any(dist < np.maximum(factor * (r + radius), _MIN_TOP_SPACING_M)):
+        return False
+    # each treetop stands clear of the other crown (heights above a common flat ground)
+    theirs_over_new = crown_surface_m(conifer, h, r, base, dist)
+    new_over_theirs = crown_surface_m(np.full(len(x), is_conifer), height, radius, crown_base,
+                                      dist)
+    return bool(np.all(theirs_over_new < height - _MIN_TOP_CLEARANCE_M)
+                and np.all(new_over_theirs < h - _MIN_TOP_CLEARANCE_M))
+
+
+def crown_surface_m(conifer, height_m, radius_m, base_m, distance_m) -> np.ndarray:
+    """Height of the smooth crown envelope (m above the stem's ground) at a horizontal
+    distance from the stem; -inf outside the crown. Arrays broadcast."""
+    conifer, h, r, base, d = np.broadcast_arrays(conifer, height_m, radius_m, base_m,
+                                                 distance_m)
+    t = np.clip(d / r, 0.0, 1.0)
+    cone = h - t ** (1.0 / 0.95) * (h - base)
+    c = (h - base) / 2.0
+    dome = h - c + c * np.sqrt(1.0 - t**2)
+    return np.where(d < r, np.where(conifer, cone, dome), -np.inf)
+
+
+# --------------------------------------------------------------------------- textures
+
+
+class SolidNoise:
+    """Smooth value noise in world coordinates (2-D or 3-D), in [0, 1] around 0.5.
+
+    Random lattice values on a periodic tile, interpolated linearly, summed over octaves that
+    are each rotated and shifted at random so the tile's period never shows.
+    """
+
+    def __init__(self, rng: np.random.Generator, dims: int, octaves: int = 3, tile: int = 64):
+        self.tile = rng.random((tile,) * dims).astype(np.float32)
+        self.rotations = (Rotation.random(octaves, random_state=rng).as_matrix()
+                          if dims == 3 else
+                          [_rotation_2d(a) for a in rng.uniform(0, 2 * math.pi, octaves)])
+        self.offsets = rng.uniform(0.0, tile, (octaves, dims))
+
+    def __call__(self, points: np.ndarray, scale_m: float) -> np.ndarray:
+        """Noise at (N, dims) points; `scale_m` is the feature size of the coarsest octave."""
+        total = np.zeros(len(points), dtype=np.float32)
+        weight = 0.0
+        for octave, (rot, offset) in enumerate(zip(self.rotations, self.offsets, strict=True)):
+            coords = (points @ np.asarray(rot).T) * (2.0**octave / scale_m) + offset
+            amplitude = 0.5**octave
+            total += amplitude * map_coordinates(self.tile, coords.T, order=1, mode="grid-wrap")
+            weight += amplitude
+        return total / weight
+
+
+def _rotation_2d(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+# --------------------------------------------------------------------------- meshes
+
+
+def _revolution_mesh(radius: np.ndarray, z: np.ndarray, centre_xy: tuple[float, float],
+                     n_theta: int) -> tuple[np.ndarray, np.ndarray]:
+    """A closed surface of revolution: ring j has radius[j, k] at angle k and height z[j].
+
+    radius: (J, n_theta); the first and last rings are usually 0 (apex, bottom pole).
+    Returns vertices (J * n_theta, 3) and triangles (2 * (J - 1) * n_theta, 3).
+    """
+    theta = np.linspace(0.0, 2.0 * math.pi, n_theta, endpoint=False)
+    x = centre_xy[0] + radius * np.cos(theta)
+    y = centre_xy[1] + radius * np.sin(theta)
+    vertices = np.stack([x, y, np.broadcast_to(z[:, None], radius.shape)], -1).reshape(-1, 3)
+    j, k = np.meshgrid(np.arange(len(z) - 1), np.arange(n_theta), indexing="ij")
+    a = j * n_theta + k
+    b = j * n_theta + (k + 1) % n_theta
+    c, d = a + n_theta, b + n_theta
+    triangles = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3),
+                                np.stack([b, c, d], -1).reshape(-1, 3)])
+    return vertices, triangles
+
+
+def _crown_mesh(stand: Stand, i: int, noise: SolidNoise) -> tuple[np.ndarray, np.ndarray]:
+    """Crown of tree i: a cone with whorls (conifer) or a lumpy ellipsoid (broadleaf)."""
+    n_rings, n_theta = 28, 36
+    x0, y0, z0 = stand.x_m[i], stand.y_m[i], stand.ground_z_m[i]
+    h, r, base = stand.height_m[i], stand.crown_radius_m[i], stand.crown_base_m[i]
+    theta = np.linspace(0.0, 2.0 * math.pi, n_theta, endpoint=False)
+    if stand.species[i] == CONIFER:
+        s = np.linspace(0.0, 1.0, n_rings - 1)  # 0 at the apex, 1 at the crown base
+        whorl = 1.0 + 0.12 * ((s * (h - base) / 1.6) % 1.0 - 0.5)
+        ring_r = np.append(r * s**0.95 * whorl, 0.0)  # closed underneath, at the stem
+        z = np.append(z0 + h - s * (h - base), z0 + base + 0.5)
+        lump_weight = np.append(np.minimum(s * 4.0, 1.0), 0.0)
+        amp = 0.10
+    else:
+        phi = np.linspace(0.0, math.pi, n_rings)  # polar angle from the top
+        c = (h - base) / 2.0
+        ring_r = r * np.sin(phi)
+        z = z0 + h - c + c * np.cos(phi)
+        lump_weight = np.sin(phi) ** 2
+        amp = 0.14
+    ring = np.broadcast_to(ring_r[:, None], (n_rings, n_theta))
+    probe = np.stack([x0 + np.cos(theta)[None, :] * ring, y0 + np.sin(theta)[None, :] * ring,
+                      np.broadcast_to(z[:, None], ring.shape)], -1).reshape(-1, 3)
+    bumps = (noise(probe, 1.3).reshape(ring.shape) - 0.5) * 4.0
+    radius = ring * (1.0 + amp * lump_weight[:, None] * bumps)
+    return _revolution_mesh(radius, z, (x0, y0), n_theta)
+
+
+def _trunk_mesh(stand: Stand, i: int) -> tuple[np.ndarray, np.ndarray]:
+    n_theta = 8
+    r = 0.12 + 0.012 * stand.height_m[i]
+    z0 = stand.ground_z_m[i]
+    z = np.array([z0 + stand.crown_base_m[i] + 1.0, z0 + stand.crown_base_m[i] + 1.0,
+                  z0 - 1.0, z0 - 1.0])
+    radius = np.broadcast_to(np.array([0.0, r, r, 0.0])[:, None], (4, n_theta))
+    return _revolution_mesh(radius, z, (stand.x_m[i], stand.y_m[i]), n_theta)
+
+
+def _terrain_mesh(terrain: Terrain, half_extent_m: float, spacing_m: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    n = int(math.ceil(2.0 * half_extent_m / spacing_m)) + 1
+    coords = np.linspace(-half_extent_m, half_extent_m, n)
+    x, y = np.meshgrid(coords, coords, indexing="xy")
+    vertices = np.column_stack([x.ravel(), y.ravel(), terrain.height_at(x, y).ravel()])
+    j, k = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a = j * n + k
+    b, c = a + 1, a + n
+    d = c + 1
+    triangles = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                                np.stack([b, d, c], -1).reshape(-1, 3)])
+    return vertices, triangles
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+@dataclass(frozen=True)
+class Lighting:
+    sun_azimuth_deg: float = 135.0
+    sun_elevation_deg: float = 52.0
+    ambient: float = 0.42
+    direct: float = 0.85
+
+    @property
+    def sun_direction(self) -> np.ndarray:
+        az, el = math.radians(self.sun_azimuth_deg), math.radians(self.sun_elevation_deg)
+        return np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
+
+
+_TERRAIN, _TREES = 0, 1
+_CROWN, _TRUNK = 0, 1
+_SKY = np.array([0.62, 0.72, 0.86], dtype=np.float32)
+
+
+class SceneRenderer:
+    """The stand's meshes in an open3d ray-casting scene, with textures and lighting.
+
+    `render(c2w, intrinsics)` gives the image seen by a pinhole camera (OpenCV axes, pixel
+    centres at half-integer coordinates, as `Intrinsics` defines them); `top_view(x, y)` casts
+    vertical rays for the truth rasters.
+    """
+
+    def __init__(self, stand: Stand, terrain: Terrain, terrain_half_extent_m: float,
+                 rng: np.random.Generator, lighting: Lighting | None = None):
+        self.stand = stand
+        self.lighting = lighting or Lighting()
+        self.shape_noise = SolidNoise(rng, 3)
+        self.foliage_noise = SolidNoise(rng, 3)
+        self.ground_noise = SolidNoise(rng, 2, octaves=4)
+        self.ground_patch_noise = SolidNoise(rng, 2, octaves=2)
+        self.tree_tint = rng.uniform(0.8, 1.2, (len(stand), 3)).astype(np.float32)
+        self.tree_tint[:, :] *= rng.uniform(0.85, 1.15, (len(stand), 1)).astype(np.float32)
+
+        parts_v, parts_t, tree_of, part_of = [], [], [], []
+        n_vertices = 0
+        for i in range(len(stand)):
+            for part, (v, t) in ((_CROWN, _crown_mesh(stand, i, self.shape_noise)),
+                                 (_TRUNK, _trunk_mesh(stand, i))):
+                parts_v.append(v)
+                parts_t.append(t + n_vertices)
+                n_vertices += len(v)
+                tree_of.append(np.full(len(t), i, dtype=np.int32))
+                part_of.append(np.full(len(t), part, dtype=np.uint8))
+        self.triangle_tree = np.concatenate(tree_of)
+        self.triangle_part = np.concatenate(part_of)
+
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.terrain_only = o3d.t.geometry.RaycastingScene()
+        terrain_v, terrain_t = _terrain_mesh(terrain, terrain_half_extent_m, 2.0)
+        for scene in (self.scene, self.terrain_only):
+            scene.add_triangles(o3d.core.Tensor(terrain_v.astype(np.float32)),
+                                o3d.core.Tensor(terrain_t.astype(np.uint32)))
+        self.scene.add_triangles(o3d.core.Tensor(np.concatenate(parts_v).astype(np.float32)),
+                                 o3d.core.Tensor(np.concatenate(parts_t).astype(np.uint32)))
+
+    def _cast(self, scene, origins: np.ndarray, directions: np.ndarray) -> dict:
+        rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
+        hits = scene.cast_rays(o3d.core.Tensor(rays))
+        return {k: v.numpy() for k, v in hits.items()}
+
+    def render(self, c2w: np.ndarray, intrinsics: Intrinsics, supersample: int = 2
+               ) -> np.ndarray:
+        """(H, W, 3) uint8 sRGB image."""
+        k = intrinsics
+        ss = supersample
+        u = (np.arange(k.width * ss) + 0.5) / ss
+        v = (np.arange(k.height * ss) + 0.5) / ss
+        uu, vv = np.meshgrid(u, v, indexing="xy")
+        cam = np.stack([(uu - k.cx) / k.fx, (vv - k.cy) / k.fy, np.ones_like(uu)], -1)
+        directions = cam.reshape(-1, 3) @ c2w[:3, :3].T
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        origins = np.broadcast_to(c2w[:3, 3], directions.shape)
+        linear = self._shade(origins, directions)
+        image = linear.reshape(k.height, ss, k.width, ss, 3).mean(axis=(1, 3))
+        return (np.clip(image, 0.0, 1.0) ** (1.0 / 2.2) * 255.0 + 0.5).astype(np.uint8)
+
+    def _shade(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        hits = self._cast(self.scene, origins, directions)
+        t = hits["t_hit"]
+        hit = np.isfinite(t)
+        colour = np.broadcast_to(_SKY, (len(t), 3)).copy()
+        if not hit.any():
+            return colour
+        points = origins[hit] + t[hit, None] * directions[hit]
+        normals = hits["primitive_normals"][hit].astype(np.float64)
+        facing = np.sum(normals * directions[hit], axis=1) > 0
+        normals[facing] *= -1.0
+        albedo = self._albedo(points, hits["geometry_ids"][hit], hits["primitive_ids"][hit])
+        sun = self.lighting.sun_direction
+        lambert = np.clip(normals @ sun, 0.0, None)
+        lit = lambert > 0
+        shadow_origins = points[lit] + 0.05 * normals[lit] + 0.02 * sun
+        shadow = self._cast(self.scene, shadow_origins,
+                            np.broadcast_to(sun, shadow_origins.shape))
+        in_sun = np.zeros(len(points), dtype=bool)
+        in_sun[np.flatnonzero(lit)[~np.isfinite(shadow["t_hit"])]] = True
+        light = self.lighting.ambient + self.lighting.direct * lambert * in_sun
+        colour[hit] = albedo * light[:, None].astype(np.float32)
+        return colour
+
+    def _albedo(self, points: np.ndarray, geometry: np.ndarray, primitive: np.ndarray
+                ) -> np.ndarray:
+        """Linear RGB reflectance at surface points."""
+        albedo = np.empty((len(points), 3), dtype=np.float32)
+        ground = geometry == _TERRAIN
+        if ground.any():
+            xy = points[ground, :2]
+            patch = self.ground_patch_noise(xy, 9.0)
+            grain = self.ground_noise(xy, 1.6)
+            grass = np.array([0.20, 0.27, 0.10], dtype=np.float32)
+            dry = np.array([0.42, 0.38, 0.22], dtype=np.float32)
+            soil = np.array([0.30, 0.23, 0.16], dtype=np.float32)
+            mix = np.clip((patch - 0.35) * 4.0, 0.0, 1.0)[:, None]
+            base = grass * (1.0 - mix) + dry * mix
+            bare = np.clip((0.38 - grain) * 6.0, 0.0, 1.0)[:, None]
+            base = base * (1.0 - bare) + soil * bare
+            albedo[ground] = base * (0.55 + 0.9 * grain)[:, None]
+        tree = ~ground
+        if tree.any():
+            triangle = primitive[tree]
+            index = self.triangle_tree[triangle]
+            crown = self.triangle_part[triangle] == _CROWN
+            conifer = self.stand.species[index] == CONIFER
+            base = np.where(conifer[:, None], np.array([0.07, 0.15, 0.07], dtype=np.float32),
+                            np.array([0.14, 0.25, 0.06], dtype=np.float32))
+            base = base * self.tree_tint[index]
+            p = points[tree]
+            clumps = self.foliage_noise(p, 1.1)
+            leaves = self.shape_noise(p * 3.1 + 17.0, 0.6)
+            shade = 0.35 + 1.3 * clumps * (0.5 + leaves)
+            bark = np.array([0.25, 0.18, 0.12], dtype=np.float32)
+            albedo[tree] = np.where(crown[:, None], base * shade[:, None],
+                                    bark * (0.7 + 0.6 * leaves)[:, None])
+        return albedo
+
+    def top_view(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vertical rays at ENU (x, y): surface height, ground height (m) and the tree index
+        of the topmost surface (-1 where it is ground)."""
+        origins = np.column_stack([x, y, np.full(len(x), 10_000.0)])
+        down = np.broadcast_to(np.array([0.0, 0.0, -1.0]), origins.shape)
+        top = self._cast(self.scene, origins, down)
+        ground = self._cast(self.terrain_only, origins, down)
+        surface_z = 10_000.0 - top["t_hit"].astype(np.float64)
+        ground_z = 10_000.0 - ground["t_hit"].astype(np.float64)
+        tree = np.where(top["geometry_ids"] == _TREES,
+                        self.triangle_tree[np.minimum(top["primitive_ids"],
+                                                      len(self.triangle_tree) - 1)], -1)
+        return surface_z, ground_z, tree
+
+
+# --------------------------------------------------------------------------- the scene
+
+
+@dataclass
+class SyntheticScene:
+    """A stand, its cameras and a renderer, all in the ENU frame `frame`."""
+
+    spec: SceneSpec
+    frame: LocalFrame
+    stand: Stand
+    terrain: Terrain
+    c2w_enu: np.ndarray
+    intrinsics: Intrinsics
+    renderer: SceneRenderer
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """The rendered frames, in order, as (H, W, 3) uint8 images."""
+        for c2w in self.c2w_enu:
+            yield self.renderer.render(c2w, self.intrinsics, self.spec.supersample)
+
+
+def orbit_poses(orbit: OrbitSpec) -> np.ndarray:
+    """(frames, 4, 4) ENU camera-to-world poses of the orbit around the stand centre."""
+    if orbit.frames < 3:
+        raise InputError("an orbit needs at least 3 frames", field="orbit.frames")
+    if orbit.radius_m <= 0 or orbit.height_m <= 0:
+        raise InputError("orbit radius and height must be positive", field="orbit")
+    target_z = 0.0
+    if orbit.tilt_deg is not None:
+        if not 0.0 < orbit.tilt_deg < 90.0:
+            raise InputError("tilt must be between 0 and 90 degrees", field="orbit.tilt_deg")
+        target_z = orbit.height_m - orbit.radius_m / math.tan(math.radians(orbit.tilt_deg))
+    return orbit_c2w(orbit.frames, orbit.radius_m, orbit.height_m - target_z,
+                     (0.0, 0.0, target_z), start_azimuth_deg=orbit.start_azimuth_deg)
+
+
+def build_scene(spec: SceneSpec) -> SyntheticScene:
+    """Generate the stand, place the cameras and build the renderer (nothing is written)."""
+    rng = np.random.default_rng(spec.stand.seed)
+    frame = LocalFrame(spec.stand.latitude_deg, spec.stand.longitude_deg,
+                       spec.stand.ground_altitude_m, "synthetic stand centre")
+    terrain = Terrain(spec.stand, rng)
+    stand = make_stand(spec.stand, terrain, rng)
+    c2w = orbit_poses(spec.orbit)
+    intrinsics = Intrinsics.from_vertical_fov(spec.orbit.width, spec.orbit.height,
+                                              spec.orbit.fov_vertical_deg)
+    extent = _ground_extent(c2w, intrinsics, terrain_z_min=-spec.stand.size_m)
+    renderer = SceneRenderer(stand, terrain, extent, rng)
+    return SyntheticScene(spec, frame, stand, terrain, c2w, intrinsics, renderer)
+
+
+def _ground_extent(c2w: np.ndarray, k: Intrinsics, terrain_z_min: float) -> float:
+    """Half side of a terrain square that every image corner ray meets (capped at 3 km)."""
+    corners = np.array([[0, 0, 1], [k.width, 0, 1], [0, k.height, 1], [k.width, k.height, 1]],
+                       dtype=np.float64)
+    cam = (corners - [k.cx, k.cy, 0]) / [k.fx, k.fy, 1]
+    reach = 0.0
+    for pose in c2w:
+        d = cam @ pose[:3, :3].T
+        c = pose[:3, 3]
+        down = d[:, 2] < -1e-6
+        t = np.where(down, (terrain_z_min - c[2]) / np.where(down, d[:, 2], -1.0), np.inf)
+        xy = c[:2] + np.where(np.isfinite(t), t, 0.0)[:, None] * d[:, :2]
+        far = np.max(np.abs(xy)) if np.all(np.isfinite(t)) else np.inf
+        reach = max(reach, far)
+    return float(min(reach + 20.0, 3000.0))
+
+
+# --------------------------------------------------------------------------- truth
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth on a UTM grid: CHM and DTM (m) and visible-crown labels (tree_id, 0 = none)."""
+
+    grid: GridSpec
+    chm_m: np.ndarray
+    dtm_m: np.ndarray
+    labels: np.ndarray
+    trees: gpd.GeoDataFrame
+    crowns: gpd.GeoDataFrame
+
+    @property
+    def canopy_area_m2(self) -> float:
+        return float(np.count_nonzero(self.chm_m >= CANOPY_MIN_HEIGHT_M) * self.grid.cell_area_m2)
+
+
+def compute_truth(scene: SyntheticScene) -> Truth:
+    """Rasterise the true surface from straight above onto the scene's UTM grid."""
+    frame, stand = scene.frame, scene.stand
+    crs = frame.utm_crs
+    half = scene.spec.stand.size_m / 2.0 + 10.0
+    corners = frame.enu_to_utm(np.array([[-half, -half, 0], [half, -half, 0],
+                                         [half, half, 0], [-half, half, 0]], dtype=float))
+    grid = GridSpec.covering(corners[:, 0].min(), corners[:, 1].min(), corners[:, 0].max(),
+                             corners[:, 1].max(), scene.spec.truth_cell_size_m, crs)
+    rows, cols = np.mgrid[0:grid.height, 0:grid.width]
+    x_utm, y_utm = grid.cell_centers(rows.ravel(), cols.ravel())
+    to_geodetic = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    lon, lat = to_geodetic.transform(x_utm, y_utm)
+    enu = frame.geodetic_to_enu(lat, lon, np.full(len(lat), frame.h0_m))
+    surface_z, ground_z, tree = scene.renderer.top_view(enu[:, 0], enu[:, 1])
+    chm = (surface_z - ground_z).reshape(grid.shape).astype(np.float32)
+    dtm = (ground_z + frame.h0_m).reshape(grid.shape).astype(np.float32)
+    labels = np.where((tree >= 0).reshape(grid.shape) & (chm >= CANOPY_MIN_HEIGHT_M),
+                      tree.reshape(grid.shape) + 1, 0).astype(np.int32)
+
+    tree_id = np.arange(1, len(stand) + 1)
+    stems = frame.enu_to_utm(np.column_stack([stand.x_m, stand.y_m, stand.ground_z_m]))
+    trees = gpd.GeoDataFrame({
+        "tree_id": tree_id, "species": stand.species.astype(str),
+        "height_m": stand.height_m.round(3), "crown_radius_m": stand.crown_radius_m.round(3),
+        "crown_base_m": stand.crown_base_m.round(3),
+        "ground_altitude_m": (stand.ground_z_m + frame.h0_m).round(3),
+    }, geometry=shapely.points(stems[:, 0], stems[:, 1]), crs=crs)
+
+    shapes = rasterio.features.shapes(labels, mask=labels > 0, transform=grid.transform,
+                                      connectivity=4)
+    pieces: dict[int, list] = {}
+    for geometry, value in shapes:
+        pieces.setdefault(int(value), []).append(shapely.geometry.shape(geometry))
+    ids = sorted(pieces)
+    polygons = [shapely.union_all(pieces[i]) for i in ids]
+    crowns = gpd.GeoDataFrame({
+        "tree_id": np.array(ids, dtype=np.int64),
+        "species": stand.species[np.array(ids, dtype=int) - 1].astype(str),
+        "height_m": stand.height_m[np.array(ids, dtype=int) - 1].round(3),
+        "area_m2": [round(float(np.count_nonzero(labels == i)) * grid.cell_area_m2, 4)
+                    for i in ids],
+    }, geometry=polygons, crs=crs)
+    return Truth(grid, chm, dtm, labels, trees, crowns)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def frame_file_name(name: str, index: int, n_frames: int) -> str:
+    """GES frame names: `<name>_<index>.jpeg`, zero-padded to at least three digits."""
+    return f"{name}_{index:0{max(3, len(str(n_frames - 1)))}d}.jpeg"
+
+
+def write_synthetic_export(spec: SceneSpec, out_dir: str | Path,
+                           on_progress: ProgressCallback | None = None) -> Path:
+    """Render `spec` into `out_dir` as a GES export with its ground truth (see module doc).
+
+    Written atomically: on error nothing is left at `out_dir`. Returns the tracking JSON path.
+    """
+    out_dir = Path(out_dir)
+    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
+        raise InputError("already exists and is not an empty folder; choose a new one", out_dir)
+    report = on_progress or no_progress
+    report(0.0, "building the stand")
+    scene = build_scene(spec)
+    n = len(scene.c2w_enu)
+    with atomic_output_dir(out_dir) as stage:
+        footage = stage / "footage"
+        footage.mkdir()
+        for i, image in enumerate(scene.frames()):
+            Image.fromarray(image).save(footage / frame_file_name(spec.name, i, n),
+                                        format="JPEG", quality=spec.jpeg_quality)
+            report(0.9 * (i + 1) / n, f"rendered frame {i + 1}/{n}")
+        write_tracking_json(stage / f"{spec.name}.json", scene.c2w_enu, scene.frame,
+                            width=spec.orbit.width, height=spec.orbit.height,
+                            fov_vertical_deg=spec.orbit.fov_vertical_deg, name=spec.name,
+                            origin_name="stand centre")
+        report(0.92, "ground truth")
+        truth = compute_truth(scene)
+        _write_truth(truth, stage)
+        summary = {
+            "generator": f"forestfuel {__version__} synth",
+            "spec": spec.to_dict(),
+            "crs": truth.grid.crs.to_string(),
+            "trees": len(scene.stand),
+            "conifers": int(np.count_nonzero(scene.stand.species == CONIFER)),
+            "broadleaf": int(np.count_nonzero(scene.stand.species == BROADLEAF)),
+            "canopy_area_m2": round(truth.canopy_area_m2, 3),
+            "canopy_min_height_m": CANOPY_MIN_HEIGHT_M,
+            "frame_origin": {"latitude": scene.frame.lat0_deg,
+                             "longitude": scene.frame.lon0_deg,
+                             "altitude_m": scene.frame.h0_m},
+        }
+        (stage / "scene.json").write_text(json.dumps(summary, indent=2) + "\n",
+                                          encoding="utf-8")
+    report(1.0, f"{n} frames, {len(scene.stand)} trees")
+    return out_dir / f"{spec.name}.json"
+
+
+def _write_truth(truth: Truth, folder: Path) -> None:
+    profile = {"driver": "GTiff", "width": truth.grid.width, "height": truth.grid.height,
+               "count": 1, "crs": truth.grid.crs, "transform": truth.grid.transform,
+               "compress": "deflate", "tiled": True, "blockxsize": 256, "blockysize": 256}
+    for name, array, nodata in (("truth_chm.tif", truth.chm_m, None),
+                                ("truth_dtm.tif", truth.dtm_m, None),
+                                ("truth_labels.tif", truth.labels, 0)):
+        with rasterio.open(folder / name, "w", dtype=array.dtype.name, nodata=nodata,
+                           **profile) as dst:
+            dst.write(array, 1)
+    truth.trees.to_file(folder / "truth.gpkg", layer="trees", driver="GPKG", engine="pyogrio")
+    truth.crowns.to_file(folder / "truth.gpkg", layer="crowns", driver="GPKG",
+                         engine="pyogrio")
+
+
+def read_truth(export_dir: str | Path) -> Truth:
+    """Read the ground truth written beside a synthetic export."""
+    folder = Path(export_dir)
+    arrays = {}
+    for name in ("truth_chm.tif", "truth_dtm.tif", "truth_labels.tif"):
+        path = folder / name
+        if not path.is_file():
+            raise InputError("no ground truth here (not a `forestfuel synth` folder?)", path)
+        with rasterio.open(path) as src:
+            arrays[name] = src.read(1)
+            transform, crs, shape = src.transform, src.crs, src.shape
+    grid = GridSpec(transform.c, transform.f, transform.a, shape[1], shape[0],
+                    pyproj.CRS.from_user_input(crs))
+    trees = gpd.read_file(folder / "truth.gpkg", layer="trees", engine="pyogrio")
+    crowns = gpd.read_file(folder / "truth.gpkg", layer="crowns", engine="pyogrio")
+    return Truth(grid, arrays["truth_chm.tif"], arrays["truth_dtm.tif"],
+                 arrays["truth_labels.tif"], trees, crowns)

@@ -1,0 +1,125 @@
+"""The synthetic GES export: layout, round trip through the GES reader, truth, determinism."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from PIL import Image
+
+from forestfuel_core.cli import main
+from forestfuel_core.errors import InputError
+from forestfuel_core.ges import read_track
+from forestfuel_core.synth import (
+    CONIFER,
+    OrbitSpec,
+    SceneSpec,
+    StandSpec,
+    build_scene,
+    read_truth,
+    write_synthetic_export,
+)
+
+SMALL = SceneSpec(
+    stand=StandSpec(size_m=40.0, n_trees=20, seed=3),
+    orbit=OrbitSpec(radius_m=50.0, height_m=80.0, frames=5, width=160, height=90,
+                    fov_vertical_deg=30.0),
+)
+
+
+@pytest.fixture(scope="module")
+def small_export(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("synth") / "export"
+    write_synthetic_export(SMALL, out)
+    return out
+
+
+def test_export_is_laid_out_like_ges(small_export):
+    doc = json.loads((small_export / "forestfuel_synthetic.json").read_text(encoding="utf-8"))
+    assert list(doc)[:7] == ["name", "width", "height", "frameRate", "numFrames",
+                             "durationSeconds", "cameraFrames"]
+    assert doc["numFrames"] == SMALL.orbit.frames - 1
+    assert len(doc["cameraFrames"]) == SMALL.orbit.frames
+    frame0 = doc["cameraFrames"][0]
+    assert set(frame0) == {"position", "rotation", "coordinate", "fovVertical"}
+    assert frame0["fovVertical"] == SMALL.orbit.fov_vertical_deg
+    frames = sorted((small_export / "footage").iterdir())
+    assert [p.name for p in frames] == [f"forestfuel_synthetic_{i:03d}.jpeg" for i in range(5)]
+    with Image.open(frames[0]) as img:
+        assert img.format == "JPEG" and img.size == (160, 90)
+
+
+def test_tracking_json_round_trips_to_the_rendering_cameras(small_export):
+    track = read_track(small_export / "forestfuel_synthetic.json")
+    scene = build_scene(SMALL)
+    np.testing.assert_allclose(track.c2w_enu[:, :3, 3], scene.c2w_enu[:, :3, 3], atol=1e-6)
+    np.testing.assert_allclose(track.c2w_enu[:, :3, :3], scene.c2w_enu[:, :3, :3], atol=1e-9)
+    assert (track.frame.lat0_deg, track.frame.lon0_deg, track.frame.h0_m) == (
+        scene.frame.lat0_deg, scene.frame.lon0_deg, scene.frame.h0_m)
+    assert all(k == scene.intrinsics for k in track.intrinsics)
+    assert track.image_paths is not None and len(track.image_paths) == 5
+
+
+def test_frames_are_textured_not_flat(small_export):
+    with Image.open(small_export / "footage" / "forestfuel_synthetic_002.jpeg") as img:
+        grey = np.asarray(img.convert("L"), dtype=np.float64)
+    blocks = grey[:88, :160].reshape(22, 4, 40, 4).std(axis=(1, 3))
+    assert np.median(blocks) > 3.0  # grey levels of local contrast in 4x4 blocks
+
+
+def test_truth_matches_the_stand(small_export):
+    truth = read_truth(small_export)
+    scene = build_scene(SMALL)
+    assert truth.grid.crs.to_epsg() == 32610  # UTM 10N at the default longitude
+    assert len(truth.trees) == 20
+    assert set(truth.trees["species"]) <= {"conifer", "broadleaf"}
+    assert (truth.trees["species"] == CONIFER).sum() == np.count_nonzero(
+        scene.stand.species == CONIFER)
+    # the surface peaks at each tree's apex, over its stem (the nearest cell centre lies up to
+    # 0.18 m from a steep apex)
+    surface = truth.chm_m.astype(np.float64) + truth.dtm_m
+    rows, cols = truth.grid.cell_of(truth.trees.geometry.x.to_numpy(),
+                                    truth.trees.geometry.y.to_numpy())
+    apex = (truth.trees["ground_altitude_m"] + truth.trees["height_m"]).to_numpy()
+    for r, c, z in zip(rows, cols, apex, strict=True):
+        assert z - 0.8 < surface[r - 2:r + 3, c - 2:c + 3].max() <= z + 0.01
+    # visible crowns partition the canopy
+    canopy = np.count_nonzero(truth.chm_m >= 2.0) * truth.grid.cell_area_m2
+    assert truth.crowns["area_m2"].sum() == pytest.approx(canopy)
+    assert truth.crowns.geometry.area.sum() == pytest.approx(canopy)
+    with rasterio.open(small_export / "truth_chm.tif") as src:
+        assert src.crs.to_epsg() == 32610 and src.res == (0.25, 0.25)
+
+
+def test_same_seed_same_files(small_export, tmp_path):
+    again = tmp_path / "again"
+    write_synthetic_export(SMALL, again)
+    for name in ("forestfuel_synthetic.json", "footage/forestfuel_synthetic_003.jpeg",
+                 "truth_chm.tif"):
+        assert (again / name).read_bytes() == (small_export / name).read_bytes()
+
+
+def test_other_seed_other_stand():
+    a = build_scene(SMALL).stand
+    b = build_scene(SceneSpec(stand=StandSpec(size_m=40.0, n_trees=20, seed=4),
+                              orbit=SMALL.orbit)).stand
+    assert not np.allclose(a.x_m, b.x_m)
+
+
+def test_refuses_an_overcrowded_stand():
+    with pytest.raises(InputError, match="trees fit"):
+        build_scene(SceneSpec(stand=StandSpec(size_m=20.0, n_trees=200)))
+
+
+def test_cli_writes_an_export_and_refuses_a_used_folder(tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = ["--progress", "none", "synth", str(out), "--frames", "3", "--size-px", "96", "54",
+            "--trees", "10", "--size", "30", "--radius", "40", "--height", "60"]
+    assert main(argv) == 0
+    assert len(list((out / "footage").glob("*.jpeg"))) == 3
+    assert (out / "truth.gpkg").is_file()
+    assert main(argv) == 2
+    assert "not an empty folder" in capsys.readouterr().err
