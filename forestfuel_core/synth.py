@@ -695,9 +695,9 @@ def _write_truth(truth: Truth, folder: Path) -> None:
         with rasterio.open(folder / name, "w", dtype=array.dtype.name, nodata=nodata,
                            **profile) as dst:
             dst.write(array, 1)
-    truth.trees.to_file(folder / "truth.gpkg", layer="trees", driver="GPKG", engine="pyogrio")
-    truth.crowns.to_file(folder / "truth.gpkg", layer="crowns", driver="GPKG",
-                         engine="pyogrio")
+    for layer, frame in (("trees", truth.trees), ("crowns", truth.crowns)):
+        frame.to_file(folder / "truth.gpkg", layer=layer, driver="GPKG", engine="pyogrio",
+                      dataset_options={"VERSION": "1.2"})  # QGIS 3.22 warns about 1.4
 
 
 def read_truth(export_dir: str | Path) -> Truth:
