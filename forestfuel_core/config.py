@@ -92,6 +92,50 @@ class ReconstructionConfig:
     chunk_overlap: int = 30
     pilong_mode: str = "anchored"
     """"anchored" (chunks aligned to GES centres) or "chain" (paper: chain + loop closure)."""
+    # Known-pose multi-view stereo (backend "mvs", reconstruction/mvs.py)
+    mvs_max_width_px: int = 960
+    """Frames wider than this are downscaled first (cost grows with the pixel count)."""
+    mvs_max_frames: int = 60
+    """At most this many frames, evenly spread over the flight, get a depth map (0: all);
+    time and memory grow with it."""
+    mvs_neighbours: int = 4
+    """Source frames matched against each reference frame."""
+    mvs_triangulation_deg: float = 15.0
+    """Preferred angle between the viewing rays of a reference and a neighbour."""
+    mvs_min_triangulation_deg: float = 3.0
+    mvs_max_triangulation_deg: float = 45.0
+    mvs_window_px: int = 5
+    """Side of the NCC window (odd)."""
+    mvs_search_range_m: float = 160.0
+    """Heights searched, centred on the point the cameras look at."""
+    mvs_levels: int = 4
+    """Pyramid levels of the coarse-to-fine sweep (the coarsest at 1 / 2**(levels - 1))."""
+    mvs_coarse_planes: int = 64
+    """Horizontal planes swept over the whole search range at the coarsest level."""
+    mvs_hypotheses: int = 12
+    """Heights tried per pixel at each finer level, around the coarser estimate."""
+    mvs_height_step_m: float = 0.2
+    """Smallest height step at full resolution (doubling at each coarser level)."""
+    mvs_min_ncc: float = 0.3
+    """Pixels whose best matching score (NCC, -1..1) is lower are dropped."""
+    mvs_consistent_views: int = 2
+    """A point is kept when this many neighbours' depth maps agree with it."""
+    mvs_reprojection_px: float = 1.0
+    mvs_depth_tolerance: float = 0.005
+    """Relative depth difference allowed in the consistency check."""
+    mvs_visibility_frames: int = 12
+    """Frames, spread over the flight, that check each point for free-space violations."""
+    mvs_visibility_violations: int = 1
+    """A point is dropped when this many of those frames see surface behind it."""
+    mvs_visibility_tolerance: float = 0.01
+    """Relative depth by which that surface must lie behind the point."""
+    mvs_roi_radius_m: float = 0.0
+    """Keep points within this horizontal distance of the look-at point; 0: the cameras'
+    largest horizontal distance from it (the orbit radius); negative: keep all."""
+    mvs_voxel_m: float = 0.05
+    """Fused points are averaged on a voxel grid of this size (0: no thinning)."""
+    mvs_device: str = "auto"
+    """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
 
 
 @dataclass

@@ -8,9 +8,10 @@ folder laid out like a GES export, with the ground truth beside it:
     OUT/footage/<name>_<i>.jpeg   the rendered frames
     OUT/truth.gpkg                layers "trees" (one point per stem) and "crowns" (the
                                   visible part of each crown, as seen from straight above)
-    OUT/truth_chm.tif             canopy height model (m), UTM grid; truth_dtm.tif (m above
-                                  sea level) and truth_labels.tif (tree_id of the visible crown)
-    OUT/scene.json                the parameters and seed that made it, and stand totals
+    OUT/truth_chm.tif             canopy height model (m, highest surface per cell), UTM grid;
+                                  truth_dtm.tif (m above sea level), truth_labels.tif (tree_id
+                                  of the visible crown), truth_cover.tif (crown cover fraction)
+    OUT/truth.json                the parameters and seed that made it, and stand totals
 
 Surfaces carry procedural solid textures (value noise in world coordinates, so every view sees
 the same surface) and are lit by a sun with cast shadows: stereo needs texture, as on real
@@ -571,18 +572,36 @@ def _ground_extent(c2w: np.ndarray, k: Intrinsics, terrain_z_min: float) -> floa
 
 @dataclass(frozen=True)
 class Truth:
-    """Ground truth on a UTM grid: CHM and DTM (m) and visible-crown labels (tree_id, 0 = none)."""
+    """Ground truth on a UTM grid, in the convention of canopy rasters made from points.
+
+    chm_m: the highest surface in each cell above the ground at the cell centre (m), like a
+    CHM of the highest point per cell; dtm_m: ground at the cell centre (m above sea level);
+    labels: tree_id of the crown that holds the cell's highest surface (0: none, or below
+    the canopy height); cover: fraction of the cell under a crown (for the exact canopy
+    cover, which the highest-point convention exceeds along crown edges).
+    """
 
     grid: GridSpec
     chm_m: np.ndarray
     dtm_m: np.ndarray
     labels: np.ndarray
+    cover: np.ndarray
     trees: gpd.GeoDataFrame
     crowns: gpd.GeoDataFrame
 
     @property
     def canopy_area_m2(self) -> float:
+        """Area of the cells with CHM >= 2 m (what a canopy raster reports)."""
         return float(np.count_nonzero(self.chm_m >= CANOPY_MIN_HEIGHT_M) * self.grid.cell_area_m2)
+
+    @property
+    def canopy_cover_area_m2(self) -> float:
+        """Ground area under crowns, from the sub-cell samples."""
+        return float(self.cover.sum(dtype=np.float64) * self.grid.cell_area_m2)
+
+
+TRUTH_SUBSAMPLES = 4
+"""Vertical rays per cell along each axis for the truth rasters."""
 
 
 def compute_truth(scene: SyntheticScene) -> Truth:
@@ -594,16 +613,31 @@ def compute_truth(scene: SyntheticScene) -> Truth:
                                          [half, half, 0], [-half, half, 0]], dtype=float))
     grid = GridSpec.covering(corners[:, 0].min(), corners[:, 1].min(), corners[:, 0].max(),
                              corners[:, 1].max(), scene.spec.truth_cell_size_m, crs)
+    to_geodetic = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+
+    def enu_xy(x_utm: np.ndarray, y_utm: np.ndarray) -> np.ndarray:
+        lon, lat = to_geodetic.transform(x_utm, y_utm)
+        return frame.geodetic_to_enu(lat, lon, np.full(len(lat), frame.h0_m))[:, :2]
+
     rows, cols = np.mgrid[0:grid.height, 0:grid.width]
     x_utm, y_utm = grid.cell_centers(rows.ravel(), cols.ravel())
-    to_geodetic = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
-    lon, lat = to_geodetic.transform(x_utm, y_utm)
-    enu = frame.geodetic_to_enu(lat, lon, np.full(len(lat), frame.h0_m))
-    surface_z, ground_z, tree = scene.renderer.top_view(enu[:, 0], enu[:, 1])
-    chm = (surface_z - ground_z).reshape(grid.shape).astype(np.float32)
+    centre = enu_xy(x_utm, y_utm)
+    _, ground_z, _ = scene.renderer.top_view(centre[:, 0], centre[:, 1])
+    n = TRUTH_SUBSAMPLES
+    offsets = ((np.arange(n) + 0.5) / n - 0.5) * grid.cell_size_m
+    dx, dy = (a.ravel() for a in np.meshgrid(offsets, offsets))
+    sub = enu_xy((x_utm[:, None] + dx).ravel(), (y_utm[:, None] + dy).ravel())
+    surface_z, _, tree = scene.renderer.top_view(sub[:, 0], sub[:, 1])
+    surface_z, tree = surface_z.reshape(-1, n * n), tree.reshape(-1, n * n)
+    highest = np.argmax(surface_z, axis=1)
+    top_z = surface_z[np.arange(len(surface_z)), highest]
+    chm = (top_z - ground_z).reshape(grid.shape).astype(np.float32)
     dtm = (ground_z + frame.h0_m).reshape(grid.shape).astype(np.float32)
-    labels = np.where((tree >= 0).reshape(grid.shape) & (chm >= CANOPY_MIN_HEIGHT_M),
-                      tree.reshape(grid.shape) + 1, 0).astype(np.int32)
+    top_tree = tree[np.arange(len(tree)), highest].reshape(grid.shape)
+    labels = np.where((top_tree >= 0) & (chm >= CANOPY_MIN_HEIGHT_M), top_tree + 1,
+                      0).astype(np.int32)
+    under_crown = (tree >= 0) & (surface_z - ground_z[:, None] >= CANOPY_MIN_HEIGHT_M)
+    cover = under_crown.mean(axis=1).reshape(grid.shape).astype(np.float32)
 
     tree_id = np.arange(1, len(stand) + 1)
     stems = frame.enu_to_utm(np.column_stack([stand.x_m, stand.y_m, stand.ground_z_m]))
@@ -628,7 +662,7 @@ def compute_truth(scene: SyntheticScene) -> Truth:
         "area_m2": [round(float(np.count_nonzero(labels == i)) * grid.cell_area_m2, 4)
                     for i in ids],
     }, geometry=polygons, crs=crs)
-    return Truth(grid, chm, dtm, labels, trees, crowns)
+    return Truth(grid, chm, dtm, labels, cover, trees, crowns)
 
 
 # --------------------------------------------------------------------------- writing
@@ -674,12 +708,13 @@ def write_synthetic_export(spec: SceneSpec, out_dir: str | Path,
             "conifers": int(np.count_nonzero(scene.stand.species == CONIFER)),
             "broadleaf": int(np.count_nonzero(scene.stand.species == BROADLEAF)),
             "canopy_area_m2": round(truth.canopy_area_m2, 3),
+            "canopy_cover_area_m2": round(truth.canopy_cover_area_m2, 3),
             "canopy_min_height_m": CANOPY_MIN_HEIGHT_M,
             "frame_origin": {"latitude": scene.frame.lat0_deg,
                              "longitude": scene.frame.lon0_deg,
                              "altitude_m": scene.frame.h0_m},
         }
-        (stage / "scene.json").write_text(json.dumps(summary, indent=2) + "\n",
+        (stage / "truth.json").write_text(json.dumps(summary, indent=2) + "\n",
                                           encoding="utf-8")
     report(1.0, f"{n} frames, {len(scene.stand)} trees")
     return out_dir / f"{spec.name}.json"
@@ -691,7 +726,8 @@ def _write_truth(truth: Truth, folder: Path) -> None:
                "compress": "deflate", "tiled": True, "blockxsize": 256, "blockysize": 256}
     for name, array, nodata in (("truth_chm.tif", truth.chm_m, None),
                                 ("truth_dtm.tif", truth.dtm_m, None),
-                                ("truth_labels.tif", truth.labels, 0)):
+                                ("truth_labels.tif", truth.labels, 0),
+                                ("truth_cover.tif", truth.cover, None)):
         with rasterio.open(folder / name, "w", dtype=array.dtype.name, nodata=nodata,
                            **profile) as dst:
             dst.write(array, 1)
@@ -704,7 +740,7 @@ def read_truth(export_dir: str | Path) -> Truth:
     """Read the ground truth written beside a synthetic export."""
     folder = Path(export_dir)
     arrays = {}
-    for name in ("truth_chm.tif", "truth_dtm.tif", "truth_labels.tif"):
+    for name in ("truth_chm.tif", "truth_dtm.tif", "truth_labels.tif", "truth_cover.tif"):
         path = folder / name
         if not path.is_file():
             raise InputError("no ground truth here (not a `forestfuel synth` folder?)", path)
@@ -716,4 +752,46 @@ def read_truth(export_dir: str | Path) -> Truth:
     trees = gpd.read_file(folder / "truth.gpkg", layer="trees", engine="pyogrio")
     crowns = gpd.read_file(folder / "truth.gpkg", layer="crowns", engine="pyogrio")
     return Truth(grid, arrays["truth_chm.tif"], arrays["truth_dtm.tif"],
-                 arrays["truth_labels.tif"], trees, crowns)
+                 arrays["truth_labels.tif"], arrays["truth_cover.tif"], trees, crowns)
+
+
+@dataclass(frozen=True)
+class SurfaceScores:
+    """How well a cloud's top surface matches the true one, on the truth grid.
+
+    Heights are compared per cell: the cloud's highest point against the true surface
+    (DSM = CHM + DTM). completeness: fraction of the truth's canopy cells (CHM >= 2 m) that
+    hold at least one point.
+    """
+
+    median_abs_error_m: float
+    canopy_median_abs_error_m: float
+    ground_median_abs_error_m: float
+    bias_m: float
+    completeness: float
+    cells_compared: int
+
+    def as_dict(self) -> dict:
+        return {k: round(v, 4) if isinstance(v, float) else v for k, v in asdict(self).items()}
+
+
+def compare_surface(xyz_utm: np.ndarray, truth: Truth) -> SurfaceScores:
+    """Score a cloud (N, 3: UTM easting, northing, height above sea level) against the truth."""
+    grid = truth.grid
+    rows, cols = grid.cell_of(xyz_utm[:, 0], xyz_utm[:, 1])
+    inside = (rows >= 0) & (rows < grid.height) & (cols >= 0) & (cols < grid.width)
+    flat = rows[inside] * grid.width + cols[inside]
+    top = np.full(grid.width * grid.height, -np.inf)
+    np.maximum.at(top, flat, xyz_utm[inside, 2])
+    top = top.reshape(grid.shape)
+    true_surface = truth.chm_m.astype(np.float64) + truth.dtm_m
+    has = np.isfinite(top)
+    canopy = truth.chm_m >= CANOPY_MIN_HEIGHT_M
+    error = top - true_surface
+    return SurfaceScores(
+        median_abs_error_m=float(np.median(np.abs(error[has]))),
+        canopy_median_abs_error_m=float(np.median(np.abs(error[has & canopy]))),
+        ground_median_abs_error_m=float(np.median(np.abs(error[has & ~canopy]))),
+        bias_m=float(np.median(error[has])),
+        completeness=float(np.count_nonzero(has & canopy) / max(1, np.count_nonzero(canopy))),
+        cells_compared=int(np.count_nonzero(has)))

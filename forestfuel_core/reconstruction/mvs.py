@@ -1,0 +1,632 @@
+"""Known-pose multi-view stereo: a dense, metric point cloud from GES frames and their poses.
+
+GES gives every frame's pose exactly and in metres, so depth can be found by plane-sweep
+stereo without estimating any camera, and the cloud comes out in the scene's ENU frame
+(`Reconstruction.metric` is True). No weights, any CPU; CUDA when there is one.
+
+For each reference frame:
+1. Neighbours: the frames that see the reference's footprint at a useful triangulation angle
+   (a Gaussian preference around `mvs_triangulation_deg`, as in MVSNet's view selection),
+   preferring neighbours on different sides.
+2. Coarse-to-fine plane sweep over *heights*: horizontal ENU planes suit aerial views. At the
+   coarsest pyramid level the whole search range is swept; at each finer level every pixel
+   tries `mvs_hypotheses` heights spanning the coarser estimates around it. The cost is
+   zero-mean normalised cross-correlation (NCC, robust to the lighting differences between
+   views) over a window, with each neighbour, averaged over the better half of the
+   neighbours (a surface hidden in some views still matches in the others).
+3. Sub-step refinement by a parabola through the best score and its two neighbours; the
+   score is the pixel's photometric confidence.
+Across frames:
+4. Geometric consistency: a pixel's point survives when it projects into at least
+   `mvs_consistent_views` neighbours, lands on a point there that projects back within
+   `mvs_reprojection_px` and agrees in depth.
+5. Fusion: the point is the mean of its consistent observations, coloured from the reference
+   frame, with confidence = NCC x the fraction of neighbours that agree; points outside the
+   region of interest are dropped and the rest averaged on a voxel grid.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TypeVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812 (the torch convention)
+from PIL import Image, UnidentifiedImageError
+
+from forestfuel_core.cameras import CameraTrack, Intrinsics
+from forestfuel_core.config import ReconstructionConfig
+from forestfuel_core.errors import InputError
+from forestfuel_core.ges import look_at_point
+from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.reconstruction.base import Reconstruction
+
+_VARIANCE_FLOOR = (1.0 / 255.0) ** 2
+"""Added to patch variances (intensities in 0..1) so flat patches do not match by chance."""
+T = TypeVar("T")
+_MAX_BATCH_ELEMENTS = 1 << 20
+"""Hypotheses are evaluated in batches of about this many pixel-hypotheses (cache-sized)."""
+
+
+# --------------------------------------------------------------------------- frames
+
+
+def read_frames(track: CameraTrack, max_width_px: int = 0, indices: list[int] | None = None
+                ) -> tuple[np.ndarray, tuple[Intrinsics, ...]]:
+    """Frames of a track (all, or those at `indices`) as one (F, H, W, 3) uint8 array,
+    downscaled (Lanczos) to at most `max_width_px` wide (0: full size), and their intrinsics.
+
+    Raises `InputError` naming every frame that cannot be decoded or whose size differs.
+    """
+    if track.image_paths is None:
+        raise InputError("the track has no frames on disk (expected footage/ beside the JSON)",
+                         track.source)
+    indices = list(range(len(track))) if indices is None else indices
+    expected = (track.intrinsics[0].width, track.intrinsics[0].height)
+    width, height = expected
+    if max_width_px and width > max_width_px:
+        width, height = max_width_px, max(1, round(height * max_width_px / width))
+    frames = np.empty((len(indices), height, width, 3), dtype=np.uint8)
+    unreadable, wrong_size = [], []
+    for slot, i in enumerate(indices):
+        path = track.image_paths[i]
+        try:
+            with Image.open(path) as img:
+                img.load()
+                if img.size != expected:
+                    wrong_size.append(f"{path.name} ({img.size[0]}x{img.size[1]})")
+                    continue
+                rgb = img.convert("RGB")
+        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+            unreadable.append(f"{path.name} ({exc})")
+            continue
+        if rgb.size != (width, height):
+            rgb = rgb.resize((width, height), Image.Resampling.LANCZOS)
+        frames[slot] = np.asarray(rgb)
+    folder = Path(track.image_paths[0]).parent
+    if unreadable:
+        raise InputError(f"{len(unreadable)} frame(s) cannot be decoded: "
+                         + _first(unreadable), folder)
+    if wrong_size:
+        raise InputError(f"{len(wrong_size)} frame(s) are not {expected[0]}x{expected[1]} "
+                         "like the others: " + _first(wrong_size), folder)
+    intrinsics = tuple(track.intrinsics[i].scaled(width, height) for i in indices)
+    return frames, intrinsics
+
+
+def _first(items: list[str], limit: int = 8) -> str:
+    return ", ".join(items[:limit]) + (f" and {len(items) - limit} more"
+                                       if len(items) > limit else "")
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+@dataclass(frozen=True)
+class SceneGeometry:
+    """Where the cameras look: the look-at point (ENU), the heights to search and the
+    region of interest (horizontal radius around the look-at point; inf = everything)."""
+
+    look_at: np.ndarray
+    height_range_m: tuple[float, float]
+    roi_radius_m: float
+
+
+def scene_geometry(c2w: np.ndarray, config: ReconstructionConfig) -> SceneGeometry:
+    """The look-at point of the flight (least-squares meeting of the optical axes); where the
+    axes do not meet, the point below the mean camera centre at the lowest camera's height
+    minus half the search range."""
+    centres, axes = c2w[:, :3, 3], c2w[:, :3, 2]
+    hit = look_at_point(centres, axes)
+    half = config.mvs_search_range_m / 2.0
+    if hit is not None:
+        look_at = hit[0]
+        horizontal = np.hypot(*(centres[:, :2] - look_at[:2]).T)
+        roi = float(horizontal.max()) if config.mvs_roi_radius_m == 0 else (
+            config.mvs_roi_radius_m if config.mvs_roi_radius_m > 0 else math.inf)
+    else:
+        look_at = np.array([*centres[:, :2].mean(axis=0), centres[:, 2].min() - half])
+        roi = config.mvs_roi_radius_m if config.mvs_roi_radius_m > 0 else math.inf
+    z = float(look_at[2])
+    return SceneGeometry(look_at, (z - half, z + half), roi)
+
+
+def select_neighbours(c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], ground_z_m: float,
+                      config: ReconstructionConfig) -> list[list[int]]:
+    """For each frame, up to `mvs_neighbours` other frames to match it with.
+
+    Points of the reference's footprint on the plane z = ground_z_m are scored in every other
+    frame that sees them: exp(-(angle - preferred)^2 / (2 sigma^2)), sigma = preferred / 2
+    below the preferred angle and = preferred above it, zero outside the allowed angles. A
+    neighbour whose baseline points the same way (within 30 degrees) as one already chosen
+    counts half, so the neighbours surround the reference where the flight allows.
+    """
+    n = len(c2w)
+    preferred = config.mvs_triangulation_deg
+    lo, hi = config.mvs_min_triangulation_deg, config.mvs_max_triangulation_deg
+    samples = [_footprint(c2w[i], intrinsics[i], ground_z_m) for i in range(n)]
+    neighbours = []
+    for r in range(n):
+        points = samples[r]
+        scores = np.zeros(n)
+        if len(points):
+            to_ref = c2w[r, :3, 3] - points
+            to_ref /= np.linalg.norm(to_ref, axis=1, keepdims=True)
+            for j in range(n):
+                if j == r:
+                    continue
+                seen = _in_view(points, c2w[j], intrinsics[j])
+                to_src = c2w[j, :3, 3] - points
+                to_src /= np.linalg.norm(to_src, axis=1, keepdims=True)
+                angle = np.degrees(np.arccos(np.clip(np.sum(to_ref * to_src, axis=1), -1, 1)))
+                sigma = np.where(angle < preferred, preferred / 2.0, preferred)
+                gain = np.exp(-((angle - preferred) ** 2) / (2.0 * sigma**2))
+                gain[(angle < lo) | (angle > hi) | ~seen] = 0.0
+                scores[j] = gain.sum()
+        chosen: list[int] = []
+        baselines: list[np.ndarray] = []
+        for _ in range(min(config.mvs_neighbours, n - 1)):
+            adjusted = scores.copy()
+            adjusted[r] = 0.0
+            adjusted[chosen] = 0.0
+            for j in range(n):
+                b = c2w[j, :3, 3] - c2w[r, :3, 3]
+                b /= max(np.linalg.norm(b), 1e-9)
+                if any(float(b @ other) > math.cos(math.radians(30.0)) for other in baselines):
+                    adjusted[j] *= 0.5
+            best = int(np.argmax(adjusted))
+            if adjusted[best] <= 0.0:
+                break
+            chosen.append(best)
+            b = c2w[best, :3, 3] - c2w[r, :3, 3]
+            baselines.append(b / max(np.linalg.norm(b), 1e-9))
+        neighbours.append(chosen)
+    return neighbours
+
+
+def _footprint(c2w: np.ndarray, k: Intrinsics, z: float, n: int = 5) -> np.ndarray:
+    """Where an n x n grid of the frame's pixels meets the plane at height z (ENU)."""
+    u, v = np.meshgrid((np.arange(n) + 0.5) / n * k.width, (np.arange(n) + 0.5) / n * k.height)
+    rays = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], -1).reshape(-1, 3)
+    rays = rays @ c2w[:3, :3].T
+    down = rays[:, 2] < -1e-6
+    t = (z - c2w[2, 3]) / rays[down, 2]
+    return c2w[:3, 3] + t[t > 0, None] * rays[down][t > 0]
+
+
+def _in_view(points: np.ndarray, c2w: np.ndarray, k: Intrinsics) -> np.ndarray:
+    cam = (points - c2w[:3, 3]) @ c2w[:3, :3]
+    z = cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * cam[:, 0] / z + k.cx
+        v = k.fy * cam[:, 1] / z + k.cy
+    return (z > 0) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+
+
+# --------------------------------------------------------------------------- stereo
+
+
+class _Level:
+    """All frames at one pyramid level: grey images, cameras and the reference statistics
+    of the NCC window, on the device."""
+
+    def __init__(self, grey: torch.Tensor, intrinsics: tuple[Intrinsics, ...],
+                 c2w: np.ndarray, window: int):
+        self.grey = grey  # (F, H, W)
+        self.height, self.width = grey.shape[1:]
+        device = grey.device
+        k = [i.scaled(self.width, self.height) for i in intrinsics]
+        self.K = torch.tensor(np.array([i.K for i in k]), dtype=torch.float64, device=device)
+        self.R = torch.tensor(c2w[:, :3, :3], dtype=torch.float64, device=device)
+        self.C = torch.tensor(c2w[:, :3, 3], dtype=torch.float64, device=device)
+        self.window = window
+        n = window * window
+        self.mean = _box_sum(grey, window) / n
+        variance = _box_sum(grey * grey, window) - n * self.mean**2
+        self.variance = variance.clamp_min(0.0) + n * _VARIANCE_FLOOR
+
+    def rays(self, i: int) -> torch.Tensor:
+        """(3, H, W) world directions of frame i's pixel centres (unnormalised, z = depth)."""
+        device = self.grey.device
+        v, u = torch.meshgrid(torch.arange(self.height, device=device, dtype=torch.float64) + 0.5,
+                              torch.arange(self.width, device=device, dtype=torch.float64) + 0.5,
+                              indexing="ij")
+        pix = torch.stack([u, v, torch.ones_like(u)])
+        cam = torch.linalg.solve(self.K[i], pix.reshape(3, -1))
+        return (self.R[i] @ cam).reshape(3, self.height, self.width)
+
+
+def _box_sum(x: torch.Tensor, window: int) -> torch.Tensor:
+    """Sums over window x window neighbourhoods of (N, H, W), zeros beyond the borders.
+
+    Shifted-slice additions: exact in float32 and, on CPUs, several times faster than
+    avg_pool2d.
+    """
+    r = window // 2
+    height, width = x.shape[-2:]
+    padded = F.pad(x, (r, r, r, r))
+    rows = padded[..., :, 0:width].clone()
+    for i in range(1, window):
+        rows += padded[..., :, i:i + width]
+    out = rows[..., 0:height, :].clone()
+    for i in range(1, window):
+        out += rows[..., i:i + height, :]
+    return out
+
+
+class _Sweep:
+    """Matching scores of one reference frame against its neighbours at one level."""
+
+    def __init__(self, level: _Level, ref: int, neighbours: list[int]):
+        self.level, self.ref, self.neighbours = level, ref, neighbours
+        rays = level.rays(ref)
+        self.inverse_ray_z = (1.0 / rays[2]).float()
+        self.looks_down = rays[2] < 0
+        self.camera_z = float(level.C[ref, 2])
+        # Pixel q of a reference pixel at depth d in neighbour j: q = b + d * a (homogeneous),
+        # pre-scaled to grid_sample's -1..1 coordinates (pixel edges at -1 and +1).
+        to_grid = torch.tensor([[2.0 / level.width, 0.0, -1.0], [0.0, 2.0 / level.height, -1.0],
+                                [0.0, 0.0, 1.0]], dtype=torch.float64, device=rays.device)
+        self.projections = []
+        for j in neighbours:
+            m = to_grid @ level.K[j] @ level.R[j].T
+            a = (m @ rays.reshape(3, -1)).reshape(3, level.height, level.width).float()
+            b = (m @ (level.C[ref] - level.C[j])).tolist()
+            self.projections.append((j, a, b))
+        self.keep = max(1, math.ceil(len(neighbours) / 2))
+
+    def scores(self, heights: torch.Tensor) -> torch.Tensor:
+        """(D, H, W) scores of per-pixel height hypotheses (D, H, W), in -1..1."""
+        level = self.level
+        window, n = level.window, level.window * level.window
+        depth = (heights - self.camera_z) * self.inverse_ray_z
+        ref = level.grey[self.ref]
+        ref_mean = level.mean[self.ref]
+        ref_variance = level.variance[self.ref]
+        per_neighbour = []
+        for j, a, b in self.projections:
+            w = depth * a[2]
+            w += b[2]
+            gx = depth * a[0]
+            gx += b[0]
+            gx /= w
+            gy = depth * a[1]
+            gy += b[1]
+            gy /= w
+            grid = torch.stack([gx, gy], -1).reshape(1, -1, level.width, 2)
+            warped = F.grid_sample(level.grey[j][None, None], grid, mode="bilinear",
+                                   padding_mode="zeros", align_corners=False)
+            warped = warped.reshape(heights.shape)
+            total = _box_sum(warped, window)
+            squares = _box_sum(warped * warped, window)
+            cross = _box_sum(warped * ref, window)
+            cross -= total * ref_mean
+            squares -= total * total / n
+            squares += n * _VARIANCE_FLOOR
+            squares *= ref_variance
+            per_neighbour.append(cross * squares.rsqrt_())
+        stacked = torch.stack(per_neighbour)
+        best = torch.topk(stacked, self.keep, dim=0).values.mean(dim=0)
+        return torch.where(self.looks_down & (depth > 0), best, torch.full_like(best, -1.0))
+
+    def best(self, heights: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Best height (sub-step, parabola) and its score per pixel for hypotheses (D, H, W)
+        ordered by height with a per-pixel constant step."""
+        d = heights.shape[0]
+        batch = max(1, _MAX_BATCH_ELEMENTS // heights[0].numel())
+        scores = torch.cat([self.scores(heights[i:i + batch]) for i in range(0, d, batch)])
+        score, index = scores.max(dim=0)
+        height = heights.gather(0, index[None])[0]
+        if d >= 3:
+            inner = index.clamp(1, d - 2)
+            below = scores.gather(0, (inner - 1)[None])[0]
+            centre = scores.gather(0, inner[None])[0]
+            above = scores.gather(0, (inner + 1)[None])[0]
+            curvature = below - 2.0 * centre + above
+            offset = torch.where(curvature < 0, 0.5 * (below - above) / curvature.clamp_max(-1e-9),
+                                 torch.zeros_like(curvature)).clamp(-0.5, 0.5)
+            offset = torch.where(inner == index, offset, torch.zeros_like(offset))
+            step = heights[1] - heights[0]
+            height = height + offset * step
+        return height, score
+
+
+def _hypotheses_around(coarse: torch.Tensor, coarse_step: torch.Tensor, shape: tuple[int, int],
+                       count: int, min_step_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-pixel height hypotheses (count, H, W) spanning the coarser level's estimates in a
+    3 x 3 neighbourhood, widened by 1.5 coarse steps; and the step per pixel."""
+    c = coarse[None, None]
+    hi = F.max_pool2d(c, 3, stride=1, padding=1)
+    lo = -F.max_pool2d(-c, 3, stride=1, padding=1)
+    margin = 1.5 * coarse_step[None, None]
+    hi = F.interpolate(hi + margin, size=shape, mode="nearest")[0, 0]
+    lo = F.interpolate(lo - margin, size=shape, mode="nearest")[0, 0]
+    step = ((hi - lo) / (count - 1)).clamp_min(min_step_m)
+    centre = (hi + lo) / 2.0
+    k = torch.arange(count, device=coarse.device, dtype=coarse.dtype) - (count - 1) / 2.0
+    return centre[None] + k[:, None, None] * step[None], step
+
+
+def _map_frames(function: Callable[[int], T], items: list[int], device: torch.device
+                ) -> Iterator[tuple[int, T]]:
+    """(item, function(item)) in order. On a CPU the items run in a pool of one thread per
+    core, each op single-threaded: per-frame work is independent, and this scales better
+    than torch's intra-op threads (which stall when another process takes a core)."""
+    workers = 1 if device.type != "cpu" else max(1, min(torch.get_num_threads(), len(items)))
+    if workers == 1:
+        for item in items:
+            yield item, function(item)
+        return
+
+    def run(item: int) -> T:
+        with torch.inference_mode():
+            return function(item)
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with ThreadPoolExecutor(workers) as pool:
+            yield from zip(items, pool.map(run, items), strict=True)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def depth_maps(levels: list[_Level], neighbours: list[list[int]], geometry: SceneGeometry,
+               config: ReconstructionConfig, on_progress: ProgressCallback
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Heights (F, H, W) in ENU metres and scores (F, H, W, -1 where there is no estimate)
+    at the finest level. `levels` runs from the finest (index 0) to the coarsest."""
+    finest, coarsest = levels[0], levels[-1]
+    n = finest.grey.shape[0]
+    device = finest.grey.device
+    heights = torch.zeros((n, finest.height, finest.width), device=device)
+    scores = torch.full_like(heights, -1.0)
+    z_lo, z_hi = geometry.height_range_m
+    coarse_step = (z_hi - z_lo) / (config.mvs_coarse_planes - 1)
+
+    def one_frame(r: int) -> tuple[torch.Tensor, torch.Tensor]:
+        planes = torch.linspace(z_lo, z_hi, config.mvs_coarse_planes, device=device)
+        hypotheses = planes[:, None, None].expand(-1, coarsest.height, coarsest.width)
+        height, score = _Sweep(coarsest, r, neighbours[r]).best(hypotheses.contiguous())
+        step = torch.full_like(height, coarse_step)
+        for index in range(len(levels) - 2, -1, -1):
+            level = levels[index]
+            hypotheses, step = _hypotheses_around(
+                height, step, (level.height, level.width), config.mvs_hypotheses,
+                config.mvs_height_step_m * 2.0**index)
+            height, score = _Sweep(level, r, neighbours[r]).best(hypotheses)
+        return height, score
+
+    references = [r for r in range(n) if neighbours[r]]
+    for done, (r, (height, score)) in enumerate(_map_frames(one_frame, references, device), 1):
+        heights[r], scores[r] = height, score
+        on_progress(done / len(references), f"depth map {done}/{len(references)}")
+    return heights, scores
+
+
+def _points(level: _Level, i: int, height: torch.Tensor) -> torch.Tensor:
+    """(H, W, 3) float32 ENU points of frame i's pixels at the given heights."""
+    rays = level.rays(i)
+    depth = (height.double() - level.C[i, 2]) / rays[2]
+    return (level.C[i][:, None, None] + depth[None] * rays).permute(1, 2, 0).float()
+
+
+def _project(level: _Level, j: int, points: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Pixel coordinates (u, v) and depth of float32 ENU points (..., 3) in frame j."""
+    cam = (points - level.C[j].float()) @ level.R[j].float()
+    z = cam[..., 2]
+    k = level.K[j].tolist()
+    return k[0][0] * cam[..., 0] / z + k[0][2], k[1][1] * cam[..., 1] / z + k[1][2], z
+
+
+def _pixel_of(level: _Level, u: torch.Tensor, v: torch.Tensor
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Row, column (clamped, long) of the pixels holding image points, and whether inside."""
+    col, row = torch.floor(u), torch.floor(v)
+    inside = (col >= 0) & (col < level.width) & (row >= 0) & (row < level.height)
+    return (row.clamp(0, level.height - 1).long(), col.clamp(0, level.width - 1).long(),
+            inside)
+
+
+@dataclass
+class FusedCloud:
+    points: np.ndarray
+    colors: np.ndarray
+    confidence: np.ndarray
+    per_frame_points: list[int]
+
+
+def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch.Tensor,
+         neighbours: list[list[int]], geometry: SceneGeometry, config: ReconstructionConfig,
+         on_progress: ProgressCallback) -> FusedCloud:
+    """Consistency check, fusion and free-space check of all depth maps (module doc, 4-5)."""
+    n = heights.shape[0]
+    device = heights.device
+    valid = scores >= config.mvs_min_ncc
+    maps = torch.stack([_points(level, i, heights[i]) for i in range(n)])
+    pixel_v, pixel_u = torch.meshgrid(torch.arange(level.height, device=device) + 0.5,
+                                      torch.arange(level.width, device=device) + 0.5,
+                                      indexing="ij")
+
+    def consistent(r: int) -> tuple[torch.Tensor, ...]:
+        points = maps[r]
+        total = points.clone()
+        agree = torch.zeros(points.shape[:2], device=device)
+        _, _, depth_r = _project(level, r, points)
+        for j in neighbours[r]:
+            u, v, _ = _project(level, j, points)
+            row, col, inside = _pixel_of(level, u, v)
+            theirs = maps[j][row, col]
+            u_back, v_back, depth_back = _project(level, r, theirs)
+            error = torch.hypot(u_back - pixel_u, v_back - pixel_v)
+            ok = (inside & valid[j][row, col] & (error < config.mvs_reprojection_px)
+                  & ((depth_back - depth_r).abs() < config.mvs_depth_tolerance * depth_r))
+            total += torch.where(ok[..., None], theirs, torch.zeros_like(theirs))
+            agree += ok
+        keep = valid[r] & (agree >= config.mvs_consistent_views)
+        return total / (agree + 1.0)[..., None], keep, agree, depth_r
+
+    fused = torch.empty_like(maps)
+    kept = torch.zeros_like(valid)
+    agreement = torch.zeros_like(scores)
+    # nearest surface each frame saw in a 5 x 5 pixel neighbourhood (inf: saw nothing sure)
+    nearest = torch.full_like(scores, math.inf)
+    for r, (points, keep, agree, depth) in _map_frames(consistent, list(range(n)), device):
+        fused[r], kept[r], agreement[r] = points, keep, agree
+        nearest[r] = torch.where(keep, depth, torch.full_like(depth, math.inf))
+        on_progress(0.5 * (r + 1) / n, f"consistency {r + 1}/{n}")
+    nearest = -F.max_pool2d(-nearest[:, None], 5, stride=1, padding=2)[:, 0]
+    witnesses = _spread(n, config.mvs_visibility_frames)
+
+    def free_space(r: int) -> torch.Tensor:
+        """Points of frame r that another frame sees through (it sees surface behind them)."""
+        points = fused[r]
+        seen_through = torch.zeros(points.shape[:2], dtype=torch.int32, device=device)
+        for j in witnesses:
+            if j == r:
+                continue
+            u, v, depth = _project(level, j, points)
+            row, col, inside = _pixel_of(level, u, v)
+            behind = nearest[j][row, col]
+            seen_through += inside & (depth > 0) & torch.isfinite(behind) & (
+                behind > depth * (1.0 + config.mvs_visibility_tolerance))
+        return kept[r] & (seen_through < config.mvs_visibility_violations)
+
+    xyz, rgb, conf, per_frame = [], [], [], []
+    look_at = torch.as_tensor(geometry.look_at[:2], device=device, dtype=torch.float32)
+    for r, keep in _map_frames(free_space, list(range(n)), device):
+        offset = fused[r][..., :2] - look_at
+        keep = keep & (torch.hypot(offset[..., 0], offset[..., 1]) <= geometry.roi_radius_m)
+        rows, cols = keep.nonzero(as_tuple=True)
+        per_frame.append(int(rows.numel()))
+        xyz.append(fused[r][rows, cols].cpu().numpy())
+        rgb.append(images[r][rows.cpu().numpy(), cols.cpu().numpy()])
+        agree = agreement[r][rows, cols] / max(1, len(neighbours[r]))
+        conf.append((scores[r][rows, cols].clamp(0, 1) * agree).cpu().numpy())
+        on_progress(0.5 + 0.5 * (r + 1) / n, f"free-space check {r + 1}/{n}")
+    points = np.concatenate(xyz).astype(np.float64)
+    colors, confidence = np.concatenate(rgb), np.concatenate(conf).astype(np.float64)
+    if config.mvs_voxel_m > 0 and len(points):
+        points, colors, confidence = voxel_average(points, colors, confidence,
+                                                   config.mvs_voxel_m)
+    return FusedCloud(points.astype(np.float32), colors.astype(np.uint8),
+                      confidence.astype(np.float32), per_frame)
+
+
+def _spread(n: int, count: int) -> list[int]:
+    """`count` frame indices spread evenly over n frames (all of them if count >= n)."""
+    if count <= 0 or count >= n:
+        return list(range(n))
+    return sorted({int(i) for i in np.linspace(0, n, count, endpoint=False)})
+
+
+def voxel_average(xyz: np.ndarray, rgb: np.ndarray, confidence: np.ndarray, voxel_m: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Average points, colours and confidences per cubic voxel (in voxel order)."""
+    keys = np.floor(xyz / voxel_m).astype(np.int64)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+
+    def mean(values: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.bincount(inverse, weights=values[:, i]) / counts
+                                for i in range(values.shape[1])])
+    return (mean(xyz), np.round(mean(rgb.astype(np.float64))).astype(np.uint8),
+            mean(confidence[:, None])[:, 0])
+
+
+# --------------------------------------------------------------------------- the backend
+
+
+def choose_device(name: str) -> torch.device:
+    """"auto": CUDA when available, else CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name not in ("cpu", "cuda"):
+        raise InputError(f"unknown device {name!r}; choose auto, cpu or cuda",
+                         field="reconstruction.mvs_device")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise InputError("CUDA was asked for but torch sees no GPU",
+                         field="reconstruction.mvs_device")
+    return torch.device(name)
+
+
+def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = None,
+                    on_progress: ProgressCallback | None = None,
+                    images: np.ndarray | None = None) -> Reconstruction:
+    """Dense metric ENU cloud of a GES track by known-pose multi-view stereo.
+
+    `images` (F, H, W, 3) uint8 may be given instead of reading the track's frames; their
+    size sets the working resolution (intrinsics are scaled to it).
+    """
+    config = config or ReconstructionConfig()
+    report = on_progress or no_progress
+    _check_config(config)
+    if len(track) < 2:
+        raise InputError("multi-view stereo needs at least 2 frames", track.source)
+    used = _spread(len(track), config.mvs_max_frames)
+    if images is None:
+        report(0.0, "reading frames")
+        images, intrinsics = read_frames(track, config.mvs_max_width_px, used)
+    else:
+        images = images[used]
+        intrinsics = tuple(track.intrinsics[i].scaled(images.shape[2], images.shape[1])
+                           for i in used)
+    device = choose_device(config.mvs_device)
+    c2w = np.asarray(track.c2w_enu, dtype=np.float64)
+    geometry = scene_geometry(c2w, config)
+    neighbours = select_neighbours(c2w[used], intrinsics, float(geometry.look_at[2]), config)
+
+    grey = torch.from_numpy(images).to(device).float() @ torch.tensor(
+        [0.299, 0.587, 0.114], device=device) / 255.0
+    levels = [_Level(grey, intrinsics, c2w[used], config.mvs_window_px)]
+    for _ in range(config.mvs_levels - 1):
+        grey = F.avg_pool2d(grey[:, None], 2, ceil_mode=True)[:, 0]
+        levels.append(_Level(grey, intrinsics, c2w[used], config.mvs_window_px))
+
+    with torch.inference_mode():
+        heights, scores = depth_maps(levels, neighbours, geometry, config,
+                                     lambda f, m: report(0.02 + 0.83 * f, m))
+        cloud = fuse(levels[0], images, heights, scores, neighbours, geometry, config,
+                     lambda f, m: report(0.85 + 0.15 * f, m))
+    if len(cloud.points) == 0:
+        raise InputError("multi-view stereo found no consistent points (frames without "
+                         "texture, or poses that do not fit the images?)", track.source)
+    report(1.0, f"{len(cloud.points):,} points")
+    return Reconstruction(
+        points=cloud.points, c2w=c2w, frame_names=track.frame_names(), backend="mvs",
+        colors=cloud.colors, confidence=cloud.confidence, metric=True,
+        info={"device": str(device), "image_size": [int(images.shape[2]), int(images.shape[1])],
+              "look_at_enu": [round(float(v), 3) for v in geometry.look_at],
+              "height_range_m": [round(v, 3) for v in geometry.height_range_m],
+              "roi_radius_m": geometry.roi_radius_m if math.isfinite(geometry.roi_radius_m)
+              else None,
+              "frames_used": used, "neighbours": [[used[j] for j in js] for js in neighbours],
+              "points_per_frame": cloud.per_frame_points,
+              "frame_naming": "image"})
+
+
+def _check_config(config: ReconstructionConfig) -> None:
+    rules = [
+        ("mvs_window_px", config.mvs_window_px >= 3 and config.mvs_window_px % 2 == 1,
+         "an odd number >= 3"),
+        ("mvs_levels", config.mvs_levels >= 1, ">= 1"),
+        ("mvs_coarse_planes", config.mvs_coarse_planes >= 3, ">= 3"),
+        ("mvs_hypotheses", config.mvs_hypotheses >= 3, ">= 3"),
+        ("mvs_neighbours", config.mvs_neighbours >= 1, ">= 1"),
+        ("mvs_max_frames", config.mvs_max_frames >= 0, ">= 0"),
+        ("mvs_search_range_m", config.mvs_search_range_m > 0, "> 0"),
+        ("mvs_height_step_m", config.mvs_height_step_m > 0, "> 0"),
+        ("mvs_consistent_views", 0 <= config.mvs_consistent_views <= config.mvs_neighbours,
+         "between 0 and mvs_neighbours"),
+    ]
+    for name, ok, rule in rules:
+        if not ok:
+            raise InputError(f"must be {rule}, got {getattr(config, name)!r}",
+                             field=f"reconstruction.{name}")
