@@ -131,20 +131,26 @@ class ReconstructionConfig:
     mvs_max_triangulation_deg: float = 45.0
     mvs_window_px: int = 5
     """Side of the NCC window (odd)."""
-    mvs_search_range_m: float = 160.0
-    """Heights searched, centred on the point the cameras look at."""
-    mvs_levels: int = 4
-    """Pyramid levels of the coarse-to-fine sweep (the coarsest at 1 / 2**(levels - 1))."""
-    mvs_coarse_planes: int = 64
-    """Horizontal planes swept over the whole search range at the coarsest level."""
-    mvs_hypotheses: int = 12
-    """Heights tried per pixel at each finer level, around the coarser estimate."""
-    mvs_height_step_m: float = 0.2
-    """Smallest height step at full resolution (doubling at each coarser level)."""
+    mvs_search_range_m: float = 200.0
+    """Heights where the scene may be, centred on the point the cameras look at; a coarse
+    sweep over it finds the heights the scene actually occupies."""
+    mvs_range_downscale: int = 8
+    """That coarse sweep runs at 1 / this resolution ..."""
+    mvs_range_planes: int = 80
+    """... over this many planes ..."""
+    mvs_range_min_ncc: float = 0.6
+    """... and keeps estimates scoring at least this ..."""
+    mvs_range_margin_m: float = 8.0
+    """... whose 0.5 and 99.5 percentiles, widened by this, bound the full-resolution sweep."""
+    mvs_sweep_step_px: float = 1.0
+    """Plane spacing of the full-resolution sweep, as the parallax it causes (pixels)."""
     mvs_min_ncc: float = 0.3
     """Pixels whose best matching score (NCC, -1..1) is lower are dropped."""
+    mvs_consistency_frames: int = 8
+    """Frames whose depth maps check each point: the stereo neighbours, then the frames
+    nearest to the reference."""
     mvs_consistent_views: int = 2
-    """A point is kept when this many neighbours' depth maps agree with it."""
+    """A point is kept when this many of those depth maps agree with it."""
     mvs_reprojection_px: float = 1.0
     mvs_depth_tolerance: float = 0.005
     """Relative depth difference allowed in the consistency check."""

@@ -261,6 +261,11 @@ class SolidNoise:
         return total / weight
 
 
+def _stretch(noise: np.ndarray, gain: float = 3.0) -> np.ndarray:
+    """Contrast-stretch noise around 0.5 into 0..1 (octave sums cluster near the middle)."""
+    return np.clip((noise - 0.5) * gain + 0.5, 0.0, 1.0)
+
+
 def _rotation_2d(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s], [s, c]])
@@ -379,6 +384,8 @@ class SceneRenderer:
         self.foliage_noise = SolidNoise(rng, 3)
         self.ground_noise = SolidNoise(rng, 2, octaves=4)
         self.ground_patch_noise = SolidNoise(rng, 2, octaves=2)
+        self.ground_fine_noise = SolidNoise(rng, 2, octaves=2)
+        self.leaf_noise = SolidNoise(rng, 3, octaves=2)
         self.tree_tint = rng.uniform(0.8, 1.2, (len(stand), 3)).astype(np.float32)
         self.tree_tint[:, :] *= rng.uniform(0.85, 1.15, (len(stand), 1)).astype(np.float32)
 
@@ -451,13 +458,16 @@ class SceneRenderer:
 
     def _albedo(self, points: np.ndarray, geometry: np.ndarray, primitive: np.ndarray
                 ) -> np.ndarray:
-        """Linear RGB reflectance at surface points."""
+        """Linear RGB reflectance at surface points: patches of grass, dry grass and bare
+        soil on the ground; leaf clusters with dark gaps in the crowns, down to the pixel
+        scale (about 0.3 m), as aerial imagery of forest shows."""
         albedo = np.empty((len(points), 3), dtype=np.float32)
         ground = geometry == _TERRAIN
         if ground.any():
             xy = points[ground, :2]
             patch = self.ground_patch_noise(xy, 9.0)
             grain = self.ground_noise(xy, 1.6)
+            fine = _stretch(self.ground_fine_noise(xy, 0.5))
             grass = np.array([0.20, 0.27, 0.10], dtype=np.float32)
             dry = np.array([0.42, 0.38, 0.22], dtype=np.float32)
             soil = np.array([0.30, 0.23, 0.16], dtype=np.float32)
@@ -465,7 +475,7 @@ class SceneRenderer:
             base = grass * (1.0 - mix) + dry * mix
             bare = np.clip((0.38 - grain) * 6.0, 0.0, 1.0)[:, None]
             base = base * (1.0 - bare) + soil * bare
-            albedo[ground] = base * (0.55 + 0.9 * grain)[:, None]
+            albedo[ground] = base * (0.45 + 0.6 * grain + 0.6 * fine)[:, None]
         tree = ~ground
         if tree.any():
             triangle = primitive[tree]
@@ -476,9 +486,9 @@ class SceneRenderer:
                             np.array([0.14, 0.25, 0.06], dtype=np.float32))
             base = base * self.tree_tint[index]
             p = points[tree]
-            clumps = self.foliage_noise(p, 1.1)
-            leaves = self.shape_noise(p * 3.1 + 17.0, 0.6)
-            shade = 0.35 + 1.3 * clumps * (0.5 + leaves)
+            clumps = _stretch(self.foliage_noise(p, 1.2))
+            leaves = _stretch(self.leaf_noise(p, 0.45))
+            shade = 0.3 + 0.8 * clumps + 0.7 * leaves
             bark = np.array([0.25, 0.18, 0.12], dtype=np.float32)
             albedo[tree] = np.where(crown[:, None], base * shade[:, None],
                                     bark * (0.7 + 0.6 * leaves)[:, None])

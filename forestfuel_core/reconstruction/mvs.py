@@ -4,25 +4,28 @@ GES gives every frame's pose exactly and in metres, so depth can be found by pla
 stereo without estimating any camera, and the cloud comes out in the scene's ENU frame
 (`Reconstruction.metric` is True). No weights, any CPU; CUDA when there is one.
 
-For each reference frame:
-1. Neighbours: the frames that see the reference's footprint at a useful triangulation angle
-   (a Gaussian preference around `mvs_triangulation_deg`, as in MVSNet's view selection),
-   preferring neighbours on different sides.
-2. Coarse-to-fine plane sweep over *heights*: horizontal ENU planes suit aerial views. At the
-   coarsest pyramid level the whole search range is swept; at each finer level every pixel
-   tries `mvs_hypotheses` heights spanning the coarser estimates around it. The cost is
-   zero-mean normalised cross-correlation (NCC, robust to the lighting differences between
-   views) over a window, with each neighbour, averaged over the better half of the
-   neighbours (a surface hidden in some views still matches in the others).
-3. Sub-step refinement by a parabola through the best score and its two neighbours; the
-   score is the pixel's photometric confidence.
+First the heights the scene occupies: a sweep of every frame at 1/8 resolution over a wide
+range around the point the cameras look at; confident estimates that agree between frames
+bound the search. Then, for each frame:
+1. Neighbours: the frames that see its footprint at a useful triangulation angle (a Gaussian
+   preference around `mvs_triangulation_deg`, as in MVSNet's view selection), preferring
+   neighbours on different sides.
+2. Plane sweep over *heights* at full resolution: horizontal ENU planes suit aerial views,
+   spaced to move pixels by about one pixel. The cost is zero-mean normalised
+   cross-correlation (NCC, robust to the lighting differences between views) over a window,
+   with each neighbour, averaged over the better half of the neighbours (a surface hidden in
+   some views still matches in the others). A parabola through the best score and its two
+   neighbours places the height between planes; the score is the pixel's confidence.
 Across frames:
-4. Geometric consistency: a pixel's point survives when it projects into at least
-   `mvs_consistent_views` neighbours, lands on a point there that projects back within
+3. Geometric consistency: a pixel's point survives when at least `mvs_consistent_views` of
+   the nearby frames' depth maps hold a point it lands on, which projects back within
    `mvs_reprojection_px` and agrees in depth.
-5. Fusion: the point is the mean of its consistent observations, coloured from the reference
-   frame, with confidence = NCC x the fraction of neighbours that agree; points outside the
-   region of interest are dropped and the rest averaged on a voxel grid.
+4. Fusion: the point becomes the mean of its consistent observations, coloured from its
+   frame, with confidence = NCC x the fraction of frames that agree.
+5. Free-space check: a point that several frames spread over the flight see *through*
+   (they see surface well behind it) floats in the air, typically a crown edge smeared onto
+   the ground beside it by the matching window; it is dropped. Points outside the region of
+   interest are dropped too, and the rest averaged on a voxel grid.
 """
 
 from __future__ import annotations
@@ -109,11 +112,11 @@ def _first(items: list[str], limit: int = 8) -> str:
 
 @dataclass(frozen=True)
 class SceneGeometry:
-    """Where the cameras look: the look-at point (ENU), the heights to search and the
-    region of interest (horizontal radius around the look-at point; inf = everything)."""
+    """Where the cameras look: the look-at point (ENU), the heights to search for the scene
+    and the region of interest (horizontal radius around the look-at point; inf: all)."""
 
     look_at: np.ndarray
-    height_range_m: tuple[float, float]
+    search_range_m: tuple[float, float]
     roi_radius_m: float
 
 
@@ -187,6 +190,20 @@ def select_neighbours(c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], groun
             baselines.append(b / max(np.linalg.norm(b), 1e-9))
         neighbours.append(chosen)
     return neighbours
+
+
+def consistency_frames(c2w: np.ndarray, neighbours: list[list[int]], count: int
+                       ) -> list[list[int]]:
+    """For each frame, the frames whose depth maps check its points: its stereo neighbours,
+    then the frames with the nearest camera centres, `count` in all. Frames close by see the
+    same gaps in the canopy, so ground seen through a gap can still be confirmed."""
+    centres = c2w[:, :3, 3]
+    out = []
+    for r, chosen in enumerate(neighbours):
+        order = np.argsort(np.linalg.norm(centres - centres[r], axis=1), kind="stable")
+        extra = [int(j) for j in order if j != r and j not in chosen]
+        out.append((list(chosen) + extra)[:max(count, len(chosen))])
+    return out
 
 
 def _footprint(c2w: np.ndarray, k: Intrinsics, z: float, n: int = 5) -> np.ndarray:
@@ -336,22 +353,6 @@ class _Sweep:
         return height, score
 
 
-def _hypotheses_around(coarse: torch.Tensor, coarse_step: torch.Tensor, shape: tuple[int, int],
-                       count: int, min_step_m: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-pixel height hypotheses (count, H, W) spanning the coarser level's estimates in a
-    3 x 3 neighbourhood, widened by 1.5 coarse steps; and the step per pixel."""
-    c = coarse[None, None]
-    hi = F.max_pool2d(c, 3, stride=1, padding=1)
-    lo = -F.max_pool2d(-c, 3, stride=1, padding=1)
-    margin = 1.5 * coarse_step[None, None]
-    hi = F.interpolate(hi + margin, size=shape, mode="nearest")[0, 0]
-    lo = F.interpolate(lo - margin, size=shape, mode="nearest")[0, 0]
-    step = ((hi - lo) / (count - 1)).clamp_min(min_step_m)
-    centre = (hi + lo) / 2.0
-    k = torch.arange(count, device=coarse.device, dtype=coarse.dtype) - (count - 1) / 2.0
-    return centre[None] + k[:, None, None] * step[None], step
-
-
 def _map_frames(function: Callable[[int], T], items: list[int], device: torch.device
                 ) -> Iterator[tuple[int, T]]:
     """(item, function(item)) in order. On a CPU the items run in a pool of one thread per
@@ -376,37 +377,82 @@ def _map_frames(function: Callable[[int], T], items: list[int], device: torch.de
         torch.set_num_threads(threads)
 
 
-def depth_maps(levels: list[_Level], neighbours: list[list[int]], geometry: SceneGeometry,
-               config: ReconstructionConfig, on_progress: ProgressCallback
-               ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Heights (F, H, W) in ENU metres and scores (F, H, W, -1 where there is no estimate)
-    at the finest level. `levels` runs from the finest (index 0) to the coarsest."""
-    finest, coarsest = levels[0], levels[-1]
-    n = finest.grey.shape[0]
-    device = finest.grey.device
-    heights = torch.zeros((n, finest.height, finest.width), device=device)
+def sweep_frames(level: _Level, neighbours: list[list[int]], z_range: tuple[float, float],
+                 step_px: float, on_progress: ProgressCallback = no_progress
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Plane-sweep depth for every frame that has neighbours: heights (F, H, W, ENU metres)
+    and their scores (F, H, W; -1 where a frame has no estimate).
+
+    Each frame sweeps horizontal planes over `z_range`, spaced so that one step moves its
+    central pixel by `step_px` in the neighbour with the most parallax; the parabola
+    through the best score and its two neighbours places the height between planes.
+    """
+    n = level.grey.shape[0]
+    device = level.grey.device
+    heights = torch.zeros((n, level.height, level.width), device=device)
     scores = torch.full_like(heights, -1.0)
-    z_lo, z_hi = geometry.height_range_m
-    coarse_step = (z_hi - z_lo) / (config.mvs_coarse_planes - 1)
+    z_lo, z_hi = z_range
 
     def one_frame(r: int) -> tuple[torch.Tensor, torch.Tensor]:
-        planes = torch.linspace(z_lo, z_hi, config.mvs_coarse_planes, device=device)
-        hypotheses = planes[:, None, None].expand(-1, coarsest.height, coarsest.width)
-        height, score = _Sweep(coarsest, r, neighbours[r]).best(hypotheses.contiguous())
-        step = torch.full_like(height, coarse_step)
-        for index in range(len(levels) - 2, -1, -1):
-            level = levels[index]
-            hypotheses, step = _hypotheses_around(
-                height, step, (level.height, level.width), config.mvs_hypotheses,
-                config.mvs_height_step_m * 2.0**index)
-            height, score = _Sweep(level, r, neighbours[r]).best(hypotheses)
-        return height, score
+        step = _plane_step_m(level, r, neighbours[r], (z_lo + z_hi) / 2.0, step_px)
+        planes = torch.linspace(z_lo, z_hi, max(3, math.ceil((z_hi - z_lo) / step) + 1),
+                                device=device)
+        hypotheses = planes[:, None, None].expand(-1, level.height, level.width)
+        return _Sweep(level, r, neighbours[r]).best(hypotheses.contiguous())
 
     references = [r for r in range(n) if neighbours[r]]
     for done, (r, (height, score)) in enumerate(_map_frames(one_frame, references, device), 1):
         heights[r], scores[r] = height, score
         on_progress(done / len(references), f"depth map {done}/{len(references)}")
     return heights, scores
+
+
+def _plane_step_m(level: _Level, r: int, neighbours: list[int], z: float, pixels: float
+                  ) -> float:
+    """Height step that moves frame r's central pixel by `pixels` in the neighbour where
+    heights show the most parallax."""
+    ray = level.rays(r)[:, level.height // 2, level.width // 2]
+    centre = level.C[r]
+    ends = [(centre + (height - centre[2]) / ray[2] * ray).float() for height in (z, z + 1.0)]
+    parallax = 0.0
+    for j in neighbours:
+        (u0, v0, _), (u1, v1, _) = (_project(level, j, end) for end in ends)
+        parallax = max(parallax, math.hypot(float(u1 - u0), float(v1 - v0)))
+    return pixels / max(parallax, 1e-6)
+
+
+def height_range(level: _Level, neighbours: list[list[int]], checkers: list[list[int]],
+                 geometry: SceneGeometry, config: ReconstructionConfig) -> tuple[float, float]:
+    """The heights the scene occupies: a low-resolution sweep of every frame over the whole
+    search range; the estimates inside the region of interest that score at least
+    `mvs_range_min_ncc` and agree with two other frames give the range (0.5 and 99.5
+    percentiles, widened by `mvs_range_margin_m`)."""
+    z_lo, z_hi = geometry.search_range_m
+    heights, scores = sweep_frames(level, neighbours, (z_lo, z_hi), config.mvs_sweep_step_px)
+    valid = scores >= config.mvs_range_min_ncc
+    maps = torch.stack([_points(level, i, heights[i]) for i in range(len(heights))])
+    found = []
+    for r in range(len(heights)):
+        _, agree, _ = _agreement(level, maps, valid, r, checkers[r][:2],
+                                 config.mvs_reprojection_px, 2.0 * config.mvs_depth_tolerance)
+        keep = valid[r] & (agree >= 2) & _inside_roi(maps[r], geometry)
+        found.append(heights[r][keep])
+    found = torch.cat(found)
+    if found.numel() < 100:
+        raise InputError("the frames do not match each other anywhere in the search range "
+                         f"{z_lo:.0f}..{z_hi:.0f} m (no texture, or poses that do not fit the "
+                         "images?)", field="reconstruction.mvs_search_range_m")
+    q = torch.quantile(found[:: max(1, found.numel() // 100_000)].float(),
+                       torch.tensor([0.005, 0.995], device=found.device))
+    margin = config.mvs_range_margin_m
+    return max(z_lo, float(q[0]) - margin), min(z_hi, float(q[1]) + margin)
+
+
+def _inside_roi(points: torch.Tensor, geometry: SceneGeometry) -> torch.Tensor:
+    """Whether ENU points (..., 3) lie within the region of interest (horizontally)."""
+    dx = points[..., 0] - float(geometry.look_at[0])
+    dy = points[..., 1] - float(geometry.look_at[1])
+    return torch.hypot(dx, dy) <= geometry.roi_radius_m
 
 
 def _points(level: _Level, i: int, height: torch.Tensor) -> torch.Tensor:
@@ -433,6 +479,37 @@ def _pixel_of(level: _Level, u: torch.Tensor, v: torch.Tensor
             inside)
 
 
+def _agreement(level: _Level, maps: torch.Tensor, valid: torch.Tensor, r: int,
+               checkers: list[int], reprojection_px: float, depth_tolerance: float
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Geometric consistency of frame r's points (maps[r], (H, W, 3)) with other frames.
+
+    A checker agrees with a pixel when the pixel's point lands on a valid point of the
+    checker's map that projects back within `reprojection_px` of the pixel and at a depth
+    within `depth_tolerance` (relative). Returns the sum of the pixel's point and the
+    agreeing points (H, W, 3), the number of agreeing checkers and the pixel's depth.
+    """
+    points = maps[r]
+    device = points.device
+    pixel_v, pixel_u = torch.meshgrid(torch.arange(level.height, device=device) + 0.5,
+                                      torch.arange(level.width, device=device) + 0.5,
+                                      indexing="ij")
+    total = points.clone()
+    agree = torch.zeros(points.shape[:2], device=device)
+    _, _, depth = _project(level, r, points)
+    for j in checkers:
+        u, v, _ = _project(level, j, points)
+        row, col, inside = _pixel_of(level, u, v)
+        theirs = maps[j][row, col]
+        u_back, v_back, depth_back = _project(level, r, theirs)
+        ok = (inside & valid[j][row, col]
+              & (torch.hypot(u_back - pixel_u, v_back - pixel_v) < reprojection_px)
+              & ((depth_back - depth).abs() < depth_tolerance * depth))
+        total += torch.where(ok[..., None], theirs, torch.zeros_like(theirs))
+        agree += ok
+    return total, agree, depth
+
+
 @dataclass
 class FusedCloud:
     points: np.ndarray
@@ -442,49 +519,35 @@ class FusedCloud:
 
 
 def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch.Tensor,
-         neighbours: list[list[int]], geometry: SceneGeometry, config: ReconstructionConfig,
+         checkers: list[list[int]], geometry: SceneGeometry, config: ReconstructionConfig,
          on_progress: ProgressCallback) -> FusedCloud:
-    """Consistency check, fusion and free-space check of all depth maps (module doc, 4-5)."""
+    """Consistency check against each frame's `checkers`, fusion and free-space check of all
+    depth maps (module doc, steps 3 to 5)."""
     n = heights.shape[0]
     device = heights.device
     valid = scores >= config.mvs_min_ncc
     maps = torch.stack([_points(level, i, heights[i]) for i in range(n)])
-    pixel_v, pixel_u = torch.meshgrid(torch.arange(level.height, device=device) + 0.5,
-                                      torch.arange(level.width, device=device) + 0.5,
-                                      indexing="ij")
 
     def consistent(r: int) -> tuple[torch.Tensor, ...]:
-        points = maps[r]
-        total = points.clone()
-        agree = torch.zeros(points.shape[:2], device=device)
-        _, _, depth_r = _project(level, r, points)
-        for j in neighbours[r]:
-            u, v, _ = _project(level, j, points)
-            row, col, inside = _pixel_of(level, u, v)
-            theirs = maps[j][row, col]
-            u_back, v_back, depth_back = _project(level, r, theirs)
-            error = torch.hypot(u_back - pixel_u, v_back - pixel_v)
-            ok = (inside & valid[j][row, col] & (error < config.mvs_reprojection_px)
-                  & ((depth_back - depth_r).abs() < config.mvs_depth_tolerance * depth_r))
-            total += torch.where(ok[..., None], theirs, torch.zeros_like(theirs))
-            agree += ok
+        total, agree, depth = _agreement(level, maps, valid, r, checkers[r],
+                                         config.mvs_reprojection_px, config.mvs_depth_tolerance)
         keep = valid[r] & (agree >= config.mvs_consistent_views)
-        return total / (agree + 1.0)[..., None], keep, agree, depth_r
+        return total / (agree + 1.0)[..., None], keep, agree, depth
 
     fused = torch.empty_like(maps)
     kept = torch.zeros_like(valid)
     agreement = torch.zeros_like(scores)
-    # nearest surface each frame saw in a 5 x 5 pixel neighbourhood (inf: saw nothing sure)
+    # the nearest surface each frame saw in a 3 x 3 pixel neighbourhood (inf: none sure)
     nearest = torch.full_like(scores, math.inf)
     for r, (points, keep, agree, depth) in _map_frames(consistent, list(range(n)), device):
         fused[r], kept[r], agreement[r] = points, keep, agree
         nearest[r] = torch.where(keep, depth, torch.full_like(depth, math.inf))
         on_progress(0.5 * (r + 1) / n, f"consistency {r + 1}/{n}")
-    nearest = -F.max_pool2d(-nearest[:, None], 5, stride=1, padding=2)[:, 0]
+    nearest = -F.max_pool2d(-nearest[:, None], 3, stride=1, padding=1)[:, 0]
     witnesses = _spread(n, config.mvs_visibility_frames)
 
     def free_space(r: int) -> torch.Tensor:
-        """Points of frame r that another frame sees through (it sees surface behind them)."""
+        """Points of frame r that too many other frames see through (surface behind them)."""
         points = fused[r]
         seen_through = torch.zeros(points.shape[:2], dtype=torch.int32, device=device)
         for j in witnesses:
@@ -495,18 +558,16 @@ def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch
             behind = nearest[j][row, col]
             seen_through += inside & (depth > 0) & torch.isfinite(behind) & (
                 behind > depth * (1.0 + config.mvs_visibility_tolerance))
-        return kept[r] & (seen_through < config.mvs_visibility_violations)
+        return (kept[r] & (seen_through < config.mvs_visibility_violations)
+                & _inside_roi(points, geometry))
 
     xyz, rgb, conf, per_frame = [], [], [], []
-    look_at = torch.as_tensor(geometry.look_at[:2], device=device, dtype=torch.float32)
     for r, keep in _map_frames(free_space, list(range(n)), device):
-        offset = fused[r][..., :2] - look_at
-        keep = keep & (torch.hypot(offset[..., 0], offset[..., 1]) <= geometry.roi_radius_m)
         rows, cols = keep.nonzero(as_tuple=True)
         per_frame.append(int(rows.numel()))
         xyz.append(fused[r][rows, cols].cpu().numpy())
         rgb.append(images[r][rows.cpu().numpy(), cols.cpu().numpy()])
-        agree = agreement[r][rows, cols] / max(1, len(neighbours[r]))
+        agree = agreement[r][rows, cols] / max(1, len(checkers[r]))
         conf.append((scores[r][rows, cols].clamp(0, 1) * agree).cpu().numpy())
         on_progress(0.5 + 0.5 * (r + 1) / n, f"free-space check {r + 1}/{n}")
     points = np.concatenate(xyz).astype(np.float64)
@@ -585,15 +646,17 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
 
     grey = torch.from_numpy(images).to(device).float() @ torch.tensor(
         [0.299, 0.587, 0.114], device=device) / 255.0
-    levels = [_Level(grey, intrinsics, c2w[used], config.mvs_window_px)]
-    for _ in range(config.mvs_levels - 1):
-        grey = F.avg_pool2d(grey[:, None], 2, ceil_mode=True)[:, 0]
-        levels.append(_Level(grey, intrinsics, c2w[used], config.mvs_window_px))
+    level = _Level(grey, intrinsics, c2w[used], config.mvs_window_px)
+    coarse = F.avg_pool2d(grey[:, None], config.mvs_range_downscale, ceil_mode=True)[:, 0]
 
+    checkers = consistency_frames(c2w[used], neighbours, config.mvs_consistency_frames)
     with torch.inference_mode():
-        heights, scores = depth_maps(levels, neighbours, geometry, config,
-                                     lambda f, m: report(0.02 + 0.83 * f, m))
-        cloud = fuse(levels[0], images, heights, scores, neighbours, geometry, config,
+        report(0.02, "height range")
+        z_range = height_range(_Level(coarse, intrinsics, c2w[used], config.mvs_window_px),
+                               neighbours, checkers, geometry, config)
+        heights, scores = sweep_frames(level, neighbours, z_range, config.mvs_sweep_step_px,
+                                       lambda f, m: report(0.05 + 0.8 * f, m))
+        cloud = fuse(level, images, heights, scores, checkers, geometry, config,
                      lambda f, m: report(0.85 + 0.15 * f, m))
     if len(cloud.points) == 0:
         raise InputError("multi-view stereo found no consistent points (frames without "
@@ -604,7 +667,7 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
         colors=cloud.colors, confidence=cloud.confidence, metric=True,
         info={"device": str(device), "image_size": [int(images.shape[2]), int(images.shape[1])],
               "look_at_enu": [round(float(v), 3) for v in geometry.look_at],
-              "height_range_m": [round(v, 3) for v in geometry.height_range_m],
+              "height_range_m": [round(v, 3) for v in z_range],
               "roi_radius_m": geometry.roi_radius_m if math.isfinite(geometry.roi_radius_m)
               else None,
               "frames_used": used, "neighbours": [[used[j] for j in js] for js in neighbours],
@@ -616,15 +679,16 @@ def _check_config(config: ReconstructionConfig) -> None:
     rules = [
         ("mvs_window_px", config.mvs_window_px >= 3 and config.mvs_window_px % 2 == 1,
          "an odd number >= 3"),
-        ("mvs_levels", config.mvs_levels >= 1, ">= 1"),
-        ("mvs_coarse_planes", config.mvs_coarse_planes >= 3, ">= 3"),
-        ("mvs_hypotheses", config.mvs_hypotheses >= 3, ">= 3"),
+        ("mvs_range_downscale", config.mvs_range_downscale >= 1, ">= 1"),
+        ("mvs_range_planes", config.mvs_range_planes >= 3, ">= 3"),
+        ("mvs_sweep_step_px", config.mvs_sweep_step_px > 0, "> 0"),
         ("mvs_neighbours", config.mvs_neighbours >= 1, ">= 1"),
         ("mvs_max_frames", config.mvs_max_frames >= 0, ">= 0"),
         ("mvs_search_range_m", config.mvs_search_range_m > 0, "> 0"),
-        ("mvs_height_step_m", config.mvs_height_step_m > 0, "> 0"),
-        ("mvs_consistent_views", 0 <= config.mvs_consistent_views <= config.mvs_neighbours,
-         "between 0 and mvs_neighbours"),
+        ("mvs_consistent_views",
+         0 <= config.mvs_consistent_views <= max(config.mvs_neighbours,
+                                                 config.mvs_consistency_frames),
+         "between 0 and the number of frames checking each point"),
     ]
     for name, ok, rule in rules:
         if not ok:
