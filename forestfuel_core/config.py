@@ -169,12 +169,15 @@ class ReconstructionConfig:
     time and memory grow with it."""
     mvs_neighbours: int = 4
     """Source frames matched against each reference frame."""
-    mvs_triangulation_deg: float = 15.0
+    mvs_triangulation_deg: float = 10.0
     """Preferred angle between the viewing rays of a reference and a neighbour."""
     mvs_min_triangulation_deg: float = 3.0
     mvs_max_triangulation_deg: float = 45.0
     mvs_window_px: int = 5
     """Side of the NCC window (odd)."""
+    mvs_support_gamma: float = 0.03
+    """Colour difference (mean over RGB, 0..1) at which a window pixel's weight falls to 1/e
+    (adaptive support weights: smaller keeps depth edges sharper, noisier elsewhere)."""
     mvs_search_range_m: float = 200.0
     """Heights where the scene may be, centred on the point the cameras look at; a coarse
     sweep over it finds the heights the scene actually occupies."""
@@ -193,14 +196,14 @@ class ReconstructionConfig:
     mvs_consistency_frames: int = 8
     """Frames whose depth maps check each point: the stereo neighbours, then the frames
     nearest to the reference."""
-    mvs_consistent_views: int = 2
+    mvs_consistent_views: int = 3
     """A point is kept when this many of those depth maps agree with it."""
     mvs_reprojection_px: float = 1.0
     mvs_depth_tolerance: float = 0.005
     """Relative depth difference allowed in the consistency check."""
     mvs_visibility_frames: int = 12
     """Frames, spread over the flight, that check each point for free-space violations."""
-    mvs_visibility_violations: int = 1
+    mvs_visibility_violations: int = 3
     """A point is dropped when this many of those frames see surface behind it."""
     mvs_visibility_tolerance: float = 0.01
     """Relative depth by which that surface must lie behind the point."""

@@ -6,12 +6,12 @@ folder laid out like a GES export, with the ground truth beside it:
 
     OUT/<name>.json               GES 3D camera tracking JSON (`ges.write_tracking_json`)
     OUT/footage/<name>_<i>.jpeg   the rendered frames
-    OUT/truth.gpkg                layers "trees" (one point per stem) and "crowns" (the
+    OUT/truth/truth.gpkg          layers "trees" (one point per stem) and "crowns" (the
                                   visible part of each crown, as seen from straight above)
-    OUT/truth_chm.tif             canopy height model (m, highest surface per cell), UTM grid;
-                                  truth_dtm.tif (m above sea level), truth_labels.tif (tree_id
-                                  of the visible crown), truth_cover.tif (crown cover fraction)
-    OUT/truth.json                the parameters and seed that made it, and stand totals
+    OUT/truth/chm.tif             canopy height model (m, highest surface per cell), UTM grid;
+                                  dtm.tif (m above sea level), labels.tif (tree_id of the
+                                  visible crown), cover.tif (crown cover fraction of the cell)
+    OUT/truth/scene.json          the parameters and seed that made it, and stand totals
 
 Surfaces carry procedural solid textures (value noise in world coordinates, so every view sees
 the same surface) and are lit by a sun with cast shadows: stereo needs texture, as on real
@@ -40,13 +40,20 @@ from scipy.spatial.transform import Rotation
 from forestfuel_core import __version__
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cameras import Intrinsics
+from forestfuel_core.config import FuelConfig
 from forestfuel_core.errors import InputError
+from forestfuel_core.evaluation import match_treetops
+from forestfuel_core.fuel import corrected_areas, fuel_load_kg
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.ges import write_tracking_json
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.orbit import orbit_c2w
 from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.raster_io import NODATA, write_cog
+from forestfuel_core.trees import write_layers
 
+SYNTH_VERSION = 1
+"""Bumped whenever the same spec would render differently (caches key on it)."""
 CONIFER, BROADLEAF = "conifer", "broadleaf"
 CANOPY_MIN_HEIGHT_M = 2.0
 """Truth canopy: CHM >= this (the forestry convention the default preset uses)."""
@@ -709,7 +716,7 @@ def write_synthetic_export(spec: SceneSpec, out_dir: str | Path,
                             origin_name="stand centre")
         report(0.92, "ground truth")
         truth = compute_truth(scene)
-        _write_truth(truth, stage)
+        _write_truth(truth, stage / TRUTH_DIR)
         summary = {
             "generator": f"forestfuel {__version__} synth",
             "spec": spec.to_dict(),
@@ -724,45 +731,59 @@ def write_synthetic_export(spec: SceneSpec, out_dir: str | Path,
                              "longitude": scene.frame.lon0_deg,
                              "altitude_m": scene.frame.h0_m},
         }
-        (stage / "truth.json").write_text(json.dumps(summary, indent=2) + "\n",
-                                          encoding="utf-8")
+        (stage / TRUTH_DIR / "scene.json").write_text(json.dumps(summary, indent=2) + "\n",
+                                                      encoding="utf-8")
     report(1.0, f"{n} frames, {len(scene.stand)} trees")
     return out_dir / f"{spec.name}.json"
 
 
+TRUTH_DIR = "truth"
+"""The ground truth's folder inside a synthetic export (the export's top level holds only
+the tracking JSON and footage/, as a GES export does)."""
+_TRUTH_RASTERS = {
+    "chm_m": ("chm.tif", "true canopy height (highest surface per cell)", "m"),
+    "dtm_m": ("dtm.tif", "true ground height above sea level", "m"),
+    "labels": ("labels.tif", "tree_id of the crown seen from above", ""),
+    "cover": ("cover.tif", "fraction of the cell under a crown", ""),
+}
+
+
 def _write_truth(truth: Truth, folder: Path) -> None:
-    profile = {"driver": "GTiff", "width": truth.grid.width, "height": truth.grid.height,
-               "count": 1, "crs": truth.grid.crs, "transform": truth.grid.transform,
-               "compress": "deflate", "tiled": True, "blockxsize": 256, "blockysize": 256}
-    for name, array, nodata in (("truth_chm.tif", truth.chm_m, None),
-                                ("truth_dtm.tif", truth.dtm_m, None),
-                                ("truth_labels.tif", truth.labels, 0),
-                                ("truth_cover.tif", truth.cover, None)):
-        with rasterio.open(folder / name, "w", dtype=array.dtype.name, nodata=nodata,
-                           **profile) as dst:
-            dst.write(array, 1)
-    for layer, frame in (("trees", truth.trees), ("crowns", truth.crowns)):
-        frame.to_file(folder / "truth.gpkg", layer=layer, driver="GPKG", engine="pyogrio",
-                      dataset_options={"VERSION": "1.2"})  # QGIS 3.22 warns about 1.4
+    folder.mkdir(exist_ok=True)
+    for attribute, (name, description, unit) in _TRUTH_RASTERS.items():
+        array = getattr(truth, attribute)
+        write_cog(folder / name, array, truth.grid, description=description, unit=unit,
+                  nodata=0 if attribute == "labels" else NODATA,
+                  resampling="nearest" if attribute == "labels" else "average")
+    write_layers(folder / "truth.gpkg", {"trees": (truth.trees, "Point"),
+                                         "crowns": (truth.crowns, "Polygon")})
 
 
 def read_truth(export_dir: str | Path) -> Truth:
-    """Read the ground truth written beside a synthetic export."""
-    folder = Path(export_dir)
+    """Read the ground truth of a synthetic export (its `truth/` folder)."""
+    folder = Path(export_dir) / TRUTH_DIR
     arrays = {}
-    for name in ("truth_chm.tif", "truth_dtm.tif", "truth_labels.tif", "truth_cover.tif"):
+    for attribute, (name, _, _) in _TRUTH_RASTERS.items():
         path = folder / name
         if not path.is_file():
-            raise InputError("no ground truth here (not a `forestfuel synth` folder?)", path)
+            raise InputError("no ground truth here (not made by `forestfuel synth`?)", path)
         with rasterio.open(path) as src:
-            arrays[name] = src.read(1)
+            arrays[attribute] = src.read(1)
             transform, crs, shape = src.transform, src.crs, src.shape
     grid = GridSpec(transform.c, transform.f, transform.a, shape[1], shape[0],
                     pyproj.CRS.from_user_input(crs))
     trees = gpd.read_file(folder / "truth.gpkg", layer="trees", engine="pyogrio")
     crowns = gpd.read_file(folder / "truth.gpkg", layer="crowns", engine="pyogrio")
-    return Truth(grid, arrays["truth_chm.tif"], arrays["truth_dtm.tif"],
-                 arrays["truth_labels.tif"], arrays["truth_cover.tif"], trees, crowns)
+    return Truth(grid, trees=trees, crowns=crowns, **arrays)
+
+
+def read_scene_summary(export_dir: str | Path) -> dict:
+    """The parameters and stand totals of a synthetic export (truth/scene.json)."""
+    path = Path(export_dir) / TRUTH_DIR / "scene.json"
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("no scene.json (not made by `forestfuel synth`?)", path) from None
 
 
 @dataclass(frozen=True)
@@ -805,3 +826,36 @@ def compare_surface(xyz_utm: np.ndarray, truth: Truth) -> SurfaceScores:
         bias_m=float(np.median(error[has])),
         completeness=float(np.count_nonzero(has & canopy) / max(1, np.count_nonzero(canopy))),
         cells_compared=int(np.count_nonzero(has)))
+
+
+def truth_fuel_t(truth: Truth, latitude_deg: float, config: FuelConfig | None = None) -> float:
+    """Fuel load (t) of the true crowns: each visible crown's area (scaled to the canopy
+    area, as the pipeline does) times alpha_geo, LAI and rho of its true species."""
+    area = corrected_areas(truth.crowns["area_m2"].to_numpy(), truth.canopy_area_m2)
+    _, fuel_kg = fuel_load_kg(area, truth.crowns["species"].to_numpy(), latitude_deg, config)
+    return float(fuel_kg.sum()) / 1000.0
+
+
+def compare_inventory(summary: dict, treetops_xy: np.ndarray, truth: Truth, latitude_deg: float,
+                      config: FuelConfig | None = None, max_distance_m: float = 3.0) -> dict:
+    """A run's totals (its summary.json) and treetops (n, 2; the truth's CRS) against the
+    truth: tree count, treetop detection (one-to-one matching within `max_distance_m`),
+    forest area and fuel load, each with the relative error."""
+    reference = np.column_stack([truth.trees.geometry.x, truth.trees.geometry.y])
+    matching = match_treetops(treetops_xy, reference, max_distance_m)
+    true_fuel = truth_fuel_t(truth, latitude_deg, config)
+
+    def versus(found: float, true: float) -> dict:
+        return {"found": round(found, 3), "truth": round(true, 3),
+                "error": round(found / true - 1.0, 4) if true else None}
+
+    return {
+        "tree_count": versus(summary["tree_count"], len(truth.trees)),
+        "forest_area_m2": versus(summary["forest_area_m2"], truth.canopy_area_m2),
+        "fuel_load_t": versus(summary["fuel_load_t"], true_fuel),
+        "detection": {"max_distance_m": max_distance_m, "f1": round(matching.f1, 4),
+                      "precision": round(matching.precision, 4),
+                      "recall": round(matching.recall, 4),
+                      "matched": matching.true_positives},
+        "truth_canopy_cover_area_m2": round(truth.canopy_cover_area_m2, 3),
+    }

@@ -90,7 +90,7 @@ def test_truth_matches_the_stand(small_export):
     canopy = np.count_nonzero(truth.chm_m >= 2.0) * truth.grid.cell_area_m2
     assert truth.crowns["area_m2"].sum() == pytest.approx(canopy)
     assert truth.crowns.geometry.area.sum() == pytest.approx(canopy)
-    with rasterio.open(small_export / "truth_chm.tif") as src:
+    with rasterio.open(small_export / "truth" / "chm.tif") as src:
         assert src.crs.to_epsg() == 32610 and src.res == (0.25, 0.25)
 
 
@@ -98,7 +98,7 @@ def test_same_seed_same_files(small_export, tmp_path):
     again = tmp_path / "again"
     write_synthetic_export(SMALL, again)
     for name in ("forestfuel_synthetic.json", "footage/forestfuel_synthetic_003.jpeg",
-                 "truth_chm.tif"):
+                 "truth/chm.tif", "truth/truth.gpkg"):
         assert (again / name).read_bytes() == (small_export / name).read_bytes()
 
 
@@ -120,6 +120,8 @@ def test_cli_writes_an_export_and_refuses_a_used_folder(tmp_path, capsys):
             "--trees", "10", "--size", "30", "--radius", "40", "--height", "60"]
     assert main(argv) == 0
     assert len(list((out / "footage").glob("*.jpeg"))) == 3
-    assert (out / "truth.gpkg").is_file()
+    assert (out / "truth" / "truth.gpkg").is_file()
+    assert sorted(p.name for p in out.iterdir()) == ["footage", "forestfuel_synthetic.json",
+                                                     "truth"]
     assert main(argv) == 2
     assert "not an empty folder" in capsys.readouterr().err

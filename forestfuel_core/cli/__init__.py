@@ -16,7 +16,7 @@ from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import make_progress
 
 COMMANDS = ("info", "config", "track", "align", "canopy", "segment", "fuel", "run", "plan",
-            "esp", "weights", "synth")
+            "esp", "weights", "synth", "reconstruct", "demo")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
 EXIT_USER_ERROR = 2

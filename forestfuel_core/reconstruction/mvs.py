@@ -12,10 +12,12 @@ bound the search. Then, for each frame:
    neighbours on different sides.
 2. Plane sweep over *heights* at full resolution: horizontal ENU planes suit aerial views,
    spaced to move pixels by about one pixel. The cost is zero-mean normalised
-   cross-correlation (NCC, robust to the lighting differences between views) over a window,
-   with each neighbour, averaged over the better half of the neighbours (a surface hidden in
-   some views still matches in the others). A parabola through the best score and its two
-   neighbours places the height between planes; the score is the pixel's confidence.
+   cross-correlation (NCC, robust to the lighting differences between views) over a window
+   whose pixels are weighted by their colour likeness to the centre (so crown edges do not
+   spread onto the ground), with each neighbour, averaged over the better half of the
+   neighbours (a surface hidden in some views still matches in the others). A parabola
+   through the best score and its two neighbours places the height between planes; the
+   score is the pixel's confidence.
 Across frames:
 3. Geometric consistency: a pixel's point survives when at least `mvs_consistent_views` of
    the nearby frames' depth maps hold a point it lands on, which projects back within
@@ -229,23 +231,31 @@ def _in_view(points: np.ndarray, c2w: np.ndarray, k: Intrinsics) -> np.ndarray:
 
 
 class _Level:
-    """All frames at one pyramid level: grey images, cameras and the reference statistics
-    of the NCC window, on the device."""
+    """All frames at one resolution: grey and colour images and cameras, on the device."""
 
-    def __init__(self, grey: torch.Tensor, intrinsics: tuple[Intrinsics, ...],
-                 c2w: np.ndarray, window: int):
-        self.grey = grey  # (F, H, W)
+    def __init__(self, grey: torch.Tensor, rgb: torch.Tensor,
+                 intrinsics: tuple[Intrinsics, ...], c2w: np.ndarray, window: int,
+                 gamma: float):
+        self.grey, self.rgb = grey, rgb  # (F, H, W), (F, H, W, 3), 0..1
         self.height, self.width = grey.shape[1:]
         device = grey.device
         k = [i.scaled(self.width, self.height) for i in intrinsics]
         self.K = torch.tensor(np.array([i.K for i in k]), dtype=torch.float64, device=device)
         self.R = torch.tensor(c2w[:, :3, :3], dtype=torch.float64, device=device)
         self.C = torch.tensor(c2w[:, :3, 3], dtype=torch.float64, device=device)
-        self.window = window
-        n = window * window
-        self.mean = _box_sum(grey, window) / n
-        variance = _box_sum(grey * grey, window) - n * self.mean**2
-        self.variance = variance.clamp_min(0.0) + n * _VARIANCE_FLOOR
+        self.window, self.gamma = window, gamma
+
+    @classmethod
+    def from_images(cls, images: torch.Tensor, intrinsics: tuple[Intrinsics, ...],
+                    c2w: np.ndarray, config: ReconstructionConfig, downscale: int = 1
+                    ) -> _Level:
+        """(F, H, W, 3) uint8 frames, averaged over `downscale` x `downscale` blocks."""
+        rgb = images.float() / 255.0
+        if downscale > 1:
+            rgb = F.avg_pool2d(rgb.permute(0, 3, 1, 2), downscale, ceil_mode=True)
+            rgb = rgb.permute(0, 2, 3, 1).contiguous()
+        grey = rgb @ torch.tensor([0.299, 0.587, 0.114], device=rgb.device)
+        return cls(grey, rgb, intrinsics, c2w, config.mvs_window_px, config.mvs_support_gamma)
 
     def rays(self, i: int) -> torch.Tensor:
         """(3, H, W) world directions of frame i's pixel centres (unnormalised, z = depth)."""
@@ -258,22 +268,40 @@ class _Level:
         return (self.R[i] @ cam).reshape(3, self.height, self.width)
 
 
-def _box_sum(x: torch.Tensor, window: int) -> torch.Tensor:
-    """Sums over window x window neighbourhoods of (N, H, W), zeros beyond the borders.
+class _Support:
+    """Adaptive support weights of one frame's windows: exp(-colour difference to the centre
+    pixel / gamma), normalised to sum to one per window."""
 
-    Shifted-slice additions: exact in float32 and, on CPUs, several times faster than
-    avg_pool2d.
-    """
-    r = window // 2
-    height, width = x.shape[-2:]
-    padded = F.pad(x, (r, r, r, r))
-    rows = padded[..., :, 0:width].clone()
-    for i in range(1, window):
-        rows += padded[..., :, i:i + width]
-    out = rows[..., 0:height, :].clone()
-    for i in range(1, window):
-        out += rows[..., i:i + height, :]
-    return out
+    def __init__(self, rgb: torch.Tensor, grey: torch.Tensor, window: int, gamma: float):
+        self.window = window
+        r = window // 2
+        height, width = grey.shape
+        colour = rgb.permute(2, 0, 1)
+        padded = F.pad(colour[None], (r, r, r, r), mode="replicate")[0]
+        inside = F.pad(torch.ones_like(grey)[None, None], (r, r, r, r))[0, 0]
+        weights = []
+        for dy in range(window):
+            for dx in range(window):
+                near = padded[:, dy:dy + height, dx:dx + width]
+                difference = (near - colour).abs().mean(dim=0)
+                weights.append(torch.exp(-difference / gamma)
+                               * inside[dy:dy + height, dx:dx + width])
+        self.weights = torch.stack(weights)
+        self.weights /= self.weights.sum(dim=0, keepdim=True)
+        self.ref_mean = self.sum(grey[None])[0]
+        variance = self.sum((grey * grey)[None])[0] - self.ref_mean**2
+        self.ref_variance = variance.clamp_min(0.0) + _VARIANCE_FLOOR
+
+    def sum(self, x: torch.Tensor) -> torch.Tensor:
+        """Weighted window sums of (D, H, W)."""
+        r = self.window // 2
+        height, width = x.shape[-2:]
+        padded = F.pad(x, (r, r, r, r))
+        out = torch.zeros_like(x)
+        for k, w in enumerate(self.weights):
+            dy, dx = divmod(k, self.window)
+            out.addcmul_(padded[..., dy:dy + height, dx:dx + width], w)
+        return out
 
 
 class _Sweep:
@@ -281,6 +309,7 @@ class _Sweep:
 
     def __init__(self, level: _Level, ref: int, neighbours: list[int]):
         self.level, self.ref, self.neighbours = level, ref, neighbours
+        self.support = _Support(level.rgb[ref], level.grey[ref], level.window, level.gamma)
         rays = level.rays(ref)
         self.inverse_ray_z = (1.0 / rays[2]).float()
         self.looks_down = rays[2] < 0
@@ -297,15 +326,11 @@ class _Sweep:
             self.projections.append((j, a, b))
         self.keep = max(1, math.ceil(len(neighbours) / 2))
 
-    def scores(self, heights: torch.Tensor) -> torch.Tensor:
-        """(D, H, W) scores of per-pixel height hypotheses (D, H, W), in -1..1."""
+    def _warped(self, heights: torch.Tensor) -> Iterator[torch.Tensor]:
+        """Each neighbour's grey image sampled where the reference's pixels land at the
+        given heights (D, H, W); zero outside the neighbour."""
         level = self.level
-        window, n = level.window, level.window * level.window
         depth = (heights - self.camera_z) * self.inverse_ray_z
-        ref = level.grey[self.ref]
-        ref_mean = level.mean[self.ref]
-        ref_variance = level.variance[self.ref]
-        per_neighbour = []
         for j, a, b in self.projections:
             w = depth * a[2]
             w += b[2]
@@ -318,18 +343,34 @@ class _Sweep:
             grid = torch.stack([gx, gy], -1).reshape(1, -1, level.width, 2)
             warped = F.grid_sample(level.grey[j][None, None], grid, mode="bilinear",
                                    padding_mode="zeros", align_corners=False)
-            warped = warped.reshape(heights.shape)
-            total = _box_sum(warped, window)
-            squares = _box_sum(warped * warped, window)
-            cross = _box_sum(warped * ref, window)
-            cross -= total * ref_mean
-            squares -= total * total / n
-            squares += n * _VARIANCE_FLOOR
-            squares *= ref_variance
-            per_neighbour.append(cross * squares.rsqrt_())
-        stacked = torch.stack(per_neighbour)
-        best = torch.topk(stacked, self.keep, dim=0).values.mean(dim=0)
+            yield warped.reshape(heights.shape)
+
+    def _aggregate(self, per_neighbour: list[torch.Tensor], heights: torch.Tensor
+                   ) -> torch.Tensor:
+        """Mean of the better half of the neighbours' scores; -1 where the ray cannot reach
+        the height."""
+        best = torch.topk(torch.stack(per_neighbour), self.keep, dim=0).values.mean(dim=0)
+        depth = (heights - self.camera_z) * self.inverse_ray_z
         return torch.where(self.looks_down & (depth > 0), best, torch.full_like(best, -1.0))
+
+    def scores(self, heights: torch.Tensor) -> torch.Tensor:
+        """(D, H, W) scores (-1..1) of per-pixel height hypotheses (D, H, W): NCC over
+        windows whose pixels are weighted by their colour likeness to the centre pixel
+        (adaptive support weights, after Yoon and Kweon 2006), so a pixel beside a crown
+        edge matches by the pixels of its own surface rather than by the crown's."""
+        support = self.support
+        ref = self.level.grey[self.ref]
+        per_neighbour = []
+        for warped in self._warped(heights):
+            total = support.sum(warped)
+            squares = support.sum(warped * warped)
+            cross = support.sum(warped * ref)
+            cross -= total * support.ref_mean
+            squares -= total * total
+            squares += _VARIANCE_FLOOR
+            squares *= support.ref_variance
+            per_neighbour.append(cross * squares.rsqrt_())
+        return self._aggregate(per_neighbour, heights)
 
     def best(self, heights: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Best height (sub-step, parabola) and its score per pixel for hypotheses (D, H, W)
@@ -644,16 +685,14 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
     geometry = scene_geometry(c2w, config)
     neighbours = select_neighbours(c2w[used], intrinsics, float(geometry.look_at[2]), config)
 
-    grey = torch.from_numpy(images).to(device).float() @ torch.tensor(
-        [0.299, 0.587, 0.114], device=device) / 255.0
-    level = _Level(grey, intrinsics, c2w[used], config.mvs_window_px)
-    coarse = F.avg_pool2d(grey[:, None], config.mvs_range_downscale, ceil_mode=True)[:, 0]
-
+    frames = torch.from_numpy(images).to(device)
+    level = _Level.from_images(frames, intrinsics, c2w[used], config)
+    coarse = _Level.from_images(frames, intrinsics, c2w[used], config,
+                                config.mvs_range_downscale)
     checkers = consistency_frames(c2w[used], neighbours, config.mvs_consistency_frames)
     with torch.inference_mode():
         report(0.02, "height range")
-        z_range = height_range(_Level(coarse, intrinsics, c2w[used], config.mvs_window_px),
-                               neighbours, checkers, geometry, config)
+        z_range = height_range(coarse, neighbours, checkers, geometry, config)
         heights, scores = sweep_frames(level, neighbours, z_range, config.mvs_sweep_step_px,
                                        lambda f, m: report(0.05 + 0.8 * f, m))
         cloud = fuse(level, images, heights, scores, checkers, geometry, config,

@@ -1,0 +1,162 @@
+"""`forestfuel demo --out DIR`: the whole job on a synthetic GES export whose trees are known.
+
+The default synthetic stand (`forestfuel synth`'s defaults: 100 trees on a 10 degree slope,
+a 40-frame orbit at 640 x 360) is rendered once and cached; then it is reconstructed,
+aligned, rasterised and segmented exactly as a real export would be, and the results are
+compared with the truth.
+
+  DIR/                    everything `forestfuel run` writes (rasters, trees.gpkg,
+                          summary.json, report.png, cloud.laz, alignment.json)
+  DIR/reconstruction/     the reconstruction (Pi-Long layout, see `forestfuel reconstruct`)
+  DIR/evaluation.json     found versus true: trees, detection F1, forest area, fuel load
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import time
+from pathlib import Path
+
+import geopandas as gpd
+import numpy as np
+
+from forestfuel_core import __version__
+from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.cli.options import add_config_options, config_from_args
+from forestfuel_core.cli.reconstruct import (
+    BACKENDS,
+    reconstruct_track,
+    resolve_backend,
+    write_reconstruction,
+)
+from forestfuel_core.config import Config
+from forestfuel_core.ges import read_track
+from forestfuel_core.pipeline import SUMMARY_FILE, run_track
+from forestfuel_core.progress import Progress
+from forestfuel_core.synth import (
+    SYNTH_VERSION,
+    SceneSpec,
+    compare_inventory,
+    read_truth,
+    write_synthetic_export,
+)
+from forestfuel_core.trees import TOPS_LAYER
+
+EVALUATION_FILE = "evaluation.json"
+RECONSTRUCTION_DIR = "reconstruction"
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "demo", help="the whole job on a synthetic GES export, compared with its truth",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--cache", metavar="DIR",
+                        help="where the rendered scene is kept (default: "
+                             "$XDG_CACHE_HOME/forestfuel or ~/.cache/forestfuel)")
+    parser.add_argument("--backend", choices=BACKENDS,
+                        help="reconstruction backend (default: the config's, 'auto')")
+    add_config_options(parser)
+    parser.set_defaults(func=run)
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "forestfuel"
+
+
+def cached_scene(spec: SceneSpec, cache_dir: str | Path, progress: Progress) -> Path:
+    """The export folder of `spec` in the cache, rendered first if it is not there yet.
+
+    The folder is named by a hash of the spec and the renderer's version, so a changed
+    scene or renderer never reuses stale frames; it appears only once complete.
+    """
+    key = json.dumps({"spec": spec.to_dict(), "renderer": SYNTH_VERSION}, sort_keys=True)
+    digest = hashlib.sha256(key.encode("utf-8")).hexdigest()[:16]
+    folder = Path(cache_dir) / "scenes" / f"{spec.name}-{digest}"
+    track = folder / f"{spec.name}.json"
+    if track.is_file():
+        progress.start("scene", "cached")(1.0, str(folder))
+        return track
+    return write_synthetic_export(spec, folder, progress.start("scene", "rendering"))
+
+
+def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
+             spec: SceneSpec | None = None, cache_dir: str | Path | None = None) -> dict:
+    """Render (or reuse) the scene, run the whole pipeline into `out_dir` and compare it
+    with the truth. Returns the evaluation, with the seconds each stage took."""
+    spec = spec or SceneSpec()
+    seconds: dict[str, float] = {}
+    started = time.perf_counter()
+    track_path = cached_scene(spec, cache_dir or default_cache_dir(), progress)
+    seconds["scene"] = time.perf_counter() - started
+    export = track_path.parent
+    with atomic_output_dir(out_dir) as stage:
+        started = time.perf_counter()
+        track = read_track(track_path, require_frames=True)
+        backend = resolve_backend(config.reconstruction)
+        recon = reconstruct_track(track, config.reconstruction,
+                                  progress.start(f"reconstruct ({backend})"))
+        write_reconstruction(recon, stage / RECONSTRUCTION_DIR, track, config.reconstruction)
+        seconds["reconstruct"] = time.perf_counter() - started
+        started = time.perf_counter()
+        summary = run_track(track_path, stage / RECONSTRUCTION_DIR, stage, config,
+                            progress=progress)
+        seconds["pipeline"] = time.perf_counter() - started
+        on_progress = progress.start("evaluate", "comparing with the truth")
+        tops = gpd.read_file(stage / "trees.gpkg", layer=TOPS_LAYER, engine="pyogrio")
+        evaluation = compare_inventory(
+            summary, np.column_stack([tops.geometry.x, tops.geometry.y]), read_truth(export),
+            summary["latitude_deg"], config.fuel)
+        evaluation.update({
+            "generator": f"forestfuel {__version__} demo",
+            "scene": str(export),
+            "backend": backend,
+            "sim3_scale": summary.get("alignment", {}).get("scale"),
+            "sim3_rmse_m": summary.get("alignment", {}).get("rmse_m"),
+            "points": int(len(recon.points)),
+            "seconds": {k: round(v, 1) for k, v in seconds.items()},
+        })
+        (stage / EVALUATION_FILE).write_text(json.dumps(evaluation, indent=2) + "\n",
+                                             encoding="utf-8")
+        on_progress(1.0, "done")
+    return evaluation
+
+
+def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
+    """The demo's result for people: found versus true, and where the files are."""
+    def row(label: str, key: str, scale: float = 1.0, digits: int = 0) -> str:
+        item = evaluation[key]
+        error = "" if item["error"] is None else f"{100 * item['error']:+6.1f} %"
+        return (f"  {label:<22}{item['found'] * scale:>12,.{digits}f}"
+                f"{item['truth'] * scale:>12,.{digits}f}   {error}")
+
+    detection = evaluation["detection"]
+    out = Path(out_dir)
+    lines = [
+        f"  {'':<22}{'found':>12}{'truth':>12}",
+        row("trees", "tree_count"),
+        row("forest area (ha)", "forest_area_m2", 1e-4, 3),
+        row("fuel load (t)", "fuel_load_t", 1.0, 1),
+        f"  {'detection F1':<22}{detection['f1']:>12.3f}   "
+        f"(precision {detection['precision']:.3f}, recall {detection['recall']:.3f}, "
+        f"treetops matched within {detection['max_distance_m']:g} m)",
+        f"  {'Sim(3) scale':<22}{evaluation['sim3_scale']:>12.6f}   "
+        f"(RMSE {evaluation['sim3_rmse_m']:.3f} m, backend {evaluation['backend']})",
+        "  seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in evaluation["seconds"].items()),
+        f"outputs in {out}: {SUMMARY_FILE}, trees.gpkg, chm.tif, report.png, "
+        f"{EVALUATION_FILE}; reconstruction in {out / RECONSTRUCTION_DIR}",
+    ]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace, progress) -> int:
+    config = config_from_args(args)
+    if args.backend:
+        config.reconstruction.backend = args.backend
+    evaluation = run_demo(args.out, config, progress, cache_dir=args.cache)
+    progress.info(format_evaluation(evaluation, args.out))
+    return 0
