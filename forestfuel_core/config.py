@@ -182,7 +182,7 @@ class ReconstructionConfig:
     """Heights where the scene may be, centred on the point the cameras look at; a coarse
     sweep over it finds the heights the scene actually occupies."""
     mvs_range_downscale: int = 8
-    """That coarse sweep runs at 1 / this resolution ..."""
+    """That coarse sweep runs at 1 / this resolution (frames stay at least 80 px wide) ..."""
     mvs_range_planes: int = 80
     """... over this many planes ..."""
     mvs_range_min_ncc: float = 0.6

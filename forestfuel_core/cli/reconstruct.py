@@ -54,13 +54,9 @@ def resolve_backend(config: ReconstructionConfig) -> str:
                          f"{', '.join(BACKENDS)}", field="reconstruction.backend")
     if config.backend != "auto":
         return config.backend
-    from forestfuel_core.reconstruction.pi3.weights import resolve_weights_path
+    from forestfuel_core.reconstruction.pi3.weights import weights_available
 
-    try:
-        resolve_weights_path(config.weights)
-    except InputError:
-        return "mvs"
-    return "pilong"
+    return "pilong" if weights_available(config.weights) else "mvs"
 
 
 def reconstruct_track(track: CameraTrack, config: ReconstructionConfig,

@@ -54,6 +54,8 @@ from forestfuel_core.reconstruction.base import Reconstruction
 _VARIANCE_FLOOR = (1.0 / 255.0) ** 2
 """Added to patch variances (intensities in 0..1) so flat patches do not match by chance."""
 T = TypeVar("T")
+_RANGE_MIN_WIDTH_PX = 80
+"""The coarse sweep that finds the height range keeps frames at least this wide."""
 _MAX_BATCH_ELEMENTS = 1 << 20
 """Hypotheses are evaluated in batches of about this many pixel-hypotheses (cache-sized)."""
 
@@ -687,8 +689,8 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
 
     frames = torch.from_numpy(images).to(device)
     level = _Level.from_images(frames, intrinsics, c2w[used], config)
-    coarse = _Level.from_images(frames, intrinsics, c2w[used], config,
-                                config.mvs_range_downscale)
+    downscale = max(1, min(config.mvs_range_downscale, images.shape[2] // _RANGE_MIN_WIDTH_PX))
+    coarse = _Level.from_images(frames, intrinsics, c2w[used], config, downscale)
     checkers = consistency_frames(c2w[used], neighbours, config.mvs_consistency_frames)
     with torch.inference_mode():
         report(0.02, "height range")

@@ -1,0 +1,86 @@
+"""Time `forestfuel demo` stage by stage: the default scene (40 frames at 640 x 360),
+rendered into a fresh cache, then run again from the cache.
+
+    python bench/bench_demo.py [--keep DIR]
+
+Prints seconds per stage (wall and process CPU), the sub-steps of the reconstruction, the
+machine, and the demo's scores against the truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import sys
+import tempfile
+import time
+from itertools import pairwise
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import torch  # noqa: E402
+
+from forestfuel_core.cli.demo import format_evaluation, run_demo  # noqa: E402
+from forestfuel_core.config import Config  # noqa: E402
+from forestfuel_core.progress import Progress  # noqa: E402
+
+
+class StageClock(Progress):
+    """Records when each stage starts and when each kind of message first appears."""
+
+    def __init__(self):
+        super().__init__()
+        self.marks: list[tuple[str, float, float]] = []
+        self._kinds: set[str] = set()
+
+    def start(self, stage: str, message: str = ""):
+        self.marks.append((stage, time.perf_counter(), time.process_time()))
+        return super().start(stage, message)
+
+    def report(self, fraction: float, message: str = "") -> None:
+        kind = re.sub(r"[\d,./]+.*$", "", message).strip()
+        if self.stage_name.startswith("reconstruct") and kind and kind not in self._kinds:
+            self._kinds.add(kind)
+            self.marks.append((f"  {kind}", time.perf_counter(), time.process_time()))
+
+    def info(self, message: str) -> None:
+        """Silent: the bench prints its own table."""
+
+    def table(self, end_wall: float, end_cpu: float) -> str:
+        rows = [f"  {'stage':<28}{'wall s':>8}{'cpu s':>8}"]
+        marks = [*self.marks, ("end", end_wall, end_cpu)]
+        for (name, wall, cpu), (_, next_wall, next_cpu) in pairwise(marks):
+            rows.append(f"  {name:<28}{next_wall - wall:>8.1f}{next_cpu - cpu:>8.1f}")
+        return "\n".join(rows)
+
+
+def timed_run(out: Path, cache: Path, label: str) -> None:
+    clock = StageClock()
+    wall, cpu = time.perf_counter(), time.process_time()
+    evaluation = run_demo(out, Config(), clock, cache_dir=cache)
+    end_wall, end_cpu = time.perf_counter(), time.process_time()
+    print(f"\n{label}: {end_wall - wall:.1f} s wall, {end_cpu - cpu:.1f} s CPU")
+    print(clock.table(end_wall, end_cpu))
+    print(format_evaluation(evaluation, out))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--keep", metavar="DIR", help="write the outputs here and keep them")
+    args = parser.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"torch {torch.__version__} with {torch.get_num_threads()} threads, "
+          f"CUDA {'yes' if torch.cuda.is_available() else 'no'}; "
+          f"load average {os.getloadavg()[0]:.1f}")
+    with tempfile.TemporaryDirectory(prefix="bench-demo-") as tmp:
+        root = Path(args.keep) if args.keep else Path(tmp)
+        timed_run(root / "first", root / "cache", "first run (renders the scene)")
+        timed_run(root / "second", root / "cache", "second run (scene from the cache)")
+
+
+if __name__ == "__main__":
+    main()
