@@ -277,31 +277,29 @@ class _Support:
     def __init__(self, rgb: torch.Tensor, grey: torch.Tensor, window: int, gamma: float):
         self.window = window
         r = window // 2
+        self.offsets = [(dy, dx) for dy in range(window) for dx in range(window)]
         height, width = grey.shape
         colour = rgb.permute(2, 0, 1)
         padded = F.pad(colour[None], (r, r, r, r), mode="replicate")[0]
         inside = F.pad(torch.ones_like(grey)[None, None], (r, r, r, r))[0, 0]
         weights = []
-        for dy in range(window):
-            for dx in range(window):
-                near = padded[:, dy:dy + height, dx:dx + width]
-                difference = (near - colour).abs().mean(dim=0)
-                weights.append(torch.exp(-difference / gamma)
-                               * inside[dy:dy + height, dx:dx + width])
+        for dy, dx in self.offsets:
+            near = padded[:, dy:dy + height, dx:dx + width]
+            difference = (near - colour).abs().mean(dim=0)
+            weights.append(torch.exp(-difference / gamma) * inside[dy:dy + height, dx:dx + width])
         self.weights = torch.stack(weights)
         self.weights /= self.weights.sum(dim=0, keepdim=True)
-        self.ref_mean = self.sum(grey[None])[0]
-        variance = self.sum((grey * grey)[None])[0] - self.ref_mean**2
+        padded_grey = F.pad(grey, (r, r, r, r))[None]
+        self.ref_mean = self.sum(padded_grey)[0]
+        variance = self.sum(padded_grey * padded_grey)[0] - self.ref_mean**2
         self.ref_variance = variance.clamp_min(0.0) + _VARIANCE_FLOOR
 
-    def sum(self, x: torch.Tensor) -> torch.Tensor:
-        """Weighted window sums of (D, H, W)."""
-        r = self.window // 2
-        height, width = x.shape[-2:]
-        padded = F.pad(x, (r, r, r, r))
-        out = torch.zeros_like(x)
-        for k, w in enumerate(self.weights):
-            dy, dx = divmod(k, self.window)
+    def sum(self, padded: torch.Tensor) -> torch.Tensor:
+        """Weighted window sums of (D, H, W), given zero-padded by window // 2 each side."""
+        height, width = self.weights.shape[1:]
+        (dy, dx), *others = self.offsets
+        out = padded[..., dy:dy + height, dx:dx + width] * self.weights[0]
+        for (dy, dx), w in zip(others, self.weights[1:], strict=True):
             out.addcmul_(padded[..., dy:dy + height, dx:dx + width], w)
         return out
 
@@ -351,7 +349,7 @@ class _Sweep:
                    ) -> torch.Tensor:
         """Mean of the better half of the neighbours' scores; -1 where the ray cannot reach
         the height."""
-        best = torch.topk(torch.stack(per_neighbour), self.keep, dim=0).values.mean(dim=0)
+        best = _mean_of_largest(per_neighbour, self.keep)
         depth = (heights - self.camera_z) * self.inverse_ray_z
         return torch.where(self.looks_down & (depth > 0), best, torch.full_like(best, -1.0))
 
@@ -361,9 +359,11 @@ class _Sweep:
         (adaptive support weights, after Yoon and Kweon 2006), so a pixel beside a crown
         edge matches by the pixels of its own surface rather than by the crown's."""
         support = self.support
-        ref = self.level.grey[self.ref]
+        r = support.window // 2
+        ref = F.pad(self.level.grey[self.ref], (r, r, r, r))
         per_neighbour = []
         for warped in self._warped(heights):
+            warped = F.pad(warped, (r, r, r, r))
             total = support.sum(warped)
             squares = support.sum(warped * warped)
             cross = support.sum(warped * ref)
@@ -394,6 +394,21 @@ class _Sweep:
             step = heights[1] - heights[0]
             height = height + offset * step
         return height, score
+
+
+def _mean_of_largest(values: list[torch.Tensor], keep: int) -> torch.Tensor:
+    """Element-wise mean of the `keep` largest of the tensors (a sorting network for the
+    usual four neighbours, far cheaper than torch.topk over a stacked tensor)."""
+    if keep >= len(values):
+        return torch.stack(values).mean(dim=0)
+    if len(values) == 4 and keep == 2:
+        a, b, c, d = values
+        high_ab, low_ab = torch.maximum(a, b), torch.minimum(a, b)
+        high_cd, low_cd = torch.maximum(c, d), torch.minimum(c, d)
+        first = torch.maximum(high_ab, high_cd)
+        second = torch.maximum(torch.minimum(high_ab, high_cd), torch.maximum(low_ab, low_cd))
+        return (first + second) / 2.0
+    return torch.topk(torch.stack(values), keep, dim=0).values.mean(dim=0)
 
 
 def _map_frames(function: Callable[[int], T], items: list[int], device: torch.device

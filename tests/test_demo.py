@@ -1,0 +1,139 @@
+"""`forestfuel demo`: the whole job on a synthetic export, compared with its truth.
+
+The end-to-end test runs a smaller stand than the default demo (45 trees, a 32-frame orbit
+at 480 x 270 with the default orbit's ground sampling distance) to stay within a couple of
+minutes; `bench/bench_demo.py` times the default one.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import geopandas as gpd
+import numpy as np
+import pytest
+
+from forestfuel_core.cli import main
+from forestfuel_core.cli.demo import cached_scene, format_evaluation, run_demo
+from forestfuel_core.config import Config
+from forestfuel_core.pipeline import run_track
+from forestfuel_core.progress import Progress
+from forestfuel_core.synth import (
+    OrbitSpec,
+    SceneSpec,
+    StandSpec,
+    compare_inventory,
+    read_scene_summary,
+    read_truth,
+)
+from forestfuel_core.trees import TOPS_LAYER
+
+MEDIUM = SceneSpec(
+    stand=StandSpec(size_m=60.0, n_trees=45, seed=0),
+    orbit=OrbitSpec(frames=32, width=480, height=270, fov_vertical_deg=26.6),
+)
+TINY = SceneSpec(
+    stand=StandSpec(size_m=24.0, n_trees=6, seed=2),
+    orbit=OrbitSpec(frames=12, width=160, height=90, fov_vertical_deg=9.0),
+)
+
+
+class Stages(Progress):
+    def __init__(self):
+        super().__init__()
+        self.started: list[tuple[str, str]] = []
+
+    def start(self, stage: str, message: str = ""):
+        self.started.append((stage, message))
+        return super().start(stage, message)
+
+    def info(self, message: str) -> None:
+        pass
+
+
+@pytest.fixture(scope="module")
+def medium(tmp_path_factory) -> dict:
+    root = tmp_path_factory.mktemp("demo")
+    evaluation = run_demo(root / "out", Config(), Stages(), spec=MEDIUM, cache_dir=root / "cache")
+    return {"evaluation": evaluation, "out": root / "out", "cache": root / "cache"}
+
+
+@pytest.mark.slow
+def test_end_to_end_trees_and_scale(medium):
+    evaluation = medium["evaluation"]
+    assert abs(evaluation["tree_count"]["error"]) <= 0.10
+    assert evaluation["detection"]["f1"] >= 0.8
+    assert evaluation["sim3_scale"] == pytest.approx(1.0, rel=0.005)
+    assert evaluation["backend"] == "mvs"
+    written = json.loads((medium["out"] / "evaluation.json").read_text(encoding="utf-8"))
+    assert written["detection"] == evaluation["detection"]
+    for name in ("summary.json", "trees.gpkg", "chm.tif", "report.png", "cloud.laz",
+                 "reconstruction/camera_poses.txt", "reconstruction/pcd/combined_pcd.ply"):
+        assert (medium["out"] / name).is_file(), name
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "the pipeline's hole filling (rasters.fill_holes, segmentation.fill_holes) turns the "
+    "occluded ground beside crowns, which multi-view stereo cannot see, into canopy: "
+    "forest area +13 %, fuel +15 %; with both fills off +4 % and +6 % (next test)"))
+def test_end_to_end_area_and_fuel(medium):
+    evaluation = medium["evaluation"]
+    assert abs(evaluation["forest_area_m2"]["error"]) <= 0.05
+    assert abs(evaluation["fuel_load_t"]["error"]) <= 0.10
+
+
+@pytest.mark.slow
+def test_end_to_end_area_and_fuel_without_hole_filling(medium, tmp_path):
+    """The reconstruction's canopy footprint itself is within the targets."""
+    config = Config()
+    config.raster.fill_holes = False
+    config.segmentation.fill_holes = False
+    export = next((medium["cache"] / "scenes").iterdir())
+    summary = run_track(export / f"{MEDIUM.name}.json", medium["out"] / "reconstruction",
+                        tmp_path / "nofill", config)
+    tops = gpd.read_file(tmp_path / "nofill" / "trees.gpkg", layer=TOPS_LAYER)
+    evaluation = compare_inventory(summary, np.column_stack([tops.geometry.x, tops.geometry.y]),
+                                   read_truth(export), summary["latitude_deg"], config.fuel)
+    assert abs(evaluation["forest_area_m2"]["error"]) <= 0.05
+    assert abs(evaluation["fuel_load_t"]["error"]) <= 0.10
+    assert evaluation["detection"]["f1"] >= 0.8
+
+
+def test_scene_is_rendered_once_then_taken_from_the_cache(tmp_path):
+    progress = Stages()
+    first = cached_scene(TINY, tmp_path, progress)
+    stamp = first.stat().st_mtime_ns
+    second = cached_scene(TINY, tmp_path, progress)
+    assert second == first and second.stat().st_mtime_ns == stamp
+    assert [m for _, m in progress.started] == ["rendering", "cached"]
+    assert read_scene_summary(first.parent)["trees"] == 6
+    other = cached_scene(SceneSpec(stand=StandSpec(size_m=24.0, n_trees=5, seed=2),
+                                   orbit=TINY.orbit), tmp_path, progress)
+    assert other != first
+
+
+def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
+    import forestfuel_core.cli.demo as demo
+
+    monkeypatch.setattr(demo, "SceneSpec", lambda: TINY)
+    config = tmp_path / "quick.toml"
+    config.write_text("[reconstruction]\nmvs_consistent_views = 2\n", encoding="utf-8")
+    out = tmp_path / "out"
+    code = main(["--progress", "none", "demo", "--out", str(out), "--cache",
+                 str(tmp_path / "cache"), "--config", str(config)])
+    assert code == 0
+    err = capsys.readouterr().err
+    for words in ("found", "truth", "trees", "forest area (ha)", "fuel load (t)",
+                  "detection F1", "Sim(3) scale", str(out)):
+        assert words in err
+    evaluation = json.loads((out / "evaluation.json").read_text(encoding="utf-8"))
+    assert evaluation["tree_count"]["truth"] == 6
+    assert format_evaluation(evaluation, out).splitlines()[1].split()[0] == "trees"
+
+
+def test_demo_refuses_an_unknown_backend(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--out", str(tmp_path / "x"), "--backend", "colmap"])
+    assert not Path(tmp_path / "x").exists()
