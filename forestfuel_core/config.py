@@ -157,6 +157,59 @@ class ReconstructionConfig:
     """Pi3 trunk precision: "bfloat16" (autocast) or "float32"; output heads are float32."""
     pilong_device: str = "auto"
     """"auto" (CUDA when available, else CPU), or a torch device such as "cuda:1"."""
+    # Known-pose multi-view stereo (backend "mvs", reconstruction/mvs.py)
+    mvs_max_width_px: int = 960
+    """Frames wider than this are downscaled first (cost grows with the pixel count)."""
+    mvs_max_frames: int = 60
+    """At most this many frames, evenly spread over the flight, get a depth map (0: all);
+    time and memory grow with it."""
+    mvs_neighbours: int = 4
+    """Source frames matched against each reference frame."""
+    mvs_triangulation_deg: float = 10.0
+    """Preferred angle between the viewing rays of a reference and a neighbour."""
+    mvs_min_triangulation_deg: float = 3.0
+    mvs_max_triangulation_deg: float = 45.0
+    mvs_window_px: int = 5
+    """Side of the NCC window (odd)."""
+    mvs_support_gamma: float = 0.03
+    """Colour difference (mean over RGB, 0..1) at which a window pixel's weight falls to 1/e
+    (adaptive support weights: smaller keeps depth edges sharper, noisier elsewhere)."""
+    mvs_search_range_m: float = 200.0
+    """Heights where the scene may be, centred on the point the cameras look at; a coarse
+    sweep over it finds the heights the scene actually occupies."""
+    mvs_range_downscale: int = 8
+    """That coarse sweep runs at 1 / this resolution (frames stay at least 80 px wide) ..."""
+    mvs_range_planes: int = 80
+    """... over this many planes ..."""
+    mvs_range_min_ncc: float = 0.6
+    """... and keeps estimates scoring at least this ..."""
+    mvs_range_margin_m: float = 8.0
+    """... whose 0.5 and 99.5 percentiles, widened by this, bound the full-resolution sweep."""
+    mvs_sweep_step_px: float = 1.0
+    """Plane spacing of the full-resolution sweep, as the parallax it causes (pixels)."""
+    mvs_min_ncc: float = 0.3
+    """Pixels whose best matching score (NCC, -1..1) is lower are dropped."""
+    mvs_consistency_frames: int = 8
+    """Frames whose depth maps check each point: the stereo neighbours, then the frames
+    nearest to the reference."""
+    mvs_consistent_views: int = 3
+    """A point is kept when this many of those depth maps agree with it."""
+    mvs_reprojection_px: float = 1.0
+    mvs_depth_tolerance: float = 0.005
+    """Relative depth difference allowed in the consistency check."""
+    mvs_visibility_frames: int = 12
+    """Frames, spread over the flight, that check each point for free-space violations."""
+    mvs_visibility_violations: int = 3
+    """A point is dropped when this many of those frames see surface behind it."""
+    mvs_visibility_tolerance: float = 0.01
+    """Relative depth by which that surface must lie behind the point."""
+    mvs_roi_radius_m: float = 0.0
+    """Keep points within this horizontal distance of the look-at point; 0: the cameras'
+    largest horizontal distance from it (the orbit radius); negative: keep all."""
+    mvs_voxel_m: float = 0.05
+    """Fused points are averaged on a voxel grid of this size (0: no thinning)."""
+    mvs_device: str = "auto"
+    """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
 
 
 @dataclass
