@@ -59,8 +59,6 @@ WORDING = {
     "raster.fill_max_distance_m": "Leave no-data where the nearest point is farther than",
     "segmentation.method": "Segmentation method (core_watershed: the paper's)",
     "segmentation.min_tree_height_m": "Minimum tree height",
-    "segmentation.fill_holes": "Fill empty CHM cells enclosed by data",
-    "segmentation.max_hole_area_m2": "Largest enclosed empty area to fill",
     "segmentation.core_alpha": "Tree core threshold α: cores are h > μ + α·σ (paper method)",
     "segmentation.window_slope": "Treetop window growth with height: radius = slope × h + "
                                  "intercept (m per m)",
@@ -101,6 +99,44 @@ WORDING = {
     "reconstruction.pilong_sample_ratio": "Pi-Long: share of the confident points kept",
     "reconstruction.pilong_precision": "Pi3 trunk precision",
     "reconstruction.pilong_device": "Torch device (auto: CUDA when available, else CPU)",
+    "reconstruction.mvs_max_width_px": "MVS: downscale frames wider than",
+    "reconstruction.mvs_max_frames":
+        "MVS: frames that get a depth map, spread over the flight (0: all)",
+    "reconstruction.mvs_neighbours": "MVS: source frames matched against each reference frame",
+    "reconstruction.mvs_triangulation_deg":
+        "MVS: preferred angle between reference and neighbour rays",
+    "reconstruction.mvs_min_triangulation_deg":
+        "MVS: smallest angle between reference and neighbour rays",
+    "reconstruction.mvs_max_triangulation_deg":
+        "MVS: largest angle between reference and neighbour rays",
+    "reconstruction.mvs_window_px": "MVS: side of the NCC matching window (odd)",
+    "reconstruction.mvs_support_gamma":
+        "MVS: colour difference (0..1) at which a window pixel's weight falls to 1/e",
+    "reconstruction.mvs_search_range_m": "MVS: height range searched around the look-at point",
+    "reconstruction.mvs_range_downscale":
+        "MVS: resolution divisor of the coarse height-range sweep",
+    "reconstruction.mvs_range_planes": "MVS: planes of the coarse height-range sweep",
+    "reconstruction.mvs_range_min_ncc": "MVS: score a coarse estimate needs to bound the sweep",
+    "reconstruction.mvs_range_margin_m": "MVS: margin added to the coarse height range",
+    "reconstruction.mvs_sweep_step_px": "MVS: plane spacing of the full sweep, as parallax",
+    "reconstruction.mvs_min_ncc": "MVS: drop pixels whose best NCC score (-1..1) is lower",
+    "reconstruction.mvs_consistency_frames": "MVS: frames whose depth maps check each point",
+    "reconstruction.mvs_consistent_views": "MVS: depth maps that must agree to keep a point",
+    "reconstruction.mvs_reprojection_px":
+        "MVS: reprojection error allowed in the consistency check",
+    "reconstruction.mvs_depth_tolerance":
+        "MVS: relative depth difference allowed in the consistency check",
+    "reconstruction.mvs_visibility_frames":
+        "MVS: frames that check each point for free-space violations",
+    "reconstruction.mvs_visibility_violations":
+        "MVS: drop a point seen through by this many frames",
+    "reconstruction.mvs_visibility_tolerance":
+        "MVS: relative depth by which a violating surface lies behind",
+    "reconstruction.mvs_roi_radius_m":
+        "MVS: keep points within this distance of the look-at point "
+        "(0: the orbit radius; negative: all)",
+    "reconstruction.mvs_voxel_m": "MVS: voxel size for averaging fused points (0: no thinning)",
+    "reconstruction.mvs_device": "MVS: torch device (auto: CUDA when available)",
 }
 """Wording of the engine's configuration keys; a key missing here is named after itself."""
 
