@@ -217,3 +217,20 @@ def test_bad_settings_are_refused(tiny):
         reconstruct_mvs(track, replace(ReconstructionConfig(), mvs_window_px=4))
     with pytest.raises(InputError, match="mvs_device"):
         reconstruct_mvs(track, replace(ReconstructionConfig(), mvs_device="tpu"))
+
+
+def test_run_reconstructs_an_export_without_recon(tiny, tmp_path):
+    out = tmp_path / "out"
+    assert main(["--progress", "none", "run", str(tiny), "--backend", "mvs",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["alignment"]["scale"] == pytest.approx(1.0, abs=0.005)
+    assert (out / "cloud.laz").is_file() and (out / "trees.gpkg").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no scratch folder left
+
+
+def test_run_refuses_backend_with_recon(tiny, tmp_path, capsys):
+    assert main(["--progress", "none", "run", str(tiny), "--recon", str(tmp_path),
+                 "--backend", "mvs", "--out", str(tmp_path / "out")]) == 2
+    assert "--backend does not apply here" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -1,5 +1,6 @@
 """`forestfuel run`: the whole pipeline into one folder.
 
+  forestfuel run EXPORT_DIR --out DIR                      GES export: reconstruct, then all
   forestfuel run TRACK_OR_EXPORT --recon RECON --out DIR   GES track + reconstruction
   forestfuel run --cloud CLOUD.laz --out DIR               a georeferenced cloud
   forestfuel run --chm CHM.tif --out DIR                   a CHM made by another tool
@@ -12,6 +13,7 @@ written unless the whole run succeeds.
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 from forestfuel_core.cli.canopy import add_raster_options, raster_config_from_args
@@ -28,7 +30,11 @@ def register(subparsers) -> None:
                         help="GES 3D tracking JSON, or the GES export folder holding it")
     parser.add_argument("--recon", metavar="RECON",
                         help="reconstruction of the track's frames (Pi-Long folder, COLMAP "
-                             "model, or a cloud with a TUM trajectory)")
+                             "model, or a cloud with a TUM trajectory); without it the "
+                             "export's frames are reconstructed with --backend")
+    parser.add_argument("--backend", choices=("auto", "mvs", "pilong"),
+                        help="reconstruction backend when there is no --recon (default: the "
+                             "config's, 'auto': pilong with Pi3 weights, else mvs)")
     parser.add_argument("--trajectory", metavar="FILE",
                         help="trajectory of a RECON cloud file (default: found beside it)")
     parser.add_argument("--cloud", metavar="CLOUD", help="georeferenced LAS/LAZ/PLY cloud")
@@ -47,18 +53,22 @@ def run(args: argparse.Namespace, progress) -> int:
                          f"--chm; got {', '.join(sources) or 'none'}", field="run")
     config = raster_config_from_args(args)
     if args.track:
-        if not args.recon:
-            raise InputError("a GES track needs --recon RECON (the reconstruction of its "
-                             "frames)", args.track, "--recon")
         _refuse(args, "--crs", "--height-normalized", reason="the track fixes the CRS and the "
                 "cloud is never height-normalised")
-        run_track(track_json(args.track), args.recon, args.out, config,
-                  trajectory=args.trajectory, progress=progress)
+        if args.recon:
+            _refuse(args, "--backend", reason="--recon is already reconstructed")
+            run_track(track_json(args.track), args.recon, args.out, config,
+                      trajectory=args.trajectory, progress=progress)
+        else:
+            _refuse(args, "--trajectory", reason="it belongs to a --recon cloud")
+            _reconstruct_and_run(track_json(args.track), args, config, progress)
     elif args.cloud:
-        _refuse(args, "--recon", "--trajectory", reason="--cloud is already georeferenced")
+        _refuse(args, "--recon", "--trajectory", "--backend",
+                reason="--cloud is already georeferenced")
         run_cloud(args.cloud, args.out, config, crs=args.crs, progress=progress)
     else:
-        _refuse(args, "--recon", "--trajectory", "--crs", "--height-normalized", "--cell-size",
+        _refuse(args, "--recon", "--trajectory", "--backend", "--crs", "--height-normalized",
+                "--cell-size",
                 reason="a CHM brings its own grid and CRS")
         run_chm(args.chm, args.out, config, progress=progress)
     return 0
@@ -80,3 +90,26 @@ def _refuse(args: argparse.Namespace, *options: str, reason: str) -> None:
     for option in options:
         if getattr(args, option.lstrip("-").replace("-", "_"), None):
             raise InputError(f"{option} does not apply here: {reason}", field=option)
+
+
+def _reconstruct_and_run(track_path: Path, args: argparse.Namespace, config, progress) -> None:
+    """Reconstruct the export's frames into a scratch folder beside --out, then run on it."""
+    from forestfuel_core.cli.reconstruct import (
+        reconstruct_track,
+        resolve_backend,
+        write_reconstruction,
+    )
+    from forestfuel_core.ges import read_track
+
+    if args.backend:
+        config.reconstruction.backend = args.backend
+    track = read_track(track_path, require_frames=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f".{out.name}.recon.", dir=out.parent) as scratch:
+        backend = resolve_backend(config.reconstruction)
+        recon = reconstruct_track(track, config.reconstruction,
+                                  progress.start(f"reconstruct ({backend})"))
+        recon_dir = write_reconstruction(recon, Path(scratch) / "reconstruction", track,
+                                         config.reconstruction)
+        run_track(track_path, recon_dir, out, config, progress=progress)
