@@ -199,6 +199,8 @@ class ReconstructionConfig:
     mvs_consistent_views: int = 3
     """A point is kept when this many of those depth maps agree with it."""
     mvs_reprojection_px: float = 1.0
+    """Largest distance (pixels) between a pixel and its point's round trip through another
+    frame's depth map, for the two to agree."""
     mvs_depth_tolerance: float = 0.005
     """Relative depth difference allowed in the consistency check."""
     mvs_visibility_frames: int = 12

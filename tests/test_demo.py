@@ -77,7 +77,7 @@ def test_end_to_end_trees_and_scale(medium):
 @pytest.mark.xfail(strict=True, reason=(
     "the pipeline's hole filling (rasters.fill_holes, segmentation.fill_holes) turns the "
     "occluded ground beside crowns, which multi-view stereo cannot see, into canopy: "
-    "forest area +13 %, fuel +15 %; with both fills off +4 % and +6 % (next test)"))
+    "forest area +13 %, fuel +15 %; with both fills off +4 % and +5 % (next test)"))
 def test_end_to_end_area_and_fuel(medium):
     evaluation = medium["evaluation"]
     assert abs(evaluation["forest_area_m2"]["error"]) <= 0.05

@@ -51,9 +51,10 @@ from forestfuel_core.ges import look_at_point
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.reconstruction.base import Reconstruction
 
+T = TypeVar("T")
+
 _VARIANCE_FLOOR = (1.0 / 255.0) ** 2
 """Added to patch variances (intensities in 0..1) so flat patches do not match by chance."""
-T = TypeVar("T")
 _RANGE_MIN_WIDTH_PX = 80
 """The coarse sweep that finds the height range keeps frames at least this wide."""
 _MAX_BATCH_ELEMENTS = 1 << 20
@@ -570,6 +571,9 @@ def _agreement(level: _Level, maps: torch.Tensor, valid: torch.Tensor, r: int,
 
 @dataclass
 class FusedCloud:
+    """The fused points (float32 ENU), their colours and confidences, and how many points
+    each frame contributed."""
+
     points: np.ndarray
     colors: np.ndarray
     confidence: np.ndarray
