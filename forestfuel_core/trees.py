@@ -18,16 +18,17 @@ import numpy as np
 import pandas as pd
 import pyproj
 import rasterio
-import rasterio.errors
 import rasterio.features
 import shapely
 
-from forestfuel_core import fuel
+from forestfuel_core import fuel, rasters
 from forestfuel_core.atomic import atomic_file
-from forestfuel_core.config import Config, FuelConfig, RasterConfig
+from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
+from forestfuel_core.pipeline import SUMMARY_FILE, write_summary
 from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.raster_io import write_cog
 from forestfuel_core.segmentation import CircleOffsets, Crowns, segment_crowns
 
 CROWNS_LAYER = "tree_crowns"
@@ -65,10 +66,12 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
                     latitude_deg: float | None = None, config: Config | None = None,
                     on_progress: ProgressCallback | None = None) -> TreeInventory:
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
-    and compute their fuel load.
+    and compute their fuel load. `chm` is used as it is: fill its holes first as
+    `config.raster` says (rasters.fill_chm), as `canopy_rasters` and `pipeline.load_chm` do.
 
-    `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`;
-    `latitude_deg` defaults to the latitude of the grid's centre (from its CRS).
+    `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`
+    (rasters.canopy_mask); `latitude_deg` defaults to the latitude of the grid's centre
+    (from its CRS).
     """
     config = config or Config()
     report = on_progress or no_progress
@@ -76,7 +79,7 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
         raise InputError(f"CHM shape {np.shape(chm)} differs from the grid's {grid.shape}",
                          field="chm")
     if canopy_mask is None:
-        canopy_mask = canopy_from_chm(np.asarray(chm), config.raster)
+        canopy_mask = rasters.canopy_mask(np.asarray(chm), config.raster)
     if latitude_deg is None:
         latitude_deg = grid_latitude(grid)
     crowns = segment_crowns(chm, grid.cell_size_m, canopy_mask, config.segmentation,
@@ -111,25 +114,6 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     report(1.0, f"{crowns.count} trees, {totals['fuel_load_t']:.1f} t fuel")
     return TreeInventory(crowns_gdf, tops_gdf, crowns.labels, grid, footprint_m2,
                          float(latitude_deg), totals)
-
-
-def canopy_from_chm(chm: np.ndarray, config: RasterConfig | None = None) -> np.ndarray:
-    """The canopy mask of method.md section 4: CHM >= min_height_m ("absolute"), or the
-    normalised height (h - min) / (max - min) > relative_threshold ("relative", paper)."""
-    config = config or RasterConfig()
-    valid = np.isfinite(chm)
-    if not valid.any():
-        raise InputError("CHM has no cells with data (all NaN)", field="chm")
-    if config.canopy_threshold == "absolute":
-        return valid & (np.where(valid, chm, -np.inf) >= config.min_height_m)
-    if config.canopy_threshold == "relative":
-        low, high = float(np.min(chm[valid])), float(np.max(chm[valid]))
-        span = high - low
-        if span <= 0:
-            return np.zeros(chm.shape, dtype=bool)
-        return valid & ((np.where(valid, chm, low) - low) / span > config.relative_threshold)
-    raise InputError(f"unknown canopy threshold {config.canopy_threshold!r}; choose "
-                     "absolute or relative", field="raster.canopy_threshold")
 
 
 def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
@@ -296,46 +280,10 @@ def read_layers(path: Path) -> dict[str, tuple[Any, str | None]]:
 
 
 def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
-    """The crown-id raster as a Cloud-Optimised GeoTIFF (int32, 0 = no tree = nodata;
-    overviews by nearest neighbour, so they hold real ids)."""
-    path = Path(path)
-    grid = inventory.grid
-    profile = {"driver": "COG", "width": grid.width, "height": grid.height, "count": 1,
-               "dtype": "int32", "crs": grid.crs, "transform": grid.transform, "nodata": 0,
-               "compress": "DEFLATE", "predictor": 2, "blocksize": 512,
-               "overview_resampling": "NEAREST"}
-    with atomic_file(path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
-        dst.write(inventory.labels.astype(np.int32, copy=False), 1)
-        dst.set_band_description(1, "tree_id")
-    return path
-
-
-def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
-    """A canopy height model GeoTIFF (band 1, metres; nodata -> NaN) and its grid. Refuses
-    rasters without a projected CRS in metres, or with rotated or non-square cells."""
-    path = Path(path)
-    try:
-        with rasterio.open(path) as src:
-            chm = src.read(1, masked=True).astype(np.float32).filled(np.nan)
-            transform, crs, width, height = src.transform, src.crs, src.width, src.height
-    except rasterio.errors.RasterioIOError as exc:
-        raise InputError(f"cannot read as a raster: {exc}", path) from exc
-    if crs is None:
-        raise InputError("the CHM has no CRS; assign its projected CRS (e.g. with gdal_edit "
-                         "-a_srs EPSG:326NN) first", path, "crs")
-    crs = pyproj.CRS.from_user_input(crs.to_wkt())
-    if not crs.is_projected or crs.axis_info[0].unit_name not in ("metre", "meter"):
-        raise InputError(f"the CHM's CRS ({crs.name}) is not projected in metres; reproject "
-                         "it to a UTM zone first", path, "crs")
-    if transform.b != 0 or transform.d != 0 or not np.isclose(transform.a, -transform.e):
-        raise InputError(f"cells must be square and north-up, got transform {tuple(transform)}",
-                         path, "transform")
-    if not np.isfinite(chm).any():
-        raise InputError("the CHM has no cells with data (all nodata or NaN)", path, "band 1")
-    return chm, GridSpec(transform.c, transform.f, transform.a, width, height, crs)
-
-
-SUMMARY_FILE = "summary.json"
+    """The crown-id raster as a Cloud-Optimised GeoTIFF (raster_io.write_cog): int32,
+    0 = no tree = nodata, overviews by nearest neighbour so that they hold real ids."""
+    return write_cog(path, inventory.labels.astype(np.int32, copy=False), inventory.grid,
+                     description="tree_id", unit="", nodata=0, resampling="nearest")
 
 
 def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
@@ -388,8 +336,7 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
                                       "alpha_geo": fuel.alpha_geo(latitude_deg, config)}
         if isinstance(summary.get("parameters"), dict):
             summary["parameters"]["fuel"] = dataclasses.asdict(config)
-        with atomic_file(summary_path) as tmp:
-            tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        write_summary(summary_path, summary)
     return totals
 
 

@@ -13,22 +13,20 @@ import laspy
 import numpy as np
 import pytest
 import rasterio
-from scipy import ndimage as ndi
 
-from forestfuel_core.config import SegmentationConfig, preset
+from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation import match_treetops
+from forestfuel_core.rasters import canopy_mask, canopy_rasters, fill_chm
 from forestfuel_core.segmentation import (
     core_markers,
-    fill_holes,
     flood,
     highest_cells,
     segment_crowns,
     smooth,
     variable_window_maxima,
 )
-from forestfuel_core.trees import canopy_from_chm
-from tests.synthetic_stand import make_stand
+from tests.synthetic_stand import chunked, make_stand, photogrammetric_chm
 
 
 def cone(shape, row, col, height_m, radius_cells):
@@ -63,28 +61,6 @@ def test_variable_window_ignores_cells_outside_the_candidates_and_nan():
     assert rows.tolist() == [10]
 
 
-def test_fill_holes_fills_enclosed_holes_only():
-    chm = np.full((8, 8), 10.0, np.float32)
-    chm[3:5, 3:5] = np.nan       # enclosed, 4 cells
-    chm[0, 6:] = np.nan          # touches the edge: outside the survey
-    chm[6, 1] = np.nan           # enclosed, 1 cell
-    canopy = np.ones((8, 8), bool)
-    canopy[:, :4] = False
-    filled, canopy_filled = fill_holes(chm, 4, canopy)
-    assert np.isnan(filled[0, 6:]).all()
-    assert np.isfinite(filled[1:]).all() and (filled[1:] == 10.0).all()
-    assert canopy_filled[3, 4] and not canopy_filled[6, 1]
-    # holes larger than the limit stay empty
-    assert np.isnan(fill_holes(chm, 3)[0][3:5, 3:5]).all()
-
-
-def test_fill_holes_takes_the_mean_of_the_rim():
-    chm = np.arange(25, dtype=np.float32).reshape(5, 5)
-    chm[2, 2] = np.nan
-    (filled,) = fill_holes(chm)
-    assert filled[2, 2] == pytest.approx(12.0)
-
-
 def test_smooth_keeps_nan_cells_empty_and_does_not_spread_them():
     chm = np.full((9, 9), 5.0, np.float32)
     chm[4, 4] = np.nan
@@ -111,9 +87,9 @@ def test_highest_cells_per_label():
 
 
 def test_tiled_flood_equals_one_flood_of_the_whole_raster():
-    stand = make_stand(size_m=60, cell_size_m=0.25, seed=4)
+    stand = photogrammetric_chm(make_stand(size_m=60, seed=4), cell_size_m=0.25)
     config = preset("default").segmentation
-    canopy = canopy_from_chm(stand.chm)
+    canopy = canopy_mask(stand.chm, RasterConfig())
     whole = segment_crowns(stand.chm, 0.25, canopy,
                            dataclasses.replace(config, watershed_halo_m=0))
     surface = -np.nan_to_num(smooth(whole.surface, config.smoothing_sigma_m / 0.25))
@@ -124,9 +100,10 @@ def test_tiled_flood_equals_one_flood_of_the_whole_raster():
 
 
 def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():
-    stand = make_stand(size_m=50, seed=5)
-    canopy = canopy_from_chm(stand.chm)
-    crowns = segment_crowns(stand.chm, 0.25, canopy)
+    stand = photogrammetric_chm(make_stand(size_m=50, seed=5))
+    chm = fill_chm(stand.chm, 0.25, RasterConfig())
+    canopy = canopy_mask(chm, RasterConfig())
+    crowns = segment_crowns(chm, 0.25, canopy)
     labels = crowns.labels
     assert labels.dtype == np.int32 and labels.shape == stand.chm.shape
     assert not labels[~crowns.canopy].any()
@@ -134,13 +111,10 @@ def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():
     order = crowns.top_rows * labels.shape[1] + crowns.top_cols
     assert (np.diff(order) > 0).all()  # ids follow the treetops' raster order
     assert (crowns.surface[crowns.top_rows, crowns.top_cols] >= 2.0).all()
-    # enclosed holes were filled (only empty areas touching the edge are left), and
-    # filled cells joined the canopy
-    left, _ = ndi.label(np.isnan(crowns.surface))
-    edge = np.unique(np.r_[left[0], left[-1], left[:, 0], left[:, -1]])
-    assert np.isin(left[left > 0], edge).all()
-    assert np.isnan(stand.chm).sum() > np.isnan(crowns.surface).sum()
-    assert crowns.canopy.sum() > canopy.sum()
+    # crowns grow over the filled holes: the filled cells above 2 m joined the canopy
+    filled = np.isnan(stand.chm)
+    assert filled.any() and not np.isnan(crowns.surface).any()
+    assert crowns.canopy[filled].sum() == np.count_nonzero(chm[filled] >= 2.0) > 0
 
 
 def test_min_tree_height_drops_low_crowns():
@@ -152,8 +126,8 @@ def test_min_tree_height_drops_low_crowns():
 
 
 def test_deterministic():
-    stand = make_stand(size_m=40, seed=6)
-    canopy = canopy_from_chm(stand.chm)
+    stand = photogrammetric_chm(make_stand(size_m=40, seed=6))
+    canopy = canopy_mask(stand.chm, RasterConfig())
     for name in ("default", "paper"):
         config = preset(name).segmentation
         a = segment_crowns(stand.chm, 0.25, canopy, config)
@@ -186,29 +160,32 @@ def test_no_canopy_gives_no_crowns():
 
 # --- detection scores -----------------------------------------------------------------
 
-def score(chm, cell_size_m, x0, y1, reference_xy, preset_name, canopy=None):
+def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
+    """Treetop matching of a preset's crowns on `chm`, holes filled and canopy masked as the
+    pipeline does."""
     config = preset(preset_name)
-    if canopy is None:
-        canopy = canopy_from_chm(chm, config.raster)
+    chm = fill_chm(chm, cell_size_m, config.raster)
+    canopy = canopy_mask(chm, config.raster)
     crowns = segment_crowns(chm, cell_size_m, canopy, config.segmentation)
     xy = np.c_[x0 + (crowns.top_cols + 0.5) * cell_size_m,
                y1 - (crowns.top_rows + 0.5) * cell_size_m]
     return match_treetops(xy, reference_xy, 3.0), crowns
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"seed": 11},
-    {"seed": 12, "conifer_fraction": 0.3, "slope": 0.3},
-    {"seed": 13, "cell_size_m": 0.5, "noise_m": 0.3},
+@pytest.mark.parametrize("trees, chm", [
+    ({"seed": 11}, {}),
+    ({"seed": 12, "conifer_fraction": 0.3, "slope": (0.3, 0.0)}, {}),
+    ({"seed": 13}, {"cell_size_m": 0.5, "noise_m": 0.3}),
 ], ids=["mixed", "broadleaf-steep", "coarse-noisy"])
-def test_synthetic_stand_detection(kwargs, capsys):
+def test_synthetic_stand_detection(trees, chm, capsys):
     from forestfuel_core.fuel import classify_species
     from forestfuel_core.trees import crown_statistics
 
-    stand = make_stand(**kwargs)
+    stand = photogrammetric_chm(make_stand(**trees), **chm)
     lines = []
     for name in ("default", "paper"):
-        match, crowns = score(stand.chm, stand.cell_size_m, 0.0, 0.0, stand.cell_xy(), name)
+        match, crowns = score(stand.chm, stand.cell_size_m, stand.grid.x_min,
+                              stand.grid.y_max, stand.visible_xy, name)
         area = crowns.labels.astype(bool).sum() * stand.cell_size_m**2
         area_error = area / stand.true_canopy_area_m2 - 1
         stats = crown_statistics(crowns, stand.cell_size_m)
@@ -221,29 +198,25 @@ def test_synthetic_stand_detection(kwargs, capsys):
         if name == "default":
             assert match.f1 >= 0.9
             assert abs(area_error) <= 0.03
-            if stand.cell_size_m <= 0.25:
-                assert accuracy >= 0.9
+            assert accuracy >= 0.9
     with capsys.disabled():
-        print(f"\nsynthetic {kwargs}:\n  " + "\n  ".join(lines))
+        print(f"\nsynthetic {trees} {chm}:\n  " + "\n  ".join(lines))
 
 
 def mixed_conifer_chm(data_dir, cell_size_m=0.5):
-    """Highest return per cell, as lidR's p2r() does; holes are left for the segmentation to
-    fill. Reference treetops: the highest point of each treeID."""
+    """The CHM of the height-normalised MixedConifer.laz as `forestfuel canopy
+    --height-normalized` makes it (highest return per cell, as lidR's p2r() does), holes left
+    for `score` to fill. Reference treetops: the highest point of each treeID."""
     las = laspy.read(data_dir / "lidR" / "MixedConifer.laz")
-    x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z, dtype=np.float32)
-    x0 = np.floor(x.min() / cell_size_m) * cell_size_m
-    y1 = np.ceil(y.max() / cell_size_m) * cell_size_m
-    col = ((x - x0) / cell_size_m).astype(int)
-    row = ((y1 - y) / cell_size_m).astype(int)
-    chm = np.full((row.max() + 1, col.max() + 1), np.nan, np.float32)
-    np.fmax.at(chm, (row, col), z)
+    x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)
+    config = RasterConfig(cell_size_m=cell_size_m, height_normalized=True, fill_holes=False)
+    rasters = canopy_rasters(chunked(np.c_[x, y, z]), las.header.parse_crs(), config)
     tree = np.asarray(las["treeID"])
     tagged = np.flatnonzero(tree < 1e300)
     order = tagged[np.lexsort((-z[tagged], tree[tagged]))]
     first = np.r_[True, tree[order][1:] != tree[order][:-1]]
     tops = order[first]
-    return chm, x0, y1, np.c_[x[tops], y[tops]]
+    return rasters.chm_m, rasters.grid.x_min, rasters.grid.y_max, np.c_[x[tops], y[tops]]
 
 
 def test_mixed_conifer_against_lidr_reference(data_dir, capsys):

@@ -15,18 +15,19 @@ import rasterio
 import shapely
 
 from forestfuel_core.cli import main
-from forestfuel_core.config import Config, preset
+from forestfuel_core.config import Config, RasterConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
+from forestfuel_core.rasters import fill_chm
 from forestfuel_core.trees import (
     CROWN_COLUMNS,
     TreeInventory,
     delineate_trees,
-    read_chm,
     refuel_crowns,
     write_tree_outputs,
 )
-from tests.synthetic_stand import make_stand
+from tests.synthetic_stand import make_stand, photogrammetric_chm
+from tests.test_raster_io import write_plain
 
 UTM32 = pyproj.CRS(32632)
 KOOTENAY_CHM = "ForestTools/kootenayCHM.tif"
@@ -34,18 +35,12 @@ KOOTENAY_CHM = "ForestTools/kootenayCHM.tif"
 
 @pytest.fixture(scope="module")
 def stand_inventory() -> tuple[TreeInventory, np.ndarray]:
-    stand = make_stand(size_m=60, seed=21)
+    """The inventory of a synthetic stand's CHM, filled as the pipeline fills it, and the
+    unfilled CHM."""
+    stand = photogrammetric_chm(make_stand(size_m=60, seed=21))
     grid = GridSpec(500_000.0, 5_000_000.0, 0.25, *stand.chm.shape[::-1], UTM32)
-    return delineate_trees(stand.chm, grid, config=Config()), stand.chm
-
-
-def write_chm(path, chm, crs="EPSG:32611", transform=None, nodata=np.nan):
-    transform = transform or rasterio.transform.from_origin(439_689.0, 5_526_562.5, 0.5, 0.5)
-    with rasterio.open(path, "w", driver="GTiff", width=chm.shape[1], height=chm.shape[0],
-                       count=1, dtype="float32", crs=crs, transform=transform,
-                       nodata=nodata) as dst:
-        dst.write(chm.astype(np.float32), 1)
-    return path
+    chm = fill_chm(stand.chm, grid.cell_size_m, RasterConfig())
+    return delineate_trees(chm, grid, config=Config()), stand.chm
 
 
 def test_crowns_table(stand_inventory):
@@ -145,32 +140,7 @@ def test_chm_and_grid_must_agree():
         delineate_trees(np.ones((5, 5)), GridSpec(0.0, 5.0, 1.0, 6, 5, UTM32))
 
 
-# --- reading a CHM and `forestfuel segment` -------------------------------------------
-
-@pytest.mark.parametrize("kwargs, message, field", [
-    ({"crs": None}, "no CRS", "crs"),
-    ({"crs": "EPSG:4326"}, "not projected in metres", "crs"),
-    ({"crs": "EPSG:2227"}, "not projected in metres", "crs"),  # US survey feet
-    ({"transform": rasterio.Affine(0.5, 0, 0, 0, -1.0, 0)}, "square", "transform"),
-])
-def test_read_chm_refuses_unusable_rasters(tmp_path, kwargs, message, field):
-    path = write_chm(tmp_path / "chm.tif", np.ones((5, 5)), **kwargs)
-    with pytest.raises(InputError, match=message) as info:
-        read_chm(path)
-    assert info.value.field == field and info.value.path == path
-
-
-def test_read_chm_nodata_and_all_nan(tmp_path):
-    chm = np.full((4, 4), 7.0)
-    chm[0, 0] = -9999
-    values, grid = read_chm(write_chm(tmp_path / "a.tif", chm, nodata=-9999))
-    assert np.isnan(values[0, 0]) and values[1, 1] == 7.0 and grid.cell_size_m == 0.5
-    with pytest.raises(InputError, match="no cells with data"):
-        read_chm(write_chm(tmp_path / "b.tif", np.full((4, 4), np.nan)))
-    (tmp_path / "c.tif").write_text("not a raster")
-    with pytest.raises(InputError, match="cannot read"):
-        read_chm(tmp_path / "c.tif")
-
+# --- `forestfuel segment` -------------------------------------------
 
 def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     out = tmp_path / "trees"
@@ -189,8 +159,17 @@ def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     assert np.allclose(crowns.lai[crowns.species == "conifer"], 2.55)
 
 
+def test_segment_gives_the_crowns_of_run_chm(data_dir, tmp_path):
+    chm = str(data_dir / KOOTENAY_CHM)
+    assert main(["--progress", "none", "segment", "--chm", chm, "--out",
+                 str(tmp_path / "segment")]) == 0
+    assert main(["--progress", "none", "run", "--chm", chm, "--out", str(tmp_path / "run")]) == 0
+    for name in ("trees.gpkg", "labels.tif"):
+        assert (tmp_path / "segment" / name).read_bytes() == (tmp_path / "run" / name).read_bytes()
+
+
 def test_segment_command_bad_chm_leaves_nothing(tmp_path, capsys):
-    chm = write_chm(tmp_path / "chm.tif", np.ones((5, 5)), crs=None)
+    chm = write_plain(tmp_path / "chm.tif", np.ones((5, 5)), crs=None)
     out = tmp_path / "out"
     assert main(["--progress", "none", "segment", "--chm", str(chm), "--out", str(out)]) == 2
     err = capsys.readouterr().err
@@ -347,6 +326,8 @@ def test_labels_overviews_hold_real_ids(tmp_path):
     grid = GridSpec(0.0, 1100.0, 1.0, 1100, 1100, UTM32)
     inventory = TreeInventory(gpd.GeoDataFrame(), gpd.GeoDataFrame(), labels, grid, 0.0, 45.0)
     with rasterio.open(write_labels_tif(inventory, tmp_path / "labels.tif")) as src:
-        assert src.overviews(1) == [2, 4]
-        coarse = src.read(1, out_shape=(275, 275))
-    assert np.isin(coarse, labels).all()
+        assert src.overviews(1) == [2, 4, 8]  # 256-cell tiles, as every COG ForestFuel writes
+        assert src.tags(ns="IMAGE_STRUCTURE")["LAYOUT"] == "COG"
+        for factor in src.overviews(1):
+            coarse = src.read(1, out_shape=(-(-1100 // factor),) * 2)
+            assert np.isin(coarse, labels).all()
