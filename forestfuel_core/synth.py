@@ -28,7 +28,6 @@ from pathlib import Path
 
 import geopandas as gpd
 import numpy as np
-import open3d as o3d
 import pyproj
 import rasterio
 import rasterio.features
@@ -385,6 +384,8 @@ class SceneRenderer:
 
     def __init__(self, stand: Stand, terrain: Terrain, terrain_half_extent_m: float,
                  rng: np.random.Generator, lighting: Lighting | None = None):
+        import open3d as o3d  # half a second to import: only when a scene is rendered
+
         self.stand = stand
         self.lighting = lighting or Lighting()
         self.shape_noise = SolidNoise(rng, 3)
@@ -409,6 +410,7 @@ class SceneRenderer:
         self.triangle_tree = np.concatenate(tree_of)
         self.triangle_part = np.concatenate(part_of)
 
+        self._o3d = o3d
         self.scene = o3d.t.geometry.RaycastingScene()
         self.terrain_only = o3d.t.geometry.RaycastingScene()
         terrain_v, terrain_t = _terrain_mesh(terrain, terrain_half_extent_m, 2.0)
@@ -420,7 +422,7 @@ class SceneRenderer:
 
     def _cast(self, scene, origins: np.ndarray, directions: np.ndarray) -> dict:
         rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
-        hits = scene.cast_rays(o3d.core.Tensor(rays))
+        hits = scene.cast_rays(self._o3d.core.Tensor(rays))
         return {k: v.numpy() for k, v in hits.items()}
 
     def render(self, c2w: np.ndarray, intrinsics: Intrinsics, supersample: int = 2

@@ -75,9 +75,9 @@ def test_end_to_end_trees_and_scale(medium):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "the pipeline's hole filling (rasters.fill_holes, segmentation.fill_holes) turns the "
-    "occluded ground beside crowns, which multi-view stereo cannot see, into canopy: "
-    "forest area +13 %, fuel +15 %; with both fills off +4 % and +5 % (next test)"))
+    "the pipeline's CHM hole filling (rasters.fill_chm, inverse-distance from every side) "
+    "turns the occluded ground beside crowns, which multi-view stereo cannot see, into "
+    "canopy: forest area +13 %, fuel +14 %; without it +4 % and +5 % (next test)"))
 def test_end_to_end_area_and_fuel(medium):
     evaluation = medium["evaluation"]
     assert abs(evaluation["forest_area_m2"]["error"]) <= 0.05
@@ -89,7 +89,6 @@ def test_end_to_end_area_and_fuel_without_hole_filling(medium, tmp_path):
     """The reconstruction's canopy footprint itself is within the targets."""
     config = Config()
     config.raster.fill_holes = False
-    config.segmentation.fill_holes = False
     export = next((medium["cache"] / "scenes").iterdir())
     summary = run_track(export / f"{MEDIUM.name}.json", medium["out"] / "reconstruction",
                         tmp_path / "nofill", config)

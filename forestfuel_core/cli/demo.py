@@ -20,7 +20,6 @@ import os
 import time
 from pathlib import Path
 
-import geopandas as gpd
 import numpy as np
 
 from forestfuel_core import __version__
@@ -34,16 +33,8 @@ from forestfuel_core.cli.reconstruct import (
 )
 from forestfuel_core.config import Config
 from forestfuel_core.ges import read_track
-from forestfuel_core.pipeline import SUMMARY_FILE, run_track
 from forestfuel_core.progress import Progress
-from forestfuel_core.synth import (
-    SYNTH_VERSION,
-    SceneSpec,
-    compare_inventory,
-    read_truth,
-    write_synthetic_export,
-)
-from forestfuel_core.trees import TOPS_LAYER
+from forestfuel_core.synth import SYNTH_VERSION, SceneSpec, write_synthetic_export
 
 EVALUATION_FILE = "evaluation.json"
 RECONSTRUCTION_DIR = "reconstruction"
@@ -87,7 +78,14 @@ def cached_scene(spec: SceneSpec, cache_dir: str | Path, progress: Progress) -> 
 def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
              spec: SceneSpec | None = None, cache_dir: str | Path | None = None) -> dict:
     """Render (or reuse) the scene, run the whole pipeline into `out_dir` and compare it
-    with the truth. Returns the evaluation, with the seconds each stage took."""
+    with the truth. Returns the evaluation, with the seconds each stage took.
+
+    (The pipeline and geopandas are imported here, not at the top, so that the CLI starts
+    fast for every other command.)"""
+    from forestfuel_core.pipeline import run_track
+    from forestfuel_core.synth import compare_inventory, read_truth
+    from forestfuel_core.trees import TOPS_LAYER
+
     spec = spec or SceneSpec()
     seconds: dict[str, float] = {}
     started = time.perf_counter()
@@ -107,6 +105,8 @@ def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
                             progress=progress)
         seconds["pipeline"] = time.perf_counter() - started
         on_progress = progress.start("evaluate", "comparing with the truth")
+        import geopandas as gpd  # the pipeline has loaded it by now
+
         tops = gpd.read_file(stage / "trees.gpkg", layer=TOPS_LAYER, engine="pyogrio")
         evaluation = compare_inventory(
             summary, np.column_stack([tops.geometry.x, tops.geometry.y]), read_truth(export),
@@ -147,7 +147,7 @@ def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
         f"  {'Sim(3) scale':<22}{evaluation['sim3_scale']:>12.6f}   "
         f"(RMSE {evaluation['sim3_rmse_m']:.3f} m, backend {evaluation['backend']})",
         "  seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in evaluation["seconds"].items()),
-        f"outputs in {out}: {SUMMARY_FILE}, trees.gpkg, chm.tif, report.png, "
+        f"outputs in {out}: summary.json, trees.gpkg, chm.tif, report.png, "
         f"{EVALUATION_FILE}; reconstruction in {out / RECONSTRUCTION_DIR}",
     ]
     return "\n".join(lines)
