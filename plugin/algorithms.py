@@ -367,7 +367,7 @@ class Pipeline(ForestFuelAlgorithm):
         OutputLayer("FLIGHT_PATH", "OUTPUT", "GES flight path", "flight_path",
                     inside="cameras.gpkg", sublayer="flight_path"),
     )
-    configured_commands = {"reconstruct", "run"}
+    configured_commands = {"run"}
     report_values = tuple(
         ReportValue(output, text, "OUTPUT", "summary.json", key) for output, text, key in (
             ("TREE_COUNT", "Trees", "tree_count"),
@@ -418,18 +418,15 @@ class Pipeline(ForestFuelAlgorithm):
         layers."""
         if parameters.get("TRACK") in (None, ""):
             return 3
-        return 5 if parameters.get("RECON") not in (None, "") else 7
+        return 5 if parameters.get("RECON") not in (None, "") else 6
 
     def engine_steps(self, parameters, context, feedback, stage):
         if parameters.get("TRACK") in (None, ""):
             return super().engine_steps(parameters, context, feedback, stage)
         track = self.parameterAsFile(parameters, "TRACK", context)
         recon = self.parameterAsFile(parameters, "RECON", context)
-        steps = []
-        if not recon:
-            recon = str(stage / "reconstruction")
-            steps.append(["reconstruct", track, "--out", recon])
-        return [*steps, ["run", track, "--recon", recon, "--out", str(stage / "run")],
+        return [["run", track, *(["--recon", recon] if recon else []),
+                 "--out", str(stage / "run")],
                 ["track", track, "--out", str(stage / "run" / "cameras.gpkg")]]
 
     def engine_arguments(self, parameters, context, feedback, stage):

@@ -195,10 +195,8 @@ def test_pipeline_sources(loaded_plugin, small_chm):
     cameras = ["track", "/e/t.json", "--out", "/stage/run/cameras.gpkg"]
     assert steps("pipeline", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
         ["run", "/e/t.json", "--recon", "/r", "--out", "/stage/run"], cameras]
-    assert steps("pipeline", {"TRACK": "/e/t.json"}) == [
-        ["reconstruct", "/e/t.json", "--out", "/stage/reconstruction"],
-        ["run", "/e/t.json", "--recon", "/stage/reconstruction", "--out", "/stage/run"],
-        cameras]
+    assert steps("pipeline", {"TRACK": "/e/t.json"}) == [  # the engine reconstructs first
+        ["run", "/e/t.json", "--out", "/stage/run"], cameras]
     assert steps("pipeline", {"CHM": str(small_chm)}) == [
         ["run", "--chm", str(small_chm), "--out", "/stage/run"]]
     crs = QgsCoordinateReferenceSystem("EPSG:26912")
@@ -206,7 +204,7 @@ def test_pipeline_sources(loaded_plugin, small_chm):
         ["run", "--cloud", "/c.laz", "--crs", "EPSG:26912", "--out", "/stage/run"]]
     pipeline = algorithm("pipeline")
     assert [pipeline.stage_count(p) for p in ({"CHM": "x"}, {"TRACK": "t", "RECON": "r"},
-                                              {"TRACK": "t"})] == [3, 5, 7]
+                                              {"TRACK": "t"})] == [3, 5, 6]
     context = QgsProcessingContext()
     ok, message = pipeline.checkParameterValues({"OUTPUT": "/o"}, context)
     assert not ok and "exactly one input" in message

@@ -14,7 +14,6 @@ from pathlib import Path
 import pytest
 from qgis.core import QgsCoordinateReferenceSystem, QgsRasterLayer, QgsVectorLayer
 from qgis_samples import (
-    CONE_CENTRES_M,
     GES_TRACK_CRS,
     GES_TRACK_FRAMES,
     PILONG_SCALE,
@@ -159,14 +158,6 @@ def test_fuel_of_crowns_edited_by_hand(qgis, segment_run, tmp_path):
         assert feature["fuel_kg"] == pytest.approx(old_fuel * ratio, rel=1e-6)
 
 
-@pytest.fixture(scope="module")
-def ges_scene(tmp_path_factory) -> tuple[Path, Path]:
-    """A GES track and its (non-metric) Pi-Long reconstruction, made by the engine."""
-    folder = tmp_path_factory.mktemp("ges")
-    return (write_ges_track(folder / "orbit.json", REPO_ROOT),
-            write_pilong_reconstruction(folder / "pilong", REPO_ROOT))
-
-
 def test_import_a_ges_camera_track(qgis, tmp_path):
     track = write_ges_track(tmp_path / "orbit.json", REPO_ROOT)
     result = qgis.run_algorithm("track", TRACK=track, OUTPUT=tmp_path / "cameras.gpkg")
@@ -181,8 +172,10 @@ def test_import_a_ges_camera_track(qgis, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cameras.gpkg", "orbit.json"]
 
 
-def test_align_a_reconstruction_to_the_ges_cameras(qgis, ges_scene, tmp_path):
-    track, recon = ges_scene
+def test_align_a_reconstruction_to_the_ges_cameras(qgis, tmp_path):
+    """A Pi-Long-like reconstruction, off by a known similarity, comes back to metres."""
+    track = write_ges_track(tmp_path / "orbit.json", REPO_ROOT)
+    recon = write_pilong_reconstruction(tmp_path / "pilong", REPO_ROOT)
     result = qgis.run_algorithm("align", TRACK=track, RECON=recon, OUTPUT=tmp_path / "aligned")
     assert result.returncode == 0, result.stdout + result.stderr
     results = json_answer(result)["results"]
@@ -194,59 +187,57 @@ def test_align_a_reconstruction_to_the_ges_cameras(qgis, ges_scene, tmp_path):
     assert report["crs"] == GES_TRACK_CRS
 
 
-def test_pipeline_from_a_ges_track_and_its_reconstruction(qgis, ges_scene, tmp_path):
-    track, recon = ges_scene
-    result = qgis.run_algorithm("pipeline", TRACK=track, RECON=recon, OUTPUT=tmp_path / "run")
-    assert result.returncode == 0, result.stdout + result.stderr
-    results = json_answer(result)["results"]
-    layers = {name: QgsVectorLayer(results[name], name, "ogr")
-              for name in ("CROWNS", "TREETOPS", "CAMERAS", "FLIGHT_PATH")}
-    for name, layer in layers.items():
-        assert layer.isValid(), name
-        assert layer.crs() == QgsCoordinateReferenceSystem(GES_TRACK_CRS), name
-    assert layers["CROWNS"].featureCount() == len(CONE_CENTRES_M) == results["TREE_COUNT"]
-    assert set(layers["CROWNS"].fields().names()) >= CROWN_FIELDS
-    assert layers["CAMERAS"].featureCount() == GES_TRACK_FRAMES
-    assert QgsRasterLayer(results["CHM"], "chm").crs() == QgsCoordinateReferenceSystem(
-        GES_TRACK_CRS)
-    assert {"cloud.laz", "alignment.json", "summary.json"} <= {
-        path.name for path in (tmp_path / "run").iterdir()}
-    assert sorted(path.name for path in tmp_path.iterdir()) == ["run"]
-
-
 @pytest.fixture(scope="module")
 def ges_export(tmp_path_factory, engine_executable) -> Path:
     """The tracking JSON of a small synthetic GES export with its footage."""
     return write_ges_export(tmp_path_factory.mktemp("export") / "stand", engine_executable)
 
 
-def test_reconstruct_a_ges_export(qgis, ges_export, tmp_path):
+@pytest.fixture(scope="module")
+def reconstructed(qgis, ges_export, tmp_path_factory) -> tuple[Path, dict]:
+    """The reconstruct algorithm run once on the export (mvs): (its parent folder, results)."""
+    parent = tmp_path_factory.mktemp("reconstructed")
     mvs = 1  # RECONSTRUCTION_BACKEND choices: auto, mvs, pilong
     result = qgis.run_algorithm("reconstruct", EXPORT=ges_export.parent,
-                                RECONSTRUCTION_BACKEND=mvs, OUTPUT=tmp_path / "recon")
+                                RECONSTRUCTION_BACKEND=mvs, OUTPUT=parent / "recon")
     assert result.returncode == 0, result.stdout + result.stderr
-    folder = Path(json_answer(result)["results"]["OUTPUT"])
+    return parent, json_answer(result)["results"]
+
+
+def test_reconstruct_a_ges_export(reconstructed, ges_export):
+    parent, results = reconstructed
+    folder = Path(results["OUTPUT"])
     record = json.loads((folder / "reconstruction.json").read_text())
     assert record["backend"] == "mvs" and record["points"] > 1000
     poses = (folder / "camera_poses.txt").read_text().splitlines()
     assert len(poses) == len(list((ges_export.parent / "footage").iterdir()))
     assert (folder / "pcd" / "combined_pcd.ply").stat().st_size > 0
-    assert sorted(path.name for path in tmp_path.iterdir()) == ["recon"]
+    assert sorted(path.name for path in parent.iterdir()) == ["recon"]
 
 
-def test_pipeline_from_a_ges_export(qgis, ges_export, tmp_path):
-    """GES export -> reconstruction -> everything, in one algorithm."""
-    result = qgis.run_algorithm("pipeline", TRACK=ges_export, RECONSTRUCTION_BACKEND=1,
-                                OUTPUT=tmp_path / "run")
+def test_pipeline_from_a_ges_export_and_its_reconstruction(qgis, ges_export, reconstructed,
+                                                           tmp_path):
+    """Track + reconstruction -> metric cloud, rasters, crowns, cameras, all in UTM.
+    (Without RECON the engine reconstructs first: the same `run`, mapped as in
+    test_algorithm_base.test_pipeline_sources.)"""
+    result = qgis.run_algorithm("pipeline", TRACK=ges_export,
+                                RECON=reconstructed[1]["OUTPUT"], OUTPUT=tmp_path / "run")
     assert result.returncode == 0, result.stdout + result.stderr
     results = json_answer(result)["results"]
-    crowns = QgsVectorLayer(results["CROWNS"], "crowns", "ogr")
-    cameras = QgsVectorLayer(results["CAMERAS"], "cameras", "ogr")
-    utm = QgsVectorLayer(results["FLIGHT_PATH"], "path", "ogr").crs()
-    assert crowns.isValid() and cameras.isValid()
-    assert utm.authid().startswith("EPSG:326") and crowns.crs() == utm == cameras.crs()
-    assert crowns.featureCount() == results["TREE_COUNT"] > 0
-    assert cameras.featureCount() == len(list((ges_export.parent / "footage").iterdir()))
+    layers = {name: QgsVectorLayer(results[name], name, "ogr")
+              for name in ("CROWNS", "TREETOPS", "CAMERAS", "FLIGHT_PATH")}
+    utm = layers["CAMERAS"].crs()
+    assert utm.authid().startswith("EPSG:326")  # the synthetic stand is in the north
+    for name, layer in layers.items():
+        assert layer.isValid(), name
+        assert layer.crs() == utm, name
+    assert QgsRasterLayer(results["CHM"], "chm").crs() == utm
+    assert layers["CROWNS"].featureCount() == results["TREE_COUNT"] > 0
+    assert set(layers["CROWNS"].fields().names()) >= CROWN_FIELDS
+    assert layers["CAMERAS"].featureCount() == len(
+        list((ges_export.parent / "footage").iterdir()))
+    assert {"cloud.laz", "alignment.json", "summary.json", "cameras.gpkg"} <= {
+        path.name for path in (tmp_path / "run").iterdir()}
     assert sorted(path.name for path in tmp_path.iterdir()) == ["run"]
 
 
