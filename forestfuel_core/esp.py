@@ -29,6 +29,7 @@ import pyproj
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points
+from forestfuel_core.ges import TrackPoint
 
 LOGARITHMIC_EXPONENT = 15
 """A logarithmic altitude is `min + (max - min) * relative**15`."""
@@ -102,17 +103,6 @@ class Attribute:
         if len(self.times):
             return np.interp(times, self.times, self.values)
         return np.full(len(times), np.nan if self.value is None else self.value)
-
-
-@dataclass(frozen=True)
-class TrackPoint:
-    """A point marked in GES for the 3D tracking export (`scenes[0].cameraExport`)."""
-
-    name: str
-    latitude_deg: float
-    longitude_deg: float
-    altitude_m: float
-    is_origin: bool
 
 
 @dataclass(frozen=True)
