@@ -51,3 +51,13 @@ def test_cli_reports_bad_config(tmp_path, capsys):
     path.write_text("not toml [")
     assert main(["config", "--dump", "--config", str(path)]) == 2
     assert "not valid TOML" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["default", "paper"])
+def test_shipped_config_files_match_the_presets(name):
+    """resources/config/*.toml are the presets as files to copy and edit; they must not drift."""
+    from pathlib import Path
+
+    shipped = Path(__file__).parents[1] / "resources" / "config" / f"{name}.toml"
+    assert shipped.read_text() == dump_config(preset(name))
+    assert load_config(shipped) == preset(name)
