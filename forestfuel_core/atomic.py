@@ -46,6 +46,7 @@ def atomic_output_dir(out_dir: str | Path) -> Iterator[Path]:
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial.", dir=out_dir.parent))
+    os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would hide the results from others
     try:
         yield stage
         if not out_dir.exists():
@@ -59,3 +60,9 @@ def atomic_output_dir(out_dir: str | Path) -> Iterator[Path]:
                 os.replace(staged, target)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

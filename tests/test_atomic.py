@@ -37,3 +37,14 @@ def test_atomic_file_keeps_old_on_error(tmp_path):
         raise ValueError
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["x.json"]
+
+
+def test_output_dir_gets_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    with atomic_output_dir(tmp_path / "out") as stage:
+        (stage / "a.txt").write_text("x")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o777 & ~mask

@@ -298,7 +298,8 @@ def test_failed_run_leaves_an_existing_folder_untouched(tmp_path, capsys):
 @pytest.mark.parametrize(("args", "message"), [
     (["--cloud", "a.laz", "--chm", "b.tif"], "exactly one of"),
     ([], "exactly one of"),
-    (["track.json"], "needs --recon"),
+    (["track.json", "--trajectory", "t.txt"], "--trajectory does not apply"),
+    (["--cloud", "a.laz", "--backend", "mvs"], "--backend does not apply"),
     (["--chm", "b.tif", "--crs", "EPSG:32633"], "--crs does not apply"),
     (["--cloud", "a.laz", "--recon", "r"], "--recon does not apply"),
 ])
