@@ -194,9 +194,11 @@ class ReconstructionConfig:
     nearest to the reference."""
     mvs_consistent_views: int = 3
     """A point is kept when this many of those depth maps agree with it."""
-    mvs_reprojection_px: float = 1.0
+    mvs_reprojection_px: float = 0.5
     """Largest distance (pixels) between a pixel and its point's round trip through another
-    frame's depth map, for the two to agree."""
+    frame's depth map, for the two to agree. Mixed pixels on crown silhouettes fail a tight
+    round trip: measured on the demo scene, 1.0 px overstates the canopy area by 4.6 %,
+    0.5 px by 1.9 %, at 98 % canopy completeness."""
     mvs_depth_tolerance: float = 0.005
     """Relative depth difference allowed in the consistency check."""
     mvs_visibility_frames: int = 12

@@ -8,7 +8,9 @@ the highest point (DSM), the lowest point (terrain candidates) and the point cou
 The terrain model is a progressive morphological ground filter (Zhang et al. 2003) on a
 coarse grid of the lowest points, interpolated under the canopy by harmonic inpainting
 (exact on planes, smooth elsewhere). CHM = DSM - DTM, clipped at 0, with empty cells filled
-before segmentation (method.md section 4: unfilled holes fragment tree cores).
+before segmentation (method.md section 4: unfilled holes fragment tree cores); a hole that
+reaches the ground fills no higher than its lowest rim cell (`fill_holes`), so that ground
+the cameras could not see beside a crown does not become crown.
 
 Arrays are north-up (row 0 is the grid's northern edge), float32, NaN where there is no data.
 """
@@ -395,26 +397,42 @@ def terrain_model(z_min: np.ndarray, cell_size_m: float, config: RasterConfig) -
     return coarse_dtm if factor == 1 else _upsample(coarse_dtm, factor, z_min.shape)
 
 
-def fill_holes(surface: np.ndarray, max_distance_cells: float) -> np.ndarray:
-    """Fill NaN cells from their neighbours (GDAL inverse-distance fill), up to a distance.
+def fill_holes(surface: np.ndarray, max_distance_cells: float,
+               ground_below: float = -math.inf) -> np.ndarray:
+    """Fill NaN cells from their neighbours; a hole that reaches the ground fills no higher.
 
-    Cells farther than `max_distance_cells` from any data stay NaN (outside the survey).
+    Each cell within `max_distance_cells` of data gets GDAL's inverse-distance fill. Where the
+    rim of its hole (the data cells 8-adjacent to the hole's 4-connected cells) holds a cell
+    lower than `ground_below`, the fill is capped at that rim's lowest value. Seen from
+    above, what goes unseen is what something higher hides: a hole beside a crown that
+    reaches the ground is mostly ground that no camera saw past the crown, so it fills at
+    ground level instead of growing the crown; a hole ringed by crown keeps the
+    inverse-distance fill, so tree cores stay whole. Cells farther than `max_distance_cells`
+    from any data stay NaN (outside the survey).
     """
     valid = np.isfinite(surface)
     if valid.all() or not valid.any() or max_distance_cells <= 0:
         return surface.copy()
-    filled = fillnodata(surface.astype(np.float32), mask=valid.astype(np.uint8),
+    spread = fillnodata(surface.astype(np.float32), mask=valid.astype(np.uint8),
                         max_search_distance=float(max_distance_cells), smoothing_iterations=0)
+    holes = ~valid & np.isfinite(spread)
+    labels, count = ndimage.label(holes)
+    lowest_neighbour = ndimage.minimum_filter(np.where(valid, surface, np.inf), size=3,
+                                              mode="constant", cval=np.inf)
+    rim_low = ndimage.minimum(lowest_neighbour, labels=labels, index=np.arange(1, count + 1))
+    cap = np.concatenate([[np.inf], np.where(rim_low < ground_below, rim_low, np.inf)])
+    filled = np.where(holes, np.minimum(spread, cap[labels]), spread)
     return filled.astype(surface.dtype)
 
 
 def fill_chm(chm_m: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.ndarray:
-    """The CHM with its holes filled as `config` says (`fill_holes`, `fill_max_distance_m`):
-    what `canopy_rasters` does to a cloud's CHM, and the pipeline to a CHM from elsewhere,
-    so that segmentation always sees the same surface. A copy, or `chm_m` when unfilled."""
+    """The CHM with its holes filled as `config` says (`fill_holes`, `fill_max_distance_m`;
+    holes that reach cells below `min_height_m` fill no higher than those): what
+    `canopy_rasters` does to a cloud's CHM, and the pipeline to a CHM from elsewhere, so
+    that segmentation always sees the same surface. A copy, or `chm_m` when unfilled."""
     if not config.fill_holes:
         return chm_m
-    return fill_holes(chm_m, config.fill_max_distance_m / cell_size_m)
+    return fill_holes(chm_m, config.fill_max_distance_m / cell_size_m, config.min_height_m)
 
 
 def canopy_mask(chm_m: np.ndarray, config: RasterConfig) -> np.ndarray:

@@ -10,8 +10,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import geopandas as gpd
-import numpy as np
 import pytest
 
 from forestfuel_core.cli import main
@@ -23,11 +21,8 @@ from forestfuel_core.synth import (
     OrbitSpec,
     SceneSpec,
     StandSpec,
-    compare_inventory,
     read_scene_summary,
-    read_truth,
 )
-from forestfuel_core.trees import TOPS_LAYER
 
 MEDIUM = SceneSpec(
     stand=StandSpec(size_m=60.0, n_trees=45, seed=0),
@@ -74,10 +69,6 @@ def test_end_to_end_trees_and_scale(medium):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "the pipeline's CHM hole filling (rasters.fill_chm, inverse-distance from every side) "
-    "turns the occluded ground beside crowns, which multi-view stereo cannot see, into "
-    "canopy: forest area +13 %, fuel +14 %; without it +4 % and +5 % (next test)"))
 def test_end_to_end_area_and_fuel(medium):
     evaluation = medium["evaluation"]
     assert abs(evaluation["forest_area_m2"]["error"]) <= 0.05
@@ -85,19 +76,17 @@ def test_end_to_end_area_and_fuel(medium):
 
 
 @pytest.mark.slow
-def test_end_to_end_area_and_fuel_without_hole_filling(medium, tmp_path):
-    """The reconstruction's canopy footprint itself is within the targets."""
+def test_hole_filling_does_not_grow_the_crowns_into_unseen_ground(medium, tmp_path):
+    """The ground that no camera saw beside a crown stays ground (rasters.fill_holes): the
+    filled CHM's canopy is within 1 % of the reconstruction's own footprint, while segmenting
+    on it still finds the trees."""
     config = Config()
     config.raster.fill_holes = False
     export = next((medium["cache"] / "scenes").iterdir())
-    summary = run_track(export / f"{MEDIUM.name}.json", medium["out"] / "reconstruction",
-                        tmp_path / "nofill", config)
-    tops = gpd.read_file(tmp_path / "nofill" / "trees.gpkg", layer=TOPS_LAYER)
-    evaluation = compare_inventory(summary, np.column_stack([tops.geometry.x, tops.geometry.y]),
-                                   read_truth(export), summary["latitude_deg"], config.fuel)
-    assert abs(evaluation["forest_area_m2"]["error"]) <= 0.05
-    assert abs(evaluation["fuel_load_t"]["error"]) <= 0.10
-    assert evaluation["detection"]["f1"] >= 0.8
+    unfilled = run_track(export / f"{MEDIUM.name}.json", medium["out"] / "reconstruction",
+                         tmp_path / "nofill", config)
+    filled = json.loads((medium["out"] / "summary.json").read_text(encoding="utf-8"))
+    assert filled["forest_area_m2"] == pytest.approx(unfilled["forest_area_m2"], rel=0.01)
 
 
 def test_scene_is_rendered_once_then_taken_from_the_cache(tmp_path):

@@ -15,6 +15,8 @@ from forestfuel_core.rasters import (
     _harmonic_direct,
     canopy_mask,
     canopy_rasters,
+    fill_chm,
+    fill_holes,
     harmonic_fill,
     normalized_height,
     progressive_morphological_ground,
@@ -25,9 +27,9 @@ from tests.synthetic_stand import chunked, make_stand, sample_points
 
 UTM33 = pyproj.CRS.from_epsg(32633)
 CLOSED_CANOPY = {"density_per_ha": 300, "crown_spacing": 0.6}
-"""A closed stand (about 80 % canopy cover). Highest-point rasters put a crown's edge cell in
-the canopy when any point in it is on the crown: on an open stand of separate crowns that
-adds about 3 % to the canopy at 0.25 m, 2 % here."""
+"""A closed stand (about 80 % canopy cover). The random holes of these clouds are matching
+failures, not occlusion: one that straddles a crown edge fills at ground level (the fill's
+ground cap), so the canopy comes out about 2 % low here and 3 % low on an open stand."""
 
 
 def truth_on_grid(stand, grid):
@@ -134,6 +136,38 @@ def test_fill_keeps_no_data_far_from_points():
                                           fill_max_distance_m=3.0))
     assert np.isnan(rasters.chm_m[15, 15]) and np.isnan(rasters.dtm_m[15, 15])
     assert np.isfinite(rasters.chm_m[-1, 2])  # two cells from a point: filled
+
+
+def crown_beside_ground(hole_cols: slice) -> np.ndarray:
+    """A 12 m crown edge (columns 0-9) against ground at 0.1 m (columns 10-19), with the
+    cells of `hole_cols` empty in rows 4-11 (cells of 1 m)."""
+    chm = np.full((16, 20), 0.1, dtype=np.float32)
+    chm[:, :10] = 12.0
+    chm[4:12, hole_cols] = np.nan
+    return chm
+
+
+def test_a_hole_that_reaches_the_ground_fills_at_ground_level():
+    """The shadow beside a crown that no camera saw into stays ground, not crown."""
+    filled = fill_chm(crown_beside_ground(slice(8, 14)), 1.0,
+                      RasterConfig(fill_max_distance_m=4.0))
+    assert np.isfinite(filled).all()
+    np.testing.assert_allclose(filled[4:12, 8:14], 0.1)
+    assert not canopy_mask(filled, RasterConfig())[:, 10:].any()
+
+
+def test_a_hole_ringed_by_crown_fills_at_crown_height():
+    chm = crown_beside_ground(slice(3, 7))
+    filled = fill_chm(chm, 1.0, RasterConfig())
+    np.testing.assert_allclose(filled[4:12, 3:7], 12.0)
+    # the same surface filled as plain inverse distance, for a surface with no ground
+    np.testing.assert_array_equal(fill_holes(chm, 2.0), fill_holes(chm, 2.0, ground_below=0.0))
+
+
+def test_inverse_distance_fill_without_a_ground_level_spreads_the_crown():
+    chm = crown_beside_ground(slice(8, 14))
+    spread = fill_holes(chm, 6.0)
+    assert (spread[4:12, 10:14] > 2.0).any()  # what the ground cap prevents
 
 
 def test_height_normalized_input_has_zero_terrain():
