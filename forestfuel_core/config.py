@@ -68,7 +68,9 @@ class RasterConfig:
     min_height_m: float = 2.0
     relative_threshold: float = 0.15
     fill_holes: bool = True
-    """Fill empty CHM cells before segmentation (unfilled holes fragment tree cores)."""
+    """Fill empty CHM cells before segmentation (unfilled holes fragment tree cores); a hole
+    that reaches a cell below min_height_m fills no higher than its lowest rim cell, so that
+    ground hidden beside a crown stays ground (rasters.fill_holes)."""
     fill_max_distance_m: float = 2.0
     """Cells farther than this from any point stay no-data (outside the survey)."""
 

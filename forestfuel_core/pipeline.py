@@ -198,12 +198,39 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
         "outputs": sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
         + [REPORT_FILE, SUMMARY_FILE],
     }
-    report.write_report(stage / REPORT_FILE, chm_m, grid, inventory, summary)
+    report.write_report(stage / REPORT_FILE, chm_m, grid, inventory.labels, inventory.tops,
+                        summary)
     write_summary(stage / SUMMARY_FILE, summary)
     on_progress(1.0, f"{summary['tree_count']} trees, {summary['fuel_load_t']:.1f} t fuel")
     progress.info(f"{summary['tree_count']} trees on {summary['forest_area_m2'] / 1e4:.2f} ha "
                   f"of canopy, {summary['fuel_load_t']:.1f} t of fuel")
     return summary
+
+
+def redraw_report(folder: str | Path) -> Path:
+    """Draw report.png of a run folder again from the files in it (chm.tif, labels.tif,
+    trees.gpkg, summary.json), as after `forestfuel fuel` changed the totals."""
+    import geopandas as gpd
+    import rasterio
+
+    from forestfuel_core import report, trees
+
+    folder = Path(folder)
+    needed = [folder / name for name in ("chm.tif", trees.LABELS_FILE, trees.TREES_FILE,
+                                         SUMMARY_FILE)]
+    missing = [path.name for path in needed if not path.is_file()]
+    if missing:
+        raise InputError(f"cannot redraw the report without {', '.join(missing)}",
+                         folder / REPORT_FILE)
+    chm_m, grid = read_chm(needed[0])
+    with rasterio.open(needed[1]) as dataset:
+        labels = dataset.read(1)
+    if labels.shape != chm_m.shape:
+        raise InputError(f"labels.tif is {labels.shape[1]} x {labels.shape[0]} cells, chm.tif "
+                         f"{chm_m.shape[1]} x {chm_m.shape[0]}", needed[1], "size")
+    tops = gpd.read_file(needed[2], layer=trees.TOPS_LAYER, engine="pyogrio")
+    summary = json.loads(needed[3].read_text(encoding="utf-8"))
+    return report.write_report(folder / REPORT_FILE, chm_m, grid, labels, tops, summary)
 
 
 def write_summary(path: str | Path, summary: dict[str, Any]) -> Path:

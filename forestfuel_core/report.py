@@ -29,14 +29,16 @@ OUTLINE_PIXELS = 1600
 """Crown outlines are traced on a raster about this many pixels across."""
 
 
-def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, inventory,
-                 summary: dict[str, Any]) -> Path:
-    """Draw the report for a `trees.TreeInventory` and its summary, atomically."""
+def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray,
+                 tops, summary: dict[str, Any]) -> Path:
+    """Draw the report, atomically: the CHM (metres, on `grid`) with the crown outlines of
+    `labels` (crown ids on `grid`, 0 = none) and the `tops` (a GeoDataFrame of points), and
+    the stand totals of `summary` (summary.json's content)."""
     figure = Figure(figsize=(12.0, 8.0), dpi=DPI)
     FigureCanvasAgg(figure)
     chm_ax = figure.add_axes((0.09, 0.08, 0.60, 0.82))
     table_ax = figure.add_axes((0.76, 0.08, 0.23, 0.82))
-    _draw_map(chm_ax, chm_m, grid, inventory)
+    _draw_map(chm_ax, chm_m, grid, labels, tops)
     _draw_totals(table_ax, summary)
     figure.suptitle(f"ForestFuel: {summary['tree_count']:,} trees, "
                     f"{summary['fuel_load_t']:,.1f} t of fuel", x=0.06, ha="left",
@@ -46,7 +48,7 @@ def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, inventory,
     return Path(path)
 
 
-def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, inventory) -> None:
+def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -> None:
     x0, y1 = grid.x_min, grid.y_max
     x1, y0 = x0 + grid.width * grid.cell_size_m, y1 - grid.height * grid.cell_size_m
     extent = (x0, x1, y0, y1)
@@ -58,12 +60,11 @@ def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, inventory) -> None:
     ax.get_figure().colorbar(image, cax=bar_ax, label="canopy height (m)")
     # outlines drawn on a finer raster, so they stay thin on small grids
     factor = max(1, OUTLINE_PIXELS // max(grid.width, grid.height))
-    labels = np.repeat(np.repeat(inventory.labels, factor, axis=0), factor, axis=1)
-    outlines = find_boundaries(labels, mode="inner")
+    fine = np.repeat(np.repeat(labels, factor, axis=0), factor, axis=1)
+    outlines = find_boundaries(fine, mode="inner")
     overlay = np.zeros((*outlines.shape, 4), dtype=np.float32)
     overlay[outlines] = (1.0, 1.0, 1.0, 0.8)
     ax.imshow(overlay, extent=extent, origin="upper", interpolation="nearest")
-    tops = inventory.tops
     if len(tops):
         size = float(np.clip(3000.0 / len(tops), 1.0, 16.0))
         ax.scatter(tops.geometry.x, tops.geometry.y, s=size, c="#e8172c", marker="o",

@@ -55,7 +55,8 @@ WORDING = {
     "raster.min_height_m": "Minimum canopy height (absolute rule)",
     "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
                                  "range (relative rule)",
-    "raster.fill_holes": "Fill empty CHM cells before segmentation",
+    "raster.fill_holes": "Fill empty CHM cells before segmentation (a hole that reaches the "
+                         "ground fills at ground level)",
     "raster.fill_max_distance_m": "Leave no-data where the nearest point is farther than",
     "segmentation.method": "Segmentation method (core_watershed: the paper's)",
     "segmentation.min_tree_height_m": "Minimum tree height",

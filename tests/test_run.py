@@ -22,6 +22,7 @@ from forestfuel_core.cloud_io import CloudChunk
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.ges import write_tracking_json
 from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.pipeline import redraw_report
 from forestfuel_core.sim3 import Sim3
 from tests.synthetic_stand import ORIGIN_E, ORIGIN_N, make_stand, sample_points
 
@@ -160,8 +161,13 @@ def test_fuel_after_a_run_updates_its_summary(kootenay_run, tmp_path):
     crowns.to_file(gpkg, layer="tree_crowns", driver="GPKG", engine="pyogrio")
     tops.to_file(gpkg, layer="tree_tops", driver="GPKG", engine="pyogrio")
     before = json.loads((out / "summary.json").read_text())
+    report_before = (out / "report.png").read_bytes()
     assert main(["--progress", "none", "fuel", "--crowns", str(gpkg)]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    report_after = (out / "report.png").read_bytes()
+    assert report_after != report_before  # the totals table changed
+    redraw_report(out)
+    assert (out / "report.png").read_bytes() == report_after
     after = gpd.read_file(gpkg, layer="tree_crowns")
     assert summary["species"]["conifer"]["tree_count"] == 0
     assert summary["species"]["broadleaf"]["tree_count"] == summary["tree_count"] == len(after)
@@ -171,6 +177,17 @@ def test_fuel_after_a_run_updates_its_summary(kootenay_run, tmp_path):
     assert summary["latitude_deg"] == pytest.approx(before["latitude_deg"], abs=1e-6)
     assert {key: summary[key] for key in ("inputs", "grid", "preset", "versions")} == \
         {key: before[key] for key in ("inputs", "grid", "preset", "versions")}
+
+
+def test_fuel_says_when_the_report_cannot_be_redrawn(kootenay_run, tmp_path, capsys):
+    out = tmp_path / "edited"
+    shutil.copytree(kootenay_run, out)
+    (out / "labels.tif").unlink()
+    report = (out / "report.png").read_bytes()
+    assert main(["fuel", "--crowns", str(out / "trees.gpkg")]) == 0
+    err = capsys.readouterr().err
+    assert "still shows the totals from before" in err and "labels.tif" in err
+    assert (out / "report.png").read_bytes() == report
 
 
 def test_jsonl_progress_is_one_object_a_line(stand_laz, tmp_path, capsys):

@@ -25,15 +25,15 @@ import numpy as np
 from forestfuel_core import __version__
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cli.options import add_config_options, config_from_args
-from forestfuel_core.cli.reconstruct import (
+from forestfuel_core.config import Config
+from forestfuel_core.ges import read_track
+from forestfuel_core.progress import Progress
+from forestfuel_core.reconstruction.backends import (
     BACKENDS,
     reconstruct_track,
     resolve_backend,
     write_reconstruction,
 )
-from forestfuel_core.config import Config
-from forestfuel_core.ges import read_track
-from forestfuel_core.progress import Progress
 from forestfuel_core.synth import SYNTH_VERSION, SceneSpec, write_synthetic_export
 
 EVALUATION_FILE = "evaluation.json"

@@ -2,14 +2,17 @@
 
 After species were corrected by hand (in QGIS, say), recomputes `lai`, `fuel_kg`, `area_m2`
 and `area_corrected_m2` of the `tree_crowns` layer in place from each crown's `species`
-(conifer or broadleaf) and polygon, and updates `summary.json` beside it if there is one.
+(conifer or broadleaf) and polygon, and updates `summary.json` beside it if there is one,
+and `report.png` too when the run's rasters are there to draw it from.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from forestfuel_core.cli.options import add_config_options, config_from_args
+from forestfuel_core.errors import InputError
 
 
 def register(subparsers) -> None:
@@ -26,11 +29,19 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace, progress) -> int:
     # imported here: the CLI imports every command module at start-up
+    from forestfuel_core.pipeline import REPORT_FILE, redraw_report
     from forestfuel_core.trees import refuel_crowns
 
     config = config_from_args(args)
     progress.start("fuel")
     totals = refuel_crowns(args.crowns, args.latitude, config.fuel)
+    folder = Path(args.crowns).parent
+    if (folder / REPORT_FILE).is_file():
+        progress.report(0.8, "redrawing the report")
+        try:
+            redraw_report(folder)
+        except InputError as exc:
+            progress.info(f"{folder / REPORT_FILE} still shows the totals from before: {exc}")
     progress.report(1.0, "done")
     species = ", ".join(f"{name} {s['tree_count']} trees {s['fuel_t']:.2f} t"
                         for name, s in totals["species"].items())

@@ -94,12 +94,12 @@ def _refuse(args: argparse.Namespace, *options: str, reason: str) -> None:
 
 def _reconstruct_and_run(track_path: Path, args: argparse.Namespace, config, progress) -> None:
     """Reconstruct the export's frames into a scratch folder beside --out, then run on it."""
-    from forestfuel_core.cli.reconstruct import (
+    from forestfuel_core.ges import read_track
+    from forestfuel_core.reconstruction.backends import (
         reconstruct_track,
         resolve_backend,
         write_reconstruction,
     )
-    from forestfuel_core.ges import read_track
 
     if args.backend:
         config.reconstruction.backend = args.backend
