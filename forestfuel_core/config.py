@@ -48,7 +48,9 @@ class RasterConfig:
     "none" trusts the georeferenced up axis."""
     terrain: str = "ground_filter"
     """"ground_filter": progressive morphological filter on the lowest points, interpolated
-    under the canopy (default); "lowest": a flat ground at the lowest surface cell (paper)."""
+    under the canopy (default); "ground_class": the points a LAS/LAZ file classifies as
+    ground (class 2), interpolated between them; "lowest": a flat ground at the lowest
+    surface cell (paper)."""
     ground_cell_size_m: float = 1.0
     """Cell size of the grid of lowest points the ground filter works on."""
     ground_max_window_m: float = 33.0

@@ -40,6 +40,8 @@ from forestfuel_core.rasters import (
 
 SUMMARY_FILE = "summary.json"
 REPORT_FILE = "report.png"
+GROUND_CLASS = 2
+"""The ASPRS LAS class of ground points."""
 
 
 def run_cloud(cloud: str | Path, out_dir: str | Path, config: Config, *,
@@ -140,14 +142,25 @@ def cloud_source(path: Path) -> tuple[ChunkSource, cloud_io.CloudInfo, tuple | N
     return chunks, info, bounds
 
 
+def ground_class_source(path: Path) -> ChunkSource:
+    """A re-iterable chunk source over the points of a LAS/LAZ file classified as ground."""
+    def chunks() -> Iterator[np.ndarray]:
+        for chunk in cloud_io.iter_xyz_chunks(path):
+            yield chunk.xyz[chunk.classification == GROUND_CLASS]
+
+    return chunks
+
+
 def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
                progress: Progress) -> tuple[CanopyRasters, dict[str, Any]]:
     on_progress = progress.start("rasters", f"reading {cloud.name}")
     with _naming(cloud):
         chunks, info, bounds = cloud_source(cloud)
         cloud_crs = _choose_crs(cloud, info.crs, crs, progress)
+        ground = ground_class_source(cloud) if info.has_classification else None
         rasters = canopy_rasters(chunks, cloud_crs, config.raster, bounds=bounds,
-                                 point_count=info.point_count, on_progress=on_progress)
+                                 point_count=info.point_count, ground_chunks=ground,
+                                 on_progress=on_progress)
     inputs = {"cloud": str(cloud), "format": info.format, "crs": _crs_name(cloud_crs),
               "crs_from": "option" if crs is not None else "file",
               "point_count": info.point_count,

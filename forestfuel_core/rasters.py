@@ -36,6 +36,9 @@ from forestfuel_core.progress import ProgressCallback, no_progress
 ChunkSource = Callable[[], Iterable[np.ndarray]]
 """A function that, each time it is called, yields the whole cloud as (n, 3) xyz chunks."""
 
+TERRAIN_MODELS = ("ground_filter", "ground_class", "lowest")
+"""The values of `RasterConfig.terrain`."""
+
 MIN_POINTS = 3
 """Fewer points than this cannot make a canopy model."""
 
@@ -393,8 +396,29 @@ def terrain_model(z_min: np.ndarray, cell_size_m: float, config: RasterConfig) -
     ground = progressive_morphological_ground(coarse, cell_size_m * factor, config)
     if not ground.any():
         raise DegenerateInputError("the ground filter found no ground cells", field="terrain")
+    return _interpolate_ground(coarse, ground, factor, z_min.shape)
+
+
+def classified_terrain(z_ground: np.ndarray, cell_size_m: float,
+                       config: RasterConfig) -> np.ndarray:
+    """DTM (float64, whole grid) from the per-cell lowest *ground-classified* points (LAS
+    class 2, NaN where a cell has none), as a LiDAR provider's classification gives them:
+    pooled to `ground_cell_size_m`, interpolated between them and resampled to the grid."""
+    factor = max(1, round(config.ground_cell_size_m / cell_size_m))
+    coarse = _min_pool(z_ground, factor)
+    known = np.isfinite(coarse)
+    if not known.any():
+        raise InputError("the cloud has no point classified as ground (LAS class 2); use "
+                         "terrain = \"ground_filter\"", field="raster.terrain")
+    return _interpolate_ground(coarse, known, factor, z_ground.shape)
+
+
+def _interpolate_ground(coarse: np.ndarray, ground: np.ndarray, factor: int,
+                        shape: tuple[int, int]) -> np.ndarray:
+    """Harmonic interpolation from the `ground` cells of a grid `factor` times coarser than
+    `shape`, resampled to `shape`."""
     coarse_dtm = harmonic_fill(coarse, ground)
-    return coarse_dtm if factor == 1 else _upsample(coarse_dtm, factor, z_min.shape)
+    return coarse_dtm if factor == 1 else _upsample(coarse_dtm, factor, shape)
 
 
 def fill_holes(surface: np.ndarray, max_distance_cells: float,
@@ -479,16 +503,23 @@ class CanopyRasters:
 def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *,
                    bounds: tuple[float, float, float, float] | None = None,
                    point_count: int | None = None,
+                   ground_chunks: ChunkSource | None = None,
                    on_progress: ProgressCallback | None = None) -> CanopyRasters:
     """DSM, DTM, CHM, density and canopy mask of a metric cloud in a projected CRS.
 
     `chunks` is called once or twice (a bounds pass is skipped when `bounds` come from a file
     header and no PCA levelling is asked for). `crs` must be projected, in metres.
+    `ground_chunks` yields the points classified as ground (LAS class 2): needed, and read
+    once, when `config.terrain` is "ground_class".
     """
     on_progress = on_progress or no_progress
     _check_config(config)
     _check_projected(crs)
     pca = config.leveling == "pca"
+    classified = config.terrain == "ground_class" and not config.height_normalized
+    if classified and ground_chunks is None:
+        raise InputError("terrain \"ground_class\" needs a LAS/LAZ cloud with ground-classified "
+                         "points (this cloud has no classification)", field="raster.terrain")
     scan = None
     if bounds is None or pca:
         on_progress(0.0, "scanning extent")
@@ -514,6 +545,11 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
         terrain = np.zeros(grid.shape)
     elif config.terrain == "lowest":
         terrain = np.full(grid.shape, float(np.nanmin(surface)))
+    elif classified:
+        on_progress(0.75, "ground-classified points")
+        ground = rasterize_points(ground_chunks, grid, level)
+        info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
+        terrain = classified_terrain(ground.z_min, grid.cell_size_m, config)
     else:
         terrain = terrain_model(points.z_min, grid.cell_size_m, config)
     chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
@@ -602,7 +638,7 @@ def _check_projected(crs: pyproj.CRS | None) -> None:
 
 
 def _check_config(config: RasterConfig) -> None:
-    choices = {"leveling": ("none", "pca"), "terrain": ("ground_filter", "lowest"),
+    choices = {"leveling": ("none", "pca"), "terrain": TERRAIN_MODELS,
                "canopy_threshold": ("absolute", "relative")}
     for name, allowed in choices.items():
         if getattr(config, name) not in allowed:

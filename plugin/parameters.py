@@ -41,7 +41,8 @@ WORDING = {
     "raster.cell_size_m": "Raster cell size",
     "raster.height_normalized": "Cloud heights are already above ground (airborne LiDAR tile)",
     "raster.leveling": "Levelling of the cloud before projection (pca: the paper's)",
-    "raster.terrain": "Terrain model (lowest: flat ground at the lowest cell, the paper's)",
+    "raster.terrain": "Terrain model (ground_class: the LAS file's ground points; lowest: flat "
+                      "ground at the lowest cell, the paper's)",
     "raster.ground_cell_size_m": "Ground filter: cell size of the lowest-point grid",
     "raster.ground_max_window_m": "Ground filter: largest window (wider than any canopy gap "
                                   "with no ground seen)",
@@ -143,7 +144,7 @@ WORDING = {
 
 CHOICES = {
     "raster.leveling": ("none", "pca"),
-    "raster.terrain": ("ground_filter", "lowest"),
+    "raster.terrain": ("ground_filter", "ground_class", "lowest"),
     "raster.canopy_threshold": ("absolute", "relative"),
     "segmentation.method": ("variable_window", "core_watershed"),
     "fuel.species_rule": ("crown_shape", "height_stats"),

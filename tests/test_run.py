@@ -31,7 +31,7 @@ RASTERS = ("chm.tif", "density.tif", "dsm.tif", "dtm.tif")
 RUN_OUTPUTS = {*RASTERS, "labels.tif", "report.png", "summary.json", "trees.gpkg"}
 
 
-def write_las(path, xyz, crs=UTM33):
+def write_las(path, xyz, crs=UTM33, classification=None):
     header = laspy.LasHeader(point_format=6, version="1.4")
     header.scales = [0.001, 0.001, 0.001]
     header.offsets = np.floor(xyz.min(axis=0)) if len(xyz) else [0.0, 0.0, 0.0]
@@ -39,6 +39,8 @@ def write_las(path, xyz, crs=UTM33):
         header.add_crs(crs)
     las = laspy.LasData(header)
     las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    if classification is not None:
+        las.classification = classification
     las.write(path)
     return path
 
@@ -216,6 +218,61 @@ def test_run_height_normalized_lidar(data_dir, tmp_path):
     with rasterio.open(out / "dtm.tif") as dtm:
         assert np.all(dtm.read(1, masked=True).compressed() == 0.0)
     assert 120 < summary["tree_count"] < 300  # lidR's segmentation has 205
+
+
+def classified_lidar(path):
+    """An airborne-LiDAR-like tile of a sloped stand (30 % of the returns from the ground,
+    classified 2, the rest 1) with a 6 m x 6 m patch of low noise (class 7) 4 m under the
+    ground, flat enough to pass for ground."""
+    stand = make_stand(size_m=50.0, seed=21, undulation_m=1.5)
+    xyz = sample_points(stand, points_per_m2=10.0, ground_fraction=0.3, seed=22)
+    ground = np.abs(xyz[:, 2] - stand.terrain(xyz[:, 0], xyz[:, 1])) < 0.2
+    rng = np.random.default_rng(23)
+    noise = np.column_stack([ORIGIN_E + rng.uniform(20.0, 26.0, 400),
+                             ORIGIN_N + rng.uniform(20.0, 26.0, 400), np.zeros(400)])
+    noise[:, 2] = stand.terrain(noise[:, 0], noise[:, 1]) - 4.0
+    classes = np.r_[np.where(ground, 2, 1), np.full(len(noise), 7)]
+    return stand, write_las(path, np.vstack([xyz, noise]), classification=classes)
+
+
+def test_terrain_from_the_files_ground_class(tmp_path):
+    stand, cloud = classified_lidar(tmp_path / "tile.laz")
+    worst_error = {}
+    for terrain in ("ground_class", "ground_filter"):
+        config = tmp_path / f"{terrain}.toml"
+        config.write_text(f'[raster]\nterrain = "{terrain}"\ncell_size_m = 0.5\n')
+        out = tmp_path / terrain
+        assert main(["--progress", "none", "run", "--cloud", str(cloud), "--config",
+                     str(config), "--out", str(out)]) == 0
+        with rasterio.open(out / "dtm.tif") as dtm:
+            heights = dtm.read(1, masked=True)
+            rows, cols = np.nonzero(~heights.mask)
+            x, y = dtm.xy(rows, cols)
+        error = heights.compressed() - stand.terrain(np.array(x), np.array(y))
+        worst_error[terrain] = np.abs(error).max()
+        if terrain == "ground_class":
+            assert np.median(np.abs(error)) < 0.1
+            summary = json.loads((out / "summary.json").read_text())
+            assert summary["rasters"]["ground_class_points"] > 0
+    assert worst_error["ground_class"] < 1.0
+    assert worst_error["ground_filter"] > 2.0  # the noise patch passed for ground
+
+
+def test_ground_class_terrain_needs_classified_ground(tmp_path, capsys):
+    config = tmp_path / "classified.toml"
+    config.write_text('[raster]\nterrain = "ground_class"\n')
+    _, tile = classified_lidar(tmp_path / "tile.laz")
+    unclassified = write_las(tmp_path / "unclassified.laz", laspy.read(tile).xyz)
+    ply = write_ply(tmp_path / "tile.ply", laspy.read(tile).xyz)
+    for cloud, message in ((unclassified, "no point classified as ground"),
+                           (ply, "has no classification")):
+        out = tmp_path / "out"
+        args = ["--progress", "none", "run", "--cloud", str(cloud), "--config", str(config),
+                "--crs", "EPSG:32633", "--out", str(out)]
+        assert main(args) == 2
+        error = capsys.readouterr().err
+        assert message in error and "raster.terrain" in error and cloud.name in error
+        assert not out.exists()
 
 
 def test_paper_preset_runs_and_is_recorded(stand_laz, tmp_path):
