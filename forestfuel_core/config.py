@@ -7,7 +7,9 @@ preset; unknown keys are errors, so a typo never silently does nothing.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import functools
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +20,11 @@ import tomli_w
 from forestfuel_core.errors import InputError
 
 PRESETS = ("default", "paper")
+
+
+def choice(default: str, *others: str) -> Any:
+    """A text parameter that takes one of a few values: `default`, then the others."""
+    return field(default=default, metadata={"choices": (default, *others)})
 
 
 @dataclass
@@ -43,10 +50,10 @@ class RasterConfig:
     """Raster cell size; 0.25 m suits photogrammetric clouds, 0.5 m airborne LiDAR."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
-    leveling: str = "none"
+    leveling: str = choice("none", "pca")
     """"pca" subtracts the plane normal to the cloud's least principal axis from z (paper);
     "none" trusts the georeferenced up axis."""
-    terrain: str = "ground_filter"
+    terrain: str = choice("ground_filter", "ground_class", "lowest")
     """"ground_filter": progressive morphological filter on the lowest points, interpolated
     under the canopy (default); "ground_class": the points a LAS/LAZ file classifies as
     ground (class 2), interpolated between them; "lowest": a flat ground at the lowest
@@ -64,11 +71,15 @@ class RasterConfig:
     ground_low_outlier_m: float = 1.0
     """A cell whose lowest point is this far below the lowest point of each neighbouring
     cell holds a stray point, not terrain (0 keeps every cell)."""
-    canopy_threshold: str = "absolute"
+    canopy_threshold: str = choice("absolute", "relative")
     """"absolute": canopy where CHM >= min_height_m; "relative": normalised height >
     relative_threshold (paper)."""
     min_height_m: float = 2.0
+    """Absolute rule: the lowest canopy height (the forestry convention of lidR and
+    ForestTools)."""
     relative_threshold: float = 0.15
+    """Relative rule: the share of the normalised height range above which a cell is canopy
+    (paper: "typically 0.15")."""
     fill_holes: bool = True
     """Fill empty CHM cells before segmentation (unfilled holes fragment tree cores); a hole
     that reaches a cell below min_height_m fills no higher than its lowest rim cell, so that
@@ -81,7 +92,7 @@ class RasterConfig:
 class SegmentationConfig:
     """Tree crowns (method.md section 5)."""
 
-    method: str = "variable_window"
+    method: str = choice("variable_window", "core_watershed")
     """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
     min_tree_height_m: float = 2.0
     """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
@@ -90,10 +101,12 @@ class SegmentationConfig:
     window_slope: float = 0.07
     """Default: treetop search radius = window_slope * h + window_intercept_m (ForestTools'
     window for its Kootenay example; measured better than 0.06 h + 0.5 m on MixedConifer,
-    Kootenay and the synthetic stands) ..."""
+    Kootenay and the synthetic stands)."""
     window_intercept_m: float = 0.8
+    """Default: the intercept of that treetop search radius."""
     window_max_radius_m: float = 8.0
-    """... capped at this radius (bounds the work on very tall trees)."""
+    """Default: the treetop search radius is capped at this (bounds the work on very tall
+    trees)."""
     smoothing_sigma_m: float = 0.1
     """Gaussian smoothing of the CHM before the treetop search and the watershed; 0 is none."""
     watershed_halo_m: float = 20.0
@@ -106,34 +119,41 @@ class SegmentationConfig:
 class FuelConfig:
     """Species, LAI and fuel load (method.md section 6)."""
 
-    species_rule: str = "crown_shape"
+    species_rule: str = choice("crown_shape", "height_stats")
     """"crown_shape" (default: sharp apex = conifer) or "height_stats" (paper)."""
     conifer_apex_slope_min: float = 1.0
     """crown_shape: conifer when the crown falls off from its top by at least this many
     metres per metre (45 degrees) over the inner half of its radius (trees.crown_apex_slope)."""
     conifer_mean_ratio: float = 0.6
-    """Conifer when mean crown height > conifer_mean_ratio * max height ..."""
+    """height_stats: conifer when mean crown height > conifer_mean_ratio * max height and
+    the height standard deviation < conifer_std_max_m."""
     conifer_std_max_m: float = 2.0
-    """... and the crown's height standard deviation < this (delta)."""
+    """height_stats: the largest height standard deviation of a conifer crown (delta)."""
     lai_broadleaf: float = 5.5
+    """Leaf area index of broadleaf crowns (paper, Table 1)."""
     lai_conifer: float = 3.0
+    """Leaf area index of conifer crowns (paper, Table 1)."""
     rho_broadleaf: float = 3.8
     """Fuel per unit leaf area (kg m-2), broadleaf."""
     rho_conifer: float = 2.5
+    """Fuel per unit leaf area (kg m-2), conifer."""
     alpha_geo_boreal: float = 0.85
     """|latitude| >= boreal_latitude_deg."""
     alpha_geo_tropical: float = 1.15
     """|latitude| < tropical_latitude_deg."""
     alpha_geo_temperate: float = 1.0
+    """Between the tropical and boreal latitudes."""
     boreal_latitude_deg: float = 50.0
+    """Where the boreal zone begins (absolute latitude)."""
     tropical_latitude_deg: float = 23.5
+    """Where the tropical zone ends (absolute latitude)."""
 
 
 @dataclass
 class ReconstructionConfig:
     """Which backend makes the cloud, and its settings."""
 
-    backend: str = "auto"
+    backend: str = choice("auto", "mvs", "pilong")
     """"auto" (pilong when weights are configured, else mvs), "mvs" or "pilong"."""
     weights: str = ""
     """Path to Pi3 model.safetensors; empty means the user cache."""
@@ -141,7 +161,7 @@ class ReconstructionConfig:
     """Pi-Long: frames per Pi3 run."""
     chunk_overlap: int = 30
     """Pi-Long: frames shared by neighbouring chunks (they tie the chunks together)."""
-    pilong_mode: str = "anchored"
+    pilong_mode: str = choice("anchored", "chain")
     """"anchored" (each chunk Sim3-aligned to the GES camera centres, no drift) or "chain"
     (paper: chunk-to-chunk alignment + loop closure; metric scale comes from `align`)."""
     pilong_image_width: int = 504
@@ -157,7 +177,7 @@ class ReconstructionConfig:
     """Keep points with confidence >= coef x the chunk's mean confidence."""
     pilong_sample_ratio: float = 0.015
     """Fraction of the confident points kept (random, seeded); 1.0 keeps all."""
-    pilong_precision: str = "bfloat16"
+    pilong_precision: str = choice("bfloat16", "float32")
     """Pi3 trunk precision: "bfloat16" (autocast) or "float32"; output heads are float32."""
     pilong_device: str = "auto"
     """"auto" (CUDA when available, else CPU), or a torch device such as "cuda:1"."""
@@ -172,7 +192,10 @@ class ReconstructionConfig:
     mvs_triangulation_deg: float = 10.0
     """Preferred angle between the viewing rays of a reference and a neighbour."""
     mvs_min_triangulation_deg: float = 3.0
+    """Neighbours whose rays meet at less than this are not used (depth too uncertain)."""
     mvs_max_triangulation_deg: float = 45.0
+    """Neighbours whose rays meet at more than this are not used (the views differ too much
+    to match)."""
     mvs_window_px: int = 5
     """Side of the NCC window (odd)."""
     mvs_support_gamma: float = 0.03
@@ -182,13 +205,15 @@ class ReconstructionConfig:
     """Heights where the scene may be, centred on the point the cameras look at; a coarse
     sweep over it finds the heights the scene actually occupies."""
     mvs_range_downscale: int = 8
-    """That coarse sweep runs at 1 / this resolution (frames stay at least 80 px wide) ..."""
+    """The coarse sweep that finds the scene's heights runs at 1 / this resolution (frames
+    stay at least 80 px wide)."""
     mvs_range_planes: int = 80
-    """... over this many planes ..."""
+    """Planes of that coarse sweep."""
     mvs_range_min_ncc: float = 0.6
-    """... and keeps estimates scoring at least this ..."""
+    """The coarse sweep keeps estimates scoring at least this NCC."""
     mvs_range_margin_m: float = 8.0
-    """... whose 0.5 and 99.5 percentiles, widened by this, bound the full-resolution sweep."""
+    """The 0.5 and 99.5 percentiles of the coarse estimates, widened by this, bound the
+    full-resolution sweep."""
     mvs_sweep_step_px: float = 1.0
     """Plane spacing of the full-resolution sweep, as the parallax it causes (pixels)."""
     mvs_min_ncc: float = 0.3
@@ -216,13 +241,15 @@ class ReconstructionConfig:
     largest horizontal distance from it (the orbit radius); negative: keep all."""
     mvs_voxel_m: float = 0.05
     """Fused points are averaged on a voxel grid of this size (0: no thinning)."""
-    mvs_device: str = "auto"
+    mvs_device: str = choice("auto", "cpu", "cuda")
     """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
 
 
 @dataclass
 class Config:
-    preset: str = "default"
+    """Every parameter, by section, and the preset they started from."""
+
+    preset: str = choice("default", "paper")
     align: AlignConfig = field(default_factory=AlignConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
@@ -282,7 +309,65 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
                 raise InputError(f"expected {expected.__name__}, got {value!r}", path,
                                  f"{section}.{key}")
             setattr(target, key, value)
+            check_choice(target, key, path)
     return config
+
+
+def choices_of(section: Any, key: str) -> tuple[str, ...] | None:
+    """The values a text parameter takes (`choice` fields), None for the others."""
+    known = {f.name: f for f in dataclasses.fields(section)}
+    return known[key].metadata.get("choices")
+
+
+def check_choice(section: Any, key: str, path: str | Path | None = None) -> str:
+    """`section.key`, or an InputError naming the key and its choices when it is not one."""
+    value = getattr(section, key)
+    choices = choices_of(section, key)
+    if choices is not None and value not in choices:
+        raise InputError(f"{value!r} is not one of {', '.join(choices)}", path,
+                         f"{_section_name(section)}.{key}")
+    return value
+
+
+def _section_name(section: Any) -> str:
+    """"raster" for a RasterConfig, and so on."""
+    return next(f.name for f in dataclasses.fields(Config) if f.default_factory is type(section))
+
+
+def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
+    """Every parameter of `config`: {section: {key: {"value", "choices", "doc"}}}, with the
+    choices of the text parameters that take one of a few (else None) and the documentation
+    written under each field in this module. What `forestfuel config --describe` prints and
+    the QGIS plugin builds its parameters from."""
+    docs = _field_docs()
+    described: dict[str, dict[str, dict[str, Any]]] = {}
+    for section_field in dataclasses.fields(config):
+        section = getattr(config, section_field.name)
+        if not dataclasses.is_dataclass(section):
+            continue
+        described[section_field.name] = {
+            f.name: {"value": getattr(section, f.name), "choices": choices_of(section, f.name),
+                     "doc": docs.get((type(section).__name__, f.name), "")}
+            for f in dataclasses.fields(section)}
+    return described
+
+
+@functools.cache
+def _field_docs() -> dict[tuple[str, str], str]:
+    """{(class name, field): the string literal that follows the field} in this module (the
+    attribute docstrings that tools such as Sphinx read)."""
+    tree = ast.parse(Path(__file__).read_text(encoding="utf-8"))
+    docs = {}
+    for node in tree.body:
+        if not isinstance(node, ast.ClassDef):
+            continue
+        for statement, following in zip(node.body, node.body[1:], strict=False):
+            if (isinstance(statement, ast.AnnAssign) and isinstance(statement.target, ast.Name)
+                    and isinstance(following, ast.Expr)
+                    and isinstance(following.value, ast.Constant)
+                    and isinstance(following.value.value, str)):
+                docs[(node.name, statement.target.id)] = " ".join(following.value.value.split())
+    return docs
 
 
 def dump_config(config: Config) -> str:

@@ -14,13 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from forestfuel_core.config import FuelConfig
+from forestfuel_core.config import FuelConfig, check_choice
 from forestfuel_core.errors import InputError
 
 BROADLEAF = "broadleaf"
 CONIFER = "conifer"
 SPECIES = (BROADLEAF, CONIFER)
-SPECIES_RULES = ("height_stats", "crown_shape")
 
 
 def classify_species(height_max_m: np.ndarray, height_mean_m: np.ndarray,
@@ -36,17 +35,14 @@ def classify_species(height_max_m: np.ndarray, height_mean_m: np.ndarray,
     steep (3-4 for spruce-like crowns), a broadleaf crown is rounded, nearly flat on top.
     """
     config = config or FuelConfig()
-    if config.species_rule == "height_stats":
+    if check_choice(config, "species_rule") == "height_stats":
         tall_mean = np.asarray(height_mean_m) > config.conifer_mean_ratio * np.asarray(height_max_m)
         conifer = tall_mean & (np.asarray(height_std_m) < config.conifer_std_max_m)
-    elif config.species_rule == "crown_shape":
+    else:
         if apex_slope is None:
             raise InputError("the crown_shape rule needs each crown's apex slope",
                              field="fuel.species_rule")
         conifer = np.asarray(apex_slope) >= config.conifer_apex_slope_min
-    else:
-        raise InputError(f"unknown species rule {config.species_rule!r}; choose one of "
-                         f"{', '.join(SPECIES_RULES)}", field="fuel.species_rule")
     return np.where(conifer, CONIFER, BROADLEAF).astype(object)
 
 

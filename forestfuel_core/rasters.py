@@ -28,16 +28,13 @@ from rasterio.fill import fillnodata
 from scipy import ndimage, sparse
 from scipy.sparse import linalg
 
-from forestfuel_core.config import RasterConfig
+from forestfuel_core.config import RasterConfig, check_choice
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.progress import ProgressCallback, no_progress
 
 ChunkSource = Callable[[], Iterable[np.ndarray]]
 """A function that, each time it is called, yields the whole cloud as (n, 3) xyz chunks."""
-
-TERRAIN_MODELS = ("ground_filter", "ground_class", "lowest")
-"""The values of `RasterConfig.terrain`."""
 
 MIN_POINTS = 3
 """Fewer points than this cannot make a canopy model."""
@@ -463,12 +460,9 @@ def canopy_mask(chm_m: np.ndarray, config: RasterConfig) -> np.ndarray:
     """Canopy cells of a CHM: `chm >= min_height_m` (absolute, default) or, as the paper does,
     normalised height `(h - min) / (max - min) > relative_threshold` (relative)."""
     valid = np.isfinite(chm_m)
-    if config.canopy_threshold == "absolute":
+    if check_choice(config, "canopy_threshold") == "absolute":
         return valid & (np.where(valid, chm_m, -np.inf) >= config.min_height_m)
-    if config.canopy_threshold == "relative":
-        return valid & (normalized_height(chm_m) > config.relative_threshold)
-    raise InputError(f"unknown canopy threshold {config.canopy_threshold!r}; choose "
-                     "\"absolute\" or \"relative\"", field="raster.canopy_threshold")
+    return valid & (normalized_height(chm_m) > config.relative_threshold)
 
 
 def normalized_height(height_m: np.ndarray) -> np.ndarray:
@@ -638,12 +632,8 @@ def _check_projected(crs: pyproj.CRS | None) -> None:
 
 
 def _check_config(config: RasterConfig) -> None:
-    choices = {"leveling": ("none", "pca"), "terrain": TERRAIN_MODELS,
-               "canopy_threshold": ("absolute", "relative")}
-    for name, allowed in choices.items():
-        if getattr(config, name) not in allowed:
-            raise InputError(f"{getattr(config, name)!r} is not one of {', '.join(allowed)}",
-                             field=f"raster.{name}")
+    for name in ("leveling", "terrain", "canopy_threshold"):
+        check_choice(config, name)
     for name in ("cell_size_m", "ground_cell_size_m", "ground_max_window_m"):
         if not getattr(config, name) > 0:
             raise InputError(f"must be positive, got {getattr(config, name)}",

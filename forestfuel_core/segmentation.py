@@ -26,11 +26,10 @@ from scipy import ndimage as ndi
 from skimage.morphology import local_maxima
 from skimage.segmentation import watershed
 
-from forestfuel_core.config import SegmentationConfig
+from forestfuel_core.config import SegmentationConfig, check_choice
 from forestfuel_core.errors import InputError
 from forestfuel_core.progress import ProgressCallback, no_progress
 
-METHODS = ("variable_window", "core_watershed")
 TILE_CELLS = 512
 """Side of the tiles the watershed floods one at a time (see `flood`)."""
 
@@ -280,7 +279,5 @@ def _checked(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
     if canopy_mask.shape != chm.shape:
         raise InputError(f"canopy mask shape {canopy_mask.shape} differs from the CHM's "
                          f"{chm.shape}", field="canopy_mask")
-    if config.method not in METHODS:
-        raise InputError(f"unknown segmentation method {config.method!r}; choose one of "
-                         f"{', '.join(METHODS)}", field="segmentation.method")
+    check_choice(config, "method")
     return chm, canopy_mask

@@ -98,7 +98,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     """What the algorithm does; the preset and paper notes are added to it."""
     paper_section = ""
     config_sections: tuple[str, ...] = ()
-    """Sections of `forestfuel config --dump` offered as (advanced) parameters."""
+    """Sections of the engine's configuration offered as (advanced) parameters."""
     main_config_keys: tuple[str, ...] = ()
     """Configuration keys ("section.key") shown outside the dialog's Advanced section."""
     expected_stages = 1
@@ -156,7 +156,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         parts = [self.summary]
         if self.config_sections:
             parts.append("Advanced parameters are the engine's configuration (their "
-                         "defaults come from `forestfuel config --dump`). Left at their "
+                         "defaults come from `forestfuel config --describe`). Left at their "
                          "defaults they follow the preset: 'paper' is the published method "
                          "exactly, 'default' is ForestFuel's measured improvement. A "
                          "configuration file is applied on top of the preset, changed "

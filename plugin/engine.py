@@ -12,7 +12,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -97,10 +96,10 @@ def subprocess_flags() -> int:
 
 
 def engine_config(command: list[str], timeout_s: float = 120.0) -> dict[str, Any]:
-    """The engine's parameters and their defaults (`forestfuel config --dump`) as a dict of
-    TOML sections."""
+    """The engine's parameters (`forestfuel config --describe`): {section: {key: {"value",
+    "choices", "doc"}}}, the default preset's values."""
     try:
-        result = subprocess.run([*command, "--progress", "none", "config", "--dump"],
+        result = subprocess.run([*command, "--progress", "none", "config", "--describe"],
                                 capture_output=True, text=True, encoding="utf-8",
                                 errors="replace", timeout=timeout_s, env=engine_environment(),
                                 stdin=subprocess.DEVNULL, creationflags=subprocess_flags())
@@ -108,14 +107,15 @@ def engine_config(command: list[str], timeout_s: float = 120.0) -> dict[str, Any
         raise EngineNotFoundError(f"Cannot run the ForestFuel engine {command[0]}: {exc}. "
                              + INSTALL_HINT) from exc
     except subprocess.TimeoutExpired as exc:
-        raise EngineError(f"`{' '.join(command)} config --dump` did not answer within "
+        raise EngineError(f"`{' '.join(command)} config --describe` did not answer within "
                           f"{timeout_s:.0f} s") from exc
     if result.returncode != 0:
         raise EngineError(engine_message(result.stderr.splitlines(), result.returncode))
     try:
-        return tomllib.loads(result.stdout)
-    except tomllib.TOMLDecodeError as exc:
-        raise EngineError(f"`forestfuel config --dump` printed invalid TOML: {exc}") from exc
+        return json.loads(result.stdout)["sections"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise EngineError(f"`forestfuel config --describe` printed no parameter description "
+                          f"({exc!r}); is the engine older than the plugin?") from exc
 
 
 def engine_message(stderr_lines: list[str], returncode: int) -> str:

@@ -1,9 +1,9 @@
-"""Processing parameters for the engine's configuration, made from `forestfuel config --dump`.
+"""Processing parameters for the engine's configuration, from `forestfuel config --describe`.
 
-Defaults and types come from the engine at provider load, so they are never copied here;
-this module only adds wording (with units) and the choices of text parameters. A key the
-engine gains later still gets a parameter, named after the key. Values the user leaves at
-their defaults are not passed on, so they follow the chosen preset.
+Defaults, types, choices and the help text come from the engine at provider load, so they
+are never copied here; this module only adds short labels (with units). A key the engine
+gains later still gets a parameter, named after the key. Values the user leaves at their
+defaults are not passed on, so they follow the chosen preset.
 """
 
 from __future__ import annotations
@@ -142,19 +142,6 @@ WORDING = {
 }
 """Wording of the engine's configuration keys; a key missing here is named after itself."""
 
-CHOICES = {
-    "raster.leveling": ("none", "pca"),
-    "raster.terrain": ("ground_filter", "ground_class", "lowest"),
-    "raster.canopy_threshold": ("absolute", "relative"),
-    "segmentation.method": ("variable_window", "core_watershed"),
-    "fuel.species_rule": ("crown_shape", "height_stats"),
-    "reconstruction.backend": ("auto", "mvs", "pilong"),
-    "reconstruction.pilong_mode": ("anchored", "chain"),
-    "reconstruction.pilong_precision": ("bfloat16", "float32"),
-}
-"""The values of the engine's text keys that take one of a few; others are free text."""
-
-
 @dataclass(frozen=True)
 class ConfigParameter:
     """One engine configuration key offered as a Processing parameter."""
@@ -162,6 +149,10 @@ class ConfigParameter:
     section: str
     key: str
     default: Any
+    choices: tuple[str, ...] | None = None
+    """The values a text key takes, when it takes one of a few (else free text)."""
+    doc: str = ""
+    """What the key does, in the engine's words (the parameter's help)."""
 
     @property
     def name(self) -> str:
@@ -170,11 +161,6 @@ class ConfigParameter:
     @property
     def dotted(self) -> str:
         return f"{self.section}.{self.key}"
-
-    @property
-    def choices(self) -> tuple[str, ...] | None:
-        choices = CHOICES.get(self.dotted)
-        return choices if choices and self.default in choices else None
 
     def description(self) -> str:
         text = WORDING.get(self.dotted, self.key.replace("_", " ").capitalize())
@@ -200,6 +186,7 @@ class ConfigParameter:
                                                  optional=True)
         if advanced:
             param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
+        param.setHelp(self.doc)
         return param
 
     def engine_value(self, algorithm, parameters: dict, context) -> Any:
@@ -217,12 +204,17 @@ class ConfigParameter:
 
 def config_parameters(engine_config: dict[str, Any], sections: tuple[str, ...]
                       ) -> list[ConfigParameter]:
-    """The scalar keys of `sections` in the engine's configuration, in the engine's order."""
+    """The scalar keys of `sections` in the engine's configuration (`engine.engine_config`),
+    in the engine's order."""
     found = []
     for section in sections:
-        for key, default in engine_config.get(section, {}).items():
+        for key, described in engine_config.get(section, {}).items():
+            default = described["value"]
             if isinstance(default, bool | int | float | str):
-                found.append(ConfigParameter(section, key, default))
+                choices = described.get("choices")
+                found.append(ConfigParameter(section, key, default,
+                                             tuple(choices) if choices else None,
+                                             described.get("doc", "")))
     return found
 
 

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from forestfuel_core.cli import main
-from forestfuel_core.config import dump_config, load_config, preset
+from forestfuel_core.config import describe_config, dump_config, load_config, preset
 from forestfuel_core.errors import InputError
 
 
@@ -32,6 +34,8 @@ def test_file_overrides_preset(tmp_path):
     ("[raster]\ncell_sise_m = 1\n", "raster.cell_sise_m"),
     ("[rasters]\ncell_size_m = 1\n", "rasters"),
     ('[raster]\ncell_size_m = "big"\n', "raster.cell_size_m"),
+    ('[raster]\nterrain = "lidar"\n', "raster.terrain: 'lidar' is not one of ground_filter"),
+    ('[reconstruction]\nbackend = "colmap"\n', "reconstruction.backend"),
 ])
 def test_bad_keys_name_the_field(tmp_path, text, field):
     path = tmp_path / "c.toml"
@@ -44,6 +48,26 @@ def test_bad_keys_name_the_field(tmp_path, text, field):
 def test_cli_dump(capsys):
     assert main(["config", "--dump", "--preset", "paper"]) == 0
     assert 'preset = "paper"' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["default", "paper"])
+def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name, capsys):
+    config = preset(name)
+    described = describe_config(config)
+    assert {section: {key: item["value"] for key, item in table.items()}
+            for section, table in described.items()} == \
+        {k: v for k, v in config.to_dict().items() if k != "preset"}
+    for section, table in described.items():
+        for key, item in table.items():
+            assert item["doc"] and "\n" not in item["doc"], f"{section}.{key}"
+            assert item["choices"] is None or item["value"] in item["choices"]
+    assert described["raster"]["terrain"]["choices"] == ("ground_filter", "ground_class",
+                                                         "lowest")
+    assert described["reconstruction"]["pilong_device"]["choices"] is None  # "cuda:1" too
+    assert main(["config", "--describe", "--preset", name]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["preset"] == name
+    assert printed["sections"]["segmentation"]["method"]["value"] == config.segmentation.method
 
 
 def test_cli_reports_bad_config(tmp_path, capsys):

@@ -430,7 +430,8 @@ def test_frame_colours_come_from_the_frames(flight):
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    ({"pilong_mode": "bundle"}, "reconstruction.pilong_mode: must be one of anchored, chain"),
+    ({"pilong_mode": "bundle"},
+     "reconstruction.pilong_mode: 'bundle' is not one of anchored, chain"),
     ({"pilong_precision": "float16"}, "reconstruction.pilong_precision"),
     ({"pilong_sample_ratio": 0.0}, "reconstruction.pilong_sample_ratio: must be in"),
     ({"chunk_overlap": 12}, "reconstruction.chunk_overlap"),

@@ -21,21 +21,18 @@ from pathlib import Path
 from forestfuel_core import __version__
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cameras import CameraTrack
-from forestfuel_core.config import ReconstructionConfig
+from forestfuel_core.config import ReconstructionConfig, check_choice, choices_of
 from forestfuel_core.errors import InputError
 from forestfuel_core.progress import ProgressCallback
 from forestfuel_core.reconstruction.base import Reconstruction
 
-BACKENDS = ("auto", "mvs", "pilong")
+BACKENDS = choices_of(ReconstructionConfig(), "backend")
 RECORD_FILE = "reconstruction.json"
 
 
 def resolve_backend(config: ReconstructionConfig) -> str:
     """The backend `config.backend` names; "auto" is pilong where Pi3 weights are found."""
-    if config.backend not in BACKENDS:
-        raise InputError(f"unknown backend {config.backend!r}; choose one of "
-                         f"{', '.join(BACKENDS)}", field="reconstruction.backend")
-    if config.backend != "auto":
+    if check_choice(config, "backend") != "auto":
         return config.backend
     from forestfuel_core.reconstruction.pi3.weights import weights_available
 

@@ -45,7 +45,7 @@ import torch.nn.functional as F  # noqa: N812 (the torch convention)
 from PIL import Image, UnidentifiedImageError
 
 from forestfuel_core.cameras import CameraTrack, Intrinsics
-from forestfuel_core.config import ReconstructionConfig
+from forestfuel_core.config import ReconstructionConfig, check_choice
 from forestfuel_core.errors import InputError
 from forestfuel_core.ges import look_at_point
 from forestfuel_core.progress import ProgressCallback, no_progress
@@ -667,13 +667,11 @@ def voxel_average(xyz: np.ndarray, rgb: np.ndarray, confidence: np.ndarray, voxe
 # --------------------------------------------------------------------------- the backend
 
 
-def choose_device(name: str) -> torch.device:
-    """"auto": CUDA when available, else CPU."""
+def choose_device(config: ReconstructionConfig) -> torch.device:
+    """The torch device of `config.mvs_device`; "auto": CUDA when available, else CPU."""
+    name = check_choice(config, "mvs_device")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name not in ("cpu", "cuda"):
-        raise InputError(f"unknown device {name!r}; choose auto, cpu or cuda",
-                         field="reconstruction.mvs_device")
     if name == "cuda" and not torch.cuda.is_available():
         raise InputError("CUDA was asked for but torch sees no GPU",
                          field="reconstruction.mvs_device")
@@ -701,7 +699,7 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
         images = images[used]
         intrinsics = tuple(track.intrinsics[i].scaled(images.shape[2], images.shape[1])
                            for i in used)
-    device = choose_device(config.mvs_device)
+    device = choose_device(config)
     c2w = np.asarray(track.c2w_enu, dtype=np.float64)
     geometry = scene_geometry(c2w, config)
     neighbours = select_neighbours(c2w[used], intrinsics, float(geometry.look_at[2]), config)

@@ -29,13 +29,12 @@ import numpy as np
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cameras import CameraTrack
 from forestfuel_core.cloud_io import CloudChunk, write_ply
-from forestfuel_core.config import ReconstructionConfig
+from forestfuel_core.config import ReconstructionConfig, check_choice
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.reconstruction.base import Reconstruction
 from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges, home_chunk
 from forestfuel_core.reconstruction.pi3.inference import (
-    PRECISIONS,
     FramePredictions,
     cpu_time_warning,
     predict,
@@ -48,7 +47,6 @@ from forestfuel_core.reconstruction.pi3.preprocess import frame_size, load_frame
 from forestfuel_core.reconstruction.pi3.weights import load_pi3, resolve_weights_path
 from forestfuel_core.sim3 import Sim3, umeyama
 
-MODES = ("anchored", "chain")
 POSES_FILE = "camera_poses.txt"
 CLOUD_FILE = "pcd/combined_pcd.ply"
 MIN_CONFIDENCE = 1e-5
@@ -117,15 +115,11 @@ def anchor_to_track(pred_c2w: np.ndarray, gt_c2w: np.ndarray) -> Sim3:
 
 
 def _check_config(config: ReconstructionConfig, track: CameraTrack | None) -> None:
-    if config.pilong_mode not in MODES:
-        raise InputError(f"must be one of {', '.join(MODES)}, got {config.pilong_mode!r}",
-                         field="reconstruction.pilong_mode")
+    check_choice(config, "pilong_mode")
     if config.pilong_mode == "anchored" and track is None:
         raise InputError("anchored mode needs the GES camera track; use chain mode without "
                          "one", field="reconstruction.pilong_mode")
-    if config.pilong_precision not in PRECISIONS:
-        raise InputError(f"must be one of {', '.join(PRECISIONS)}",
-                         field="reconstruction.pilong_precision")
+    check_choice(config, "pilong_precision")
     if not 0.0 < config.pilong_sample_ratio <= 1.0:
         raise InputError("must be in (0, 1]", field="reconstruction.pilong_sample_ratio")
     if config.chunk_size < 2 or not 0 < config.chunk_overlap < config.chunk_size:

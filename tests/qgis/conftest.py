@@ -126,7 +126,7 @@ def engine_setting(qgis_processing, engine_executable):
 
 @pytest.fixture(scope="session")
 def _engine_config_once():
-    """The provider asks the engine for `config --dump` on every load (seconds, as the engine
+    """The provider asks the engine for `config --describe` on every load (seconds, as the engine
     imports its stages); the tests ask each engine once."""
     import functools
 

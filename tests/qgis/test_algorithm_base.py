@@ -23,9 +23,13 @@ from qgis.core import (
 from plugin import runner
 from plugin.algorithm import Delivery, ForestFuelAlgorithm
 
-ENGINE_CONFIG = {"preset": "default",
-                 "raster": {"cell_size_m": 0.25, "leveling": "none", "fill_holes": True,
-                            "min_height_m": 2.0}}
+ENGINE_CONFIG = {"raster": {
+    "cell_size_m": {"value": 0.25, "choices": None, "doc": "Raster cell size."},
+    "leveling": {"value": "none", "choices": ["none", "pca"], "doc": "Levelling."},
+    "fill_holes": {"value": True, "choices": None, "doc": "Fill holes."},
+    "min_height_m": {"value": 2.0, "choices": None, "doc": "Lowest canopy."},
+}}
+"""What `engine.engine_config` returns: the shape of `forestfuel config --describe`."""
 
 
 class Echo(ForestFuelAlgorithm):

@@ -81,10 +81,12 @@ def test_algorithm_parameters_valid(loaded_plugin, name):
 
 
 def test_config_parameters_come_from_the_engine(loaded_plugin):
-    """Defaults are the engine's `config --dump` values, not copies in the plugin."""
-    from forestfuel_core.config import Config
+    """Defaults, choices and help are the engine's (`config --describe`), not copies in the
+    plugin."""
+    from forestfuel_core.config import Config, describe_config
 
     defaults = Config()
+    described = describe_config(defaults)
     algorithm = QgsApplication.processingRegistry().algorithmById("forestfuel:canopy")
     cell = algorithm.parameterDefinition("RASTER_CELL_SIZE_M")
     assert cell.defaultValue() == defaults.raster.cell_size_m
@@ -94,6 +96,9 @@ def test_config_parameters_come_from_the_engine(loaded_plugin):
     assert threshold.flags() & QgsProcessingParameterDefinition.FlagAdvanced
     leveling = algorithm.parameterDefinition("RASTER_LEVELING")
     assert leveling.options()[leveling.defaultValue()] == defaults.raster.leveling
+    terrain = algorithm.parameterDefinition("RASTER_TERRAIN")
+    assert tuple(terrain.options()) == described["raster"]["terrain"]["choices"]
+    assert terrain.help() == described["raster"]["terrain"]["doc"] and "class 2" in terrain.help()
     segment = QgsApplication.processingRegistry().algorithmById("forestfuel:segment")
     assert segment.parameterDefinition("FUEL_RHO_CONIFER").defaultValue() == \
         defaults.fuel.rho_conifer
@@ -132,17 +137,16 @@ def test_every_engine_parameter_is_worded(loaded_plugin, engine_executable):
     """A key the engine gains still gets a parameter named after itself; this keeps the
     wording (what it means, for which rule, in which unit) complete."""
     from plugin.engine import engine_config
-    from plugin.parameters import CHOICES, WORDING
+    from plugin.parameters import WORDING
 
-    dump = engine_config([str(engine_executable)])
-    keys = {f"{section}.{key}" for section, table in dump.items() if isinstance(table, dict)
-            for key in table}
+    described = engine_config([str(engine_executable)])
+    keys = {f"{section}.{key}" for section, table in described.items() for key in table}
     assert not keys - set(WORDING), "add these keys to plugin/parameters.py WORDING"
+    assert not set(WORDING) - keys, "these WORDING keys are no longer the engine's"
     from plugin.algorithms import ALGORITHMS
 
     for algorithm in ALGORITHMS:
         assert set(algorithm.main_config_keys) <= keys, algorithm.algorithm_id
-    for key, choices in CHOICES.items():
-        section, name = key.split(".")
-        if key in keys:
-            assert dump[section][name] in choices, key
+    for section, table in described.items():
+        for key, parameter in table.items():
+            assert parameter["doc"], f"{section}.{key} has no documentation in config.py"
