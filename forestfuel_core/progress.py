@@ -62,7 +62,9 @@ class JsonlProgress(Progress):
 
 
 class BarProgress(Progress):
-    """A one-line text bar per stage, redrawn at most ten times a second."""
+    """A one-line text bar per stage, redrawn at most ten times a second. On a stream that
+    is not a terminal (a log file, a batch job) the bar is written as a plain line at each
+    tenth of a stage instead, so that logs hold no carriage-return redraws."""
 
     width = 30
 
@@ -70,25 +72,37 @@ class BarProgress(Progress):
         super().__init__(stream)
         self._last_draw = 0.0
         self._open_line = False
+        self._last_tenth = -1
+        self._terminal = bool(getattr(self.stream, "isatty", lambda: False)())
 
     def start(self, stage: str, message: str = "") -> ProgressCallback:
         self._end_line()
         self._stage_started = time.monotonic()
+        self._last_tenth = -1
         return super().start(stage, message)
 
     def report(self, fraction: float, message: str = "") -> None:
         now = time.monotonic()
-        if 0.0 < fraction < 1.0 and now - self._last_draw < 0.1:
-            return
-        self._last_draw = now
         fraction = min(max(float(fraction), 0.0), 1.0)
+        if self._terminal:
+            if 0.0 < fraction < 1.0 and now - self._last_draw < 0.1:
+                return
+        else:
+            tenth = int(fraction * 10)
+            if tenth == self._last_tenth:
+                return
+            self._last_tenth = tenth
+        self._last_draw = now
         filled = int(round(fraction * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
         elapsed = now - getattr(self, "_stage_started", now)
-        line = f"\r{self.stage_name:<14} [{bar}] {fraction:4.0%} {elapsed:6.1f}s {message}"
-        self.stream.write(line[:120].ljust(120))
+        line = f"{self.stage_name:<14} [{bar}] {fraction:4.0%} {elapsed:6.1f}s {message}"
+        if self._terminal:
+            self.stream.write("\r" + line[:119].ljust(119))
+            self._open_line = True
+        else:
+            self.stream.write(line.rstrip() + "\n")
         self.stream.flush()
-        self._open_line = True
 
     def info(self, message: str) -> None:
         self._end_line()

@@ -1,0 +1,42 @@
+"""The progress bar: redrawn in place on a terminal, plain lines in a log."""
+
+from __future__ import annotations
+
+import io
+
+from forestfuel_core.progress import BarProgress
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def run_stage(progress: BarProgress) -> None:
+    report = progress.start("rasters", "reading")
+    for i in range(1, 1001):
+        report(i / 1000, f"{i} points")
+    progress.info("done")
+    progress.close()
+
+
+def test_a_log_gets_one_plain_line_per_tenth_of_a_stage():
+    log = io.StringIO()
+    run_stage(BarProgress(log))
+    lines = log.getvalue().splitlines()
+    assert "\r" not in log.getvalue()
+    assert lines[0].startswith("rasters") and "0%" in lines[0] and lines[0].endswith("reading")
+    assert [line.split("]")[1].split()[0] for line in lines[1:-1]] == \
+        [f"{10 * i}%" for i in range(1, 11)]
+    assert lines[-2].endswith("1000 points") and lines[-1] == "done"
+
+
+def test_a_terminal_gets_the_bar_redrawn_on_one_line():
+    terminal = Terminal()
+    run_stage(BarProgress(terminal))
+    text = terminal.getvalue()
+    bar, message, end = text.split("\n")
+    redraws = bar.split("\r")[1:]
+    assert 2 <= len(redraws) < 1000  # drawn at most ten times a second, and at the end
+    assert "[" + "#" * 30 + "] 100%" in redraws[-1] and "1000 points" in redraws[-1]
+    assert message == "done" and end == ""
