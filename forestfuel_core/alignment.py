@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyproj
 
 from forestfuel_core import __version__
 from forestfuel_core.atomic import atomic_output_dir
@@ -39,7 +40,7 @@ from forestfuel_core.cloud_io import (
 )
 from forestfuel_core.config import AlignConfig, Config
 from forestfuel_core.errors import DegenerateInputError, InputError
-from forestfuel_core.geodesy import LocalFrame
+from forestfuel_core.geodesy import LocalFrame, projected_crs
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.reconstruction.base import Reconstruction
 from forestfuel_core.reconstruction.readers import list_names, match_frames
@@ -258,15 +259,21 @@ def align_reconstruction(track: CameraTrack, recon: Reconstruction,
     return dataclasses.replace(result, track_indices=np.asarray(track_idx))
 
 
-def iter_metric_chunks(recon: Reconstruction, sim3: Sim3, frame: LocalFrame,
-                       chunk_points: int = DEFAULT_CHUNK_POINTS,
-                       on_progress: ProgressCallback | None = None) -> Iterator[CloudChunk]:
-    """The reconstruction's points in the scene's UTM CRS, chunk by chunk.
+def output_crs(config: AlignConfig, frame: LocalFrame) -> pyproj.CRS:
+    """The CRS the metric cloud is written in: `config.crs`, or the scene's WGS84 UTM zone."""
+    return projected_crs(config.crs, "align.crs") if config.crs else frame.utm_crs
 
-    Each point goes reconstruction frame -> ENU (the Sim3) -> geodetic -> UTM (PROJ, exact), so
+
+def iter_metric_chunks(recon: Reconstruction, sim3: Sim3, frame: LocalFrame,
+                       crs: pyproj.CRS | None = None, chunk_points: int = DEFAULT_CHUNK_POINTS,
+                       on_progress: ProgressCallback | None = None) -> Iterator[CloudChunk]:
+    """The reconstruction's points in `crs` (default: the scene's UTM zone), chunk by chunk.
+
+    Each point goes reconstruction frame -> ENU (the Sim3) -> geodetic -> `crs` (PROJ), so
     heights stay heights above the GES datum. Non-finite points are dropped; a cloud with no
     finite point raises `InputError` once the chunks are exhausted.
     """
+    crs = crs or frame.utm_crs
     on_progress = on_progress or no_progress
     points = recon.points
     total = len(points)
@@ -283,7 +290,7 @@ def iter_metric_chunks(recon: Reconstruction, sim3: Sim3, frame: LocalFrame,
             else np.asarray(recon.confidence[start:stop], dtype=np.float32)))
         if len(chunk.xyz):
             kept += len(chunk.xyz)
-            yield chunk._replace(xyz=frame.enu_to_utm(sim3.apply(chunk.xyz)))
+            yield chunk._replace(xyz=frame.enu_to_projected(sim3.apply(chunk.xyz), crs))
         on_progress(stop / total, f"{stop:,} of {total:,} points")
     if kept == 0:
         raise InputError(f"the reconstruction has no finite points (all {total} have NaN or "
@@ -312,13 +319,14 @@ def write_alignment(out_dir: str | Path, track: CameraTrack, recon: Reconstructi
     not depend on the order of the points.
     """
     frame = track.frame
-    crs = frame.utm_crs
-    anchor = frame.geodetic_to_utm(frame.lat0_deg, frame.lon0_deg, frame.h0_m)[0]
+    crs = output_crs(config.align, frame)
+    anchor = frame.enu_to_projected(np.zeros((1, 3)), crs)[0]
     with atomic_output_dir(out_dir) as stage, \
             LazWriter(stage / CLOUD_LAZ, crs, offsets_m=np.floor(anchor)) as laz, \
             (PlyWriter(stage / CLOUD_PLY, xyz_dtype="float64", crs=crs) if write_ply
              else nullcontext()) as ply:
-        for chunk in iter_metric_chunks(recon, result.sim3, frame, chunk_points, on_progress):
+        for chunk in iter_metric_chunks(recon, result.sim3, frame, crs, chunk_points,
+                                        on_progress):
             laz.write(chunk)
             if ply is not None:
                 ply.write(chunk)
@@ -333,12 +341,12 @@ def alignment_record(track: CameraTrack, recon: Reconstruction, result: Alignmen
                      config: Config, *, point_count: int, outputs: list[str]) -> dict:
     """What alignment.json holds: the fit, the CRS and frame, inputs and parameters."""
     frame = track.frame
-    crs = frame.utm_crs
+    crs = output_crs(config.align, frame)
     matched = set() if result.track_indices is None else set(result.track_indices.tolist())
     names = track.frame_names()
     return {
         **result.to_dict(),
-        "transform": "x_enu = scale * rotation @ x_recon + translation; ENU -> WGS84 -> UTM "
+        "transform": "x_enu = scale * rotation @ x_recon + translation; ENU -> WGS84 -> crs "
                      "with PROJ",
         "crs": crs.to_string(),
         "crs_wkt": crs.to_wkt(),

@@ -40,6 +40,10 @@ class AlignConfig:
     4 keeps 99.9 % of frames whose error is Gaussian."""
     min_outlier_threshold_m: float = 0.01
     """MAD rule: never reject a frame closer than this, however small the median residual."""
+    crs: str = ""
+    """CRS of the georeferenced cloud and of every output made from it: any projected CRS in
+    metres (e.g. "EPSG:25832" for ETRS89 / UTM 32N, "EPSG:2056" for the Swiss grid); empty:
+    the WGS84 UTM zone of the scene."""
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""The scene's local east-north-up frame and its UTM zone, through PROJ.
+"""The scene's local east-north-up frame, its UTM zone and other projected CRSs, through PROJ.
 
 Heights are those of the input (GES altitudes are above mean sea level); no geoid is applied,
 so a height that goes in comes back out on the same datum.
@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import pyproj
+
+from forestfuel_core.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,17 @@ class LocalFrame:
         x, y, h = transform_points(self._enu_to_utm, enu[:, 0], enu[:, 1], enu[:, 2])
         return np.column_stack([x, y, h])
 
+    def enu_to_projected(self, enu, crs: pyproj.CRS) -> np.ndarray:
+        """(N, 3) ENU -> (N, 3) x (east), y (north) in the projected `crs` and the height
+        above the input datum (m). The anchor's UTM zone takes `enu_to_utm`; any other CRS
+        goes ENU -> WGS84 -> `crs` with PROJ's best transformation (between WGS84 and a
+        regional datum such as ETRS89, PROJ may only have one good to about a metre)."""
+        if crs == self.utm_crs:
+            return self.enu_to_utm(enu)
+        lat, lon, h = self.enu_to_geodetic(enu)
+        x, y = transform_points(_from_wgs84(crs.to_wkt()), lon, lat)
+        return np.column_stack([x, y, h])
+
     def ecef_to_enu_rotation(self) -> np.ndarray:
         """3x3 rotation M0 taking ECEF-parallel vectors to this frame's E, N, U axes."""
         lat, lon = math.radians(self.lat0_deg), math.radians(self.lon0_deg)
@@ -97,6 +110,28 @@ def utm_crs_for(lat_deg: float, lon_deg: float) -> pyproj.CRS:
     """WGS84 / UTM CRS of the zone holding (lat, lon), by the standard 6-degree rule."""
     zone = int(math.floor((lon_deg + 180.0) / 6.0)) % 60 + 1
     return pyproj.CRS.from_epsg((32600 if lat_deg >= 0 else 32700) + zone)
+
+
+def projected_crs(value: str | pyproj.CRS, field: str) -> pyproj.CRS:
+    """`value` (an EPSG code such as "EPSG:25832", WKT or a PROJ string) as a CRS that
+    rasters and areas can use: projected, in metres. InputError naming `field` otherwise."""
+    try:
+        crs = pyproj.CRS.from_user_input(value)
+    except pyproj.exceptions.CRSError as exc:
+        raise InputError(f"not a CRS: {value!r} ({exc})", field=field) from exc
+    if not crs.is_projected:
+        raise InputError(f"{crs.name} is not a projected CRS; rasters and areas need one in "
+                         "metres (e.g. a UTM zone)", field=field)
+    unit = crs.axis_info[0].unit_name if crs.axis_info else "metre"
+    if unit not in ("metre", "meter"):
+        raise InputError(f"{crs.name} is in {unit}; rasters and areas need metres", field=field)
+    return crs
+
+
+@lru_cache(maxsize=8)
+def _from_wgs84(crs_wkt: str) -> pyproj.Transformer:
+    return pyproj.Transformer.from_crs("EPSG:4326", pyproj.CRS.from_wkt(crs_wkt),
+                                       always_xy=True)
 
 
 def _float_arrays(*values) -> tuple[np.ndarray, ...]:

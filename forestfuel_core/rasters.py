@@ -30,6 +30,7 @@ from scipy.sparse import linalg
 
 from forestfuel_core.config import RasterConfig, check_choice
 from forestfuel_core.errors import DegenerateInputError, InputError
+from forestfuel_core.geodesy import projected_crs
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.progress import ProgressCallback, no_progress
 
@@ -623,12 +624,7 @@ def _check_scan(scan: CloudScan) -> None:
 def _check_projected(crs: pyproj.CRS | None) -> None:
     if crs is None:
         raise InputError("the cloud has no CRS", field="crs")
-    if not crs.is_projected:
-        raise InputError(f"rasters need a projected CRS in metres (UTM), got {crs.name}",
-                         field="crs")
-    unit = crs.axis_info[0].unit_name if crs.axis_info else "metre"
-    if unit not in ("metre", "meter"):
-        raise InputError(f"rasters need a CRS in metres, {crs.name} is in {unit}", field="crs")
+    projected_crs(crs, field="crs")
 
 
 def _check_config(config: RasterConfig) -> None:

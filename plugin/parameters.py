@@ -17,6 +17,7 @@ from typing import Any
 
 from qgis.core import (
     QgsProcessingParameterBoolean,
+    QgsProcessingParameterCrs,
     QgsProcessingParameterDefinition,
     QgsProcessingParameterEnum,
     QgsProcessingParameterFile,
@@ -38,6 +39,7 @@ WORDING = {
     "align.outlier_threshold_m": "Outlier residual threshold (0: chosen from the residuals)",
     "align.outlier_sigmas": "Outlier rule: reject beyond this many robust σ of the residuals",
     "align.min_outlier_threshold_m": "Outlier rule: never reject a frame with a residual below",
+    "align.crs": "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone)",
     "raster.cell_size_m": "Raster cell size",
     "raster.height_normalized": "Cloud heights are already above ground (airborne LiDAR tile)",
     "raster.leveling": "Levelling of the cloud before projection (pca: the paper's)",
@@ -162,6 +164,11 @@ class ConfigParameter:
     def dotted(self) -> str:
         return f"{self.section}.{self.key}"
 
+    @property
+    def is_crs(self) -> bool:
+        """A CRS key (text the engine reads as EPSG code or WKT): a CRS selector in QGIS."""
+        return self.key == "crs" and isinstance(self.default, str)
+
     def description(self) -> str:
         text = WORDING.get(self.dotted, self.key.replace("_", " ").capitalize())
         unit = next((unit for suffix, unit in UNITS.items() if self.key.endswith(suffix)), None)
@@ -170,7 +177,10 @@ class ConfigParameter:
     def definition(self, advanced: bool = True) -> QgsProcessingParameterDefinition:
         """The Processing parameter; `advanced` ones sit in the dialog's Advanced section."""
         name, text, default = self.name, self.description(), self.default
-        if self.choices:
+        if self.is_crs:
+            param = QgsProcessingParameterCrs(name, text, defaultValue=default or None,
+                                              optional=True)
+        elif self.choices:
             param = QgsProcessingParameterEnum(name, text, list(self.choices),
                                                defaultValue=self.choices.index(default))
         elif isinstance(default, bool):
@@ -191,6 +201,9 @@ class ConfigParameter:
 
     def engine_value(self, algorithm, parameters: dict, context) -> Any:
         """The value the user chose, typed as the engine's configuration expects it."""
+        if self.is_crs:
+            crs = algorithm.parameterAsCrs(parameters, self.name, context)
+            return (crs.authid() or crs.toWkt()) if crs.isValid() else ""
         if self.choices:
             return self.choices[algorithm.parameterAsEnum(parameters, self.name, context)]
         if isinstance(self.default, bool):

@@ -229,6 +229,17 @@ def test_run_reconstructs_an_export_without_recon(tiny, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no scratch folder left
 
 
+def test_run_refuses_a_wrong_output_crs_before_reconstructing(tiny, tmp_path, capsys,
+                                                             monkeypatch):
+    import forestfuel_core.reconstruction.mvs as mvs
+
+    monkeypatch.setattr(mvs, "reconstruct_mvs", lambda *a, **k: pytest.fail("reconstructed"))
+    assert main(["--progress", "none", "run", str(tiny), "--backend", "mvs", "--out-crs",
+                 "EPSG:4326", "--out", str(tmp_path / "out")]) == 2
+    assert "align.crs: WGS 84 is not a projected CRS" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_run_refuses_backend_with_recon(tiny, tmp_path, capsys):
     assert main(["--progress", "none", "run", str(tiny), "--recon", str(tmp_path),
                  "--backend", "mvs", "--out", str(tmp_path / "out")]) == 2

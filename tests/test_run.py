@@ -329,6 +329,38 @@ def test_run_from_a_ges_export_and_reconstruction(ges_scene, tmp_path):
         assert (again / name).read_bytes() == (out / name).read_bytes(), name
 
 
+def test_outputs_in_another_projected_crs(ges_scene, tmp_path):
+    """--out-crs EPSG:2056 (the Swiss grid, LV95; the scene is at 46.5 N 7.9 E): every output
+    is in it, and the trees are where the UTM run puts them."""
+    export, recon = ges_scene
+    runs = {}
+    for crs in ("EPSG:32632", "EPSG:2056"):
+        out = tmp_path / crs.replace(":", "_")
+        assert main(["--progress", "none", "run", str(export), "--recon", str(recon),
+                     "--out-crs", crs, "--out", str(out)]) == 0
+        runs[crs] = out
+    out = runs["EPSG:2056"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inputs"]["crs"] == summary["alignment"]["crs"] == "EPSG:2056"
+    assert summary["parameters"]["align"]["crs"] == "EPSG:2056"
+    with rasterio.open(out / "chm.tif") as chm, laspy.open(out / "cloud.laz") as cloud:
+        assert chm.crs.to_epsg() == 2056 and cloud.header.parse_crs().to_epsg() == 2056
+        assert 2_500_000 < chm.bounds.left < 2_900_000  # LV95 eastings start at 2,480,000
+    tops = {crs: gpd.read_file(folder / "trees.gpkg", layer="tree_tops")
+            for crs, folder in runs.items()}
+    assert tops["EPSG:2056"].crs.to_epsg() == 2056
+    swiss = tops["EPSG:2056"].to_crs("EPSG:32632")
+    nearest = swiss.sindex.nearest(tops["EPSG:32632"].geometry, return_distance=True)[1]
+    assert len(swiss) == pytest.approx(len(tops["EPSG:32632"]), abs=2)
+    assert np.median(nearest) < 0.5  # the same trees (cells of 0.25 m, grids not aligned)
+
+
+def test_out_crs_applies_only_where_a_track_places_the_cloud(stand_laz, tmp_path, capsys):
+    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out-crs",
+                 "EPSG:2056", "--out", str(tmp_path / "out")]) == 2
+    assert "--out-crs does not apply here" in capsys.readouterr().err
+
+
 def bad_clouds(tmp_path):
     one = np.array([[500_000.0, 5_000_000.0, 100.0]])
     far = np.array([[500_000.0, 5_000_000.0, 100.0], [520_000.0, 5_020_000.0, 100.0],

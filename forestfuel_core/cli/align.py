@@ -11,7 +11,11 @@ from __future__ import annotations
 import argparse
 
 from forestfuel_core.alignment import align_reconstruction, write_alignment
-from forestfuel_core.cli.options import add_config_options, config_from_args
+from forestfuel_core.cli.options import (
+    add_config_options,
+    add_output_crs_option,
+    config_from_args,
+)
 from forestfuel_core.cloud_io import DEFAULT_CHUNK_POINTS
 from forestfuel_core.ges import read_track
 from forestfuel_core.reconstruction.readers import MATCH_MODES, read_reconstruction
@@ -35,6 +39,7 @@ def register(subparsers) -> None:
     parser.add_argument("--ply", action="store_true", help="also write DIR/cloud.ply")
     parser.add_argument("--chunk-points", type=_positive_int, default=DEFAULT_CHUNK_POINTS,
                         metavar="N", help="points transformed per step (memory bound)")
+    add_output_crs_option(parser)
     add_config_options(parser)
     parser.set_defaults(func=run)
 

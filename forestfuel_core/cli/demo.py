@@ -82,6 +82,7 @@ def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
 
     (The pipeline and geopandas are imported here, not at the top, so that the CLI starts
     fast for every other command.)"""
+    from forestfuel_core.alignment import output_crs
     from forestfuel_core.pipeline import run_track
     from forestfuel_core.synth import compare_inventory, read_truth
     from forestfuel_core.trees import TOPS_LAYER
@@ -95,6 +96,7 @@ def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
     with atomic_output_dir(out_dir) as stage:
         started = time.perf_counter()
         track = read_track(track_path, require_frames=True)
+        output_crs(config.align, track.frame)  # a wrong CRS fails now, not after reconstructing
         backend = resolve_backend(config.reconstruction)
         recon = reconstruct_track(track, config.reconstruction,
                                   progress.start(f"reconstruct ({backend})"))
@@ -107,9 +109,11 @@ def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
         on_progress = progress.start("evaluate", "comparing with the truth")
         import geopandas as gpd  # the pipeline has loaded it by now
 
+        truth = read_truth(export)
         tops = gpd.read_file(stage / "trees.gpkg", layer=TOPS_LAYER, engine="pyogrio")
+        tops = tops.to_crs(truth.trees.crs)  # align.crs may have put them in another CRS
         evaluation = compare_inventory(
-            summary, np.column_stack([tops.geometry.x, tops.geometry.y]), read_truth(export),
+            summary, np.column_stack([tops.geometry.x, tops.geometry.y]), truth,
             summary["latitude_deg"], config.fuel)
         evaluation.update({
             "generator": f"forestfuel {__version__} demo",

@@ -17,9 +17,10 @@ import tempfile
 from pathlib import Path
 
 from forestfuel_core.cli.canopy import add_raster_options, raster_config_from_args
-from forestfuel_core.cli.options import add_config_options
+from forestfuel_core.cli.options import add_config_options, add_output_crs_option
 from forestfuel_core.errors import InputError
 from forestfuel_core.pipeline import run_chm, run_cloud, run_track
+from forestfuel_core.reconstruction.backends import BACKENDS
 
 
 def register(subparsers) -> None:
@@ -32,7 +33,7 @@ def register(subparsers) -> None:
                         help="reconstruction of the track's frames (Pi-Long folder, COLMAP "
                              "model, or a cloud with a TUM trajectory); without it the "
                              "export's frames are reconstructed with --backend")
-    parser.add_argument("--backend", choices=("auto", "mvs", "pilong"),
+    parser.add_argument("--backend", choices=BACKENDS,
                         help="reconstruction backend when there is no --recon (default: the "
                              "config's, 'auto': pilong with Pi3 weights, else mvs)")
     parser.add_argument("--trajectory", metavar="FILE",
@@ -40,6 +41,7 @@ def register(subparsers) -> None:
     parser.add_argument("--cloud", metavar="CLOUD", help="georeferenced LAS/LAZ/PLY cloud")
     parser.add_argument("--chm", metavar="CHM.tif", help="canopy height model GeoTIFF")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    add_output_crs_option(parser)
     add_raster_options(parser)
     add_config_options(parser)
     parser.set_defaults(func=run)
@@ -53,8 +55,8 @@ def run(args: argparse.Namespace, progress) -> int:
                          f"--chm; got {', '.join(sources) or 'none'}", field="run")
     config = raster_config_from_args(args)
     if args.track:
-        _refuse(args, "--crs", "--height-normalized", reason="the track fixes the CRS and the "
-                "cloud is never height-normalised")
+        _refuse(args, "--crs", "--height-normalized", reason="the track places the cloud (the "
+                "output CRS is --out-crs) and the cloud is never height-normalised")
         if args.recon:
             _refuse(args, "--backend", reason="--recon is already reconstructed")
             run_track(track_json(args.track), args.recon, args.out, config,
@@ -63,12 +65,12 @@ def run(args: argparse.Namespace, progress) -> int:
             _refuse(args, "--trajectory", reason="it belongs to a --recon cloud")
             _reconstruct_and_run(track_json(args.track), args, config, progress)
     elif args.cloud:
-        _refuse(args, "--recon", "--trajectory", "--backend",
+        _refuse(args, "--recon", "--trajectory", "--backend", "--out-crs",
                 reason="--cloud is already georeferenced")
         run_cloud(args.cloud, args.out, config, crs=args.crs, progress=progress)
     else:
         _refuse(args, "--recon", "--trajectory", "--backend", "--crs", "--height-normalized",
-                "--cell-size",
+                "--cell-size", "--out-crs",
                 reason="a CHM brings its own grid and CRS")
         run_chm(args.chm, args.out, config, progress=progress)
     return 0
@@ -94,6 +96,7 @@ def _refuse(args: argparse.Namespace, *options: str, reason: str) -> None:
 
 def _reconstruct_and_run(track_path: Path, args: argparse.Namespace, config, progress) -> None:
     """Reconstruct the export's frames into a scratch folder beside --out, then run on it."""
+    from forestfuel_core.alignment import output_crs
     from forestfuel_core.ges import read_track
     from forestfuel_core.reconstruction.backends import (
         reconstruct_track,
@@ -104,6 +107,7 @@ def _reconstruct_and_run(track_path: Path, args: argparse.Namespace, config, pro
     if args.backend:
         config.reconstruction.backend = args.backend
     track = read_track(track_path, require_frames=True)
+    output_crs(config.align, track.frame)  # a wrong CRS fails now, not after reconstructing
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{out.name}.recon.", dir=out.parent) as scratch:

@@ -104,6 +104,21 @@ def test_config_parameters_come_from_the_engine(loaded_plugin):
         defaults.fuel.rho_conifer
 
 
+def test_the_output_crs_is_a_crs_selector_passed_as_its_authority_code(loaded_plugin):
+    from qgis.core import QgsProcessingContext, QgsProcessingParameterCrs
+
+    from plugin.parameters import ConfigParameter
+
+    algorithm = QgsApplication.processingRegistry().algorithmById("forestfuel:pipeline")
+    definition = algorithm.parameterDefinition("ALIGN_CRS")
+    assert isinstance(definition, QgsProcessingParameterCrs)
+    assert definition.flags() & QgsProcessingParameterDefinition.FlagOptional
+    assert "UTM" in definition.description() and "EPSG:25832" in definition.help()
+    parameter, context = ConfigParameter("align", "crs", ""), QgsProcessingContext()
+    assert parameter.engine_value(algorithm, {"ALIGN_CRS": "EPSG:2056"}, context) == "EPSG:2056"
+    assert parameter.engine_value(algorithm, {}, context) == ""  # left empty: the UTM zone
+
+
 def test_without_engine_algorithms_still_listed_with_a_warning(loaded_plugin, engine_setting,
                                                                tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))
