@@ -1,4 +1,5 @@
-"""A GES flight as GIS layers: one point per camera and the flight path, in the scene's UTM CRS.
+"""A GES flight as GIS layers: one point per camera and the flight path, in the scene's UTM
+zone or another projected CRS.
 
 Camera angles are those of the GES user interface (see orbit.py): heading clockwise from
 north, tilt 0 = straight down and 90 = horizon, roll; each measured against the local
@@ -13,6 +14,7 @@ from pathlib import Path
 import geopandas as gpd
 import numpy as np
 import pyogrio
+import pyproj
 import shapely
 
 from forestfuel_core import __version__
@@ -37,14 +39,17 @@ def camera_angles_deg(track: CameraTrack) -> np.ndarray:
     return heading_tilt_roll_deg(local)
 
 
-def camera_layers(track: CameraTrack) -> tuple[gpd.GeoDataFrame, gpd.GeoDataFrame]:
-    """The `cameras` point layer and the `flight_path` line layer, in the scene's UTM CRS."""
+def camera_layers(track: CameraTrack, crs: pyproj.CRS | None = None
+                  ) -> tuple[gpd.GeoDataFrame, gpd.GeoDataFrame]:
+    """The `cameras` point layer and the `flight_path` line layer, in `crs` (projected;
+    default: the scene's UTM zone)."""
     if len(track) == 0:
         raise InputError("the track has no frames", track.source)
     frame = track.frame
+    crs = crs or frame.utm_crs
     lat, lon, alt = track.geodetic.T
-    utm = frame.geodetic_to_utm(lat, lon, alt)
     enu = track.centers_enu
+    xyz = frame.enu_to_projected(enu, crs)
     angles = camera_angles_deg(track)
     images = ([p.name for p in track.image_paths] if track.image_paths is not None
               else [None] * len(track))
@@ -55,26 +60,28 @@ def camera_layers(track: CameraTrack) -> tuple[gpd.GeoDataFrame, gpd.GeoDataFram
         "east_m": enu[:, 0], "north_m": enu[:, 1], "up_m": enu[:, 2],
         "heading_deg": angles[:, 0], "tilt_deg": angles[:, 1], "roll_deg": angles[:, 2],
         "fov_deg": [k.fov_vertical_deg for k in track.intrinsics],
-    }, geometry=shapely.points(utm), crs=frame.utm_crs)
-    line = shapely.linestrings(utm if len(track) > 1 else np.vstack([utm, utm]))
+    }, geometry=shapely.points(xyz), crs=crs)
+    line = shapely.linestrings(xyz if len(track) > 1 else np.vstack([xyz, xyz]))
     path = gpd.GeoDataFrame({
         "name": [track.name],
         "frames": [len(track)],
         "duration_s": [(len(track) - 1) / track.frame_rate],
-        "length_m": [float(np.linalg.norm(np.diff(utm[:, :2], axis=0), axis=1).sum())],
+        "length_m": [float(np.linalg.norm(np.diff(xyz[:, :2], axis=0), axis=1).sum())],
         "min_alt_m": [float(alt.min())], "max_alt_m": [float(alt.max())],
-    }, geometry=[line], crs=frame.utm_crs)
+    }, geometry=[line], crs=crs)
     return cameras, path
 
 
-def write_camera_layers(track: CameraTrack, path: str | Path) -> Path:
-    """Write `cameras` and `flight_path` to a GeoPackage (1.2), atomically.
+def write_camera_layers(track: CameraTrack, path: str | Path,
+                        crs: pyproj.CRS | None = None) -> Path:
+    """Write `cameras` and `flight_path` (in `crs`, default the UTM zone) to a GeoPackage
+    (1.2), atomically.
 
     Both layers carry a description and metadata saying where the track came from, how the
     local frame was anchored, and that altitudes are above sea level.
     """
     path = Path(path)
-    cameras, flight = camera_layers(track)
+    cameras, flight = camera_layers(track, crs)
     metadata = {
         "source": str(track.source),
         "altitude_reference": ALTITUDE_REFERENCE,

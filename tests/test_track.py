@@ -1,4 +1,4 @@
-"""`forestfuel track`: the GES flight as GeoPackage layers in the scene's UTM CRS."""
+"""`forestfuel track`: the GES flight as GeoPackage layers (the scene's UTM zone or --out-crs)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import sqlite3
 
 import numpy as np
 import pyogrio
+import pyproj
 import pytest
 
 from forestfuel_core.cli import main
@@ -59,6 +60,25 @@ def test_track_writes_cameras_and_flight_path(tmp_path, capsys):
                                                       rel=1e-3)
     with sqlite3.connect(out) as db:
         assert db.execute("pragma user_version").fetchone()[0] == 10200  # GeoPackage 1.2
+
+
+def test_track_in_another_projected_crs(tmp_path, capsys):
+    """--out-crs EPSG:2193 (NZTM2000, New Zealand's national grid) for the Wellington orbit."""
+    path, _ = _track_json(tmp_path)
+    out = tmp_path / "nztm.gpkg"
+    assert main(["--progress", "none", "track", str(path), "--out-crs", "EPSG:2193",
+                 "--out", str(out)]) == 0
+    assert "CRS EPSG:2193" in capsys.readouterr().err
+    assert pyogrio.read_info(out, layer="cameras")["crs"] == "EPSG:2193"
+    cams = pyogrio.read_dataframe(out, layer="cameras")
+    x, y = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:2193", always_xy=True).transform(
+        cams["lon"].to_numpy(), cams["lat"].to_numpy())
+    np.testing.assert_allclose(cams.geometry.x, x, atol=1e-3)
+    np.testing.assert_allclose(cams.geometry.y, y, atol=1e-3)
+    assert x.min() > 1_700_000 and 5_400_000 < y.min() < 5_500_000  # Wellington in NZTM
+    assert main(["track", str(path), "--out-crs", "EPSG:4167", "--out",
+                 str(tmp_path / "geographic.gpkg")]) == 2
+    assert "--out-crs: NZGD2000 is not a projected CRS" in capsys.readouterr().err
 
 
 def test_headings_match_the_rotation_test_vector(tmp_path, data_dir):
