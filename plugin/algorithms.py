@@ -92,7 +92,8 @@ class ImportTrack(ForestFuelAlgorithm):
     paper_section = "II-A"
     summary = ("Reads the 3D tracking JSON that Google Earth Studio exports beside the footage "
                "and writes one point per frame (camera position, orientation, field of view) "
-               "and the flight path as GeoPackage layers in the scene's UTM zone.")
+               "and the flight path as GeoPackage layers in the scene's UTM zone, or in the "
+               "projected CRS chosen.")
     deliveries = (Delivery("cameras.gpkg", "OUTPUT"),)
     layers = (
         OutputLayer("CAMERAS", "OUTPUT", "GES cameras", "cameras", sublayer="cameras"),
@@ -108,6 +109,9 @@ class ImportTrack(ForestFuelAlgorithm):
             behavior=QgsProcessingParameterFile.Folder, optional=True))
         self.addParameter(QgsProcessingParameterBoolean(
             "REQUIRE_FRAMES", "Fail when the frames are not on disk", defaultValue=False))
+        self.addParameter(QgsProcessingParameterCrs(
+            "OUT_CRS", "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone)",
+            optional=True))
         self.addParameter(QgsProcessingParameterFileDestination("OUTPUT", "Cameras",
                                                                 GEOPACKAGE))
         self.addOutput(QgsProcessingOutputVectorLayer("CAMERAS", "Cameras",
@@ -117,9 +121,11 @@ class ImportTrack(ForestFuelAlgorithm):
 
     def engine_arguments(self, parameters, context, feedback, stage):
         footage = self.parameterAsFile(parameters, "FOOTAGE", context)
+        crs = self.parameterAsCrs(parameters, "OUT_CRS", context)
         return [self.parameterAsFile(parameters, "TRACK", context),
                 "--out", str(stage / "cameras.gpkg"),
                 *(["--footage", footage] if footage else []),
+                *(["--out-crs", crs.authid() or crs.toWkt()] if crs.isValid() else []),
                 *(["--require-frames"] if self.parameterAsBoolean(parameters, "REQUIRE_FRAMES",
                                                                   context) else [])]
 

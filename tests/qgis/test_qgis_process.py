@@ -170,6 +170,12 @@ def test_import_a_ges_camera_track(qgis, tmp_path):
     assert cameras.crs() == QgsCoordinateReferenceSystem(GES_TRACK_CRS)
     assert {"frame", "alt_m", "heading_deg", "tilt_deg"} <= set(cameras.fields().names())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cameras.gpkg", "orbit.json"]
+    swiss = qgis.run_algorithm("track", TRACK=track, OUT_CRS="EPSG:2056",
+                               OUTPUT=tmp_path / "lv95.gpkg")
+    assert swiss.returncode == 0, swiss.stdout + swiss.stderr
+    lv95 = QgsVectorLayer(json_answer(swiss)["results"]["CAMERAS"], "cameras", "ogr")
+    assert lv95.crs().authid() == "EPSG:2056"
+    assert 2_500_000 < lv95.extent().xMinimum() < 2_900_000
 
 
 def test_align_a_reconstruction_to_the_ges_cameras(qgis, tmp_path):
@@ -185,6 +191,11 @@ def test_align_a_reconstruction_to_the_ges_cameras(qgis, tmp_path):
     assert Path(results["CLOUD"]).stat().st_size > 0
     report = json.loads(Path(results["ALIGNMENT"]).read_text())
     assert report["crs"] == GES_TRACK_CRS
+    swiss = qgis.run_algorithm("align", TRACK=track, RECON=recon, ALIGN_CRS="EPSG:2056",
+                               OUTPUT=tmp_path / "aligned_lv95")
+    assert swiss.returncode == 0, swiss.stdout + swiss.stderr
+    report = json.loads(Path(json_answer(swiss)["results"]["ALIGNMENT"]).read_text())
+    assert report["crs"] == "EPSG:2056" and report["parameters"]["crs"] == "EPSG:2056"
 
 
 @pytest.fixture(scope="module")
