@@ -3,7 +3,8 @@
 The camera always looks at the target, the centre of the area of interest (AOI) on the ground,
 so radius, height above ground and tilt are tied by `tan(tilt) = radius / height`: give any two
 (or one, or none) and the rest follows (`resolve_geometry`). Each frame's image footprint is
-the image corners' rays cut with the horizontal plane through the target; from the footprints
+the image corners' rays cut with the terrain of a DEM where one is given, else with the
+horizontal plane through the target; from the footprints
 come the overlap between consecutive frames and how many frames see each part of the AOI,
 which `plan_flight` checks against `Thresholds` before anything is written.
 
@@ -22,6 +23,7 @@ import numpy as np
 import pyproj
 import rasterio
 import shapely
+from rasterio.windows import Window
 from shapely.geometry.base import BaseGeometry
 
 from forestfuel_core.atomic import atomic_file
@@ -46,6 +48,15 @@ HORIZON_CLAMP_DEG = 5.0
 sees the sky still gives a (far, marked) ground point instead of none."""
 MIN_CLEARANCE_M = 30.0
 """Warn when a camera passes closer than this above the DEM."""
+TERRAIN_REACH = 3.0
+TERRAIN_SAMPLES = 240
+"""With a DEM, each footprint corner ray is sampled at this many points out to
+TERRAIN_REACH times its distance to the plane through the target."""
+PLANE_SURFACE = "the horizontal plane through the target"
+DEM_SURFACE = "the DEM (where each corner ray first goes below it)"
+
+Terrain = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""terrain(lat_deg, lon_deg) -> heights (m above sea level), NaN where unknown."""
 _COVERAGE_SAMPLES = 4000
 
 
@@ -177,6 +188,8 @@ class FlightPlan:
     """GES pan and tilt of each camera, in its own local frame."""
     footprints: np.ndarray
     """(N,) shapely polygons, the ground seen by each frame, in `aoi.crs`."""
+    footprint_surface: str
+    """What the image corners' rays were cut with: the DEM, or the plane through the target."""
     horizon_clamped: np.ndarray
     """(N,) True where a footprint corner ray was lowered to HORIZON_CLAMP_DEG."""
     gsd_m: np.ndarray
@@ -315,11 +328,11 @@ def sample_dem(path: str | Path, lat_deg, lon_deg) -> np.ndarray:
         rows, cols = np.asarray(rows), np.asarray(cols)
         inside = (rows >= 0) & (rows < dataset.height) & (cols >= 0) & (cols < dataset.width)
         heights = np.full(len(lat), np.nan)
-        if inside.any():
-            samples = dataset.sample(zip(x[inside], y[inside], strict=True), indexes=1,
-                                     masked=True)
-            values = np.ma.concatenate([np.ma.atleast_1d(s) for s in samples])
-            heights[inside] = np.ma.filled(values.astype(np.float64), np.nan)
+        if inside.any():  # one read of the window the points span, however large the DEM
+            r0, c0 = rows[inside].min(), cols[inside].min()
+            window = Window(c0, r0, cols[inside].max() - c0 + 1, rows[inside].max() - r0 + 1)
+            block = dataset.read(1, window=window, masked=True).astype(np.float64)
+            heights[inside] = block.filled(np.nan)[rows[inside] - r0, cols[inside] - c0]
     return heights
 
 
@@ -393,7 +406,7 @@ def plan_flight(
     thresholds: Thresholds | None = None,
     *,
     ground_source: str = "given",
-    terrain: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    terrain: Terrain | None = None,
 ) -> FlightPlan:
     """Plan the flight, measure its footprints and refuse it if it will not reconstruct.
 
@@ -424,7 +437,9 @@ def plan_flight(
     pan, tilt = look_angles_deg(geodetic, [aoi.latitude_deg, aoi.longitude_deg, ground_m])
 
     intrinsics = Intrinsics.from_vertical_fov(params.width, params.height, params.fov_deg)
-    corners_enu, clamped = _footprint_corners(c2w, intrinsics)
+    if terrain is not None:
+        _check_clearance(geodetic, terrain)  # before footprints: a buried camera sees nothing
+    corners_enu, clamped = _footprint_corners(c2w, intrinsics, frame, terrain)
     corners_utm = frame.enu_to_utm(corners_enu.reshape(-1, 3))[:, :2].reshape(-1, 4, 2)
     footprints = shapely.convex_hull(shapely.polygons(corners_utm))
 
@@ -445,15 +460,21 @@ def plan_flight(
     plan = FlightPlan(
         aoi=aoi, ground_m=float(ground_m), ground_source=ground_source, params=params,
         frame=frame, c2w_enu=c2w, geodetic=geodetic, pan_deg=pan, tilt_deg=tilt,
-        footprints=footprints, horizon_clamped=clamped, gsd_m=gsd, gsd_along_m=gsd_along,
+        footprints=footprints,
+        footprint_surface=PLANE_SURFACE if terrain is None else DEM_SURFACE,
+        horizon_clamped=clamped, gsd_m=gsd, gsd_along_m=gsd_along,
         overlap_next=overlap, view_step_deg=step, coverage=coverage,
         views_min=int(counts.min()), thresholds=thresholds)
     warnings = _assess(plan, terrain)
     return replace(plan, warnings=tuple(warnings))
 
 
-def _footprint_corners(c2w: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 4, 3) ENU ground points of the image corners and (N,) whether any ray was clamped."""
+def _footprint_corners(c2w: np.ndarray, intrinsics: Intrinsics, frame: LocalFrame,
+                       terrain: Terrain | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 4, 3) ENU ground points of the image corners and (N,) whether any ray was clamped.
+
+    The ground is the horizontal plane through the target, or `terrain` where given: each
+    corner ray then ends where it first goes below the DEM (`_terrain_distance`)."""
     w, h = intrinsics.width, intrinsics.height
     pixels = np.array([[0.0, 0.0, 1.0], [w, 0.0, 1.0], [w, h, 1.0], [0.0, h, 1.0]])
     rays_cam = pixels @ np.linalg.inv(intrinsics.K).T
@@ -466,9 +487,32 @@ def _footprint_corners(c2w: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndar
         horizontal /= np.linalg.norm(horizontal, axis=1, keepdims=True)
         c = math.cos(math.radians(HORIZON_CLAMP_DEG))
         rays[clamp] = np.column_stack([horizontal * c, np.full(len(horizontal), limit)])
-    eyes = c2w[:, None, :3, 3]
+    eyes = np.broadcast_to(c2w[:, None, :3, 3], rays.shape)
     t = -eyes[..., 2] / rays[..., 2]
+    if terrain is not None:
+        t = _terrain_distance(eyes, rays, t, frame, terrain)
     return eyes + t[..., None] * rays, clamp.any(axis=1)
+
+
+def _terrain_distance(eyes: np.ndarray, rays: np.ndarray, flat_t: np.ndarray,
+                      frame: LocalFrame, terrain: Terrain) -> np.ndarray:
+    """Distance along each ray (eyes and unit rays (..., 3), ENU) to where it first goes below
+    the terrain: sampled out to TERRAIN_REACH times its distance to the flat plane, then
+    interpolated between the samples either side. The flat-plane distance where the ray meets
+    no terrain there (outside the DEM, or it stays above it)."""
+    fractions = np.linspace(0.0, TERRAIN_REACH, TERRAIN_SAMPLES + 1)
+    t = flat_t[..., None] * fractions
+    points = eyes[..., None, :] + t[..., None] * rays[..., None, :]
+    lat, lon, height = frame.enu_to_geodetic(points.reshape(-1, 3))
+    above = (height - np.asarray(terrain(lat, lon), dtype=np.float64)).reshape(t.shape)
+    below = above <= 0.0  # NaN (no terrain known) is never below
+    first = np.argmax(below, axis=-1)[..., None]
+    before = np.maximum(first - 1, 0)
+    a0, a1 = (np.take_along_axis(above, i, axis=-1)[..., 0] for i in (before, first))
+    t0, t1 = (np.take_along_axis(t, i, axis=-1)[..., 0] for i in (before, first))
+    share = np.divide(a0, a0 - a1, out=np.zeros_like(a0), where=(a0 - a1) > 0)
+    hit = t0 + share * (t1 - t0)
+    return np.where(below.any(axis=-1) & np.isfinite(hit), hit, flat_t)
 
 
 def _views_per_sample(polygon: BaseGeometry, footprints: np.ndarray) -> np.ndarray:
@@ -528,20 +572,27 @@ def _assess(plan: FlightPlan, terrain) -> list[str]:
         warnings.append(f"{int(plan.horizon_clamped.sum())} frames see the horizon; their "
                         f"footprints are cut {HORIZON_CLAMP_DEG:g} degrees below it")
     if terrain is not None:
-        ground = np.asarray(terrain(plan.geodetic[:, 0], plan.geodetic[:, 1]), dtype=np.float64)
-        clearance = plan.geodetic[:, 2] - ground
-        if np.isfinite(clearance).any():
-            low = int(np.nanargmin(clearance))
-            if clearance[low] <= 0:
-                raise DegenerateInputError(
-                    f"frame {low} is {-clearance[low]:.0f} m below the terrain of the DEM: raise "
-                    "--altitude-m", field="altitude_m")
-            if clearance[low] < MIN_CLEARANCE_M:
-                warnings.append(f"frame {low} passes only {clearance[low]:.0f} m above the "
-                                "terrain of the DEM")
-        if not np.isfinite(clearance).all():
-            warnings.append(f"{int((~np.isfinite(clearance)).sum())} cameras are outside the DEM:"
-                            " their terrain clearance is unchecked")
+        warnings += _check_clearance(plan.geodetic, terrain)
+    return warnings
+
+
+def _check_clearance(geodetic: np.ndarray, terrain: Terrain) -> list[str]:
+    """Refuse cameras below the terrain; warnings for low ones and those outside the DEM."""
+    warnings = []
+    ground = np.asarray(terrain(geodetic[:, 0], geodetic[:, 1]), dtype=np.float64)
+    clearance = geodetic[:, 2] - ground
+    if np.isfinite(clearance).any():
+        low = int(np.nanargmin(clearance))
+        if clearance[low] <= 0:
+            raise DegenerateInputError(
+                f"frame {low} is {-clearance[low]:.0f} m below the terrain of the DEM: raise "
+                "--altitude-m", field="altitude_m")
+        if clearance[low] < MIN_CLEARANCE_M:
+            warnings.append(f"frame {low} passes only {clearance[low]:.0f} m above the "
+                            "terrain of the DEM")
+    if not np.isfinite(clearance).all():
+        warnings.append(f"{int((~np.isfinite(clearance)).sum())} cameras are outside the DEM:"
+                        " their terrain clearance is unchecked")
     return warnings
 
 
@@ -603,8 +654,8 @@ def preview_metadata(plan: FlightPlan) -> dict[str, str]:
         "target": (f"{plan.aoi.latitude_deg:.7f}, {plan.aoi.longitude_deg:.7f}, ground "
                    f"{plan.ground_m:.2f} m ({plan.ground_source})"),
         "heights": "metres above mean sea level (GES altitudes; no geoid applied)",
-        "footprints": ("image corners cut with the horizontal plane through the target; rays "
-                       f"within {HORIZON_CLAMP_DEG:g} deg of the horizon are lowered to it"),
+        "footprints": (f"image corners cut with {plan.footprint_surface}; rays within "
+                       f"{HORIZON_CLAMP_DEG:g} deg of the horizon are lowered to it"),
         "thresholds": (f"refuse below {t.min_overlap:.0%} consecutive overlap or "
                        f"{t.min_coverage:.0%} of the AOI seen by >= {t.min_views} frames or a "
                        f"view step above {t.max_view_step_deg:g} deg; warn below "

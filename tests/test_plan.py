@@ -14,14 +14,16 @@ import rasterio
 import shapely
 from rasterio.transform import from_origin
 
+from forestfuel_core.cameras import Intrinsics
 from forestfuel_core.cli import main
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.esp import read_esp
-from forestfuel_core.geodesy import utm_crs_for
+from forestfuel_core.geodesy import LocalFrame, utm_crs_for
 from forestfuel_core.orbit import heading_tilt_roll_deg
 from forestfuel_core.plan import (
     FlightParams,
     Thresholds,
+    _footprint_corners,
     aoi_from_point,
     ground_from_dem,
     plan_flight,
@@ -274,6 +276,32 @@ def test_dem_nodata_at_the_target_is_an_error(tmp_path):
     with pytest.raises(InputError, match="no elevation at the target") as info:
         ground_from_dem(dem, LAT, LON)
     assert info.value.path == dem
+
+
+def test_footprints_follow_the_dem():
+    """On ground rising 0.2 m per m to the north, each corner ray ends on the slope (checked
+    against the analytic ray-plane cut), so frames looking uphill see less ground than on
+    the flat plane and frames looking downhill more."""
+    aoi = aoi_from_point(LAT, LON, 100.0)
+    frame = LocalFrame(LAT, LON, GROUND)
+
+    def slope(lat, lon):
+        north = frame.geodetic_to_enu(lat, lon, np.full(np.shape(lat), GROUND))[:, 1]
+        return GROUND + 0.2 * north
+
+    params = FlightParams(frames=60)
+    flat = plan_flight(aoi, GROUND, params)
+    hilly = plan_flight(aoi, GROUND, params, terrain=slope)
+    assert "DEM" in hilly.footprint_surface and "plane" in flat.footprint_surface
+    intrinsics = Intrinsics.from_vertical_fov(params.width, params.height, params.fov_deg)
+    corners, _ = _footprint_corners(hilly.c2w_enu, intrinsics, frame, slope)
+    eyes = hilly.c2w_enu[:, None, :3, 3]
+    rays = (corners - eyes) / np.linalg.norm(corners - eyes, axis=-1, keepdims=True)
+    t = (0.2 * eyes[..., 1] - eyes[..., 2]) / (rays[..., 2] - 0.2 * rays[..., 1])
+    np.testing.assert_allclose(corners, eyes + t[..., None] * rays, atol=0.2)  # of ~400 m
+    ratio = shapely.area(hilly.footprints) / shapely.area(flat.footprints)
+    north = hilly.c2w_enu[:, 1, 3] / hilly.params.radius_m  # north: looking south, downhill
+    assert (ratio[north > 0.5] > 1.1).all() and (ratio[north < -0.5] < 0.9).all()
 
 
 def test_camera_inside_a_hill_is_refused(tmp_path):
