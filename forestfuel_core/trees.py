@@ -20,6 +20,7 @@ import pyproj
 import rasterio
 import rasterio.features
 import shapely
+from scipy import ndimage
 
 from forestfuel_core import fuel, rasters
 from forestfuel_core.atomic import atomic_file
@@ -40,7 +41,8 @@ FIXED_GPKG_DATE = "2000-01-01T00:00:00.000Z"
 """GeoPackages record a modification time; a fixed one keeps reruns byte-identical."""
 
 CROWN_COLUMNS = ("tree_id", "height_max_m", "height_mean_m", "height_std_m", "area_m2",
-                 "area_corrected_m2", "crown_diameter_m", "species", "lai", "fuel_kg")
+                 "area_corrected_m2", "crown_diameter_m", "species", "lai", "fuel_kg",
+                 "at_survey_edge")
 
 
 @dataclass
@@ -104,6 +106,7 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
         "species": species.astype(str),
         "lai": lai,
         "fuel_kg": fuel_kg,
+        "at_survey_edge": crowns_at_survey_edge(crowns),
     }
     crowns_gdf = gpd.GeoDataFrame(columns, geometry=gpd.GeoSeries(polygons, crs=grid.crs))
     x, y = grid.cell_centers(crowns.top_rows, crowns.top_cols)
@@ -111,6 +114,7 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
         {"tree_id": columns["tree_id"], "height_m": stats["height_max_m"]},
         geometry=gpd.GeoSeries(shapely.points(x, y), crs=grid.crs))
     totals = fuel.stand_totals(species, area_corrected, lai, fuel_kg, footprint_m2)
+    totals["trees_at_survey_edge"] = int(np.count_nonzero(columns["at_survey_edge"]))
     report(1.0, f"{crowns.count} trees, {totals['fuel_load_t']:.1f} t fuel")
     return TreeInventory(crowns_gdf, tops_gdf, crowns.labels, grid, footprint_m2,
                          float(latitude_deg), totals)
@@ -141,6 +145,17 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
         "crown_diameter_m": 2.0 * np.sqrt(area / np.pi),
         "apex_slope": crown_apex_slope(crowns, area, cell_size_m),
     }
+
+
+def crowns_at_survey_edge(crowns: Crowns) -> np.ndarray:
+    """(n,) True for the crowns that touch the edge of the data: a cell 8-adjacent to a
+    no-data cell of the CHM or to the raster's border. The survey cuts such crowns, so their
+    area and fuel are lower bounds (and at a reconstruction's sparse rim, some are noise)."""
+    outside = np.pad(~np.isfinite(crowns.surface), 1, constant_values=True)
+    near_edge = ndimage.binary_dilation(outside, structure=np.ones((3, 3), bool))[1:-1, 1:-1]
+    edge = np.zeros(crowns.count + 1, dtype=bool)
+    edge[np.unique(crowns.labels[near_edge])] = True
+    return edge[1:]
 
 
 def crown_apex_slope(crowns: Crowns, area_m2: np.ndarray, cell_size_m: float,

@@ -65,6 +65,29 @@ def test_crowns_table(stand_inventory):
     assert np.allclose(tops.height_m, crowns.height_max_m)
 
 
+def test_crowns_cut_by_the_survey_are_flagged(tmp_path):
+    """A dome crown inside the data, one cut by the raster's border and one beside a no-data
+    patch: only the last two are at the survey's edge; the flag survives trees.gpkg."""
+    rows, cols = np.mgrid[0:80, 0:120] * 0.5
+
+    def dome(x0, y0):
+        return np.clip(10.0 - ((cols - x0) ** 2 + (rows - y0) ** 2) / 2.0, 0.0, None)
+
+    chm = np.maximum.reduce([dome(20.0, 20.0), dome(50.0, 20.0), dome(40.0, 1.0)])
+    chm[:, 108:] = np.nan  # no data from x = 54 m on, beside the second crown's edge
+    grid = GridSpec(500_000.0, 5_000_040.0, 0.5, 120, 80, UTM32)
+    inventory = delineate_trees(chm.astype(np.float32), grid, config=Config())
+    crowns = inventory.crowns
+    interior = (crowns.geometry.centroid.x - grid.x_min - 20.0).abs() < 2.0
+    assert len(crowns) == 3 and interior.sum() == 1
+    assert crowns.at_survey_edge.tolist() == (~interior).tolist()
+    assert inventory.totals["trees_at_survey_edge"] == 2
+    write_tree_outputs(inventory, tmp_path)
+    back = gpd.read_file(tmp_path / "trees.gpkg", layer="tree_crowns")
+    assert back.at_survey_edge.dtype == bool
+    assert back.at_survey_edge.tolist() == crowns.at_survey_edge.tolist()
+
+
 def test_polygons_are_valid_disjoint_and_match_the_labels(stand_inventory):
     inventory, _ = stand_inventory
     geometry = inventory.crowns.geometry.to_numpy()
