@@ -5,11 +5,15 @@ from __future__ import annotations
 import pytest
 from qgis.core import (
     QgsApplication,
+    QgsExpression,
+    QgsExpressionContext,
+    QgsFeature,
     QgsProcessingContext,
     QgsProcessingFeedback,
     QgsProcessingOutputLayerDefinition,
     QgsProject,
     QgsRasterLayer,
+    QgsSymbolLayer,
     QgsVectorLayer,
 )
 
@@ -17,7 +21,7 @@ from plugin.styles import StyleLoader, style_path
 
 LAYERS = {
     "crowns": ("Polygon?crs=EPSG:32633&field=tree_id:integer&field=species:string"
-               "&field=fuel_kg:double", "categorizedSymbol"),
+               "&field=fuel_kg:double&field=at_survey_edge:boolean", "categorizedSymbol"),
     "treetops": ("Point?crs=EPSG:32633&field=tree_id:integer", "singleSymbol"),
     "cameras": ("Point?crs=EPSG:32633&field=frame:integer", "singleSymbol"),
     "flight_path": ("LineString?crs=EPSG:32633", "singleSymbol"),
@@ -52,6 +56,17 @@ def test_crowns_by_species_with_fuel_labels():
         "conifer", "broadleaf"}
     assert layer.labelsEnabled()
     assert "fuel_kg" in layer.labeling().settings().fieldName
+    context = QgsExpressionContext()
+    feature = QgsFeature(layer.fields())
+    for category in layer.renderer().categories():  # dashed where the survey cuts the crown
+        outline = category.symbol().symbolLayer(0).dataDefinedProperties().property(
+            QgsSymbolLayer.PropertyStrokeStyle)
+        assert outline.isActive()
+        expression = QgsExpression(outline.expressionString())
+        for at_edge, style in ((True, "dash"), (False, "solid")):
+            feature["at_survey_edge"] = at_edge
+            context.setFeature(feature)
+            assert expression.evaluate(context) == style
 
 
 def test_chm_style_is_a_height_ramp(small_chm):
