@@ -84,6 +84,10 @@ class RasterConfig:
     relative_threshold: float = 0.15
     """Relative rule: the share of the normalised height range above which a cell is canopy
     (paper: "typically 0.15")."""
+    min_relative_density: float = 0.2
+    """Cells whose surroundings (1 m radius) hold fewer points than this share of the
+    cloud's median are left without data: the sparse rim of an image reconstruction, seen
+    only at grazing angles, holds noise rather than canopy (0 keeps every cell)."""
     fill_holes: bool = True
     """Fill empty CHM cells before segmentation (unfilled holes fragment tree cores); a hole
     that reaches a cell below min_height_m fills no higher than its lowest rim cell, so that
@@ -273,7 +277,7 @@ def preset(name: str) -> Config:
             preset="paper",
             align=AlignConfig(robust=False),
             raster=RasterConfig(leveling="pca", terrain="lowest", canopy_threshold="relative",
-                                fill_holes=False),
+                                min_relative_density=0.0, fill_holes=False),
             segmentation=SegmentationConfig(method="core_watershed", min_tree_height_m=0.0,
                                             smoothing_sigma_m=0.0, watershed_halo_m=0.0),
             fuel=FuelConfig(species_rule="height_stats"),

@@ -11,6 +11,8 @@ coarse grid of the lowest points, interpolated under the canopy by harmonic inpa
 before segmentation (method.md section 4: unfilled holes fragment tree cores); a hole that
 reaches the ground fills no higher than its lowest rim cell (`fill_holes`), so that ground
 the cameras could not see beside a crown does not become crown.
+Cells whose neighbourhood holds only a small share of the cloud's typical point density
+(`sparse_cells`: the grazing-angle rim of an image reconstruction) are left without data.
 
 Arrays are north-up (row 0 is the grid's northern edge), float32, NaN where there is no data.
 """
@@ -419,6 +421,25 @@ def _interpolate_ground(coarse: np.ndarray, ground: np.ndarray, factor: int,
     return coarse_dtm if factor == 1 else _upsample(coarse_dtm, factor, shape)
 
 
+SPARSE_RADIUS_M = 1.0
+"""Radius of the neighbourhood over which `sparse_cells` measures the point density."""
+
+
+def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: float
+                 ) -> np.ndarray:
+    """bool grid: cells whose neighbourhood (SPARSE_RADIUS_M, a square window) holds fewer
+    than `min_relative_density` times the median point count of such neighbourhoods over
+    the cloud. Their few points are not enough to trust for a canopy height."""
+    if min_relative_density <= 0:
+        return np.zeros(count.shape, dtype=bool)
+    size = 2 * max(1, round(SPARSE_RADIUS_M / cell_size_m)) + 1
+    local = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="constant")
+    occupied = local > 0
+    if not occupied.any():
+        return np.zeros(count.shape, dtype=bool)
+    return occupied & (local < min_relative_density * float(np.median(local[occupied])))
+
+
 def fill_holes(surface: np.ndarray, max_distance_cells: float,
                ground_below: float = -math.inf) -> np.ndarray:
     """Fill NaN cells from their neighbours; a hole that reaches the ground fills no higher.
@@ -535,7 +556,9 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     info: dict[str, Any] = {"point_count": total,
                             "nonfinite_points_dropped": points.nonfinite_count,
                             "empty_cells": int(np.count_nonzero(points.count == 0))}
-    surface = points.z_max.astype(np.float64)
+    sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
+    info["sparse_cells"] = int(np.count_nonzero(sparse))
+    surface = np.where(sparse, np.nan, points.z_max.astype(np.float64))
     if config.height_normalized:
         terrain = np.zeros(grid.shape)
     elif config.terrain == "lowest":

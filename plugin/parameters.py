@@ -58,6 +58,8 @@ WORDING = {
     "raster.min_height_m": "Minimum canopy height (absolute rule)",
     "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
                                  "range (relative rule)",
+    "raster.min_relative_density": "Leave no-data where the point density is below this share "
+                                   "of the cloud's median (0: keep every cell)",
     "raster.fill_holes": "Fill empty CHM cells before segmentation (a hole that reaches the "
                          "ground fills at ground level)",
     "raster.fill_max_distance_m": "Leave no-data where the nearest point is farther than",

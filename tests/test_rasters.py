@@ -22,6 +22,7 @@ from forestfuel_core.rasters import (
     progressive_morphological_ground,
     rasterize_points,
     scan_cloud,
+    sparse_cells,
 )
 from tests.synthetic_stand import chunked, make_stand, sample_points
 
@@ -168,6 +169,31 @@ def test_inverse_distance_fill_without_a_ground_level_spreads_the_crown():
     chm = crown_beside_ground(slice(8, 14))
     spread = fill_holes(chm, 6.0)
     assert (spread[4:12, 10:14] > 2.0).any()  # what the ground cap prevents
+
+
+def test_sparse_cells_are_those_with_a_fraction_of_the_typical_density():
+    count = np.full((60, 60), 20, dtype=np.uint32)
+    count[:, 45:] = 1  # a rim with a twentieth of the points
+    sparse = sparse_cells(count, 0.25, 0.2)
+    assert not sparse[:, :40].any() and sparse[:, 50:].all()
+    assert not sparse_cells(np.full((30, 30), 3, dtype=np.uint32), 0.25, 0.2).any()
+    assert not sparse_cells(count, 0.25, 0.0).any()  # 0 keeps every cell
+
+
+def test_noise_in_a_sparse_rim_does_not_become_canopy():
+    """A dense flat ground with a sparse rim (1 point per 4 m2) holding one point 3 m up:
+    without the density rule that point is a canopy cell, with it the rim is no data."""
+    rng = np.random.default_rng(5)
+    dense = np.column_stack([rng.uniform(0, 30, 27_000), rng.uniform(0, 30, 27_000),
+                             np.zeros(27_000)])
+    rim = np.column_stack([rng.uniform(30, 40, 75), rng.uniform(0, 30, 75), np.zeros(75)])
+    rim[0] = [35.0, 15.0, 3.0]
+    xyz = np.vstack([dense, rim]) + [500_000.0, 5_000_000.0, 0.0]  # z: height above ground
+    kept = canopy_rasters(chunked(xyz), UTM33,
+                          RasterConfig(height_normalized=True, min_relative_density=0.0))
+    ruled = canopy_rasters(chunked(xyz), UTM33, RasterConfig(height_normalized=True))
+    assert kept.canopy.sum() == 1 and not ruled.canopy.any()
+    assert ruled.info["sparse_cells"] > 0 and kept.info["sparse_cells"] == 0
 
 
 def test_height_normalized_input_has_zero_terrain():
