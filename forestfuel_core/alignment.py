@@ -330,7 +330,7 @@ def write_alignment(out_dir: str | Path, track: CameraTrack, recon: Reconstructi
             laz.write(chunk)
             if ply is not None:
                 ply.write(chunk)
-        report = alignment_record(track, recon, result, config, point_count=laz.count,
+        report = alignment_record(track, recon, result, config, crs, point_count=laz.count,
                                   outputs=[CLOUD_LAZ, *([CLOUD_PLY] if write_ply else [])])
         (stage / ALIGNMENT_JSON).write_text(json.dumps(report, indent=2) + "\n",
                                             encoding="utf-8")
@@ -338,10 +338,11 @@ def write_alignment(out_dir: str | Path, track: CameraTrack, recon: Reconstructi
 
 
 def alignment_record(track: CameraTrack, recon: Reconstruction, result: AlignmentResult,
-                     config: Config, *, point_count: int, outputs: list[str]) -> dict:
-    """What alignment.json holds: the fit, the CRS and frame, inputs and parameters."""
+                     config: Config, crs: pyproj.CRS, *, point_count: int,
+                     outputs: list[str]) -> dict:
+    """What alignment.json holds: the fit, the CRS (`crs`) and frame, inputs and
+    parameters."""
     frame = track.frame
-    crs = output_crs(config.align, frame)
     matched = set() if result.track_indices is None else set(result.track_indices.tolist())
     names = track.frame_names()
     return {

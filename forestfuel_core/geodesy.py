@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from pathlib import Path
 
 import numpy as np
 import pyproj
@@ -42,10 +43,6 @@ class LocalFrame:
         """The WGS84 UTM zone that holds the anchor (EPSG 326zz north, 327zz south)."""
         return utm_crs_for(self.lat0_deg, self.lon0_deg)
 
-    @cached_property
-    def _geodetic_to_utm(self) -> pyproj.Transformer:
-        return pyproj.Transformer.from_crs("EPSG:4326", self.utm_crs, always_xy=True)
-
     def geodetic_to_enu(self, lat_deg, lon_deg, h_m) -> np.ndarray:
         """WGS84 latitude, longitude (degrees) and height (m) -> (N, 3) east, north, up (m)."""
         lat, lon, h = _float_arrays(lat_deg, lon_deg, h_m)
@@ -58,12 +55,6 @@ class LocalFrame:
         lon, lat, h = transform_points(self._to_enu, enu[:, 0], enu[:, 1], enu[:, 2],
                                  direction=pyproj.enums.TransformDirection.INVERSE)
         return lat, lon, h
-
-    def geodetic_to_utm(self, lat_deg, lon_deg, h_m) -> np.ndarray:
-        """Latitude, longitude, height -> (N, 3) UTM easting, northing (m) and the same height."""
-        lat, lon, h = _float_arrays(lat_deg, lon_deg, h_m)
-        x, y = transform_points(self._geodetic_to_utm, lon, lat)
-        return np.column_stack([x, y, h])
 
     @cached_property
     def _enu_to_utm(self) -> pyproj.Transformer:
@@ -81,8 +72,8 @@ class LocalFrame:
     def enu_to_utm(self, enu) -> np.ndarray:
         """(N, 3) ENU -> (N, 3) UTM easting, northing and height above the input datum (m).
 
-        Exact: ENU -> geodetic -> UTM in one PROJ pipeline (the steps of `enu_to_geodetic`
-        then `geodetic_to_utm`, ~6x faster on large clouds); no flat-Earth approximation.
+        Exact: ENU -> geodetic -> UTM in one PROJ pipeline (~6x faster on large clouds than
+        `enu_to_geodetic` followed by a WGS84 -> UTM transform); no flat-Earth approximation.
         """
         enu = np.atleast_2d(np.asarray(enu, dtype=np.float64))
         x, y, h = transform_points(self._enu_to_utm, enu[:, 0], enu[:, 1], enu[:, 2])
@@ -112,19 +103,22 @@ def utm_crs_for(lat_deg: float, lon_deg: float) -> pyproj.CRS:
     return pyproj.CRS.from_epsg((32600 if lat_deg >= 0 else 32700) + zone)
 
 
-def projected_crs(value: str | pyproj.CRS, field: str) -> pyproj.CRS:
+def projected_crs(value: str | pyproj.CRS, field: str,
+                  path: str | Path | None = None) -> pyproj.CRS:
     """`value` (an EPSG code such as "EPSG:25832", WKT or a PROJ string) as a CRS that
-    rasters and areas can use: projected, in metres. InputError naming `field` otherwise."""
+    rasters and areas can use: projected, in metres. InputError naming `field` (and `path`,
+    the file it came from) otherwise."""
     try:
         crs = pyproj.CRS.from_user_input(value)
     except pyproj.exceptions.CRSError as exc:
-        raise InputError(f"not a CRS: {value!r} ({exc})", field=field) from exc
+        raise InputError(f"not a CRS: {value!r} ({exc})", path, field) from exc
     if not crs.is_projected:
-        raise InputError(f"{crs.name} is not a projected CRS; rasters and areas need one in "
-                         "metres (e.g. a UTM zone)", field=field)
+        kind = " (it is geographic)" if crs.is_geographic else ""
+        raise InputError(f"{crs.name} is not a projected CRS{kind}; rasters and areas need one "
+                         "in metres (e.g. a UTM zone)", path, field)
     unit = crs.axis_info[0].unit_name if crs.axis_info else "metre"
     if unit not in ("metre", "meter"):
-        raise InputError(f"{crs.name} is in {unit}; rasters and areas need metres", field=field)
+        raise InputError(f"{crs.name} is in {unit}; rasters and areas need metres", path, field)
     return crs
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pyproj
 import rasterio
 import rasterio.shutil
 from rasterio.errors import RasterioIOError
@@ -19,6 +18,7 @@ from rasterio.io import MemoryFile
 
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
+from forestfuel_core.geodesy import projected_crs
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.rasters import CanopyRasters
 
@@ -92,14 +92,7 @@ def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
         if dataset.crs is None:
             raise InputError("the CHM has no CRS; assign its projected CRS (e.g. gdal_edit.py "
                              "-a_srs EPSG:326xx)", path, "crs")
-        crs = pyproj.CRS.from_wkt(dataset.crs.to_wkt())
-        if not crs.is_projected:
-            raise InputError(f"the CRS {crs.name} is geographic; a CHM must be in a projected "
-                             "CRS in metres (e.g. UTM)", path, "crs")
-        crs_unit = crs.axis_info[0].unit_name if crs.axis_info else "metre"
-        if crs_unit not in ("metre", "meter"):
-            raise InputError(f"the CRS {crs.name} is in {crs_unit}; a CHM must be in metres",
-                             path, "crs")
+        crs = projected_crs(dataset.crs.to_wkt(), "crs", path)
         t = dataset.transform
         if t.b != 0 or t.d != 0:
             raise InputError("the raster is rotated; warp it north-up first", path, "transform")

@@ -50,7 +50,9 @@ def test_track_writes_cameras_and_flight_path(tmp_path, capsys):
     assert np.allclose(cams["fov_deg"], 40.0)
     # The geometry is the camera in UTM, z = altitude above sea level.
     track = read_track(path)
-    expected = track.frame.geodetic_to_utm(*track.geodetic.T)
+    lat, lon, alt = track.geodetic.T
+    to_utm = pyproj.Transformer.from_crs("EPSG:4326", track.frame.utm_crs, always_xy=True)
+    expected = np.column_stack([*to_utm.transform(lon, lat), alt])
     xyz = np.column_stack([cams.geometry.x, cams.geometry.y, cams.geometry.z])
     assert np.allclose(xyz, expected, atol=1e-6)
     assert np.allclose(cams["alt_m"], 150.0 + 300.0, atol=0.1)
