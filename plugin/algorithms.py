@@ -33,6 +33,7 @@ from qgis.core import (
 )
 
 from .algorithm import Delivery, ForestFuelAlgorithm, OutputLayer, ReportValue
+from .parameters import crs_argument
 
 GEOPACKAGE = "GeoPackage (*.gpkg)"
 CROWNS_LAYER = "tree_crowns"
@@ -121,11 +122,11 @@ class ImportTrack(ForestFuelAlgorithm):
 
     def engine_arguments(self, parameters, context, feedback, stage):
         footage = self.parameterAsFile(parameters, "FOOTAGE", context)
-        crs = self.parameterAsCrs(parameters, "OUT_CRS", context)
+        crs = crs_argument(self.parameterAsCrs(parameters, "OUT_CRS", context))
         return [self.parameterAsFile(parameters, "TRACK", context),
                 "--out", str(stage / "cameras.gpkg"),
                 *(["--footage", footage] if footage else []),
-                *(["--out-crs", crs.authid() or crs.toWkt()] if crs.isValid() else []),
+                *(["--out-crs", crs] if crs else []),
                 *(["--require-frames"] if self.parameterAsBoolean(parameters, "REQUIRE_FRAMES",
                                                                   context) else [])]
 
@@ -260,10 +261,8 @@ class CanopyHeightModel(ForestFuelAlgorithm):
     def engine_arguments(self, parameters, context, feedback, stage):
         arguments = ["--cloud", self.parameterAsFile(parameters, "CLOUD", context),
                      "--out", str(stage / "canopy")]
-        crs = self.parameterAsCrs(parameters, "CRS", context)
-        if crs.isValid():
-            arguments += ["--crs", crs.authid()]
-        return arguments
+        crs = crs_argument(self.parameterAsCrs(parameters, "CRS", context))
+        return arguments + (["--crs", crs] if crs else [])
 
 
 class SegmentCrowns(ForestFuelAlgorithm):
@@ -438,8 +437,8 @@ class Pipeline(ForestFuelAlgorithm):
     def engine_arguments(self, parameters, context, feedback, stage):
         if parameters.get("CLOUD") not in (None, ""):
             arguments = ["--cloud", self.parameterAsFile(parameters, "CLOUD", context)]
-            crs = self.parameterAsCrs(parameters, "CRS", context)
-            arguments += ["--crs", crs.authid()] if crs.isValid() else []
+            crs = crs_argument(self.parameterAsCrs(parameters, "CRS", context))
+            arguments += ["--crs", crs] if crs else []
         else:
             arguments = ["--chm", raster_file(self, parameters, "CHM", context)]
         return [*arguments, "--out", str(stage / "run")]

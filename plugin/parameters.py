@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from qgis.core import (
+    QgsCoordinateReferenceSystem,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterCrs,
     QgsProcessingParameterDefinition,
@@ -204,8 +205,7 @@ class ConfigParameter:
     def engine_value(self, algorithm, parameters: dict, context) -> Any:
         """The value the user chose, typed as the engine's configuration expects it."""
         if self.is_crs:
-            crs = algorithm.parameterAsCrs(parameters, self.name, context)
-            return (crs.authid() or crs.toWkt()) if crs.isValid() else ""
+            return crs_argument(algorithm.parameterAsCrs(parameters, self.name, context))
         if self.choices:
             return self.choices[algorithm.parameterAsEnum(parameters, self.name, context)]
         if isinstance(self.default, bool):
@@ -215,6 +215,12 @@ class ConfigParameter:
         if isinstance(self.default, float):
             return algorithm.parameterAsDouble(parameters, self.name, context)
         return algorithm.parameterAsString(parameters, self.name, context)
+
+
+def crs_argument(crs: QgsCoordinateReferenceSystem) -> str:
+    """A QGIS CRS as the engine reads one: its authority code (EPSG:25832), else its WKT
+    (a custom CRS has no code); "" when none was chosen."""
+    return (crs.authid() or crs.toWkt()) if crs.isValid() else ""
 
 
 def config_parameters(engine_config: dict[str, Any], sections: tuple[str, ...]
