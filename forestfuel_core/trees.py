@@ -150,7 +150,7 @@ def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray
 def crowns_at_survey_edge(crowns: Crowns) -> np.ndarray:
     """(n,) True for the crowns that touch the edge of the data: a cell 8-adjacent to a
     no-data cell of the CHM or to the raster's border. The survey cuts such crowns, so their
-    area and fuel are lower bounds (and at a reconstruction's sparse rim, some are noise)."""
+    area and fuel are lower bounds."""
     outside = np.pad(~np.isfinite(crowns.surface), 1, constant_values=True)
     near_edge = ndimage.binary_dilation(outside, structure=np.ones((3, 3), bool))[1:-1, 1:-1]
     edge = np.zeros(crowns.count + 1, dtype=bool)

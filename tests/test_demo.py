@@ -23,14 +23,11 @@ from forestfuel_core.synth import (
     StandSpec,
     read_scene_summary,
 )
+from tests.ges_scenes import TINY
 
 MEDIUM = SceneSpec(
     stand=StandSpec(size_m=60.0, n_trees=45, seed=0),
     orbit=OrbitSpec(frames=32, width=480, height=270, fov_vertical_deg=26.6),
-)
-TINY = SceneSpec(
-    stand=StandSpec(size_m=24.0, n_trees=6, seed=2),
-    orbit=OrbitSpec(frames=12, width=160, height=90, fov_vertical_deg=9.0),
 )
 
 

@@ -33,16 +33,13 @@ from forestfuel_core.synth import (
     read_truth,
     write_synthetic_export,
 )
+from tests.ges_scenes import TINY
 
 # Same camera distance and focal length (571 px) as the default 640 x 360 orbit, so the same
 # ground sampling distance (0.28 m), on a quarter of the pixels.
 SMALL = SceneSpec(
     stand=StandSpec(size_m=40.0, n_trees=20, seed=7),
     orbit=OrbitSpec(frames=24, width=320, height=180, fov_vertical_deg=17.86),
-)
-TINY = SceneSpec(
-    stand=StandSpec(size_m=24.0, n_trees=6, seed=2),
-    orbit=OrbitSpec(frames=12, width=160, height=90, fov_vertical_deg=9.0),
 )
 NAME = SMALL.name
 
