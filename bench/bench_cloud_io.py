@@ -26,8 +26,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from forestfuel_core import cloud_io  # noqa: E402
-from forestfuel_core.cloud_io import CloudChunk  # noqa: E402
+from forestfuel_core.io import clouds as cloud_io  # noqa: E402
+from forestfuel_core.io.clouds import CloudChunk  # noqa: E402
 
 WRITE_CHUNK = 2_000_000
 
@@ -91,10 +91,10 @@ def timed_child(mode: str, path: Path) -> tuple[float, float]:
 
 def make_align_input(folder: Path, n_points: int) -> Path:
     """A GES orbit and a Pi-Long folder in a Sim3 frame (scale 0.05) with n_points points."""
+    from forestfuel_core.acquisition.ges import write_tracking_json
+    from forestfuel_core.acquisition.orbit import orbit_c2w
     from forestfuel_core.geodesy import LocalFrame
-    from forestfuel_core.ges import write_tracking_json
-    from forestfuel_core.orbit import orbit_c2w
-    from forestfuel_core.sim3 import Sim3
+    from forestfuel_core.georef.sim3 import Sim3
 
     frame = LocalFrame(46.55, 7.98, 420.0)
     c2w = orbit_c2w(120, 300.0, 160.0)

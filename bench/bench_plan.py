@@ -10,8 +10,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from forestfuel_core.esp import read_esp, write_esp
-from forestfuel_core.plan import FlightParams, aoi_from_point, plan_flight, write_preview
+from forestfuel_core.acquisition.esp import read_esp, write_esp
+from forestfuel_core.acquisition.plan import (
+    FlightParams,
+    aoi_from_point,
+    plan_flight,
+    write_preview,
+)
 
 
 def timed(fn, *args, **kwargs):

@@ -25,8 +25,8 @@ import pyproj
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from forestfuel_core.canopy.rasterize import BLOCK_POINTS, SurfaceAccumulator  # noqa: E402
 from forestfuel_core.grid import GridSpec  # noqa: E402
-from forestfuel_core.rasters import BLOCK_POINTS, SurfaceAccumulator  # noqa: E402
 from tests.synthetic_stand import ORIGIN_E, ORIGIN_N, make_stand, write_stand_laz  # noqa: E402
 
 UTM33 = pyproj.CRS.from_epsg(32633)

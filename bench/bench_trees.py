@@ -20,16 +20,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from forestfuel_core.canopy.chm import canopy_mask, fill_chm  # noqa: E402
 from forestfuel_core.config import preset  # noqa: E402
-from forestfuel_core.evaluation import match_treetops  # noqa: E402
-from forestfuel_core.rasters import canopy_mask, fill_chm  # noqa: E402
-from forestfuel_core.segmentation import segment_crowns  # noqa: E402
-from forestfuel_core.trees import (  # noqa: E402
-    crown_polygons,
-    crown_statistics,
-    delineate_trees,
-    write_tree_outputs,
-)
+from forestfuel_core.fuel.inventory import delineate_trees, write_tree_outputs  # noqa: E402
+from forestfuel_core.synthetic.evaluation import match_treetops  # noqa: E402
+from forestfuel_core.trees.crowns import segment_crowns  # noqa: E402
+from forestfuel_core.trees.metrics import crown_polygons, crown_statistics  # noqa: E402
 from tests.synthetic_stand import make_stand, photogrammetric_chm  # noqa: E402
 
 

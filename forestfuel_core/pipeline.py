@@ -13,7 +13,6 @@ the same files: no timestamps, fixed GeoPackage dates, stable ordering.
 from __future__ import annotations
 
 import json
-import platform
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict
@@ -23,23 +22,24 @@ from typing import Any
 import numpy as np
 import pyproj
 
-from forestfuel_core import __version__, cloud_io
-from forestfuel_core.atomic import atomic_file, atomic_output_dir
-from forestfuel_core.config import Config, RasterConfig
-from forestfuel_core.errors import InputError
-from forestfuel_core.grid import GridSpec
-from forestfuel_core.progress import Progress
-from forestfuel_core.raster_io import read_chm, write_canopy_rasters, write_cog
-from forestfuel_core.rasters import (
+from forestfuel_core import __version__
+from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.canopy.chm import (
     CanopyRasters,
-    ChunkSource,
     canopy_mask,
     canopy_rasters,
     fill_chm,
+    write_canopy_rasters,
 )
+from forestfuel_core.canopy.rasterize import ChunkSource
+from forestfuel_core.config import Config, RasterConfig
+from forestfuel_core.errors import InputError
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.io import clouds
+from forestfuel_core.io.rasters import read_chm, write_cog
+from forestfuel_core.io.summary import REPORT_FILE, SUMMARY_FILE, versions, write_summary
+from forestfuel_core.progress import Progress
 
-SUMMARY_FILE = "summary.json"
-REPORT_FILE = "report.png"
 GROUND_CLASS = 2
 """The ASPRS LAS class of ground points."""
 
@@ -60,8 +60,8 @@ def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config:
               progress: Progress | None = None) -> dict[str, Any]:
     """GES track + reconstruction -> Sim3 into metres and UTM (cloud.laz, alignment.json),
     then everything `run_cloud` writes, in one atomic folder."""
-    from forestfuel_core.alignment import align_reconstruction, write_alignment
-    from forestfuel_core.ges import read_track
+    from forestfuel_core.acquisition.ges import read_track
+    from forestfuel_core.georef.alignment import align_reconstruction, write_alignment
     from forestfuel_core.reconstruction.readers import read_reconstruction
 
     progress = progress or Progress()
@@ -126,17 +126,17 @@ def make_canopy(cloud: str | Path, out_dir: str | Path, config: Config, *,
     return rasters
 
 
-def cloud_source(path: Path) -> tuple[ChunkSource, cloud_io.CloudInfo, tuple | None]:
+def cloud_source(path: Path) -> tuple[ChunkSource, clouds.CloudInfo, tuple | None]:
     """A re-iterable chunk source over a cloud file, its header facts, and its bounds when the
     header holds them (LAS/LAZ), so the rasteriser needs one pass instead of two."""
-    info = cloud_io.read_cloud_info(path)
+    info = clouds.read_cloud_info(path)
     bounds = None
     if info.format in ("las", "laz"):
-        mins, maxs = cloud_io.cloud_bounds(path)
+        mins, maxs = clouds.cloud_bounds(path)
         bounds = (float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1]))
 
     def chunks() -> Iterator[np.ndarray]:
-        for chunk in cloud_io.iter_xyz_chunks(path):
+        for chunk in clouds.iter_xyz_chunks(path):
             yield chunk.xyz
 
     return chunks, info, bounds
@@ -145,7 +145,7 @@ def cloud_source(path: Path) -> tuple[ChunkSource, cloud_io.CloudInfo, tuple | N
 def ground_class_source(path: Path) -> ChunkSource:
     """A re-iterable chunk source over the points of a LAS/LAZ file classified as ground."""
     def chunks() -> Iterator[np.ndarray]:
-        for chunk in cloud_io.iter_xyz_chunks(path):
+        for chunk in clouds.iter_xyz_chunks(path):
             yield chunk.xyz[chunk.classification == GROUND_CLASS]
 
     return chunks
@@ -188,7 +188,8 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
                        alignment: dict[str, Any] | None = None) -> dict[str, Any]:
     # imported here: the CLI imports every command module at start-up, and `canopy` and
     # `config` should not pay for geopandas and matplotlib
-    from forestfuel_core import report, trees
+    from forestfuel_core.fuel import inventory as trees
+    from forestfuel_core.io import report
 
     on_progress = progress.start("trees", "segmenting crowns")
     inventory = trees.delineate_trees(chm_m, grid, canopy, config=config,
@@ -226,7 +227,8 @@ def redraw_report(folder: str | Path) -> Path:
     import geopandas as gpd
     import rasterio
 
-    from forestfuel_core import report, trees
+    from forestfuel_core.fuel import inventory as trees
+    from forestfuel_core.io import report
 
     folder = Path(folder)
     needed = [folder / name for name in ("chm.tif", trees.LABELS_FILE, trees.TREES_FILE,
@@ -244,29 +246,6 @@ def redraw_report(folder: str | Path) -> Path:
     tops = gpd.read_file(needed[2], layer=trees.TOPS_LAYER, engine="pyogrio")
     summary = json.loads(needed[3].read_text(encoding="utf-8"))
     return report.write_report(folder / REPORT_FILE, chm_m, grid, labels, tops, summary)
-
-
-def write_summary(path: str | Path, summary: dict[str, Any]) -> Path:
-    """summary.json (indented, one trailing newline), atomically."""
-    with atomic_file(path) as tmp:
-        tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    return Path(path)
-
-
-def versions() -> dict[str, str]:
-    """Versions of ForestFuel and of the libraries whose results it depends on."""
-    import geopandas
-    import rasterio
-    import scipy
-    import shapely
-    import skimage
-
-    return {"forestfuel": __version__, "python": platform.python_version(),
-            "numpy": np.__version__, "scipy": scipy.__version__,
-            "scikit-image": skimage.__version__, "rasterio": rasterio.__version__,
-            "gdal": rasterio.__gdal_version__, "pyproj": pyproj.__version__,
-            "proj": pyproj.proj_version_str, "shapely": shapely.__version__,
-            "geopandas": geopandas.__version__}
 
 
 def _choose_crs(cloud: Path, file_crs: pyproj.CRS | None, option: pyproj.CRS | str | None,

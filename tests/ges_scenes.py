@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from forestfuel_core.synth import OrbitSpec, SceneSpec, StandSpec
+from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec
 
 TINY = SceneSpec(
     stand=StandSpec(size_m=24.0, n_trees=6, seed=2),

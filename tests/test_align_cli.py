@@ -14,13 +14,13 @@ import pyproj
 import pytest
 from scipy.spatial.transform import Rotation
 
-from forestfuel_core import cloud_io
+from forestfuel_core.acquisition.ges import write_tracking_json
+from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.cli import main
-from forestfuel_core.cloud_io import CloudChunk
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.ges import write_tracking_json
-from forestfuel_core.orbit import orbit_c2w
-from forestfuel_core.sim3 import Sim3
+from forestfuel_core.georef.sim3 import Sim3
+from forestfuel_core.io import clouds as cloud_io
+from forestfuel_core.io.clouds import CloudChunk
 
 RADIUS_M = 300.0
 N_FRAMES = 60
@@ -293,7 +293,7 @@ def test_refuses_fewer_than_three_frames(tmp_path, capsys):
 def test_refuses_collinear_flight(tmp_path, capsys):
     frame = LocalFrame(46.5, 7.9, 400.0)
     eye = np.column_stack([np.linspace(-400, 400, 30), np.zeros(30), np.full(30, 200.0)])
-    from forestfuel_core.orbit import look_at_c2w
+    from forestfuel_core.acquisition.orbit import look_at_c2w
 
     c2w = look_at_c2w(eye, eye - [0.0, -100.0, 200.0])
     track = write_tracking_json(tmp_path / "line.json", c2w, frame, width=640, height=360)

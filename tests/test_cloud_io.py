@@ -6,9 +6,9 @@ import numpy as np
 import pyproj
 import pytest
 
-from forestfuel_core import cloud_io
-from forestfuel_core.cloud_io import CloudChunk
 from forestfuel_core.errors import InputError
+from forestfuel_core.io import clouds as cloud_io
+from forestfuel_core.io.clouds import CloudChunk
 
 UTM33 = pyproj.CRS.from_epsg(32633)
 

@@ -17,12 +17,7 @@ from forestfuel_core.cli.demo import cached_scene, format_evaluation, run_demo
 from forestfuel_core.config import Config
 from forestfuel_core.pipeline import run_track
 from forestfuel_core.progress import Progress
-from forestfuel_core.synth import (
-    OrbitSpec,
-    SceneSpec,
-    StandSpec,
-    read_scene_summary,
-)
+from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec, read_scene_summary
 from tests.ges_scenes import TINY
 
 MEDIUM = SceneSpec(

@@ -9,9 +9,7 @@ import numpy as np
 import pyogrio
 import pytest
 
-from forestfuel_core.cli import main
-from forestfuel_core.errors import InputError
-from forestfuel_core.esp import (
+from forestfuel_core.acquisition.esp import (
     LOGARITHMIC_EXPONENT,
     decode_esp,
     decode_relative,
@@ -20,6 +18,8 @@ from forestfuel_core.esp import (
     read_esp,
     write_esp,
 )
+from forestfuel_core.cli import main
+from forestfuel_core.errors import InputError
 
 NAVLAB = "transamerica_template_NavLab.esp.json"
 LARD = "lard_template_modelv16.esp.json"

@@ -7,9 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from forestfuel_core import fuel
 from forestfuel_core.config import FuelConfig, preset
 from forestfuel_core.errors import InputError
+from forestfuel_core.fuel import load as fuel
+from forestfuel_core.trees.species import classify_species
 
 
 def table1_stand(area_m2: float, species: str, latitude_deg: float, n_crowns: int = 7):
@@ -71,7 +72,7 @@ def test_paper_species_rule_is_holmgren_persson_heights():
     height_max = np.array([20.0, 20.0, 20.0, 20.0])
     height_mean = np.array([13.0, 12.0, 13.0, 15.0])  # 0.65, 0.60 (not >), 0.65, 0.75 of max
     height_std = np.array([1.5, 1.0, 2.0, 2.5])     # < 2, < 2, not < 2, not < 2
-    species = fuel.classify_species(height_max, height_mean, height_std, config=config)
+    species = classify_species(height_max, height_mean, height_std, config=config)
     assert species.tolist() == ["conifer", "broadleaf", "broadleaf", "broadleaf"]
 
 
@@ -79,15 +80,15 @@ def test_default_species_rule_is_the_crown_apex_slope():
     config = preset("default").fuel
     assert config.species_rule == "crown_shape"
     slope = np.array([3.5, 1.0, 0.99, 0.4])
-    species = fuel.classify_species(np.ones(4), np.ones(4), np.ones(4), slope, config)
+    species = classify_species(np.ones(4), np.ones(4), np.ones(4), slope, config)
     assert species.tolist() == ["conifer", "conifer", "broadleaf", "broadleaf"]
     with pytest.raises(InputError, match="apex slope"):
-        fuel.classify_species(np.ones(1), np.ones(1), np.ones(1), None, config)
+        classify_species(np.ones(1), np.ones(1), np.ones(1), None, config)
 
 
 def test_unknown_rule_and_species_are_named():
     with pytest.raises(InputError, match="fuel.species_rule"):
-        fuel.classify_species(np.ones(1), np.ones(1), np.ones(1), np.ones(1),
+        classify_species(np.ones(1), np.ones(1), np.ones(1), np.ones(1),
                               FuelConfig(species_rule="guess"))
     with pytest.raises(InputError, match=r"'oak' in row 2 \(2 rows\)") as info:
         fuel.validate_species(np.array(["conifer", "oak", None], dtype=object), "crowns")

@@ -11,9 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from forestfuel_core.errors import InputError
-from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.ges import (
+from forestfuel_core.acquisition.ges import (
     GES_SPHERE_RADIUS_M,
     TrackPoint,
     find_frames,
@@ -22,7 +20,9 @@ from forestfuel_core.ges import (
     tracking_json_dict,
     write_tracking_json,
 )
-from forestfuel_core.orbit import heading_tilt_roll_deg, look_at_c2w, orbit_c2w
+from forestfuel_core.acquisition.orbit import heading_tilt_roll_deg, look_at_c2w, orbit_c2w
+from forestfuel_core.errors import InputError
+from forestfuel_core.geodesy import LocalFrame
 
 FRAME = LocalFrame(46.5, 7.25, 1200.0)
 NADIR_ENU = np.diag([1.0, -1.0, -1.0])  # x = East, y = -North, z = -Up

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli import main
 from forestfuel_core.config import ReconstructionConfig
 from forestfuel_core.errors import InputError
-from forestfuel_core.ges import read_track
 from forestfuel_core.reconstruction.mvs import (
     consistency_frames,
     read_frames,
@@ -25,7 +25,7 @@ from forestfuel_core.reconstruction.mvs import (
     voxel_average,
 )
 from forestfuel_core.reconstruction.readers import read_reconstruction
-from forestfuel_core.synth import (
+from forestfuel_core.synthetic.scene import (
     OrbitSpec,
     SceneSpec,
     StandSpec,
@@ -99,7 +99,7 @@ def test_sim3_stage_reports_scale_one(small, tmp_path):
 
 
 def test_neighbours_straddle_the_reference_at_useful_angles():
-    from forestfuel_core.synth import build_scene
+    from forestfuel_core.synthetic.scene import build_scene
 
     scene = build_scene(SceneSpec())  # the default 40-frame orbit, 9 degrees apart
     config = ReconstructionConfig()

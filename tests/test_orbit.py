@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from forestfuel_core.orbit import (
+from forestfuel_core.acquisition.orbit import (
     c2w_rotation_from_heading_tilt_roll,
     heading_tilt_roll_deg,
     look_at_c2w,

@@ -14,13 +14,10 @@ import rasterio
 import shapely
 from rasterio.transform import from_origin
 
-from forestfuel_core.cameras import Intrinsics
-from forestfuel_core.cli import main
-from forestfuel_core.errors import DegenerateInputError, InputError
-from forestfuel_core.esp import read_esp
-from forestfuel_core.geodesy import LocalFrame, utm_crs_for
-from forestfuel_core.orbit import heading_tilt_roll_deg
-from forestfuel_core.plan import (
+from forestfuel_core.acquisition.cameras import Intrinsics
+from forestfuel_core.acquisition.esp import read_esp
+from forestfuel_core.acquisition.orbit import heading_tilt_roll_deg
+from forestfuel_core.acquisition.plan import (
     FlightParams,
     Thresholds,
     _footprint_corners,
@@ -31,6 +28,9 @@ from forestfuel_core.plan import (
     resolve_geometry,
     sample_dem,
 )
+from forestfuel_core.cli import main
+from forestfuel_core.errors import DegenerateInputError, InputError
+from forestfuel_core.geodesy import LocalFrame, utm_crs_for
 
 # On zone 32's central meridian UTM grid north is true north (only the 0.9996 scale differs)
 LAT, LON, GROUND = 46.5, 9.0, 1200.0

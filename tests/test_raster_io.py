@@ -9,11 +9,11 @@ import pytest
 import rasterio
 from rasterio.transform import Affine, from_origin
 
-from forestfuel_core import raster_io
+from forestfuel_core.canopy.chm import CANOPY_LAYERS, CanopyRasters, write_canopy_rasters
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
-from forestfuel_core.raster_io import NODATA, read_chm, write_canopy_rasters, write_cog
-from forestfuel_core.rasters import CanopyRasters
+from forestfuel_core.io import rasters as raster_io
+from forestfuel_core.io.rasters import NODATA, read_chm, write_cog
 
 UTM33 = pyproj.CRS.from_epsg(32633)
 GRID = GridSpec(500_000.0, 5_000_130.0, 0.25, 600, 520, UTM33)
@@ -40,7 +40,7 @@ def written(tmp_path_factory):
 @pytest.mark.parametrize("stem", ["dsm", "dtm", "chm", "density"])
 def test_canopy_rasters_are_cloud_optimised_geotiffs(written, stem):
     rasters, paths = written
-    attribute, description, unit = raster_io.CANOPY_LAYERS[stem]
+    attribute, description, unit = CANOPY_LAYERS[stem]
     with rasterio.open(paths[stem]) as dataset:
         assert dataset.tags(ns="IMAGE_STRUCTURE")["LAYOUT"] == "COG"
         assert dataset.profile["tiled"] and dataset.block_shapes == [(256, 256)]

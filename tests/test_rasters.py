@@ -6,24 +6,28 @@ import numpy as np
 import pyproj
 import pytest
 
-from forestfuel_core.config import RasterConfig, preset
-from forestfuel_core.errors import InputError
-from forestfuel_core.grid import GridSpec
-from forestfuel_core.rasters import (
-    DIRECT_UNKNOWNS,
-    SurfaceAccumulator,
-    _harmonic_direct,
+from forestfuel_core.canopy.chm import (
     canopy_mask,
     canopy_rasters,
     fill_chm,
     fill_holes,
-    harmonic_fill,
     normalized_height,
-    progressive_morphological_ground,
+)
+from forestfuel_core.canopy.rasterize import (
+    SurfaceAccumulator,
     rasterize_points,
     scan_cloud,
     sparse_cells,
 )
+from forestfuel_core.canopy.terrain import (
+    DIRECT_UNKNOWNS,
+    _harmonic_direct,
+    harmonic_fill,
+    progressive_morphological_ground,
+)
+from forestfuel_core.config import RasterConfig, preset
+from forestfuel_core.errors import InputError
+from forestfuel_core.grid import GridSpec
 from tests.synthetic_stand import chunked, make_stand, sample_points
 
 UTM33 = pyproj.CRS.from_epsg(32633)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from forestfuel_core import cloud_io
-from forestfuel_core.cloud_io import CloudChunk
 from forestfuel_core.errors import DegenerateInputError, InputError
+from forestfuel_core.io import clouds as cloud_io
+from forestfuel_core.io.clouds import CloudChunk
 from forestfuel_core.reconstruction import Reconstruction
 from forestfuel_core.reconstruction.readers import (
     match_frames,

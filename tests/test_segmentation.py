@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 import rasterio
 
+from forestfuel_core.canopy.chm import canopy_mask, canopy_rasters, fill_chm
 from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
-from forestfuel_core.evaluation import match_treetops
-from forestfuel_core.rasters import canopy_mask, canopy_rasters, fill_chm
-from forestfuel_core.segmentation import (
+from forestfuel_core.synthetic.evaluation import match_treetops
+from forestfuel_core.trees.crowns import (
     core_markers,
     flood,
     highest_cells,
@@ -178,8 +178,8 @@ def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
     ({"seed": 13}, {"cell_size_m": 0.5, "noise_m": 0.3}),
 ], ids=["mixed", "broadleaf-steep", "coarse-noisy"])
 def test_synthetic_stand_detection(trees, chm, capsys):
-    from forestfuel_core.fuel import classify_species
-    from forestfuel_core.trees import crown_statistics
+    from forestfuel_core.trees.metrics import crown_statistics
+    from forestfuel_core.trees.species import classify_species
 
     stand = photogrammetric_chm(make_stand(**trees), **chm)
     lines = []

@@ -10,10 +10,10 @@ import pytest
 import rasterio
 from PIL import Image
 
+from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli import main
 from forestfuel_core.errors import InputError
-from forestfuel_core.ges import read_track
-from forestfuel_core.synth import (
+from forestfuel_core.synthetic.scene import (
     CONIFER,
     OrbitSpec,
     SceneSpec,

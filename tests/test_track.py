@@ -10,11 +10,11 @@ import pyogrio
 import pyproj
 import pytest
 
+from forestfuel_core.acquisition.camera_layers import camera_layers
+from forestfuel_core.acquisition.ges import read_track, write_tracking_json
+from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.cli import main
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.ges import read_track, write_tracking_json
-from forestfuel_core.orbit import orbit_c2w
-from forestfuel_core.track_layers import camera_layers
 
 CAMERA_FIELDS = ["frame", "image", "lat", "lon", "alt_m", "east_m", "north_m", "up_m",
                  "heading_deg", "tilt_deg", "roll_deg", "fov_deg"]

@@ -14,18 +14,18 @@ import pytest
 import rasterio
 import shapely
 
+from forestfuel_core.canopy.chm import fill_chm
 from forestfuel_core.cli import main
 from forestfuel_core.config import Config, RasterConfig, preset
 from forestfuel_core.errors import InputError
-from forestfuel_core.grid import GridSpec
-from forestfuel_core.rasters import fill_chm
-from forestfuel_core.trees import (
+from forestfuel_core.fuel.inventory import (
     CROWN_COLUMNS,
     TreeInventory,
     delineate_trees,
     refuel_crowns,
     write_tree_outputs,
 )
+from forestfuel_core.grid import GridSpec
 from tests.synthetic_stand import make_stand, photogrammetric_chm
 from tests.test_raster_io import write_plain
 
@@ -326,7 +326,8 @@ def test_fuel_keeps_other_layers_such_as_qgis_styles(segmented):
 
 
 def test_a_crown_in_pieces_is_one_multipolygon(tmp_path):
-    from forestfuel_core.trees import crown_polygons, write_layers
+    from forestfuel_core.io.vectors import write_layers
+    from forestfuel_core.trees.metrics import crown_polygons
 
     labels = np.zeros((6, 6), np.int32)
     labels[0:2, 0:2] = 1
@@ -342,7 +343,7 @@ def test_a_crown_in_pieces_is_one_multipolygon(tmp_path):
 
 
 def test_labels_overviews_hold_real_ids(tmp_path):
-    from forestfuel_core.trees import write_labels_tif
+    from forestfuel_core.fuel.inventory import write_labels_tif
 
     labels = (np.arange(1100)[:, None] // 7 * 200 + np.arange(1100)[None, :] // 7 + 1)
     labels = labels.astype(np.int32)

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import argparse
 
-from forestfuel_core.alignment import align_reconstruction, write_alignment
+from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli.options import (
     add_config_options,
     add_output_crs_option,
     config_from_args,
 )
-from forestfuel_core.cloud_io import DEFAULT_CHUNK_POINTS
-from forestfuel_core.ges import read_track
+from forestfuel_core.georef.alignment import align_reconstruction, write_alignment
+from forestfuel_core.io.clouds import DEFAULT_CHUNK_POINTS
 from forestfuel_core.reconstruction.readers import MATCH_MODES, read_reconstruction
 
 

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from forestfuel_core import __version__
+from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.config import Config
-from forestfuel_core.ges import read_track
 from forestfuel_core.progress import Progress
 from forestfuel_core.reconstruction.backends import (
     BACKENDS,
@@ -34,7 +34,7 @@ from forestfuel_core.reconstruction.backends import (
     resolve_backend,
     write_reconstruction,
 )
-from forestfuel_core.synth import SYNTH_VERSION, SceneSpec, write_synthetic_export
+from forestfuel_core.synthetic.scene import SYNTH_VERSION, SceneSpec, write_synthetic_export
 
 EVALUATION_FILE = "evaluation.json"
 RECONSTRUCTION_DIR = "reconstruction"
@@ -82,10 +82,10 @@ def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
 
     (The pipeline and geopandas are imported here, not at the top, so that the CLI starts
     fast for every other command.)"""
-    from forestfuel_core.alignment import output_crs
+    from forestfuel_core.fuel.inventory import TOPS_LAYER
+    from forestfuel_core.georef.alignment import output_crs
     from forestfuel_core.pipeline import run_track
-    from forestfuel_core.synth import compare_inventory, read_truth
-    from forestfuel_core.trees import TOPS_LAYER
+    from forestfuel_core.synthetic.scene import compare_inventory, read_truth
 
     spec = spec or SceneSpec()
     seconds: dict[str, float] = {}

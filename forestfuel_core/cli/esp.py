@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from forestfuel_core.acquisition.esp import keyframe_layers, read_esp
 from forestfuel_core.errors import InputError
-from forestfuel_core.esp import keyframe_layers, read_esp
-from forestfuel_core.plan import write_geopackage
+from forestfuel_core.io.vectors import write_geopackage
 
 
 def register(subparsers) -> None:
@@ -32,7 +32,8 @@ def run(args: argparse.Namespace, progress) -> int:
     project = read_esp(args.project)
     layers, metadata = keyframe_layers(project)
     report(0.5, "writing")
-    write_geopackage(args.out, layers, metadata)
+    write_geopackage(args.out, {name: (frame, None) for name, frame in layers.items()},
+                     metadata=metadata)
     report(1.0, "done")
     k = project.keyframes
     progress.info(f"{project.name}: {len(k)} keyframes over {project.duration_frames:g} frames "

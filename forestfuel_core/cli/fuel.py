@@ -29,8 +29,9 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace, progress) -> int:
     # imported here: the CLI imports every command module at start-up
-    from forestfuel_core.pipeline import REPORT_FILE, redraw_report
-    from forestfuel_core.trees import refuel_crowns
+    from forestfuel_core.fuel.inventory import refuel_crowns
+    from forestfuel_core.io.summary import REPORT_FILE
+    from forestfuel_core.pipeline import redraw_report
 
     config = config_from_args(args)
     progress.start("fuel")

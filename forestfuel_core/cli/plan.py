@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from forestfuel_core import plan as planning
+from forestfuel_core.acquisition import plan as planning
+from forestfuel_core.acquisition.esp import write_esp
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
-from forestfuel_core.esp import write_esp
 
 
 def register(subparsers) -> None:

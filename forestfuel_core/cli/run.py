@@ -96,8 +96,8 @@ def _refuse(args: argparse.Namespace, *options: str, reason: str) -> None:
 
 def _reconstruct_and_run(track_path: Path, args: argparse.Namespace, config, progress) -> None:
     """Reconstruct the export's frames into a scratch folder beside --out, then run on it."""
-    from forestfuel_core.alignment import output_crs
-    from forestfuel_core.ges import read_track
+    from forestfuel_core.acquisition.ges import read_track
+    from forestfuel_core.georef.alignment import output_crs
     from forestfuel_core.reconstruction.backends import (
         reconstruct_track,
         resolve_backend,

@@ -30,7 +30,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace, progress) -> int:
     # imported here: the CLI imports every command module at start-up
-    from forestfuel_core.trees import delineate_trees, write_tree_outputs
+    from forestfuel_core.fuel.inventory import delineate_trees, write_tree_outputs
 
     config = config_from_args(args)
     chm, grid, _ = load_chm(args.chm, config.raster)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from forestfuel_core.synth import OrbitSpec, SceneSpec, StandSpec, write_synthetic_export
+from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec, write_synthetic_export
 
 
 def register(subparsers) -> None:

@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli.options import add_output_crs_option
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import projected_crs
-from forestfuel_core.ges import read_track
 
 
 def register(subparsers) -> None:
@@ -42,7 +42,9 @@ def run(args: argparse.Namespace, progress) -> int:
     track = read_track(args.track_json, args.footage, require_frames=args.require_frames)
     crs = crs or track.frame.utm_crs
     report(0.5, "writing layers")
-    from forestfuel_core.track_layers import write_camera_layers  # geopandas: only when used
+    from forestfuel_core.acquisition.camera_layers import (
+        write_camera_layers,  # geopandas: only when used
+    )
 
     write_camera_layers(track, args.out, crs)
     report(1.0, "done")

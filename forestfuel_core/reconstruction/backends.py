@@ -19,8 +19,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 from forestfuel_core import __version__
+from forestfuel_core.acquisition.cameras import CameraTrack
 from forestfuel_core.atomic import atomic_output_dir
-from forestfuel_core.cameras import CameraTrack
 from forestfuel_core.config import ReconstructionConfig, check_choice, choices_of
 from forestfuel_core.errors import InputError
 from forestfuel_core.progress import ProgressCallback

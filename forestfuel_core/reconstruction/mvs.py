@@ -44,10 +44,9 @@ import torch
 import torch.nn.functional as F  # noqa: N812 (the torch convention)
 from PIL import Image, UnidentifiedImageError
 
-from forestfuel_core.cameras import CameraTrack, Intrinsics
+from forestfuel_core.acquisition.cameras import CameraTrack, Intrinsics, look_at_point
 from forestfuel_core.config import ReconstructionConfig, check_choice
 from forestfuel_core.errors import InputError
-from forestfuel_core.ges import look_at_point
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.reconstruction.base import Reconstruction
 

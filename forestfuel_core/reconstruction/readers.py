@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from forestfuel_core.cloud_io import CLOUD_SUFFIXES, read_cloud
 from forestfuel_core.errors import DegenerateInputError, InputError
+from forestfuel_core.io.clouds import CLOUD_SUFFIXES, read_cloud
 from forestfuel_core.reconstruction.base import Reconstruction
 
 PILONG_POSES = "camera_poses.txt"

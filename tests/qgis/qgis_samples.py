@@ -55,8 +55,8 @@ def write_ges_track(path: Path, repo_root: Path) -> Path:
 import sys
 sys.path.insert(0, {str(repo_root)!r})
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.ges import write_tracking_json
-from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.acquisition.ges import write_tracking_json
+from forestfuel_core.acquisition.orbit import orbit_c2w
 frame = LocalFrame(46.5, 7.5, 900.0, "test orbit centre")
 write_tracking_json({str(path)!r}, orbit_c2w({GES_TRACK_FRAMES}, 120.0, 150.0), frame,
                     width=640, height=360, name="orbit")
@@ -84,7 +84,7 @@ import sys
 import numpy as np
 sys.path.insert(0, {str(repo_root)!r})
 CONE_CENTRES_M = {CONE_CENTRES_M!r}
-from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.reconstruction.base import Reconstruction
 from forestfuel_core.reconstruction.pilong import write_pilong_folder
 c2w = orbit_c2w({GES_TRACK_FRAMES}, 120.0, 150.0)

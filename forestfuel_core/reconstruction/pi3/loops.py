@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from forestfuel_core.cameras import CameraTrack
+from forestfuel_core.acquisition.cameras import CameraTrack
 
 MAX_VIEW_ANGLE_DEG = 30.0
 """Largest angle between the two optical axes of a loop pair."""

@@ -1,4 +1,4 @@
-"""Species group, leaf area index and fuel load per crown (method.md section 6).
+"""Leaf area index and fuel load per crown, and the stand's totals (docs/method.md).
 
     W_fuel = sum_j A_j_corrected * alpha_geo * LAI_sp * rho_sp      (kg)
 
@@ -14,36 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from forestfuel_core.config import FuelConfig, check_choice
+from forestfuel_core.config import FuelConfig
 from forestfuel_core.errors import InputError
-
-BROADLEAF = "broadleaf"
-CONIFER = "conifer"
-SPECIES = (BROADLEAF, CONIFER)
-
-
-def classify_species(height_max_m: np.ndarray, height_mean_m: np.ndarray,
-                     height_std_m: np.ndarray, apex_slope: np.ndarray | None = None,
-                     config: FuelConfig | None = None) -> np.ndarray:
-    """Species group per crown: an array of "conifer" / "broadleaf".
-
-    "height_stats" (paper, after Holmgren and Persson 2004): conifer when
-    mean > conifer_mean_ratio * max and std < conifer_std_max_m.
-    "crown_shape" (default): conifer when the crown's top is pointed, i.e. its `apex_slope`
-    (mean drop per metre from the treetop over the inner half of the crown, see
-    trees.crown_apex_slope) is at least `conifer_apex_slope_min`: a cone's sides are
-    steep (3-4 for spruce-like crowns), a broadleaf crown is rounded, nearly flat on top.
-    """
-    config = config or FuelConfig()
-    if check_choice(config, "species_rule") == "height_stats":
-        tall_mean = np.asarray(height_mean_m) > config.conifer_mean_ratio * np.asarray(height_max_m)
-        conifer = tall_mean & (np.asarray(height_std_m) < config.conifer_std_max_m)
-    else:
-        if apex_slope is None:
-            raise InputError("the crown_shape rule needs each crown's apex slope",
-                             field="fuel.species_rule")
-        conifer = np.asarray(apex_slope) >= config.conifer_apex_slope_min
-    return np.where(conifer, CONIFER, BROADLEAF).astype(object)
+from forestfuel_core.trees.species import CONIFER, SPECIES
 
 
 def alpha_geo(latitude_deg: float, config: FuelConfig | None = None) -> float:

@@ -26,18 +26,18 @@ import shapely
 from rasterio.windows import Window
 from shapely.geometry.base import BaseGeometry
 
-from forestfuel_core.atomic import atomic_file
-from forestfuel_core.cameras import CameraTrack, Intrinsics
-from forestfuel_core.errors import DegenerateInputError, InputError
-from forestfuel_core.esp import (
+from forestfuel_core.acquisition.cameras import CameraTrack, Intrinsics
+from forestfuel_core.acquisition.esp import (
     DEFAULT_RANGES,
     WRITTEN_MODEL_VERSION,
     CameraKeyframes,
     EspProject,
     look_angles_deg,
 )
+from forestfuel_core.acquisition.orbit import orbit_c2w
+from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points, utm_crs_for
-from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.io.vectors import write_geopackage
 
 PATTERNS = ("orbit", "spiral")
 DEFAULT_TILT_DEG = 45.0
@@ -665,20 +665,7 @@ def preview_metadata(plan: FlightPlan) -> dict[str, str]:
     }
 
 
-def write_geopackage(path: str | Path, layers: dict[str, gpd.GeoDataFrame],
-                     metadata: dict[str, str] | None = None) -> Path:
-    """Write layers into one GeoPackage 1.2 (what QGIS 3.22 reads without warnings), atomically."""
-    import pyogrio
-
-    path = Path(path)
-    with atomic_file(path) as tmp:
-        for name, frame in layers.items():
-            pyogrio.write_dataframe(frame, tmp, layer=name, driver="GPKG",
-                                    dataset_options={"VERSION": "1.2"},
-                                    layer_metadata=metadata)
-    return path
-
-
 def write_preview(path: str | Path, plan: FlightPlan) -> Path:
     """The flight preview GeoPackage: cameras, footprints, path, aoi, target."""
-    return write_geopackage(path, preview_layers(plan), preview_metadata(plan))
+    layers = {name: (frame, None) for name, frame in preview_layers(plan).items()}
+    return write_geopackage(path, layers, metadata=preview_metadata(plan))

@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import pyproj
 
+from forestfuel_core.acquisition.ges import TrackPoint
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points
-from forestfuel_core.ges import TrackPoint
 
 LOGARITHMIC_EXPONENT = 15
 """A logarithmic altitude is `min + (max - min) * relative**15`."""

@@ -55,7 +55,7 @@ def umeyama(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None =
 
     SVD of the (weighted) cross-covariance with the reflection guard; scale =
     trace(D S) / var(source). `weights` (N,) are non-negative per-point weights. The caller
-    checks degeneracy (see `forestfuel_core.alignment`); here only the arithmetic is done.
+    checks degeneracy (see `forestfuel_core.georef.alignment`); here only the arithmetic is done.
     """
     source = np.asarray(source, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)

@@ -1,8 +1,9 @@
 """The tree inventory: crowns as polygons with heights, species and fuel, treetops as points.
 
-`delineate_trees` runs segmentation (segmentation.py) and fuel (fuel.py) on a CHM on a
-GridSpec and returns a `TreeInventory`; `write_tree_outputs` writes `trees.gpkg` (layers
-`tree_crowns` and `tree_tops`, GeoPackage 1.2) and `labels.tif` (crown ids).
+In: a filled CHM on a `GridSpec` and `Config`. Out: a `TreeInventory`, written by
+`write_tree_outputs` as `trees.gpkg` (layers `tree_crowns` and `tree_tops`, GeoPackage 1.2)
+and `labels.tif` (crown ids). `delineate_trees` runs the trees stage (treetops, crowns,
+metrics, species) and the fuel model; `refuel_crowns` recomputes fuel after species edits.
 """
 
 from __future__ import annotations
@@ -17,28 +18,26 @@ import geopandas as gpd
 import numpy as np
 import pandas as pd
 import pyproj
-import rasterio
-import rasterio.features
 import shapely
-from scipy import ndimage
 
-from forestfuel_core import fuel, rasters
 from forestfuel_core.atomic import atomic_file
+from forestfuel_core.canopy.chm import canopy_mask as canopy_mask_of
 from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
+from forestfuel_core.fuel import load
 from forestfuel_core.grid import GridSpec
-from forestfuel_core.pipeline import SUMMARY_FILE, write_summary
+from forestfuel_core.io.rasters import write_cog
+from forestfuel_core.io.summary import SUMMARY_FILE, write_summary
+from forestfuel_core.io.vectors import read_layers, write_layers
 from forestfuel_core.progress import ProgressCallback, no_progress
-from forestfuel_core.raster_io import write_cog
-from forestfuel_core.segmentation import CircleOffsets, Crowns, segment_crowns
+from forestfuel_core.trees.crowns import segment_crowns
+from forestfuel_core.trees.metrics import crown_polygons, crown_statistics, crowns_at_survey_edge
+from forestfuel_core.trees.species import classify_species
 
 CROWNS_LAYER = "tree_crowns"
 TOPS_LAYER = "tree_tops"
 TREES_FILE = "trees.gpkg"
 LABELS_FILE = "labels.tif"
-GPKG_OPTIONS = {"VERSION": "1.2"}
-FIXED_GPKG_DATE = "2000-01-01T00:00:00.000Z"
-"""GeoPackages record a modification time; a fixed one keeps reruns byte-identical."""
 
 CROWN_COLUMNS = ("tree_id", "height_max_m", "height_mean_m", "height_std_m", "area_m2",
                  "area_corrected_m2", "crown_diameter_m", "species", "lai", "fuel_kg",
@@ -61,7 +60,7 @@ class TreeInventory:
     """Area of the canopy mask: what the crown areas are corrected to."""
     latitude_deg: float
     totals: dict[str, Any] = field(default_factory=dict)
-    """fuel.stand_totals: tree_count, forest_area_m2, fuel_load_t, species."""
+    """load.stand_totals: tree_count, forest_area_m2, fuel_load_t, species."""
 
 
 def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | None = None,
@@ -69,10 +68,10 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
                     on_progress: ProgressCallback | None = None) -> TreeInventory:
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
     and compute their fuel load. `chm` is used as it is: fill its holes first as
-    `config.raster` says (rasters.fill_chm), as `canopy_rasters` and `pipeline.load_chm` do.
+    `config.raster` says (canopy.chm.fill_chm), as `canopy_rasters` and `pipeline.load_chm` do.
 
     `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`
-    (rasters.canopy_mask); `latitude_deg` defaults to the latitude of the grid's centre
+    (canopy.chm.canopy_mask); `latitude_deg` defaults to the latitude of the grid's centre
     (from its CRS).
     """
     config = config or Config()
@@ -81,7 +80,7 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
         raise InputError(f"CHM shape {np.shape(chm)} differs from the grid's {grid.shape}",
                          field="chm")
     if canopy_mask is None:
-        canopy_mask = rasters.canopy_mask(np.asarray(chm), config.raster)
+        canopy_mask = canopy_mask_of(np.asarray(chm), config.raster)
     if latitude_deg is None:
         latitude_deg = grid_latitude(grid)
     crowns = segment_crowns(chm, grid.cell_size_m, canopy_mask, config.segmentation,
@@ -89,10 +88,10 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     report(0.7, "crown polygons")
     footprint_m2 = float(np.count_nonzero(crowns.canopy) * grid.cell_area_m2)
     stats = crown_statistics(crowns, grid.cell_size_m)
-    species = fuel.classify_species(stats["height_max_m"], stats["height_mean_m"],
+    species = classify_species(stats["height_max_m"], stats["height_mean_m"],
                                     stats["height_std_m"], stats["apex_slope"], config.fuel)
-    area_corrected = fuel.corrected_areas(stats["area_m2"], footprint_m2)
-    lai, fuel_kg = fuel.fuel_load_kg(area_corrected, species, latitude_deg, config.fuel)
+    area_corrected = load.corrected_areas(stats["area_m2"], footprint_m2)
+    lai, fuel_kg = load.fuel_load_kg(area_corrected, species, latitude_deg, config.fuel)
     polygons = crown_polygons(crowns.labels, grid)
     report(0.95, "tables")
     columns = {
@@ -113,118 +112,11 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     tops_gdf = gpd.GeoDataFrame(
         {"tree_id": columns["tree_id"], "height_m": stats["height_max_m"]},
         geometry=gpd.GeoSeries(shapely.points(x, y), crs=grid.crs))
-    totals = fuel.stand_totals(species, area_corrected, lai, fuel_kg, footprint_m2)
+    totals = load.stand_totals(species, area_corrected, lai, fuel_kg, footprint_m2)
     totals["trees_at_survey_edge"] = int(np.count_nonzero(columns["at_survey_edge"]))
     report(1.0, f"{crowns.count} trees, {totals['fuel_load_t']:.1f} t fuel")
     return TreeInventory(crowns_gdf, tops_gdf, crowns.labels, grid, footprint_m2,
                          float(latitude_deg), totals)
-
-
-def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
-    """Per crown (index i is tree_id i + 1): height_max_m, height_mean_m, height_std_m
-    (population), area_m2, crown_diameter_m (of the circle of equal area) and apex_slope."""
-    n = crowns.count
-    flat = crowns.labels.ravel()
-    inside = np.flatnonzero(flat)
-    ids = flat[inside].astype(np.intp)
-    h = crowns.surface.ravel()[inside].astype(np.float64)  # crowns hold only cells with data
-    count = np.bincount(ids, minlength=n + 1)[1:].astype(np.float64)
-    total = np.bincount(ids, weights=h, minlength=n + 1)[1:]
-    squares = np.bincount(ids, weights=h * h, minlength=n + 1)[1:]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = total / count
-        std = np.sqrt(np.maximum(squares / count - mean**2, 0.0))
-    maximum = np.full(n + 1, -np.inf)
-    np.maximum.at(maximum, ids, h)  # far faster than scipy.ndimage.maximum
-    area = count * cell_size_m**2
-    return {
-        "height_max_m": maximum[1:],
-        "height_mean_m": mean,
-        "height_std_m": std,
-        "area_m2": area,
-        "crown_diameter_m": 2.0 * np.sqrt(area / np.pi),
-        "apex_slope": crown_apex_slope(crowns, area, cell_size_m),
-    }
-
-
-def crowns_at_survey_edge(crowns: Crowns) -> np.ndarray:
-    """(n,) True for the crowns that touch the edge of the data: a cell 8-adjacent to a
-    no-data cell of the CHM or to the raster's border. The survey cuts such crowns, so their
-    area and fuel are lower bounds."""
-    outside = np.pad(~np.isfinite(crowns.surface), 1, constant_values=True)
-    near_edge = ndimage.binary_dilation(outside, structure=np.ones((3, 3), bool))[1:-1, 1:-1]
-    edge = np.zeros(crowns.count + 1, dtype=bool)
-    edge[np.unique(crowns.labels[near_edge])] = True
-    return edge[1:]
-
-
-def crown_apex_slope(crowns: Crowns, area_m2: np.ndarray, cell_size_m: float,
-                     inner_fraction: float = 0.5, min_cells: float = 2.0) -> np.ndarray:
-    """How steeply each crown falls off from its treetop: the least-squares slope (metres
-    of height lost per metre of distance from the treetop) over the crown's inner part,
-    its cells within `inner_fraction` of the radius of the circle of its area (at least
-    `min_cells` cells) of the treetop. A fitted line, not the drop from the top cell, so
-    that noise on the top does not make a flat crown look pointed.
-
-    A cone's slope is its side's, whatever its size (3-4 for a spruce-like crown four
-    times as long as its radius); a rounded crown is nearly flat on top (about 0.5 for an
-    ellipsoid as deep as it is wide). Crowns with fewer than 3 such cells get 0.
-    """
-    count = crowns.count
-    slope = np.zeros(count)
-    if count == 0:
-        return slope
-    reach = np.maximum(inner_fraction * np.sqrt(area_m2 / np.pi) / cell_size_m, min_cells)
-    circles = CircleOffsets(crowns.labels.shape, reach.max())
-    labels = circles.pad(crowns.labels, 0).ravel()
-    heights = circles.pad(crowns.surface, np.nan).ravel()
-    centre = circles.centres(crowns.top_rows, crowns.top_cols)
-    ids = np.arange(1, count + 1)
-    for members, offsets, d2 in circles.groups(reach):
-        cells = centre[members, None] + offsets[None, :]
-        own = labels[cells] == ids[members, None]
-        d = np.sqrt(d2)[None, :] * cell_size_m
-        h = np.where(own, heights[cells], 0.0)
-        n = own.sum(axis=1)
-        sum_d, sum_h = (own * d).sum(axis=1), h.sum(axis=1)
-        spread = n * (own * d * d).sum(axis=1) - sum_d**2
-        with np.errstate(invalid="ignore", divide="ignore"):
-            fitted = -(n * (h * d).sum(axis=1) - sum_d * sum_h) / spread
-        slope[members] = np.where((n >= 3) & (spread > 1e-12), np.nan_to_num(fitted), 0.0)
-    return slope
-
-
-def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
-    """One shapely polygon per crown id 1..labels.max() (cell outlines, so each polygon's
-    area is its cell count times the cell area; crowns never overlap). A crown in several
-    pieces becomes a MultiPolygon; an id with no cells gets an empty polygon."""
-    count = int(labels.max(initial=0))
-    rings, ring_ends, part_ends, part_ids = [], [], [], []
-    for geometry, value in rasterio.features.shapes(labels, mask=labels > 0, connectivity=4,
-                                                    transform=grid.transform):
-        for ring in geometry["coordinates"]:
-            rings.append(np.asarray(ring, dtype=np.float64))
-            ring_ends.append(len(rings))
-        part_ends.append(len(rings))
-        part_ids.append(int(value))
-    out = np.array([shapely.Polygon()] * count, dtype=object)
-    if not rings:
-        return out
-    # Building all polygons at once from flat coordinate arrays is several times faster
-    # than converting GeoJSON-like dicts one by one.
-    ring_sizes = np.array([len(r) for r in rings])
-    ring_offsets = np.concatenate([[0], np.cumsum(ring_sizes)])
-    part_offsets = np.concatenate([[0], part_ends])
-    parts = shapely.from_ragged_array(shapely.GeometryType.POLYGON, np.concatenate(rings),
-                                      (ring_offsets, part_offsets))
-    part_ids = np.asarray(part_ids)
-    order = np.argsort(part_ids, kind="stable")
-    ids, first, pieces = np.unique(part_ids[order], return_index=True, return_counts=True)
-    single = pieces == 1
-    out[ids[single] - 1] = parts[order[first[single]]]
-    for crown_id, start, n in zip(ids[~single], first[~single], pieces[~single], strict=True):
-        out[crown_id - 1] = shapely.MultiPolygon(list(parts[order[start:start + n]]))
-    return out
 
 
 def grid_latitude(grid: GridSpec) -> float:
@@ -261,39 +153,6 @@ def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
     return path
 
 
-def write_layers(path: Path, layers: dict[str, tuple[Any, str | None]]) -> None:
-    """Write {name: (frame, geometry type)} as the layers of a new GeoPackage 1.2 at `path`,
-    deterministically. The type is an OGR name ("Polygon", "Point", ...) or None for a table
-    without geometry; a Polygon layer holding a MultiPolygon is written as MultiPolygon."""
-    import pyogrio
-
-    pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": FIXED_GPKG_DATE})
-    try:
-        for name, (frame, kind) in layers.items():
-            multi = False
-            if kind is not None and not kind.startswith("Multi"):
-                multi = bool(frame.geometry.geom_type.str.startswith("Multi").any())
-                kind = f"Multi{kind}" if multi else kind
-            pyogrio.write_dataframe(frame, path, layer=name, driver="GPKG",
-                                    geometry_type=kind, promote_to_multi=multi,
-                                    dataset_options=GPKG_OPTIONS)
-    finally:
-        pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": None})
-
-
-def read_layers(path: Path) -> dict[str, tuple[Any, str | None]]:
-    """Every layer of a GeoPackage as {name: (frame, geometry type or None)}, in file order."""
-    import pyogrio
-
-    try:
-        listed = pyogrio.list_layers(path)
-    except (pyogrio.errors.DataSourceError, OSError) as exc:
-        raise InputError(f"cannot open as a GeoPackage: {exc}", path) from exc
-    return {str(name): (pyogrio.read_dataframe(path, layer=str(name)),
-                        None if kind is None else str(kind))
-            for name, kind in listed}
-
-
 def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
     """The crown-id raster as a Cloud-Optimised GeoTIFF (raster_io.write_cog): int32,
     0 = no tree = nodata, overviews by nearest neighbour so that they hold real ids."""
@@ -322,14 +181,14 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
     if "species" not in crowns.columns:
         raise InputError("the crowns have no species column", path,
                          f"{CROWNS_LAYER}.species")
-    species = fuel.validate_species(
+    species = load.validate_species(
         crowns["species"].map(lambda v: v.strip().lower() if isinstance(v, str) else v),
         where=f"{path}: {CROWNS_LAYER}")
     if latitude_deg is None:
         latitude_deg = _layer_latitude(crowns, path)
     area = _polygon_areas_m2(crowns, path)
     factor = _area_correction_factor(crowns)
-    lai, fuel_kg = fuel.fuel_load_kg(area * factor, species, latitude_deg, config)
+    lai, fuel_kg = load.fuel_load_kg(area * factor, species, latitude_deg, config)
     crowns = crowns.copy()
     crowns["species"] = species.astype(str)
     crowns["area_m2"] = area
@@ -339,7 +198,7 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
     layers[CROWNS_LAYER] = (crowns, crowns_kind)
     summary_path = path.parent / SUMMARY_FILE
     summary = _read_summary(summary_path)
-    totals = fuel.stand_totals(species, area * factor, lai, fuel_kg,
+    totals = load.stand_totals(species, area * factor, lai, fuel_kg,
                                summary.get("forest_area_m2") if summary else None)
     with atomic_file(path) as tmp:
         write_layers(tmp, layers)
@@ -348,7 +207,7 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
         if "latitude_deg" in summary:  # as the pipeline writes it
             summary["latitude_deg"] = round(float(latitude_deg), 6)
         summary["fuel_recomputed"] = {"latitude_deg": float(latitude_deg),
-                                      "alpha_geo": fuel.alpha_geo(latitude_deg, config)}
+                                      "alpha_geo": load.alpha_geo(latitude_deg, config)}
         if isinstance(summary.get("parameters"), dict):
             summary["parameters"]["fuel"] = dataclasses.asdict(config)
         write_summary(summary_path, summary)

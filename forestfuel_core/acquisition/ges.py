@@ -34,8 +34,8 @@ import pyproj
 from PIL import Image, UnidentifiedImageError
 from scipy.spatial.transform import Rotation
 
+from forestfuel_core.acquisition.cameras import CameraTrack, Intrinsics, look_at_point
 from forestfuel_core.atomic import atomic_file
-from forestfuel_core.cameras import CameraTrack, Intrinsics
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points
 
@@ -52,8 +52,6 @@ ALTITUDE_NOTE = ("altitudes are GES's, above mean sea level (not ellipsoidal; no
 
 # Look-at anchor: the rays must spread enough (smallest eigenvalue of mean(I - d d^T)), every
 # camera must look towards the point, and the rays must pass close to it.
-_RAY_MIN_SPREAD = 0.01
-_RAY_MAX_MISS_FRACTION = 0.2
 
 
 @dataclass(frozen=True)
@@ -418,33 +416,6 @@ def scene_frame(tracking: GesTracking) -> LocalFrame:
     return LocalFrame(float(lat), float(lon), 0.0,
                       "frame 0 (no isOrigin track point and the viewing rays do not meet); "
                       "h0 = 0 m (sea level)")
-
-
-def look_at_point(centres, directions) -> tuple[np.ndarray, float] | None:
-    """Least-squares intersection of viewing rays, or None where the rays do not meet.
-
-    centres, directions: (N, 3). Returns (point (3,), RMS distance of the rays from it in
-    metres). None where the rays are (nearly) parallel, where any camera would have the point
-    behind it, or where the rays miss it by more than a fifth of the viewing distance.
-    """
-    c = np.asarray(centres, dtype=np.float64)
-    d = np.asarray(directions, dtype=np.float64)
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    if len(c) < 2:
-        return None
-    projectors = np.eye(3) - d[:, :, None] * d[:, None, :]
-    A = projectors.sum(axis=0)
-    if np.linalg.eigvalsh(A / len(c))[0] < _RAY_MIN_SPREAD:
-        return None
-    point = np.linalg.solve(A, np.einsum("nij,nj->i", projectors, c))
-    depth = np.einsum("ni,ni->n", point - c, d)
-    if np.any(depth <= 0.0):
-        return None
-    miss = np.linalg.norm(np.einsum("nij,nj->ni", projectors, point - c), axis=1)
-    rms = float(np.sqrt(np.mean(miss**2)))
-    if rms > _RAY_MAX_MISS_FRACTION * float(np.median(depth)):
-        return None
-    return point, rms
 
 
 @cache

@@ -20,19 +20,12 @@ from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import projected_crs
 from forestfuel_core.grid import GridSpec
-from forestfuel_core.rasters import CanopyRasters
 
 NODATA = -9999.0
 """No-data value of float rasters on disk (NaN in memory)."""
 
 BLOCK_SIZE = 256
 
-CANOPY_LAYERS = {
-    "dsm": ("dsm_m", "surface height (highest point per cell)", "m"),
-    "dtm": ("dtm_m", "terrain height (ground filter, interpolated under canopy)", "m"),
-    "chm": ("chm_m", "canopy height above terrain", "m"),
-    "density": ("density_per_m2", "point density", "points/m2"),
-}
 """File stem -> (CanopyRasters attribute, band description, unit)."""
 
 
@@ -63,17 +56,6 @@ def write_cog(path: str | Path, array: np.ndarray, grid: GridSpec, *, descriptio
                              OVERVIEWS="AUTO", RESAMPLING=resampling.upper(),
                              NUM_THREADS="1")
     return path
-
-
-def write_canopy_rasters(rasters: CanopyRasters, out_dir: str | Path,
-                         tags: dict[str, str] | None = None) -> dict[str, Path]:
-    """dsm.tif, dtm.tif, chm.tif and density.tif in `out_dir`; returns stem -> path."""
-    out_dir = Path(out_dir)
-    written = {}
-    for stem, (attribute, description, unit) in CANOPY_LAYERS.items():
-        written[stem] = write_cog(out_dir / f"{stem}.tif", getattr(rasters, attribute),
-                                  rasters.grid, description=description, unit=unit, tags=tags)
-    return written
 
 
 def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:

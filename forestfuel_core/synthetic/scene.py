@@ -37,19 +37,19 @@ from scipy.ndimage import map_coordinates
 from scipy.spatial.transform import Rotation
 
 from forestfuel_core import __version__
+from forestfuel_core.acquisition.cameras import Intrinsics
+from forestfuel_core.acquisition.ges import write_tracking_json
+from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.atomic import atomic_output_dir
-from forestfuel_core.cameras import Intrinsics
 from forestfuel_core.config import FuelConfig
 from forestfuel_core.errors import InputError
-from forestfuel_core.evaluation import match_treetops
-from forestfuel_core.fuel import corrected_areas, fuel_load_kg
+from forestfuel_core.fuel.load import corrected_areas, fuel_load_kg
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.ges import write_tracking_json
 from forestfuel_core.grid import GridSpec
-from forestfuel_core.orbit import orbit_c2w
+from forestfuel_core.io.rasters import NODATA, write_cog
+from forestfuel_core.io.vectors import write_layers
 from forestfuel_core.progress import ProgressCallback, no_progress
-from forestfuel_core.raster_io import NODATA, write_cog
-from forestfuel_core.trees import write_layers
+from forestfuel_core.synthetic.evaluation import match_treetops
 
 SYNTH_VERSION = 1
 """Bumped whenever the same spec would render differently (caches key on it)."""

@@ -75,3 +75,34 @@ class CameraTrack:
         if self.image_paths is not None:
             return [p.name for p in self.image_paths]
         return [str(i) for i in range(len(self))]
+
+
+_RAY_MIN_SPREAD = 0.01
+_RAY_MAX_MISS_FRACTION = 0.2
+
+
+def look_at_point(centres, directions) -> tuple[np.ndarray, float] | None:
+    """Least-squares intersection of viewing rays, or None where the rays do not meet.
+
+    centres, directions: (N, 3). Returns (point (3,), RMS distance of the rays from it in
+    metres). None where the rays are (nearly) parallel, where any camera would have the point
+    behind it, or where the rays miss it by more than a fifth of the viewing distance.
+    """
+    c = np.asarray(centres, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    if len(c) < 2:
+        return None
+    projectors = np.eye(3) - d[:, :, None] * d[:, None, :]
+    A = projectors.sum(axis=0)
+    if np.linalg.eigvalsh(A / len(c))[0] < _RAY_MIN_SPREAD:
+        return None
+    point = np.linalg.solve(A, np.einsum("nij,nj->i", projectors, c))
+    depth = np.einsum("ni,ni->n", point - c, d)
+    if np.any(depth <= 0.0):
+        return None
+    miss = np.linalg.norm(np.einsum("nij,nj->ni", projectors, point - c), axis=1)
+    rms = float(np.sqrt(np.mean(miss**2)))
+    if rms > _RAY_MAX_MISS_FRACTION * float(np.median(depth)):
+        return None
+    return point, rms

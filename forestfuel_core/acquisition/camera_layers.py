@@ -13,16 +13,15 @@ from pathlib import Path
 
 import geopandas as gpd
 import numpy as np
-import pyogrio
 import pyproj
 import shapely
 
 from forestfuel_core import __version__
-from forestfuel_core.atomic import atomic_file
-from forestfuel_core.cameras import CameraTrack
+from forestfuel_core.acquisition.cameras import CameraTrack
+from forestfuel_core.acquisition.orbit import heading_tilt_roll_deg
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.orbit import heading_tilt_roll_deg
+from forestfuel_core.io.vectors import write_geopackage
 
 CAMERAS_LAYER = "cameras"
 FLIGHT_PATH_LAYER = "flight_path"
@@ -80,7 +79,6 @@ def write_camera_layers(track: CameraTrack, path: str | Path,
     Both layers carry a description and metadata saying where the track came from, how the
     local frame was anchored, and that altitudes are above sea level.
     """
-    path = Path(path)
     cameras, flight = camera_layers(track, crs)
     metadata = {
         "source": str(track.source),
@@ -98,10 +96,6 @@ def write_camera_layers(track: CameraTrack, path: str | Path,
                         f"{ALTITUDE_REFERENCE}."),
         FLIGHT_PATH_LAYER: f"GES flight path of '{track.name}'. {ALTITUDE_REFERENCE}.",
     }
-    with atomic_file(path) as tmp:
-        for name, layer in ((CAMERAS_LAYER, cameras), (FLIGHT_PATH_LAYER, flight)):
-            pyogrio.write_dataframe(layer, tmp, layer=name, driver="GPKG",
-                                    dataset_options={"VERSION": "1.2"},
-                                    layer_options={"DESCRIPTION": descriptions[name]},
-                                    metadata=metadata)
-    return path
+    return write_geopackage(path, {CAMERAS_LAYER: (cameras, None),
+                                   FLIGHT_PATH_LAYER: (flight, None)},
+                            metadata=metadata, descriptions=descriptions)

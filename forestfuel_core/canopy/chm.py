@@ -1,0 +1,230 @@
+"""CHM from DSM and terrain: hole filling, canopy mask, and the composed canopy rasters.
+
+In: a stream of metric xyz chunks in a projected CRS (a `ChunkSource`) and `RasterConfig`.
+Out: `CanopyRasters` (DSM, DTM, CHM, density, canopy mask on one `GridSpec`), written as
+COGs by `write_canopy_rasters`.
+
+CHM = DSM - DTM, clipped at 0, with empty cells filled before segmentation (unfilled holes
+fragment tree cores, docs/method.md); a hole that reaches the ground fills no higher than its
+lowest rim cell (`fill_holes`), so that ground the cameras could not see beside a crown does
+not become crown. Arrays are north-up, float32, NaN where there is no data.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyproj
+from rasterio.fill import fillnodata
+from scipy import ndimage
+
+from forestfuel_core.canopy.rasterize import (
+    ChunkSource,
+    _check_scan,
+    _scan_from_surfaces,
+    rasterize_points,
+    scan_cloud,
+    sparse_cells,
+)
+from forestfuel_core.canopy.terrain import classified_terrain, terrain_model
+from forestfuel_core.config import RasterConfig, check_choice
+from forestfuel_core.errors import InputError
+from forestfuel_core.geodesy import projected_crs
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.io.rasters import write_cog
+from forestfuel_core.progress import ProgressCallback, no_progress
+
+
+def fill_holes(surface: np.ndarray, max_distance_cells: float,
+               ground_below: float = -math.inf) -> np.ndarray:
+    """Fill NaN cells from their neighbours; a hole that reaches the ground fills no higher.
+
+    Each cell within `max_distance_cells` of data gets GDAL's inverse-distance fill. Where the
+    rim of its hole (the data cells 8-adjacent to the hole's 4-connected cells) holds a cell
+    lower than `ground_below`, the fill is capped at that rim's lowest value. Seen from
+    above, what goes unseen is what something higher hides: a hole beside a crown that
+    reaches the ground is mostly ground that no camera saw past the crown, so it fills at
+    ground level instead of growing the crown; a hole ringed by crown keeps the
+    inverse-distance fill, so tree cores stay whole. Cells farther than `max_distance_cells`
+    from any data stay NaN (outside the survey).
+    """
+    valid = np.isfinite(surface)
+    if valid.all() or not valid.any() or max_distance_cells <= 0:
+        return surface.copy()
+    spread = fillnodata(surface.astype(np.float32), mask=valid.astype(np.uint8),
+                        max_search_distance=float(max_distance_cells), smoothing_iterations=0)
+    holes = ~valid & np.isfinite(spread)
+    labels, count = ndimage.label(holes)
+    lowest_neighbour = ndimage.minimum_filter(np.where(valid, surface, np.inf), size=3,
+                                              mode="constant", cval=np.inf)
+    rim_low = ndimage.minimum(lowest_neighbour, labels=labels, index=np.arange(1, count + 1))
+    cap = np.concatenate([[np.inf], np.where(rim_low < ground_below, rim_low, np.inf)])
+    filled = np.where(holes, np.minimum(spread, cap[labels]), spread)
+    return filled.astype(surface.dtype)
+
+
+def fill_chm(chm_m: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.ndarray:
+    """The CHM with its holes filled as `config` says (`fill_holes`, `fill_max_distance_m`;
+    holes that reach cells below `min_height_m` fill no higher than those): what
+    `canopy_rasters` does to a cloud's CHM, and the pipeline to a CHM from elsewhere, so
+    that segmentation always sees the same surface. A copy, or `chm_m` when unfilled."""
+    if not config.fill_holes:
+        return chm_m
+    return fill_holes(chm_m, config.fill_max_distance_m / cell_size_m, config.min_height_m)
+
+
+def canopy_mask(chm_m: np.ndarray, config: RasterConfig) -> np.ndarray:
+    """Canopy cells of a CHM: `chm >= min_height_m` (absolute, default) or, as the paper does,
+    normalised height `(h - min) / (max - min) > relative_threshold` (relative)."""
+    valid = np.isfinite(chm_m)
+    if check_choice(config, "canopy_threshold") == "absolute":
+        return valid & (np.where(valid, chm_m, -np.inf) >= config.min_height_m)
+    return valid & (normalized_height(chm_m) > config.relative_threshold)
+
+
+def normalized_height(height_m: np.ndarray) -> np.ndarray:
+    """The paper's M_height: heights scaled to [0, 1] over the valid cells (NaN elsewhere)."""
+    valid = np.isfinite(height_m)
+    if not valid.any():
+        return np.full(height_m.shape, np.nan, dtype=np.float32)
+    low, high = float(height_m[valid].min()), float(height_m[valid].max())
+    span = high - low if high > low else 1.0
+    return ((height_m - low) / span).astype(np.float32)
+
+
+@dataclass
+class CanopyRasters:
+    """The canopy rasters of one scene, on one grid. float32, NaN = no data."""
+
+    grid: GridSpec
+    dsm_m: np.ndarray
+    """Highest surface, in the cloud's height datum (filled where `chm_m` was filled)."""
+    dtm_m: np.ndarray
+    """Terrain height (0 for height-normalised input)."""
+    chm_m: np.ndarray
+    """Height above terrain, >= 0, holes filled when `fill_holes`."""
+    density_per_m2: np.ndarray
+    """Points per square metre (0 where no point fell)."""
+    canopy: np.ndarray
+    """bool: the canopy mask segmentation is constrained to."""
+    info: dict[str, Any]
+    """Point counts, filled cells, ground cells, levelling plane: goes into summary.json."""
+
+
+def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *,
+                   bounds: tuple[float, float, float, float] | None = None,
+                   point_count: int | None = None,
+                   ground_chunks: ChunkSource | None = None,
+                   on_progress: ProgressCallback | None = None) -> CanopyRasters:
+    """DSM, DTM, CHM, density and canopy mask of a metric cloud in a projected CRS.
+
+    `chunks` is called once or twice (a bounds pass is skipped when `bounds` come from a file
+    header and no PCA levelling is asked for). `crs` must be projected, in metres.
+    `ground_chunks` yields the points classified as ground (LAS class 2): needed, and read
+    once, when `config.terrain` is "ground_class".
+    """
+    on_progress = on_progress or no_progress
+    _check_config(config)
+    _check_projected(crs)
+    pca = config.leveling == "pca"
+    classified = config.terrain == "ground_class" and not config.height_normalized
+    if classified and ground_chunks is None:
+        raise InputError("terrain \"ground_class\" needs a LAS/LAZ cloud with ground-classified "
+                         "points (this cloud has no classification)", field="raster.terrain")
+    scan = None
+    if bounds is None or pca:
+        on_progress(0.0, "scanning extent")
+        scan = scan_cloud(chunks, with_moments=pca)
+        _check_scan(scan)
+        bounds, point_count = scan.bounds, scan.point_count
+    grid = GridSpec.covering(*bounds, config.cell_size_m, crs)
+    level = scan.level_plane() if pca else None
+
+    def rasterize_progress(fraction: float, message: str) -> None:
+        on_progress(0.1 + 0.6 * fraction, message)
+
+    points = rasterize_points(chunks, grid, level, point_count, rasterize_progress)
+    total = int(points.count.sum(dtype=np.int64))
+    if scan is None:
+        _check_scan(_scan_from_surfaces(points))
+    on_progress(0.7, "terrain")
+    info: dict[str, Any] = {"point_count": total,
+                            "nonfinite_points_dropped": points.nonfinite_count,
+                            "empty_cells": int(np.count_nonzero(points.count == 0))}
+    sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
+    info["sparse_cells"] = int(np.count_nonzero(sparse))
+    surface = np.where(sparse, np.nan, points.z_max.astype(np.float64))
+    if config.height_normalized:
+        terrain = np.zeros(grid.shape)
+    elif config.terrain == "lowest":
+        terrain = np.full(grid.shape, float(np.nanmin(surface)))
+    elif classified:
+        on_progress(0.75, "ground-classified points")
+        ground = rasterize_points(ground_chunks, grid, level)
+        info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
+        terrain = classified_terrain(ground.z_min, grid.cell_size_m, config)
+    else:
+        terrain = terrain_model(points.z_min, grid.cell_size_m, config)
+    chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
+    if config.fill_holes:
+        on_progress(0.9, "filling holes")
+    chm = fill_chm(chm, grid.cell_size_m, config)
+    filled = np.isnan(surface) & np.isfinite(chm)
+    info["filled_cells"] = int(np.count_nonzero(filled))
+    if level is not None:
+        x, y = grid.cell_centers(*np.indices(grid.shape))
+        plane = level.height(x, y)
+        surface, terrain = surface + plane, terrain + plane
+        info["level_plane"] = {"slope_x": level.slope_x, "slope_y": level.slope_y,
+                               "x0": level.x0, "y0": level.y0, "z0": level.z0}
+    footprint = np.isfinite(chm)
+    dsm = np.where(filled, terrain + chm, surface)
+    rasters = CanopyRasters(
+        grid=grid,
+        dsm_m=np.where(footprint, dsm, np.nan).astype(np.float32),
+        dtm_m=np.where(footprint, terrain, np.nan).astype(np.float32),
+        chm_m=chm,
+        density_per_m2=(points.count / grid.cell_area_m2).astype(np.float32),
+        canopy=canopy_mask(chm, config),
+        info=info,
+    )
+    on_progress(1.0, f"{grid.width} x {grid.height} cells")
+    return rasters
+
+
+def _check_projected(crs: pyproj.CRS | None) -> None:
+    if crs is None:
+        raise InputError("the cloud has no CRS", field="crs")
+    projected_crs(crs, field="crs")
+
+
+def _check_config(config: RasterConfig) -> None:
+    for name in ("leveling", "terrain", "canopy_threshold"):
+        check_choice(config, name)
+    for name in ("cell_size_m", "ground_cell_size_m", "ground_max_window_m"):
+        if not getattr(config, name) > 0:
+            raise InputError(f"must be positive, got {getattr(config, name)}",
+                             field=f"raster.{name}")
+
+
+CANOPY_LAYERS = {
+    "dsm": ("dsm_m", "surface height (highest point per cell)", "m"),
+    "dtm": ("dtm_m", "terrain height (ground filter, interpolated under canopy)", "m"),
+    "chm": ("chm_m", "canopy height above terrain", "m"),
+    "density": ("density_per_m2", "point density", "points/m2"),
+}
+
+
+def write_canopy_rasters(rasters: CanopyRasters, out_dir: str | Path,
+                         tags: dict[str, str] | None = None) -> dict[str, Path]:
+    """dsm.tif, dtm.tif, chm.tif and density.tif in `out_dir`; returns stem -> path."""
+    out_dir = Path(out_dir)
+    written = {}
+    for stem, (attribute, description, unit) in CANOPY_LAYERS.items():
+        written[stem] = write_cog(out_dir / f"{stem}.tif", getattr(rasters, attribute),
+                                  rasters.grid, description=description, unit=unit, tags=tags)
+    return written

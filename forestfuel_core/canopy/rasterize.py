@@ -1,0 +1,269 @@
+"""Points to cells: the streaming passes that turn a cloud into per-cell surfaces.
+
+In: a `ChunkSource` (a function yielding (n, 3) float64 xyz chunks, metres) and a `GridSpec`.
+Out: `PointSurfaces` (highest point, lowest point and point count per cell), `CloudScan`
+(extent and moments) and the sparse-cell mask. Memory is bounded by the grid, never by the
+number of points. Cells whose neighbourhood holds only a small share of the cloud's typical
+point density (`sparse_cells`: the grazing-angle rim of an image reconstruction) are left
+without data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from forestfuel_core.errors import DegenerateInputError, InputError
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.progress import ProgressCallback, no_progress
+
+ChunkSource = Callable[[], Iterable[np.ndarray]]
+"""A function that, each time it is called, yields the whole cloud as (n, 3) xyz chunks."""
+
+MIN_POINTS = 3
+"""Fewer points than this cannot make a canopy model."""
+
+BLOCK_POINTS = 1 << 16
+"""Chunks are processed in blocks of this many points: the temporaries stay in cache
+(measured 15-20 % faster than blocks of a million points)."""
+
+
+@dataclass
+class CloudScan:
+    """What the first streaming pass learns: point counts, extent and (for levelling) moments."""
+
+    point_count: int = 0
+    """Points with finite x, y and z."""
+    nonfinite_count: int = 0
+    """Points dropped because a coordinate was NaN or infinite."""
+    x_min: float = math.inf
+    y_min: float = math.inf
+    z_min: float = math.inf
+    x_max: float = -math.inf
+    y_max: float = -math.inf
+    z_max: float = -math.inf
+    origin: np.ndarray | None = None
+    """Reference point the moments are taken about (the first finite point), for precision."""
+    sum_xyz: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sum_outer: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(x_min, y_min, x_max, y_max)."""
+        return (self.x_min, self.y_min, self.x_max, self.y_max)
+
+    def add(self, xyz: np.ndarray, with_moments: bool) -> None:
+        finite = np.isfinite(xyz).all(axis=1)
+        if not finite.all():
+            self.nonfinite_count += int(finite.size - np.count_nonzero(finite))
+            xyz = xyz[finite]
+        if len(xyz) == 0:
+            return
+        self.point_count += len(xyz)
+        lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+        self.x_min, self.y_min, self.z_min = np.minimum([self.x_min, self.y_min, self.z_min], lo)
+        self.x_max, self.y_max, self.z_max = np.maximum([self.x_max, self.y_max, self.z_max], hi)
+        if with_moments:
+            if self.origin is None:
+                self.origin = xyz[0].copy()
+            d = xyz - self.origin
+            self.sum_xyz += d.sum(axis=0)
+            self.sum_outer += d.T @ d
+
+    def level_plane(self) -> LevelPlane:
+        """The plane through the centroid normal to the cloud's least principal axis (PCA)."""
+        n = self.point_count
+        mean = self.sum_xyz / n
+        cov = self.sum_outer / n - np.outer(mean, mean)
+        _, vectors = np.linalg.eigh(cov)
+        normal = vectors[:, 0] * np.sign(vectors[2, 0] or 1.0)
+        tilt_deg = math.degrees(math.acos(min(1.0, abs(normal[2]))))
+        if tilt_deg > 45.0:
+            raise DegenerateInputError(
+                f"PCA levelling: the cloud's flattest axis is {tilt_deg:.0f} deg from vertical, "
+                "so it is not a flat scene seen from above; use leveling = \"none\"",
+                field="raster.leveling")
+        centroid = self.origin + mean
+        return LevelPlane(float(centroid[0]), float(centroid[1]), float(centroid[2]),
+                          float(-normal[0] / normal[2]), float(-normal[1] / normal[2]))
+
+
+@dataclass(frozen=True)
+class LevelPlane:
+    """z = z0 + slope_x * (x - x0) + slope_y * (y - y0): the plane PCA levelling removes.
+
+    Levelling subtracts this plane from z and keeps x, y, so the rasters stay on the map grid
+    (a rotation would shift treetops sideways by up to height x tilt).
+    """
+
+    x0: float
+    y0: float
+    z0: float
+    slope_x: float
+    slope_y: float
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return self.slope_x * (x - self.x0) + self.slope_y * (y - self.y0)
+
+
+def scan_cloud(chunks: ChunkSource, with_moments: bool = False) -> CloudScan:
+    """First pass: count, extent and optionally the moments for PCA levelling."""
+    scan = CloudScan()
+    for xyz in chunks():
+        scan.add(_as_xyz(xyz), with_moments)
+    return scan
+
+
+@dataclass
+class PointSurfaces:
+    """Per-cell statistics of the points: highest z, lowest z, count (NaN/0 where empty)."""
+
+    grid: GridSpec
+    z_max: np.ndarray
+    z_min: np.ndarray
+    count: np.ndarray
+    nonfinite_count: int = 0
+    """Points skipped because a coordinate was NaN or infinite."""
+
+
+class SurfaceAccumulator:
+    """Streams points into per-cell maximum, minimum and count on a fixed grid.
+
+    `add` may be called with any number of chunks; memory is three grid-sized arrays plus
+    block-sized temporaries. Points outside the grid are an error (stale header bounds).
+    """
+
+    def __init__(self, grid: GridSpec, level: LevelPlane | None = None):
+        self.grid = grid
+        self.level = level
+        cells = grid.width * grid.height
+        self._z_max = np.full(cells, -np.inf, dtype=np.float32)
+        self._z_min = np.full(cells, np.inf, dtype=np.float32)
+        self._count = np.zeros(cells, dtype=np.uint32)
+        self._one = np.uint32(1)
+        self.nonfinite_count = 0
+
+    def add(self, xyz: np.ndarray) -> None:
+        xyz = _as_xyz(xyz)
+        for start in range(0, len(xyz), BLOCK_POINTS):
+            block = xyz[start:start + BLOCK_POINTS]
+            if not np.isfinite(block).all():
+                finite = np.isfinite(block).all(axis=1)
+                self.nonfinite_count += int(len(block) - np.count_nonzero(finite))
+                block = block[finite]
+            if len(block):
+                self._add_block(block)
+
+    def _add_block(self, xyz: np.ndarray) -> None:
+        cell, z = self.cells_and_heights(xyz)
+        np.maximum.at(self._z_max, cell, z)
+        np.minimum.at(self._z_min, cell, z)
+        np.add.at(self._count, cell, self._one)
+
+    def cells_and_heights(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat int32 cell index (row * width + col) and float32 (levelled) z of each point.
+
+        Offsets from the grid origin are taken in float64 and kept in float32 (0.06 mm
+        resolution 1 km from the origin), which halves the memory traffic. A point on a cell
+        edge goes to the cell east / south of it; points within float32 rounding of an edge
+        (never the case for millimetre LAS or float32 PLY coordinates) may go to either.
+        """
+        grid = self.grid
+        x, y = xyz[:, 0], xyz[:, 1]
+        per_m = np.float32(1.0 / grid.cell_size_m)
+        col = np.empty(len(xyz), dtype=np.float32)
+        row = np.empty(len(xyz), dtype=np.float32)
+        np.subtract(x, grid.x_min, out=col, casting="same_kind")
+        np.subtract(grid.y_max, y, out=row, casting="same_kind")
+        col *= per_m
+        row *= per_m
+        if (col.min() < 0 or row.min() < 0 or col.max() >= grid.width
+                or row.max() >= grid.height):
+            raise InputError("points lie outside the grid extent (the file's header bounds "
+                             "are wrong?)", field="bounds")
+        cell = row.astype(np.int32)  # truncation is floor here: every value is >= 0
+        cell *= np.int32(grid.width)
+        cell += col.astype(np.int32)
+        z = xyz[:, 2] if self.level is None else xyz[:, 2] - self.level.height(x, y)
+        return cell, z.astype(np.float32)
+
+    def result(self) -> PointSurfaces:
+        shape = self.grid.shape
+        empty = self._count == 0
+        z_max = np.where(empty, np.float32(np.nan), self._z_max).reshape(shape)
+        z_min = np.where(empty, np.float32(np.nan), self._z_min).reshape(shape)
+        return PointSurfaces(self.grid, z_max, z_min, self._count.reshape(shape),
+                             self.nonfinite_count)
+
+
+def rasterize_points(chunks: ChunkSource, grid: GridSpec, level: LevelPlane | None = None,
+                     point_count: int | None = None,
+                     on_progress: ProgressCallback | None = None) -> PointSurfaces:
+    """Second pass: per-cell highest and lowest z and point count on `grid`."""
+    on_progress = on_progress or no_progress
+    acc = SurfaceAccumulator(grid, level)
+    done = 0
+    for xyz in chunks():
+        acc.add(xyz)
+        done += len(xyz)
+        if point_count:
+            on_progress(min(done / point_count, 1.0), f"{done:,} points")
+    return acc.result()
+
+
+SPARSE_RADIUS_M = 1.0
+"""Radius of the neighbourhood over which `sparse_cells` measures the point density."""
+
+
+def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: float
+                 ) -> np.ndarray:
+    """bool grid: cells whose neighbourhood (SPARSE_RADIUS_M, a square window) holds fewer
+    than `min_relative_density` times the median point count of such neighbourhoods over
+    the cloud. Their few points are not enough to trust for a canopy height."""
+    if min_relative_density <= 0:
+        return np.zeros(count.shape, dtype=bool)
+    size = 2 * max(1, round(SPARSE_RADIUS_M / cell_size_m)) + 1
+    local = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="constant")
+    occupied = local > 0
+    if not occupied.any():
+        return np.zeros(count.shape, dtype=bool)
+    return occupied & (local < min_relative_density * float(np.median(local[occupied])))
+
+
+def _as_xyz(xyz: np.ndarray) -> np.ndarray:
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise InputError(f"point chunks must be (n, 3) xyz arrays, got shape {xyz.shape}",
+                         field="points")
+    return xyz
+
+
+def _scan_from_surfaces(points: PointSurfaces) -> CloudScan:
+    """The counts and extent a scan would have found, from the rasterised cells."""
+    scan = CloudScan(point_count=int(points.count.sum(dtype=np.int64)),
+                     nonfinite_count=points.nonfinite_count)
+    rows = np.flatnonzero(points.count.any(axis=1))
+    cols = np.flatnonzero(points.count.any(axis=0))
+    if rows.size:
+        x, y = points.grid.cell_centers(rows[[-1, 0]], cols[[0, -1]])
+        scan.y_min, scan.y_max = float(y[0]), float(y[1])
+        scan.x_min, scan.x_max = float(x[0]), float(x[1])
+    return scan
+
+
+def _check_scan(scan: CloudScan) -> None:
+    if scan.point_count == 0:
+        what = (f"all {scan.nonfinite_count:,} points have NaN or infinite coordinates"
+                if scan.nonfinite_count else "the cloud has no points")
+        raise InputError(what, field="points")
+    if scan.point_count < MIN_POINTS:
+        raise DegenerateInputError(
+            f"the cloud has {scan.point_count} point(s); a canopy model needs at least "
+            f"{MIN_POINTS}", field="points")
+    if scan.x_max <= scan.x_min or scan.y_max <= scan.y_min:
+        raise DegenerateInputError("all points share one x or one y coordinate; the cloud "
+                                   "covers no area", field="points")

@@ -1,0 +1,123 @@
+"""Per-crown measurements from the label raster: heights, area, diameter, apex slope, polygons.
+
+In: `Crowns` (labels on the CHM's grid). Out: per-crown arrays indexed by tree_id - 1 and
+one polygon per crown, traced from the label raster.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rasterio
+import rasterio.features
+import shapely
+from scipy import ndimage
+
+from forestfuel_core.grid import GridSpec
+from forestfuel_core.trees.crowns import CircleOffsets, Crowns
+
+
+def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
+    """Per crown (index i is tree_id i + 1): height_max_m, height_mean_m, height_std_m
+    (population), area_m2, crown_diameter_m (of the circle of equal area) and apex_slope."""
+    n = crowns.count
+    flat = crowns.labels.ravel()
+    inside = np.flatnonzero(flat)
+    ids = flat[inside].astype(np.intp)
+    h = crowns.surface.ravel()[inside].astype(np.float64)  # crowns hold only cells with data
+    count = np.bincount(ids, minlength=n + 1)[1:].astype(np.float64)
+    total = np.bincount(ids, weights=h, minlength=n + 1)[1:]
+    squares = np.bincount(ids, weights=h * h, minlength=n + 1)[1:]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = total / count
+        std = np.sqrt(np.maximum(squares / count - mean**2, 0.0))
+    maximum = np.full(n + 1, -np.inf)
+    np.maximum.at(maximum, ids, h)  # far faster than scipy.ndimage.maximum
+    area = count * cell_size_m**2
+    return {
+        "height_max_m": maximum[1:],
+        "height_mean_m": mean,
+        "height_std_m": std,
+        "area_m2": area,
+        "crown_diameter_m": 2.0 * np.sqrt(area / np.pi),
+        "apex_slope": crown_apex_slope(crowns, area, cell_size_m),
+    }
+
+
+def crowns_at_survey_edge(crowns: Crowns) -> np.ndarray:
+    """(n,) True for the crowns that touch the edge of the data: a cell 8-adjacent to a
+    no-data cell of the CHM or to the raster's border. The survey cuts such crowns, so their
+    area and fuel are lower bounds."""
+    outside = np.pad(~np.isfinite(crowns.surface), 1, constant_values=True)
+    near_edge = ndimage.binary_dilation(outside, structure=np.ones((3, 3), bool))[1:-1, 1:-1]
+    edge = np.zeros(crowns.count + 1, dtype=bool)
+    edge[np.unique(crowns.labels[near_edge])] = True
+    return edge[1:]
+
+
+def crown_apex_slope(crowns: Crowns, area_m2: np.ndarray, cell_size_m: float,
+                     inner_fraction: float = 0.5, min_cells: float = 2.0) -> np.ndarray:
+    """How steeply each crown falls off from its treetop: the least-squares slope (metres
+    of height lost per metre of distance from the treetop) over the crown's inner part,
+    its cells within `inner_fraction` of the radius of the circle of its area (at least
+    `min_cells` cells) of the treetop. A fitted line, not the drop from the top cell, so
+    that noise on the top does not make a flat crown look pointed.
+
+    A cone's slope is its side's, whatever its size (3-4 for a spruce-like crown four
+    times as long as its radius); a rounded crown is nearly flat on top (about 0.5 for an
+    ellipsoid as deep as it is wide). Crowns with fewer than 3 such cells get 0.
+    """
+    count = crowns.count
+    slope = np.zeros(count)
+    if count == 0:
+        return slope
+    reach = np.maximum(inner_fraction * np.sqrt(area_m2 / np.pi) / cell_size_m, min_cells)
+    circles = CircleOffsets(crowns.labels.shape, reach.max())
+    labels = circles.pad(crowns.labels, 0).ravel()
+    heights = circles.pad(crowns.surface, np.nan).ravel()
+    centre = circles.centres(crowns.top_rows, crowns.top_cols)
+    ids = np.arange(1, count + 1)
+    for members, offsets, d2 in circles.groups(reach):
+        cells = centre[members, None] + offsets[None, :]
+        own = labels[cells] == ids[members, None]
+        d = np.sqrt(d2)[None, :] * cell_size_m
+        h = np.where(own, heights[cells], 0.0)
+        n = own.sum(axis=1)
+        sum_d, sum_h = (own * d).sum(axis=1), h.sum(axis=1)
+        spread = n * (own * d * d).sum(axis=1) - sum_d**2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fitted = -(n * (h * d).sum(axis=1) - sum_d * sum_h) / spread
+        slope[members] = np.where((n >= 3) & (spread > 1e-12), np.nan_to_num(fitted), 0.0)
+    return slope
+
+
+def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
+    """One shapely polygon per crown id 1..labels.max() (cell outlines, so each polygon's
+    area is its cell count times the cell area; crowns never overlap). A crown in several
+    pieces becomes a MultiPolygon; an id with no cells gets an empty polygon."""
+    count = int(labels.max(initial=0))
+    rings, ring_ends, part_ends, part_ids = [], [], [], []
+    for geometry, value in rasterio.features.shapes(labels, mask=labels > 0, connectivity=4,
+                                                    transform=grid.transform):
+        for ring in geometry["coordinates"]:
+            rings.append(np.asarray(ring, dtype=np.float64))
+            ring_ends.append(len(rings))
+        part_ends.append(len(rings))
+        part_ids.append(int(value))
+    out = np.array([shapely.Polygon()] * count, dtype=object)
+    if not rings:
+        return out
+    # Building all polygons at once from flat coordinate arrays is several times faster
+    # than converting GeoJSON-like dicts one by one.
+    ring_sizes = np.array([len(r) for r in rings])
+    ring_offsets = np.concatenate([[0], np.cumsum(ring_sizes)])
+    part_offsets = np.concatenate([[0], part_ends])
+    parts = shapely.from_ragged_array(shapely.GeometryType.POLYGON, np.concatenate(rings),
+                                      (ring_offsets, part_offsets))
+    part_ids = np.asarray(part_ids)
+    order = np.argsort(part_ids, kind="stable")
+    ids, first, pieces = np.unique(part_ids[order], return_index=True, return_counts=True)
+    single = pieces == 1
+    out[ids[single] - 1] = parts[order[first[single]]]
+    for crown_id, start, n in zip(ids[~single], first[~single], pieces[~single], strict=True):
+        out[crown_id - 1] = shapely.MultiPolygon(list(parts[order[start:start + n]]))
+    return out
