@@ -94,7 +94,7 @@ def make_align_input(folder: Path, n_points: int) -> Path:
     from forestfuel_core.acquisition.ges import write_tracking_json
     from forestfuel_core.acquisition.orbit import orbit_c2w
     from forestfuel_core.geodesy import LocalFrame
-    from forestfuel_core.georef.sim3 import Sim3
+    from forestfuel_core.sim3 import Sim3
 
     frame = LocalFrame(46.55, 7.98, 420.0)
     c2w = orbit_c2w(120, 300.0, 160.0)

@@ -56,7 +56,7 @@ def main() -> None:
     config.raster.cell_size_m = args.cell_size
     timer = StageTimer()
     start, cpu_start = time.perf_counter(), time.process_time()
-    summary = run_cloud(args.laz, out, config, progress=timer)
+    summary = run_cloud(args.laz, out, config, progress=timer).summary
     end, cpu = time.perf_counter(), time.process_time() - cpu_start
     print(f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
           f"{stand.x.size} true trees, cells {args.cell_size} m")

@@ -15,14 +15,17 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import geopandas as gpd
 import numpy as np
 import pyproj
+import rasterio
 
 from forestfuel_core import __version__
+from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.canopy.chm import (
     CanopyRasters,
@@ -34,36 +37,78 @@ from forestfuel_core.canopy.chm import (
 from forestfuel_core.canopy.rasterize import ChunkSource
 from forestfuel_core.config import Config, RasterConfig
 from forestfuel_core.errors import InputError
+from forestfuel_core.fuel.inventory import (
+    CROWNS_LAYER,
+    LABELS_FILE,
+    TOPS_LAYER,
+    TREES_FILE,
+    delineate_trees,
+    write_tree_outputs,
+)
+from forestfuel_core.georef.alignment import align_reconstruction, write_alignment
 from forestfuel_core.grid import GridSpec
-from forestfuel_core.io import clouds
+from forestfuel_core.io import clouds, report
 from forestfuel_core.io.rasters import read_chm, write_cog
 from forestfuel_core.io.summary import REPORT_FILE, SUMMARY_FILE, versions, write_summary
 from forestfuel_core.progress import Progress
+from forestfuel_core.reconstruction.readers import read_reconstruction
 
 GROUND_CLASS = 2
 """The ASPRS LAS class of ground points."""
 
 
+@dataclass(frozen=True)
+class RunResult:
+    """What a run wrote: its folder and its summary (the content of summary.json)."""
+
+    out_dir: Path
+    summary: dict[str, Any]
+
+    @property
+    def tree_count(self) -> int:
+        return int(self.summary["tree_count"])
+
+    @property
+    def forest_area_m2(self) -> float:
+        return float(self.summary["forest_area_m2"])
+
+    @property
+    def fuel_load_t(self) -> float:
+        return float(self.summary["fuel_load_t"])
+
+    def path(self, name: str) -> Path:
+        """The output file `name` (e.g. "chm.tif", "trees.gpkg") in the run's folder."""
+        if name not in self.summary["outputs"]:
+            raise KeyError(f"{name!r} is not among this run's outputs "
+                           f"({', '.join(self.summary['outputs'])})")
+        return self.out_dir / name
+
+    def crowns(self) -> gpd.GeoDataFrame:
+        """The `tree_crowns` layer of trees.gpkg (one polygon per crown)."""
+        return gpd.read_file(self.path(TREES_FILE), layer=CROWNS_LAYER, engine="pyogrio")
+
+    def treetops(self) -> gpd.GeoDataFrame:
+        """The `tree_tops` layer of trees.gpkg (one point per tree)."""
+        return gpd.read_file(self.path(TREES_FILE), layer=TOPS_LAYER, engine="pyogrio")
+
+
 def run_cloud(cloud: str | Path, out_dir: str | Path, config: Config, *,
               crs: pyproj.CRS | str | None = None, progress: Progress | None = None,
-              alignment: dict[str, Any] | None = None) -> dict[str, Any]:
+              alignment: dict[str, Any] | None = None) -> RunResult:
     """Georeferenced cloud (LAS/LAZ/PLY) -> canopy rasters, trees, summary and report in
     `out_dir`. The CRS is `crs` when given, else the file's; `config.raster.height_normalized`
-    says z is already height above ground. Returns the summary."""
+    says z is already height above ground."""
     progress = progress or Progress()
     with atomic_output_dir(out_dir) as stage:
-        return _cloud_to_outputs(Path(cloud), stage, config, crs, progress, alignment)
+        summary = _cloud_to_outputs(Path(cloud), stage, config, crs, progress, alignment)
+    return RunResult(Path(out_dir), summary)
 
 
 def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config: Config, *,
               trajectory: str | Path | None = None, match: str = "auto",
-              progress: Progress | None = None) -> dict[str, Any]:
+              progress: Progress | None = None) -> RunResult:
     """GES track + reconstruction -> Sim3 into metres and UTM (cloud.laz, alignment.json),
     then everything `run_cloud` writes, in one atomic folder."""
-    from forestfuel_core.acquisition.ges import read_track
-    from forestfuel_core.georef.alignment import align_reconstruction, write_alignment
-    from forestfuel_core.reconstruction.readers import read_reconstruction
-
     progress = progress or Progress()
     with atomic_output_dir(out_dir) as stage:
         on_progress = progress.start("align", "fitting the Sim3")
@@ -79,12 +124,13 @@ def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config:
                      if key in record}
         alignment["file"] = "alignment.json"
         inputs = {"track": str(track), "reconstruction": str(recon)}
-        return _cloud_to_outputs(stage / "cloud.laz", stage, config, None, progress, alignment,
-                                 inputs)
+        summary = _cloud_to_outputs(stage / "cloud.laz", stage, config, None, progress,
+                                    alignment, inputs)
+    return RunResult(Path(out_dir), summary)
 
 
 def run_chm(chm: str | Path, out_dir: str | Path, config: Config, *,
-            progress: Progress | None = None) -> dict[str, Any]:
+            progress: Progress | None = None) -> RunResult:
     """A CHM GeoTIFF another tool made (lidR, ODM, a LiDAR provider) -> trees, summary and
     report. Holes are filled as for a cloud (`load_chm`); chm.tif is rewritten as a COG with
     the filled heights."""
@@ -98,8 +144,9 @@ def run_chm(chm: str | Path, out_dir: str | Path, config: Config, *,
     with atomic_output_dir(out_dir) as stage:
         write_cog(stage / "chm.tif", heights, grid, description="canopy height", unit="m",
                   tags=_tags(config))
-        return _trees_and_summary(stage, heights, grid, mask, config, progress, inputs,
-                                  raster_info=raster_info)
+        summary = _trees_and_summary(stage, heights, grid, mask, config, progress, inputs,
+                                     raster_info=raster_info)
+    return RunResult(Path(out_dir), summary)
 
 
 def load_chm(path: str | Path, config: RasterConfig) -> tuple[np.ndarray, GridSpec,
@@ -186,16 +233,11 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
                        config: Config, progress: Progress, inputs: dict[str, Any], *,
                        raster_info: dict[str, Any],
                        alignment: dict[str, Any] | None = None) -> dict[str, Any]:
-    # imported here: the CLI imports every command module at start-up, and `canopy` and
-    # `config` should not pay for geopandas and matplotlib
-    from forestfuel_core.fuel import inventory as trees
-    from forestfuel_core.io import report
-
     on_progress = progress.start("trees", "segmenting crowns")
-    inventory = trees.delineate_trees(chm_m, grid, canopy, config=config,
+    inventory = delineate_trees(chm_m, grid, canopy, config=config,
                                       on_progress=on_progress)
     on_progress = progress.start("outputs", "writing trees.gpkg")
-    trees.write_tree_outputs(inventory, stage)
+    write_tree_outputs(inventory, stage)
     on_progress(0.5, "summary and report")
     summary = {
         **inventory.totals,
@@ -224,14 +266,8 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
 def redraw_report(folder: str | Path) -> Path:
     """Draw report.png of a run folder again from the files in it (chm.tif, labels.tif,
     trees.gpkg, summary.json), as after `forestfuel fuel` changed the totals."""
-    import geopandas as gpd
-    import rasterio
-
-    from forestfuel_core.fuel import inventory as trees
-    from forestfuel_core.io import report
-
     folder = Path(folder)
-    needed = [folder / name for name in ("chm.tif", trees.LABELS_FILE, trees.TREES_FILE,
+    needed = [folder / name for name in ("chm.tif", LABELS_FILE, TREES_FILE,
                                          SUMMARY_FILE)]
     missing = [path.name for path in needed if not path.is_file()]
     if missing:
@@ -243,7 +279,7 @@ def redraw_report(folder: str | Path) -> Path:
     if labels.shape != chm_m.shape:
         raise InputError(f"labels.tif is {labels.shape[1]} x {labels.shape[0]} cells, chm.tif "
                          f"{chm_m.shape[1]} x {chm_m.shape[0]}", needed[1], "size")
-    tops = gpd.read_file(needed[2], layer=trees.TOPS_LAYER, engine="pyogrio")
+    tops = gpd.read_file(needed[2], layer=TOPS_LAYER, engine="pyogrio")
     summary = json.loads(needed[3].read_text(encoding="utf-8"))
     return report.write_report(folder / REPORT_FILE, chm_m, grid, labels, tops, summary)
 

@@ -18,9 +18,9 @@ from forestfuel_core.acquisition.ges import write_tracking_json
 from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.cli import main
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.georef.sim3 import Sim3
 from forestfuel_core.io import clouds as cloud_io
 from forestfuel_core.io.clouds import CloudChunk
+from forestfuel_core.sim3 import Sim3
 
 RADIUS_M = 300.0
 N_FRAMES = 60

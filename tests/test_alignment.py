@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from forestfuel_core.config import AlignConfig, preset
 from forestfuel_core.errors import DegenerateInputError
 from forestfuel_core.georef.alignment import check_centers, estimate_sim3
-from forestfuel_core.georef.sim3 import Sim3, umeyama
+from forestfuel_core.sim3 import Sim3, umeyama
 
 
 def orbit_centres(n=80, radius=300.0, seed=0):

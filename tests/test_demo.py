@@ -76,7 +76,7 @@ def test_hole_filling_does_not_grow_the_crowns_into_unseen_ground(medium, tmp_pa
     config.raster.fill_holes = False
     export = next((medium["cache"] / "scenes").iterdir())
     unfilled = run_track(export / f"{MEDIUM.name}.json", medium["out"] / "reconstruction",
-                         tmp_path / "nofill", config)
+                         tmp_path / "nofill", config).summary
     filled = json.loads((medium["out"] / "summary.json").read_text(encoding="utf-8"))
     assert filled["forest_area_m2"] == pytest.approx(unfilled["forest_area_m2"], rel=0.01)
 

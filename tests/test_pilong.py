@@ -17,7 +17,6 @@ from forestfuel_core.acquisition.orbit import look_at_c2w, orbit_c2w
 from forestfuel_core.config import ReconstructionConfig
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.georef.sim3 import Sim3, umeyama
 from forestfuel_core.reconstruction.pi3 import Pi3Output
 from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges, home_chunk
 from forestfuel_core.reconstruction.pi3.loops import find_loop_pairs, loop_window
@@ -32,6 +31,7 @@ from forestfuel_core.reconstruction.pilong import (
     write_pilong_folder,
 )
 from forestfuel_core.reconstruction.readers import read_reconstruction
+from forestfuel_core.sim3 import Sim3, umeyama
 
 # --- synthetic flights ---
 

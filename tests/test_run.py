@@ -20,10 +20,10 @@ from forestfuel_core.acquisition.ges import write_tracking_json
 from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.cli import main
 from forestfuel_core.geodesy import LocalFrame
-from forestfuel_core.georef.sim3 import Sim3
 from forestfuel_core.io import clouds as cloud_io
 from forestfuel_core.io.clouds import CloudChunk
 from forestfuel_core.pipeline import redraw_report
+from forestfuel_core.sim3 import Sim3
 from tests.synthetic_stand import ORIGIN_E, ORIGIN_N, make_stand, sample_points
 
 UTM33 = pyproj.CRS.from_epsg(32633)

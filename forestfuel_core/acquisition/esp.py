@@ -23,8 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import geopandas as gpd
 import numpy as np
 import pyproj
+import shapely
 
 from forestfuel_core.acquisition.ges import TrackPoint
 from forestfuel_core.atomic import atomic_file
@@ -441,9 +443,6 @@ class _Json:
 def keyframe_layers(project: EspProject) -> tuple[dict[str, Any], dict[str, str]]:
     """GeoDataFrames (EPSG:4326, altitude above sea level as Z) of the keyframes and track
     points, and their metadata."""
-    import geopandas as gpd
-    import shapely
-
     k = project.keyframes
     columns: dict[str, Any] = {
         "time_s": project.keyframe_seconds(), "frame": project.keyframe_frames(),

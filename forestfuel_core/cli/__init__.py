@@ -23,7 +23,9 @@ EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand; with `command`, only that one's module is imported (the
+    others get a bare entry), so a command pays only for the libraries it uses."""
     parser = argparse.ArgumentParser(
         prog="forestfuel",
         description="Forest fuel-load inventory from a Google Earth Studio virtual flight.",
@@ -33,12 +35,27 @@ def build_parser() -> argparse.ArgumentParser:
                         help="progress on stderr: a bar for people, JSON lines for programs")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
-        importlib.import_module(f"forestfuel_core.cli.{name}").register(subparsers)
+        if command is None or name == command:
+            importlib.import_module(f"forestfuel_core.cli.{name}").register(subparsers)
+        else:
+            subparsers.add_parser(name, add_help=False)
     return parser
 
 
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand named in `argv` (after the global options), or None."""
+    tokens = iter(argv)
+    for token in tokens:
+        if token == "--progress":
+            next(tokens, None)
+        elif not token.startswith("-"):
+            return token if token in COMMANDS else None
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
     progress = make_progress(args.progress)
     try:

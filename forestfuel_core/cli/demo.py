@@ -20,6 +20,7 @@ import os
 import time
 from pathlib import Path
 
+import geopandas as gpd
 import numpy as np
 
 from forestfuel_core import __version__
@@ -27,6 +28,9 @@ from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.config import Config
+from forestfuel_core.fuel.inventory import TOPS_LAYER
+from forestfuel_core.georef.alignment import output_crs
+from forestfuel_core.pipeline import run_track
 from forestfuel_core.progress import Progress
 from forestfuel_core.reconstruction.backends import (
     BACKENDS,
@@ -34,7 +38,13 @@ from forestfuel_core.reconstruction.backends import (
     resolve_backend,
     write_reconstruction,
 )
-from forestfuel_core.synthetic.scene import SYNTH_VERSION, SceneSpec, write_synthetic_export
+from forestfuel_core.synthetic.scene import (
+    SYNTH_VERSION,
+    SceneSpec,
+    compare_inventory,
+    read_truth,
+    write_synthetic_export,
+)
 
 EVALUATION_FILE = "evaluation.json"
 RECONSTRUCTION_DIR = "reconstruction"
@@ -78,15 +88,7 @@ def cached_scene(spec: SceneSpec, cache_dir: str | Path, progress: Progress) -> 
 def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
              spec: SceneSpec | None = None, cache_dir: str | Path | None = None) -> dict:
     """Render (or reuse) the scene, run the whole pipeline into `out_dir` and compare it
-    with the truth. Returns the evaluation, with the seconds each stage took.
-
-    (The pipeline and geopandas are imported here, not at the top, so that the CLI starts
-    fast for every other command.)"""
-    from forestfuel_core.fuel.inventory import TOPS_LAYER
-    from forestfuel_core.georef.alignment import output_crs
-    from forestfuel_core.pipeline import run_track
-    from forestfuel_core.synthetic.scene import compare_inventory, read_truth
-
+    with the truth. Returns the evaluation, with the seconds each stage took."""
     spec = spec or SceneSpec()
     seconds: dict[str, float] = {}
     started = time.perf_counter()
@@ -104,11 +106,9 @@ def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
         seconds["reconstruct"] = time.perf_counter() - started
         started = time.perf_counter()
         summary = run_track(track_path, stage / RECONSTRUCTION_DIR, stage, config,
-                            progress=progress)
+                            progress=progress).summary
         seconds["pipeline"] = time.perf_counter() - started
         on_progress = progress.start("evaluate", "comparing with the truth")
-        import geopandas as gpd  # the pipeline has loaded it by now
-
         truth = read_truth(export)
         tops = gpd.read_file(stage / "trees.gpkg", layer=TOPS_LAYER, engine="pyogrio")
         tops = tops.to_crs(truth.trees.crs)  # align.crs may have put them in another CRS

@@ -13,6 +13,9 @@ from pathlib import Path
 
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.errors import InputError
+from forestfuel_core.fuel.inventory import refuel_crowns
+from forestfuel_core.io.summary import REPORT_FILE
+from forestfuel_core.pipeline import redraw_report
 
 
 def register(subparsers) -> None:
@@ -28,11 +31,6 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
-    # imported here: the CLI imports every command module at start-up
-    from forestfuel_core.fuel.inventory import refuel_crowns
-    from forestfuel_core.io.summary import REPORT_FILE
-    from forestfuel_core.pipeline import redraw_report
-
     config = config_from_args(args)
     progress.start("fuel")
     totals = refuel_crowns(args.crowns, args.latitude, config.fuel)

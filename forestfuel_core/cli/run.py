@@ -16,11 +16,18 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli.canopy import add_raster_options, raster_config_from_args
 from forestfuel_core.cli.options import add_config_options, add_output_crs_option
 from forestfuel_core.errors import InputError
+from forestfuel_core.georef.alignment import output_crs
 from forestfuel_core.pipeline import run_chm, run_cloud, run_track
-from forestfuel_core.reconstruction.backends import BACKENDS
+from forestfuel_core.reconstruction.backends import (
+    BACKENDS,
+    reconstruct_track,
+    resolve_backend,
+    write_reconstruction,
+)
 
 
 def register(subparsers) -> None:
@@ -96,14 +103,6 @@ def _refuse(args: argparse.Namespace, *options: str, reason: str) -> None:
 
 def _reconstruct_and_run(track_path: Path, args: argparse.Namespace, config, progress) -> None:
     """Reconstruct the export's frames into a scratch folder beside --out, then run on it."""
-    from forestfuel_core.acquisition.ges import read_track
-    from forestfuel_core.georef.alignment import output_crs
-    from forestfuel_core.reconstruction.backends import (
-        reconstruct_track,
-        resolve_backend,
-        write_reconstruction,
-    )
-
     if args.backend:
         config.reconstruction.backend = args.backend
     track = read_track(track_path, require_frames=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from forestfuel_core.acquisition.camera_layers import write_camera_layers
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli.options import add_output_crs_option
 from forestfuel_core.errors import InputError
@@ -42,10 +43,6 @@ def run(args: argparse.Namespace, progress) -> int:
     track = read_track(args.track_json, args.footage, require_frames=args.require_frames)
     crs = crs or track.frame.utm_crs
     report(0.5, "writing layers")
-    from forestfuel_core.acquisition.camera_layers import (
-        write_camera_layers,  # geopandas: only when used
-    )
-
     write_camera_layers(track, args.out, crs)
     report(1.0, "done")
     frames = ("frames checked on disk" if track.image_paths is not None

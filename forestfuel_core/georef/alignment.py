@@ -34,7 +34,6 @@ from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.config import AlignConfig, Config
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame, projected_crs
-from forestfuel_core.georef.sim3 import Sim3, umeyama
 from forestfuel_core.io.clouds import (
     DEFAULT_CHUNK_POINTS,
     CloudChunk,
@@ -45,6 +44,7 @@ from forestfuel_core.io.clouds import (
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.reconstruction.base import Reconstruction
 from forestfuel_core.reconstruction.readers import list_names, match_frames
+from forestfuel_core.sim3 import Sim3, umeyama
 
 MIN_FRAMES = 3
 COINCIDENT_RTOL = 1e-9

@@ -7,8 +7,13 @@ import platform
 from pathlib import Path
 from typing import Any
 
+import geopandas
 import numpy as np
 import pyproj
+import rasterio
+import scipy
+import shapely
+import skimage
 
 from forestfuel_core import __version__
 from forestfuel_core.atomic import atomic_file
@@ -26,12 +31,6 @@ def write_summary(path: str | Path, summary: dict[str, Any]) -> Path:
 
 def versions() -> dict[str, str]:
     """Versions of ForestFuel and of the libraries whose results it depends on."""
-    import geopandas
-    import rasterio
-    import scipy
-    import shapely
-    import skimage
-
     return {"forestfuel": __version__, "python": platform.python_version(),
             "numpy": np.__version__, "scipy": scipy.__version__,
             "scikit-image": skimage.__version__, "rasterio": rasterio.__version__,

@@ -30,7 +30,6 @@ from forestfuel_core.acquisition.cameras import CameraTrack
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.config import ReconstructionConfig, check_choice
 from forestfuel_core.errors import DegenerateInputError, InputError
-from forestfuel_core.georef.sim3 import Sim3, umeyama
 from forestfuel_core.io.clouds import CloudChunk, write_ply
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.reconstruction.base import Reconstruction
@@ -46,6 +45,7 @@ from forestfuel_core.reconstruction.pi3.model import Pi3
 from forestfuel_core.reconstruction.pi3.pose_graph import Sim3Edge, optimize_pose_graph
 from forestfuel_core.reconstruction.pi3.preprocess import frame_size, load_frames, target_size
 from forestfuel_core.reconstruction.pi3.weights import load_pi3, resolve_weights_path
+from forestfuel_core.sim3 import Sim3, umeyama
 
 POSES_FILE = "camera_poses.txt"
 CLOUD_FILE = "pcd/combined_pcd.ply"

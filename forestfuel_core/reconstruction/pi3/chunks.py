@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from forestfuel_core.errors import DegenerateInputError
-from forestfuel_core.georef.sim3 import Sim3, umeyama
+from forestfuel_core.sim3 import Sim3, umeyama
 
 HUBER_DELTA = 0.1
 """Residual (in the reference chunk's units) above which a correspondence is down-weighted."""

@@ -16,7 +16,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 from scipy.spatial.transform import Rotation
 
-from forestfuel_core.georef.sim3 import Sim3
+from forestfuel_core.sim3 import Sim3
 
 DOF = 7
 
