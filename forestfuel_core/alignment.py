@@ -1,5 +1,6 @@
-"""Metric recovery (method.md section 3): the Sim3 taking reconstructed camera centres onto the
-GES camera centres in the scene's ENU frame, and the metric cloud it gives.
+"""Metric recovery (docs/method.md#metric-recovery-and-georeferencing): the Sim3 taking
+reconstructed camera centres onto the GES camera centres in the scene's ENU frame, and the
+metric cloud it gives.
 
 Two estimators:
 - "umeyama" (paper preset): closed-form least squares over every frame.

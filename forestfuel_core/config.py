@@ -1,8 +1,8 @@
 """Every parameter of the method, its two presets, and TOML reading and writing.
 
-The *paper* preset is the method exactly as published (method.md); the *default* preset is
-what ForestFuel recommends, each difference measured. A TOML file overrides any key of a
-preset; unknown keys are errors, so a typo never silently does nothing.
+The *paper* preset is the method exactly as published (docs/method.md#presets); the *default*
+preset is what ForestFuel recommends, each difference measured. A TOML file overrides any key
+of a preset; unknown keys are errors, so a typo never silently does nothing.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def choice(default: str, *others: str) -> Any:
 
 @dataclass
 class AlignConfig:
-    """Sim3 metric recovery (method.md section 3)."""
+    """Sim3 metric recovery (docs/method.md#metric-recovery-and-georeferencing)."""
 
     robust: bool = True
     """Down-weight and reject outlier frames (default); False is plain Umeyama (paper)."""
@@ -48,7 +48,7 @@ class AlignConfig:
 
 @dataclass
 class RasterConfig:
-    """Rasterisation, terrain and canopy definition (method.md section 4)."""
+    """Rasterisation, terrain and canopy definition (docs/method.md#canopy-rasters)."""
 
     cell_size_m: float = 0.25
     """Raster cell size; 0.25 m suits photogrammetric clouds, 0.5 m airborne LiDAR."""
@@ -98,7 +98,7 @@ class RasterConfig:
 
 @dataclass
 class SegmentationConfig:
-    """Tree crowns (method.md section 5)."""
+    """Tree crowns (docs/method.md#treetops-and-crowns)."""
 
     method: str = choice("variable_window", "core_watershed")
     """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
@@ -125,7 +125,7 @@ class SegmentationConfig:
 
 @dataclass
 class FuelConfig:
-    """Species, LAI and fuel load (method.md section 6)."""
+    """Species, LAI and fuel load (docs/method.md#species-lai-and-fuel-load)."""
 
     species_rule: str = choice("crown_shape", "height_stats")
     """"crown_shape" (default: sharp apex = conifer) or "height_stats" (paper)."""

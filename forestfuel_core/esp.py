@@ -51,12 +51,12 @@ DEFAULT_RANGES: dict[int, dict[str, tuple[float, float]]] = {
 }
 """(min, max) of each camera attribute when the file gives none, by modelVersion.
 
-Longitude, latitude, altitude and fov are GES's documented defaults (ges-format.md). The
-rotation ranges of version 16 are the explicit ones of the LARD modelVersion-16 sample; for
-version 17 the pan range is [0, 360]: with it the NavLab sample's stored pan (178.70 deg) is
-the heading from its camera to its camera target (178.70 deg), where [-180, 180] would point
-the camera away from the target. A file of another version is read with the version-17 table
-and says so in its notes.
+Longitude, latitude, altitude and fov are GES's documented defaults
+(docs/ges-format.md#default-ranges). The rotation ranges of version 16 are the explicit ones of
+the LARD modelVersion-16 sample; for version 17 the pan range is [0, 360]: with it the NavLab
+sample's stored pan (178.70 deg) is the heading from its camera to its camera target (178.70
+deg), where [-180, 180] would point the camera away from the target. A file of another version
+is read with the version-17 table and says so in its notes.
 """
 
 DEFAULT_VALUES = {"rotationX": 0.0, "rotationY": 0.0, "rotationZ": 0.0, "fov": 20.0}

@@ -1,4 +1,4 @@
-"""Species group, leaf area index and fuel load per crown (method.md section 6).
+"""Species group, LAI and fuel load per crown (docs/method.md#species-lai-and-fuel-load).
 
     W_fuel = sum_j A_j_corrected * alpha_geo * LAI_sp * rho_sp      (kg)
 

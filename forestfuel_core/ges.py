@@ -2,7 +2,7 @@
 
 A GES export folder holds `<project>.json` (Render -> Advanced -> "3D Camera Tracking (JSON)")
 and `footage/<project>_<i>.jpeg` (or .png). The facts this module relies on are in
-docs/ges-format.md; the ones that matter most:
+docs/ges-format.md#tracking-json; the ones that matter most:
 
 - `coordinate` (WGS84 latitude, longitude, altitude above sea level) is the metric position.
   `position` is *not* WGS84 ECEF but a point on a sphere of radius 6,371,010 m; it is decoded

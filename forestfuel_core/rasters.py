@@ -8,9 +8,9 @@ the highest point (DSM), the lowest point (terrain candidates) and the point cou
 The terrain model is a progressive morphological ground filter (Zhang et al. 2003) on a
 coarse grid of the lowest points, interpolated under the canopy by harmonic inpainting
 (exact on planes, smooth elsewhere). CHM = DSM - DTM, clipped at 0, with empty cells filled
-before segmentation (method.md section 4: unfilled holes fragment tree cores); a hole that
-reaches the ground fills no higher than its lowest rim cell (`fill_holes`), so that ground
-the cameras could not see beside a crown does not become crown.
+before segmentation (docs/method.md#hole-filling: unfilled holes fragment tree cores); a
+hole that reaches the ground fills no higher than its lowest rim cell (`fill_holes`), so that
+ground the cameras could not see beside a crown does not become crown.
 Cells whose neighbourhood holds only a small share of the cloud's typical point density
 (`sparse_cells`: the grazing-angle rim of an image reconstruction) are left without data.
 

@@ -1,4 +1,4 @@
-"""Individual tree crowns from a canopy height model (method.md section 5).
+"""Individual tree crowns from a canopy height model (docs/method.md#treetops-and-crowns).
 
 Functions over arrays: a CHM (float32, metres above ground, NaN = no data; its holes already
 filled as the configuration says, rasters.fill_chm), its cell size in metres and a canopy

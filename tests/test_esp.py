@@ -1,4 +1,4 @@
-"""GES project files: decoding the shared samples against ges-format.md, writing, errors."""
+"""GES project files: decoding the shared samples against docs/ges-format.md, writing, errors."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from forestfuel_core.esp import (
 
 NAVLAB = "transamerica_template_NavLab.esp.json"
 LARD = "lard_template_modelv16.esp.json"
-ALT_RANGE = (1.0, 65117481.0)  # ges-format.md: altitude default for modelVersion 16/17
+ALT_RANGE = (1.0, 65117481.0)  # docs/ges-format.md#default-ranges, modelVersion 16/17
 
 
 def load(data_dir, name):

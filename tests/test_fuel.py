@@ -1,4 +1,4 @@
-"""Species, LAI and fuel load (method.md section 6), including the paper's Table 1."""
+"""Species, LAI and fuel (docs/method.md#species-lai-and-fuel-load), with the paper's Table 1."""
 
 from __future__ import annotations
 
