@@ -1,4 +1,5 @@
-"""Leaf area index and fuel load per crown, and the stand's totals (docs/method.md).
+"""Leaf area index and fuel load per crown, and the stand's totals
+(docs/method.md#species-lai-and-fuel-load).
 
     W_fuel = sum_j A_j_corrected * alpha_geo * LAI_sp * rho_sp      (kg)
 
