@@ -7,7 +7,8 @@ COGs by `write_canopy_rasters`.
 CHM = DSM - DTM, clipped at 0, with empty cells filled before segmentation (unfilled holes
 fragment tree cores, docs/method.md#hole-filling); a hole that reaches the ground fills no
 higher than its lowest rim cell (`fill_holes`), so that ground the cameras could not see beside
-a crown does not become crown. Arrays are north-up, float32, NaN where there is no data. """
+a crown does not become crown. Arrays are north-up, float32, NaN where there is no data.
+"""
 
 from __future__ import annotations
 
