@@ -13,6 +13,7 @@ the same files: no timestamps, fixed GeoPackage dates, stable ordering.
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
@@ -52,6 +53,8 @@ from forestfuel_core.io.rasters import read_chm, write_cog
 from forestfuel_core.io.summary import REPORT_FILE, SUMMARY_FILE, versions, write_summary
 from forestfuel_core.progress import Progress
 from forestfuel_core.reconstruction.readers import read_reconstruction
+
+log = logging.getLogger(__name__)
 
 GROUND_CLASS = 2
 """The ASPRS LAS class of ground points."""
@@ -117,7 +120,7 @@ def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config:
         result = align_reconstruction(camera_track, reconstruction, config.align, match=match)
         record = write_alignment(stage, camera_track, reconstruction, result, config,
                                  on_progress=on_progress)
-        progress.info(f"Sim3 scale {record['scale']:.6g}, RMSE {record['rmse_m']:.3f} m, "
+        log.info(f"Sim3 scale {record['scale']:.6g}, RMSE {record['rmse_m']:.3f} m, "
                       f"{len(record['rejected_frames'])} frame(s) rejected")
         alignment = {key: record[key] for key in
                      ("scale", "rotation", "translation", "rmse_m", "rejected_frames", "crs")
@@ -258,7 +261,7 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
                         summary)
     write_summary(stage / SUMMARY_FILE, summary)
     on_progress(1.0, f"{summary['tree_count']} trees, {summary['fuel_load_t']:.1f} t fuel")
-    progress.info(f"{summary['tree_count']} trees on {summary['forest_area_m2'] / 1e4:.2f} ha "
+    log.info(f"{summary['tree_count']} trees on {summary['forest_area_m2'] / 1e4:.2f} ha "
                   f"of canopy, {summary['fuel_load_t']:.1f} t of fuel")
     return summary
 
@@ -292,7 +295,7 @@ def _choose_crs(cloud: Path, file_crs: pyproj.CRS | None, option: pyproj.CRS | s
         except pyproj.exceptions.CRSError as exc:
             raise InputError(f"not a CRS: {option!r} ({exc})", field="--crs") from exc
         if file_crs is not None and not chosen.equals(file_crs, ignore_axis_order=True):
-            progress.info(f"warning: {cloud.name} declares {_crs_name(file_crs)}; using "
+            log.warning(f"{cloud.name} declares {_crs_name(file_crs)}; using "
                           f"--crs {_crs_name(chosen)}")
         return chosen
     if file_crs is None:

@@ -2,15 +2,19 @@
 
 Stages below the pipeline only call a plain `ProgressCallback(fraction, message)`; the pipeline
 wraps it in a `Progress` that knows the stage name and prints either a bar for people or one
-JSON object a line for programs (the QGIS plugin reads those).
+JSON object a line for programs (the QGIS plugin reads those). Messages that are not fractions
+(results, warnings) go through `logging` (loggers under "forestfuel_core"); the CLI routes them
+to its `Progress` with `log_to`, which writes them with their level.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import TextIO
 
 ProgressCallback = Callable[[float, str], None]
@@ -37,9 +41,9 @@ class Progress:
     def report(self, fraction: float, message: str = "") -> None:
         """Report progress inside the current stage."""
 
-    def info(self, message: str) -> None:
-        """A message for the user that is not a fraction (a warning, a result)."""
-        self.stream.write(f"{message}\n")
+    def message(self, level: str, text: str) -> None:
+        """A message for the user that is not a fraction: a result ("info"), a "warning"."""
+        self.stream.write(f"{text}\n" if level == "info" else f"{level}: {text}\n")
         self.stream.flush()
 
     def close(self) -> None:
@@ -55,8 +59,8 @@ class JsonlProgress(Progress):
         self.stream.write(json.dumps(record) + "\n")
         self.stream.flush()
 
-    def info(self, message: str) -> None:
-        record = {"stage": self.stage_name, "level": "info", "message": message}
+    def message(self, level: str, text: str) -> None:
+        record = {"stage": self.stage_name, "level": level, "message": text}
         self.stream.write(json.dumps(record) + "\n")
         self.stream.flush()
 
@@ -104,9 +108,9 @@ class BarProgress(Progress):
             self.stream.write(line.rstrip() + "\n")
         self.stream.flush()
 
-    def info(self, message: str) -> None:
+    def message(self, level: str, text: str) -> None:
         self._end_line()
-        super().info(message)
+        super().message(level, text)
 
     def close(self) -> None:
         self._end_line()
@@ -120,3 +124,32 @@ class BarProgress(Progress):
 def make_progress(kind: str) -> Progress:
     """`kind` is "bar", "jsonl" or "none" (the CLI's --progress)."""
     return {"bar": BarProgress, "jsonl": JsonlProgress, "none": Progress}[kind]()
+
+
+class _ProgressHandler(logging.Handler):
+    """Hands log records to a `Progress`, which writes them with their level."""
+
+    def __init__(self, progress: Progress):
+        super().__init__(logging.INFO)
+        self.progress = progress
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.progress.message(record.levelname.lower(), record.getMessage())
+
+
+@contextmanager
+def log_to(progress: Progress, logger_name: str = "forestfuel_core") -> Iterator[None]:
+    """While the block runs, the engine's log records (INFO and above) go to `progress`
+    instead of Python's default handler."""
+    logger = logging.getLogger(logger_name)
+    handler = _ProgressHandler(progress)
+    level, propagate = logger.level, logger.propagate
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    logger.propagate = False
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+        logger.propagate = propagate

@@ -16,7 +16,7 @@ def run_stage(progress: BarProgress) -> None:
     report = progress.start("rasters", "reading")
     for i in range(1, 1001):
         report(i / 1000, f"{i} points")
-    progress.info("done")
+    progress.message("info", "done")
     progress.close()
 
 
@@ -40,3 +40,27 @@ def test_a_terminal_gets_the_bar_redrawn_on_one_line():
     assert 2 <= len(redraws) < 1000  # drawn at most ten times a second, and at the end
     assert "[" + "#" * 30 + "] 100%" in redraws[-1] and "1000 points" in redraws[-1]
     assert message == "done" and end == ""
+
+
+def test_engine_warnings_reach_the_jsonl_stream_with_their_level():
+    import json
+    import logging
+
+    from forestfuel_core.progress import JsonlProgress, log_to
+
+    stream = io.StringIO()
+    progress = JsonlProgress(stream)
+    progress.start("rasters")
+    with log_to(progress):
+        logging.getLogger("forestfuel_core.canopy.chm").warning("%d cells look odd", 3)
+        logging.getLogger("forestfuel_core.pipeline").debug("not shown")
+    logging.getLogger("forestfuel_core.pipeline").warning("after the block: not in the stream")
+    records = [json.loads(line) for line in stream.getvalue().splitlines()]
+    assert records[-1] == {"stage": "rasters", "level": "warning", "message": "3 cells look odd"}
+    assert len(records) == 2
+
+
+def test_people_see_warnings_marked_as_such():
+    log = io.StringIO()
+    BarProgress(log).message("warning", "the cloud declares no CRS")
+    assert log.getvalue() == "warning: the cloud declares no CRS\n"

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from forestfuel_core import __version__
 from forestfuel_core.errors import ForestFuelError
-from forestfuel_core.progress import make_progress
+from forestfuel_core.progress import log_to, make_progress
 
 COMMANDS = ("demo", "run", "plan", "esp", "track", "synth", "reconstruct", "align", "canopy",
             "segment", "fuel", "config", "weights", "qgis", "info")
@@ -59,7 +59,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     progress = make_progress(args.progress)
     try:
-        return int(args.func(args, progress) or 0)
+        with log_to(progress):
+            return int(args.func(args, progress) or 0)
     except ForestFuelError as exc:
         progress.close()
         print(f"forestfuel: error: {exc}", file=sys.stderr)

@@ -9,6 +9,7 @@ parameters).
 from __future__ import annotations
 
 import argparse
+import logging
 
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli.options import (
@@ -19,6 +20,8 @@ from forestfuel_core.cli.options import (
 from forestfuel_core.georef.alignment import align_reconstruction, write_alignment
 from forestfuel_core.io.clouds import DEFAULT_CHUNK_POINTS
 from forestfuel_core.reconstruction.readers import MATCH_MODES, read_reconstruction
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -59,7 +62,7 @@ def run(args: argparse.Namespace, progress) -> int:
     report = write_alignment(args.out, track, recon, result, config, write_ply=args.ply,
                              chunk_points=args.chunk_points,
                              on_progress=progress.start("align", "writing the metric cloud"))
-    progress.info(f"scale {report['scale']:.6g}, RMSE {report['rmse_m']:.3f} m over "
+    log.info(f"scale {report['scale']:.6g}, RMSE {report['rmse_m']:.3f} m over "
                   f"{report['inlier_count']} of {report['frame_count']} frames, "
                   f"{len(report['rejected_frames'])} rejected; "
                   f"{report['point_count']:,} points in {report['crs']}")

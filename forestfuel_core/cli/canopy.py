@@ -8,9 +8,12 @@ GeoTIFFs in the cloud's CRS (from the LAS header, a PLY `comment crs` line, or -
 from __future__ import annotations
 
 import argparse
+import logging
 
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.pipeline import make_canopy
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace, progress) -> int:
     rasters = make_canopy(args.cloud, args.out, raster_config_from_args(args), crs=args.crs,
                           progress=progress)
     grid = rasters.grid
-    progress.info(f"{grid.width} x {grid.height} cells of {grid.cell_size_m} m, "
+    log.info(f"{grid.width} x {grid.height} cells of {grid.cell_size_m} m, "
                   f"{rasters.info['point_count']:,} points, "
                   f"{rasters.info['filled_cells']:,} cells filled -> {args.out}")
     return 0

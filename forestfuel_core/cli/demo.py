@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import logging
 import os
 import time
 from pathlib import Path
@@ -45,6 +46,8 @@ from forestfuel_core.synthetic.scene import (
     read_truth,
     write_synthetic_export,
 )
+
+log = logging.getLogger(__name__)
 
 EVALUATION_FILE = "evaluation.json"
 RECONSTRUCTION_DIR = "reconstruction"
@@ -162,5 +165,5 @@ def run(args: argparse.Namespace, progress) -> int:
     if args.backend:
         config.reconstruction.backend = args.backend
     evaluation = run_demo(args.out, config, progress, cache_dir=args.cache)
-    progress.info(format_evaluation(evaluation, args.out))
+    log.info(format_evaluation(evaluation, args.out))
     return 0

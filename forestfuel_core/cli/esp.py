@@ -9,11 +9,14 @@ plus the layer `track_points` when the project marks any.
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 from forestfuel_core.acquisition.esp import keyframe_layers, read_esp
 from forestfuel_core.errors import InputError
 from forestfuel_core.io.vectors import write_geopackage
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -36,10 +39,10 @@ def run(args: argparse.Namespace, progress) -> int:
                      metadata=metadata)
     report(1.0, "done")
     k = project.keyframes
-    progress.info(f"{project.name}: {len(k)} keyframes over {project.duration_frames:g} frames "
+    log.info(f"{project.name}: {len(k)} keyframes over {project.duration_frames:g} frames "
                   f"({project.duration_s:.1f} s at {project.frame_rate:g} fps), "
                   f"{project.width}x{project.height} px, altitude {k.altitude_m.min():.0f}-"
                   f"{k.altitude_m.max():.0f} m; wrote {args.out}")
     for note in project.notes:
-        progress.info(f"note: {note}")
+        log.info(f"note: {note}")
     return 0

@@ -9,6 +9,7 @@ and `report.png` too when the run's rasters are there to draw it from.
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 from forestfuel_core.cli.options import add_config_options, config_from_args
@@ -16,6 +17,8 @@ from forestfuel_core.errors import InputError
 from forestfuel_core.fuel.inventory import refuel_crowns
 from forestfuel_core.io.summary import REPORT_FILE
 from forestfuel_core.pipeline import redraw_report
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -40,10 +43,10 @@ def run(args: argparse.Namespace, progress) -> int:
         try:
             redraw_report(folder)
         except InputError as exc:
-            progress.info(f"{folder / REPORT_FILE} still shows the totals from before: {exc}")
+            log.info(f"{folder / REPORT_FILE} still shows the totals from before: {exc}")
     progress.report(1.0, "done")
     species = ", ".join(f"{name} {s['tree_count']} trees {s['fuel_t']:.2f} t"
                         for name, s in totals["species"].items())
-    progress.info(f"{totals['tree_count']} trees, fuel load {totals['fuel_load_t']:.2f} t "
+    log.info(f"{totals['tree_count']} trees, fuel load {totals['fuel_load_t']:.2f} t "
                   f"({species}) -> {args.crowns}")
     return 0

@@ -11,6 +11,7 @@ little of the area is seen by enough frames, or neighbouring views are too far a
 from __future__ import annotations
 
 import argparse
+import logging
 from functools import partial
 from pathlib import Path
 
@@ -20,6 +21,8 @@ from forestfuel_core.acquisition import plan as planning
 from forestfuel_core.acquisition.esp import write_esp
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -143,7 +146,7 @@ def run(args: argparse.Namespace, progress) -> int:
     report(1.0, "done")
 
     p = flight.params
-    progress.info(
+    log.info(
         f"{p.pattern}: {len(flight)} frames, radius {p.radius_m:.0f} m"
         + (f" to {p.inner_radius_m:.0f} m" if p.pattern == "spiral" else "")
         + f", {p.altitude_m:.0f} m above ground ({flight.ground_m:.1f} m, {ground_source}), "
@@ -151,8 +154,8 @@ def run(args: argparse.Namespace, progress) -> int:
         f"consecutive overlap >= {np.nanmin(flight.overlap_next):.0%}"
         f"; {flight.coverage:.0%} of the area seen by >= {thresholds.min_views} frames")
     for warning in flight.warnings:
-        progress.info(f"warning: {warning}")
-    progress.info(f"wrote {out} and {preview}")
+        log.warning(f"{warning}")
+    log.info(f"wrote {out} and {preview}")
     return 0
 
 

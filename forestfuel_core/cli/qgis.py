@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 from forestfuel_core import qgis_package
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -39,6 +42,6 @@ def run_package(args: argparse.Namespace, progress) -> int:
 def run_install(args: argparse.Namespace, progress) -> int:
     engine = [args.engine] if args.engine else None
     target = qgis_package.install(args.profile, engine_command=engine)
-    progress.info(f"installed the ForestFuel plugin in {target} (restart QGIS to load it)")
+    log.info(f"installed the ForestFuel plugin in {target} (restart QGIS to load it)")
     print(target)
     return 0

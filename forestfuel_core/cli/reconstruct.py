@@ -10,6 +10,7 @@ when Pi3 weights are found, else mvs.
 from __future__ import annotations
 
 import argparse
+import logging
 
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli.options import add_config_options, config_from_args
@@ -20,6 +21,8 @@ from forestfuel_core.reconstruction.backends import (
     resolve_backend,
     write_reconstruction,
 )
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -45,6 +48,6 @@ def run(args: argparse.Namespace, progress) -> int:
     on_progress = progress.start("write", f"{len(recon.points):,} points")
     write_reconstruction(recon, args.out, track, config)
     on_progress(1.0, str(args.out))
-    progress.info(f"{backend}: {len(recon.points):,} points from {len(track)} frames in "
+    log.info(f"{backend}: {len(recon.points):,} points from {len(track)} frames in "
                   f"{args.out}")
     return 0

@@ -9,11 +9,14 @@ heights in metres on a projected CRS in metres. Its holes are filled as `forestf
 from __future__ import annotations
 
 import argparse
+import logging
 
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.fuel.inventory import delineate_trees, write_tree_outputs
 from forestfuel_core.pipeline import load_chm
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -37,6 +40,6 @@ def run(args: argparse.Namespace, progress) -> int:
     with atomic_output_dir(args.out) as stage:
         write_tree_outputs(inventory, stage)
     totals = inventory.totals
-    progress.info(f"{totals['tree_count']} trees, forest area {totals['forest_area_m2']:.1f} m2, "
+    log.info(f"{totals['tree_count']} trees, forest area {totals['forest_area_m2']:.1f} m2, "
                   f"fuel load {totals['fuel_load_t']:.2f} t ({config.preset} preset) -> {args.out}")
     return 0

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import logging
 from dataclasses import replace
 
 from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec, write_synthetic_export
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -53,5 +56,5 @@ def spec_from_args(args: argparse.Namespace) -> SceneSpec:
 
 def run(args: argparse.Namespace, progress) -> int:
     track = write_synthetic_export(spec_from_args(args), args.out, progress.start("synth"))
-    progress.info(f"wrote {track} (frames in {track.parent / 'footage'}, truth beside it)")
+    log.info(f"wrote {track} (frames in {track.parent / 'footage'}, truth beside it)")
     return 0

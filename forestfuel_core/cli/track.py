@@ -10,6 +10,7 @@ track.
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 from forestfuel_core.acquisition.camera_layers import write_camera_layers
@@ -17,6 +18,8 @@ from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli.options import add_output_crs_option
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import projected_crs
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -47,6 +50,6 @@ def run(args: argparse.Namespace, progress) -> int:
     report(1.0, "done")
     frames = ("frames checked on disk" if track.image_paths is not None
               else "no frames on disk (JSON only)")
-    progress.info(f"{len(track)} cameras, {frames}; anchor: {track.frame.origin_source}; "
+    log.info(f"{len(track)} cameras, {frames}; anchor: {track.frame.origin_source}; "
                   f"CRS {crs.to_string()} -> {args.out}")
     return 0

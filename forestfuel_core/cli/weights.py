@@ -9,6 +9,9 @@ ever read.
 from __future__ import annotations
 
 import argparse
+import logging
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -32,10 +35,10 @@ def run(args: argparse.Namespace, progress) -> int:
             from huggingface_hub.utils import disable_progress_bars
 
             disable_progress_bars()  # keep --progress jsonl output machine-readable
-        progress.info(weights.LICENCE_NOTICE)
-        progress.info(f"downloading {weights.HUB_REPO_ID}/{weights.HUB_FILENAME} ...")
+        log.info(weights.LICENCE_NOTICE)
+        log.info(f"downloading {weights.HUB_REPO_ID}/{weights.HUB_FILENAME} ...")
         path = weights.download_pi3_weights(force=args.force)
-        progress.info(f"Pi3 weights checked and cached at {path}")
+        log.info(f"Pi3 weights checked and cached at {path}")
         print(path)
         return 0
     n_params = weights.verify_weights_file(args.path)
