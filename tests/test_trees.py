@@ -355,3 +355,29 @@ def test_labels_overviews_hold_real_ids(tmp_path):
         for factor in src.overviews(1):
             coarse = src.read(1, out_shape=(-(-1100 // factor),) * 2)
             assert np.isin(coarse, labels).all()
+
+
+def test_trees_gpkg_documents_its_fields_and_keeps_them_after_fuel(data_dir, tmp_path):
+    import sqlite3
+
+    from forestfuel_core.cli import main
+    from forestfuel_core.fuel.inventory import TREE_FIELDS
+
+    chm = data_dir / "ForestTools" / "kootenayCHM.tif"
+    assert main(["--progress", "none", "run", "--chm", str(chm), "--out", str(tmp_path / "r")]) == 0
+    gpkg = tmp_path / "r" / "trees.gpkg"
+
+    def documented() -> dict:
+        with sqlite3.connect(gpkg) as db:
+            rows = db.execute("SELECT table_name, column_name, name, description "
+                              "FROM gpkg_data_columns").fetchall()
+            extension = db.execute("SELECT count(*) FROM gpkg_extensions WHERE "
+                                   "extension_name = 'gpkg_schema'").fetchone()[0]
+        assert extension == 1
+        return {(table, column): (alias, text) for table, column, alias, text in rows}
+
+    expected = {(layer, column): docs for layer, columns in TREE_FIELDS.items()
+                for column, docs in columns.items()}
+    assert documented() == expected
+    assert main(["--progress", "none", "fuel", "--crowns", str(gpkg)]) == 0
+    assert documented() == expected

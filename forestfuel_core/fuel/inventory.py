@@ -28,7 +28,7 @@ from forestfuel_core.fuel import load
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import write_cog
 from forestfuel_core.io.summary import SUMMARY_FILE, write_summary
-from forestfuel_core.io.vectors import read_layers, write_layers
+from forestfuel_core.io.vectors import FieldDocs, read_layers, write_layers
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.trees.crowns import segment_crowns
 from forestfuel_core.trees.metrics import crown_polygons, crown_statistics, crowns_at_survey_edge
@@ -38,6 +38,30 @@ CROWNS_LAYER = "tree_crowns"
 TOPS_LAYER = "tree_tops"
 TREES_FILE = "trees.gpkg"
 LABELS_FILE = "labels.tif"
+
+TREE_FIELDS: FieldDocs = {
+    CROWNS_LAYER: {
+        "tree_id": ("Tree id", "Crown id, as in labels.tif; 1, 2, ... by treetop order"),
+        "height_max_m": ("Height (m)", "Tree height: the highest CHM cell of the crown, m"),
+        "height_mean_m": ("Mean crown height (m)", "Mean CHM height over the crown, m"),
+        "height_std_m": ("Crown height std (m)", "Standard deviation of the CHM over the "
+                         "crown, m"),
+        "area_m2": ("Crown area (m2)", "Projected crown area from the CHM cells, m2"),
+        "area_corrected_m2": ("Corrected area (m2)", "Crown area scaled so that the crowns "
+                              "sum to the canopy footprint, m2 (the fuel model's area)"),
+        "crown_diameter_m": ("Crown diameter (m)", "Diameter of the circle of equal area, m"),
+        "species": ("Species group", "conifer or broadleaf (edit, then run forestfuel fuel)"),
+        "lai": ("LAI", "Leaf area index of the species group times alpha_geo, m2/m2"),
+        "fuel_kg": ("Fuel load (kg)", "Canopy fuel load: corrected area x LAI x rho, kg"),
+        "at_survey_edge": ("At survey edge", "The crown touches no-data or the raster's "
+                           "border: its area and fuel are lower bounds"),
+    },
+    TOPS_LAYER: {
+        "tree_id": ("Tree id", "Crown id, as in tree_crowns and labels.tif"),
+        "height_m": ("Height (m)", "Tree height: the highest CHM cell of the crown, m"),
+    },
+}
+"""Aliases and descriptions of the fields of trees.gpkg, written into the file."""
 
 CROWN_COLUMNS = ("tree_id", "height_max_m", "height_mean_m", "height_std_m", "area_m2",
                  "area_corrected_m2", "crown_diameter_m", "species", "lai", "fuel_kg",
@@ -149,7 +173,7 @@ def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
     path = Path(path)
     with atomic_file(path) as tmp:
         write_layers(tmp, {CROWNS_LAYER: (inventory.crowns, "Polygon"),
-                           TOPS_LAYER: (inventory.tops, "Point")})
+                           TOPS_LAYER: (inventory.tops, "Point")}, fields=TREE_FIELDS)
     return path
 
 
@@ -201,7 +225,7 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
     totals = load.stand_totals(species, area * factor, lai, fuel_kg,
                                summary.get("forest_area_m2") if summary else None)
     with atomic_file(path) as tmp:
-        write_layers(tmp, layers)
+        write_layers(tmp, layers, fields=TREE_FIELDS)
     if summary is not None:
         summary.update(totals)
         if "latitude_deg" in summary:  # as the pipeline writes it
