@@ -46,6 +46,7 @@ from forestfuel_core.fuel import corrected_areas, fuel_load_kg
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.ges import write_tracking_json
 from forestfuel_core.grid import GridSpec
+from forestfuel_core.optional import require
 from forestfuel_core.orbit import orbit_c2w
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.raster_io import NODATA, write_cog
@@ -384,7 +385,8 @@ class SceneRenderer:
 
     def __init__(self, stand: Stand, terrain: Terrain, terrain_half_extent_m: float,
                  rng: np.random.Generator, lighting: Lighting | None = None):
-        import open3d as o3d  # half a second to import: only when a scene is rendered
+        # half a second to import: only when a scene is rendered
+        o3d = require("open3d", "render the synthetic scene", "open3d-cpu")
 
         self.stand = stand
         self.lighting = lighting or Lighting()

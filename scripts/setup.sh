@@ -2,21 +2,32 @@
 # Sets up ForestFuel in ./.venv on Debian/Ubuntu with Python 3.11.
 #   bash scripts/setup.sh          engine + test tools
 #   bash scripts/setup.sh --qgis   also QGIS 3.22 from Debian packages (for the plugin tests)
+#   bash scripts/setup.sh [--qgis] --apt-packages   print the Debian packages it needs, and stop
 # The venv sees the system site-packages so that Debian's QGIS bindings import in it.
 # Re-running is cheap: nothing is reinstalled while pyproject.toml is unchanged.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 with_qgis=0
+list_only=0
 for arg in "$@"; do
   case "$arg" in
     --qgis) with_qgis=1 ;;
+    --apt-packages) list_only=1 ;;
     *) echo "setup.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done
 
-apt_packages=(python3-venv python3-pip python3-dev)
+# The native wheels link against these system libraries (libusb-1.0-0 for open3d is not on a
+# new Debian); scripts/native_libs.py lists them from the installed wheels.
+mapfile -t runtime_packages < <(awk '!/^#/ && NF { print $2 }' \
+  forestfuel_core/data/debian_runtime.txt | sort -u)
+apt_packages=(python3-venv python3-pip python3-dev "${runtime_packages[@]}")
 [ "$with_qgis" = 1 ] && apt_packages+=(qgis python3-qgis python3-gdal)
+if [ "$list_only" = 1 ]; then
+  echo "${apt_packages[*]}"
+  exit 0
+fi
 
 missing=()
 for pkg in "${apt_packages[@]}"; do
@@ -27,10 +38,12 @@ if [ "${#missing[@]}" -gt 0 ]; then
     echo "setup.sh: installing Debian packages: ${missing[*]}" >&2
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
-  elif [ "$with_qgis" = 1 ]; then
+  else
     echo "setup.sh: missing Debian packages: ${missing[*]}" >&2
     echo "          run: sudo apt-get install ${missing[*]}" >&2
-    echo "          (without QGIS the plugin tests are skipped)" >&2
+    if [ "$with_qgis" = 1 ]; then
+      echo "          (without QGIS the plugin tests are skipped)" >&2
+    fi
   fi
 fi
 

@@ -23,6 +23,7 @@ from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.cameras import CameraTrack
 from forestfuel_core.config import ReconstructionConfig, check_choice, choices_of
 from forestfuel_core.errors import InputError
+from forestfuel_core.optional import require
 from forestfuel_core.progress import ProgressCallback
 from forestfuel_core.reconstruction.base import Reconstruction
 
@@ -32,6 +33,7 @@ RECORD_FILE = "reconstruction.json"
 
 def resolve_backend(config: ReconstructionConfig) -> str:
     """The backend `config.backend` names; "auto" is pilong where Pi3 weights are found."""
+    require("torch", "reconstruct the frames (both backends run on torch)")
     if check_choice(config, "backend") != "auto":
         return config.backend
     from forestfuel_core.reconstruction.pi3.weights import weights_available
