@@ -100,11 +100,17 @@ def system_libraries(root: Path | None = None, workers: int = 2) -> list[SystemL
 
 
 def uncovered(libraries: Iterable[SystemLibrary], listed: dict[str, str]) -> list[str]:
-    """One line for each library that `listed` (soname -> package) does not install."""
+    """One line for each library that `listed` (soname -> package) does not install, or that
+    is not installed on this machine."""
     problems = []
     for lib in libraries:
         if lib.path is None:
-            problems.append(f"{lib.soname}: not found (needed by {lib.needed_by})")
+            fix = (
+                f"run scripts/setup.sh, it installs {listed[lib.soname]}"
+                if lib.soname in listed
+                else "and no package is listed for it"
+            )
+            problems.append(f"{lib.soname}: not found (needed by {lib.needed_by}); {fix}")
         elif lib.package is None:
             problems.append(f"{lib.soname}: {lib.path} belongs to no Debian package")
         elif listed.get(lib.soname) != lib.package:
