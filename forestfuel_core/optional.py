@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import re
+import sys
 from functools import cache
 from importlib.resources import files
 from types import ModuleType
@@ -19,6 +20,10 @@ from forestfuel_core.errors import ForestFuelError
 
 RUNTIME_LIST = "debian_runtime.txt"
 """soname and Debian package, one pair a line, in forestfuel_core/data."""
+
+PIP_REQUIREMENTS = {"open3d": "open3d-cpu", "torch": "torch==2.13.0"}
+"""What to pip-install for a module whose distribution is named otherwise, or pinned (torch:
+scripts/setup.sh's CPU build; an unpinned torch pulls a multi-GB CUDA build)."""
 
 _CANNOT_OPEN = re.compile(r"([\w.+-]+\.so[\w.]*): cannot open shared object file")
 
@@ -41,22 +46,20 @@ def missing_shared_library(message: str) -> str | None:
     return found.group(1) if found else None
 
 
-def install_command(message: str, pip_package: str) -> str:
-    """The command that fixes the import error `message` of the pip package `pip_package`."""
+def install_command(message: str, pip_requirement: str) -> str:
+    """The command that fixes the import error `message` of the pip requirement that provides
+    the module."""
     library = missing_shared_library(message)
     if library is None:
-        return f".venv/bin/python -m pip install {pip_package}"
+        return f"{sys.executable} -m pip install {pip_requirement}"
     package = debian_packages().get(library)
     if package is None:
-        return f"install the Debian package that provides {library} (apt-file search {library})"
+        return f"apt-file search {library}, then sudo apt-get install the package it names"
     return f"sudo apt-get install {package}"
 
 
-def require(module: str, purpose: str, pip_package: str | None = None) -> ModuleType:
-    """Import `module`, needed to `purpose`; a failure raises one MissingLibraryError line.
-
-    pip_package: the distribution that provides `module` (default: the module's name).
-    """
+def require(module: str, purpose: str) -> ModuleType:
+    """Import `module`, needed to `purpose`; a failure raises one MissingLibraryError line."""
     try:
         return importlib.import_module(module)
     except ImportError as exc:
@@ -65,5 +68,5 @@ def require(module: str, purpose: str, pip_package: str | None = None) -> Module
         what = f"cannot load {library}" if library else f"cannot be imported ({message})"
         raise MissingLibraryError(
             f"{module} {what}; it is needed to {purpose}. "
-            f"Install with: {install_command(message, pip_package or module)}"
+            f"Install with: {install_command(message, PIP_REQUIREMENTS.get(module, module))}"
         ) from None

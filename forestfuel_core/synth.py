@@ -386,7 +386,7 @@ class SceneRenderer:
     def __init__(self, stand: Stand, terrain: Terrain, terrain_half_extent_m: float,
                  rng: np.random.Generator, lighting: Lighting | None = None):
         # half a second to import: only when a scene is rendered
-        o3d = require("open3d", "render the synthetic scene", "open3d-cpu")
+        o3d = require("open3d", "render the synthetic scene")
 
         self.stand = stand
         self.lighting = lighting or Lighting()

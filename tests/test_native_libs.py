@@ -101,6 +101,7 @@ def test_a_library_missing_from_the_list_or_the_machine_is_named():
     assert "not found" in problem and "libusb-1.0-0" in problem
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     shutil.which("dpkg") is None or shutil.which("ldd") is None,
     reason="needs Debian's dpkg and ldd",

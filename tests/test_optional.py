@@ -54,7 +54,7 @@ def test_without_open3d_the_cli_names_the_library_and_the_package(tmp_path, comm
 def test_a_module_that_is_not_installed_gets_its_pip_command(monkeypatch):
     monkeypatch.setitem(sys.modules, "open3d", None)
     with pytest.raises(MissingLibraryError, match="render a scene.*pip install open3d-cpu$"):
-        require("open3d", "render a scene", "open3d-cpu")
+        require("open3d", "render a scene")
 
 
 def test_reconstruct_without_torch_says_so_and_writes_nothing(tmp_path, monkeypatch, capsys):
@@ -64,5 +64,5 @@ def test_reconstruct_without_torch_says_so_and_writes_nothing(tmp_path, monkeypa
     assert main(["--progress", "none", "reconstruct", str(track), "--out", str(out)]) == 2
     [line] = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("forestfuel: error: torch cannot be imported")
-    assert line.endswith("pip install torch")
+    assert line.endswith("pip install torch==2.13.0")
     assert not out.exists()

@@ -10,6 +10,7 @@ import sys
 
 from forestfuel_core import __version__
 from forestfuel_core.cli.options import add_config_options, config_from_args
+from forestfuel_core.optional import require
 
 LIBRARIES = ("numpy", "scipy", "rasterio", "pyproj", "shapely", "geopandas", "pyogrio",
              "scikit-image", "laspy", "open3d-cpu", "torch", "safetensors")
@@ -27,7 +28,8 @@ def installation_facts(weights: str = "") -> dict:
     """Versions of the engine and its libraries, GDAL/PROJ, torch device and Pi3 weights."""
     import pyproj
     import rasterio
-    import torch
+
+    torch = require("torch", "report the torch device")
 
     from forestfuel_core.errors import InputError
     from forestfuel_core.reconstruction.pi3.weights import resolve_weights_path

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 
+from forestfuel_core.optional import require
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("weights", help="download or check Pi3 weights",
@@ -25,6 +27,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    require("torch", "load and check the Pi3 weights")
     from forestfuel_core.reconstruction.pi3 import weights  # torch: only when used
 
     if args.action == "download":
