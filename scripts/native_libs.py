@@ -33,13 +33,15 @@ TensorFlow's own libtensorflow_framework."""
 @dataclass(frozen=True)
 class SystemLibrary:
     """A shared library from outside the venv: its soname, the file it resolved to (None when
-    the loader cannot find it), its Debian package (None when unknown) and one module that
-    needs it."""
+    the loader cannot find it), its Debian package (None when unknown), one module that needs
+    it, and `via`: another such library that loads it, whose package therefore depends on this
+    one's (apt brings it; None when the list must name it)."""
 
     soname: str
     path: str | None
     package: str | None
     needed_by: str
+    via: str | None = None
 
 
 def site_packages() -> Path:
@@ -91,17 +93,28 @@ def system_libraries(root: Path | None = None, workers: int = 2) -> list[SystemL
             inside = (
                 Path(path).resolve().is_relative_to(venv) if path is not None else soname in bundled
             )
-            if not inside and (soname not in needed or needed[soname][0] is not None):
+            if not inside and (soname not in needed or path is None):
                 needed[soname] = (path, str(module.relative_to(root)))
+    via = loaded_through({s: p for s, (p, _) in needed.items() if p is not None})
     return [
-        SystemLibrary(soname, path, debian_package(path) if path else None, module)
+        SystemLibrary(soname, path, debian_package(path) if path else None, module, via.get(soname))
         for soname, (path, module) in sorted(needed.items())
     ]
 
 
+def loaded_through(paths: dict[str, str]) -> dict[str, str]:
+    """For each soname in `paths` (soname -> file) that another of them loads, one that does
+    and is itself loaded by none (a library only in a loading cycle stays its own root)."""
+    loads = {soname: set(ldd(Path(path))) & set(paths) - {soname} for soname, path in paths.items()}
+    roots = [s for s in sorted(paths) if not any(s in deps for deps in loads.values())]
+    reached = set(roots).union(*(loads[r] for r in roots))
+    roots += sorted(set(paths) - reached)
+    return {dep: root for root in roots for dep in sorted(loads[root]) if dep not in roots}
+
+
 def uncovered(libraries: Iterable[SystemLibrary], listed: dict[str, str]) -> list[str]:
-    """One line for each library that `listed` (soname -> package) does not install, or that
-    is not installed on this machine."""
+    """One line for each library that is not installed on this machine, or that neither
+    `listed` (soname -> package) names nor a listed library loads."""
     problems = []
     for lib in libraries:
         if lib.path is None:
@@ -113,7 +126,7 @@ def uncovered(libraries: Iterable[SystemLibrary], listed: dict[str, str]) -> lis
             problems.append(f"{lib.soname}: not found (needed by {lib.needed_by}); {fix}")
         elif lib.package is None:
             problems.append(f"{lib.soname}: {lib.path} belongs to no Debian package")
-        elif listed.get(lib.soname) != lib.package:
+        elif lib.via is None and listed.get(lib.soname) != lib.package:
             problems.append(
                 f"{lib.soname}: package {lib.package} is not listed for it "
                 f"(needed by {lib.needed_by})"

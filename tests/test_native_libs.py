@@ -96,6 +96,10 @@ def test_a_library_missing_from_the_list_or_the_machine_is_named():
     assert native_libs.uncovered([usb], {"libusb-1.0.so.0": "libusb-1.0-0"}) == []
     [problem] = native_libs.uncovered([usb], {})
     assert problem.startswith("libusb-1.0.so.0: package libusb-1.0-0 is not listed")
+    udev = native_libs.SystemLibrary(
+        "libudev.so.1", "/lib/libudev.so.1", "libudev1", "open3d", via="libusb-1.0.so.0"
+    )
+    assert native_libs.uncovered([udev], {}) == []  # libusb-1.0-0 depends on libudev1
     absent = native_libs.SystemLibrary("libusb-1.0.so.0", None, None, "open3d/libOpen3D.so.0.20")
     [problem] = native_libs.uncovered([absent], {"libusb-1.0.so.0": "libusb-1.0-0"})
     assert "not found" in problem and "libusb-1.0-0" in problem
