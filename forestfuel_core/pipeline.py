@@ -68,6 +68,8 @@ def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config:
     with atomic_output_dir(out_dir) as stage:
         on_progress = progress.start("align", "fitting the Sim3")
         camera_track = read_track(track)
+        for warning in camera_track.warnings:
+            progress.info(f"warning: {warning}")
         reconstruction = read_reconstruction(recon, trajectory)
         result = align_reconstruction(camera_track, reconstruction, config.align, match=match)
         record = write_alignment(stage, camera_track, reconstruction, result, config,

@@ -9,14 +9,11 @@ import numpy as np
 import pyogrio
 import pytest
 
-from forestfuel_core.acquisition.esp import (
+from forestfuel_core.acquisition.esp import decode_esp, esp_document, read_esp, write_esp
+from forestfuel_core.acquisition.ges_attributes import (
     LOGARITHMIC_EXPONENT,
-    decode_esp,
     decode_relative,
     encode_relative,
-    esp_document,
-    read_esp,
-    write_esp,
 )
 from forestfuel_core.cli import main
 from forestfuel_core.errors import InputError

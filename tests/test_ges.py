@@ -90,9 +90,11 @@ def test_round_trip_is_exact(tmp_path, options):
     assert any("above mean sea level" in note for note in track.notes)
 
 
-def test_writer_matches_ges_layout(tmp_path):
+@pytest.mark.parametrize("form", ["attributes", "plain"])
+def test_writer_matches_ges_layout(tmp_path, form):
     path = write_tracking_json(tmp_path / "s.json", _orbit(5), FRAME, width=640, height=360,
-                               track_points=[TrackPoint("tower", 46.501, 7.251, 1300.0)])
+                               track_points=[TrackPoint("tower", 46.501, 7.251, 1300.0)],
+                               track_point_form=form)
     text = path.read_text()
     assert "\n" not in text and ": " not in text  # minified like GES
     doc = json.loads(text)
@@ -104,6 +106,15 @@ def test_writer_matches_ges_layout(tmp_path):
     origin, tower = doc["trackPoints"]
     assert list(origin) == ["name", "position", "coordinate"]
     assert origin["coordinate"]["isOrigin"] is True and tower["coordinate"]["isOrigin"] is False
+    if form == "attributes":  # the tree real exports hold (ges-format.md's correction)
+        assert tower["coordinate"]["name"] == "tower"
+        attributes = tower["coordinate"]["position"]["attributes"]
+        assert [a["type"] for a in attributes] == ["longitude", "latitude", "altitude"]
+        latitude = attributes[1]["value"]
+        assert (latitude["minValueRange"], latitude["maxValueRange"]) == (-89.9999, 89.9999)
+        assert latitude["relative"] == pytest.approx((46.501 + 89.9999) / 179.9998, abs=1e-15)
+    else:
+        assert list(tower["coordinate"]) == ["latitude", "longitude", "altitude", "isOrigin"]
     # `position` is the GES sphere, not WGS84 ECEF.
     lat, lon = math.radians(46.5), math.radians(7.25)
     r = GES_SPHERE_RADIUS_M + 1200.0
@@ -111,8 +122,12 @@ def test_writer_matches_ges_layout(tmp_path):
                              math.sin(lat)])
     p = origin["position"]
     assert np.allclose([p["x"], p["y"], p["z"]], expected, atol=1e-6)
-    points = read_tracking_json(path).track_points
-    assert points[1] == TrackPoint("tower", 46.501, 7.251, 1300.0, False)
+    tracking = read_tracking_json(path)
+    assert tracking.warnings == ()
+    point = tracking.track_points[1]
+    assert (point.name, point.is_origin) == ("tower", False)
+    assert (point.latitude_deg, point.longitude_deg, point.altitude_m) == pytest.approx(
+        (46.501, 7.251, 1300.0), abs=1e-11)
 
 
 def test_position_decoded_on_the_sphere_when_coordinate_missing(tmp_path):
@@ -317,8 +332,6 @@ BAD_DOCS = [
     (_set(["name"], 7), "name: must be a non-empty string"),
     (_set(["numFrames"], 20), "cameraFrames: holds 16 frames but numFrames is 20"),
     (_set(["cameraFrames"], {}), "cameraFrames: must be a list, got an object"),
-    (_set(["trackPoints", 0, "coordinate", "isOrigin"], "yes"),
-     "trackPoints[0].coordinate.isOrigin: must be true or false"),
 ]
 
 

@@ -217,6 +217,9 @@ def test_bad_settings_are_refused(tiny):
 
 
 def test_run_reconstructs_an_export_without_recon(tiny, tmp_path):
+    """On the form real GES exports have: track points as attribute trees."""
+    (origin,) = json.loads((tiny / f"{TINY.name}.json").read_text())["trackPoints"]
+    assert origin["coordinate"]["isOrigin"] and "attributes" in origin["coordinate"]["position"]
     out = tmp_path / "out"
     assert main(["--progress", "none", "run", str(tiny), "--backend", "mvs",
                  "--out", str(out)]) == 0

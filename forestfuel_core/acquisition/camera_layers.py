@@ -88,7 +88,7 @@ def write_camera_layers(track: CameraTrack, path: str | Path,
                         f"{track.frame.origin_source}"),
         "angles": "GES UI convention: heading clockwise from north, tilt 0 = nadir, "
                   "90 = horizon; roll positive = right side down",
-        "notes": "; ".join(track.notes),
+        "notes": "; ".join([*track.notes, *(f"warning: {w}" for w in track.warnings)]),
         "software": f"forestfuel {__version__}",
     }
     descriptions = {

@@ -61,6 +61,8 @@ class CameraTrack:
     image_paths: tuple[Path, ...] | None = None
     frame_rate: float = 30.0
     notes: tuple[str, ...] = field(default_factory=tuple)
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+    """Problems with the source the user should see (e.g. a track point skipped)."""
 
     def __len__(self) -> int:
         return len(self.intrinsics)

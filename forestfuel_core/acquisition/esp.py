@@ -17,7 +17,6 @@ Altitudes are metres above mean sea level, as GES shows them; no geoid is applie
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,82 +26,25 @@ import numpy as np
 import pyproj
 
 from forestfuel_core.acquisition.ges import TrackPoint
+from forestfuel_core.acquisition.ges_attributes import (
+    ALTITUDE_KINDS,
+    DEFAULT_RANGES,
+    POI_KINDS,
+    Attribute,
+    JsonNode,
+    decode_attribute,
+    decode_geodetic,
+    encode_geodetic,
+    encode_relative,
+)
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points
 
-LOGARITHMIC_EXPONENT = 15
-"""A logarithmic altitude is `min + (max - min) * relative**15`."""
-
 WRITTEN_MODEL_VERSION = 17
-
-_RANGES_V17 = {
-    "longitude": (-180.0, 180.0),
-    "latitude": (-89.9999, 89.9999),
-    "altitude": (1.0, 65117481.0),
-    "rotationX": (0.0, 360.0),
-    "rotationY": (0.0, 180.0),
-    "rotationZ": (0.0, 360.0),
-    "fov": (1.0, 179.0),
-}
-DEFAULT_RANGES: dict[int, dict[str, tuple[float, float]]] = {
-    16: {**_RANGES_V17, "rotationX": (-180.0, 180.0)},
-    17: _RANGES_V17,
-}
-"""(min, max) of each camera attribute when the file gives none, by modelVersion.
-
-Longitude, latitude, altitude and fov are GES's documented defaults (ges-format.md). The
-rotation ranges of version 16 are the explicit ones of the LARD modelVersion-16 sample; for
-version 17 the pan range is [0, 360]: with it the NavLab sample's stored pan (178.70 deg) is
-the heading from its camera to its camera target (178.70 deg), where [-180, 180] would point
-the camera away from the target. A file of another version is read with the version-17 table
-and says so in its notes.
-"""
 
 DEFAULT_VALUES = {"rotationX": 0.0, "rotationY": 0.0, "rotationZ": 0.0, "fov": 20.0}
 """Absolute value of a camera attribute that has neither keyframes nor a relative value."""
-
-_POI = {"longitudePOI": "longitude", "latitudePOI": "latitude", "altitudePOI": "altitude"}
-_ALTITUDES = ("altitude", "altitudePOI")
-
-
-def decode_relative(relative, lo: float, hi: float, logarithmic: bool = False) -> np.ndarray:
-    """GES relative value(s) in [0, 1] -> absolute value(s) in the attribute's units."""
-    relative = np.asarray(relative, dtype=np.float64)
-    if logarithmic:
-        relative = relative**LOGARITHMIC_EXPONENT
-    return lo + (hi - lo) * relative
-
-
-def encode_relative(value, lo: float, hi: float, logarithmic: bool = False) -> np.ndarray:
-    """Absolute value(s) -> GES relative value(s); the inverse of `decode_relative`."""
-    relative = (np.asarray(value, dtype=np.float64) - lo) / (hi - lo)
-    if logarithmic:
-        relative = np.sign(relative) * np.abs(relative) ** (1.0 / LOGARITHMIC_EXPONENT)
-    return relative
-
-
-@dataclass(frozen=True)
-class Attribute:
-    """One decoded camera attribute: its static value and keyframes, in absolute units."""
-
-    name: str
-    json_path: str
-    value_range: tuple[float, float]
-    logarithmic: bool
-    value: float | None
-    """The attribute's current value (`value.relative`), or None where the file has none."""
-    times: np.ndarray
-    """(K,) keyframe times, normalised to [0, 1], sorted."""
-    values: np.ndarray
-    """(K,) keyframe values, absolute."""
-
-    def at(self, times: np.ndarray) -> np.ndarray:
-        """Value at normalised `times`: exact at keyframes, linear between them (GES eases;
-        only the keyframes themselves are exact), the static value where there are none."""
-        if len(self.times):
-            return np.interp(times, self.times, self.values)
-        return np.full(len(times), np.nan if self.value is None else self.value)
 
 
 @dataclass(frozen=True)
@@ -209,7 +151,7 @@ def read_esp(path: str | Path) -> EspProject:
 
 def decode_esp(document: Any, path: str | Path | None = None) -> EspProject:
     """Decode an already parsed .esp document (see `read_esp`)."""
-    doc = _Json(document, "", Path(path) if path is not None else None)
+    doc = JsonNode(document, "", Path(path) if path is not None else None)
     notes: list[str] = []
     version = doc.get("modelVersion")
     model_version = None if version.value is None else int(version.number())
@@ -253,9 +195,9 @@ def decode_esp(document: Any, path: str | Path | None = None) -> EspProject:
                       source=doc.path, notes=tuple(notes))
 
 
-def _camera_attributes(group: _Json, ranges, scene_log: bool) -> Iterator[Attribute]:
+def _camera_attributes(group: JsonNode, ranges, scene_log: bool) -> Iterator[Attribute]:
     """Every leaf attribute under the camera group that ForestFuel understands."""
-    wanted = set(ranges) | set(_POI) | {"enabled", "influence"}
+    wanted = set(ranges) | set(POI_KINDS) | {"enabled", "influence"}
     seen: set[str] = set()
     for node in _leaves(group):
         kind = node.key("type").value
@@ -265,40 +207,7 @@ def _camera_attributes(group: _Json, ranges, scene_log: bool) -> Iterator[Attrib
             raise InputError(f"a second {kind!r} attribute in the camera group", group.path,
                              node.where)
         seen.add(kind)
-        yield _decode_attribute(node, kind, ranges, scene_log)
-
-
-def _decode_attribute(node: _Json, kind: str, ranges, scene_log: bool) -> Attribute:
-    value = node.get("value")
-    default = ranges.get(_POI.get(kind, kind), (0.0, 1.0))
-    lo = value.get("minValueRange")
-    hi = value.get("maxValueRange")
-    value_range = (lo.number() if lo.value is not None else default[0],
-                   hi.number() if hi.value is not None else default[1])
-    if not value_range[1] > value_range[0]:
-        raise InputError(f"empty value range {value_range}", node.path,
-                         f"{value.where}.maxValueRange")
-    log_flag = value.get("logarithmic").value
-    logarithmic = kind in _ALTITUDES and (scene_log if log_flag is None else bool(log_flag))
-
-    relative = value.get("relative")
-    static = None
-    if relative.value is not None:
-        static = float(decode_relative(relative.number(), *value_range, logarithmic))
-    times, rel_values = [], []
-    for keyframe in node.get("keyframes").items():
-        time = keyframe.key("time").number()
-        if not -1e-9 <= time <= 1.0 + 1e-9:
-            raise InputError(f"keyframe time {time} outside [0, 1]", node.path,
-                             f"{keyframe.where}.time")
-        times.append(min(max(time, 0.0), 1.0))
-        rel_values.append(keyframe.key("value").number())
-    order = np.argsort(times, kind="stable")
-    return Attribute(
-        name=kind, json_path=node.where, value_range=value_range, logarithmic=logarithmic,
-        value=static, times=np.asarray(times, dtype=np.float64)[order],
-        values=decode_relative(np.asarray(rel_values, dtype=np.float64)[order], *value_range,
-                               logarithmic))
+        yield decode_attribute(node, kind, ranges, scene_log)
 
 
 def _camera_keyframes(attributes: dict[str, Attribute]) -> tuple[CameraKeyframes, list[str]]:
@@ -356,86 +265,29 @@ def _target_enabled(attributes: dict[str, Attribute], times: np.ndarray) -> np.n
     return on
 
 
-def _track_points(export: _Json, ranges, scene_log: bool) -> Iterator[TrackPoint]:
-    export_log = export.get("logarithmic").value
-    log = scene_log if export_log is None else bool(export_log)
+def _track_points(export: JsonNode, ranges, scene_log: bool) -> Iterator[TrackPoint]:
+    log = export.get("logarithmic").flag(scene_log)
     for point in export.get("trackPoints").items():
-        coords = {}
-        for node in point.key("position").key("attributes").items():
-            kind = node.key("type").value
-            if kind in ("longitude", "latitude", "altitude"):
-                attribute = _decode_attribute(node, kind, ranges, log)
-                if attribute.value is None:
-                    raise InputError(f"track point {kind} has no value", export.path,
-                                     f"{node.where}.value.relative")
-                coords[kind] = attribute.value
-        missing = {"longitude", "latitude", "altitude"} - set(coords)
-        if missing:
-            raise InputError(f"track point lacks {', '.join(sorted(missing))}", export.path,
-                             f"{point.where}.position")
-        yield TrackPoint(name=str(point.get("name").value or ""),
-                         latitude_deg=coords["latitude"], longitude_deg=coords["longitude"],
-                         altitude_m=coords["altitude"],
+        latitude, longitude, altitude = decode_geodetic(point.key("position"), ranges, log)
+        yield TrackPoint(name=str(point.get("name").value or ""), latitude_deg=latitude,
+                         longitude_deg=longitude, altitude_m=altitude,
                          is_origin=bool(point.get("isOrigin").value or False))
 
 
-def _find_group(attributes: _Json, kind: str) -> _Json:
+def _find_group(attributes: JsonNode, kind: str) -> JsonNode:
     for node in attributes.items():
         if node.get("type").value == kind:
             return node
     raise InputError(f"no attribute group of type {kind!r}", attributes.path, attributes.where)
 
 
-def _leaves(node: _Json) -> Iterator[_Json]:
+def _leaves(node: JsonNode) -> Iterator[JsonNode]:
     children = node.get("attributes")
     if children.value is None:
         yield node
         return
     for child in children.items():
         yield from _leaves(child)
-
-
-class _Json:
-    """A JSON value and where it sits (file, JSON path), for precise error messages."""
-
-    _MISSING = object()
-
-    def __init__(self, value: Any, where: str, path: Path | None):
-        self.value, self.where, self.path = value, where, path
-
-    def _child(self, key: str | int, value: Any) -> _Json:
-        where = f"{self.where}[{key}]" if isinstance(key, int) else (
-            f"{self.where}.{key}" if self.where else key)
-        return _Json(value, where, self.path)
-
-    def get(self, key: str) -> _Json:
-        """The member `key`, with value None when absent (or when this is not an object)."""
-        value = self.value.get(key) if isinstance(self.value, dict) else None
-        return self._child(key, value)
-
-    def key(self, key: str) -> _Json:
-        """The member `key`, which must exist."""
-        if not isinstance(self.value, dict):
-            raise InputError("expected a JSON object", self.path, self.where or "(top level)")
-        if key not in self.value:
-            raise InputError("missing", self.path, self._child(key, None).where)
-        return self._child(key, self.value[key])
-
-    def items(self) -> list[_Json]:
-        if self.value is None:
-            return []
-        if not isinstance(self.value, list):
-            raise InputError("expected a JSON array", self.path, self.where)
-        return [self._child(i, v) for i, v in enumerate(self.value)]
-
-    def number(self, positive: bool = False) -> float:
-        value = self.value
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
-                value):
-            raise InputError(f"expected a finite number, got {value!r}", self.path, self.where)
-        if positive and value <= 0:
-            raise InputError(f"must be positive, got {value!r}", self.path, self.where)
-        return float(value)
 
 
 def keyframe_layers(project: EspProject) -> tuple[dict[str, Any], dict[str, str]]:
@@ -491,11 +343,11 @@ def esp_document(project: EspProject) -> dict[str, Any]:
     ranges = DEFAULT_RANGES[WRITTEN_MODEL_VERSION]
 
     def attribute(kind: str, values: np.ndarray) -> dict[str, Any]:
-        lo, hi = ranges[_POI.get(kind, kind)]
+        lo, hi = ranges[POI_KINDS.get(kind, kind)]
         relative = encode_relative(values, lo, hi)
         value: dict[str, Any] = {"maxValueRange": hi, "minValueRange": lo,
                                  "relative": float(relative[0])}
-        if kind in _ALTITUDES:
+        if kind in ALTITUDE_KINDS:
             value["logarithmic"] = False
         rows = range(1) if np.all(relative == relative[0]) else range(len(relative))
         return {"type": kind, "value": value, "keyframes": [
@@ -543,17 +395,9 @@ def _json_number(value: float) -> int | float:
 
 def _track_point(point: TrackPoint) -> dict[str, Any]:
     """A track point as GES writes it: relative values on the default ranges, no explicit ones."""
-    ranges = DEFAULT_RANGES[WRITTEN_MODEL_VERSION]
-    coords = {"longitude": point.longitude_deg, "latitude": point.latitude_deg,
-              "altitude": point.altitude_m}
-    attributes = []
-    for kind, v in coords.items():
-        value = {"relative": float(encode_relative(v, *ranges[kind]))}
-        if kind == "altitude":
-            value["logarithmic"] = False
-        attributes.append({"type": kind, "value": value})
-    return {"name": point.name, "visible": True,
-            "position": {"type": "position", "attributes": attributes},
+    position = encode_geodetic(point.latitude_deg, point.longitude_deg, point.altitude_m,
+                               ranges=DEFAULT_RANGES[WRITTEN_MODEL_VERSION])
+    return {"name": point.name, "visible": True, "position": position,
             "isOrigin": point.is_origin}
 
 

@@ -11,6 +11,11 @@ docs/ges-format.md; the ones that matter most:
 - `rotation` (degrees) gives R_c2w = Rx(x) @ Ry(y) @ Rz(z) in ECEF-parallel axes, whose
   columns already are the OpenCV camera axes (x right, y down, z forward).
 - `len(cameraFrames) == numFrames + 1`; intrinsics come from `fovVertical` and the image size.
+- A track point's `coordinate` is, in real exports, an .esp-style attribute tree (decoded by
+  `ges_attributes.decode_geodetic`), in older or hand-made files a plain {latitude, longitude,
+  altitude}; both are read and checked against the point's sphere `position`. Track points
+  are optional: one that cannot be decoded is skipped with a warning (`warnings`); fields this
+  module does not know are ignored.
 
 Poses are expressed in a local east-north-up frame anchored at the scene centre: the track
 point marked `isOrigin`, else the point the cameras look at (least-squares intersection of
@@ -35,6 +40,12 @@ from PIL import Image, UnidentifiedImageError
 from scipy.spatial.transform import Rotation
 
 from forestfuel_core.acquisition.cameras import CameraTrack, Intrinsics, look_at_point
+from forestfuel_core.acquisition.ges_attributes import (
+    DEFAULT_RANGES,
+    JsonNode,
+    decode_geodetic,
+    encode_geodetic,
+)
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points
@@ -44,6 +55,16 @@ GES_SPHERE_RADIUS_M = 6_371_010.0
 
 LOCAL_EXPORT_MAX_M = 1.0e6
 """`position` vectors shorter than this are offsets of a "Local" export, not global points."""
+
+POSITION_TOLERANCE_M = 1.0
+"""`position` and `coordinate` farther apart than this are reported."""
+
+TRACK_POINT_FORMS = ("attributes", "plain")
+"""How a track point's `coordinate` is written: real exports' attribute tree, or plain."""
+
+TRACKING_RANGES_VERSION = 17
+"""The .esp modelVersion whose default ranges decode track points that give none (longitude,
+latitude and altitude are the same in versions 16 and 17)."""
 
 _GLOBAL_MIN_M = GES_SPHERE_RADIUS_M - 1.0e5
 FRAME_SUFFIXES = (".jpeg", ".jpg", ".png")
@@ -74,6 +95,8 @@ class GesTracking:
     fov_vertical_deg: (N,) vertical field of view per frame.
     coordinate_space: "global" or "local" (from the magnitude of `position`), or "none"
     where the file holds no `position` at all.
+    warnings: problems the user should see (track points skipped or disagreeing with their
+    `position`); the frames are read all the same.
     """
 
     path: Path
@@ -89,6 +112,7 @@ class GesTracking:
     track_points: tuple[TrackPoint, ...]
     coordinate_space: str
     notes: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.rotation_deg)
@@ -147,7 +171,7 @@ def read_track(path: str | Path, footage_dir: str | Path | None = None, *,
         name=tracking.name, source=tracking.path, frame=frame, intrinsics=tuple(intrinsics),
         c2w_enu=c2w, geodetic=tracking.geodetic.copy(),
         image_paths=tuple(image_paths) if image_paths is not None else None,
-        frame_rate=tracking.frame_rate, notes=tuple(notes))
+        frame_rate=tracking.frame_rate, notes=tuple(notes), warnings=tracking.warnings)
 
 
 def read_tracking_json(path: str | Path) -> GesTracking:
@@ -270,9 +294,15 @@ class _Parser:
         raw_points = self.get(doc, "trackPoints", "", required=False) or []
         if not isinstance(raw_points, list):
             raise self.fail("trackPoints", f"must be a list, got {_json_type(raw_points)}")
-        points = [self.track_point(raw, i) for i, raw in enumerate(raw_points)]
+        warnings: list[str] = []
+        points = []
+        for i, raw in enumerate(raw_points):
+            try:
+                points.append(self.track_point(raw, i))
+            except InputError as exc:
+                warnings.append(f"{_point_label(raw, i)} skipped: {exc.field}: {exc.message}")
 
-        space = self.coordinate_space(np.vstack([position, [p[2] for p in points]])
+        space = self.coordinate_space(np.vstack([position, [p.position for p in points]])
                                       if points else position)
         notes = []
         offset = np.zeros(3)  # added to `position` to make it a global sphere position
@@ -280,11 +310,11 @@ class _Parser:
         if space == "local":
             notes.append("'Local' coordinate-space export: position holds offsets from the "
                          "isOrigin track point")
-            origin = next((p for p in points if p[3]), None)
-            if origin is not None and origin[1] is not None:
-                offset = _sphere_xyz(*origin[1])[0] - np.nan_to_num(origin[2])
+            origin = next((p for p in points if p.is_origin), None)
+            if origin is not None and origin.geodetic is not None:
+                offset = _sphere_xyz(*origin.geodetic)[0] - np.nan_to_num(origin.position)
                 origin_known = True
-            elif np.isnan(coordinate).any() or any(p[1] is None for p in points):
+            elif np.isnan(coordinate).any():
                 raise self.fail("trackPoints", "a 'Local' export without coordinate needs "
                                 "a track point with isOrigin and a coordinate")
 
@@ -295,35 +325,49 @@ class _Parser:
                          f"from 'position' on the GES sphere (R = {GES_SPHERE_RADIUS_M:.0f} m)")
         elif origin_known:
             notes.extend(self.position_disagreement(position + offset, coordinate))
-        track_points = tuple(
-            TrackPoint(name, *(geo if geo is not None else _sphere_geodetic(pos + offset)[0]),
-                       is_origin)
-            for name, geo, pos, is_origin in points)
+        track_points = []
+        for p in points:
+            if p.geodetic is None and not origin_known:
+                warnings.append(f"{p.label} skipped: it has only a 'Local' position and no "
+                                "isOrigin track point with a coordinate places it")
+                continue
+            geodetic = (p.geodetic if p.geodetic is not None
+                        else tuple(_sphere_geodetic(p.position + offset)[0]))
+            if p.geodetic is not None and origin_known and not np.isnan(p.position).any():
+                gap = float(np.linalg.norm(p.position + offset - _sphere_xyz(*geodetic)[0]))
+                if gap > POSITION_TOLERANCE_M:
+                    warnings.append(f"{p.label}: coordinate and position disagree by "
+                                    f"{gap:.1f} m; coordinate (WGS84) used")
+            track_points.append(TrackPoint(p.name, *geodetic, p.is_origin))
         return GesTracking(self.path, name, width, height, frame_rate, num_frames, duration_s,
-                           coordinate, rotation, fov, track_points, space, tuple(notes))
+                           coordinate, rotation, fov, tuple(track_points), space, tuple(notes),
+                           tuple(warnings))
 
-    def track_point(self, raw, i: int):
+    def track_point(self, raw, i: int) -> _RawPoint:
+        """Track point `i` in either form of `coordinate`: plain {latitude, longitude,
+        altitude} or the attribute tree of real exports (ges_attributes.decode_geodetic)."""
         where = f"trackPoints[{i}]"
         obj = self.mapping(raw, where)
         name = self.get(obj, "name", where, required=False)
-        if name is None:
-            name = f"track point {i}"
-        elif not isinstance(name, str):
+        if name is not None and not isinstance(name, str):
             raise self.fail(f"{where}.name", f"must be a string, got {_json_type(name)}")
         position = (np.array(self.vector(obj["position"], f"{where}.position"))
                     if "position" in obj else np.full(3, np.nan))
         geo, is_origin = None, False
         if "coordinate" in obj:
             field = f"{where}.coordinate"
-            coord = self.mapping(obj["coordinate"], field)
-            geo = self.coordinate(coord, field)
-            is_origin = coord.get("isOrigin", False)
-            if not isinstance(is_origin, bool):
-                raise self.fail(f"{field}.isOrigin",
-                                f"must be true or false, got {_json_type(is_origin)}")
+            coord = JsonNode(self.mapping(obj["coordinate"], field), field, self.path)
+            if "position" in coord.value:
+                geo = decode_geodetic(coord.key("position"),
+                                      DEFAULT_RANGES[TRACKING_RANGES_VERSION])
+                if name is None and isinstance(coord.get("name").value, str):
+                    name = coord.get("name").value
+            else:
+                geo = self.coordinate(coord.value, field)
+            is_origin = coord.get("isOrigin").flag()
         elif "position" not in obj:
             raise self.fail(where, "has neither 'coordinate' nor 'position'")
-        return name, geo, position, is_origin
+        return _RawPoint(name or f"track point {i}", where, geo, position, is_origin)
 
     def coordinate_space(self, positions: np.ndarray) -> str:
         lengths = np.linalg.norm(positions, axis=1)
@@ -341,17 +385,39 @@ class _Parser:
 
     @staticmethod
     def position_disagreement(position, coordinate) -> list[str]:
-        """A note where global `position` and `coordinate` disagree by more than a metre."""
+        """A note where global `position` and `coordinate` disagree beyond the tolerance."""
         has = ~np.isnan(position[:, 0])
         if not has.any():
             return []
         gap = np.linalg.norm(position[has] - _sphere_xyz(*coordinate[has].T), axis=1)
         worst = int(np.argmax(gap))
-        if gap[worst] <= 1.0:
+        if gap[worst] <= POSITION_TOLERANCE_M:
             return []
         frame = int(np.flatnonzero(has)[worst])
         return [f"position and coordinate disagree by up to {gap[worst]:.1f} m "
                 f"(cameraFrames[{frame}]); coordinate (WGS84) used"]
+
+
+@dataclass(frozen=True)
+class _RawPoint:
+    """A track point as read, before 'Local' offsets are resolved."""
+
+    name: str
+    where: str
+    geodetic: tuple[float, float, float] | None
+    position: np.ndarray
+    is_origin: bool
+
+    @property
+    def label(self) -> str:
+        return f"track point '{self.name}' ({self.where})"
+
+
+def _point_label(raw, i: int) -> str:
+    """How a warning names track point `i` that could not be read."""
+    name = raw.get("name") if isinstance(raw, dict) else None
+    return f"track point '{name}' (trackPoints[{i}])" if isinstance(name, str) else (
+        f"trackPoints[{i}]")
 
 
 def _json_type(value) -> str:
@@ -536,6 +602,7 @@ def tracking_json_dict(
     origin_name: str | None = "origin",
     coordinate_space: str = "global",
     with_coordinate: bool = True,
+    track_point_form: str = "attributes",
 ) -> dict:
     """The GES tracking JSON (as a dict, keys in GES order) for ENU poses in `frame`.
 
@@ -544,13 +611,18 @@ def tracking_json_dict(
     `origin_name` adds a track point marked isOrigin at the frame's anchor (None: none);
     `track_points` are added after it. `coordinate_space="local"` writes `position` as
     offsets from the origin track point, like GES's "Local" export. `with_coordinate=False`
-    leaves `coordinate` out of the camera frames, like older exports.
+    leaves `coordinate` out of the camera frames, like older exports. `track_point_form`
+    "attributes" writes each track point's `coordinate` as the attribute tree real exports
+    hold (relative values on explicit ranges, `isOrigin`, `name`); "plain" as
+    {latitude, longitude, altitude, isOrigin}.
     """
     c2w = np.asarray(c2w_enu, dtype=np.float64)
     if c2w.ndim != 3 or c2w.shape[1:] != (4, 4) or len(c2w) < 1:
         raise ValueError("c2w_enu must be (N, 4, 4) with N >= 1")
     if coordinate_space not in ("global", "local"):
         raise ValueError("coordinate_space must be 'global' or 'local'")
+    if track_point_form not in TRACK_POINT_FORMS:
+        raise ValueError(f"track_point_form must be one of {TRACK_POINT_FORMS}")
     if coordinate_space == "local" and origin_name is None:
         raise ValueError("a 'local' export needs the origin track point (origin_name)")
     n = len(c2w)
@@ -585,11 +657,21 @@ def tracking_json_dict(
         "cameraFrames": camera_frames,
         "trackPoints": [
             {"name": p.name, "position": xyz(point_xyz[j]),
-             "coordinate": {"latitude": float(p.latitude_deg),
-                           "longitude": float(p.longitude_deg),
-                           "altitude": float(p.altitude_m), "isOrigin": bool(p.is_origin)}}
+             "coordinate": _track_point_coordinate(p, track_point_form)}
             for j, p in enumerate(points)],
     }
+
+
+def _track_point_coordinate(point: TrackPoint, form: str) -> dict:
+    """A track point's `coordinate` in `form` (see `tracking_json_dict`)."""
+    if form == "plain":
+        return {"latitude": float(point.latitude_deg), "longitude": float(point.longitude_deg),
+                "altitude": float(point.altitude_m), "isOrigin": bool(point.is_origin)}
+    position = encode_geodetic(point.latitude_deg, point.longitude_deg, point.altitude_m,
+                               ranges=DEFAULT_RANGES[TRACKING_RANGES_VERSION],
+                               explicit_ranges=True)
+    return {"name": point.name, "visible": True, "isOrigin": bool(point.is_origin),
+            "position": position}
 
 
 def _enu_to_geodetic_refined(frame: LocalFrame, enu: np.ndarray):

@@ -28,12 +28,12 @@ from shapely.geometry.base import BaseGeometry
 
 from forestfuel_core.acquisition.cameras import CameraTrack, Intrinsics
 from forestfuel_core.acquisition.esp import (
-    DEFAULT_RANGES,
     WRITTEN_MODEL_VERSION,
     CameraKeyframes,
     EspProject,
     look_angles_deg,
 )
+from forestfuel_core.acquisition.ges_attributes import DEFAULT_RANGES
 from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points, utm_crs_for

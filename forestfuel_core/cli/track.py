@@ -40,6 +40,8 @@ def run(args: argparse.Namespace, progress) -> int:
     crs = projected_crs(args.out_crs, "--out-crs") if args.out_crs else None
     report = progress.start("track", f"reading {args.track_json}")
     track = read_track(args.track_json, args.footage, require_frames=args.require_frames)
+    for warning in track.warnings:
+        progress.info(f"warning: {warning}")
     crs = crs or track.frame.utm_crs
     report(0.5, "writing layers")
     from forestfuel_core.acquisition.camera_layers import (
