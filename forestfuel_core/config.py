@@ -43,7 +43,8 @@ class AlignConfig:
     crs: str = ""
     """CRS of the georeferenced cloud and of every output made from it: any projected CRS in
     metres (e.g. "EPSG:25832" for ETRS89 / UTM 32N, "EPSG:2056" for the Swiss grid); empty:
-    the WGS84 UTM zone of the scene."""
+    the WGS84 UTM zone of the scene, or for a cloud run the cloud's own CRS where it is in
+    metres (one in feet or degrees is reprojected to the UTM zone of its centre)."""
 
 
 @dataclass

@@ -34,6 +34,7 @@ from forestfuel_core.canopy.chm import (
 from forestfuel_core.canopy.rasterize import ChunkSource
 from forestfuel_core.config import Config, RasterConfig
 from forestfuel_core.errors import InputError
+from forestfuel_core.geodesy import Reprojection, metric_reprojection, projected_crs
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io import clouds
 from forestfuel_core.io.rasters import read_chm, write_cog
@@ -128,27 +129,30 @@ def make_canopy(cloud: str | Path, out_dir: str | Path, config: Config, *,
     return rasters
 
 
-def cloud_source(path: Path) -> tuple[ChunkSource, clouds.CloudInfo, tuple | None]:
+def cloud_source(path: Path, reprojection: Reprojection | None = None
+                 ) -> tuple[ChunkSource, clouds.CloudInfo, tuple | None]:
     """A re-iterable chunk source over a cloud file, its header facts, and its bounds when the
-    header holds them (LAS/LAZ), so the rasteriser needs one pass instead of two."""
+    header holds them (LAS/LAZ) and no `reprojection` applies, so the rasteriser needs one pass
+    instead of two. `reprojection` is applied to each chunk as it is read (bounded memory)."""
     info = clouds.read_cloud_info(path)
     bounds = None
-    if info.format in ("las", "laz"):
+    if info.format in ("las", "laz") and reprojection is None:
         mins, maxs = clouds.cloud_bounds(path)
         bounds = (float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1]))
 
     def chunks() -> Iterator[np.ndarray]:
         for chunk in clouds.iter_xyz_chunks(path):
-            yield chunk.xyz
+            yield chunk.xyz if reprojection is None else reprojection.apply(chunk.xyz)
 
     return chunks, info, bounds
 
 
-def ground_class_source(path: Path) -> ChunkSource:
+def ground_class_source(path: Path, reprojection: Reprojection | None = None) -> ChunkSource:
     """A re-iterable chunk source over the points of a LAS/LAZ file classified as ground."""
     def chunks() -> Iterator[np.ndarray]:
         for chunk in clouds.iter_xyz_chunks(path):
-            yield chunk.xyz[chunk.classification == GROUND_CLASS]
+            ground = chunk.xyz[chunk.classification == GROUND_CLASS]
+            yield ground if reprojection is None else reprojection.apply(ground)
 
     return chunks
 
@@ -157,17 +161,40 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
                progress: Progress) -> tuple[CanopyRasters, dict[str, Any]]:
     on_progress = progress.start("rasters", f"reading {cloud.name}")
     with _naming(cloud):
-        chunks, info, bounds = cloud_source(cloud)
+        info = clouds.read_cloud_info(cloud)
+        for note in info.crs_notes:
+            progress.info(f"warning: {cloud.name}: {note}")
         cloud_crs = _choose_crs(cloud, info.crs, crs, progress)
-        ground = ground_class_source(cloud) if info.has_classification else None
-        rasters = canopy_rasters(chunks, cloud_crs, config.raster, bounds=bounds,
+        reprojection = _reprojection(cloud, cloud_crs, info, config)
+        if reprojection is not None:
+            progress.info(f"{cloud.name}: {reprojection.message}")
+        chunks, info, bounds = cloud_source(cloud, reprojection)
+        raster_crs = (reprojection.target if reprojection is not None
+                      else projected_crs(cloud_crs, "crs", cloud))
+        ground = ground_class_source(cloud, reprojection) if info.has_classification else None
+        rasters = canopy_rasters(chunks, raster_crs, config.raster, bounds=bounds,
                                  point_count=info.point_count, ground_chunks=ground,
                                  on_progress=on_progress)
     inputs = {"cloud": str(cloud), "format": info.format, "crs": _crs_name(cloud_crs),
               "crs_from": "option" if crs is not None else "file",
               "point_count": info.point_count,
               "height_normalized": config.raster.height_normalized}
+    if reprojection is not None:
+        inputs["reprojected"] = reprojection.message
     return rasters, inputs
+
+
+def _reprojection(cloud: Path, cloud_crs: pyproj.CRS, info: clouds.CloudInfo,
+                  config: Config) -> Reprojection | None:
+    """How the cloud gets into the metric CRS of the run's outputs: align.crs (--out-crs),
+    else its own where projected in metres, else the UTM zone of its centre."""
+    out_crs = projected_crs(config.align.crs, "align.crs") if config.align.crs else None
+
+    def centre() -> tuple[float, float]:
+        mins, maxs = clouds.cloud_bounds(cloud)
+        return float(mins[0] + maxs[0]) / 2, float(mins[1] + maxs[1]) / 2
+
+    return metric_reprojection(cloud_crs, centre, out_crs, info.vertical_unit_m)
 
 
 def _cloud_to_outputs(cloud: Path, stage: Path, config: Config, crs, progress: Progress,

@@ -355,12 +355,6 @@ def test_outputs_in_another_projected_crs(ges_scene, tmp_path):
     assert np.median(nearest) < 0.5  # the same trees (cells of 0.25 m, grids not aligned)
 
 
-def test_out_crs_applies_only_where_a_track_places_the_cloud(stand_laz, tmp_path, capsys):
-    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out-crs",
-                 "EPSG:2056", "--out", str(tmp_path / "out")]) == 2
-    assert "--out-crs does not apply here" in capsys.readouterr().err
-
-
 def bad_clouds(tmp_path):
     one = np.array([[500_000.0, 5_000_000.0, 100.0]])
     far = np.array([[500_000.0, 5_000_000.0, 100.0], [520_000.0, 5_020_000.0, 100.0],

@@ -18,7 +18,8 @@ def add_output_crs_option(parser: argparse.ArgumentParser) -> None:
     """--out-crs CRS: sets align.crs, the CRS the metric cloud and its products are in."""
     parser.add_argument("--out-crs", metavar="CRS",
                         help="CRS of the outputs, any projected CRS in metres, e.g. EPSG:25832 "
-                             "(default: the scene's WGS84 UTM zone; align.crs in --config)")
+                             "(default: the scene's WGS84 UTM zone; for a cloud its own CRS "
+                             "where that is in metres; align.crs in --config)")
 
 
 def config_from_args(args: argparse.Namespace) -> Config:

@@ -2,7 +2,9 @@
 
   forestfuel run EXPORT_DIR --out DIR                      GES export: reconstruct, then all
   forestfuel run TRACK_OR_EXPORT --recon RECON --out DIR   GES track + reconstruction
-  forestfuel run --cloud CLOUD.laz --out DIR               a georeferenced cloud
+  forestfuel run --cloud CLOUD.laz --out DIR               a georeferenced cloud (one in
+                                                           feet or degrees is reprojected to
+                                                           --out-crs, else its UTM zone)
   forestfuel run --chm CHM.tif --out DIR                   a CHM made by another tool
 
 DIR receives the canopy rasters (COG), trees.gpkg (tree_crowns, tree_tops), labels.tif,
@@ -65,7 +67,7 @@ def run(args: argparse.Namespace, progress) -> int:
             _refuse(args, "--trajectory", reason="it belongs to a --recon cloud")
             _reconstruct_and_run(track_json(args.track), args, config, progress)
     elif args.cloud:
-        _refuse(args, "--recon", "--trajectory", "--backend", "--out-crs",
+        _refuse(args, "--recon", "--trajectory", "--backend",
                 reason="--cloud is already georeferenced")
         run_cloud(args.cloud, args.out, config, crs=args.crs, progress=progress)
     else:

@@ -25,6 +25,7 @@ from forestfuel_core.canopy.chm import canopy_mask as canopy_mask_of
 from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.fuel import load
+from forestfuel_core.geodesy import is_metre, linear_unit_m
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import write_cog
 from forestfuel_core.io.summary import SUMMARY_FILE, write_summary
@@ -232,7 +233,7 @@ def _polygon_areas_m2(crowns: gpd.GeoDataFrame, path: Path) -> np.ndarray:
         raise InputError("the crowns layer has no CRS, so its areas are unknown", path,
                          f"{CROWNS_LAYER}.crs")
     geometry = crowns.geometry
-    if not crowns.crs.is_projected or crowns.crs.axis_info[0].unit_name not in ("metre", "meter"):
+    if not crowns.crs.is_projected or not is_metre(linear_unit_m(crowns.crs)):
         geometry = geometry.to_crs(crowns.estimate_utm_crs())
     return geometry.area.fillna(0.0).to_numpy(dtype=np.float64)
 

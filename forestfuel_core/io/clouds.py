@@ -26,6 +26,7 @@ from typing import NamedTuple
 import laspy
 import numpy as np
 import pyproj
+from laspy.vlrs.known import GeoKeyDirectoryVlr, WktCoordinateSystemVlr
 from numpy.lib import recfunctions
 
 from forestfuel_core import __version__
@@ -77,6 +78,10 @@ class CloudInfo:
     crs: pyproj.CRS | None
     encoding: str = ""
     """PLY only: "ascii", "binary_little_endian" or "binary_big_endian"."""
+    vertical_unit_m: float | None = None
+    """Metres per z unit where the header says so apart from the CRS (LAS VerticalUnitsGeoKey)."""
+    crs_notes: tuple[str, ...] = ()
+    """What the user should know about how the CRS was read (e.g. WKT and GeoKeys disagree)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -317,11 +322,104 @@ def _las_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
             raise InputError(f"cannot read LAS/LAZ points: {exc}", path) from exc
 
 
-def _las_crs(path: Path, header: laspy.LasHeader) -> pyproj.CRS | None:
+class _LasCrs(NamedTuple):
+    crs: pyproj.CRS | None
+    vertical_unit_m: float | None
+    notes: tuple[str, ...]
+
+
+# GeoTIFF keys (OGC 19-008r4) that place a LAS cloud; values 1024-32766 are EPSG codes.
+_GEOGRAPHIC_KEY, _PROJECTED_KEY, _VERTICAL_KEY, _VERTICAL_UNITS_KEY = 2048, 3072, 4096, 4099
+_USER_DEFINED = 32767
+
+
+def _las_crs(path: Path, header: laspy.LasHeader) -> _LasCrs:
+    """The CRS of a LAS header from its OGC WKT VLR and/or its GeoTIFF GeoKeyDirectory VLR.
+
+    Where both are there and place the cloud differently, the one the header's global
+    encoding names (the WKT bit) is used and a note says so. GeoKeys give a compound CRS when
+    they name a vertical CRS, and the metres per z unit from VerticalUnitsGeoKey.
+    """
+    vlrs = [*header.vlrs, *(header.evlrs or [])]
+    wkt_vlr = next((v for v in vlrs if isinstance(v, WktCoordinateSystemVlr)), None)
+    key_vlr = next((v for v in vlrs if isinstance(v, GeoKeyDirectoryVlr)), None)
+    from_wkt = None
+    text = (wkt_vlr.string or "").strip("\x00 \n") if wkt_vlr is not None else ""
+    if text:
+        try:
+            from_wkt = pyproj.CRS.from_wkt(text)
+        except pyproj.exceptions.CRSError as exc:
+            raise InputError(f"cannot read the CRS WKT in the LAS header: {exc}", path,
+                             "crs (WKT VLR)") from exc
+    from_keys, vertical_unit_m, notes = (_geokey_crs(path, key_vlr) if key_vlr is not None
+                                         else (None, None, []))
+    if from_wkt is None or from_keys is None:
+        return _LasCrs(from_wkt or from_keys, vertical_unit_m, tuple(notes))
+    centre = (np.asarray(header.mins) + np.asarray(header.maxs)) / 2.0
+    if not _same_place(from_wkt, from_keys, centre):
+        use_wkt = bool(header.global_encoding.wkt)
+        used, other = ("WKT", "GeoKeys") if use_wkt else ("GeoKeys", "WKT")
+        notes.append(f"the header's WKT VLR ({from_wkt.name}) and GeoKeys ({from_keys.name}) "
+                     f"disagree; the {used} is used (the global encoding's WKT bit is "
+                     f"{'set' if use_wkt else 'not set'}), the {other} ignored")
+        if not use_wkt:
+            return _LasCrs(from_keys, vertical_unit_m, tuple(notes))
+    return _LasCrs(from_wkt, None, tuple(notes))
+
+
+def _geokey_crs(path: Path, vlr: GeoKeyDirectoryVlr
+                ) -> tuple[pyproj.CRS | None, float | None, list[str]]:
+    """CRS, metres per z unit and notes from the GeoKeys that ForestFuel reads."""
+    keys = {key.id: key.value_offset for key in vlr.geo_keys if key.tiff_tag_location == 0}
+    notes = []
+    horizontal = None
+    for key_id in (_PROJECTED_KEY, _GEOGRAPHIC_KEY):
+        code = keys.get(key_id)
+        if code == _USER_DEFINED:
+            notes.append("the GeoKeys hold a user-defined CRS, which ForestFuel does not read; "
+                         "give the CRS with --crs")
+            break
+        if code is not None and 1024 <= code <= 32766:
+            horizontal = _epsg(path, code, f"crs (GeoKey {key_id})")
+            break
+    vertical_code = keys.get(_VERTICAL_KEY)
+    if horizontal is not None and vertical_code is not None and 1024 <= vertical_code <= 32766:
+        vertical = _epsg(path, vertical_code, f"crs (GeoKey {_VERTICAL_KEY})")
+        horizontal = pyproj.crs.CompoundCRS(f"{horizontal.name} + {vertical.name}",
+                                            [horizontal, vertical])
+    unit_code = keys.get(_VERTICAL_UNITS_KEY)
+    vertical_unit_m = None
+    if unit_code is not None and unit_code != _USER_DEFINED:
+        units = {u.code: u for u in pyproj.database.get_units_map(
+            auth_name="EPSG", category="linear").values()}
+        unit = units.get(str(unit_code))
+        if unit is None:
+            raise InputError(f"VerticalUnitsGeoKey {unit_code} is not an EPSG linear unit",
+                             path, f"crs (GeoKey {_VERTICAL_UNITS_KEY})")
+        vertical_unit_m = float(unit.conv_factor)
+    return horizontal, vertical_unit_m, notes
+
+
+def _epsg(path: Path, code: int, field: str) -> pyproj.CRS:
     try:
-        return header.parse_crs()
-    except Exception as exc:  # laspy raises whatever pyproj or its GeoKey decoder raises
-        raise InputError(f"cannot read the CRS in the LAS header: {exc}", path, "crs") from exc
+        return pyproj.CRS.from_epsg(code)
+    except pyproj.exceptions.CRSError as exc:
+        raise InputError(f"EPSG:{code} is not a known CRS", path, field) from exc
+
+
+def _same_place(a: pyproj.CRS, b: pyproj.CRS, centre: np.ndarray) -> bool:
+    """Whether two CRSs put the point `centre` (in `a`) within a centimetre of each other and
+    have the same units: then they describe the same cloud, whatever their names."""
+    a_h, b_h = (crs.sub_crs_list[0] if crs.is_compound else crs for crs in (a, b))
+    units = [[axis.unit_conversion_factor for axis in crs.axis_info] for crs in (a, b)]
+    if units[0][: len(units[1])] != units[1][: len(units[0])]:
+        return False
+    try:
+        x, y = pyproj.Transformer.from_crs(a_h, b_h, always_xy=True).transform(*centre[:2])
+    except pyproj.exceptions.ProjError:
+        return False
+    factor = b_h.axis_info[0].unit_conversion_factor if b_h.is_projected else 111_000.0
+    return bool(np.hypot(x - centre[0], y - centre[1]) * factor < 0.01)
 
 
 # --------------------------------------------------------------------------------------------
@@ -356,10 +454,11 @@ def read_cloud_info(path: str | Path) -> CloudInfo:
     with _open_las(path) as reader:
         header = reader.header
         dims = set(header.point_format.dimension_names)
+        crs = _las_crs(path, header)
         return CloudInfo(path, path.suffix.lower()[1:], header.point_count,
                          {"red", "green", "blue"} <= dims,
-                         any(n in dims for n in CONFIDENCE_NAMES), True,
-                         _las_crs(path, header))
+                         any(n in dims for n in CONFIDENCE_NAMES), True, crs.crs,
+                         vertical_unit_m=crs.vertical_unit_m, crs_notes=crs.notes)
 
 
 def read_cloud_crs(path: str | Path) -> pyproj.CRS | None:
