@@ -40,7 +40,8 @@ WORDING = {
     "align.outlier_threshold_m": "Outlier residual threshold (0: chosen from the residuals)",
     "align.outlier_sigmas": "Outlier rule: reject beyond this many robust σ of the residuals",
     "align.min_outlier_threshold_m": "Outlier rule: never reject a frame with a residual below",
-    "align.crs": "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone)",
+    "align.crs": "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone, "
+                 "or a metric cloud's own)",
     "raster.cell_size_m": "Raster cell size",
     "raster.height_normalized": "Cloud heights are already above ground (airborne LiDAR tile)",
     "raster.leveling": "Levelling of the cloud before projection (pca: the paper's)",

@@ -322,3 +322,22 @@ def test_geographic_tile_is_reprojected_with_a_warning(tmp_path, capsys):
     assert "warning: the cloud is geographic (WGS 84, degrees): reprojected to EPSG:32613" in (
         err.replace("\n", " "))
     assert summary["grid"]["crs"] == "EPSG:32613" and summary["tree_count"] > 3
+
+
+def test_ground_class_points_are_reprojected_too(tmp_path):
+    """`[raster] terrain = "ground_class"` reads the ground points through the same chunk
+    transform as the rest of the cloud."""
+    from forestfuel_core.config import Config
+    from forestfuel_core.pipeline import _reprojection, cloud_source, ground_class_source
+
+    path = write_tile(tmp_path / "ground.las", POINTS_FT,
+                      geokeys=_geokeys(k3072=2232, k4096=6360), classification=[2, 5])
+    info = read_cloud_info(path)
+    reprojection = _reprojection(path, info.crs, info, Config())
+    (ground,) = list(ground_class_source(path, reprojection)())
+    (every,) = list(cloud_source(path, reprojection)[0]())
+    x, y = pyproj.Transformer.from_crs("EPSG:2232", "EPSG:32613", always_xy=True).transform(
+        POINTS_FT[:, 0], POINTS_FT[:, 1])
+    expected = np.column_stack([x, y, POINTS_FT[:, 2] * FT_US])
+    assert np.abs(every - expected).max() < 1e-3  # LAS steps of 0.001 ft
+    assert np.abs(ground - expected[:1]).max() < 1e-3
