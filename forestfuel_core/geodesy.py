@@ -196,6 +196,9 @@ class Reprojection:
     target: pyproj.CRS
     z_unit_m: float
     message: str
+    """What is done, for the user."""
+    warning: bool = False
+    """The message is a warning (a geographic cloud: its heights' unit is a guess)."""
 
     @cached_property
     def _transformer(self) -> pyproj.Transformer:
@@ -221,7 +224,7 @@ def metric_reprojection(crs: pyproj.CRS, centre_xy: Callable[[], tuple[float, fl
     called only then, as it may cost a pass over the cloud).
     z is in units of `z_unit_m` metres where the file says so (a LAS VerticalUnitsGeoKey),
     else of the compound CRS's vertical part, else of the horizontal unit (metres for a
-    geographic CRS). The message says what is done, and for a geographic cloud warns.
+    geographic CRS). The message says what is done; for a geographic cloud it is a warning.
     """
     horizontal = horizontal_crs(crs)
     unit_m = linear_unit_m(horizontal)
@@ -244,13 +247,13 @@ def metric_reprojection(crs: pyproj.CRS, centre_xy: Callable[[], tuple[float, fl
             return None
     unit = horizontal.axis_info[0].unit_name if horizontal.axis_info else "unknown units"
     if horizontal.is_geographic:
-        what = f"warning: the cloud is geographic ({horizontal.name}, {unit}s)"
+        what = f"the cloud is geographic ({horizontal.name}, {unit}s; heights taken as metres)"
     else:
         what = f"the cloud is in {crs.name} ({unit})"
     heights = ("" if is_metre(z_unit_m) else
                f"; heights from {linear_unit_name(z_unit_m)} to metres (x {z_unit_m:.10g})")
     message = (f"{what}: reprojected to {_crs_label(out_crs)} ({why}) while reading{heights}")
-    return Reprojection(horizontal, out_crs, z_unit_m, message)
+    return Reprojection(horizontal, out_crs, z_unit_m, message, horizontal.is_geographic)
 
 
 def linear_unit_name(factor_m: float) -> str:

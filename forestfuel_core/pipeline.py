@@ -167,7 +167,8 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
         cloud_crs = _choose_crs(cloud, info.crs, crs, progress)
         reprojection = _reprojection(cloud, cloud_crs, info, config)
         if reprojection is not None:
-            progress.info(f"{cloud.name}: {reprojection.message}")
+            progress.info(f"{'warning: ' if reprojection.warning else ''}{cloud.name}: "
+                          f"{reprojection.message}")
         chunks, info, bounds = cloud_source(cloud, reprojection)
         raster_crs = (reprojection.target if reprojection is not None
                       else projected_crs(cloud_crs, "crs", cloud))

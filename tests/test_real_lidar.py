@@ -119,7 +119,7 @@ def test_units_are_judged_by_their_factor(name):
                                            reprojection.target, always_xy=True).transform(x, y)
     assert reprojection.apply(np.array([[x, y, 10.0]]))[0] == pytest.approx(
         [*expected, 10.0 * z_unit_m], abs=1e-6)
-    assert ("warning: the cloud is geographic" in reprojection.message) == (unit_m is None)
+    assert reprojection.warning == (unit_m is None)
 
 
 def test_vertical_unit_of_a_compound_crs():
@@ -178,6 +178,9 @@ HEADERS = {  # name: (write_tile options, points, metres per x/y unit, per z uni
         {"geokeys": _geokeys(k3072=26913, k4099=9003)}, POINTS, 1.0, FT_US, None),
     "WKT and GeoKeys agree": ({"wkt": UTM13_GEOID12A, "geokeys": _geokeys(k3072=26913)},
                               POINTS, 1.0, 1.0, None),
+    "ESRI WKT and EPSG GeoKeys agree, in feet": (
+        {"wkt": ESRI_STATE_PLANE_FTUS, "geokeys": _geokeys(k3072=2232)}, POINTS_FT, FT_US,
+        FT_US, None),
     "WKT and GeoKeys disagree, WKT bit set": (
         {"wkt": UTM13_GEOID12A, "geokeys": _geokeys(k3072=26912)}, POINTS, 1.0, 1.0,
         "the WKT is used (the global encoding's WKT bit is set), the GeoKeys ignored"),
@@ -319,8 +322,8 @@ def test_geographic_tile_is_reprojected_with_a_warning(tmp_path, capsys):
     las.x, las.y, las.z = lon, lat, xyz[:, 2]
     las.write(tmp_path / "geographic.las")
     summary, err = _run(tmp_path / "geographic.las", tmp_path / "out", capsys)
-    assert "warning: the cloud is geographic (WGS 84, degrees): reprojected to EPSG:32613" in (
-        err.replace("\n", " "))
+    assert ("warning: geographic.las: the cloud is geographic (WGS 84, degrees; heights taken "
+            "as metres): reprojected to EPSG:32613") in err.replace("\n", " ")
     assert summary["grid"]["crs"] == "EPSG:32613" and summary["tree_count"] > 3
 
 

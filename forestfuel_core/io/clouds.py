@@ -15,6 +15,7 @@ with the CRS as an OGC WKT VLR and millimetre scales, which is what UTM coordina
 from __future__ import annotations
 
 import itertools
+import math
 import re
 import sys
 from collections.abc import Iterable, Iterator
@@ -32,6 +33,7 @@ from numpy.lib import recfunctions
 from forestfuel_core import __version__
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
+from forestfuel_core.geodesy import horizontal_crs, linear_unit_m
 
 DEFAULT_CHUNK_POINTS = 1_000_000
 LAS_SUFFIXES = (".las", ".laz")
@@ -364,7 +366,7 @@ def _las_crs(path: Path, header: laspy.LasHeader) -> _LasCrs:
                      f"{'set' if use_wkt else 'not set'}), the {other} ignored")
         if not use_wkt:
             return _LasCrs(from_keys, vertical_unit_m, tuple(notes))
-    return _LasCrs(from_wkt, None, tuple(notes))
+    return _LasCrs(from_wkt, None if from_wkt.is_compound else vertical_unit_m, tuple(notes))
 
 
 def _geokey_crs(path: Path, vlr: GeoKeyDirectoryVlr
@@ -408,18 +410,20 @@ def _epsg(path: Path, code: int, field: str) -> pyproj.CRS:
 
 
 def _same_place(a: pyproj.CRS, b: pyproj.CRS, centre: np.ndarray) -> bool:
-    """Whether two CRSs put the point `centre` (in `a`) within a centimetre of each other and
-    have the same units: then they describe the same cloud, whatever their names."""
-    a_h, b_h = (crs.sub_crs_list[0] if crs.is_compound else crs for crs in (a, b))
-    units = [[axis.unit_conversion_factor for axis in crs.axis_info] for crs in (a, b)]
-    if units[0][: len(units[1])] != units[1][: len(units[0])]:
+    """Whether two CRSs have the same horizontal unit and put the point `centre` (in `a`)
+    within a centimetre of each other: then they describe the same cloud, whatever their
+    names and authority codes."""
+    a_h, b_h = horizontal_crs(a), horizontal_crs(b)
+    a_unit, b_unit = linear_unit_m(a_h), linear_unit_m(b_h)
+    if (a_unit is None) != (b_unit is None) or (
+            a_unit is not None and not math.isclose(a_unit, b_unit, rel_tol=1e-9)):
         return False
     try:
         x, y = pyproj.Transformer.from_crs(a_h, b_h, always_xy=True).transform(*centre[:2])
     except pyproj.exceptions.ProjError:
         return False
-    factor = b_h.axis_info[0].unit_conversion_factor if b_h.is_projected else 111_000.0
-    return bool(np.hypot(x - centre[0], y - centre[1]) * factor < 0.01)
+    metres_per_unit = b_unit if b_unit is not None else 111_000.0  # degrees
+    return bool(np.hypot(x - centre[0], y - centre[1]) * metres_per_unit < 0.01)
 
 
 # --------------------------------------------------------------------------------------------
