@@ -375,6 +375,23 @@ def test_local_export_without_origin_and_coordinate(tmp_path):
         read_tracking_json(path)
 
 
+def test_local_track_points_that_nothing_places_are_skipped(tmp_path):
+    """Frames with coordinates read fine; 'Local' track points without one cannot be placed."""
+    doc = tracking_json_dict(_orbit(3), FRAME, width=64, height=36, coordinate_space="local",
+                             track_points=[TrackPoint("mast", 46.502, 7.249, 1250.0)])
+    for point in doc["trackPoints"]:
+        del point["coordinate"]
+    path = tmp_path / "local.json"
+    path.write_text(json.dumps(doc))
+    tracking = read_tracking_json(path)
+    assert tracking.track_points == ()
+    assert tracking.warnings == tuple(
+        f"track point '{name}' (trackPoints[{i}]) skipped: it has only a 'Local' position and "
+        "no isOrigin track point with a coordinate places it"
+        for i, name in enumerate(["origin", "mast"]))
+    assert "centre of the look-at region" in read_track(path).frame.origin_source
+
+
 @pytest.mark.parametrize(("content", "message"), [
     (b'{"name": "s", "width": 64,', "not valid JSON: Expecting property name enclosed in "
                                     "double quotes at line 1 column 27"),
