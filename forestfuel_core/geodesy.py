@@ -152,9 +152,7 @@ def without_null_ids(crs: pyproj.CRS) -> pyproj.CRS:
 
 
 def horizontal_crs(crs: pyproj.CRS) -> pyproj.CRS:
-    """The horizontal part of a compound CRS (the CRS itself otherwise; a bound CRS's source)."""
-    if crs.is_bound:
-        crs = crs.source_crs
+    """The horizontal part of a compound CRS (the CRS itself otherwise)."""
     if crs.is_compound:
         return next(sub for sub in crs.sub_crs_list if not sub.is_vertical)
     return crs
@@ -170,8 +168,6 @@ def linear_unit_m(crs: pyproj.CRS) -> float | None:
 
 def vertical_unit_m(crs: pyproj.CRS) -> float | None:
     """Metres per unit of a compound CRS's vertical part (None without one)."""
-    if crs.is_bound:
-        crs = crs.source_crs
     vertical = next((sub for sub in crs.sub_crs_list if sub.is_vertical), None)
     if vertical is None or not vertical.axis_info:
         return None

@@ -170,8 +170,8 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
             progress.info(f"{'warning: ' if reprojection.warning else ''}{cloud.name}: "
                           f"{reprojection.message}")
         chunks, info, bounds = cloud_source(cloud, reprojection)
-        raster_crs = (reprojection.target if reprojection is not None
-                      else projected_crs(cloud_crs, "crs", cloud))
+        raster_crs = projected_crs(reprojection.target if reprojection is not None
+                                   else cloud_crs, "crs", cloud)
         ground = ground_class_source(cloud, reprojection) if info.has_classification else None
         rasters = canopy_rasters(chunks, raster_crs, config.raster, bounds=bounds,
                                  point_count=info.point_count, ground_chunks=ground,

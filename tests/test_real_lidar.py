@@ -60,6 +60,11 @@ COMPD_UTM13_NAVD88 = (
     f'PROJCS["NAD83 / UTM zone 13N",{_NAD83},{_TM13},UNIT["metre",1,AUTHORITY["EPSG","9001"]]],'
     'VERT_CS["NAVD88 height - Geoid12B (metre)",VERT_DATUM["North American Vertical Datum '
     '1988",2005,AUTHORITY["EPSG","5103"]],UNIT["metre",1],AXIS["Gravity-related height",UP]]]')
+COMPD_UTM13_NAVD88_FTUS = (
+    'COMPD_CS["NAD83 / UTM zone 13N + NAVD88 height (ftUS)",'
+    f'PROJCS["NAD83 / UTM zone 13N",{_NAD83},{_TM13},UNIT["metre",1]],'
+    'VERT_CS["NAVD88 height (ftUS)",VERT_DATUM["North American Vertical Datum 1988",2005],'
+    'UNIT["US survey foot",0.304800609601219],AXIS["Gravity-related height",UP]]]')
 ESRI_STATE_PLANE_FTUS = (
     f'PROJCS["NAD_1983_StatePlane_Colorado_Central_FIPS_0502_Feet",{_ESRI_NAD83},'
     'PROJECTION["Lambert_Conformal_Conic"],PARAMETER["False_Easting",3000000.000316083],'
@@ -90,6 +95,7 @@ VARIANTS = {
     "ESRI PROJCS + VERTCS": (ESRI_UTM13_VERTCS, 1.0, 1.0),
     "OGC compound with NAVD88 (metre)": (COMPD_UTM13_NAVD88, 1.0, 1.0),
     "EPSG metre (WKT2)": (pyproj.CRS.from_epsg(25832).to_wkt(), 1.0, 1.0),
+    "compound UTM metre + NAVD88 ftUS": (COMPD_UTM13_NAVD88_FTUS, 1.0, FT_US),
     "ESRI State Plane, Foot_US": (ESRI_STATE_PLANE_FTUS, FT_US, FT_US),
     "compound State Plane ftUS + NAVD88 ftUS": (COMPD_STATE_PLANE_FTUS, FT_US, FT_US),
     "compound State Plane ftUS + NAVD88 metre": (COMPD_STATE_PLANE_FTUS_METRE_HEIGHTS, FT_US,
@@ -108,12 +114,16 @@ def test_units_are_judged_by_their_factor(name):
     reprojection = metric_reprojection(crs, lambda: CENTRES[unit_m])
     if unit_m == 1.0:
         assert projected_crs(text, "crs").is_projected  # the horizontal part, in metres
-        assert reprojection is None
-        return
-    with pytest.raises(InputError, match="rasters and areas need"):
-        projected_crs(text, "crs")
+        if z_unit_m == 1.0:
+            assert reprojection is None
+            return
+        assert reprojection.target.equals(projected_crs(text, "crs"))  # heights only
+        assert reprojection.message.startswith("heights are in US survey foot")
+    else:
+        with pytest.raises(InputError, match="rasters and areas need"):
+            projected_crs(text, "crs")
+        assert reprojection.target.to_epsg() in (32613, 32616)  # Colorado, Michigan
     assert reprojection.z_unit_m == pytest.approx(z_unit_m, rel=1e-12)
-    assert reprojection.target.to_epsg() in (32613, 32616)  # Colorado, Michigan
     x, y = CENTRES[unit_m]
     expected = pyproj.Transformer.from_crs(crs.sub_crs_list[0] if crs.is_compound else crs,
                                            reprojection.target, always_xy=True).transform(x, y)
@@ -167,6 +177,8 @@ POINTS_FT = np.array([[3_100_010.0, 1_700_010.0, 5300.0], [3_100_160.0, 1_700_15
 
 HEADERS = {  # name: (write_tile options, points, metres per x/y unit, per z unit, note)
     "WKT only, 3DEP style": ({"wkt": UTM13_GEOID12A}, POINTS, 1.0, 1.0, None),
+    "WKT only, NUL-terminated": ({"wkt": COMPD_UTM13_NAVD88 + "\x00"}, POINTS, 1.0, 1.0,
+                                 None),
     "GeoKeys only, UTM + NAVD88": ({"geokeys": _geokeys(k3072=6342, k4096=5703)}, POINTS,
                                    1.0, 1.0, None),
     "GeoKeys only, State Plane ftUS + NAVD88 ftUS": (
