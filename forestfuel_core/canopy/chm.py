@@ -61,10 +61,13 @@ def fill_holes(surface: np.ndarray, max_distance_cells: float,
     labels, count = ndimage.label(holes)
     lowest_neighbour = ndimage.minimum_filter(np.where(valid, surface, np.inf), size=3,
                                               mode="constant", cval=np.inf)
-    rim_low = ndimage.minimum(lowest_neighbour, labels=labels, index=np.arange(1, count + 1))
-    cap = np.concatenate([[np.inf], np.where(rim_low < ground_below, rim_low, np.inf)])
-    filled = np.where(holes, np.minimum(spread, cap[labels]), spread)
-    return filled.astype(surface.dtype)
+    # per-hole minimum over the hole cells only: ndimage.minimum sorts the whole grid
+    hole_ids = labels[holes]
+    rim_low = np.full(count + 1, np.inf, dtype=lowest_neighbour.dtype)
+    np.minimum.at(rim_low, hole_ids, lowest_neighbour[holes])
+    cap = np.where(rim_low < ground_below, rim_low, np.inf)
+    spread[holes] = np.minimum(spread[holes], cap[hole_ids])
+    return spread.astype(surface.dtype, copy=False)
 
 
 def fill_chm(chm_m: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.ndarray:
@@ -157,9 +160,9 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
                             "empty_cells": int(np.count_nonzero(points.count == 0))}
     sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
     info["sparse_cells"] = int(np.count_nonzero(sparse))
-    surface = np.where(sparse, np.nan, points.z_max.astype(np.float64))
-    if config.height_normalized:
-        terrain = np.zeros(grid.shape)
+    surface = np.where(sparse, np.float32(np.nan), points.z_max)
+    if config.height_normalized:  # float32 zeros: exact, and half the memory of float64
+        terrain = np.zeros(grid.shape, dtype=np.float32)
     elif config.terrain == "lowest":
         terrain = np.full(grid.shape, float(np.nanmin(surface)))
     elif classified:
