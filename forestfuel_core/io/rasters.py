@@ -4,6 +4,7 @@ Every raster ForestFuel writes is a COG (GDAL's COG driver): tiled 256 x 256, DE
 predictor (level 1: measured 2 % larger than level 6 on canopy rasters, 30 % faster),
 internal overviews, nodata set, a band description and a unit, the grid's CRS.
 Files are written atomically and contain no timestamps, so equal arrays give equal bytes.
+Tiles are compressed on every core (NUM_THREADS=ALL_CPUS: the same bytes as one thread).
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def write_cog(path: str | Path, array: np.ndarray, grid: GridSpec, *, descriptio
         rasterio.shutil.copy(dataset, tmp, driver="COG", COMPRESS="DEFLATE",
                              PREDICTOR="YES", LEVEL="1", BLOCKSIZE=str(BLOCK_SIZE),
                              OVERVIEWS="AUTO", RESAMPLING=resampling.upper(),
-                             NUM_THREADS="1")
+                             NUM_THREADS="ALL_CPUS")
     return path
 
 
