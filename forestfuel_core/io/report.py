@@ -26,7 +26,8 @@ from forestfuel_core.grid import GridSpec
 
 DPI = 110
 OUTLINE_PIXELS = 1600
-"""Crown outlines are traced on a raster about this many pixels across."""
+"""The map is drawn from at most this many cells across (a larger grid is decimated), and
+crown outlines are traced on a raster about this many pixels across."""
 
 
 def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray,
@@ -51,7 +52,12 @@ def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, labels: np
 def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -> None:
     x0, y1 = grid.x_min, grid.y_max
     x1, y0 = x0 + grid.width * grid.cell_size_m, y1 - grid.height * grid.cell_size_m
-    extent = (x0, x1, y0, y1)
+    # a large grid is drawn from every `step`-th cell: the map is under 800 pixels wide, and
+    # resampling, outlining and compositing the whole grid took seconds and 0.3 GB
+    step = max(1, -(-max(grid.width, grid.height) // OUTLINE_PIXELS))
+    chm_m, labels = chm_m[::step, ::step], labels[::step, ::step]
+    extent = (x0, x0 + chm_m.shape[1] * step * grid.cell_size_m,
+              y1 - chm_m.shape[0] * step * grid.cell_size_m, y1)
     finite = chm_m[np.isfinite(chm_m)]
     top = float(np.percentile(finite, 99.5)) if finite.size else 1.0
     image = ax.imshow(chm_m, extent=extent, origin="upper", cmap="viridis", vmin=0.0,
@@ -59,7 +65,7 @@ def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -
     bar_ax = ax.inset_axes((1.02, 0.0, 0.03, 1.0))  # follows the map's drawn height
     ax.get_figure().colorbar(image, cax=bar_ax, label="canopy height (m)")
     # outlines drawn on a finer raster, so they stay thin on small grids
-    factor = max(1, OUTLINE_PIXELS // max(grid.width, grid.height))
+    factor = max(1, OUTLINE_PIXELS // max(labels.shape))
     fine = np.repeat(np.repeat(labels, factor, axis=0), factor, axis=1)
     outlines = find_boundaries(fine, mode="inner")
     overlay = np.zeros((*outlines.shape, 4), dtype=np.float32)
