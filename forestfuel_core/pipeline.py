@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -257,21 +258,32 @@ def _cloud_to_outputs(cloud: Path, stage: Path, config: Config, crs, progress: P
     if inputs is not None:
         cloud_inputs["cloud"] = cloud.name
     inputs = {**(inputs or {}), **cloud_inputs}
-    write_canopy_rasters(rasters, stage, tags=_tags(config))
-    return _trees_and_summary(stage, rasters.chm_m, rasters.grid, rasters.canopy, config,
-                              progress, inputs, raster_info=rasters.info, alignment=alignment)
+    # The four COGs are written on a second thread while the crowns are segmented (GDAL
+    # releases the GIL); the summary waits for them, and the DSM, DTM and density arrays
+    # are freed once written.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        writing = pool.submit(write_canopy_rasters, rasters, stage, tags=_tags(config))
+        chm_m, grid, canopy, info = rasters.chm_m, rasters.grid, rasters.canopy, rasters.info
+        del rasters
+        return _trees_and_summary(stage, chm_m, grid, canopy, config, progress, inputs,
+                                  raster_info=info, alignment=alignment, writing=writing)
 
 
 def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: np.ndarray,
                        config: Config, progress: Progress, inputs: dict[str, Any], *,
                        raster_info: dict[str, Any],
-                       alignment: dict[str, Any] | None = None) -> dict[str, Any]:
+                       alignment: dict[str, Any] | None = None,
+                       writing: Future | None = None) -> dict[str, Any]:
+    """Trees, trees.gpkg, labels.tif, report.png and summary.json into `stage`; `writing`
+    is a write still under way into `stage` that the summary's list of outputs waits for."""
     on_progress = progress.start("trees", "segmenting crowns")
     inventory = delineate_trees(chm_m, grid, canopy, config=config,
                                       on_progress=on_progress)
     on_progress = progress.start("outputs", "writing trees.gpkg")
     write_tree_outputs(inventory, stage)
     on_progress(0.5, "summary and report")
+    if writing is not None:
+        writing.result()
     summary = {
         **inventory.totals,
         "latitude_deg": round(inventory.latitude_deg, 6),
