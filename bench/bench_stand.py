@@ -1,20 +1,29 @@
-"""A 1 km x 1 km stand of 10 million points (~300 trees/ha, 5-30 m) from cloud to trees.gpkg.
+"""A 1 km x 1 km stand of 10 million points (~300 trees/ha, 5-30 m) from cloud to every output.
 
-    python bench/bench_stand.py [--cell-size 0.5] [--points 10000000]
+    python bench/bench_stand.py [--cell-size 0.25] [--points 10000000] [--terrain] [--keep DIR]
 
-The LAZ is generated once into /tmp (not the repository). The run is `forestfuel run
---cloud` in-process: LAZ decoding, DSM/DTM/CHM, treetops, crowns, crown polygons and
-metrics, species and fuel, the GeoPackage, the four COGs, labels.tif, summary.json and
-report.png, with the time of each stage. For scale, lidR on this machine needs about 37 s
-for CHM, treetops, dalponte crowns, polygons and crown metrics on such a stand.
+The LAZ is generated once into /tmp (not the repository), its z height above the stand's
+terrain (the stand slopes 150 m over the kilometre: the issue's first figures ran
+--height-normalized on absolute heights and found 3517 "trees"). The run is `forestfuel run
+--cloud STAND.laz --height-normalized` in-process at the default 0.25 m cells: LAZ decoding,
+DSM/DTM/CHM, hole filling, the four COGs, treetops, crowns, crown polygons and metrics,
+species and fuel, trees.gpkg, labels.tif, summary.json and report.png. Each step (a progress
+message) is printed with its wall time, its CPU time (all threads) and the peak resident
+memory of the process while it ran, beside lidR's figures for the same work at the same
+cell size. `--points 100000000` is the memory bench (the target: under 3 GB).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import resource
 import shutil
 import sys
+import threading
 import time
+from itertools import pairwise
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -24,47 +33,117 @@ from forestfuel_core.pipeline import run_cloud  # noqa: E402
 from forestfuel_core.progress import Progress  # noqa: E402
 from tests.synthetic_stand import make_stand, write_stand_laz  # noqa: E402
 
+LIDR = ("lidR 4.3.2 on this machine, same 10 M-point stand, 0.25 m: 66-72 s for readLAS, "
+        "CHM (p2r 0.25 m), lmf treetops, dalponte crowns, convex crown metrics, writing the "
+        "CHM and crowns; 79-85 s and 2.6 GB for the whole R process (issue 15)")
+TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 
-class StageTimer(Progress):
-    """Records when each stage starts."""
 
-    def __init__(self):
+class MemorySampler:
+    """Samples the resident memory of this process every few milliseconds; `take_peak`
+    returns the highest value since the last call, so each step gets its own peak."""
+
+    def __init__(self, interval_s: float = 0.01):
+        self._page = os.sysconf("SC_PAGE_SIZE")
+        self._peak = 0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(interval_s,), daemon=True)
+        self._thread.start()
+
+    def _rss(self) -> int:
+        with open("/proc/self/statm", encoding="ascii") as statm:
+            return int(statm.read().split()[1]) * self._page
+
+    def _run(self, interval_s: float) -> None:
+        while not self._stop.wait(interval_s):
+            rss = self._rss()
+            with self._lock:
+                self._peak = max(self._peak, rss)
+
+    def take_peak(self) -> int:
+        rss = self._rss()
+        with self._lock:
+            peak, self._peak = max(self._peak, rss), rss
+        return peak
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+class StepClock(Progress):
+    """Records the wall time, CPU time and memory peak of every step (progress message)."""
+
+    def __init__(self, memory: MemorySampler):
         super().__init__()
-        self.starts: list[tuple[str, float]] = []
+        self.memory = memory
+        self.marks: list[tuple[str, float, float, int]] = []
+        self._last = ""
+
+    def _mark(self, name: str) -> None:
+        self.marks.append((name, time.perf_counter(), time.process_time(),
+                           self.memory.take_peak()))
 
     def start(self, stage: str, message: str = ""):
-        self.starts.append((stage, time.perf_counter()))
+        self._last = ""
         return super().start(stage, message)
 
-    def info(self, message: str) -> None:
-        pass
+    def report(self, fraction: float, message: str = "") -> None:
+        kind = re.sub(r"[\d,./]+.*$", "", message).strip() or message
+        if kind and kind != self._last:
+            self._last = kind
+            self._mark(f"{self.stage_name}: {message}"[:48])
+
+    def table(self) -> str:
+        self._mark("end")
+        rows = [f"  {'step (from the progress messages)':<50}{'wall s':>8}{'cpu s':>8}"
+                f"{'peak MB':>9}"]
+        for (name, wall, cpu, _), (_, next_wall, next_cpu, peak) in pairwise(self.marks):
+            rows.append(f"  {name:<50}{next_wall - wall:>8.2f}{next_cpu - cpu:>8.2f}"
+                        f"{peak / 2**20:>9.0f}")
+        return "\n".join(rows)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=10_000_000)
-    parser.add_argument("--cell-size", type=float, default=0.5)
-    parser.add_argument("--laz", type=Path, default=Path("/tmp/forestfuel_bench_stand.laz"))
+    parser.add_argument("--cell-size", type=float, default=Config().raster.cell_size_m)
+    parser.add_argument("--terrain", action="store_true",
+                        help="run the ground filter instead of --height-normalized")
+    parser.add_argument("--laz", type=Path, help="default /tmp/forestfuel_bench_stand_<M>M_hn.laz")
+    parser.add_argument("--keep", type=Path, help="write the outputs here and keep them")
     args = parser.parse_args()
+    laz = args.laz or Path(f"/tmp/forestfuel_bench_stand_{args.points / 1e6:g}M_hn.laz")
     stand = make_stand(size_m=1000.0, density_per_ha=300.0, height_range_m=(5.0, 30.0), seed=21)
-    if not args.laz.exists():
-        written = write_stand_laz(args.laz, stand, args.points / 1e6, ground_fraction=0.1)
-        print(f"generated {args.laz}: {written / 1e6:.1f} M points")
-    out = args.laz.with_suffix(".run")
+    if not laz.exists():
+        written = write_stand_laz(laz, stand, args.points / 1e6, ground_fraction=0.1,
+                                  height_normalized=True)
+        print(f"generated {laz}: {written / 1e6:.1f} M points")
+    out = args.keep or laz.with_suffix(".run")
     shutil.rmtree(out, ignore_errors=True)
     config = Config()
     config.raster.cell_size_m = args.cell_size
-    timer = StageTimer()
+    config.raster.height_normalized = not args.terrain
+    memory = MemorySampler()
+    clock = StepClock(memory)
     start, cpu_start = time.perf_counter(), time.process_time()
-    summary = run_cloud(args.laz, out, config, progress=timer).summary
+    summary = run_cloud(laz, out, config, progress=clock).summary
     end, cpu = time.perf_counter(), time.process_time() - cpu_start
+    table = clock.table()
+    memory.stop()
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
-          f"{stand.x.size} true trees, cells {args.cell_size} m")
-    marks = [*timer.starts, ("end", end)]
-    for (stage, t0), (_, t1) in zip(marks, marks[1:], strict=False):
-        print(f"  {stage:8s} {t1 - t0:6.2f} s")
-    print(f"cloud -> trees.gpkg (+ rasters, labels, summary, report): {end - start:.2f} s "
-          f"wall, {cpu:.2f} s CPU (all threads), {summary['tree_count']} trees found")
+          f"{stand.x.size} true trees, cells {args.cell_size} m, "
+          f"{'ground filter' if args.terrain else 'height-normalised'}, "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end")
+    print(table)
+    print(f"cloud -> every output: {end - start:.2f} s wall, {cpu:.2f} s CPU (all threads), "
+          f"peak {peak / 2**30:.2f} GB, {summary['tree_count']} trees found")
+    print(TARGET)
+    print(LIDR)
+    if args.keep is None:
+        shutil.rmtree(out, ignore_errors=True)
 
 
 if __name__ == "__main__":

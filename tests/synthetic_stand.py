@@ -334,9 +334,10 @@ def sample_points(stand: Stand, points_per_m2: float, noise_m: float = 0.05,
 
 
 def write_stand_laz(path, stand: Stand, points_per_m2: float, strip_m: float = 50.0,
-                    seed: int = 1, **options) -> int:
+                    seed: int = 1, height_normalized: bool = False, **options) -> int:
     """Stream the stand into a LAZ file strip by strip (scan order, memory bounded by one
-    strip) in the stand's CRS. Returns the number of points."""
+    strip) in the stand's CRS; `height_normalized`: z is height above the stand's terrain.
+    Returns the number of points."""
     import laspy
 
     header = laspy.LasHeader(point_format=6, version="1.4")
@@ -350,6 +351,8 @@ def write_stand_laz(path, stand: Stand, points_per_m2: float, strip_m: float = 5
             north = min(south + strip_m, stand.size_m)
             xyz = sample_points(stand, points_per_m2, seed=seed + int(south), shuffle=False,
                                 rows_m=(south, north), **options)
+            if height_normalized:
+                xyz[:, 2] -= stand.terrain(xyz[:, 0], xyz[:, 1])
             points = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=header)
             points.x, points.y, points.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
             writer.write_points(points)
