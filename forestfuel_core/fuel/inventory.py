@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -163,10 +164,12 @@ def latitude_of(crs: pyproj.CRS, x: float, y: float) -> float:
 
 
 def write_tree_outputs(inventory: TreeInventory, out_dir: str | Path) -> list[Path]:
-    """Write `trees.gpkg` and `labels.tif` into `out_dir`, each atomically."""
+    """Write `trees.gpkg` and `labels.tif` into `out_dir`, each atomically; labels.tif on a
+    second thread (GDAL releases the GIL while it compresses)."""
     out_dir = Path(out_dir)
-    return [write_trees_gpkg(inventory, out_dir / TREES_FILE),
-            write_labels_tif(inventory, out_dir / LABELS_FILE)]
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        labels = pool.submit(write_labels_tif, inventory, out_dir / LABELS_FILE)
+        return [write_trees_gpkg(inventory, out_dir / TREES_FILE), labels.result()]
 
 
 def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
