@@ -406,3 +406,28 @@ def test_failed_run_leaves_an_existing_folder_untouched(tmp_path, capsys):
 def test_run_refuses_inconsistent_sources(tmp_path, capsys, args, message):
     assert main(["--progress", "none", "run", *args, "--out", str(tmp_path / "o")]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_report_draws_a_large_grid_decimated(monkeypatch):
+    """A grid wider than OUTLINE_PIXELS is drawn from every step-th cell, over the grid's
+    whole extent, and keeps its crown outlines."""
+    from matplotlib.figure import Figure
+
+    from forestfuel_core.grid import GridSpec
+    from forestfuel_core.io import report
+
+    monkeypatch.setattr(report, "OUTLINE_PIXELS", 16)
+    grid = GridSpec(500000.0, 5000040.0, 1.0, 50, 40, UTM33)  # step ceil(50 / 16) = 4
+    chm = np.tile(np.linspace(0.0, 20.0, 50, dtype=np.float32), (40, 1))
+    labels = np.zeros((40, 50), dtype=np.int32)
+    labels[8:24, 8:24], labels[20:36, 30:46] = 1, 2
+    tops = gpd.GeoDataFrame(geometry=gpd.points_from_xy([500016.0], [5000024.0]), crs=UTM33)
+    ax = Figure().add_subplot()
+    report._draw_map(ax, chm, grid, labels, tops)
+    heights, outlines = ax.images[0], ax.images[1]
+    assert heights.get_array().shape == (10, 13)
+    assert outlines.get_array().shape[:2] == (10, 13)  # 16 // 13 = 1: not refined
+    assert outlines.get_array()[..., 3].max() > 0
+    x0, x1, y0, y1 = heights.get_extent()
+    assert (x0, y1) == (500000.0, 5000040.0) and x1 == 500052.0 and y0 == 5000000.0
+    assert ax.get_xlim() == (500000.0, 500050.0) and ax.get_ylim() == (5000000.0, 5000040.0)
