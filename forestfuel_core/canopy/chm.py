@@ -154,13 +154,14 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     total = int(points.count.sum(dtype=np.int64))
     if scan is None:
         _check_scan(_scan_from_surfaces(points))
-    on_progress(0.7, "terrain")
+    on_progress(0.7, "sparse cells")
     info: dict[str, Any] = {"point_count": total,
                             "nonfinite_points_dropped": points.nonfinite_count,
                             "empty_cells": int(np.count_nonzero(points.count == 0))}
     sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
     info["sparse_cells"] = int(np.count_nonzero(sparse))
     surface = np.where(sparse, np.float32(np.nan), points.z_max)
+    on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64
         terrain = np.zeros(grid.shape, dtype=np.float32)
     elif config.terrain == "lowest":
