@@ -37,6 +37,14 @@ LIDR = ("lidR 4.3.2 on this machine, same 10 M-point stand, 0.25 m: 66-72 s for 
         "CHM (p2r 0.25 m), lmf treetops, dalponte crowns, convex crown metrics, writing the "
         "CHM and crowns; 79-85 s and 2.6 GB for the whole R process (issue 15)")
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
+NOTES = """why the dearer steps cost what they do:
+  rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
+  filling holes: GDAL's inverse-distance fill (holds the GIL) over every empty cell; at
+    0.25 m half the cells of a 10 points/m2 cloud are empty, so the holes are the grid
+  trees steps (treetops to crown polygons): their CPU includes dsm/dtm/chm/density.tif,
+    written on a second thread meanwhile (their wall time hides behind segmentation)
+  writing trees.gpkg: includes labels.tif, written on a second thread meanwhile
+  crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes)"""
 
 
 class MemorySampler:
@@ -140,6 +148,7 @@ def main() -> None:
     print(table)
     print(f"cloud -> every output: {end - start:.2f} s wall, {cpu:.2f} s CPU (all threads), "
           f"peak {peak / 2**30:.2f} GB, {summary['tree_count']} trees found")
+    print(NOTES)
     print(TARGET)
     print(LIDR)
     if args.keep is None:

@@ -13,6 +13,7 @@ a crown does not become crown. Arrays are north-up, float32, NaN where there is 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,12 +56,16 @@ def fill_holes(surface: np.ndarray, max_distance_cells: float,
     valid = np.isfinite(surface)
     if valid.all() or not valid.any() or max_distance_cells <= 0:
         return surface.copy()
-    spread = fillnodata(surface.astype(np.float32), mask=valid.astype(np.uint8),
-                        max_search_distance=float(max_distance_cells), smoothing_iterations=0)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the rim minima (scipy releases the GIL) are found beside GDAL's fill (holds it)
+        rim = pool.submit(ndimage.minimum_filter, np.where(valid, surface, np.inf), size=3,
+                          mode="constant", cval=np.inf)
+        spread = fillnodata(surface.astype(np.float32), mask=valid.astype(np.uint8),
+                            max_search_distance=float(max_distance_cells),
+                            smoothing_iterations=0)
+        lowest_neighbour = rim.result()
     holes = ~valid & np.isfinite(spread)
     labels, count = ndimage.label(holes)
-    lowest_neighbour = ndimage.minimum_filter(np.where(valid, surface, np.inf), size=3,
-                                              mode="constant", cval=np.inf)
     # per-hole minimum over the hole cells only: ndimage.minimum sorts the whole grid
     hole_ids = labels[holes]
     rim_low = np.full(count + 1, np.inf, dtype=lowest_neighbour.dtype)
