@@ -3,6 +3,15 @@
 The *paper* preset is the method exactly as published (method.md); the *default* preset is
 what ForestFuel recommends, each difference measured. A TOML file overrides any key of a
 preset; unknown keys are errors, so a typo never silently does nothing.
+
+A step that has several methods (treetop detection, crown growing, ...) is chosen by name
+in its section (`step(...)` fields, names from `forestfuel_core.methods`); each method's
+parameters live on its own class and are set in a table named after it:
+
+    [segmentation]
+    treetops = "variable_window"
+    [segmentation.variable_window]
+    slope = 0.07
 """
 
 from __future__ import annotations
@@ -10,6 +19,8 @@ from __future__ import annotations
 import ast
 import dataclasses
 import functools
+import inspect
+import textwrap
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,8 +29,21 @@ from typing import Any
 import tomli_w
 
 from forestfuel_core.errors import InputError
+from forestfuel_core.methods import method_class, method_names
 
 PRESETS = ("default", "paper")
+
+MOVED = {
+    "segmentation.method": 'segmentation.treetops ("variable_window", or "tree_cores" for '
+                           'the former "core_watershed")',
+    "segmentation.core_alpha": "segmentation.tree_cores.alpha",
+    "segmentation.window_slope": "segmentation.variable_window.slope",
+    "segmentation.window_intercept_m": "segmentation.variable_window.intercept_m",
+    "segmentation.window_max_radius_m": "segmentation.variable_window.max_radius_m",
+    "segmentation.watershed_halo_m": "segmentation.watershed.halo_m",
+}
+"""Keys of earlier versions -> where they are now (a TOML file that sets one gets an error
+that says so)."""
 
 
 def choice(default: str, *others: str) -> Any:
@@ -27,8 +51,53 @@ def choice(default: str, *others: str) -> Any:
     return field(default=default, metadata={"choices": (default, *others)})
 
 
+def step(name: str, default: str) -> Any:
+    """The parameter that chooses the method of step `name` (one of the registry's names for
+    it, `forestfuel_core.methods`); `default` is the method the field starts with."""
+    return field(default=default, metadata={"step": name})
+
+
 @dataclass
-class AlignConfig:
+class Section:
+    """A section of the configuration: its own keys (the dataclass fields) and, for each of
+    its `step` fields, one parameter object per registered method, in `methods` by name."""
+
+    methods: dict[str, Any] = field(default_factory=dict, repr=False)
+    """{method name: its parameters (a frozen method object)}, for every method of every
+    step of the section; filled with the defaults of the methods not given."""
+
+    def __post_init__(self) -> None:
+        for step_name in self.steps().values():
+            for method in method_names(step_name):
+                self.methods.setdefault(method, method_class(step_name, method)())
+
+    @classmethod
+    def steps(cls) -> dict[str, str]:
+        """{key: step} of the keys that choose a method."""
+        return {f.name: f.metadata["step"] for f in dataclasses.fields(cls)
+                if "step" in f.metadata}
+
+    @classmethod
+    def own_keys(cls) -> tuple[str, ...]:
+        """The section's own keys, in order (the method tables aside)."""
+        return tuple(f.name for f in dataclasses.fields(cls) if f.name != "methods")
+
+    def chosen(self, key: str) -> Any:
+        """The method object that `key` (a `step` field) names, with its parameters."""
+        return self.methods[check_choice(self, key)]
+
+    def tune(self, method: str, **parameters: Any) -> None:
+        """Set parameters of `method` (as a preset does)."""
+        self.methods[method] = dataclasses.replace(self.methods[method], **parameters)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The section's keys, then one table per method (what TOML and summary.json hold)."""
+        return {**{key: getattr(self, key) for key in self.own_keys()},
+                **{name: dataclasses.asdict(method) for name, method in self.methods.items()}}
+
+
+@dataclass
+class AlignConfig(Section):
     """Sim3 metric recovery (method.md section 3)."""
 
     robust: bool = True
@@ -47,7 +116,7 @@ class AlignConfig:
 
 
 @dataclass
-class RasterConfig:
+class RasterConfig(Section):
     """Rasterisation, terrain and canopy definition (method.md section 4)."""
 
     cell_size_m: float = 0.25
@@ -97,34 +166,23 @@ class RasterConfig:
 
 
 @dataclass
-class SegmentationConfig:
-    """Tree crowns (method.md section 5)."""
+class SegmentationConfig(Section):
+    """Tree crowns (method.md section 5): treetops, then crowns grown from them."""
 
-    method: str = choice("variable_window", "core_watershed")
-    """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
+    treetops: str = step("treetops", "variable_window")
+    """Treetop detector: "variable_window" (default: the highest cell within a radius that
+    grows with height) or "tree_cores" (paper, after Chen et al. 2006: the centres of the
+    tallest canopy)."""
+    crowns: str = step("crowns", "watershed")
+    """Crown grower: "watershed" (the crowns flood down from the treetops)."""
     min_tree_height_m: float = 2.0
     """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
-    core_alpha: float = 0.5
-    """Paper: tree cores are h > mu_h + core_alpha * sigma_h over the canopy cells."""
-    window_slope: float = 0.07
-    """Default: treetop search radius = window_slope * h + window_intercept_m (ForestTools'
-    window for its Kootenay example; measured better than 0.06 h + 0.5 m on MixedConifer,
-    Kootenay and the synthetic stands)."""
-    window_intercept_m: float = 0.8
-    """Default: the intercept of that treetop search radius."""
-    window_max_radius_m: float = 8.0
-    """Default: the treetop search radius is capped at this (bounds the work on very tall
-    trees)."""
     smoothing_sigma_m: float = 0.1
     """Gaussian smoothing of the CHM before the treetop search and the watershed; 0 is none."""
-    watershed_halo_m: float = 20.0
-    """The watershed floods 512-cell tiles with this much overlap (fast, and equal to one
-    flood of the whole raster for crowns up to about this radius); 0 floods it at once
-    (paper: its flood crosses flat ground between the cores, so it is not local)."""
 
 
 @dataclass
-class FuelConfig:
+class FuelConfig(Section):
     """Species, LAI and fuel load (method.md section 6)."""
 
     species_rule: str = choice("crown_shape", "height_stats")
@@ -158,7 +216,7 @@ class FuelConfig:
 
 
 @dataclass
-class ReconstructionConfig:
+class ReconstructionConfig(Section):
     """Which backend makes the cloud, and its settings."""
 
     backend: str = choice("auto", "mvs", "pilong")
@@ -264,8 +322,14 @@ class Config:
     fuel: FuelConfig = field(default_factory=FuelConfig)
     reconstruction: ReconstructionConfig = field(default_factory=ReconstructionConfig)
 
+    def sections(self) -> dict[str, Section]:
+        """{section name: section}, in order."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name != "preset"}
+
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        return {"preset": self.preset,
+                **{name: section.to_dict() for name, section in self.sections().items()}}
 
 
 def preset(name: str) -> Config:
@@ -273,23 +337,25 @@ def preset(name: str) -> Config:
     if name == "default":
         return Config()
     if name == "paper":
-        return Config(
+        config = Config(
             preset="paper",
             align=AlignConfig(robust=False),
             raster=RasterConfig(leveling="pca", terrain="lowest", canopy_threshold="relative",
                                 min_relative_density=0.0, fill_holes=False),
-            segmentation=SegmentationConfig(method="core_watershed", min_tree_height_m=0.0,
-                                            smoothing_sigma_m=0.0, watershed_halo_m=0.0),
+            segmentation=SegmentationConfig(treetops="tree_cores", min_tree_height_m=0.0,
+                                            smoothing_sigma_m=0.0),
             fuel=FuelConfig(species_rule="height_stats"),
             reconstruction=ReconstructionConfig(pilong_mode="chain", pilong_outlier_refit=False),
         )
+        config.segmentation.tune("watershed", halo_m=0.0)
+        return config
     raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}",
                      field="preset")
 
 
 def load_config(path: str | Path | None = None, preset_name: str | None = None) -> Config:
     """The preset (from `preset_name`, else the file's `preset` key, else "default") with the
-    file's keys applied on top."""
+    file's keys applied on top: a section's own keys, and a table per method."""
     overrides: dict[str, Any] = {}
     if path is not None:
         try:
@@ -300,41 +366,79 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
             raise InputError(f"not valid TOML: {exc}", path) from exc
     name = preset_name or overrides.get("preset", "default")
     config = preset(name)
-    for section, values in overrides.items():
-        if section == "preset":
+    sections = config.sections()
+    for section_name, values in overrides.items():
+        if section_name == "preset":
             continue
-        target = getattr(config, section, None)
-        if not dataclasses.is_dataclass(target) or not isinstance(values, dict):
-            raise InputError("unknown config section", path, section)
-        known = {f.name: f for f in dataclasses.fields(target)}
-        for key, value in values.items():
-            if key not in known:
-                raise InputError("unknown config key", path, f"{section}.{key}")
-            expected = type(getattr(target, key))
-            if expected is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if not isinstance(value, expected):
-                raise InputError(f"expected {expected.__name__}, got {value!r}", path,
-                                 f"{section}.{key}")
-            setattr(target, key, value)
-            check_choice(target, key, path)
+        if section_name not in sections or not isinstance(values, dict):
+            raise InputError("unknown config section", path, section_name)
+        _apply(sections[section_name], section_name, values, path)
     return config
 
 
+def _apply(section: Section, section_name: str, values: dict[str, Any],
+           path: str | Path | None) -> None:
+    """Set the keys and method tables of one TOML section on `section`."""
+    for key, value in values.items():
+        dotted = f"{section_name}.{key}"
+        if key in section.methods:
+            if not isinstance(value, dict):
+                raise InputError(f"expected a table of the {key} method's parameters, got "
+                                 f"{value!r}", path, dotted)
+            section.methods[key] = _replaced(section.methods[key], value, path, dotted)
+        elif key in section.own_keys():
+            setattr(section, key, _typed(value, type(getattr(section, key)), path, dotted))
+            check_choice(section, key, path)
+        elif dotted in MOVED:
+            raise InputError(f"this key is now {MOVED[dotted]} (see `forestfuel config "
+                             "--dump`)", path, dotted)
+        else:
+            raise InputError("unknown config key", path, dotted)
+
+
+def _replaced(method: Any, values: dict[str, Any], path: str | Path | None,
+              table: str) -> Any:
+    """`method` with the parameters of its TOML table set, each checked."""
+    known = {f.name for f in dataclasses.fields(method)}
+    changes = {}
+    for key, value in values.items():
+        if key not in known:
+            raise InputError("unknown parameter of this method", path, f"{table}.{key}")
+        changes[key] = _typed(value, type(getattr(method, key)), path, f"{table}.{key}")
+        _check_value(changes[key], choices_of(method, key), path, f"{table}.{key}")
+    return dataclasses.replace(method, **changes)
+
+
+def _typed(value: Any, expected: type, path: str | Path | None, dotted: str) -> Any:
+    """`value` as a parameter of type `expected` (an int is a float), else an InputError."""
+    if expected is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, expected):
+        raise InputError(f"expected {expected.__name__}, got {value!r}", path, dotted)
+    return value
+
+
 def choices_of(section: Any, key: str) -> tuple[str, ...] | None:
-    """The values a text parameter takes (`choice` fields), None for the others."""
+    """The values a text parameter takes (`choice` fields, and the method names of a `step`
+    field), None for the others."""
     known = {f.name: f for f in dataclasses.fields(section)}
-    return known[key].metadata.get("choices")
+    metadata = known[key].metadata
+    if "step" in metadata:
+        return method_names(metadata["step"])
+    return metadata.get("choices")
 
 
 def check_choice(section: Any, key: str, path: str | Path | None = None) -> str:
     """`section.key`, or an InputError naming the key and its choices when it is not one."""
     value = getattr(section, key)
-    choices = choices_of(section, key)
-    if choices is not None and value not in choices:
-        raise InputError(f"{value!r} is not one of {', '.join(choices)}", path,
-                         f"{_section_name(section)}.{key}")
+    _check_value(value, choices_of(section, key), path, f"{_section_name(section)}.{key}")
     return value
+
+
+def _check_value(value: Any, choices: tuple[str, ...] | None, path: str | Path | None,
+                 dotted: str) -> None:
+    if choices is not None and value not in choices:
+        raise InputError(f"{value!r} is not one of {', '.join(choices)}", path, dotted)
 
 
 def _section_name(section: Any) -> str:
@@ -343,38 +447,45 @@ def _section_name(section: Any) -> str:
 
 
 def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
-    """Every parameter of `config`: {section: {key: {"value", "choices", "doc"}}}, with the
-    choices of the text parameters that take one of a few (else None) and the documentation
-    written under each field in this module. What `forestfuel config --describe` prints and
-    the QGIS plugin builds its parameters from."""
-    docs = _field_docs()
+    """Every parameter of `config`: {section: {key: {"value", "choices", "doc", "step",
+    "method"}}}, with the choices of the text parameters that take one of a few (else None)
+    and the documentation written under each field. A section's own keys come first
+    ("step": the step a key chooses the method of, else None; "method": None), then each
+    method's parameters as "method.key" with "step" (the section key that chooses it) and
+    "method" (its name), so that a program can show only the chosen method's parameters.
+    What `forestfuel config --describe` prints and the QGIS plugin builds its parameters
+    from."""
     described: dict[str, dict[str, dict[str, Any]]] = {}
-    for section_field in dataclasses.fields(config):
-        section = getattr(config, section_field.name)
-        if not dataclasses.is_dataclass(section):
-            continue
-        described[section_field.name] = {
-            f.name: {"value": getattr(section, f.name), "choices": choices_of(section, f.name),
-                     "doc": docs.get((type(section).__name__, f.name), "")}
-            for f in dataclasses.fields(section)}
+    for section_name, section in config.sections().items():
+        steps = section.steps()
+        table = {key: _described(section, key, steps.get(key), None) for key in section.own_keys()}
+        for key, step_name in steps.items():
+            for method in method_names(step_name):
+                parameters = section.methods[method]
+                table.update({f"{method}.{f.name}": _described(parameters, f.name, key, method)
+                              for f in dataclasses.fields(parameters)})
+        described[section_name] = table
     return described
 
 
+def _described(owner: Any, key: str, step_key: str | None, method: str | None
+               ) -> dict[str, Any]:
+    return {"value": getattr(owner, key), "choices": choices_of(owner, key),
+            "doc": field_docs(type(owner)).get(key, ""), "step": step_key, "method": method}
+
+
 @functools.cache
-def _field_docs() -> dict[tuple[str, str], str]:
-    """{(class name, field): the string literal that follows the field} in this module (the
-    attribute docstrings that tools such as Sphinx read)."""
-    tree = ast.parse(Path(__file__).read_text(encoding="utf-8"))
+def field_docs(cls: type) -> dict[str, str]:
+    """{field: the string literal that follows it} in the class's source (the attribute
+    docstrings that tools such as Sphinx read), with whitespace runs made single spaces."""
+    node = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0]
     docs = {}
-    for node in tree.body:
-        if not isinstance(node, ast.ClassDef):
-            continue
-        for statement, following in zip(node.body, node.body[1:], strict=False):
-            if (isinstance(statement, ast.AnnAssign) and isinstance(statement.target, ast.Name)
-                    and isinstance(following, ast.Expr)
-                    and isinstance(following.value, ast.Constant)
-                    and isinstance(following.value.value, str)):
-                docs[(node.name, statement.target.id)] = " ".join(following.value.value.split())
+    for statement, following in zip(node.body, node.body[1:], strict=False):
+        if (isinstance(statement, ast.AnnAssign) and isinstance(statement.target, ast.Name)
+                and isinstance(following, ast.Expr)
+                and isinstance(following.value, ast.Constant)
+                and isinstance(following.value.value, str)):
+            docs[statement.target.id] = " ".join(following.value.value.split())
     return docs
 
 

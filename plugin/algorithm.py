@@ -238,7 +238,12 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         for config_parameter in self._config_parameters():
             value = config_parameter.engine_value(self, parameters, context)
             if value != config_parameter.default:
-                document.setdefault(config_parameter.section, {})[config_parameter.key] = value
+                # a method's parameter is "method.key": its table in the section
+                *tables, key = config_parameter.dotted.split(".")
+                table = document
+                for name in tables:
+                    table = table.setdefault(name, {})
+                table[key] = value
         arguments = ["--preset", preset]
         if document:
             path = stage / "parameters.toml"

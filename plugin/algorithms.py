@@ -275,11 +275,11 @@ class SegmentCrowns(ForestFuelAlgorithm):
                "model or another tool: metres above ground on a projected CRS), with its "
                "treetop. 'variable_window' (default) takes treetops as height maxima in a "
                "window that grows with tree height and grows crowns by watershed on the "
-               "smoothed, hole-filled CHM; 'core_watershed' is the paper's two-stage "
+               "smoothed, hole-filled CHM; 'tree_cores' is the paper's two-stage "
                "watershed (after Chen et al. 2006). Each crown gets its heights, area, species "
                "group, leaf area index and fuel load in kg; the log shows the stand totals.")
     config_sections = ("segmentation", "fuel")
-    main_config_keys = ("segmentation.method",)
+    main_config_keys = ("segmentation.treetops",)
     deliveries = (Delivery("trees/trees.gpkg", "OUTPUT"), Delivery("trees/labels.tif", "LABELS"))
     layers = (
         OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", sublayer=CROWNS_LAYER),
@@ -358,7 +358,7 @@ class Pipeline(ForestFuelAlgorithm):
                "CHM, crowns, treetops and cameras are loaded, styled.")
     config_sections = ("reconstruction", "align", "raster", "segmentation", "fuel")
     main_config_keys = ("reconstruction.backend", "raster.cell_size_m",
-                        "raster.height_normalized", "segmentation.method")
+                        "raster.height_normalized", "segmentation.treetops")
     deliveries = (Delivery("run", "OUTPUT"),)
     layers = (
         OutputLayer("CHM", "OUTPUT", "Canopy height model", "chm", inside="chm.tif",

@@ -64,16 +64,20 @@ WORDING = {
     "raster.fill_holes": "Fill empty CHM cells before segmentation (a hole that reaches the "
                          "ground fills at ground level)",
     "raster.fill_max_distance_m": "Leave no-data where the nearest point is farther than",
-    "segmentation.method": "Segmentation method (core_watershed: the paper's)",
+    "segmentation.treetops": "Treetop detector (tree_cores: the paper's)",
+    "segmentation.crowns": "Crown grower",
     "segmentation.min_tree_height_m": "Minimum tree height",
-    "segmentation.core_alpha": "Tree core threshold α: cores are h > μ + α·σ (paper method)",
-    "segmentation.window_slope": "Treetop window growth with height: radius = slope × h + "
-                                 "intercept (m per m)",
-    "segmentation.window_intercept_m": "Treetop window radius at zero height",
-    "segmentation.window_max_radius_m": "Largest treetop window radius",
     "segmentation.smoothing_sigma_m": "Gaussian smoothing σ of the CHM before the treetop "
                                       "search",
-    "segmentation.watershed_halo_m": "Watershed tile overlap (0: one flood of the whole "
+    "segmentation.variable_window.slope": "Variable window: treetop window growth with "
+                                          "height, radius = slope × h + intercept (m per m)",
+    "segmentation.variable_window.intercept_m": "Variable window: treetop window radius at "
+                                                "zero height",
+    "segmentation.variable_window.max_radius_m": "Variable window: largest treetop window "
+                                                 "radius",
+    "segmentation.tree_cores.alpha": "Tree cores: threshold α, cores are h > μ + α·σ (the "
+                                     "paper's method)",
+    "segmentation.watershed.halo_m": "Watershed tile overlap (0: one flood of the whole "
                                      "raster)",
     "fuel.species_rule": "Species rule (height_stats: the paper's)",
     "fuel.conifer_apex_slope_min": "Crown shape rule: conifer when the crown falls off from "
@@ -161,7 +165,7 @@ class ConfigParameter:
 
     @property
     def name(self) -> str:
-        return f"{self.section}_{self.key}".upper()
+        return f"{self.section}_{self.key}".replace(".", "_").upper()
 
     @property
     def dotted(self) -> str:
@@ -173,7 +177,8 @@ class ConfigParameter:
         return self.key == "crs" and isinstance(self.default, str)
 
     def description(self) -> str:
-        text = WORDING.get(self.dotted, self.key.replace("_", " ").capitalize())
+        text = WORDING.get(self.dotted, self.key.replace("_", " ").replace(".", ": ")
+                           .capitalize())
         unit = next((unit for suffix, unit in UNITS.items() if self.key.endswith(suffix)), None)
         return f"{text} ({unit})" if unit else text
 
@@ -250,18 +255,20 @@ def preset_and_file_parameters() -> list[QgsProcessingParameterDefinition]:
     return [preset, config_file]
 
 
-def toml_text(document: dict[str, Any]) -> str:
-    """`document` (top-level scalars and one level of tables of scalars or lists) as TOML.
+def toml_text(document: dict[str, Any], table: str = "") -> str:
+    """`document` (scalars, lists and tables of them, such as the engine's method tables
+    `[segmentation.variable_window]`) as TOML; `table` is the name of the table it is.
 
     QGIS's Python has no TOML writer, and the engine's configuration needs nothing more.
     """
     lines = [f"{key} = {_toml_value(value)}" for key, value in document.items()
              if not isinstance(value, dict)]
-    for section, table in document.items():
-        if isinstance(table, dict):
-            lines.append(f"\n[{section}]")
-            lines.extend(f"{key} = {_toml_value(value)}" for key, value in table.items())
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n" if lines else ""
+    for key, value in document.items():
+        if isinstance(value, dict):
+            name = f"{table}.{key}" if table else key
+            text += f"\n[{name}]\n" + toml_text(value, name)
+    return text
 
 
 def _toml_value(value: Any) -> str:

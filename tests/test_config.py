@@ -12,8 +12,10 @@ from forestfuel_core.errors import InputError
 def test_presets_differ_where_the_paper_does():
     paper, default = preset("paper"), preset("default")
     assert paper.align.robust is False and default.align.robust is True
-    assert paper.segmentation.method == "core_watershed"
-    assert default.segmentation.method == "variable_window"
+    assert paper.segmentation.treetops == "tree_cores"
+    assert default.segmentation.treetops == "variable_window"
+    assert paper.segmentation.methods["watershed"].halo_m == 0.0
+    assert default.segmentation.chosen("crowns").halo_m == 20.0
     assert paper.raster.canopy_threshold == "relative"
 
 
@@ -56,7 +58,8 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
     described = describe_config(config)
     assert {section: {key: item["value"] for key, item in table.items()}
             for section, table in described.items()} == \
-        {k: v for k, v in config.to_dict().items() if k != "preset"}
+        {section: flat(table) for section, table in config.to_dict().items()
+         if section != "preset"}
     for section, table in described.items():
         for key, item in table.items():
             assert item["doc"] and "\n" not in item["doc"], f"{section}.{key}"
@@ -67,7 +70,49 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
     assert main(["config", "--describe", "--preset", name]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["preset"] == name
-    assert printed["sections"]["segmentation"]["method"]["value"] == config.segmentation.method
+    segmentation = printed["sections"]["segmentation"]
+    assert segmentation["treetops"]["value"] == config.segmentation.treetops
+    assert segmentation["treetops"]["choices"] == ["variable_window", "tree_cores"]
+    assert segmentation["treetops"]["step"] == "treetops"
+    assert segmentation["variable_window.slope"] == {
+        "value": 0.07, "choices": None, "step": "treetops", "method": "variable_window",
+        "doc": segmentation["variable_window.slope"]["doc"]}
+    assert segmentation["min_tree_height_m"]["method"] is None
+
+
+def flat(table: dict) -> dict:
+    """A config section with its method tables as "method.key" entries."""
+    return {f"{key}.{inner}" if isinstance(value, dict) else key: inner_value
+            for key, value in table.items()
+            for inner, inner_value in (value.items() if isinstance(value, dict)
+                                       else [(None, value)])}
+
+
+def test_a_method_table_sets_that_methods_parameters(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[segmentation]\ntreetops = "tree_cores"\n'
+                    '[segmentation.tree_cores]\nalpha = 1\n')
+    segmentation = load_config(path).segmentation
+    assert segmentation.chosen("treetops").alpha == 1.0
+    assert segmentation.methods["variable_window"].slope == 0.07
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[segmentation]\nwindow_slope = 0.1\n",
+     "segmentation.window_slope: this key is now segmentation.variable_window.slope"),
+    ('[segmentation]\nmethod = "core_watershed"\n',
+     'segmentation.method: this key is now segmentation.treetops'),
+    ("[segmentation.variable_window]\nslop = 0.1\n",
+     "segmentation.variable_window.slop: unknown parameter"),
+    ('[segmentation.variable_window]\nslope = "x"\n',
+     "segmentation.variable_window.slope: expected float"),
+    ("[segmentation]\nvariable_window = 1\n", "segmentation.variable_window: expected a table"),
+])
+def test_old_and_bad_method_keys_say_what_to_write(tmp_path, text, message):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message.replace(".", r"\.")):
+        load_config(path)
 
 
 def test_cli_reports_bad_config(tmp_path, capsys):

@@ -6,7 +6,6 @@ must reach the targets of the issue, the paper preset is reported beside it.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import laspy
@@ -89,9 +88,9 @@ def test_highest_cells_per_label():
 def test_tiled_flood_equals_one_flood_of_the_whole_raster():
     stand = photogrammetric_chm(make_stand(size_m=60, seed=4), cell_size_m=0.25)
     config = preset("default").segmentation
+    config.tune("watershed", halo_m=0.0)
     canopy = canopy_mask(stand.chm, RasterConfig())
-    whole = segment_crowns(stand.chm, 0.25, canopy,
-                           dataclasses.replace(config, watershed_halo_m=0))
+    whole = segment_crowns(stand.chm, 0.25, canopy, config)
     surface = -np.nan_to_num(smooth(whole.surface, config.smoothing_sigma_m / 0.25))
     markers = np.zeros(whole.labels.shape, np.int32)
     markers[whole.top_rows, whole.top_cols] = np.arange(1, whole.count + 1)
@@ -148,9 +147,9 @@ def test_bad_input(chm, cell, mask_shape, message):
 
 
 def test_unknown_method_is_named():
-    with pytest.raises(InputError, match="segmentation.method"):
+    with pytest.raises(InputError, match="segmentation.treetops: 'magic' is not one of"):
         segment_crowns(np.ones((5, 5)), 1.0, np.ones((5, 5), bool),
-                       SegmentationConfig(method="magic"))
+                       SegmentationConfig(treetops="magic"))
 
 
 def test_no_canopy_gives_no_crowns():

@@ -5,14 +5,17 @@ filled as the configuration says, rasters.fill_chm), its cell size in metres and
 mask in; a label raster (int32, 0 = no tree, crown ids 1..n) and one treetop cell per crown
 out.
 
-Two methods:
-- ``core_watershed`` (paper preset, after Chen et al. 2006): tree cores are the canopy cells
-  with h > mu_h + alpha * sigma_h; the local maxima of the cores' Euclidean distance
-  transform are the markers; a watershed from them fills the canopy mask.
-- ``variable_window`` (default preset): treetops are cells that are the highest within a
-  radius that grows with their height (variable window filter, Popescu and Wynne 2004) on
-  the hole-filled, lightly smoothed CHM; a watershed on the inverted CHM grows them into
-  crowns inside the canopy mask.
+Two steps, each a method object (`segmentation.treetops`, `segmentation.crowns`; the
+registry is forestfuel_core.methods): a `TreetopDetector` finds where crowns start on the
+lightly smoothed CHM, a `CrownGrower` grows them into crowns inside the canopy mask.
+- ``VariableWindow`` (default preset): treetops are cells that are the highest within a
+  radius that grows with their height (variable window filter, Popescu and Wynne 2004);
+  crowns grow down the CHM.
+- ``TreeCores`` (paper preset, after Chen et al. 2006): tree cores are the canopy cells with
+  h > mu_h + alpha * sigma_h; the local maxima of the cores' Euclidean distance transform
+  are the markers; crowns grow down that distance, and each crown's treetop is its highest
+  cell.
+- ``Watershed``: a marker-controlled watershed, tile by tile (`flood`).
 """
 
 from __future__ import annotations
@@ -20,13 +23,14 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy import ndimage as ndi
 from skimage.morphology import local_maxima
 from skimage.segmentation import watershed
 
-from forestfuel_core.config import SegmentationConfig, check_choice
+from forestfuel_core.config import SegmentationConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.progress import ProgressCallback, no_progress
 
@@ -55,29 +59,112 @@ class Crowns:
         return len(self.top_rows)
 
 
+@dataclass(frozen=True)
+class Treetops:
+    """Where crowns start, and the relief they grow down from."""
+
+    markers: np.ndarray
+    """(rows, cols) int32: marker i (1..n) where crown i starts (a cell or a region), 0
+    elsewhere."""
+    relief: np.ndarray
+    """(rows, cols) float, finite: crowns grow from the markers downhill on this surface."""
+    rows: np.ndarray | None
+    """(n,) treetop row of each marker; None: the highest cell of each grown crown."""
+    cols: np.ndarray | None
+
+    @property
+    def count(self) -> int:
+        return int(self.markers.max(initial=0))
+
+
+class TreetopDetector(Protocol):
+    """The `segmentation.treetops` step."""
+
+    def locate(self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray,
+               min_height_m: float) -> Treetops:
+        """Treetops on `surface` (the smoothed CHM, metres, NaN = no data) inside `canopy`
+        (bool); none lower than `min_height_m` where the method looks at treetop heights."""
+        ...
+
+
+class CrownGrower(Protocol):
+    """The `segmentation.crowns` step."""
+
+    def grow(self, treetops: Treetops, canopy: np.ndarray, cell_size_m: float) -> np.ndarray:
+        """Crown labels (int32, marker ids, 0 = no tree) grown from `treetops` inside
+        `canopy`."""
+        ...
+
+
+@dataclass(frozen=True)
+class VariableWindow:
+    """Treetops are the highest cell within a radius that grows with their height
+    (variable window filter, Popescu and Wynne 2004)."""
+
+    slope: float = 0.07
+    """Treetop search radius = slope * h + intercept_m (ForestTools' window for its
+    Kootenay example; measured better than 0.06 h + 0.5 m on MixedConifer, Kootenay and the
+    synthetic stands)."""
+    intercept_m: float = 0.8
+    """The intercept of that treetop search radius."""
+    max_radius_m: float = 8.0
+    """The treetop search radius is capped at this (bounds the work on very tall trees)."""
+
+    def locate(self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray,
+               min_height_m: float) -> Treetops:
+        rows, cols = variable_window_maxima(surface, cell_size_m,
+                                            canopy & (surface >= min_height_m), self.slope,
+                                            self.intercept_m, self.max_radius_m)
+        return Treetops(_marker_image(surface.shape, rows, cols),
+                        np.nan_to_num(surface, nan=0.0), rows, cols)
+
+
+@dataclass(frozen=True)
+class TreeCores:
+    """The paper's markers: the centres of the tree cores, the tallest canopy cells
+    (after Chen et al. 2006; `core_markers`). Heights do not limit them."""
+
+    alpha: float = 0.5
+    """Tree cores are h > mu_h + alpha * sigma_h over the canopy cells."""
+
+    def locate(self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray,
+               min_height_m: float) -> Treetops:
+        markers, distance = core_markers(surface, canopy, self.alpha)
+        return Treetops(markers, distance, None, None)
+
+
+@dataclass(frozen=True)
+class Watershed:
+    """Crowns flood from the treetops down their relief, tile by tile (`flood`)."""
+
+    halo_m: float = 20.0
+    """The watershed floods 512-cell tiles with this much overlap (fast, and equal to one
+    flood of the whole raster for crowns up to about this radius); 0 floods it at once
+    (paper: its flood crosses flat ground between the cores, so it is not local)."""
+
+    def grow(self, treetops: Treetops, canopy: np.ndarray, cell_size_m: float) -> np.ndarray:
+        return flood(-treetops.relief, treetops.markers, canopy, round(self.halo_m / cell_size_m))
+
+
 def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
                    config: SegmentationConfig | None = None,
                    on_progress: ProgressCallback | None = None) -> Crowns:
-    """Delineate tree crowns in `chm` (metres) inside `canopy_mask` with `config.method`."""
+    """Delineate tree crowns in `chm` (metres) inside `canopy_mask` with the treetop
+    detector and crown grower `config` names."""
     config = config or SegmentationConfig()
     report = on_progress or no_progress
-    chm, canopy_mask = _checked(chm, cell_size_m, canopy_mask, config)
+    detector: TreetopDetector = config.chosen("treetops")
+    grower: CrownGrower = config.chosen("crowns")
+    chm, canopy_mask = _checked(chm, cell_size_m, canopy_mask)
     canopy = canopy_mask & np.isfinite(chm)
     report(0.1, "treetops")
     surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
-    halo_cells = round(config.watershed_halo_m / cell_size_m)
-    if config.method == "variable_window":
-        rows, cols = variable_window_maxima(
-            surface, cell_size_m, canopy & (surface >= config.min_tree_height_m),
-            config.window_slope, config.window_intercept_m, config.window_max_radius_m)
-        markers = _marker_image(chm.shape, rows, cols)
-        report(0.4, f"{len(rows)} treetops; growing crowns")
-        labels = flood(-np.nan_to_num(surface, nan=0.0), markers, canopy, halo_cells)
-    else:
-        markers, distance = core_markers(surface, canopy, config.core_alpha)
-        report(0.4, f"{markers.max()} tree cores; growing crowns")
-        labels = flood(-distance, markers, canopy, halo_cells)
-        rows, cols = highest_cells(surface, labels, int(markers.max()))
+    treetops = detector.locate(surface, cell_size_m, canopy, config.min_tree_height_m)
+    report(0.4, f"{treetops.count} treetops; growing crowns")
+    labels = grower.grow(treetops, canopy, cell_size_m)
+    rows, cols = treetops.rows, treetops.cols
+    if rows is None or cols is None:
+        rows, cols = highest_cells(surface, labels, treetops.count)
     report(0.9, "crown heights")
     labels, rows, cols = _keep_trees(labels, rows, cols, chm, config.min_tree_height_m)
     report(1.0, f"{len(rows)} crowns")
@@ -263,8 +350,8 @@ def _marker_image(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) ->
     return markers
 
 
-def _checked(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
-             config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+def _checked(chm: np.ndarray, cell_size_m: float,
+             canopy_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     chm = np.asarray(chm)
     if chm.ndim != 2 or chm.size == 0:
         raise InputError(f"CHM must be a non-empty 2-D array, got shape {chm.shape}",
@@ -279,5 +366,4 @@ def _checked(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
     if canopy_mask.shape != chm.shape:
         raise InputError(f"canopy mask shape {canopy_mask.shape} differs from the CHM's "
                          f"{chm.shape}", field="canopy_mask")
-    check_choice(config, "method")
     return chm, canopy_mask

@@ -5,6 +5,7 @@ mapping from parameters to engine arguments."""
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -28,6 +29,8 @@ ENGINE_CONFIG = {"raster": {
     "leveling": {"value": "none", "choices": ["none", "pca"], "doc": "Levelling."},
     "fill_holes": {"value": True, "choices": None, "doc": "Fill holes."},
     "min_height_m": {"value": 2.0, "choices": None, "doc": "Lowest canopy."},
+    "ground_filter.slope": {"value": 0.3, "choices": None, "doc": "Slope.", "step": "terrain",
+                            "method": "ground_filter"},
 }}
 """What `engine.engine_config` returns: the shape of `forestfuel config --describe`."""
 
@@ -98,6 +101,17 @@ def test_user_config_file_is_the_base_of_the_overrides(with_fake_engine, tmp_pat
     config = json.loads((tmp_path / "r.txt").read_text())["config"]
     assert "min_height_m = 4.0" in config and "fill_holes = false" in config
     assert "lai_conifer = 2.8" in config and "preset" not in config
+
+
+def test_a_method_parameter_goes_into_its_methods_table(with_fake_engine, tmp_path):
+    user = tmp_path / "mine.toml"
+    user.write_text("[raster.ground_filter]\nmax_window_m = 20.0\n")
+    echo("work").run({"OUTPUT": str(tmp_path / "r.txt"), "CONFIG_FILE": str(user),
+                      "RASTER_GROUND_FILTER_SLOPE": 0.5}, QgsProcessingContext(),
+                     QgsProcessingFeedback())
+    config = json.loads((tmp_path / "r.txt").read_text())["config"]
+    assert tomllib.loads(config) == {"raster": {"ground_filter": {"max_window_m": 20.0,
+                                                                  "slope": 0.5}}}
 
 
 class EchoTwice(Echo):

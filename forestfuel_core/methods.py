@@ -1,0 +1,42 @@
+"""The one registry of methods: for each step, the classes that can do it, by name.
+
+A method is a small frozen dataclass in its stage's module. Its fields are its parameters,
+each followed by the string that says what it does (as in config.py: `config --describe`
+serves it and the QGIS plugin shows it), and it implements its step's protocol (e.g.
+`trees.crowns.TreetopDetector`). A configuration names the method of each step
+(`[segmentation] treetops = "variable_window"`) and sets its parameters in a table of the
+same name (`[segmentation.variable_window]`).
+
+Entries give each class as "module:Class", so this foundation module imports no stage; a
+class is imported when a configuration is first built. Adding a method is its class plus
+one line here.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+
+REGISTRY: dict[str, dict[str, str]] = {
+    "treetops": {
+        "variable_window": "forestfuel_core.trees.crowns:VariableWindow",
+        "tree_cores": "forestfuel_core.trees.crowns:TreeCores",
+    },
+    "crowns": {
+        "watershed": "forestfuel_core.trees.crowns:Watershed",
+    },
+}
+"""{step: {method name: "module:Class"}}; the first name of a step is listed first in
+`config --describe`."""
+
+
+def method_names(step: str) -> tuple[str, ...]:
+    """The names of the methods registered for `step`, in registry order."""
+    return tuple(REGISTRY[step])
+
+
+@functools.cache
+def method_class(step: str, name: str) -> type:
+    """The class registered as `name` for `step` (KeyError when there is none)."""
+    module, _, attribute = REGISTRY[step][name].partition(":")
+    return getattr(importlib.import_module(module), attribute)
