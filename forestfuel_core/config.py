@@ -41,6 +41,9 @@ MOVED = {
     "segmentation.window_intercept_m": "segmentation.variable_window.intercept_m",
     "segmentation.window_max_radius_m": "segmentation.variable_window.max_radius_m",
     "segmentation.watershed_halo_m": "segmentation.watershed.halo_m",
+    "fuel.conifer_apex_slope_min": "fuel.crown_shape.min_apex_slope",
+    "fuel.conifer_mean_ratio": "fuel.height_stats.mean_ratio",
+    "fuel.conifer_std_max_m": "fuel.height_stats.max_std_m",
 }
 """Keys of earlier versions -> where they are now (a TOML file that sets one gets an error
 that says so)."""
@@ -185,16 +188,9 @@ class SegmentationConfig(Section):
 class FuelConfig(Section):
     """Species, LAI and fuel load (method.md section 6)."""
 
-    species_rule: str = choice("crown_shape", "height_stats")
-    """"crown_shape" (default: sharp apex = conifer) or "height_stats" (paper)."""
-    conifer_apex_slope_min: float = 1.0
-    """crown_shape: conifer when the crown falls off from its top by at least this many
-    metres per metre (45 degrees) over the inner half of its radius (trees.crown_apex_slope)."""
-    conifer_mean_ratio: float = 0.6
-    """height_stats: conifer when mean crown height > conifer_mean_ratio * max height and
-    the height standard deviation < conifer_std_max_m."""
-    conifer_std_max_m: float = 2.0
-    """height_stats: the largest height standard deviation of a conifer crown (delta)."""
+    species_rule: str = step("species", "crown_shape")
+    """Species rule: "crown_shape" (default: a sharp apex is a conifer) or "height_stats"
+    (paper: the crown's height statistics)."""
     lai_broadleaf: float = 5.5
     """Leaf area index of broadleaf crowns (paper, Table 1)."""
     lai_conifer: float = 3.0

@@ -25,6 +25,10 @@ REGISTRY: dict[str, dict[str, str]] = {
     "crowns": {
         "watershed": "forestfuel_core.trees.crowns:Watershed",
     },
+    "species": {
+        "crown_shape": "forestfuel_core.trees.species:CrownShape",
+        "height_stats": "forestfuel_core.trees.species:HeightStats",
+    },
 }
 """{step: {method name: "module:Class"}}; the first name of a step is listed first in
 `config --describe`."""

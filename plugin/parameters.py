@@ -80,11 +80,12 @@ WORDING = {
     "segmentation.watershed.halo_m": "Watershed tile overlap (0: one flood of the whole "
                                      "raster)",
     "fuel.species_rule": "Species rule (height_stats: the paper's)",
-    "fuel.conifer_apex_slope_min": "Crown shape rule: conifer when the crown falls off from "
-                                   "its top by at least (m per m)",
-    "fuel.conifer_mean_ratio": "Height rule: conifer when mean crown height exceeds this "
-                               "share of its maximum",
-    "fuel.conifer_std_max_m": "Height rule: … and its height standard deviation is below (δ)",
+    "fuel.crown_shape.min_apex_slope": "Crown shape rule: conifer when the crown falls off "
+                                       "from its top by at least (m per m)",
+    "fuel.height_stats.mean_ratio": "Height rule: conifer when mean crown height exceeds "
+                                    "this share of its maximum",
+    "fuel.height_stats.max_std_m": "Height rule: … and its height standard deviation is "
+                                   "below (δ)",
     "fuel.lai_broadleaf": "Leaf area index, broadleaf (m²/m²)",
     "fuel.lai_conifer": "Leaf area index, conifer (m²/m²)",
     "fuel.rho_broadleaf": "Fuel coefficient ρ, broadleaf (kg per m² of leaf area)",

@@ -87,9 +87,9 @@ def test_default_species_rule_is_the_crown_apex_slope():
 
 
 def test_unknown_rule_and_species_are_named():
-    with pytest.raises(InputError, match="fuel.species_rule"):
+    with pytest.raises(InputError, match="fuel.species_rule: 'guess' is not one of"):
         classify_species(np.ones(1), np.ones(1), np.ones(1), np.ones(1),
-                              FuelConfig(species_rule="guess"))
+                         FuelConfig(species_rule="guess"))
     with pytest.raises(InputError, match=r"'oak' in row 2 \(2 rows\)") as info:
         fuel.validate_species(np.array(["conifer", "oak", None], dtype=object), "crowns")
     assert info.value.field == "species"
