@@ -41,6 +41,13 @@ MOVED = {
     "segmentation.window_intercept_m": "segmentation.variable_window.intercept_m",
     "segmentation.window_max_radius_m": "segmentation.variable_window.max_radius_m",
     "segmentation.watershed_halo_m": "segmentation.watershed.halo_m",
+    "raster.ground_cell_size_m": "raster.ground_filter.cell_size_m (and "
+                                 "raster.ground_class.cell_size_m)",
+    "raster.ground_max_window_m": "raster.ground_filter.max_window_m",
+    "raster.ground_slope": "raster.ground_filter.slope",
+    "raster.ground_initial_distance_m": "raster.ground_filter.initial_distance_m",
+    "raster.ground_max_distance_m": "raster.ground_filter.max_distance_m",
+    "raster.ground_low_outlier_m": "raster.ground_filter.low_outlier_m",
     "fuel.conifer_apex_slope_min": "fuel.crown_shape.min_apex_slope",
     "fuel.conifer_mean_ratio": "fuel.height_stats.mean_ratio",
     "fuel.conifer_std_max_m": "fuel.height_stats.max_std_m",
@@ -129,24 +136,11 @@ class RasterConfig(Section):
     leveling: str = choice("none", "pca")
     """"pca" subtracts the plane normal to the cloud's least principal axis from z (paper);
     "none" trusts the georeferenced up axis."""
-    terrain: str = choice("ground_filter", "ground_class", "lowest")
-    """"ground_filter": progressive morphological filter on the lowest points, interpolated
-    under the canopy (default); "ground_class": the points a LAS/LAZ file classifies as
-    ground (class 2), interpolated between them; "lowest": a flat ground at the lowest
-    surface cell (paper)."""
-    ground_cell_size_m: float = 1.0
-    """Cell size of the grid of lowest points the ground filter works on."""
-    ground_max_window_m: float = 33.0
-    """Largest opening window: wider than the widest patch of canopy with no ground seen."""
-    ground_slope: float = 0.3
-    """Terrain slope (rise over run) the ground filter tolerates between window sizes."""
-    ground_initial_distance_m: float = 0.3
-    """Height above the opened surface at which a cell stops being ground, smallest window."""
-    ground_max_distance_m: float = 2.5
-    """Cap on that height for large windows (objects lower than this may stay ground)."""
-    ground_low_outlier_m: float = 1.0
-    """A cell whose lowest point is this far below the lowest point of each neighbouring
-    cell holds a stray point, not terrain (0 keeps every cell)."""
+    terrain: str = step("terrain", "ground_filter")
+    """Terrain model: "ground_filter": progressive morphological filter on the lowest points,
+    interpolated under the canopy (default); "ground_class": the points a LAS/LAZ file
+    classifies as ground (class 2), interpolated between them; "lowest": a flat ground at
+    the lowest surface cell (paper). Not used for height-normalised clouds."""
     canopy_threshold: str = choice("absolute", "relative")
     """"absolute": canopy where CHM >= min_height_m; "relative": normalised height >
     relative_threshold (paper)."""
@@ -402,7 +396,10 @@ def _replaced(method: Any, values: dict[str, Any], path: str | Path | None,
             raise InputError("unknown parameter of this method", path, f"{table}.{key}")
         changes[key] = _typed(value, type(getattr(method, key)), path, f"{table}.{key}")
         _check_value(changes[key], choices_of(method, key), path, f"{table}.{key}")
-    return dataclasses.replace(method, **changes)
+    try:
+        return dataclasses.replace(method, **changes)
+    except InputError as exc:  # a method's own check of its parameters
+        raise InputError(exc.message, path, exc.field) from exc
 
 
 def _typed(value: Any, expected: type, path: str | Path | None, dotted: str) -> Any:

@@ -25,6 +25,11 @@ REGISTRY: dict[str, dict[str, str]] = {
     "crowns": {
         "watershed": "forestfuel_core.trees.crowns:Watershed",
     },
+    "terrain": {
+        "ground_filter": "forestfuel_core.canopy.terrain:GroundFilter",
+        "ground_class": "forestfuel_core.canopy.terrain:GroundClass",
+        "lowest": "forestfuel_core.canopy.terrain:Lowest",
+    },
     "species": {
         "crown_shape": "forestfuel_core.trees.species:CrownShape",
         "height_stats": "forestfuel_core.trees.species:HeightStats",

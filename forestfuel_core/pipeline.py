@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -283,4 +282,4 @@ def _crs_name(crs: pyproj.CRS) -> str:
 
 def _tags(config: Config) -> dict[str, str]:
     return {"FORESTFUEL_VERSION": __version__, "FORESTFUEL_PRESET": config.preset,
-            "FORESTFUEL_RASTER_PARAMETERS": json.dumps(asdict(config.raster), sort_keys=True)}
+            "FORESTFUEL_RASTER_PARAMETERS": json.dumps(config.raster.to_dict(), sort_keys=True)}

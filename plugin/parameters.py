@@ -46,15 +46,17 @@ WORDING = {
     "raster.leveling": "Levelling of the cloud before projection (pca: the paper's)",
     "raster.terrain": "Terrain model (ground_class: the LAS file's ground points; lowest: flat "
                       "ground at the lowest cell, the paper's)",
-    "raster.ground_cell_size_m": "Ground filter: cell size of the lowest-point grid",
-    "raster.ground_max_window_m": "Ground filter: largest window (wider than any canopy gap "
-                                  "with no ground seen)",
-    "raster.ground_slope": "Ground filter: terrain slope tolerated (m per m)",
-    "raster.ground_initial_distance_m": "Ground filter: height above the opened surface that "
-                                        "ends ground, smallest window",
-    "raster.ground_max_distance_m": "Ground filter: largest such height",
-    "raster.ground_low_outlier_m": "Ground filter: drop a lowest point this far below all its "
-                                   "neighbours' (0: keep every cell)",
+    "raster.ground_filter.cell_size_m": "Ground filter: cell size of the lowest-point grid",
+    "raster.ground_filter.max_window_m": "Ground filter: largest window (wider than any "
+                                         "canopy gap with no ground seen)",
+    "raster.ground_filter.slope": "Ground filter: terrain slope tolerated (m per m)",
+    "raster.ground_filter.initial_distance_m": "Ground filter: height above the opened "
+                                               "surface that ends ground, smallest window",
+    "raster.ground_filter.max_distance_m": "Ground filter: largest such height",
+    "raster.ground_filter.low_outlier_m": "Ground filter: drop a lowest point this far below "
+                                          "all its neighbours' (0: keep every cell)",
+    "raster.ground_class.cell_size_m": "Ground class: cell size of the lowest ground-point "
+                                       "grid",
     "raster.canopy_threshold": "Canopy rule (relative: the paper's)",
     "raster.min_height_m": "Minimum canopy height (absolute rule)",
     "raster.relative_threshold": "Canopy threshold as a share of the normalised height "

@@ -107,12 +107,17 @@ def test_a_method_table_sets_that_methods_parameters(tmp_path):
     ('[segmentation.variable_window]\nslope = "x"\n',
      "segmentation.variable_window.slope: expected float"),
     ("[segmentation]\nvariable_window = 1\n", "segmentation.variable_window: expected a table"),
+    ("[raster.ground_filter]\ncell_size_m = 0\n",
+     "raster.ground_filter.cell_size_m: must be positive"),
+    ("[raster]\nground_slope = 0.2\n", "raster.ground_slope: this key is now "
+                                       "raster.ground_filter.slope"),
 ])
 def test_old_and_bad_method_keys_say_what_to_write(tmp_path, text, message):
     path = tmp_path / "c.toml"
     path.write_text(text)
-    with pytest.raises(InputError, match=message.replace(".", r"\.")):
+    with pytest.raises(InputError, match=message.replace(".", r"\.")) as info:
         load_config(path)
+    assert info.value.path == path
 
 
 def test_cli_reports_bad_config(tmp_path, capsys):

@@ -21,6 +21,7 @@ from forestfuel_core.canopy.rasterize import (
 )
 from forestfuel_core.canopy.terrain import (
     DIRECT_UNKNOWNS,
+    GroundFilter,
     _harmonic_direct,
     harmonic_fill,
     progressive_morphological_ground,
@@ -118,8 +119,9 @@ def test_low_outliers_do_not_pull_the_terrain_down(photogrammetric_stand):
     clean = canopy_rasters(chunked(xyz), UTM33, RasterConfig())
     noisy = canopy_rasters(chunked(np.vstack([xyz, stray])), UTM33, RasterConfig())
     assert np.nanmax(np.abs(noisy.dtm_m - clean.dtm_m)) < 0.5
-    unguarded = canopy_rasters(chunked(np.vstack([xyz, stray])), UTM33,
-                               RasterConfig(ground_low_outlier_m=0.0))
+    unguarded = RasterConfig()
+    unguarded.tune("ground_filter", low_outlier_m=0.0)
+    unguarded = canopy_rasters(chunked(np.vstack([xyz, stray])), UTM33, unguarded)
     assert np.nanmax(np.abs(unguarded.dtm_m - clean.dtm_m)) > 5.0
 
 
@@ -267,7 +269,7 @@ def test_ground_filter_removes_objects_and_keeps_slopes():
     z[20:32, 20:32] += 15.0  # a 12 m building-sized crown
     z[50:53, 60:63] += 4.0
     z[70, 10] = np.nan
-    is_ground = progressive_morphological_ground(z, 1.0, RasterConfig())
+    is_ground = progressive_morphological_ground(z, 1.0, GroundFilter())
     assert not is_ground[20:32, 20:32].any() and not is_ground[50:53, 60:63].any()
     assert not is_ground[70, 10]
     assert is_ground.sum() == 80 * 80 - 144 - 9 - 1

@@ -30,7 +30,7 @@ from forestfuel_core.canopy.rasterize import (
     scan_cloud,
     sparse_cells,
 )
-from forestfuel_core.canopy.terrain import classified_terrain, terrain_model
+from forestfuel_core.canopy.terrain import SurfaceCells, TerrainModel
 from forestfuel_core.config import RasterConfig, check_choice
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import projected_crs
@@ -125,13 +125,14 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     `chunks` is called once or twice (a bounds pass is skipped when `bounds` come from a file
     header and no PCA levelling is asked for). `crs` must be projected, in metres.
     `ground_chunks` yields the points classified as ground (LAS class 2): needed, and read
-    once, when `config.terrain` is "ground_class".
+    once, when the terrain model `uses_ground_class` ("ground_class").
     """
     on_progress = on_progress or no_progress
     _check_config(config)
     _check_projected(crs)
     pca = config.leveling == "pca"
-    classified = config.terrain == "ground_class" and not config.height_normalized
+    model: TerrainModel = config.chosen("terrain")
+    classified = model.uses_ground_class and not config.height_normalized
     if classified and ground_chunks is None:
         raise InputError("terrain \"ground_class\" needs a LAS/LAZ cloud with ground-classified "
                          "points (this cloud has no classification)", field="raster.terrain")
@@ -160,15 +161,14 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     surface = np.where(sparse, np.nan, points.z_max.astype(np.float64))
     if config.height_normalized:
         terrain = np.zeros(grid.shape)
-    elif config.terrain == "lowest":
-        terrain = np.full(grid.shape, float(np.nanmin(surface)))
-    elif classified:
-        on_progress(0.75, "ground-classified points")
-        ground = rasterize_points(ground_chunks, grid, level)
-        info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
-        terrain = classified_terrain(ground.z_min, grid.cell_size_m, config)
     else:
-        terrain = terrain_model(points.z_min, grid.cell_size_m, config)
+        ground_lowest = None
+        if classified:
+            on_progress(0.75, "ground-classified points")
+            ground = rasterize_points(ground_chunks, grid, level)
+            info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
+            ground_lowest = ground.z_min
+        terrain = model.dtm(SurfaceCells(surface, points.z_min, ground_lowest), grid.cell_size_m)
     chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
     if config.fill_holes:
         on_progress(0.9, "filling holes")
@@ -205,10 +205,9 @@ def _check_projected(crs: pyproj.CRS | None) -> None:
 def _check_config(config: RasterConfig) -> None:
     for name in ("leveling", "terrain", "canopy_threshold"):
         check_choice(config, name)
-    for name in ("cell_size_m", "ground_cell_size_m", "ground_max_window_m"):
-        if not getattr(config, name) > 0:
-            raise InputError(f"must be positive, got {getattr(config, name)}",
-                             field=f"raster.{name}")
+    if not config.cell_size_m > 0:
+        raise InputError(f"must be positive, got {config.cell_size_m}",
+                         field="raster.cell_size_m")
 
 
 CANOPY_LAYERS = {

@@ -1,29 +1,123 @@
-"""Terrain (DTM) under the canopy from the lowest points of each cell.
+"""Terrain (DTM) under the canopy, by a terrain model (`raster.terrain`; the registry is
+forestfuel_core.methods).
 
-In: per-cell lowest heights (metres, NaN = empty) on a grid. Out: a gap-free terrain grid.
-A progressive morphological ground filter (Zhang et al. 2003) on a coarse grid of the lowest
-points, interpolated under the canopy by harmonic inpainting (exact on planes, smooth
-elsewhere); or the ground-classified points of a LAS file (`classified_terrain`).
+In: per-cell surface, lowest and lowest ground-classified heights (metres, NaN = empty) on a
+grid (`SurfaceCells`). Out: a gap-free terrain grid. Models:
+- ``GroundFilter`` (default): a progressive morphological ground filter (Zhang et al. 2003)
+  on a coarse grid of the lowest points, interpolated under the canopy by harmonic
+  inpainting (exact on planes, smooth elsewhere);
+- ``GroundClass``: the ground-classified points of a LAS file, interpolated between them;
+- ``Lowest`` (paper): a flat ground at the lowest surface cell.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
 
 import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse import linalg
 
-from forestfuel_core.config import RasterConfig
 from forestfuel_core.errors import DegenerateInputError, InputError
 
 
+@dataclass(frozen=True)
+class SurfaceCells:
+    """What a terrain model looks at, per cell of the raster grid (metres, NaN = empty)."""
+
+    surface_m: np.ndarray
+    """Highest point (NaN also where the cloud is too sparse to trust)."""
+    lowest_m: np.ndarray
+    """Lowest point."""
+    ground_lowest_m: np.ndarray | None = None
+    """Lowest ground-classified point (LAS class 2); read only for a model that
+    `uses_ground_class`."""
+
+
+class TerrainModel(Protocol):
+    """The `raster.terrain` step."""
+
+    uses_ground_class: ClassVar[bool]
+    """The model needs the cloud's ground-classified points (`SurfaceCells.ground_lowest_m`)."""
+
+    def dtm(self, cells: SurfaceCells, cell_size_m: float) -> np.ndarray:
+        """Terrain height (float64) on the whole grid of `cells`."""
+        ...
+
+
+def _positive(model: object, table: str, *names: str) -> None:
+    """InputError naming `raster.<table>.<name>` where one of those parameters is not > 0."""
+    for name in names:
+        if not getattr(model, name) > 0:
+            raise InputError(f"must be positive, got {getattr(model, name)}",
+                             field=f"raster.{table}.{name}")
+
+
+@dataclass(frozen=True)
+class GroundFilter:
+    """Progressive morphological ground filter on the lowest points, interpolated under the
+    canopy (`ground_filter_dtm`)."""
+
+    uses_ground_class: ClassVar[bool] = False
+    cell_size_m: float = 1.0
+    """Cell size of the grid of lowest points the ground filter works on."""
+    max_window_m: float = 33.0
+    """Largest opening window: wider than the widest patch of canopy with no ground seen."""
+    slope: float = 0.3
+    """Terrain slope (rise over run) the ground filter tolerates between window sizes."""
+    initial_distance_m: float = 0.3
+    """Height above the opened surface at which a cell stops being ground, smallest window."""
+    max_distance_m: float = 2.5
+    """Cap on that height for large windows (objects lower than this may stay ground)."""
+    low_outlier_m: float = 1.0
+    """A cell whose lowest point is this far below the lowest point of each neighbouring
+    cell holds a stray point, not terrain (0 keeps every cell)."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "ground_filter", "cell_size_m", "max_window_m")
+
+    def dtm(self, cells: SurfaceCells, cell_size_m: float) -> np.ndarray:
+        return ground_filter_dtm(cells.lowest_m, cell_size_m, self)
+
+
+@dataclass(frozen=True)
+class GroundClass:
+    """The points a LAS/LAZ file classifies as ground (class 2), interpolated between them
+    (`classified_terrain`)."""
+
+    uses_ground_class: ClassVar[bool] = True
+    cell_size_m: float = 1.0
+    """Cell size of the grid of lowest ground points the terrain is interpolated on."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "ground_class", "cell_size_m")
+
+    def dtm(self, cells: SurfaceCells, cell_size_m: float) -> np.ndarray:
+        if cells.ground_lowest_m is None:
+            raise InputError("terrain \"ground_class\" needs the cloud's ground-classified "
+                             "points", field="raster.terrain")
+        return classified_terrain(cells.ground_lowest_m, cell_size_m, self.cell_size_m)
+
+
+@dataclass(frozen=True)
+class Lowest:
+    """The paper's terrain: a flat ground at the lowest surface cell."""
+
+    uses_ground_class: ClassVar[bool] = False
+
+    def dtm(self, cells: SurfaceCells, cell_size_m: float) -> np.ndarray:
+        return np.full(cells.surface_m.shape, float(np.nanmin(cells.surface_m)))
+
+
 def progressive_morphological_ground(z_min: np.ndarray, cell_size_m: float,
-                                     config: RasterConfig) -> np.ndarray:
+                                     params: GroundFilter) -> np.ndarray:
     """Ground mask of a lowest-point grid (Zhang et al. 2003, progressive morphological filter).
 
-    Openings with square windows growing from 3 cells to `ground_max_window_m` remove objects
+    Openings with square windows growing from 3 cells to `max_window_m` remove objects
     narrower than the window; a cell is not ground once it stands more than the window's
-    height threshold (`ground_initial_distance_m` + `ground_slope` x window growth, capped at
-    `ground_max_distance_m`) above the opened surface. Empty cells are never ground.
+    height threshold (`initial_distance_m` + `slope` x window growth, capped at
+    `max_distance_m`) above the opened surface. Empty cells are never ground.
     """
     valid = np.isfinite(z_min)
     if not valid.any():
@@ -32,14 +126,14 @@ def progressive_morphological_ground(z_min: np.ndarray, cell_size_m: float,
                                              return_indices=True)
     surface = z_min[tuple(nearest)]
     ground = valid.copy()
-    max_window = max(3, int(config.ground_max_window_m / cell_size_m))
+    max_window = max(3, int(params.max_window_m / cell_size_m))
     previous, k = 1, 0
     while True:
         window = min(2 * 2**k + 1, max_window)
         growth_m = (window - previous) * cell_size_m
-        threshold = (config.ground_initial_distance_m if k == 0 else
-                     min(config.ground_initial_distance_m + config.ground_slope * growth_m,
-                         config.ground_max_distance_m))
+        threshold = (params.initial_distance_m if k == 0 else
+                     min(params.initial_distance_m + params.slope * growth_m,
+                         params.max_distance_m))
         surface = _opening(surface, window)
         ground &= (z_min - surface) <= threshold
         if window >= max_window:
@@ -170,27 +264,28 @@ def low_outliers(z_min: np.ndarray, threshold_m: float) -> np.ndarray:
     return np.isfinite(neighbours) & (z_min < neighbours - threshold_m)
 
 
-def terrain_model(z_min: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.ndarray:
+def ground_filter_dtm(z_min: np.ndarray, cell_size_m: float,
+                      params: GroundFilter) -> np.ndarray:
     """DTM (float64, whole grid) from the per-cell lowest points at `cell_size_m`.
 
-    Lone low points are dropped, the rest pooled to `ground_cell_size_m`, ground-filtered,
+    Lone low points are dropped, the rest pooled to `params.cell_size_m`, ground-filtered,
     interpolated under the canopy and resampled bilinearly back to the fine grid.
     """
-    factor = max(1, round(config.ground_cell_size_m / cell_size_m))
-    z_min = np.where(low_outliers(z_min, config.ground_low_outlier_m), np.nan, z_min)
+    factor = max(1, round(params.cell_size_m / cell_size_m))
+    z_min = np.where(low_outliers(z_min, params.low_outlier_m), np.nan, z_min)
     coarse = _min_pool(z_min, factor)
-    ground = progressive_morphological_ground(coarse, cell_size_m * factor, config)
+    ground = progressive_morphological_ground(coarse, cell_size_m * factor, params)
     if not ground.any():
         raise DegenerateInputError("the ground filter found no ground cells", field="terrain")
     return _interpolate_ground(coarse, ground, factor, z_min.shape)
 
 
 def classified_terrain(z_ground: np.ndarray, cell_size_m: float,
-                       config: RasterConfig) -> np.ndarray:
+                       ground_cell_size_m: float) -> np.ndarray:
     """DTM (float64, whole grid) from the per-cell lowest *ground-classified* points (LAS
     class 2, NaN where a cell has none), as a LiDAR provider's classification gives them:
     pooled to `ground_cell_size_m`, interpolated between them and resampled to the grid."""
-    factor = max(1, round(config.ground_cell_size_m / cell_size_m))
+    factor = max(1, round(ground_cell_size_m / cell_size_m))
     coarse = _min_pool(z_ground, factor)
     known = np.isfinite(coarse)
     if not known.any():

@@ -8,7 +8,6 @@ metrics, species) and the fuel model; `refuel_crowns` recomputes fuel after spec
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,7 +208,7 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
         summary["fuel_recomputed"] = {"latitude_deg": float(latitude_deg),
                                       "alpha_geo": load.alpha_geo(latitude_deg, config)}
         if isinstance(summary.get("parameters"), dict):
-            summary["parameters"]["fuel"] = dataclasses.asdict(config)
+            summary["parameters"]["fuel"] = config.to_dict()
         write_summary(summary_path, summary)
     return totals
 

@@ -362,6 +362,6 @@ def alignment_record(track: CameraTrack, recon: Reconstruction, result: Alignmen
         "point_count": point_count,
         "outputs": outputs,
         "preset": config.preset,
-        "parameters": dataclasses.asdict(config.align),
+        "parameters": config.align.to_dict(),
         "forestfuel_version": __version__,
     }

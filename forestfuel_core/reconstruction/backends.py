@@ -15,7 +15,6 @@ The folder is laid out as Pi-Long writes it, so `forestfuel align` and `forestfu
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 from forestfuel_core import __version__
@@ -72,7 +71,7 @@ def write_reconstruction(recon: Reconstruction, out_dir: str | Path, track: Came
                             "origin": track.frame.origin_source},
             "frames": recon.frame_names,
             "points": int(len(recon.points)),
-            "parameters": asdict(config),
+            "parameters": config.to_dict(),
             "info": recon.info,
         }
         (stage / RECORD_FILE).write_text(json.dumps(record, indent=1) + "\n",
