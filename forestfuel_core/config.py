@@ -41,6 +41,10 @@ MOVED = {
     "segmentation.window_intercept_m": "segmentation.variable_window.intercept_m",
     "segmentation.window_max_radius_m": "segmentation.variable_window.max_radius_m",
     "segmentation.watershed_halo_m": "segmentation.watershed.halo_m",
+    "align.robust": 'align.estimator ("robust", or "umeyama" for robust = false)',
+    "align.outlier_threshold_m": "align.robust.outlier_threshold_m",
+    "align.outlier_sigmas": "align.robust.outlier_sigmas",
+    "align.min_outlier_threshold_m": "align.robust.min_outlier_threshold_m",
     "raster.ground_cell_size_m": "raster.ground_filter.cell_size_m (and "
                                  "raster.ground_class.cell_size_m)",
     "raster.ground_max_window_m": "raster.ground_filter.max_window_m",
@@ -110,15 +114,9 @@ class Section:
 class AlignConfig(Section):
     """Sim3 metric recovery (method.md section 3)."""
 
-    robust: bool = True
-    """Down-weight and reject outlier frames (default); False is plain Umeyama (paper)."""
-    outlier_threshold_m: float = 0.0
-    """Residual above which a frame is rejected; 0 picks it from the residuals (MAD rule)."""
-    outlier_sigmas: float = 4.0
-    """MAD rule: reject beyond this many robust sigmas (sigma = median residual / 1.538);
-    4 keeps 99.9 % of frames whose error is Gaussian."""
-    min_outlier_threshold_m: float = 0.01
-    """MAD rule: never reject a frame closer than this, however small the median residual."""
+    estimator: str = step("sim3", "robust")
+    """Sim3 estimator: "robust" (default: down-weight and reject outlier frames) or
+    "umeyama" (paper: plain least squares over every frame)."""
     crs: str = ""
     """CRS of the georeferenced cloud and of every output made from it: any projected CRS in
     metres (e.g. "EPSG:25832" for ETRS89 / UTM 32N, "EPSG:2056" for the Swiss grid); empty:
@@ -329,7 +327,7 @@ def preset(name: str) -> Config:
     if name == "paper":
         config = Config(
             preset="paper",
-            align=AlignConfig(robust=False),
+            align=AlignConfig(estimator="umeyama"),
             raster=RasterConfig(leveling="pca", terrain="lowest", canopy_threshold="relative",
                                 min_relative_density=0.0, fill_holes=False),
             segmentation=SegmentationConfig(treetops="tree_cores", min_tree_height_m=0.0,

@@ -25,6 +25,10 @@ REGISTRY: dict[str, dict[str, str]] = {
     "crowns": {
         "watershed": "forestfuel_core.trees.crowns:Watershed",
     },
+    "sim3": {
+        "robust": "forestfuel_core.georef.alignment:RobustSim3",
+        "umeyama": "forestfuel_core.georef.alignment:Umeyama",
+    },
     "terrain": {
         "ground_filter": "forestfuel_core.canopy.terrain:GroundFilter",
         "ground_class": "forestfuel_core.canopy.terrain:GroundClass",

@@ -35,11 +35,14 @@ UNITS = {"_m": "m", "_m2": "m²", "_deg": "°", "_kg": "kg", "_s": "s", "_px": "
 """Key suffix -> unit shown in the parameter's description."""
 
 WORDING = {
-    "align.robust": "Robust alignment: down-weight and reject outlier frames "
-                    "(off: plain Umeyama, as in the paper)",
-    "align.outlier_threshold_m": "Outlier residual threshold (0: chosen from the residuals)",
-    "align.outlier_sigmas": "Outlier rule: reject beyond this many robust σ of the residuals",
-    "align.min_outlier_threshold_m": "Outlier rule: never reject a frame with a residual below",
+    "align.estimator": "Sim3 estimator (umeyama: plain least squares on every frame, as in "
+                       "the paper)",
+    "align.robust.outlier_threshold_m": "Robust: outlier residual threshold (0: chosen from "
+                                        "the residuals)",
+    "align.robust.outlier_sigmas": "Robust: reject beyond this many robust σ of the "
+                                   "residuals",
+    "align.robust.min_outlier_threshold_m": "Robust: never reject a frame with a residual "
+                                            "below",
     "align.crs": "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone)",
     "raster.cell_size_m": "Raster cell size",
     "raster.height_normalized": "Cloud heights are already above ground (airborne LiDAR tile)",

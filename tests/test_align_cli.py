@@ -214,7 +214,7 @@ def test_paper_preset_runs_plain_umeyama(tmp_path):
                      "--preset", "paper") == 0
     report, _ = assert_recovered(scene, out, 32632)
     assert report["method"] == "umeyama" and report["rejected_frames"] == []
-    assert report["parameters"]["robust"] is False and report["preset"] == "paper"
+    assert report["parameters"]["estimator"] == "umeyama" and report["preset"] == "paper"
 
 
 def test_output_is_deterministic_and_chunking_does_not_matter(tmp_path):

@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from forestfuel_core.config import AlignConfig, preset
 from forestfuel_core.errors import DegenerateInputError
-from forestfuel_core.georef.alignment import check_centers, estimate_sim3
+from forestfuel_core.georef.alignment import RobustSim3, check_centers, estimate_sim3
 from forestfuel_core.georef.sim3 import Sim3, umeyama
 
 
@@ -104,8 +104,15 @@ def test_noise_free_frames_are_never_rejected():
     truth = random_sim3(rng)
     result = estimate_sim3(truth.inverse().apply(gt), gt)
     assert result.rejected_frames == ()
-    assert result.threshold_m == AlignConfig().min_outlier_threshold_m
+    assert result.threshold_m == RobustSim3().min_outlier_threshold_m
     assert result.rmse_m < 1e-6
+
+
+def robust(**parameters) -> AlignConfig:
+    """The default alignment configuration with these parameters of the robust estimator."""
+    config = AlignConfig()
+    config.tune("robust", **parameters)
+    return config
 
 
 def test_fixed_threshold_and_too_small_threshold():
@@ -113,12 +120,12 @@ def test_fixed_threshold_and_too_small_threshold():
     gt = orbit_centres()
     truth = random_sim3(rng)
     recon, outliers = reconstructed(gt, truth, rng)
-    fixed = estimate_sim3(recon, gt, AlignConfig(outlier_threshold_m=5.0))
+    fixed = estimate_sim3(recon, gt, robust(outlier_threshold_m=5.0))
     assert fixed.threshold_m == 5.0
     assert list(fixed.rejected_frames) == [str(i) for i in outliers]
     with pytest.raises(DegenerateInputError,
                        match=r"of 80 frames are farther than 0\.01 m from the aligned track"):
-        estimate_sim3(recon, gt, AlignConfig(outlier_threshold_m=0.01))
+        estimate_sim3(recon, gt, robust(outlier_threshold_m=0.01))
 
 
 def test_result_is_deterministic_and_json_ready():

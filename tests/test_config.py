@@ -11,7 +11,7 @@ from forestfuel_core.errors import InputError
 
 def test_presets_differ_where_the_paper_does():
     paper, default = preset("paper"), preset("default")
-    assert paper.align.robust is False and default.align.robust is True
+    assert paper.align.estimator == "umeyama" and default.align.estimator == "robust"
     assert paper.segmentation.treetops == "tree_cores"
     assert default.segmentation.treetops == "variable_window"
     assert paper.segmentation.methods["watershed"].halo_m == 0.0

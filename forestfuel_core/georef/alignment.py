@@ -1,13 +1,15 @@
 """Metric recovery (method.md section 3): the Sim3 taking reconstructed camera centres onto the
 GES camera centres in the scene's ENU frame, and the metric cloud it gives.
 
-Two estimators:
-- "umeyama" (paper preset): closed-form least squares over every frame.
-- "robust" (default): least median of squares over sampled frame triplets picks a start free
-  of outlier frames (Rousseeuw 1984), then Umeyama is refitted on the frames whose residual is
-  within `outlier_sigmas` robust standard deviations, until that set stops changing. The
-  robust deviation is the median residual over 1.538, the median of a 3-D Gaussian residual's
-  length in units of its per-axis sigma (the 3-D analogue of MAD / 0.6745).
+Two estimators, method objects of the `align.estimator` step (registry:
+forestfuel_core.methods):
+- "umeyama" (`Umeyama`, paper preset): closed-form least squares over every frame.
+- "robust" (`RobustSim3`, default): least median of squares over sampled frame triplets
+  picks a start free of outlier frames (Rousseeuw 1984), then Umeyama is refitted on the
+  frames whose residual is within `outlier_sigmas` robust standard deviations, until that
+  set stops changing. The robust deviation is the median residual over 1.538, the median of
+  a 3-D Gaussian residual's length in units of its per-axis sigma (the 3-D analogue of
+  MAD / 0.6745).
 
 Input that cannot fix a similarity is refused with `DegenerateInputError`: fewer than three
 frames, NaN or infinite centres, centres that coincide, or centres on (nearly) a line, which
@@ -24,6 +26,7 @@ from collections.abc import Iterator
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import pyproj
@@ -164,46 +167,78 @@ def estimate_sim3(source: np.ndarray, target: np.ndarray, config: AlignConfig | 
     check_centers(source, names, path=source_path, what="reconstructed camera centres")
     check_centers(target, names, path=target_path, what="GES camera centres")
 
-    if not config.robust:
+    estimator: Sim3Estimator = config.chosen("estimator")
+    return estimator.fit(source, target, names, source_path)
+
+
+class Sim3Estimator(Protocol):
+    """The `align.estimator` step."""
+
+    def fit(self, source: np.ndarray, target: np.ndarray, names: tuple[str, ...],
+            path: str | Path | None = None) -> AlignmentResult:
+        """The Sim3 taking `source` (F, 3) onto `target` (F, 3), checked centres in metres,
+        one per frame of `names`; `path` names the source in error messages."""
+        ...
+
+
+@dataclass(frozen=True)
+class Umeyama:
+    """The paper's estimator: closed-form least squares over every frame."""
+
+    def fit(self, source: np.ndarray, target: np.ndarray, names: tuple[str, ...],
+            path: str | Path | None = None) -> AlignmentResult:
         sim3 = umeyama(source, target)
         residuals = _residuals(sim3, source, target)
         return AlignmentResult(sim3, names, residuals, np.ones(len(names), bool), "umeyama",
                                None)
-    return _robust_fit(source, target, names, config, source_path)
 
 
-def _robust_fit(source: np.ndarray, target: np.ndarray, names: tuple[str, ...],
-                config: AlignConfig, path: str | Path | None) -> AlignmentResult:
-    sim3 = _lmeds_start(source, target)
-    inliers = None
-    for _ in range(MAX_REFITS):
+@dataclass(frozen=True)
+class RobustSim3:
+    """Least median of squares start, then Umeyama refitted on the frames within the
+    outlier threshold until that set stops changing (module docstring)."""
+
+    outlier_threshold_m: float = 0.0
+    """Residual above which a frame is rejected; 0 picks it from the residuals (MAD rule)."""
+    outlier_sigmas: float = 4.0
+    """MAD rule: reject beyond this many robust sigmas (sigma = median residual / 1.538);
+    4 keeps 99.9 % of frames whose error is Gaussian."""
+    min_outlier_threshold_m: float = 0.01
+    """MAD rule: never reject a frame closer than this, however small the median residual."""
+
+    def fit(self, source: np.ndarray, target: np.ndarray, names: tuple[str, ...],
+            path: str | Path | None = None) -> AlignmentResult:
+        sim3 = _lmeds_start(source, target)
+        inliers = None
+        for _ in range(MAX_REFITS):
+            residuals = _residuals(sim3, source, target)
+            threshold = self.threshold(residuals)
+            keep = residuals <= threshold
+            if inliers is not None and np.array_equal(keep, inliers):
+                break
+            inliers = keep
+            if 2 * inliers.sum() < len(names):
+                raise DegenerateInputError(
+                    f"{len(names) - inliers.sum()} of {len(names)} frames are farther than "
+                    f"{threshold:.3g} m from the aligned track: the reconstruction does not "
+                    "match the GES track (or align.robust.outlier_threshold_m is too small)",
+                    path)
+            try:
+                check_centers(source[inliers], path=path, what="inlier reconstructed centres")
+                check_centers(target[inliers], path=path, what="inlier GES centres")
+            except DegenerateInputError as exc:
+                raise DegenerateInputError(f"after rejecting outlier frames: {exc.message}",
+                                           exc.path) from exc
+            sim3 = umeyama(source[inliers], target[inliers])
         residuals = _residuals(sim3, source, target)
-        threshold = _threshold(residuals, config)
-        keep = residuals <= threshold
-        if inliers is not None and np.array_equal(keep, inliers):
-            break
-        inliers = keep
-        if 2 * inliers.sum() < len(names):
-            raise DegenerateInputError(
-                f"{len(names) - inliers.sum()} of {len(names)} frames are farther than "
-                f"{threshold:.3g} m from the aligned track: the reconstruction does not match "
-                "the GES track (or align.outlier_threshold_m is too small)", path)
-        try:
-            check_centers(source[inliers], path=path, what="inlier reconstructed centres")
-            check_centers(target[inliers], path=path, what="inlier GES centres")
-        except DegenerateInputError as exc:
-            raise DegenerateInputError(f"after rejecting outlier frames: {exc.message}",
-                                       exc.path) from exc
-        sim3 = umeyama(source[inliers], target[inliers])
-    residuals = _residuals(sim3, source, target)
-    return AlignmentResult(sim3, names, residuals, inliers, "robust", float(threshold))
+        return AlignmentResult(sim3, names, residuals, inliers, "robust", float(threshold))
 
-
-def _threshold(residuals: np.ndarray, config: AlignConfig) -> float:
-    if config.outlier_threshold_m > 0:
-        return config.outlier_threshold_m
-    sigma = float(np.median(residuals)) / CHI3_MEDIAN
-    return max(config.outlier_sigmas * sigma, config.min_outlier_threshold_m)
+    def threshold(self, residuals_m: np.ndarray) -> float:
+        """The residual above which a frame is rejected (m)."""
+        if self.outlier_threshold_m > 0:
+            return self.outlier_threshold_m
+        sigma = float(np.median(residuals_m)) / CHI3_MEDIAN
+        return max(self.outlier_sigmas * sigma, self.min_outlier_threshold_m)
 
 
 def _lmeds_start(source: np.ndarray, target: np.ndarray) -> Sim3:
