@@ -52,6 +52,43 @@ MOVED = {
     "raster.ground_initial_distance_m": "raster.ground_filter.initial_distance_m",
     "raster.ground_max_distance_m": "raster.ground_filter.max_distance_m",
     "raster.ground_low_outlier_m": "raster.ground_filter.low_outlier_m",
+    "reconstruction.weights": "reconstruction.pilong.weights",
+    "reconstruction.chunk_size": "reconstruction.pilong.chunk_size",
+    "reconstruction.chunk_overlap": "reconstruction.pilong.chunk_overlap",
+    "reconstruction.pilong_mode": "reconstruction.pilong.mode",
+    "reconstruction.pilong_image_width": "reconstruction.pilong.image_width",
+    "reconstruction.pilong_loop_closure": "reconstruction.pilong.loop_closure",
+    "reconstruction.pilong_loop_chunk_size": "reconstruction.pilong.loop_chunk_size",
+    "reconstruction.pilong_outlier_refit": "reconstruction.pilong.outlier_refit",
+    "reconstruction.pilong_conf_threshold_coef": "reconstruction.pilong.conf_threshold_coef",
+    "reconstruction.pilong_sample_ratio": "reconstruction.pilong.sample_ratio",
+    "reconstruction.pilong_precision": "reconstruction.pilong.precision",
+    "reconstruction.pilong_device": "reconstruction.pilong.device",
+    "reconstruction.mvs_max_width_px": "reconstruction.mvs.max_width_px",
+    "reconstruction.mvs_max_frames": "reconstruction.mvs.max_frames",
+    "reconstruction.mvs_neighbours": "reconstruction.mvs.neighbours",
+    "reconstruction.mvs_triangulation_deg": "reconstruction.mvs.triangulation_deg",
+    "reconstruction.mvs_min_triangulation_deg": "reconstruction.mvs.min_triangulation_deg",
+    "reconstruction.mvs_max_triangulation_deg": "reconstruction.mvs.max_triangulation_deg",
+    "reconstruction.mvs_window_px": "reconstruction.mvs.window_px",
+    "reconstruction.mvs_support_gamma": "reconstruction.mvs.support_gamma",
+    "reconstruction.mvs_search_range_m": "reconstruction.mvs.search_range_m",
+    "reconstruction.mvs_range_downscale": "reconstruction.mvs.range_downscale",
+    "reconstruction.mvs_range_planes": "reconstruction.mvs.range_planes",
+    "reconstruction.mvs_range_min_ncc": "reconstruction.mvs.range_min_ncc",
+    "reconstruction.mvs_range_margin_m": "reconstruction.mvs.range_margin_m",
+    "reconstruction.mvs_sweep_step_px": "reconstruction.mvs.sweep_step_px",
+    "reconstruction.mvs_min_ncc": "reconstruction.mvs.min_ncc",
+    "reconstruction.mvs_consistency_frames": "reconstruction.mvs.consistency_frames",
+    "reconstruction.mvs_consistent_views": "reconstruction.mvs.consistent_views",
+    "reconstruction.mvs_reprojection_px": "reconstruction.mvs.reprojection_px",
+    "reconstruction.mvs_depth_tolerance": "reconstruction.mvs.depth_tolerance",
+    "reconstruction.mvs_visibility_frames": "reconstruction.mvs.visibility_frames",
+    "reconstruction.mvs_visibility_violations": "reconstruction.mvs.visibility_violations",
+    "reconstruction.mvs_visibility_tolerance": "reconstruction.mvs.visibility_tolerance",
+    "reconstruction.mvs_roi_radius_m": "reconstruction.mvs.roi_radius_m",
+    "reconstruction.mvs_voxel_m": "reconstruction.mvs.voxel_m",
+    "reconstruction.mvs_device": "reconstruction.mvs.device",
     "fuel.conifer_apex_slope_min": "fuel.crown_shape.min_apex_slope",
     "fuel.conifer_mean_ratio": "fuel.height_stats.mean_ratio",
     "fuel.conifer_std_max_m": "fuel.height_stats.max_std_m",
@@ -205,98 +242,11 @@ class FuelConfig(Section):
 
 @dataclass
 class ReconstructionConfig(Section):
-    """Which backend makes the cloud, and its settings."""
+    """Which backend makes the cloud; each backend's settings are in its table."""
 
-    backend: str = choice("auto", "mvs", "pilong")
-    """"auto" (pilong when weights are configured, else mvs), "mvs" or "pilong"."""
-    weights: str = ""
-    """Path to Pi3 model.safetensors; empty means the user cache."""
-    chunk_size: int = 60
-    """Pi-Long: frames per Pi3 run."""
-    chunk_overlap: int = 30
-    """Pi-Long: frames shared by neighbouring chunks (they tie the chunks together)."""
-    pilong_mode: str = choice("anchored", "chain")
-    """"anchored" (each chunk Sim3-aligned to the GES camera centres, no drift) or "chain"
-    (paper: chunk-to-chunk alignment + loop closure; metric scale comes from `align`)."""
-    pilong_image_width: int = 504
-    """Frames are resized to this width (height to the aspect ratio, multiples of 14)."""
-    pilong_loop_closure: bool = True
-    """Chain mode: loop chunks between revisits found from the GES camera geometry."""
-    pilong_loop_chunk_size: int = 20
-    """Frames taken around each end of a loop pair (a loop chunk has twice as many)."""
-    pilong_outlier_refit: bool = True
-    """Finish each chunk alignment by refitting without outlier pixels (paper: Huber IRLS
-    only, whose scale is ~2.5 % off with 20 % wrong pixels; the refit brings it to 0.01 %)."""
-    pilong_conf_threshold_coef: float = 0.75
-    """Keep points with confidence >= coef x the chunk's mean confidence."""
-    pilong_sample_ratio: float = 0.015
-    """Fraction of the confident points kept (random, seeded); 1.0 keeps all."""
-    pilong_precision: str = choice("bfloat16", "float32")
-    """Pi3 trunk precision: "bfloat16" (autocast) or "float32"; output heads are float32."""
-    pilong_device: str = "auto"
-    """"auto" (CUDA when available, else CPU), or a torch device such as "cuda:1"."""
-    # Known-pose multi-view stereo (backend "mvs", reconstruction/mvs.py)
-    mvs_max_width_px: int = 960
-    """Frames wider than this are downscaled first (cost grows with the pixel count)."""
-    mvs_max_frames: int = 60
-    """At most this many frames, evenly spread over the flight, get a depth map (0: all);
-    time and memory grow with it."""
-    mvs_neighbours: int = 4
-    """Source frames matched against each reference frame."""
-    mvs_triangulation_deg: float = 10.0
-    """Preferred angle between the viewing rays of a reference and a neighbour."""
-    mvs_min_triangulation_deg: float = 3.0
-    """Neighbours whose rays meet at less than this are not used (depth too uncertain)."""
-    mvs_max_triangulation_deg: float = 45.0
-    """Neighbours whose rays meet at more than this are not used (the views differ too much
-    to match)."""
-    mvs_window_px: int = 5
-    """Side of the NCC window (odd)."""
-    mvs_support_gamma: float = 0.03
-    """Colour difference (mean over RGB, 0..1) at which a window pixel's weight falls to 1/e
-    (adaptive support weights: smaller keeps depth edges sharper, noisier elsewhere)."""
-    mvs_search_range_m: float = 200.0
-    """Heights where the scene may be, centred on the point the cameras look at; a coarse
-    sweep over it finds the heights the scene actually occupies."""
-    mvs_range_downscale: int = 8
-    """The coarse sweep that finds the scene's heights runs at 1 / this resolution (frames
-    stay at least 80 px wide)."""
-    mvs_range_planes: int = 80
-    """Planes of that coarse sweep."""
-    mvs_range_min_ncc: float = 0.6
-    """The coarse sweep keeps estimates scoring at least this NCC."""
-    mvs_range_margin_m: float = 8.0
-    """The 0.5 and 99.5 percentiles of the coarse estimates, widened by this, bound the
-    full-resolution sweep."""
-    mvs_sweep_step_px: float = 1.0
-    """Plane spacing of the full-resolution sweep, as the parallax it causes (pixels)."""
-    mvs_min_ncc: float = 0.3
-    """Pixels whose best matching score (NCC, -1..1) is lower are dropped."""
-    mvs_consistency_frames: int = 8
-    """Frames whose depth maps check each point: the stereo neighbours, then the frames
-    nearest to the reference."""
-    mvs_consistent_views: int = 3
-    """A point is kept when this many of those depth maps agree with it."""
-    mvs_reprojection_px: float = 0.5
-    """Largest distance (pixels) between a pixel and its point's round trip through another
-    frame's depth map, for the two to agree. Mixed pixels on crown silhouettes fail a tight
-    round trip: measured on the demo scene, 1.0 px overstates the canopy area by 4.6 %,
-    0.5 px by 1.9 %, at 98 % canopy completeness."""
-    mvs_depth_tolerance: float = 0.005
-    """Relative depth difference allowed in the consistency check."""
-    mvs_visibility_frames: int = 12
-    """Frames, spread over the flight, that check each point for free-space violations."""
-    mvs_visibility_violations: int = 3
-    """A point is dropped when this many of those frames see surface behind it."""
-    mvs_visibility_tolerance: float = 0.01
-    """Relative depth by which that surface must lie behind the point."""
-    mvs_roi_radius_m: float = 0.0
-    """Keep points within this horizontal distance of the look-at point; 0: the cameras'
-    largest horizontal distance from it (the orbit radius); negative: keep all."""
-    mvs_voxel_m: float = 0.05
-    """Fused points are averaged on a voxel grid of this size (0: no thinning)."""
-    mvs_device: str = choice("auto", "cpu", "cuda")
-    """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
+    backend: str = step("backend", "auto")
+    """"auto" (pilong when Pi3 weights are found, else mvs), "mvs" (known-pose multi-view
+    stereo) or "pilong" (Pi3 in chunks, the paper's)."""
 
 
 @dataclass
@@ -333,9 +283,9 @@ def preset(name: str) -> Config:
             segmentation=SegmentationConfig(treetops="tree_cores", min_tree_height_m=0.0,
                                             smoothing_sigma_m=0.0),
             fuel=FuelConfig(species_rule="height_stats"),
-            reconstruction=ReconstructionConfig(pilong_mode="chain", pilong_outlier_refit=False),
         )
         config.segmentation.tune("watershed", halo_m=0.0)
+        config.reconstruction.tune("pilong", mode="chain", outlier_refit=False)
         return config
     raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}",
                      field="preset")
@@ -419,10 +369,14 @@ def choices_of(section: Any, key: str) -> tuple[str, ...] | None:
     return metadata.get("choices")
 
 
-def check_choice(section: Any, key: str, path: str | Path | None = None) -> str:
-    """`section.key`, or an InputError naming the key and its choices when it is not one."""
+def check_choice(section: Any, key: str, path: str | Path | None = None,
+                 table: str | None = None) -> str:
+    """`section.key`, or an InputError naming the key and its choices when it is not one.
+    `section` is a config section, or a method object whose `table` is given (such as
+    "reconstruction.mvs")."""
     value = getattr(section, key)
-    _check_value(value, choices_of(section, key), path, f"{_section_name(section)}.{key}")
+    _check_value(value, choices_of(section, key), path,
+                 f"{table or _section_name(section)}.{key}")
     return value
 
 

@@ -25,6 +25,11 @@ REGISTRY: dict[str, dict[str, str]] = {
     "crowns": {
         "watershed": "forestfuel_core.trees.crowns:Watershed",
     },
+    "backend": {
+        "auto": "forestfuel_core.reconstruction.backends:Auto",
+        "mvs": "forestfuel_core.reconstruction.backends:Mvs",
+        "pilong": "forestfuel_core.reconstruction.backends:PiLong",
+    },
     "sim3": {
         "robust": "forestfuel_core.georef.alignment:RobustSim3",
         "umeyama": "forestfuel_core.georef.alignment:Umeyama",

@@ -101,59 +101,59 @@ WORDING = {
     "fuel.boreal_latitude_deg": "Boreal from |latitude|",
     "fuel.tropical_latitude_deg": "Tropical below |latitude|",
     "reconstruction.backend": "Reconstruction backend",
-    "reconstruction.weights": "Pi3 weights file, model.safetensors (empty: the user cache)",
-    "reconstruction.chunk_size": "Pi-Long chunk length (frames)",
-    "reconstruction.chunk_overlap": "Pi-Long chunk overlap (frames)",
-    "reconstruction.pilong_mode": "Pi-Long chunk alignment (chain: the paper's)",
-    "reconstruction.pilong_image_width": "Pi-Long: frame width fed to Pi3 (px)",
-    "reconstruction.pilong_loop_closure": "Pi-Long chain mode: close loops between revisits",
-    "reconstruction.pilong_loop_chunk_size": "Pi-Long: frames taken around each end of a loop "
+    "reconstruction.pilong.weights": "Pi3 weights file, model.safetensors (empty: the user cache)",
+    "reconstruction.pilong.chunk_size": "Pi-Long chunk length (frames)",
+    "reconstruction.pilong.chunk_overlap": "Pi-Long chunk overlap (frames)",
+    "reconstruction.pilong.mode": "Pi-Long chunk alignment (chain: the paper's)",
+    "reconstruction.pilong.image_width": "Pi-Long: frame width fed to Pi3 (px)",
+    "reconstruction.pilong.loop_closure": "Pi-Long chain mode: close loops between revisits",
+    "reconstruction.pilong.loop_chunk_size": "Pi-Long: frames taken around each end of a loop "
                                              "pair",
-    "reconstruction.pilong_outlier_refit": "Pi-Long: refit chunk alignments without outlier "
+    "reconstruction.pilong.outlier_refit": "Pi-Long: refit chunk alignments without outlier "
                                            "pixels (off: the paper's)",
-    "reconstruction.pilong_conf_threshold_coef": "Pi-Long: keep points with confidence ≥ this "
+    "reconstruction.pilong.conf_threshold_coef": "Pi-Long: keep points with confidence ≥ this "
                                                  "× the chunk's mean",
-    "reconstruction.pilong_sample_ratio": "Pi-Long: share of the confident points kept",
-    "reconstruction.pilong_precision": "Pi3 trunk precision",
-    "reconstruction.pilong_device": "Torch device (auto: CUDA when available, else CPU)",
-    "reconstruction.mvs_max_width_px": "MVS: downscale frames wider than",
-    "reconstruction.mvs_max_frames":
+    "reconstruction.pilong.sample_ratio": "Pi-Long: share of the confident points kept",
+    "reconstruction.pilong.precision": "Pi3 trunk precision",
+    "reconstruction.pilong.device": "Torch device (auto: CUDA when available, else CPU)",
+    "reconstruction.mvs.max_width_px": "MVS: downscale frames wider than",
+    "reconstruction.mvs.max_frames":
         "MVS: frames that get a depth map, spread over the flight (0: all)",
-    "reconstruction.mvs_neighbours": "MVS: source frames matched against each reference frame",
-    "reconstruction.mvs_triangulation_deg":
+    "reconstruction.mvs.neighbours": "MVS: source frames matched against each reference frame",
+    "reconstruction.mvs.triangulation_deg":
         "MVS: preferred angle between reference and neighbour rays",
-    "reconstruction.mvs_min_triangulation_deg":
+    "reconstruction.mvs.min_triangulation_deg":
         "MVS: smallest angle between reference and neighbour rays",
-    "reconstruction.mvs_max_triangulation_deg":
+    "reconstruction.mvs.max_triangulation_deg":
         "MVS: largest angle between reference and neighbour rays",
-    "reconstruction.mvs_window_px": "MVS: side of the NCC matching window (odd)",
-    "reconstruction.mvs_support_gamma":
+    "reconstruction.mvs.window_px": "MVS: side of the NCC matching window (odd)",
+    "reconstruction.mvs.support_gamma":
         "MVS: colour difference (0..1) at which a window pixel's weight falls to 1/e",
-    "reconstruction.mvs_search_range_m": "MVS: height range searched around the look-at point",
-    "reconstruction.mvs_range_downscale":
+    "reconstruction.mvs.search_range_m": "MVS: height range searched around the look-at point",
+    "reconstruction.mvs.range_downscale":
         "MVS: resolution divisor of the coarse height-range sweep",
-    "reconstruction.mvs_range_planes": "MVS: planes of the coarse height-range sweep",
-    "reconstruction.mvs_range_min_ncc": "MVS: score a coarse estimate needs to bound the sweep",
-    "reconstruction.mvs_range_margin_m": "MVS: margin added to the coarse height range",
-    "reconstruction.mvs_sweep_step_px": "MVS: plane spacing of the full sweep, as parallax",
-    "reconstruction.mvs_min_ncc": "MVS: drop pixels whose best NCC score (-1..1) is lower",
-    "reconstruction.mvs_consistency_frames": "MVS: frames whose depth maps check each point",
-    "reconstruction.mvs_consistent_views": "MVS: depth maps that must agree to keep a point",
-    "reconstruction.mvs_reprojection_px":
+    "reconstruction.mvs.range_planes": "MVS: planes of the coarse height-range sweep",
+    "reconstruction.mvs.range_min_ncc": "MVS: score a coarse estimate needs to bound the sweep",
+    "reconstruction.mvs.range_margin_m": "MVS: margin added to the coarse height range",
+    "reconstruction.mvs.sweep_step_px": "MVS: plane spacing of the full sweep, as parallax",
+    "reconstruction.mvs.min_ncc": "MVS: drop pixels whose best NCC score (-1..1) is lower",
+    "reconstruction.mvs.consistency_frames": "MVS: frames whose depth maps check each point",
+    "reconstruction.mvs.consistent_views": "MVS: depth maps that must agree to keep a point",
+    "reconstruction.mvs.reprojection_px":
         "MVS: reprojection error allowed in the consistency check",
-    "reconstruction.mvs_depth_tolerance":
+    "reconstruction.mvs.depth_tolerance":
         "MVS: relative depth difference allowed in the consistency check",
-    "reconstruction.mvs_visibility_frames":
+    "reconstruction.mvs.visibility_frames":
         "MVS: frames that check each point for free-space violations",
-    "reconstruction.mvs_visibility_violations":
+    "reconstruction.mvs.visibility_violations":
         "MVS: drop a point seen through by this many frames",
-    "reconstruction.mvs_visibility_tolerance":
+    "reconstruction.mvs.visibility_tolerance":
         "MVS: relative depth by which a violating surface lies behind",
-    "reconstruction.mvs_roi_radius_m":
+    "reconstruction.mvs.roi_radius_m":
         "MVS: keep points within this distance of the look-at point "
         "(0: the orbit radius; negative: all)",
-    "reconstruction.mvs_voxel_m": "MVS: voxel size for averaging fused points (0: no thinning)",
-    "reconstruction.mvs_device": "MVS: torch device (auto: CUDA when available)",
+    "reconstruction.mvs.voxel_m": "MVS: voxel size for averaging fused points (0: no thinning)",
+    "reconstruction.mvs.device": "MVS: torch device (auto: CUDA when available)",
 }
 """Wording of the engine's configuration keys; a key missing here is named after itself."""
 

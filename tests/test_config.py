@@ -66,7 +66,7 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
             assert item["choices"] is None or item["value"] in item["choices"]
     assert described["raster"]["terrain"]["choices"] == ("ground_filter", "ground_class",
                                                          "lowest")
-    assert described["reconstruction"]["pilong_device"]["choices"] is None  # "cuda:1" too
+    assert described["reconstruction"]["pilong.device"]["choices"] is None  # "cuda:1" too
     assert main(["config", "--describe", "--preset", name]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["preset"] == name

@@ -99,7 +99,7 @@ def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(demo, "SceneSpec", lambda: TINY)
     config = tmp_path / "quick.toml"
-    config.write_text("[reconstruction]\nmvs_consistent_views = 2\n", encoding="utf-8")
+    config.write_text("[reconstruction.mvs]\nconsistent_views = 2\n", encoding="utf-8")
     out = tmp_path / "out"
     code = main(["--progress", "none", "demo", "--out", str(out), "--cache",
                  str(tmp_path / "cache"), "--config", str(config)])

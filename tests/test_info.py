@@ -18,7 +18,7 @@ def test_info_finds_configured_weights(capsys, tmp_path):
     weights = tmp_path / "model.safetensors"
     weights.write_bytes(b"x")
     config = tmp_path / "c.toml"
-    config.write_text(f'[reconstruction]\nweights = "{weights}"\n')
+    config.write_text(f'[reconstruction.pilong]\nweights = "{weights}"\n')
     assert main(["info", "--config", str(config)]) == 0
     out = capsys.readouterr().out
     assert str(weights) in out and "'auto': pilong" in out

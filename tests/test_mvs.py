@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +13,8 @@ from PIL import Image
 
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli import main
-from forestfuel_core.config import ReconstructionConfig
 from forestfuel_core.errors import InputError
+from forestfuel_core.reconstruction.backends import Mvs
 from forestfuel_core.reconstruction.mvs import (
     consistency_frames,
     read_frames,
@@ -102,11 +101,11 @@ def test_neighbours_straddle_the_reference_at_useful_angles():
     from forestfuel_core.synthetic.scene import build_scene
 
     scene = build_scene(SceneSpec())  # the default 40-frame orbit, 9 degrees apart
-    config = ReconstructionConfig()
+    config = Mvs()
     k = (scene.intrinsics,) * len(scene.c2w_enu)
     neighbours = select_neighbours(scene.c2w_enu, k, 0.0, config)
     for r, chosen in enumerate(neighbours):
-        assert len(chosen) == config.mvs_neighbours and r not in chosen
+        assert len(chosen) == config.neighbours and r not in chosen
         steps = {(j - r + 20) % 40 - 20 for j in chosen}
         assert any(s > 0 for s in steps) and any(s < 0 for s in steps)
         assert all(1 <= abs(s) <= 4 for s in steps)
@@ -120,7 +119,7 @@ def test_neighbours_straddle_the_reference_at_useful_angles():
 
 def test_same_frames_same_cloud(tiny):
     track = read_track(tiny / f"{NAME}.json")
-    config = replace(ReconstructionConfig(), mvs_consistent_views=2)
+    config = Mvs(consistent_views=2)
     a = reconstruct_mvs(track, config)
     b = reconstruct_mvs(track, config)
     assert len(a.points) > 1000
@@ -201,7 +200,7 @@ def test_frames_resized_alike_are_accepted(tiny):
 
 def test_pilong_without_weights_is_a_clear_error(tiny, tmp_path, capsys):
     config = tmp_path / "pilong.toml"
-    config.write_text(f'[reconstruction]\nweights = "{tmp_path / "none.safetensors"}"\n')
+    config.write_text(f'[reconstruction.pilong]\nweights = "{tmp_path / "none.safetensors"}"\n')
     code = main(["--progress", "none", "reconstruct", str(tiny), "--backend", "pilong",
                  "--config", str(config), "--out", str(tmp_path / "recon")])
     assert code == 2 and "Pi3 weights not found" in capsys.readouterr().err
@@ -210,10 +209,10 @@ def test_pilong_without_weights_is_a_clear_error(tiny, tmp_path, capsys):
 
 def test_bad_settings_are_refused(tiny):
     track = read_track(tiny / f"{NAME}.json")
-    with pytest.raises(InputError, match="mvs_window_px"):
-        reconstruct_mvs(track, replace(ReconstructionConfig(), mvs_window_px=4))
-    with pytest.raises(InputError, match="mvs_device"):
-        reconstruct_mvs(track, replace(ReconstructionConfig(), mvs_device="tpu"))
+    with pytest.raises(InputError, match=r"reconstruction\.mvs\.window_px"):
+        reconstruct_mvs(track, Mvs(window_px=4))
+    with pytest.raises(InputError, match=r"reconstruction\.mvs\.device"):
+        reconstruct_mvs(track, Mvs(device="tpu"))
 
 
 def test_run_reconstructs_an_export_without_recon(tiny, tmp_path):

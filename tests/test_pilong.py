@@ -14,10 +14,10 @@ from test_pi3_model import tiny_model  # tests/ is on sys.path (no package)
 
 from forestfuel_core.acquisition.cameras import CameraTrack, Intrinsics
 from forestfuel_core.acquisition.orbit import look_at_c2w, orbit_c2w
-from forestfuel_core.config import ReconstructionConfig
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.georef.sim3 import Sim3, umeyama
+from forestfuel_core.reconstruction.backends import PiLong
 from forestfuel_core.reconstruction.pi3 import Pi3Output
 from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges, home_chunk
 from forestfuel_core.reconstruction.pi3.loops import find_loop_pairs, loop_window
@@ -339,12 +339,11 @@ def test_anchoring_a_straight_flight_line_uses_the_camera_orientations():
 # --- whole backend ---
 
 
-def pilong_config(**changes) -> ReconstructionConfig:
-    base = dict(chunk_size=12, chunk_overlap=6, pilong_image_width=56,
-                pilong_loop_chunk_size=6, pilong_precision="float32", pilong_sample_ratio=1.0,
-                pilong_device="cpu")
+def pilong_config(**changes) -> PiLong:
+    base = dict(chunk_size=12, chunk_overlap=6, image_width=56, loop_chunk_size=6,
+                precision="float32", sample_ratio=1.0, device="cpu")
     base.update(changes)
-    return ReconstructionConfig(**base)
+    return PiLong(**base)
 
 
 @pytest.fixture(scope="module")
@@ -360,7 +359,7 @@ def test_true_geometry_comes_back_in_both_modes(flight, mode):
     model = SceneModel(track)
     progress = []
     with pytest.warns(RuntimeWarning, match=r"Pi3 is running on the CPU: expect about"):
-        recon = reconstruct_pilong(track, paths, pilong_config(pilong_mode=mode),
+        recon = reconstruct_pilong(track, paths, pilong_config(mode=mode),
                                    lambda f, m: progress.append((f, m)), model=model)
     n_chunks = len(chunk_ranges(52, 12, 6))
     assert recon.backend == "pilong" and recon.metric == (mode == "anchored")
@@ -388,7 +387,7 @@ def test_true_geometry_comes_back_in_both_modes(flight, mode):
 
 def test_tiny_pi3_runs_the_whole_backend_and_writes_pi_long_files(flight, tmp_path):
     track, paths = flight
-    config = pilong_config(pilong_mode="chain", pilong_sample_ratio=0.25)
+    config = pilong_config(mode="chain", sample_ratio=0.25)
     with pytest.warns(RuntimeWarning):
         recon = reconstruct_pilong(track, paths, config, model=tiny_model())
     with pytest.warns(RuntimeWarning):
@@ -424,17 +423,17 @@ def test_tiny_pi3_runs_the_whole_backend_and_writes_pi_long_files(flight, tmp_pa
 def test_frame_colours_come_from_the_frames(flight):
     track, paths = flight
     with pytest.warns(RuntimeWarning):
-        recon = reconstruct_pilong(None, paths[:12], pilong_config(pilong_mode="chain"),
+        recon = reconstruct_pilong(None, paths[:12], pilong_config(mode="chain"),
                                    model=SceneModel(track))
     assert set(np.unique(recon.colors[:, 0])) == set(range(12))   # red = frame index
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    ({"pilong_mode": "bundle"},
-     "reconstruction.pilong_mode: 'bundle' is not one of anchored, chain"),
-    ({"pilong_precision": "float16"}, "reconstruction.pilong_precision"),
-    ({"pilong_sample_ratio": 0.0}, "reconstruction.pilong_sample_ratio: must be in"),
-    ({"chunk_overlap": 12}, "reconstruction.chunk_overlap"),
+    ({"mode": "bundle"},
+     "reconstruction.pilong.mode: 'bundle' is not one of anchored, chain"),
+    ({"precision": "float16"}, "reconstruction.pilong.precision"),
+    ({"sample_ratio": 0.0}, "reconstruction.pilong.sample_ratio: must be in"),
+    ({"chunk_overlap": 12}, "reconstruction.pilong.chunk_overlap"),
 ])
 def test_bad_settings_are_refused(flight, changes, message):
     track, paths = flight
@@ -448,7 +447,7 @@ def test_bad_inputs_are_refused_before_any_work(flight, tmp_path):
     with pytest.raises(InputError, match="track.json: 51 frames but the camera track has 52"):
         reconstruct_pilong(track, paths[:51], pilong_config(), model=model)
     with pytest.raises(InputError, match="anchored mode needs the GES camera track"):
-        reconstruct_pilong(None, paths, pilong_config(pilong_mode="anchored"), model=model)
+        reconstruct_pilong(None, paths, pilong_config(mode="anchored"), model=model)
     missing = list(paths)
     missing[30] = tmp_path / "frame_030.png"
     with pytest.raises(InputError, match="frame_030.png: cannot read frame"):

@@ -58,7 +58,7 @@ def installation_facts(weights: str = "") -> dict:
 
 
 def run(args: argparse.Namespace, progress) -> int:
-    facts = installation_facts(config_from_args(args).reconstruction.weights)
+    facts = installation_facts(config_from_args(args).reconstruction.methods["pilong"].weights)
     if args.json:
         print(json.dumps(facts, indent=2))
         return 0

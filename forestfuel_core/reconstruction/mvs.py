@@ -8,7 +8,7 @@ First the heights the scene occupies: a sweep of every frame at 1/8 resolution o
 range around the point the cameras look at; confident estimates that agree between frames
 bound the search. Then, for each frame:
 1. Neighbours: the frames that see its footprint at a useful triangulation angle (a Gaussian
-   preference around `mvs_triangulation_deg`, as in MVSNet's view selection), preferring
+   preference around `triangulation_deg`, as in MVSNet's view selection), preferring
    neighbours on different sides.
 2. Plane sweep over *heights* at full resolution: horizontal ENU planes suit aerial views,
    spaced to move pixels by about one pixel. The cost is zero-mean normalised
@@ -19,9 +19,9 @@ bound the search. Then, for each frame:
    through the best score and its two neighbours places the height between planes; the
    score is the pixel's confidence.
 Across frames:
-3. Geometric consistency: a pixel's point survives when at least `mvs_consistent_views` of
+3. Geometric consistency: a pixel's point survives when at least `consistent_views` of
    the nearby frames' depth maps hold a point it lands on, which projects back within
-   `mvs_reprojection_px` and agrees in depth.
+   `reprojection_px` and agrees in depth.
 4. Fusion: the point becomes the mean of its consistent observations, coloured from its
    frame, with confidence = NCC x the fraction of frames that agree.
 5. Free-space check: a point that several frames spread over the flight see *through*
@@ -45,9 +45,10 @@ import torch.nn.functional as F  # noqa: N812 (the torch convention)
 from PIL import Image, UnidentifiedImageError
 
 from forestfuel_core.acquisition.cameras import CameraTrack, Intrinsics, look_at_point
-from forestfuel_core.config import ReconstructionConfig, check_choice
+from forestfuel_core.config import check_choice
 from forestfuel_core.errors import InputError
 from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.reconstruction.backends import Mvs
 from forestfuel_core.reconstruction.base import Reconstruction
 
 T = TypeVar("T")
@@ -124,28 +125,28 @@ class SceneGeometry:
     roi_radius_m: float
 
 
-def scene_geometry(c2w: np.ndarray, config: ReconstructionConfig) -> SceneGeometry:
+def scene_geometry(c2w: np.ndarray, config: Mvs) -> SceneGeometry:
     """The look-at point of the flight (least-squares meeting of the optical axes); where the
     axes do not meet, the point below the mean camera centre at the lowest camera's height
     minus half the search range."""
     centres, axes = c2w[:, :3, 3], c2w[:, :3, 2]
     hit = look_at_point(centres, axes)
-    half = config.mvs_search_range_m / 2.0
+    half = config.search_range_m / 2.0
     if hit is not None:
         look_at = hit[0]
         horizontal = np.hypot(*(centres[:, :2] - look_at[:2]).T)
-        roi = float(horizontal.max()) if config.mvs_roi_radius_m == 0 else (
-            config.mvs_roi_radius_m if config.mvs_roi_radius_m > 0 else math.inf)
+        roi = float(horizontal.max()) if config.roi_radius_m == 0 else (
+            config.roi_radius_m if config.roi_radius_m > 0 else math.inf)
     else:
         look_at = np.array([*centres[:, :2].mean(axis=0), centres[:, 2].min() - half])
-        roi = config.mvs_roi_radius_m if config.mvs_roi_radius_m > 0 else math.inf
+        roi = config.roi_radius_m if config.roi_radius_m > 0 else math.inf
     z = float(look_at[2])
     return SceneGeometry(look_at, (z - half, z + half), roi)
 
 
 def select_neighbours(c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], ground_z_m: float,
-                      config: ReconstructionConfig) -> list[list[int]]:
-    """For each frame, up to `mvs_neighbours` other frames to match it with.
+                      config: Mvs) -> list[list[int]]:
+    """For each frame, up to `neighbours` other frames to match it with.
 
     Points of the reference's footprint on the plane z = ground_z_m are scored in every other
     frame that sees them: exp(-(angle - preferred)^2 / (2 sigma^2)), sigma = preferred / 2
@@ -154,8 +155,8 @@ def select_neighbours(c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], groun
     counts half, so the neighbours surround the reference where the flight allows.
     """
     n = len(c2w)
-    preferred = config.mvs_triangulation_deg
-    lo, hi = config.mvs_min_triangulation_deg, config.mvs_max_triangulation_deg
+    preferred = config.triangulation_deg
+    lo, hi = config.min_triangulation_deg, config.max_triangulation_deg
     samples = [_footprint(c2w[i], intrinsics[i], ground_z_m) for i in range(n)]
     neighbours = []
     for r in range(n):
@@ -177,7 +178,7 @@ def select_neighbours(c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], groun
                 scores[j] = gain.sum()
         chosen: list[int] = []
         baselines: list[np.ndarray] = []
-        for _ in range(min(config.mvs_neighbours, n - 1)):
+        for _ in range(min(config.neighbours, n - 1)):
             adjusted = scores.copy()
             adjusted[r] = 0.0
             adjusted[chosen] = 0.0
@@ -249,7 +250,7 @@ class _Level:
 
     @classmethod
     def from_images(cls, images: torch.Tensor, intrinsics: tuple[Intrinsics, ...],
-                    c2w: np.ndarray, config: ReconstructionConfig, downscale: int = 1
+                    c2w: np.ndarray, config: Mvs, downscale: int = 1
                     ) -> _Level:
         """(F, H, W, 3) uint8 frames, averaged over `downscale` x `downscale` blocks."""
         rgb = images.float() / 255.0
@@ -257,7 +258,7 @@ class _Level:
             rgb = F.avg_pool2d(rgb.permute(0, 3, 1, 2), downscale, ceil_mode=True)
             rgb = rgb.permute(0, 2, 3, 1).contiguous()
         grey = rgb @ torch.tensor([0.299, 0.587, 0.114], device=rgb.device)
-        return cls(grey, rgb, intrinsics, c2w, config.mvs_window_px, config.mvs_support_gamma)
+        return cls(grey, rgb, intrinsics, c2w, config.window_px, config.support_gamma)
 
     def rays(self, i: int) -> torch.Tensor:
         """(3, H, W) world directions of frame i's pixel centres (unnormalised, z = depth)."""
@@ -480,29 +481,29 @@ def _plane_step_m(level: _Level, r: int, neighbours: list[int], z: float, pixels
 
 
 def height_range(level: _Level, neighbours: list[list[int]], checkers: list[list[int]],
-                 geometry: SceneGeometry, config: ReconstructionConfig) -> tuple[float, float]:
+                 geometry: SceneGeometry, config: Mvs) -> tuple[float, float]:
     """The heights the scene occupies: a low-resolution sweep of every frame over the whole
     search range; the estimates inside the region of interest that score at least
-    `mvs_range_min_ncc` and agree with two other frames give the range (0.5 and 99.5
-    percentiles, widened by `mvs_range_margin_m`)."""
+    `range_min_ncc` and agree with two other frames give the range (0.5 and 99.5
+    percentiles, widened by `range_margin_m`)."""
     z_lo, z_hi = geometry.search_range_m
-    heights, scores = sweep_frames(level, neighbours, (z_lo, z_hi), config.mvs_sweep_step_px)
-    valid = scores >= config.mvs_range_min_ncc
+    heights, scores = sweep_frames(level, neighbours, (z_lo, z_hi), config.sweep_step_px)
+    valid = scores >= config.range_min_ncc
     maps = torch.stack([_points(level, i, heights[i]) for i in range(len(heights))])
     found = []
     for r in range(len(heights)):
         _, agree, _ = _agreement(level, maps, valid, r, checkers[r][:2],
-                                 config.mvs_reprojection_px, 2.0 * config.mvs_depth_tolerance)
+                                 config.reprojection_px, 2.0 * config.depth_tolerance)
         keep = valid[r] & (agree >= 2) & _inside_roi(maps[r], geometry)
         found.append(heights[r][keep])
     found = torch.cat(found)
     if found.numel() < 100:
         raise InputError("the frames do not match each other anywhere in the search range "
                          f"{z_lo:.0f}..{z_hi:.0f} m (no texture, or poses that do not fit the "
-                         "images?)", field="reconstruction.mvs_search_range_m")
+                         "images?)", field="reconstruction.mvs.search_range_m")
     q = torch.quantile(found[:: max(1, found.numel() // 100_000)].float(),
                        torch.tensor([0.005, 0.995], device=found.device))
-    margin = config.mvs_range_margin_m
+    margin = config.range_margin_m
     return max(z_lo, float(q[0]) - margin), min(z_hi, float(q[1]) + margin)
 
 
@@ -580,19 +581,19 @@ class FusedCloud:
 
 
 def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch.Tensor,
-         checkers: list[list[int]], geometry: SceneGeometry, config: ReconstructionConfig,
+         checkers: list[list[int]], geometry: SceneGeometry, config: Mvs,
          on_progress: ProgressCallback) -> FusedCloud:
     """Consistency check against each frame's `checkers`, fusion and free-space check of all
     depth maps (module doc, steps 3 to 5)."""
     n = heights.shape[0]
     device = heights.device
-    valid = scores >= config.mvs_min_ncc
+    valid = scores >= config.min_ncc
     maps = torch.stack([_points(level, i, heights[i]) for i in range(n)])
 
     def consistent(r: int) -> tuple[torch.Tensor, ...]:
         total, agree, depth = _agreement(level, maps, valid, r, checkers[r],
-                                         config.mvs_reprojection_px, config.mvs_depth_tolerance)
-        keep = valid[r] & (agree >= config.mvs_consistent_views)
+                                         config.reprojection_px, config.depth_tolerance)
+        keep = valid[r] & (agree >= config.consistent_views)
         return total / (agree + 1.0)[..., None], keep, agree, depth
 
     fused = torch.empty_like(maps)
@@ -605,7 +606,7 @@ def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch
         nearest[r] = torch.where(keep, depth, torch.full_like(depth, math.inf))
         on_progress(0.5 * (r + 1) / n, f"consistency {r + 1}/{n}")
     nearest = -F.max_pool2d(-nearest[:, None], 3, stride=1, padding=1)[:, 0]
-    witnesses = _spread(n, config.mvs_visibility_frames)
+    witnesses = _spread(n, config.visibility_frames)
 
     def free_space(r: int) -> torch.Tensor:
         """Points of frame r that too many other frames see through (surface behind them)."""
@@ -618,8 +619,8 @@ def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch
             row, col, inside = _pixel_of(level, u, v)
             behind = nearest[j][row, col]
             seen_through += inside & (depth > 0) & torch.isfinite(behind) & (
-                behind > depth * (1.0 + config.mvs_visibility_tolerance))
-        return (kept[r] & (seen_through < config.mvs_visibility_violations)
+                behind > depth * (1.0 + config.visibility_tolerance))
+        return (kept[r] & (seen_through < config.visibility_violations)
                 & _inside_roi(points, geometry))
 
     xyz, rgb, conf, per_frame = [], [], [], []
@@ -633,9 +634,9 @@ def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch
         on_progress(0.5 + 0.5 * (r + 1) / n, f"free-space check {r + 1}/{n}")
     points = np.concatenate(xyz).astype(np.float64)
     colors, confidence = np.concatenate(rgb), np.concatenate(conf).astype(np.float64)
-    if config.mvs_voxel_m > 0 and len(points):
+    if config.voxel_m > 0 and len(points):
         points, colors, confidence = voxel_average(points, colors, confidence,
-                                                   config.mvs_voxel_m)
+                                                   config.voxel_m)
     return FusedCloud(points.astype(np.float32), colors.astype(np.uint8),
                       confidence.astype(np.float32), per_frame)
 
@@ -666,18 +667,18 @@ def voxel_average(xyz: np.ndarray, rgb: np.ndarray, confidence: np.ndarray, voxe
 # --------------------------------------------------------------------------- the backend
 
 
-def choose_device(config: ReconstructionConfig) -> torch.device:
-    """The torch device of `config.mvs_device`; "auto": CUDA when available, else CPU."""
-    name = check_choice(config, "mvs_device")
+def choose_device(config: Mvs) -> torch.device:
+    """The torch device of `config.device`; "auto": CUDA when available, else CPU."""
+    name = check_choice(config, "device", table="reconstruction.mvs")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
         raise InputError("CUDA was asked for but torch sees no GPU",
-                         field="reconstruction.mvs_device")
+                         field="reconstruction.mvs.device")
     return torch.device(name)
 
 
-def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = None,
+def reconstruct_mvs(track: CameraTrack, config: Mvs | None = None,
                     on_progress: ProgressCallback | None = None,
                     images: np.ndarray | None = None) -> Reconstruction:
     """Dense metric ENU cloud of a GES track by known-pose multi-view stereo.
@@ -685,15 +686,15 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
     `images` (F, H, W, 3) uint8 may be given instead of reading the track's frames; their
     size sets the working resolution (intrinsics are scaled to it).
     """
-    config = config or ReconstructionConfig()
+    config = config or Mvs()
     report = on_progress or no_progress
     _check_config(config)
     if len(track) < 2:
         raise InputError("multi-view stereo needs at least 2 frames", track.source)
-    used = _spread(len(track), config.mvs_max_frames)
+    used = _spread(len(track), config.max_frames)
     if images is None:
         report(0.0, "reading frames")
-        images, intrinsics = read_frames(track, config.mvs_max_width_px, used)
+        images, intrinsics = read_frames(track, config.max_width_px, used)
     else:
         images = images[used]
         intrinsics = tuple(track.intrinsics[i].scaled(images.shape[2], images.shape[1])
@@ -705,13 +706,13 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
 
     frames = torch.from_numpy(images).to(device)
     level = _Level.from_images(frames, intrinsics, c2w[used], config)
-    downscale = max(1, min(config.mvs_range_downscale, images.shape[2] // _RANGE_MIN_WIDTH_PX))
+    downscale = max(1, min(config.range_downscale, images.shape[2] // _RANGE_MIN_WIDTH_PX))
     coarse = _Level.from_images(frames, intrinsics, c2w[used], config, downscale)
-    checkers = consistency_frames(c2w[used], neighbours, config.mvs_consistency_frames)
+    checkers = consistency_frames(c2w[used], neighbours, config.consistency_frames)
     with torch.inference_mode():
         report(0.02, "height range")
         z_range = height_range(coarse, neighbours, checkers, geometry, config)
-        heights, scores = sweep_frames(level, neighbours, z_range, config.mvs_sweep_step_px,
+        heights, scores = sweep_frames(level, neighbours, z_range, config.sweep_step_px,
                                        lambda f, m: report(0.05 + 0.8 * f, m))
         cloud = fuse(level, images, heights, scores, checkers, geometry, config,
                      lambda f, m: report(0.85 + 0.15 * f, m))
@@ -732,22 +733,22 @@ def reconstruct_mvs(track: CameraTrack, config: ReconstructionConfig | None = No
               "frame_naming": "image"})
 
 
-def _check_config(config: ReconstructionConfig) -> None:
+def _check_config(config: Mvs) -> None:
     rules = [
-        ("mvs_window_px", config.mvs_window_px >= 3 and config.mvs_window_px % 2 == 1,
+        ("window_px", config.window_px >= 3 and config.window_px % 2 == 1,
          "an odd number >= 3"),
-        ("mvs_range_downscale", config.mvs_range_downscale >= 1, ">= 1"),
-        ("mvs_range_planes", config.mvs_range_planes >= 3, ">= 3"),
-        ("mvs_sweep_step_px", config.mvs_sweep_step_px > 0, "> 0"),
-        ("mvs_neighbours", config.mvs_neighbours >= 1, ">= 1"),
-        ("mvs_max_frames", config.mvs_max_frames >= 0, ">= 0"),
-        ("mvs_search_range_m", config.mvs_search_range_m > 0, "> 0"),
-        ("mvs_consistent_views",
-         0 <= config.mvs_consistent_views <= max(config.mvs_neighbours,
-                                                 config.mvs_consistency_frames),
+        ("range_downscale", config.range_downscale >= 1, ">= 1"),
+        ("range_planes", config.range_planes >= 3, ">= 3"),
+        ("sweep_step_px", config.sweep_step_px > 0, "> 0"),
+        ("neighbours", config.neighbours >= 1, ">= 1"),
+        ("max_frames", config.max_frames >= 0, ">= 0"),
+        ("search_range_m", config.search_range_m > 0, "> 0"),
+        ("consistent_views",
+         0 <= config.consistent_views <= max(config.neighbours,
+                                                 config.consistency_frames),
          "between 0 and the number of frames checking each point"),
     ]
     for name, ok, rule in rules:
         if not ok:
             raise InputError(f"must be {rule}, got {getattr(config, name)!r}",
-                             field=f"reconstruction.{name}")
+                             field=f"reconstruction.mvs.{name}")

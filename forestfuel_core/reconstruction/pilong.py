@@ -28,11 +28,12 @@ import numpy as np
 
 from forestfuel_core.acquisition.cameras import CameraTrack
 from forestfuel_core.atomic import atomic_output_dir
-from forestfuel_core.config import ReconstructionConfig, check_choice
+from forestfuel_core.config import check_choice
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.georef.sim3 import Sim3, umeyama
 from forestfuel_core.io.clouds import CloudChunk, write_ply
 from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.reconstruction.backends import PiLong
 from forestfuel_core.reconstruction.base import Reconstruction
 from forestfuel_core.reconstruction.pi3.chunks import align_overlap, chunk_ranges, home_chunk
 from forestfuel_core.reconstruction.pi3.inference import (
@@ -114,24 +115,24 @@ def anchor_to_track(pred_c2w: np.ndarray, gt_c2w: np.ndarray) -> Sim3:
     return Sim3(scale, rotation, gt_c.mean(axis=0) - scale * rotation @ pred_c.mean(axis=0))
 
 
-def _check_config(config: ReconstructionConfig, track: CameraTrack | None) -> None:
-    check_choice(config, "pilong_mode")
-    if config.pilong_mode == "anchored" and track is None:
+def _check_config(config: PiLong, track: CameraTrack | None) -> None:
+    check_choice(config, "mode", table="reconstruction.pilong")
+    if config.mode == "anchored" and track is None:
         raise InputError("anchored mode needs the GES camera track; use chain mode without "
-                         "one", field="reconstruction.pilong_mode")
-    check_choice(config, "pilong_precision")
-    if not 0.0 < config.pilong_sample_ratio <= 1.0:
-        raise InputError("must be in (0, 1]", field="reconstruction.pilong_sample_ratio")
+                         "one", field="reconstruction.pilong.mode")
+    check_choice(config, "precision", table="reconstruction.pilong")
+    if not 0.0 < config.sample_ratio <= 1.0:
+        raise InputError("must be in (0, 1]", field="reconstruction.pilong.sample_ratio")
     if config.chunk_size < 2 or not 0 < config.chunk_overlap < config.chunk_size:
         raise InputError(f"need chunk_size >= 2 and 0 < chunk_overlap < chunk_size, got "
                          f"{config.chunk_size} and {config.chunk_overlap}",
-                         field="reconstruction.chunk_overlap")
-    if config.pilong_loop_chunk_size < 2:
-        raise InputError("must be at least 2", field="reconstruction.pilong_loop_chunk_size")
+                         field="reconstruction.pilong.chunk_overlap")
+    if config.loop_chunk_size < 2:
+        raise InputError("must be at least 2", field="reconstruction.pilong.loop_chunk_size")
 
 
 def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
-                       config: ReconstructionConfig | None = None,
+                       config: PiLong | None = None,
                        on_progress: ProgressCallback | None = None,
                        model: Pi3 | None = None) -> Reconstruction:
     """Reconstruct a flight's frames (in flight order) with Pi3 in chunks.
@@ -140,21 +141,21 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
     closure), or None. model: a loaded Pi3; by default the configured weights are loaded.
     A CPU run warns (warnings.warn) with its expected duration.
     """
-    config = config or ReconstructionConfig()
+    config = config or PiLong()
     on_progress = on_progress or no_progress
     images = [Path(p) for p in images]
     _check_config(config, track)
     if track is not None and len(track) != len(images):
         raise InputError(f"{len(images)} frames but the camera track has {len(track)}",
                          track.source)
-    size = target_size(*frame_size(images), image_width=config.pilong_image_width)
+    size = target_size(*frame_size(images), image_width=config.image_width)
     chunks = chunk_ranges(len(images), config.chunk_size, config.chunk_overlap)
-    use_loops = (config.pilong_mode == "chain" and config.pilong_loop_closure
+    use_loops = (config.mode == "chain" and config.loop_closure
                  and track is not None)
-    loop_runs = plan_loop_runs(track, chunks, config.pilong_loop_chunk_size // 2) \
+    loop_runs = plan_loop_runs(track, chunks, config.loop_chunk_size // 2) \
         if use_loops else []
 
-    device = select_device(config.pilong_device)
+    device = select_device(config.device)
     weights = "given model"
     if model is None:
         weights_path = resolve_weights_path(config.weights)
@@ -168,7 +169,7 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
     if device.type == "cpu":
         frames_processed = sum(len(frames) for _, ranges in runs for frames in ranges)
         warnings.warn(cpu_time_warning(config.chunk_size, frames_processed, n_runs,
-                                       size[0] * size[1], config.pilong_precision),
+                                       size[0] * size[1], config.precision),
                       RuntimeWarning, stacklevel=2)
 
     started = time.monotonic()
@@ -179,14 +180,14 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
                                              f"({done + 1}/{n_runs})")
             paths = [images[f] for frames in ranges for f in frames]
             frames = load_frames(paths, size)
-            store.save(name, predict(model, frames, device, config.pilong_precision), frames)
+            store.save(name, predict(model, frames, device, config.precision), frames)
         inference_s = time.monotonic() - started
 
         on_progress(0.9, "aligning chunks")
-        info: dict = {"mode": config.pilong_mode, "chunks": chunks, "image_size": list(size),
-                      "device": str(device), "precision": config.pilong_precision,
+        info: dict = {"mode": config.mode, "chunks": chunks, "image_size": list(size),
+                      "device": str(device), "precision": config.precision,
                       "weights": weights, "inference_s": round(inference_s, 1)}
-        if config.pilong_mode == "anchored":
+        if config.mode == "anchored":
             transforms = [anchor_to_track(store.load(f"chunk_{k}", "c2w"),
                                           track.c2w_enu[start:end])
                           for k, (start, end) in enumerate(chunks)]
@@ -195,7 +196,7 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
                 for k, (t, (s, e)) in enumerate(zip(transforms, chunks, strict=True))]
         else:
             transforms = _chain_transforms(store, chunks, loop_runs,
-                                           config.pilong_outlier_refit, info)
+                                           config.outlier_refit, info)
         on_progress(0.95, "merging chunks")
         names = track.frame_names() if track is not None else [p.name for p in images]
         recon = _merge(store, chunks, transforms, config, names, info)
@@ -242,7 +243,7 @@ def _chain_transforms(store: PredictionStore, chunks: list[tuple[int, int]],
 
 
 def _merge(store: PredictionStore, chunks: list[tuple[int, int]], transforms: list[Sim3],
-           config: ReconstructionConfig, frame_names: list[str], info: dict) -> Reconstruction:
+           config: PiLong, frame_names: list[str], info: dict) -> Reconstruction:
     """Each frame's points and pose come from its home chunk (where it is furthest from the
     chunk's ends), so overlaps are not counted twice; points are kept where confidence >=
     coef x the chunk's mean confidence, then sub-sampled with a fixed seed."""
@@ -255,12 +256,12 @@ def _merge(store: PredictionStore, chunks: list[tuple[int, int]], transforms: li
         own = np.flatnonzero(homes[start:end] == k)
         conf = store.load(name, "confidence")
         c2w[start + own] = sim.apply_to_poses(store.load(name, "c2w")[own])
-        threshold = config.pilong_conf_threshold_coef * float(conf.mean())
+        threshold = config.conf_threshold_coef * float(conf.mean())
         own_conf = np.asarray(conf[own]).reshape(-1)
         keep = np.flatnonzero((own_conf >= threshold) & (own_conf > MIN_CONFIDENCE))
-        if config.pilong_sample_ratio < 1.0:
+        if config.sample_ratio < 1.0:
             rng = np.random.default_rng([0, k])
-            count = int(len(keep) * config.pilong_sample_ratio)
+            count = int(len(keep) * config.sample_ratio)
             keep = np.sort(rng.choice(keep, size=count, replace=False))
         points.append(sim.apply(np.asarray(store.load(name, "points")[own]).reshape(-1, 3)[keep])
                       .astype(np.float32))
@@ -271,7 +272,7 @@ def _merge(store: PredictionStore, chunks: list[tuple[int, int]], transforms: li
         raise DegenerateInputError("Pi3 kept no confident point in any chunk")
     return Reconstruction(points=points_all, c2w=c2w, frame_names=frame_names, backend="pilong",
                           colors=np.concatenate(colors), confidence=np.concatenate(confidence),
-                          metric=config.pilong_mode == "anchored", info=info)
+                          metric=config.mode == "anchored", info=info)
 
 
 def write_pilong_folder(recon: Reconstruction, out_dir: str | Path) -> Path:
