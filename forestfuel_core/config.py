@@ -45,6 +45,7 @@ MOVED = {
     "align.outlier_threshold_m": "align.robust.outlier_threshold_m",
     "align.outlier_sigmas": "align.robust.outlier_sigmas",
     "align.min_outlier_threshold_m": "align.robust.min_outlier_threshold_m",
+    "raster.relative_threshold": "raster.relative.threshold",
     "raster.ground_cell_size_m": "raster.ground_filter.cell_size_m (and "
                                  "raster.ground_class.cell_size_m)",
     "raster.ground_max_window_m": "raster.ground_filter.max_window_m",
@@ -142,9 +143,11 @@ class Section:
         self.methods[method] = dataclasses.replace(self.methods[method], **parameters)
 
     def to_dict(self) -> dict[str, Any]:
-        """The section's keys, then one table per method (what TOML and summary.json hold)."""
+        """The section's keys, then a table per method that has parameters (what TOML and
+        summary.json hold)."""
         return {**{key: getattr(self, key) for key in self.own_keys()},
-                **{name: dataclasses.asdict(method) for name, method in self.methods.items()}}
+                **{name: dataclasses.asdict(method) for name, method in self.methods.items()
+                   if dataclasses.fields(method)}}
 
 
 @dataclass
@@ -176,15 +179,12 @@ class RasterConfig(Section):
     interpolated under the canopy (default); "ground_class": the points a LAS/LAZ file
     classifies as ground (class 2), interpolated between them; "lowest": a flat ground at
     the lowest surface cell (paper). Not used for height-normalised clouds."""
-    canopy_threshold: str = choice("absolute", "relative")
-    """"absolute": canopy where CHM >= min_height_m; "relative": normalised height >
-    relative_threshold (paper)."""
+    canopy_threshold: str = step("canopy", "absolute")
+    """Canopy rule: "absolute": canopy where CHM >= min_height_m; "relative": normalised
+    height above a share of its range (paper)."""
     min_height_m: float = 2.0
-    """Absolute rule: the lowest canopy height (the forestry convention of lidR and
-    ForestTools)."""
-    relative_threshold: float = 0.15
-    """Relative rule: the share of the normalised height range above which a cell is canopy
-    (paper: "typically 0.15")."""
+    """The lowest canopy height (the absolute rule; the forestry convention of lidR and
+    ForestTools); holes that reach lower cells fill no higher than their rim."""
     min_relative_density: float = 0.2
     """Cells whose surroundings (1 m radius) hold fewer points than this share of the
     cloud's median are left without data: the sparse rim of an image reconstruction, seen

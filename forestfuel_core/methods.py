@@ -22,6 +22,10 @@ REGISTRY: dict[str, dict[str, str]] = {
         "variable_window": "forestfuel_core.trees.crowns:VariableWindow",
         "tree_cores": "forestfuel_core.trees.crowns:TreeCores",
     },
+    "canopy": {
+        "absolute": "forestfuel_core.canopy.chm:AbsoluteHeight",
+        "relative": "forestfuel_core.canopy.chm:RelativeHeight",
+    },
     "crowns": {
         "watershed": "forestfuel_core.trees.crowns:Watershed",
     },

@@ -62,8 +62,8 @@ WORDING = {
                                        "grid",
     "raster.canopy_threshold": "Canopy rule (relative: the paper's)",
     "raster.min_height_m": "Minimum canopy height (absolute rule)",
-    "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
-                                 "range (relative rule)",
+    "raster.relative.threshold": "Relative rule: canopy threshold as a share of the "
+                                 "normalised height range",
     "raster.min_relative_density": "Leave no-data where the point density is below this share "
                                    "of the cloud's median (0: keep every cell)",
     "raster.fill_holes": "Fill empty CHM cells before segmentation (a hole that reaches the "

@@ -230,9 +230,10 @@ def test_canopy_mask_rules():
     chm = np.array([[0.0, 1.9, 2.0], [10.0, np.nan, 20.0]], dtype=np.float32)
     absolute = canopy_mask(chm, RasterConfig())
     assert absolute.tolist() == [[False, False, True], [True, False, True]]
-    relative = canopy_mask(chm, RasterConfig(canopy_threshold="relative",
-                                             relative_threshold=0.15))
-    assert relative.tolist() == [[False, False, False], [True, False, True]]
+    relative = RasterConfig(canopy_threshold="relative")
+    assert canopy_mask(chm, relative).tolist() == [[False, False, False], [True, False, True]]
+    relative.tune("relative", threshold=0.5)
+    assert canopy_mask(chm, relative).tolist() == [[False, False, False], [False, False, True]]
     with pytest.raises(InputError, match="raster.canopy_threshold"):
         canopy_mask(chm, RasterConfig(canopy_threshold="median"))
 

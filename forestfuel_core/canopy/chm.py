@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pyproj
@@ -77,13 +77,44 @@ def fill_chm(chm_m: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.
     return fill_holes(chm_m, config.fill_max_distance_m / cell_size_m, config.min_height_m)
 
 
+class CanopyRule(Protocol):
+    """The `raster.canopy_threshold` step."""
+
+    def canopy(self, chm_m: np.ndarray, min_height_m: float) -> np.ndarray:
+        """Canopy cells (bool) of a CHM (metres, NaN = no data); `min_height_m` is the
+        section's lowest canopy height."""
+        ...
+
+
+@dataclass(frozen=True)
+class AbsoluteHeight:
+    """Canopy where the CHM reaches `raster.min_height_m` (the forestry convention of lidR
+    and ForestTools)."""
+
+    def canopy(self, chm_m: np.ndarray, min_height_m: float) -> np.ndarray:
+        valid = np.isfinite(chm_m)
+        return valid & (np.where(valid, chm_m, -np.inf) >= min_height_m)
+
+
+@dataclass(frozen=True)
+class RelativeHeight:
+    """The paper's rule: canopy where the normalised height `(h - min) / (max - min)`
+    exceeds a share of the range (`normalized_height`)."""
+
+    threshold: float = 0.15
+    """The share of the normalised height range above which a cell is canopy (paper:
+    "typically 0.15")."""
+
+    def canopy(self, chm_m: np.ndarray, min_height_m: float) -> np.ndarray:
+        return np.isfinite(chm_m) & (normalized_height(chm_m) > self.threshold)
+
+
 def canopy_mask(chm_m: np.ndarray, config: RasterConfig) -> np.ndarray:
-    """Canopy cells of a CHM: `chm >= min_height_m` (absolute, default) or, as the paper does,
-    normalised height `(h - min) / (max - min) > relative_threshold` (relative)."""
-    valid = np.isfinite(chm_m)
-    if check_choice(config, "canopy_threshold") == "absolute":
-        return valid & (np.where(valid, chm_m, -np.inf) >= config.min_height_m)
-    return valid & (normalized_height(chm_m) > config.relative_threshold)
+    """Canopy cells of a CHM by the canopy rule `config` names: `chm >= min_height_m`
+    ("absolute", default) or, as the paper does, normalised height > a threshold
+    ("relative")."""
+    rule: CanopyRule = config.chosen("canopy_threshold")
+    return rule.canopy(chm_m, config.min_height_m)
 
 
 def normalized_height(height_m: np.ndarray) -> np.ndarray:
