@@ -139,8 +139,10 @@ class Section:
         return self.methods[check_choice(self, key)]
 
     def tune(self, method: str, **parameters: Any) -> None:
-        """Set parameters of `method` (as a preset does)."""
-        self.methods[method] = dataclasses.replace(self.methods[method], **parameters)
+        """Set parameters of `method` (as a preset does). The section gets a new `methods`
+        dict, so a copy made with `dataclasses.replace` keeps its own."""
+        self.methods = {**self.methods,
+                        method: dataclasses.replace(self.methods[method], **parameters)}
 
     def to_dict(self) -> dict[str, Any]:
         """The section's keys, then a table per method that has parameters (what TOML and
@@ -323,7 +325,8 @@ def _apply(section: Section, section_name: str, values: dict[str, Any],
             if not isinstance(value, dict):
                 raise InputError(f"expected a table of the {key} method's parameters, got "
                                  f"{value!r}", path, dotted)
-            section.methods[key] = _replaced(section.methods[key], value, path, dotted)
+            section.methods = {**section.methods,
+                               key: _replaced(section.methods[key], value, path, dotted)}
         elif key in section.own_keys():
             setattr(section, key, _typed(value, type(getattr(section, key)), path, dotted))
             check_choice(section, key, path)

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -135,3 +136,10 @@ def test_shipped_config_files_match_the_presets(name):
     shipped = Path(__file__).parents[1] / "resources" / "config" / f"{name}.toml"
     assert shipped.read_text() == dump_config(preset(name))
     assert load_config(shipped) == preset(name)
+
+
+def test_tuning_a_copy_leaves_the_original_alone():
+    original = preset("default").segmentation
+    copy = dataclasses.replace(original)
+    copy.tune("watershed", halo_m=0.0)
+    assert copy.chosen("crowns").halo_m == 0.0 and original.chosen("crowns").halo_m == 20.0
