@@ -397,16 +397,18 @@ def _section_name(section: Any) -> str:
 def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
     """Every parameter of `config`: {section: {key: {"value", "choices", "doc", "step",
     "method"}}}, with the choices of the text parameters that take one of a few (else None)
-    and the documentation written under each field. A section's own keys come first
-    ("step": the step a key chooses the method of, else None; "method": None), then each
-    method's parameters as "method.key" with "step" (the section key that chooses it) and
-    "method" (its name), so that a program can show only the chosen method's parameters.
-    What `forestfuel config --describe` prints and the QGIS plugin builds its parameters
-    from."""
+    and the documentation written under each field. A section's own keys come first; then
+    each method's parameters as "method.key". "step" is the section key that chooses a
+    method: on a method's parameter, the key that chooses its method ("method" is that
+    method's name); on the choosing key itself, its own name; None (and "method" None) on
+    the other keys. So a program shows a method's parameters only where
+    `section[entry["step"]]["value"] == entry["method"]`. What `forestfuel config
+    --describe` prints and the QGIS plugin builds its parameters from."""
     described: dict[str, dict[str, dict[str, Any]]] = {}
     for section_name, section in config.sections().items():
         steps = section.steps()
-        table = {key: _described(section, key, steps.get(key), None) for key in section.own_keys()}
+        table = {key: _described(section, key, key if key in steps else None, None)
+                 for key in section.own_keys()}
         for key, step_name in steps.items():
             for method in method_names(step_name):
                 parameters = section.methods[method]

@@ -79,6 +79,11 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
         "value": 0.07, "choices": None, "step": "treetops", "method": "variable_window",
         "doc": segmentation["variable_window.slope"]["doc"]}
     assert segmentation["min_tree_height_m"]["method"] is None
+    assert segmentation["min_tree_height_m"]["step"] is None
+    align = printed["sections"]["align"]
+    assert align["estimator"]["step"] == "estimator"
+    assert align["robust.outlier_sigmas"]["step"] == "estimator"
+    assert align["robust.outlier_sigmas"]["method"] == "robust"
 
 
 def flat(table: dict) -> dict:
