@@ -17,7 +17,7 @@ import logging
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -364,4 +364,4 @@ def _crs_name(crs: pyproj.CRS) -> str:
 
 def _tags(config: Config) -> dict[str, str]:
     return {"FORESTFUEL_VERSION": __version__, "FORESTFUEL_PRESET": config.preset,
-            "FORESTFUEL_RASTER_PARAMETERS": json.dumps(asdict(config.raster), sort_keys=True)}
+            "FORESTFUEL_RASTER_PARAMETERS": json.dumps(config.raster.to_dict(), sort_keys=True)}

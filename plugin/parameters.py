@@ -35,11 +35,14 @@ UNITS = {"_m": "m", "_m2": "m²", "_deg": "°", "_kg": "kg", "_s": "s", "_px": "
 """Key suffix -> unit shown in the parameter's description."""
 
 WORDING = {
-    "align.robust": "Robust alignment: down-weight and reject outlier frames "
-                    "(off: plain Umeyama, as in the paper)",
-    "align.outlier_threshold_m": "Outlier residual threshold (0: chosen from the residuals)",
-    "align.outlier_sigmas": "Outlier rule: reject beyond this many robust σ of the residuals",
-    "align.min_outlier_threshold_m": "Outlier rule: never reject a frame with a residual below",
+    "align.estimator": "Sim3 estimator (umeyama: plain least squares on every frame, as in "
+                       "the paper)",
+    "align.robust.outlier_threshold_m": "Robust: outlier residual threshold (0: chosen from "
+                                        "the residuals)",
+    "align.robust.outlier_sigmas": "Robust: reject beyond this many robust σ of the "
+                                   "residuals",
+    "align.robust.min_outlier_threshold_m": "Robust: never reject a frame with a residual "
+                                            "below",
     "align.crs": "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone, "
                  "or a metric cloud's own)",
     "raster.cell_size_m": "Raster cell size",
@@ -47,41 +50,48 @@ WORDING = {
     "raster.leveling": "Levelling of the cloud before projection (pca: the paper's)",
     "raster.terrain": "Terrain model (ground_class: the LAS file's ground points; lowest: flat "
                       "ground at the lowest cell, the paper's)",
-    "raster.ground_cell_size_m": "Ground filter: cell size of the lowest-point grid",
-    "raster.ground_max_window_m": "Ground filter: largest window (wider than any canopy gap "
-                                  "with no ground seen)",
-    "raster.ground_slope": "Ground filter: terrain slope tolerated (m per m)",
-    "raster.ground_initial_distance_m": "Ground filter: height above the opened surface that "
-                                        "ends ground, smallest window",
-    "raster.ground_max_distance_m": "Ground filter: largest such height",
-    "raster.ground_low_outlier_m": "Ground filter: drop a lowest point this far below all its "
-                                   "neighbours' (0: keep every cell)",
+    "raster.ground_filter.cell_size_m": "Ground filter: cell size of the lowest-point grid",
+    "raster.ground_filter.max_window_m": "Ground filter: largest window (wider than any "
+                                         "canopy gap with no ground seen)",
+    "raster.ground_filter.slope": "Ground filter: terrain slope tolerated (m per m)",
+    "raster.ground_filter.initial_distance_m": "Ground filter: height above the opened "
+                                               "surface that ends ground, smallest window",
+    "raster.ground_filter.max_distance_m": "Ground filter: largest such height",
+    "raster.ground_filter.low_outlier_m": "Ground filter: drop a lowest point this far below "
+                                          "all its neighbours' (0: keep every cell)",
+    "raster.ground_class.cell_size_m": "Ground class: cell size of the lowest ground-point "
+                                       "grid",
     "raster.canopy_threshold": "Canopy rule (relative: the paper's)",
     "raster.min_height_m": "Minimum canopy height (absolute rule)",
-    "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
-                                 "range (relative rule)",
+    "raster.relative.threshold": "Relative rule: canopy threshold as a share of the "
+                                 "normalised height range",
     "raster.min_relative_density": "Leave no-data where the point density is below this share "
                                    "of the cloud's median (0: keep every cell)",
     "raster.fill_holes": "Fill empty CHM cells before segmentation (a hole that reaches the "
                          "ground fills at ground level)",
     "raster.fill_max_distance_m": "Leave no-data where the nearest point is farther than",
-    "segmentation.method": "Segmentation method (core_watershed: the paper's)",
+    "segmentation.treetops": "Treetop detector (tree_cores: the paper's)",
+    "segmentation.crowns": "Crown grower",
     "segmentation.min_tree_height_m": "Minimum tree height",
-    "segmentation.core_alpha": "Tree core threshold α: cores are h > μ + α·σ (paper method)",
-    "segmentation.window_slope": "Treetop window growth with height: radius = slope × h + "
-                                 "intercept (m per m)",
-    "segmentation.window_intercept_m": "Treetop window radius at zero height",
-    "segmentation.window_max_radius_m": "Largest treetop window radius",
     "segmentation.smoothing_sigma_m": "Gaussian smoothing σ of the CHM before the treetop "
                                       "search",
-    "segmentation.watershed_halo_m": "Watershed tile overlap (0: one flood of the whole "
+    "segmentation.variable_window.slope": "Variable window: treetop window growth with "
+                                          "height, radius = slope × h + intercept (m per m)",
+    "segmentation.variable_window.intercept_m": "Variable window: treetop window radius at "
+                                                "zero height",
+    "segmentation.variable_window.max_radius_m": "Variable window: largest treetop window "
+                                                 "radius",
+    "segmentation.tree_cores.alpha": "Tree cores: threshold α, cores are h > μ + α·σ (the "
+                                     "paper's method)",
+    "segmentation.watershed.halo_m": "Watershed tile overlap (0: one flood of the whole "
                                      "raster)",
     "fuel.species_rule": "Species rule (height_stats: the paper's)",
-    "fuel.conifer_apex_slope_min": "Crown shape rule: conifer when the crown falls off from "
-                                   "its top by at least (m per m)",
-    "fuel.conifer_mean_ratio": "Height rule: conifer when mean crown height exceeds this "
-                               "share of its maximum",
-    "fuel.conifer_std_max_m": "Height rule: … and its height standard deviation is below (δ)",
+    "fuel.crown_shape.min_apex_slope": "Crown shape rule: conifer when the crown falls off "
+                                       "from its top by at least (m per m)",
+    "fuel.height_stats.mean_ratio": "Height rule: conifer when mean crown height exceeds "
+                                    "this share of its maximum",
+    "fuel.height_stats.max_std_m": "Height rule: … and its height standard deviation is "
+                                   "below (δ)",
     "fuel.lai_broadleaf": "Leaf area index, broadleaf (m²/m²)",
     "fuel.lai_conifer": "Leaf area index, conifer (m²/m²)",
     "fuel.rho_broadleaf": "Fuel coefficient ρ, broadleaf (kg per m² of leaf area)",
@@ -92,59 +102,59 @@ WORDING = {
     "fuel.boreal_latitude_deg": "Boreal from |latitude|",
     "fuel.tropical_latitude_deg": "Tropical below |latitude|",
     "reconstruction.backend": "Reconstruction backend",
-    "reconstruction.weights": "Pi3 weights file, model.safetensors (empty: the user cache)",
-    "reconstruction.chunk_size": "Pi-Long chunk length (frames)",
-    "reconstruction.chunk_overlap": "Pi-Long chunk overlap (frames)",
-    "reconstruction.pilong_mode": "Pi-Long chunk alignment (chain: the paper's)",
-    "reconstruction.pilong_image_width": "Pi-Long: frame width fed to Pi3 (px)",
-    "reconstruction.pilong_loop_closure": "Pi-Long chain mode: close loops between revisits",
-    "reconstruction.pilong_loop_chunk_size": "Pi-Long: frames taken around each end of a loop "
+    "reconstruction.pilong.weights": "Pi3 weights file, model.safetensors (empty: the user cache)",
+    "reconstruction.pilong.chunk_size": "Pi-Long chunk length (frames)",
+    "reconstruction.pilong.chunk_overlap": "Pi-Long chunk overlap (frames)",
+    "reconstruction.pilong.mode": "Pi-Long chunk alignment (chain: the paper's)",
+    "reconstruction.pilong.image_width": "Pi-Long: frame width fed to Pi3 (px)",
+    "reconstruction.pilong.loop_closure": "Pi-Long chain mode: close loops between revisits",
+    "reconstruction.pilong.loop_chunk_size": "Pi-Long: frames taken around each end of a loop "
                                              "pair",
-    "reconstruction.pilong_outlier_refit": "Pi-Long: refit chunk alignments without outlier "
+    "reconstruction.pilong.outlier_refit": "Pi-Long: refit chunk alignments without outlier "
                                            "pixels (off: the paper's)",
-    "reconstruction.pilong_conf_threshold_coef": "Pi-Long: keep points with confidence ≥ this "
+    "reconstruction.pilong.conf_threshold_coef": "Pi-Long: keep points with confidence ≥ this "
                                                  "× the chunk's mean",
-    "reconstruction.pilong_sample_ratio": "Pi-Long: share of the confident points kept",
-    "reconstruction.pilong_precision": "Pi3 trunk precision",
-    "reconstruction.pilong_device": "Torch device (auto: CUDA when available, else CPU)",
-    "reconstruction.mvs_max_width_px": "MVS: downscale frames wider than",
-    "reconstruction.mvs_max_frames":
+    "reconstruction.pilong.sample_ratio": "Pi-Long: share of the confident points kept",
+    "reconstruction.pilong.precision": "Pi3 trunk precision",
+    "reconstruction.pilong.device": "Torch device (auto: CUDA when available, else CPU)",
+    "reconstruction.mvs.max_width_px": "MVS: downscale frames wider than",
+    "reconstruction.mvs.max_frames":
         "MVS: frames that get a depth map, spread over the flight (0: all)",
-    "reconstruction.mvs_neighbours": "MVS: source frames matched against each reference frame",
-    "reconstruction.mvs_triangulation_deg":
+    "reconstruction.mvs.neighbours": "MVS: source frames matched against each reference frame",
+    "reconstruction.mvs.triangulation_deg":
         "MVS: preferred angle between reference and neighbour rays",
-    "reconstruction.mvs_min_triangulation_deg":
+    "reconstruction.mvs.min_triangulation_deg":
         "MVS: smallest angle between reference and neighbour rays",
-    "reconstruction.mvs_max_triangulation_deg":
+    "reconstruction.mvs.max_triangulation_deg":
         "MVS: largest angle between reference and neighbour rays",
-    "reconstruction.mvs_window_px": "MVS: side of the NCC matching window (odd)",
-    "reconstruction.mvs_support_gamma":
+    "reconstruction.mvs.window_px": "MVS: side of the NCC matching window (odd)",
+    "reconstruction.mvs.support_gamma":
         "MVS: colour difference (0..1) at which a window pixel's weight falls to 1/e",
-    "reconstruction.mvs_search_range_m": "MVS: height range searched around the look-at point",
-    "reconstruction.mvs_range_downscale":
+    "reconstruction.mvs.search_range_m": "MVS: height range searched around the look-at point",
+    "reconstruction.mvs.range_downscale":
         "MVS: resolution divisor of the coarse height-range sweep",
-    "reconstruction.mvs_range_planes": "MVS: planes of the coarse height-range sweep",
-    "reconstruction.mvs_range_min_ncc": "MVS: score a coarse estimate needs to bound the sweep",
-    "reconstruction.mvs_range_margin_m": "MVS: margin added to the coarse height range",
-    "reconstruction.mvs_sweep_step_px": "MVS: plane spacing of the full sweep, as parallax",
-    "reconstruction.mvs_min_ncc": "MVS: drop pixels whose best NCC score (-1..1) is lower",
-    "reconstruction.mvs_consistency_frames": "MVS: frames whose depth maps check each point",
-    "reconstruction.mvs_consistent_views": "MVS: depth maps that must agree to keep a point",
-    "reconstruction.mvs_reprojection_px":
+    "reconstruction.mvs.range_planes": "MVS: planes of the coarse height-range sweep",
+    "reconstruction.mvs.range_min_ncc": "MVS: score a coarse estimate needs to bound the sweep",
+    "reconstruction.mvs.range_margin_m": "MVS: margin added to the coarse height range",
+    "reconstruction.mvs.sweep_step_px": "MVS: plane spacing of the full sweep, as parallax",
+    "reconstruction.mvs.min_ncc": "MVS: drop pixels whose best NCC score (-1..1) is lower",
+    "reconstruction.mvs.consistency_frames": "MVS: frames whose depth maps check each point",
+    "reconstruction.mvs.consistent_views": "MVS: depth maps that must agree to keep a point",
+    "reconstruction.mvs.reprojection_px":
         "MVS: reprojection error allowed in the consistency check",
-    "reconstruction.mvs_depth_tolerance":
+    "reconstruction.mvs.depth_tolerance":
         "MVS: relative depth difference allowed in the consistency check",
-    "reconstruction.mvs_visibility_frames":
+    "reconstruction.mvs.visibility_frames":
         "MVS: frames that check each point for free-space violations",
-    "reconstruction.mvs_visibility_violations":
+    "reconstruction.mvs.visibility_violations":
         "MVS: drop a point seen through by this many frames",
-    "reconstruction.mvs_visibility_tolerance":
+    "reconstruction.mvs.visibility_tolerance":
         "MVS: relative depth by which a violating surface lies behind",
-    "reconstruction.mvs_roi_radius_m":
+    "reconstruction.mvs.roi_radius_m":
         "MVS: keep points within this distance of the look-at point "
         "(0: the orbit radius; negative: all)",
-    "reconstruction.mvs_voxel_m": "MVS: voxel size for averaging fused points (0: no thinning)",
-    "reconstruction.mvs_device": "MVS: torch device (auto: CUDA when available)",
+    "reconstruction.mvs.voxel_m": "MVS: voxel size for averaging fused points (0: no thinning)",
+    "reconstruction.mvs.device": "MVS: torch device (auto: CUDA when available)",
 }
 """Wording of the engine's configuration keys; a key missing here is named after itself."""
 
@@ -162,7 +172,7 @@ class ConfigParameter:
 
     @property
     def name(self) -> str:
-        return f"{self.section}_{self.key}".upper()
+        return f"{self.section}_{self.key}".replace(".", "_").upper()
 
     @property
     def dotted(self) -> str:
@@ -174,7 +184,8 @@ class ConfigParameter:
         return self.key == "crs" and isinstance(self.default, str)
 
     def description(self) -> str:
-        text = WORDING.get(self.dotted, self.key.replace("_", " ").capitalize())
+        text = WORDING.get(self.dotted, self.key.replace("_", " ").replace(".", ": ")
+                           .capitalize())
         unit = next((unit for suffix, unit in UNITS.items() if self.key.endswith(suffix)), None)
         return f"{text} ({unit})" if unit else text
 
@@ -251,18 +262,20 @@ def preset_and_file_parameters() -> list[QgsProcessingParameterDefinition]:
     return [preset, config_file]
 
 
-def toml_text(document: dict[str, Any]) -> str:
-    """`document` (top-level scalars and one level of tables of scalars or lists) as TOML.
+def toml_text(document: dict[str, Any], table: str = "") -> str:
+    """`document` (scalars, lists and tables of them, such as the engine's method tables
+    `[segmentation.variable_window]`) as TOML; `table` is the name of the table it is.
 
     QGIS's Python has no TOML writer, and the engine's configuration needs nothing more.
     """
     lines = [f"{key} = {_toml_value(value)}" for key, value in document.items()
              if not isinstance(value, dict)]
-    for section, table in document.items():
-        if isinstance(table, dict):
-            lines.append(f"\n[{section}]")
-            lines.extend(f"{key} = {_toml_value(value)}" for key, value in table.items())
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n" if lines else ""
+    for key, value in document.items():
+        if isinstance(value, dict):
+            name = f"{table}.{key}" if table else key
+            text += f"\n[{name}]\n" + toml_text(value, name)
+    return text
 
 
 def _toml_value(value: Any) -> str:

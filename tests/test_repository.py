@@ -3,15 +3,13 @@ version."""
 
 from __future__ import annotations
 
-import dataclasses
+import importlib.util
 import re
 import tomllib
 import unicodedata
 from pathlib import Path
 
 import pytest
-
-from forestfuel_core.config import Config
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -75,19 +73,14 @@ def test_links_between_the_documents_exist(doc):
 
 
 def test_method_documents_every_parameter():
-    """docs/method.md#constants has a row per configuration key, under its section."""
+    """docs/method.md#constants is what scripts/constants_table.py writes from the engine's
+    own parameter list: every key, its default, the paper's value and its description."""
+    spec = importlib.util.spec_from_file_location("constants_table",
+                                                  ROOT / "scripts" / "constants_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
     text = (DOCS / "method.md").read_text(encoding="utf-8")
-    constants = text[text.index("\n## Constants\n") :]
-    tables = dict(re.findall(r"\n### (\w+)\n(.*?)(?=\n### |\Z)", constants, re.S))
-    config = Config()
-    undocumented = [
-        f"{section.name}.{key.name}"
-        for section in dataclasses.fields(config)
-        if dataclasses.is_dataclass(getattr(config, section.name))
-        for key in dataclasses.fields(getattr(config, section.name))
-        if f"| `{key.name}` |" not in tables.get(section.name, "")
-    ]
-    assert not undocumented
+    assert module.updated(text) == text, "run: python scripts/constants_table.py"
 
 
 def test_version_stands_in_forestfuel_core_only():

@@ -16,7 +16,7 @@ import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pyproj
@@ -31,7 +31,7 @@ from forestfuel_core.canopy.rasterize import (
     scan_cloud,
     sparse_cells,
 )
-from forestfuel_core.canopy.terrain import classified_terrain, terrain_model
+from forestfuel_core.canopy.terrain import SurfaceCells, TerrainModel
 from forestfuel_core.config import RasterConfig, check_choice
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import projected_crs
@@ -85,13 +85,44 @@ def fill_chm(chm_m: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.
     return fill_holes(chm_m, config.fill_max_distance_m / cell_size_m, config.min_height_m)
 
 
+class CanopyRule(Protocol):
+    """The `raster.canopy_threshold` step."""
+
+    def canopy(self, chm_m: np.ndarray, min_height_m: float) -> np.ndarray:
+        """Canopy cells (bool) of a CHM (metres, NaN = no data); `min_height_m` is the
+        section's lowest canopy height."""
+        ...
+
+
+@dataclass(frozen=True)
+class AbsoluteHeight:
+    """Canopy where the CHM reaches `raster.min_height_m` (the forestry convention of lidR
+    and ForestTools)."""
+
+    def canopy(self, chm_m: np.ndarray, min_height_m: float) -> np.ndarray:
+        valid = np.isfinite(chm_m)
+        return valid & (np.where(valid, chm_m, -np.inf) >= min_height_m)
+
+
+@dataclass(frozen=True)
+class RelativeHeight:
+    """The paper's rule: canopy where the normalised height `(h - min) / (max - min)`
+    exceeds a share of the range (`normalized_height`)."""
+
+    threshold: float = 0.15
+    """The share of the normalised height range above which a cell is canopy (paper:
+    "typically 0.15")."""
+
+    def canopy(self, chm_m: np.ndarray, min_height_m: float) -> np.ndarray:
+        return np.isfinite(chm_m) & (normalized_height(chm_m) > self.threshold)
+
+
 def canopy_mask(chm_m: np.ndarray, config: RasterConfig) -> np.ndarray:
-    """Canopy cells of a CHM: `chm >= min_height_m` (absolute, default) or, as the paper does,
-    normalised height `(h - min) / (max - min) > relative_threshold` (relative)."""
-    valid = np.isfinite(chm_m)
-    if check_choice(config, "canopy_threshold") == "absolute":
-        return valid & (np.where(valid, chm_m, -np.inf) >= config.min_height_m)
-    return valid & (normalized_height(chm_m) > config.relative_threshold)
+    """Canopy cells of a CHM by the canopy rule `config` names: `chm >= min_height_m`
+    ("absolute", default) or, as the paper does, normalised height > a threshold
+    ("relative")."""
+    rule: CanopyRule = config.chosen("canopy_threshold")
+    return rule.canopy(chm_m, config.min_height_m)
 
 
 def normalized_height(height_m: np.ndarray) -> np.ndarray:
@@ -133,13 +164,14 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     `chunks` is called once or twice (a bounds pass is skipped when `bounds` come from a file
     header and no PCA levelling is asked for). `crs` must be projected, in metres.
     `ground_chunks` yields the points classified as ground (LAS class 2): needed, and read
-    once, when `config.terrain` is "ground_class".
+    once, when the terrain model `uses_ground_class` ("ground_class").
     """
     on_progress = on_progress or no_progress
     _check_config(config)
     _check_projected(crs)
     pca = config.leveling == "pca"
-    classified = config.terrain == "ground_class" and not config.height_normalized
+    model: TerrainModel = config.chosen("terrain")
+    classified = model.uses_ground_class and not config.height_normalized
     if classified and ground_chunks is None:
         raise InputError("terrain \"ground_class\" needs a LAS/LAZ cloud with ground-classified "
                          "points (this cloud has no classification)", field="raster.terrain")
@@ -169,15 +201,14 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64
         terrain = np.zeros(grid.shape, dtype=np.float32)
-    elif config.terrain == "lowest":
-        terrain = np.full(grid.shape, float(np.nanmin(surface)))
-    elif classified:
-        on_progress(0.75, "ground-classified points")
-        ground = rasterize_points(ground_chunks, grid, level)
-        info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
-        terrain = classified_terrain(ground.z_min, grid.cell_size_m, config)
     else:
-        terrain = terrain_model(points.z_min, grid.cell_size_m, config)
+        ground_lowest = None
+        if classified:
+            on_progress(0.75, "ground-classified points")
+            ground = rasterize_points(ground_chunks, grid, level)
+            info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
+            ground_lowest = ground.z_min
+        terrain = model.dtm(SurfaceCells(surface, points.z_min, ground_lowest), grid.cell_size_m)
     chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
     if config.fill_holes:
         on_progress(0.9, "filling holes")
@@ -214,10 +245,9 @@ def _check_projected(crs: pyproj.CRS | None) -> None:
 def _check_config(config: RasterConfig) -> None:
     for name in ("leveling", "terrain", "canopy_threshold"):
         check_choice(config, name)
-    for name in ("cell_size_m", "ground_cell_size_m", "ground_max_window_m"):
-        if not getattr(config, name) > 0:
-            raise InputError(f"must be positive, got {getattr(config, name)}",
-                             field=f"raster.{name}")
+    if not config.cell_size_m > 0:
+        raise InputError(f"must be positive, got {config.cell_size_m}",
+                         field="raster.cell_size_m")
 
 
 CANOPY_LAYERS = {
