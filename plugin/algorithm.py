@@ -37,6 +37,7 @@ from .parameters import (
     toml_text,
 )
 from .runner import StageProgress, run_engine
+from .settings import engine_command
 from .styles import StyleLoader, icon_path
 
 PAPER = ("Wu, Gao, Sun, Xu, Sun, Xu, Chen et al.: Rapid Forest Fuel Load Estimation via "
@@ -182,8 +183,6 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
             self.addOutput(QgsProcessingOutputNumber(value.output, value.description))
 
     def processAlgorithm(self, parameters: dict, context: QgsProcessingContext, feedback):
-        from .provider import engine_command  # the provider's settings pick the engine
-
         try:
             command = engine_command()
         except EngineError as exc:

@@ -7,17 +7,11 @@ from qgis.core import Qgis, QgsMessageLog, QgsProcessingProvider
 from qgis.PyQt.QtGui import QIcon
 
 from .algorithms import ALGORITHMS
-from .engine import EngineError, engine_config, find_engine
-from .styles import PLUGIN_DIR, icon_path
+from .engine import EngineError, engine_config
+from .settings import ENGINE_SETTING, engine_command
+from .styles import icon_path
 
-ENGINE_SETTING = "FORESTFUEL_ENGINE"
 LOG_TAG = "ForestFuel"
-
-
-def engine_command() -> list[str]:
-    """The command that runs the engine, as the provider settings say (EngineNotFoundError if
-    there is none)."""
-    return find_engine(ProcessingConfig.getSetting(ENGINE_SETTING) or "", PLUGIN_DIR)
 
 
 class ForestFuelProvider(QgsProcessingProvider):

@@ -113,7 +113,7 @@ def engine_setting(qgis_processing, engine_executable):
     from processing.core.ProcessingConfig import ProcessingConfig
     from qgis.core import QgsSettings
 
-    from plugin.provider import ENGINE_SETTING
+    from plugin.settings import ENGINE_SETTING
 
     def set_engine(value: str) -> None:
         if ENGINE_SETTING in ProcessingConfig.settings:
