@@ -22,9 +22,12 @@ from forestfuel_core.errors import InputError
 PRESETS = ("default", "paper")
 
 
-def choice(default: str, *others: str) -> Any:
-    """A text parameter that takes one of a few values: `default`, then the others."""
-    return field(default=default, metadata={"choices": (default, *others)})
+def choice(default: tuple[str, str], *others: tuple[str, str]) -> Any:
+    """A text parameter that takes one of a few values, each given as (value, label): the
+    default first. The label is what a dialog shows for the value (`config --describe`)."""
+    options = (default, *others)
+    return field(default=default[0], metadata={"choices": tuple(value for value, _ in options),
+                                               "labels": dict(options)})
 
 
 @dataclass
@@ -54,10 +57,13 @@ class RasterConfig:
     """Raster cell size; 0.25 m suits photogrammetric clouds, 0.5 m airborne LiDAR."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
-    leveling: str = choice("none", "pca")
+    leveling: str = choice(("none", "None: trust the georeferenced up axis"),
+                            ("pca", "Plane of the least principal axis (paper)"))
     """"pca" subtracts the plane normal to the cloud's least principal axis from z (paper);
     "none" trusts the georeferenced up axis."""
-    terrain: str = choice("ground_filter", "ground_class", "lowest")
+    terrain: str = choice(("ground_filter", "Ground filter on the lowest points"),
+                           ("ground_class", "Ground points of the LAS file (class 2)"),
+                           ("lowest", "Flat ground at the lowest cell (paper)"))
     """"ground_filter": progressive morphological filter on the lowest points, interpolated
     under the canopy (default); "ground_class": the points a LAS/LAZ file classifies as
     ground (class 2), interpolated between them; "lowest": a flat ground at the lowest
@@ -75,7 +81,8 @@ class RasterConfig:
     ground_low_outlier_m: float = 1.0
     """A cell whose lowest point is this far below the lowest point of each neighbouring
     cell holds a stray point, not terrain (0 keeps every cell)."""
-    canopy_threshold: str = choice("absolute", "relative")
+    canopy_threshold: str = choice(("absolute", "Absolute: CHM at least the minimum height"),
+                                    ("relative", "Relative: share of the height range (paper)"))
     """"absolute": canopy where CHM >= min_height_m; "relative": normalised height >
     relative_threshold (paper)."""
     min_height_m: float = 2.0
@@ -100,7 +107,8 @@ class RasterConfig:
 class SegmentationConfig:
     """Tree crowns (method.md section 5)."""
 
-    method: str = choice("variable_window", "core_watershed")
+    method: str = choice(("variable_window", "Variable-window treetops, watershed"),
+                         ("core_watershed", "Tree cores and two-stage watershed (paper)"))
     """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
     min_tree_height_m: float = 2.0
     """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
@@ -127,7 +135,8 @@ class SegmentationConfig:
 class FuelConfig:
     """Species, LAI and fuel load (method.md section 6)."""
 
-    species_rule: str = choice("crown_shape", "height_stats")
+    species_rule: str = choice(("crown_shape", "Crown shape: a pointed apex is a conifer"),
+                                ("height_stats", "Crown height statistics (paper)"))
     """"crown_shape" (default: sharp apex = conifer) or "height_stats" (paper)."""
     conifer_apex_slope_min: float = 1.0
     """crown_shape: conifer when the crown falls off from its top by at least this many
@@ -161,7 +170,9 @@ class FuelConfig:
 class ReconstructionConfig:
     """Which backend makes the cloud, and its settings."""
 
-    backend: str = choice("auto", "mvs", "pilong")
+    backend: str = choice(("auto", "Automatic: Pi-Long when weights are found, else MVS"),
+                          ("mvs", "Multi-view stereo (CPU, no weights)"),
+                          ("pilong", "Pi-Long (paper; Pi3 weights, GPU)"))
     """"auto" (pilong when weights are configured, else mvs), "mvs" or "pilong"."""
     weights: str = ""
     """Path to Pi3 model.safetensors; empty means the user cache."""
@@ -169,7 +180,8 @@ class ReconstructionConfig:
     """Pi-Long: frames per Pi3 run."""
     chunk_overlap: int = 30
     """Pi-Long: frames shared by neighbouring chunks (they tie the chunks together)."""
-    pilong_mode: str = choice("anchored", "chain")
+    pilong_mode: str = choice(("anchored", "Anchored to the GES cameras (no drift)"),
+                              ("chain", "Chunk chain with loop closure (paper)"))
     """"anchored" (each chunk Sim3-aligned to the GES camera centres, no drift) or "chain"
     (paper: chunk-to-chunk alignment + loop closure; metric scale comes from `align`)."""
     pilong_image_width: int = 504
@@ -185,7 +197,8 @@ class ReconstructionConfig:
     """Keep points with confidence >= coef x the chunk's mean confidence."""
     pilong_sample_ratio: float = 0.015
     """Fraction of the confident points kept (random, seeded); 1.0 keeps all."""
-    pilong_precision: str = choice("bfloat16", "float32")
+    pilong_precision: str = choice(("bfloat16", "bfloat16 (faster, less memory)"),
+                                   ("float32", "float32 (full precision)"))
     """Pi3 trunk precision: "bfloat16" (autocast) or "float32"; output heads are float32."""
     pilong_device: str = "auto"
     """"auto" (CUDA when available, else CPU), or a torch device such as "cuda:1"."""
@@ -249,20 +262,73 @@ class ReconstructionConfig:
     largest horizontal distance from it (the orbit radius); negative: keep all."""
     mvs_voxel_m: float = 0.05
     """Fused points are averaged on a voxel grid of this size (0: no thinning)."""
-    mvs_device: str = choice("auto", "cpu", "cuda")
+    mvs_device: str = choice(("auto", "Automatic: CUDA when available"), ("cpu", "CPU"),
+                             ("cuda", "CUDA GPU"))
     """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
+
+
+@dataclass
+class PlanConfig:
+    """GES flight planning (`forestfuel plan`; its options override these). The camera looks
+    at the target, so radius, altitude and tilt are tied: tan(tilt) = radius / altitude."""
+
+    pattern: str = choice(("orbit", "Orbit: one circle"),
+                          ("spiral", "Spiral: tightening toward the centre"))
+    """"orbit" (one circle around the target) or "spiral" (tightening toward the centre at
+    constant altitude)."""
+    direction: str = choice(("cw", "Clockwise"), ("ccw", "Counter-clockwise"))
+    """Direction of flight seen from above: "cw" clockwise, "ccw" counter-clockwise."""
+    radius_m: float = 0.0
+    """Horizontal distance of the cameras from the target (a spiral's outer radius); 0: from
+    the altitude and tilt, or where every frame sees the whole area."""
+    altitude_m: float = 0.0
+    """Camera height above the target's ground; 0: from the radius and tilt, or where every
+    frame sees the whole area."""
+    tilt_deg: float = 0.0
+    """Camera tilt at the radius, 0 < tilt < 89 (straight down is 0, the horizon 90); 0: 45
+    degrees unless radius and altitude imply it. Give at most two of radius, altitude, tilt."""
+    frames: int = 180
+    """Number of images (at least 2)."""
+    frame_rate: float = 30.0
+    """Frames per second of the GES project."""
+    width: int = 1920
+    """Image width in pixels."""
+    height: int = 1080
+    """Image height in pixels."""
+    fov_deg: float = 30.0
+    """Vertical field of view (GES allows 1 to 179 degrees)."""
+    turns: float = 2.0
+    """Spiral: revolutions from the outer to the inner radius."""
+    inner_radius_m: float = 0.0
+    """Spiral: the radius it ends at; 0: a quarter of the radius."""
+    start_bearing_deg: float = 180.0
+    """Where the first camera is, seen from the target, clockwise from north (180: south)."""
+    area_radius_m: float = 100.0
+    """Radius of the area around a point target (an area of interest brings its own)."""
+    min_overlap: float = 0.6
+    """Refuse the plan when consecutive frames share less than this fraction of their ground
+    footprint (matching breaks up below about 0.6 to 0.7)."""
+    min_coverage: float = 0.8
+    """Refuse the plan when less than this share of the area is seen by min_views frames."""
+    min_views: int = 3
+    """Frames that must see a point of the area (three lets one bad view be outvoted)."""
+    max_view_step_deg: float = 15.0
+    """Refuse the plan when neighbouring views, seen from the target, are more than this
+    apart (circular-flight guidance: one image every 5 to 10 degrees)."""
 
 
 @dataclass
 class Config:
     """Every parameter, by section, and the preset they started from."""
 
-    preset: str = choice("default", "paper")
+    preset: str = choice(("default", "ForestFuel default (measured improvements)"),
+                          ("paper", "The paper's method exactly"))
     align: AlignConfig = field(default_factory=AlignConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     fuel: FuelConfig = field(default_factory=FuelConfig)
     reconstruction: ReconstructionConfig = field(default_factory=ReconstructionConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -343,9 +409,10 @@ def _section_name(section: Any) -> str:
 
 
 def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
-    """Every parameter of `config`: {section: {key: {"value", "choices", "doc"}}}, with the
-    choices of the text parameters that take one of a few (else None) and the documentation
-    written under each field in this module. What `forestfuel config --describe` prints and
+    """Every parameter of `config`: {section: {key: {"value", "choices", "labels", "doc"}}},
+    with the choices of the text parameters that take one of a few (else None), a label for
+    each choice ({choice: label}, else None) and the documentation written under each field
+    in this module. What `forestfuel config --describe` prints and
     the QGIS plugin builds its parameters from."""
     docs = _field_docs()
     described: dict[str, dict[str, dict[str, Any]]] = {}
@@ -355,6 +422,7 @@ def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
             continue
         described[section_field.name] = {
             f.name: {"value": getattr(section, f.name), "choices": choices_of(section, f.name),
+                     "labels": f.metadata.get("labels"),
                      "doc": docs.get((type(section).__name__, f.name), "")}
             for f in dataclasses.fields(section)}
     return described

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from forestfuel_core.cli import main
-from forestfuel_core.config import describe_config, dump_config, load_config, preset
+from forestfuel_core.config import Config, describe_config, dump_config, load_config, preset
 from forestfuel_core.errors import InputError
 
 
@@ -61,6 +61,11 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
         for key, item in table.items():
             assert item["doc"] and "\n" not in item["doc"], f"{section}.{key}"
             assert item["choices"] is None or item["value"] in item["choices"]
+            if item["choices"] is not None:  # every choice has a label a dialog can show
+                assert list(item["labels"]) == list(item["choices"]), f"{section}.{key}"
+                assert all(item["labels"].values()), f"{section}.{key}"
+            else:
+                assert item["labels"] is None
     assert described["raster"]["terrain"]["choices"] == ("ground_filter", "ground_class",
                                                          "lowest")
     assert described["reconstruction"]["pilong_device"]["choices"] is None  # "cuda:1" too
@@ -85,3 +90,20 @@ def test_shipped_config_files_match_the_presets(name):
     shipped = Path(__file__).parents[1] / "resources" / "config" / f"{name}.toml"
     assert shipped.read_text() == dump_config(preset(name))
     assert load_config(shipped) == preset(name)
+
+
+def test_plan_defaults_are_the_planners():
+    """[plan] states the planner's defaults; `plan.FlightParams` and `plan.Thresholds` keep
+    their own (other callers build them directly), so this keeps the two the same."""
+    from forestfuel_core import plan as planning
+
+    settings, flight, limits = Config().plan, planning.FlightParams(), planning.Thresholds()
+    for name in ("pattern", "frames", "frame_rate", "width", "height", "fov_deg", "turns",
+                 "start_bearing_deg"):
+        assert getattr(settings, name) == getattr(flight, name), name
+    for name in ("radius_m", "altitude_m", "tilt_deg", "inner_radius_m"):
+        assert getattr(flight, name) is None and getattr(settings, name) == 0.0, name
+    assert (settings.direction == "cw") == flight.clockwise
+    for name in ("min_overlap", "min_coverage", "min_views", "max_view_step_deg"):
+        assert getattr(settings, name) == getattr(limits, name), name
+    assert settings.area_radius_m == planning.DEFAULT_AREA_RADIUS_M

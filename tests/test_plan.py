@@ -397,3 +397,21 @@ def test_plan_as_camera_track(orbit, tmp_path):
     assert len(track) == 120
     assert track.intrinsics[0].fov_vertical_deg == pytest.approx(30.0)
     np.testing.assert_allclose(track.centers_enu, orbit.c2w_enu[:, :3, 3])
+
+
+def test_plan_table_of_a_config_file_sets_the_defaults(tmp_path):
+    """[plan] in --config gives the same project as the options; an option overrides it."""
+    by_options, by_file = tmp_path / "options.esp", tmp_path / "file.esp"
+    config = tmp_path / "plan.toml"
+    config.write_text('[plan]\nframes = 90\nradius_m = 300.0\naltitude_m = 400.0\n'
+                      'direction = "ccw"\n', encoding="utf-8")
+    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
+                   "--frames", "90", "--radius-m", "300", "--altitude-m", "250",
+                   "--direction", "ccw", "--out", str(by_options)) == 0
+    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
+                   "--config", str(config), "--altitude-m", "250", "--name", "options",
+                   "--out", str(by_file)) == 0
+    assert by_file.read_bytes() == by_options.read_bytes()
+    config.write_text('[plan]\npattern = "zigzag"\n', encoding="utf-8")
+    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
+                   "--config", str(config), "--out", str(tmp_path / "bad.esp")) == 2

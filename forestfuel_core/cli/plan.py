@@ -11,6 +11,7 @@ little of the area is seen by enough frames, or neighbouring views are too far a
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from functools import partial
 from pathlib import Path
 
@@ -18,6 +19,7 @@ import numpy as np
 
 from forestfuel_core import plan as planning
 from forestfuel_core.atomic import atomic_file
+from forestfuel_core.config import Config, PlanConfig, choices_of, load_config
 from forestfuel_core.errors import InputError
 from forestfuel_core.esp import write_esp
 
@@ -33,12 +35,17 @@ def register(subparsers) -> None:
                              "aoi, target; UTM); default: SCENE_preview.gpkg beside --out")
     parser.add_argument("--name", help="project name shown in GES (default: the --out stem)")
 
+    parser.add_argument("--config", metavar="FILE.toml",
+                        help="its [plan] table sets the defaults of the options below "
+                             "(see `config --dump`)")
+    defaults = Config().plan  # each option's default; None below: take the --config file's
+
     target = parser.add_argument_group("target (a point or an area)")
     target.add_argument("--lat", type=float, metavar="DEG", help="target latitude (WGS84)")
     target.add_argument("--lon", type=float, metavar="DEG", help="target longitude (WGS84)")
-    target.add_argument("--area-radius-m", type=float, default=planning.DEFAULT_AREA_RADIUS_M,
-                        metavar="M", help="radius of the area around a --lat/--lon target "
-                                          "(default %(default)g)")
+    target.add_argument("--area-radius-m", type=float, metavar="M",
+                        help="radius of the area around a --lat/--lon target "
+                             f"(default {defaults.area_radius_m:g})")
     target.add_argument("--aoi", type=Path, metavar="POLYGONS",
                         help="area of interest: polygons in any vector format and CRS "
                              "(GeoPackage, GeoJSON, shapefile); the target is its centroid")
@@ -52,10 +59,9 @@ def register(subparsers) -> None:
                              "also checks the cameras clear the terrain")
 
     flight = parser.add_argument_group("flight")
-    defaults = planning.FlightParams()
-    flight.add_argument("--pattern", choices=planning.PATTERNS, default=defaults.pattern,
+    flight.add_argument("--pattern", choices=choices_of(defaults, "pattern"),
                         help="orbit: one circle; spiral: tightening toward the centre at "
-                             "constant altitude (default %(default)s)")
+                             f"constant altitude (default {defaults.pattern})")
     flight.add_argument("--radius-m", type=float, metavar="M",
                         help="horizontal distance from the target (a spiral's outer radius)")
     flight.add_argument("--altitude-m", type=float, metavar="M",
@@ -63,42 +69,41 @@ def register(subparsers) -> None:
     flight.add_argument("--tilt-deg", type=float, metavar="DEG",
                         help="camera tilt at --radius-m: 0 straight down, 90 the horizon "
                              f"(default {planning.DEFAULT_TILT_DEG:g} when it is not implied)")
-    flight.add_argument("--frames", type=int, default=defaults.frames, metavar="N",
-                        help="number of images (default %(default)s)")
-    flight.add_argument("--frame-rate", type=float, default=defaults.frame_rate, metavar="FPS",
-                        help="default %(default)g")
-    flight.add_argument("--width", type=int, default=defaults.width, metavar="PX",
-                        help="image width (default %(default)s)")
-    flight.add_argument("--height", type=int, default=defaults.height, metavar="PX",
-                        help="image height (default %(default)s)")
-    flight.add_argument("--fov-deg", type=float, default=defaults.fov_deg, metavar="DEG",
-                        help="vertical field of view (default %(default)g)")
-    flight.add_argument("--turns", type=float, default=defaults.turns, metavar="N",
-                        help="spiral: revolutions (default %(default)g)")
+    flight.add_argument("--frames", type=int, metavar="N",
+                        help=f"number of images (default {defaults.frames})")
+    flight.add_argument("--frame-rate", type=float, metavar="FPS",
+                        help=f"default {defaults.frame_rate:g}")
+    flight.add_argument("--width", type=int, metavar="PX",
+                        help=f"image width (default {defaults.width})")
+    flight.add_argument("--height", type=int, metavar="PX",
+                        help=f"image height (default {defaults.height})")
+    flight.add_argument("--fov-deg", type=float, metavar="DEG",
+                        help=f"vertical field of view (default {defaults.fov_deg:g})")
+    flight.add_argument("--turns", type=float, metavar="N",
+                        help=f"spiral: revolutions (default {defaults.turns:g})")
     flight.add_argument("--inner-radius-m", type=float, metavar="M",
                         help="spiral: final radius (default a quarter of the radius)")
-    flight.add_argument("--start-bearing-deg", type=float, default=defaults.start_bearing_deg,
-                        metavar="DEG", help="where the first camera is, seen from the target, "
-                                            "clockwise from north (default %(default)g: south)")
-    flight.add_argument("--direction", choices=("cw", "ccw"), default="cw",
-                        help="direction of flight seen from above (default %(default)s)")
+    flight.add_argument("--start-bearing-deg", type=float, metavar="DEG",
+                        help="where the first camera is, seen from the target, clockwise from "
+                             f"north (default {defaults.start_bearing_deg:g}: south)")
+    flight.add_argument("--direction", choices=choices_of(defaults, "direction"),
+                        help=f"direction of flight seen from above (default {defaults.direction})")
 
     checks = parser.add_argument_group("reconstruction checks (refuse below / above)")
     limits = planning.Thresholds()
-    checks.add_argument("--min-overlap", type=float, default=limits.min_overlap,
-                        metavar="FRACTION", help="ground overlap of consecutive frames "
-                                                 "(default %(default)g; warns below "
-                                                 f"{limits.warn_overlap:g})")
-    checks.add_argument("--min-coverage", type=float, default=limits.min_coverage,
-                        metavar="FRACTION", help="share of the area seen by --min-views frames "
-                                                 "(default %(default)g; warns below "
-                                                 f"{limits.warn_coverage:g})")
-    checks.add_argument("--min-views", type=int, default=limits.min_views, metavar="N",
-                        help="frames that must see a point of the area (default %(default)s)")
-    checks.add_argument("--max-view-step-deg", type=float, default=limits.max_view_step_deg,
-                        metavar="DEG", help="angle between neighbouring views seen from the "
-                                            "target (default %(default)g; warns above "
-                                            f"{limits.warn_view_step_deg:g})")
+    checks.add_argument("--min-overlap", type=float, metavar="FRACTION",
+                        help="ground overlap of consecutive frames (default "
+                             f"{defaults.min_overlap:g}; warns below {limits.warn_overlap:g})")
+    checks.add_argument("--min-coverage", type=float, metavar="FRACTION",
+                        help="share of the area seen by --min-views frames (default "
+                             f"{defaults.min_coverage:g}; warns below {limits.warn_coverage:g})")
+    checks.add_argument("--min-views", type=int, metavar="N",
+                        help=f"frames that must see a point of the area (default "
+                             f"{defaults.min_views})")
+    checks.add_argument("--max-view-step-deg", type=float, metavar="DEG",
+                        help="angle between neighbouring views seen from the target (default "
+                             f"{defaults.max_view_step_deg:g}; warns above "
+                             f"{limits.warn_view_step_deg:g})")
     parser.set_defaults(func=run)
 
 
@@ -109,8 +114,9 @@ def run(args: argparse.Namespace, progress) -> int:
         raise InputError("the preview must be a GeoPackage (.gpkg)", preview)
     if preview.resolve() == out.resolve():
         raise InputError("the preview and the project must be different files", preview)
+    settings = plan_settings(args)
     report = progress.start("plan", "reading the target")
-    aoi = _area_of_interest(args)
+    aoi = _area_of_interest(args, settings.area_radius_m)
     if (args.ground_m is None) == (args.dem is None):
         raise InputError("give the ground elevation as --ground-m or --dem (one of "
                                   "them): GES altitudes are above sea level", field="--ground-m")
@@ -119,19 +125,18 @@ def run(args: argparse.Namespace, progress) -> int:
         ground_source, terrain = f"DEM {args.dem}", partial(planning.sample_dem, args.dem)
     else:
         ground_m, ground_source, terrain = args.ground_m, "given", None
+    s = settings
     params = planning.FlightParams(
-        pattern=args.pattern, radius_m=args.radius_m, altitude_m=args.altitude_m,
-        tilt_deg=args.tilt_deg, frames=args.frames, frame_rate=args.frame_rate,
-        width=args.width, height=args.height, fov_deg=args.fov_deg, turns=args.turns,
-        inner_radius_m=args.inner_radius_m, start_bearing_deg=args.start_bearing_deg,
-        clockwise=args.direction == "cw")
+        pattern=s.pattern, radius_m=s.radius_m or None, altitude_m=s.altitude_m or None,
+        tilt_deg=s.tilt_deg or None, frames=s.frames, frame_rate=s.frame_rate, width=s.width,
+        height=s.height, fov_deg=s.fov_deg, turns=s.turns, inner_radius_m=s.inner_radius_m or None,
+        start_bearing_deg=s.start_bearing_deg, clockwise=s.direction == "cw")
     limits = planning.Thresholds()
     thresholds = planning.Thresholds(
-        min_overlap=args.min_overlap, warn_overlap=max(limits.warn_overlap, args.min_overlap),
-        min_coverage=args.min_coverage,
-        warn_coverage=max(limits.warn_coverage, args.min_coverage), min_views=args.min_views,
-        max_view_step_deg=args.max_view_step_deg,
-        warn_view_step_deg=min(limits.warn_view_step_deg, args.max_view_step_deg))
+        min_overlap=s.min_overlap, warn_overlap=max(limits.warn_overlap, s.min_overlap),
+        min_coverage=s.min_coverage, warn_coverage=max(limits.warn_coverage, s.min_coverage),
+        min_views=s.min_views, max_view_step_deg=s.max_view_step_deg,
+        warn_view_step_deg=min(limits.warn_view_step_deg, s.max_view_step_deg))
     report(0.2, "planning the flight")
     flight = planning.plan_flight(aoi, ground_m, params, thresholds,
                                   ground_source=ground_source, terrain=terrain)
@@ -156,7 +161,17 @@ def run(args: argparse.Namespace, progress) -> int:
     return 0
 
 
-def _area_of_interest(args: argparse.Namespace) -> planning.AreaOfInterest:
+def plan_settings(args: argparse.Namespace) -> PlanConfig:
+    """The [plan] table of --config (else the defaults) with the options given on top."""
+    settings = load_config(args.config).plan
+    for name in (f.name for f in dataclasses.fields(settings)):
+        if getattr(args, name) is not None:
+            setattr(settings, name, getattr(args, name))
+    return settings
+
+
+def _area_of_interest(args: argparse.Namespace, area_radius_m: float
+                      ) -> planning.AreaOfInterest:
     point = args.lat is not None or args.lon is not None
     if point == (args.aoi is not None):
         raise InputError("give the target as --lat and --lon, or as --aoi (one of them)",
@@ -165,8 +180,7 @@ def _area_of_interest(args: argparse.Namespace) -> planning.AreaOfInterest:
         return planning.read_aoi(args.aoi, args.aoi_layer)
     if args.lat is None or args.lon is None:
         raise InputError("a point target needs both --lat and --lon", field="--lat")
-    return planning.aoi_from_point(args.lat, args.lon, args.area_radius_m)
-
+    return planning.aoi_from_point(args.lat, args.lon, area_radius_m)
 
 
 def _span(values: np.ndarray, spec: str) -> str:
