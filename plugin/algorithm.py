@@ -43,6 +43,12 @@ from .styles import StyleLoader, icon_path
 PAPER = ("Wu, Gao, Sun, Xu, Sun, Xu, Chen et al.: Rapid Forest Fuel Load Estimation via "
          "Virtual Remote Sensing and Metric-Scale Feed-Forward 3D Reconstruction")
 
+README_URL = "https://github.com/forestfuel/forestfuel#"
+"""The README on the project's homepage (metadata.txt); an algorithm's help links a section."""
+UNITS_NOTE = ("Units: heights, distances and cell sizes in metres (m), areas in square "
+              "metres (m²), fuel load in kilograms (kg) per tree and tonnes (t) per stand, "
+              "angles in degrees (°).")
+
 GROUPS = {
     "acquisition": "1. Virtual acquisition",
     "reconstruction": "2. Reconstruction",
@@ -95,13 +101,22 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     group_key = ""
     command = ""
     """The engine subcommand."""
+    short_description = ""
+    """One line: the toolbox's tooltip."""
     summary = ""
     """What the algorithm does; the preset and paper notes are added to it."""
     paper_section = ""
-    config_sections: tuple[str, ...] = ()
-    """Sections of the engine's configuration offered as (advanced) parameters."""
+    readme_section = "qgis-plugin"
+    """The README section (its anchor) the help links to."""
+    config_keys: tuple[str, ...] = ()
+    """The engine's configuration offered as parameters, in dialog order: sections or
+    "section.key" entries (see `parameters.config_parameters`)."""
+    excluded_config_keys: tuple[str, ...] = ()
+    """Keys of those sections that do not apply to this algorithm's input."""
     main_config_keys: tuple[str, ...] = ()
     """Configuration keys ("section.key") shown outside the dialog's Advanced section."""
+    uses_preset = True
+    """Whether the engine's presets change this step (the planner has none)."""
     expected_stages = 1
     """Progress stages the engine reports (each restarts its fraction at 0)."""
     deliveries: tuple[Delivery, ...] = ()
@@ -153,9 +168,15 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     def svgIconPath(self) -> str:
         return str(icon_path())
 
+    def shortDescription(self) -> str:
+        return self.short_description
+
+    def helpUrl(self) -> str:
+        return README_URL + self.readme_section
+
     def shortHelpString(self) -> str:
-        parts = [self.summary]
-        if self.config_sections:
+        parts = [self.summary, UNITS_NOTE]
+        if self.config_keys and self.uses_preset:
             parts.append("Advanced parameters are the engine's configuration (their "
                          "defaults come from `forestfuel config --describe`). Left at their "
                          "defaults they follow the preset: 'paper' is the published method "
@@ -165,14 +186,15 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         parts.append(f"Runs <code>forestfuel {self.command}</code> as a separate process. "
                      "Reference: " + PAPER
                      + (f", section {self.paper_section}." if self.paper_section else "."))
+        parts.append(f'More in the <a href="{self.helpUrl()}">ForestFuel README</a>.')
         return "<p>" + "</p><p>".join(parts) + "</p>"
 
     def add_config_parameters(self) -> None:
         """The preset, a configuration file and one parameter per engine key (advanced but
         for `main_config_keys`)."""
-        if not self.config_sections:
+        if not self.config_keys:
             return
-        for definition in preset_and_file_parameters():
+        for definition in preset_and_file_parameters(self.uses_preset):
             self.addParameter(definition)
         for config_parameter in self._config_parameters():
             self.addParameter(config_parameter.definition(
@@ -217,14 +239,14 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
 
     # -- helpers ---------------------------------------------------------------------------
     def _config_parameters(self) -> list[ConfigParameter]:
-        return config_parameters(self.engine_config, self.config_sections)
+        return config_parameters(self.engine_config, self.config_keys,
+                                 self.excluded_config_keys)
 
     def _config_arguments(self, parameters: dict, context, stage: Path) -> list[str]:
         """--preset and, when anything differs from the defaults, --config with a TOML file:
         the user's configuration file with the changed parameters on top."""
-        if not self.config_sections:
+        if not self.config_keys:
             return []
-        preset = PRESETS[self.parameterAsEnum(parameters, PRESET, context)]
         document: dict[str, Any] = {}
         config_file = self.parameterAsFile(parameters, CONFIG_FILE, context)
         if config_file:
@@ -238,7 +260,8 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
             value = config_parameter.engine_value(self, parameters, context)
             if value != config_parameter.default:
                 document.setdefault(config_parameter.section, {})[config_parameter.key] = value
-        arguments = ["--preset", preset]
+        arguments = (["--preset", PRESETS[self.parameterAsEnum(parameters, PRESET, context)]]
+                     if self.uses_preset else [])
         if document:
             path = stage / "parameters.toml"
             path.write_text(toml_text(document), encoding="utf-8")

@@ -18,7 +18,6 @@ from qgis.core import (
     QgsProcessingOutputVectorLayer,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterCrs,
-    QgsProcessingParameterDefinition,
     QgsProcessingParameterEnum,
     QgsProcessingParameterFeatureSource,
     QgsProcessingParameterFile,
@@ -40,6 +39,12 @@ CROWNS_LAYER = "tree_crowns"
 TOPS_LAYER = "tree_tops"
 """The layers of the engine's trees.gpkg."""
 POINT_CLOUDS = "Point clouds (*.laz *.las *.ply)"
+CHM_RASTER_KEYS = ("raster.canopy_threshold", "raster.min_height_m",
+                   "raster.relative_threshold", "raster.fill_holes",
+                   "raster.fill_max_distance_m")
+"""The raster keys that apply to a CHM given as input (canopy rule and hole filling)."""
+FORESTRY_KEYS = ("segmentation.method", "segmentation.min_tree_height_m", "fuel.species_rule")
+"""Shown outside the Advanced section wherever trees are found."""
 
 
 def latitude_parameter() -> QgsProcessingParameterNumber:
@@ -88,6 +93,8 @@ def save_as_geopackage(source, path: Path, layer: str, context, feedback) -> Non
 class ImportTrack(ForestFuelAlgorithm):
     algorithm_id = "track"
     display_name = "Import GES camera track"
+    short_description = "The GES 3D tracking JSON as camera points and a flight path"
+    readme_section = "the-workflow"
     group_key = "acquisition"
     command = "track"
     paper_section = "II-A"
@@ -134,6 +141,8 @@ class ImportTrack(ForestFuelAlgorithm):
 class Reconstruct(ForestFuelAlgorithm):
     algorithm_id = "reconstruct"
     display_name = "Reconstruct point cloud"
+    short_description = "A dense point cloud from the frames of a GES export"
+    readme_section = "reconstruction-backends"
     group_key = "reconstruction"
     command = "reconstruct"
     paper_section = "II-B"
@@ -145,7 +154,7 @@ class Reconstruct(ForestFuelAlgorithm):
                "pcd/combined_pcd.ply, as Pi-Long writes them, and reconstruction.json (backend, "
                "frames, parameters). A Pi-Long cloud has an arbitrary frame and scale until "
                "Align to metric scale; an mvs cloud is already metric.")
-    config_sections = ("reconstruction",)
+    config_keys = ("reconstruction",)
     main_config_keys = ("reconstruction.backend",)
     expected_stages = 2
     deliveries = (Delivery("reconstruction", "OUTPUT"),)
@@ -166,6 +175,7 @@ class Reconstruct(ForestFuelAlgorithm):
 class Align(ForestFuelAlgorithm):
     algorithm_id = "align"
     display_name = "Align to metric scale"
+    short_description = "Metric scale and georeference of a reconstruction (Sim(3))"
     group_key = "reconstruction"
     command = "align"
     paper_section = "II-C"
@@ -175,7 +185,8 @@ class Align(ForestFuelAlgorithm):
                "scene's UTM CRS) and alignment.json with the transform, each frame's "
                "residual and the rejected frames; scale, RMSE (m) and frame counts are also "
                "returned as outputs. Fewer than 3 cameras or collinear centres are refused.")
-    config_sections = ("align",)
+    config_keys = ("align.crs", "align")
+    main_config_keys = ("align.crs",)
     deliveries = (Delivery("aligned", "OUTPUT"),)
     MATCH = ("auto", "name", "index")
     report_values = tuple(
@@ -223,6 +234,8 @@ class Align(ForestFuelAlgorithm):
 class CanopyHeightModel(ForestFuelAlgorithm):
     algorithm_id = "canopy"
     display_name = "Canopy height model"
+    short_description = "DSM, terrain model, CHM and point density from a metric cloud (m)"
+    readme_section = "outputs"
     group_key = "inventory"
     command = "canopy"
     paper_section = "II-D.1"
@@ -230,7 +243,7 @@ class CanopyHeightModel(ForestFuelAlgorithm):
                "model (DSM, highest point per cell), terrain model (DTM, from the lowest "
                "returns), canopy height model CHM = DSM − DTM, and point density. GeoTIFF "
                "rasters, heights in metres.")
-    config_sections = ("raster",)
+    config_keys = ("raster",)
     main_config_keys = ("raster.cell_size_m", "raster.height_normalized")
     deliveries = (
         Delivery("canopy/chm.tif", "CHM"),
@@ -268,6 +281,8 @@ class CanopyHeightModel(ForestFuelAlgorithm):
 class SegmentCrowns(ForestFuelAlgorithm):
     algorithm_id = "segment"
     display_name = "Segment tree crowns"
+    short_description = "Tree crowns, treetops, species and fuel load from a CHM"
+    readme_section = "outputs"
     group_key = "inventory"
     command = "segment"
     paper_section = "II-D.2 and II-D.3"
@@ -278,8 +293,8 @@ class SegmentCrowns(ForestFuelAlgorithm):
                "smoothed, hole-filled CHM; 'core_watershed' is the paper's two-stage "
                "watershed (after Chen et al. 2006). Each crown gets its heights, area, species "
                "group, leaf area index and fuel load in kg; the log shows the stand totals.")
-    config_sections = ("segmentation", "fuel")
-    main_config_keys = ("segmentation.method",)
+    config_keys = (*CHM_RASTER_KEYS, "segmentation", "fuel")
+    main_config_keys = FORESTRY_KEYS
     deliveries = (Delivery("trees/trees.gpkg", "OUTPUT"), Delivery("trees/labels.tif", "LABELS"))
     layers = (
         OutputLayer("CROWNS", "OUTPUT", "Tree crowns", "crowns", sublayer=CROWNS_LAYER),
@@ -310,6 +325,7 @@ class SegmentCrowns(ForestFuelAlgorithm):
 class EstimateFuel(ForestFuelAlgorithm):
     algorithm_id = "fuel"
     display_name = "Estimate fuel load"
+    short_description = "Leaf area index and fuel load (kg) of tree crowns with species"
     group_key = "inventory"
     command = "fuel"
     paper_section = "II-D.3"
@@ -319,7 +335,8 @@ class EstimateFuel(ForestFuelAlgorithm):
                "canopy footprint, and W = Σ A × α_geo × LAI × ρ (kg; the log shows the stand "
                "totals in tonnes). The input layer is left as it is; the result is a new "
                "GeoPackage.")
-    config_sections = ("fuel",)
+    config_keys = ("fuel",)
+    main_config_keys = ("fuel.species_rule",)
     deliveries = (Delivery("trees.gpkg", "OUTPUT"),)
     layers = (OutputLayer("CROWNS", "OUTPUT", "Tree crowns (fuel)", "crowns",
                           sublayer=CROWNS_LAYER),)
@@ -342,23 +359,15 @@ class EstimateFuel(ForestFuelAlgorithm):
         return ["--crowns", str(crowns), *latitude_arguments(self, parameters, context)]
 
 
-class Pipeline(ForestFuelAlgorithm):
-    algorithm_id = "pipeline"
-    display_name = "Forest fuel pipeline"
+class FuelLoadPipeline(ForestFuelAlgorithm):
+    """The whole method (`forestfuel run`) from one kind of input; a subclass declares it."""
+
     group_key = "pipeline"
     command = "run"
     paper_section = "II"
-    summary = ("The whole method in one step, from whichever input you have: a GES export "
-               "(its 3D tracking JSON; reconstructed first unless you give an existing "
-               "reconstruction), a georeferenced point cloud, or a canopy height model. The "
-               "output folder receives the canopy rasters (dsm, dtm, chm, density), trees.gpkg "
-               "(tree crowns with species and fuel load, treetops), labels.tif, summary.json "
-               "with the stand totals and report.png; from a GES export also cloud.laz and "
-               "alignment.json, and cameras.gpkg with the GES cameras and flight path. The "
-               "CHM, crowns, treetops and cameras are loaded, styled.")
-    config_sections = ("reconstruction", "align", "raster", "segmentation", "fuel")
-    main_config_keys = ("reconstruction.backend", "raster.cell_size_m",
-                        "raster.height_normalized", "segmentation.method")
+    readme_section = "outputs"
+    expected_stages = 3
+    """rasters, trees, outputs"""
     deliveries = (Delivery("run", "OUTPUT"),)
     layers = (
         OutputLayer("CHM", "OUTPUT", "Canopy height model", "chm", inside="chm.tif",
@@ -367,129 +376,139 @@ class Pipeline(ForestFuelAlgorithm):
                     sublayer=CROWNS_LAYER),
         OutputLayer("TREETOPS", "OUTPUT", "Treetops", "treetops", inside="trees.gpkg",
                     sublayer=TOPS_LAYER),
+    )
+    report_values = tuple(
+        ReportValue(output, text, "OUTPUT", "summary.json", key) for output, text, key in (
+            ("TREE_COUNT", "Trees", "tree_count"),
+            ("FOREST_AREA_M2", "Canopy area (m²)", "forest_area_m2"),
+            ("FUEL_LOAD_T", "Fuel load (t)", "fuel_load_t")))
+    OUTPUTS_NOTE = ("The output folder receives trees.gpkg (tree crowns with heights, area, "
+                    "species and fuel load in kg; treetops), labels.tif, summary.json with "
+                    "the stand totals and report.png. Crowns, treetops and the CHM are "
+                    "loaded, styled; the crowns layer has a second style, 'Fuel load' "
+                    "(Layer Properties > Style). Runs as a batch process too (right-click > "
+                    "Execute as Batch Process), one output folder per input.")
+
+    def add_input_parameters(self) -> None:
+        raise NotImplementedError
+
+    def initAlgorithm(self, config=None):
+        self.add_input_parameters()
+        self.add_config_parameters()
+        self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT", "Output folder"))
+        for layer in self.layers:
+            self.addOutput(
+                QgsProcessingOutputRasterLayer(layer.output, layer.name) if layer.raster
+                else QgsProcessingOutputVectorLayer(layer.output, layer.name))
+        self.add_report_outputs()
+
+
+class FuelFromGes(FuelLoadPipeline):
+    algorithm_id = "fuel_from_ges"
+    display_name = "Fuel load from a GES export"
+    short_description = "The whole method from a Google Earth Studio export's frames"
+    summary = ("The whole method from a Google Earth Studio export (its 3D tracking JSON, the "
+               "rendered frames in footage/ beside it): reconstructed first unless you give "
+               "an existing reconstruction, scaled and georeferenced on the GES cameras, then "
+               "canopy rasters, tree crowns, species and fuel load. Besides the files below, "
+               "the folder holds dsm.tif, dtm.tif, chm.tif, density.tif (m), cloud.laz, "
+               "alignment.json and cameras.gpkg with the GES cameras and flight path. "
+               + FuelLoadPipeline.OUTPUTS_NOTE)
+    config_keys = ("align.crs", "raster", "segmentation", "fuel", "reconstruction", "align")
+    excluded_config_keys = ("raster.height_normalized",)
+    main_config_keys = ("align.crs", "raster.cell_size_m", *FORESTRY_KEYS,
+                        "reconstruction.backend")
+    layers = (
+        *FuelLoadPipeline.layers,
         OutputLayer("CAMERAS", "OUTPUT", "GES cameras", "cameras", inside="cameras.gpkg",
                     sublayer="cameras"),
         OutputLayer("FLIGHT_PATH", "OUTPUT", "GES flight path", "flight_path",
                     inside="cameras.gpkg", sublayer="flight_path"),
     )
     configured_commands = {"run"}
-    report_values = tuple(
-        ReportValue(output, text, "OUTPUT", "summary.json", key) for output, text, key in (
-            ("TREE_COUNT", "Trees", "tree_count"),
-            ("FOREST_AREA_M2", "Canopy area (m²)", "forest_area_m2"),
-            ("FUEL_LOAD_T", "Fuel load (t)", "fuel_load_t")))
-    SOURCES = ("TRACK", "CLOUD", "CHM")
 
-    def initAlgorithm(self, config=None):
+    def add_input_parameters(self) -> None:
         self.addParameter(QgsProcessingParameterFile(
-            "TRACK", "GES export: its 3D tracking JSON (footage/ beside it)", extension="json",
-            optional=True))
+            "TRACK", "GES 3D tracking JSON (footage/ beside it)", extension="json"))
         self.addParameter(QgsProcessingParameterFile(
-            "RECON", "Existing reconstruction of the export (empty: reconstruct it)",
+            "RECON", "Existing reconstruction (empty: reconstruct)",
             behavior=QgsProcessingParameterFile.Folder, optional=True))
-        self.addParameter(QgsProcessingParameterFile(
-            "CLOUD", "… or a georeferenced point cloud", fileFilter=POINT_CLOUDS,
-            optional=True))
-        self.addParameter(QgsProcessingParameterRasterLayer(
-            "CHM", "… or a canopy height model (m)", optional=True))
-        self.addParameter(QgsProcessingParameterCrs(
-            "CRS", "CRS of the point cloud (empty: the one the file declares)", optional=True))
-        self.add_config_parameters()
-        self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT", "Output folder"))
-        self.addOutput(QgsProcessingOutputRasterLayer("CHM", "Canopy height model"))
-        self.addOutput(QgsProcessingOutputVectorLayer("CROWNS", "Tree crowns",
-                                                      QgsProcessing.TypeVectorPolygon))
-        self.addOutput(QgsProcessingOutputVectorLayer("TREETOPS", "Treetops",
-                                                      QgsProcessing.TypeVectorPoint))
-        self.addOutput(QgsProcessingOutputVectorLayer("CAMERAS", "GES cameras",
-                                                      QgsProcessing.TypeVectorPoint))
-        self.addOutput(QgsProcessingOutputVectorLayer("FLIGHT_PATH", "GES flight path",
-                                                      QgsProcessing.TypeVectorLine))
-        self.add_report_outputs()
-
-    def checkParameterValues(self, parameters, context):
-        given = [name for name in self.SOURCES if parameters.get(name) not in (None, "")]
-        if len(given) != 1:
-            return False, ("Give exactly one input: the GES export's tracking JSON, a point "
-                           "cloud or a canopy height model.")
-        if parameters.get("RECON") not in (None, "") and given != ["TRACK"]:
-            return False, "A reconstruction folder goes with the GES export's tracking JSON."
-        if parameters.get("CRS") not in (None, "") and given != ["CLOUD"]:
-            return False, "The CRS applies to a point cloud only (a track or CHM brings its own)."
-        return super().checkParameterValues(parameters, context)
 
     def stage_count(self, parameters):
-        """rasters, trees, outputs; from a track also reconstruction, align and the camera
-        layers."""
-        if parameters.get("TRACK") in (None, ""):
-            return 3
+        """rasters, trees, outputs, align and the camera layers; reconstruction unless one
+        is given."""
         return 5 if parameters.get("RECON") not in (None, "") else 6
 
     def engine_steps(self, parameters, context, feedback, stage):
-        if parameters.get("TRACK") in (None, ""):
-            return super().engine_steps(parameters, context, feedback, stage)
         track = self.parameterAsFile(parameters, "TRACK", context)
         recon = self.parameterAsFile(parameters, "RECON", context)
         return [["run", track, *(["--recon", recon] if recon else []),
                  "--out", str(stage / "run")],
                 ["track", track, "--out", str(stage / "run" / "cameras.gpkg")]]
 
+
+class FuelFromCloud(FuelLoadPipeline):
+    algorithm_id = "fuel_from_cloud"
+    display_name = "Fuel load from a point cloud"
+    short_description = "The whole method from a georeferenced LiDAR or photogrammetric cloud"
+    summary = ("The whole method from a metric, georeferenced point cloud (LAS, LAZ or PLY; "
+               "airborne LiDAR or photogrammetry): canopy rasters dsm.tif, dtm.tif, chm.tif "
+               "and density.tif (m), tree crowns, species and fuel load. "
+               + FuelLoadPipeline.OUTPUTS_NOTE)
+    config_keys = ("raster", "segmentation", "fuel")
+    main_config_keys = ("raster.cell_size_m", "raster.height_normalized", *FORESTRY_KEYS)
+
+    def add_input_parameters(self) -> None:
+        self.addParameter(QgsProcessingParameterFile("CLOUD", "Point cloud",
+                                                     fileFilter=POINT_CLOUDS))
+        self.addParameter(QgsProcessingParameterCrs(
+            "CRS", "CRS of the cloud (empty: the one the file declares)", optional=True))
+
     def engine_arguments(self, parameters, context, feedback, stage):
-        if parameters.get("CLOUD") not in (None, ""):
-            arguments = ["--cloud", self.parameterAsFile(parameters, "CLOUD", context)]
-            crs = crs_argument(self.parameterAsCrs(parameters, "CRS", context))
-            arguments += ["--crs", crs] if crs else []
-        else:
-            arguments = ["--chm", raster_file(self, parameters, "CHM", context)]
-        return [*arguments, "--out", str(stage / "run")]
+        crs = crs_argument(self.parameterAsCrs(parameters, "CRS", context))
+        return ["--cloud", self.parameterAsFile(parameters, "CLOUD", context),
+                *(["--crs", crs] if crs else []), "--out", str(stage / "run")]
 
 
-PLAN_OPTIONS = (
-    # (parameter, engine option, description, integer?, advanced?)
-    ("RADIUS_M", "--radius-m", "Horizontal distance from the target, a spiral's outer radius "
-                               "(m)", False, False),
-    ("ALTITUDE_M", "--altitude-m", "Camera height above the target's ground (m)", False, False),
-    ("TILT_DEG", "--tilt-deg", "Camera tilt: 0 straight down, 90 the horizon (°)", False, False),
-    ("FRAMES", "--frames", "Number of images", True, False),
-    ("FRAME_RATE", "--frame-rate", "Frame rate (frames per second)", False, True),
-    ("WIDTH", "--width", "Image width (px)", True, True),
-    ("HEIGHT", "--height", "Image height (px)", True, True),
-    ("FOV_DEG", "--fov-deg", "Vertical field of view (°)", False, True),
-    ("TURNS", "--turns", "Spiral: revolutions", False, True),
-    ("INNER_RADIUS_M", "--inner-radius-m", "Spiral: final radius (m)", False, True),
-    ("START_BEARING_DEG", "--start-bearing-deg", "Bearing of the first camera seen from the "
-                                                 "target, clockwise from north (°)", False, True),
-    ("AREA_RADIUS_M", "--area-radius-m", "Radius of the area around a point target (m)",
-     False, True),
-    ("MIN_OVERLAP", "--min-overlap", "Refuse below this ground overlap of consecutive frames "
-                                     "(fraction)", False, True),
-    ("MIN_COVERAGE", "--min-coverage", "Refuse below this share of the area seen by enough "
-                                       "frames (fraction)", False, True),
-    ("MIN_VIEWS", "--min-views", "Frames that must see a point of the area", True, True),
-    ("MAX_VIEW_STEP_DEG", "--max-view-step-deg", "Refuse above this angle between neighbouring "
-                                                 "views seen from the target (°)", False, True),
-)
-PATTERNS = ("orbit", "spiral")
-DIRECTIONS = ("cw", "ccw")
+class FuelFromChm(FuelLoadPipeline):
+    algorithm_id = "fuel_from_chm"
+    display_name = "Fuel load from a canopy height model"
+    short_description = "Tree crowns, species and fuel load from a CHM made by any tool"
+    summary = ("Tree crowns, species and fuel load from a canopy height model made by any "
+               "tool: a GeoTIFF of heights above ground in metres on a projected CRS. The "
+               "folder also holds chm.tif as segmented. " + FuelLoadPipeline.OUTPUTS_NOTE)
+    config_keys = (*CHM_RASTER_KEYS, "segmentation", "fuel")
+    main_config_keys = FORESTRY_KEYS
+
+    def add_input_parameters(self) -> None:
+        self.addParameter(QgsProcessingParameterRasterLayer("CHM", "Canopy height model (m)"))
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        return ["--chm", raster_file(self, parameters, "CHM", context),
+                "--out", str(stage / "run")]
 
 
-class PlanOrbit(ForestFuelAlgorithm):
-    algorithm_id = "plan"
-    display_name = "Plan GES orbit"
+class PlanFlight(ForestFuelAlgorithm):
+    """A GES project (`forestfuel plan`) around a target; a subclass says how it is given."""
+
     group_key = "acquisition"
     command = "plan"
     paper_section = "II-A"
+    readme_section = "the-workflow"
+    uses_preset = False
+    config_keys = ("plan",)
+    main_config_keys = ("plan.pattern", "plan.direction", "plan.radius_m", "plan.altitude_m",
+                        "plan.tilt_deg", "plan.frames", "plan.area_radius_m")
     summary = ("Writes a Google Earth Studio project (.esp, File > Import in Earth Studio) for "
-               "an orbit, or a spiral tightening toward the centre, around a target: a point "
-               "clicked on the map or the polygons of a layer (the target is their centroid). "
-               "The camera always looks at the target on the ground, so radius, altitude and "
-               "tilt are tied (tan tilt = radius / altitude): give at most two of them. Ground "
+               "an orbit, or a spiral tightening toward the centre. The camera always looks "
+               "at the target on the ground, so radius, altitude and tilt are tied (tan tilt = "
+               "radius / altitude): give at most two of them, 0 derives the others. Ground "
                "elevation is a number or is sampled from a DEM (metres above sea level, as GES "
                "altitudes). The preview GeoPackage shows the cameras, each frame's footprint "
                "with its overlap with the next, the path, the area and the target with the "
                "ground sampling distance. The plan is refused when consecutive frames overlap "
                "too little, too little of the area is seen by enough frames, or neighbouring "
-               "views are too far apart; empty parameters take the engine's defaults.")
+               "views are too far apart.")
     deliveries = (Delivery("scene.esp", "OUTPUT"), Delivery("preview.gpkg", "PREVIEW"))
     layers = (
         OutputLayer("FOOTPRINTS", "PREVIEW", "Planned footprints", "footprints",
@@ -500,29 +519,20 @@ class PlanOrbit(ForestFuelAlgorithm):
         OutputLayer("TARGET", "PREVIEW", "Planned target", "target", sublayer="target"),
     )
 
+    def add_target_parameter(self) -> None:
+        raise NotImplementedError
+
+    def target_arguments(self, parameters, context, feedback) -> list[str]:
+        raise NotImplementedError
+
     def initAlgorithm(self, config=None):
-        self.addParameter(QgsProcessingParameterPoint(
-            "TARGET", "Target point (click on the map)", optional=True))
-        self.addParameter(QgsProcessingParameterFeatureSource(
-            "AOI", "… or an area of interest (polygons)", [QgsProcessing.TypeVectorPolygon],
-            optional=True))
+        self.add_target_parameter()
         self.addParameter(QgsProcessingParameterNumber(
-            "GROUND_M", "Ground elevation at the target (m above sea level)",
+            "GROUND_M", "Ground elevation (m above sea level; or a DEM)",
             QgsProcessingParameterNumber.Double, optional=True))
         self.addParameter(QgsProcessingParameterRasterLayer(
-            "DEM", "… or a DEM to sample it from (m above sea level)", optional=True))
-        self.addParameter(QgsProcessingParameterEnum("PATTERN", "Flight pattern",
-                                                     list(PATTERNS), optional=True))
-        self.addParameter(QgsProcessingParameterEnum(
-            "DIRECTION", "Direction of flight seen from above (cw: clockwise)",
-            list(DIRECTIONS), optional=True))
-        for name, _, text, integer, advanced in PLAN_OPTIONS:
-            kind = (QgsProcessingParameterNumber.Integer if integer
-                    else QgsProcessingParameterNumber.Double)
-            param = QgsProcessingParameterNumber(name, text, kind, optional=True)
-            if advanced:
-                param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
-            self.addParameter(param)
+            "DEM", "… or a DEM (m above sea level)", optional=True))
+        self.add_config_parameters()
         self.addParameter(QgsProcessingParameterString(
             "NAME", "Project name shown in GES (empty: the file name)", optional=True))
         self.addParameter(QgsProcessingParameterFileDestination(
@@ -533,12 +543,7 @@ class PlanOrbit(ForestFuelAlgorithm):
             self.addOutput(QgsProcessingOutputVectorLayer(layer.output, layer.name))
 
     def checkParameterValues(self, parameters, context):
-        def given(name):
-            return parameters.get(name) not in (None, "")
-
-        if given("TARGET") == given("AOI"):
-            return False, "Give the target as a point or as an area of interest (one of them)."
-        if given("GROUND_M") == given("DEM"):
+        if (parameters.get("GROUND_M") in (None, "")) == (parameters.get("DEM") in (None, "")):
             return False, ("Give the ground elevation as a number or as a DEM (one of them): "
                            "GES altitudes are above sea level.")
         return super().checkParameterValues(parameters, context)
@@ -547,35 +552,46 @@ class PlanOrbit(ForestFuelAlgorithm):
         arguments = ["--out", str(stage / "scene.esp"), "--preview", str(stage / "preview.gpkg"),
                      "--name", (self.parameterAsString(parameters, "NAME", context)
                                 or Path(self.parameterAsFileOutput(parameters, "OUTPUT",
-                                                                   context)).stem)]
-        if parameters.get("TARGET") not in (None, ""):
-            point = self.parameterAsPoint(parameters, "TARGET", context)
-            to_wgs84 = QgsCoordinateTransform(
-                self.parameterAsPointCrs(parameters, "TARGET", context),
-                QgsCoordinateReferenceSystem("EPSG:4326"), context.transformContext())
-            point = to_wgs84.transform(point)
-            arguments += ["--lat", repr(point.y()), "--lon", repr(point.x())]
-        else:
-            path, layer = self.parameterAsCompatibleSourceLayerPathAndLayerName(
-                parameters, "AOI", context, ["gpkg"], "gpkg", feedback)
-            arguments += ["--aoi", path, *(["--aoi-layer", layer] if layer else [])]
+                                                                   context)).stem),
+                     *self.target_arguments(parameters, context, feedback)]
         if parameters.get("DEM") not in (None, ""):
-            arguments += ["--dem", raster_file(self, parameters, "DEM", context)]
-        else:
-            arguments += ["--ground-m",
-                          repr(self.parameterAsDouble(parameters, "GROUND_M", context))]
-        for name, choices, option in (("PATTERN", PATTERNS, "--pattern"),
-                                      ("DIRECTION", DIRECTIONS, "--direction")):
-            if parameters.get(name) not in (None, ""):
-                arguments += [option, choices[self.parameterAsEnum(parameters, name, context)]]
-        for name, option, _, integer, _ in PLAN_OPTIONS:
-            if parameters.get(name) in (None, ""):
-                continue
-            value = (self.parameterAsInt(parameters, name, context) if integer
-                     else self.parameterAsDouble(parameters, name, context))
-            arguments += [option, repr(value)]
-        return arguments
+            return [*arguments, "--dem", raster_file(self, parameters, "DEM", context)]
+        return [*arguments, "--ground-m",
+                repr(self.parameterAsDouble(parameters, "GROUND_M", context))]
 
 
-ALGORITHMS = (PlanOrbit, ImportTrack, Reconstruct, Align, CanopyHeightModel, SegmentCrowns,
-              EstimateFuel, Pipeline)
+class PlanAroundPoint(PlanFlight):
+    algorithm_id = "plan_point"
+    display_name = "Plan GES flight around a point"
+    short_description = "A Google Earth Studio orbit or spiral around a point on the map"
+
+    def add_target_parameter(self) -> None:
+        self.addParameter(QgsProcessingParameterPoint("TARGET", "Target (click on the map)"))
+
+    def target_arguments(self, parameters, context, feedback):
+        to_wgs84 = QgsCoordinateTransform(
+            self.parameterAsPointCrs(parameters, "TARGET", context),
+            QgsCoordinateReferenceSystem("EPSG:4326"), context.transformContext())
+        point = to_wgs84.transform(self.parameterAsPoint(parameters, "TARGET", context))
+        return ["--lat", repr(point.y()), "--lon", repr(point.x())]
+
+
+class PlanOverArea(PlanFlight):
+    algorithm_id = "plan_area"
+    display_name = "Plan GES flight over an area"
+    short_description = "A Google Earth Studio orbit or spiral over polygons (e.g. a stand)"
+    excluded_config_keys = ("plan.area_radius_m",)
+
+    def add_target_parameter(self) -> None:
+        self.addParameter(QgsProcessingParameterFeatureSource(
+            "AOI", "Area of interest (polygons; the target is their centroid)",
+            [QgsProcessing.TypeVectorPolygon]))
+
+    def target_arguments(self, parameters, context, feedback):
+        path, layer = self.parameterAsCompatibleSourceLayerPathAndLayerName(
+            parameters, "AOI", context, ["gpkg"], "gpkg", feedback)
+        return ["--aoi", path, *(["--aoi-layer", layer] if layer else [])]
+
+
+ALGORITHMS = (PlanAroundPoint, PlanOverArea, ImportTrack, Reconstruct, Align, CanopyHeightModel,
+              SegmentCrowns, EstimateFuel, FuelFromGes, FuelFromCloud, FuelFromChm)

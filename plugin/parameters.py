@@ -30,120 +30,110 @@ PRESET = "PRESET"
 CONFIG_FILE = "CONFIG_FILE"
 PRESETS = ("default", "paper")
 """The engine's presets: ForestFuel's recommended settings, and the paper's method exactly."""
+PRESET_LABELS = ("ForestFuel default (measured improvements)", "The paper's method exactly")
 
 UNITS = {"_m": "m", "_m2": "m²", "_deg": "°", "_kg": "kg", "_s": "s", "_px": "px"}
 """Key suffix -> unit shown in the parameter's description."""
 
 WORDING = {
-    "align.robust": "Robust alignment: down-weight and reject outlier frames "
-                    "(off: plain Umeyama, as in the paper)",
-    "align.outlier_threshold_m": "Outlier residual threshold (0: chosen from the residuals)",
-    "align.outlier_sigmas": "Outlier rule: reject beyond this many robust σ of the residuals",
-    "align.min_outlier_threshold_m": "Outlier rule: never reject a frame with a residual below",
-    "align.crs": "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone)",
+    "align.robust": "Robust alignment (reject outlier frames)",
+    "align.outlier_threshold_m": "Outlier residual threshold (0: from the residuals)",
+    "align.outlier_sigmas": "Outlier rule: robust σ beyond which a frame is dropped",
+    "align.min_outlier_threshold_m": "Outlier rule: never drop a frame with a residual below",
+    "align.crs": "Output CRS (empty: the scene's WGS 84 / UTM zone)",
     "raster.cell_size_m": "Raster cell size",
-    "raster.height_normalized": "Cloud heights are already above ground (airborne LiDAR tile)",
-    "raster.leveling": "Levelling of the cloud before projection (pca: the paper's)",
-    "raster.terrain": "Terrain model (ground_class: the LAS file's ground points; lowest: flat "
-                      "ground at the lowest cell, the paper's)",
-    "raster.ground_cell_size_m": "Ground filter: cell size of the lowest-point grid",
-    "raster.ground_max_window_m": "Ground filter: largest window (wider than any canopy gap "
-                                  "with no ground seen)",
+    "raster.height_normalized": "Cloud heights are already above ground",
+    "raster.leveling": "Levelling of the cloud",
+    "raster.terrain": "Terrain model",
+    "raster.ground_cell_size_m": "Ground filter: cell size",
+    "raster.ground_max_window_m": "Ground filter: largest window",
     "raster.ground_slope": "Ground filter: terrain slope tolerated (m per m)",
-    "raster.ground_initial_distance_m": "Ground filter: height above the opened surface that "
-                                        "ends ground, smallest window",
-    "raster.ground_max_distance_m": "Ground filter: largest such height",
-    "raster.ground_low_outlier_m": "Ground filter: drop a lowest point this far below all its "
-                                   "neighbours' (0: keep every cell)",
-    "raster.canopy_threshold": "Canopy rule (relative: the paper's)",
-    "raster.min_height_m": "Minimum canopy height (absolute rule)",
-    "raster.relative_threshold": "Canopy threshold as a share of the normalised height "
-                                 "range (relative rule)",
-    "raster.min_relative_density": "Leave no-data where the point density is below this share "
-                                   "of the cloud's median (0: keep every cell)",
-    "raster.fill_holes": "Fill empty CHM cells before segmentation (a hole that reaches the "
-                         "ground fills at ground level)",
-    "raster.fill_max_distance_m": "Leave no-data where the nearest point is farther than",
-    "segmentation.method": "Segmentation method (core_watershed: the paper's)",
+    "raster.ground_initial_distance_m": "Ground filter: height that ends ground, first",
+    "raster.ground_max_distance_m": "Ground filter: height that ends ground, largest",
+    "raster.ground_low_outlier_m": "Ground filter: drop a point this far below (0: keep)",
+    "raster.canopy_threshold": "Canopy rule",
+    "raster.min_height_m": "Minimum canopy height",
+    "raster.relative_threshold": "Relative canopy rule: share of the height range",
+    "raster.min_relative_density": "No data below this share of the median density",
+    "raster.fill_holes": "Fill empty CHM cells before finding trees",
+    "raster.fill_max_distance_m": "No data farther than this from any point",
+    "segmentation.method": "Tree detection method",
     "segmentation.min_tree_height_m": "Minimum tree height",
-    "segmentation.core_alpha": "Tree core threshold α: cores are h > μ + α·σ (paper method)",
-    "segmentation.window_slope": "Treetop window growth with height: radius = slope × h + "
-                                 "intercept (m per m)",
-    "segmentation.window_intercept_m": "Treetop window radius at zero height",
-    "segmentation.window_max_radius_m": "Largest treetop window radius",
-    "segmentation.smoothing_sigma_m": "Gaussian smoothing σ of the CHM before the treetop "
-                                      "search",
-    "segmentation.watershed_halo_m": "Watershed tile overlap (0: one flood of the whole "
-                                     "raster)",
-    "fuel.species_rule": "Species rule (height_stats: the paper's)",
-    "fuel.conifer_apex_slope_min": "Crown shape rule: conifer when the crown falls off from "
-                                   "its top by at least (m per m)",
-    "fuel.conifer_mean_ratio": "Height rule: conifer when mean crown height exceeds this "
-                               "share of its maximum",
-    "fuel.conifer_std_max_m": "Height rule: … and its height standard deviation is below (δ)",
+    "segmentation.core_alpha": "Tree cores: h > μ + α·σ, α (paper method)",
+    "segmentation.window_slope": "Treetop window: growth with height (m per m)",
+    "segmentation.window_intercept_m": "Treetop window: radius at zero height",
+    "segmentation.window_max_radius_m": "Treetop window: largest radius",
+    "segmentation.smoothing_sigma_m": "CHM smoothing before finding trees, σ",
+    "segmentation.watershed_halo_m": "Watershed tile overlap (0: one flood)",
+    "fuel.species_rule": "Species rule",
+    "fuel.conifer_apex_slope_min": "Crown shape rule: conifer apex slope (m per m)",
+    "fuel.conifer_mean_ratio": "Height rule: conifer mean / maximum height above",
+    "fuel.conifer_std_max_m": "Height rule: conifer height deviation below, δ",
     "fuel.lai_broadleaf": "Leaf area index, broadleaf (m²/m²)",
     "fuel.lai_conifer": "Leaf area index, conifer (m²/m²)",
-    "fuel.rho_broadleaf": "Fuel coefficient ρ, broadleaf (kg per m² of leaf area)",
-    "fuel.rho_conifer": "Fuel coefficient ρ, conifer (kg per m² of leaf area)",
-    "fuel.alpha_geo_boreal": "Latitude factor α_geo, boreal latitudes",
-    "fuel.alpha_geo_tropical": "Latitude factor α_geo, tropical latitudes",
-    "fuel.alpha_geo_temperate": "Latitude factor α_geo, temperate latitudes",
+    "fuel.rho_broadleaf": "Fuel per leaf area ρ, broadleaf (kg/m²)",
+    "fuel.rho_conifer": "Fuel per leaf area ρ, conifer (kg/m²)",
+    "fuel.alpha_geo_boreal": "Latitude factor α_geo, boreal",
+    "fuel.alpha_geo_tropical": "Latitude factor α_geo, tropical",
+    "fuel.alpha_geo_temperate": "Latitude factor α_geo, temperate",
     "fuel.boreal_latitude_deg": "Boreal from |latitude|",
     "fuel.tropical_latitude_deg": "Tropical below |latitude|",
     "reconstruction.backend": "Reconstruction backend",
-    "reconstruction.weights": "Pi3 weights file, model.safetensors (empty: the user cache)",
-    "reconstruction.chunk_size": "Pi-Long chunk length (frames)",
-    "reconstruction.chunk_overlap": "Pi-Long chunk overlap (frames)",
-    "reconstruction.pilong_mode": "Pi-Long chunk alignment (chain: the paper's)",
+    "reconstruction.weights": "Pi3 weights, model.safetensors (empty: user cache)",
+    "reconstruction.chunk_size": "Pi-Long: chunk length (frames)",
+    "reconstruction.chunk_overlap": "Pi-Long: chunk overlap (frames)",
+    "reconstruction.pilong_mode": "Pi-Long: chunk alignment",
     "reconstruction.pilong_image_width": "Pi-Long: frame width fed to Pi3 (px)",
-    "reconstruction.pilong_loop_closure": "Pi-Long chain mode: close loops between revisits",
-    "reconstruction.pilong_loop_chunk_size": "Pi-Long: frames taken around each end of a loop "
-                                             "pair",
-    "reconstruction.pilong_outlier_refit": "Pi-Long: refit chunk alignments without outlier "
-                                           "pixels (off: the paper's)",
-    "reconstruction.pilong_conf_threshold_coef": "Pi-Long: keep points with confidence ≥ this "
-                                                 "× the chunk's mean",
-    "reconstruction.pilong_sample_ratio": "Pi-Long: share of the confident points kept",
-    "reconstruction.pilong_precision": "Pi3 trunk precision",
-    "reconstruction.pilong_device": "Torch device (auto: CUDA when available, else CPU)",
+    "reconstruction.pilong_loop_closure": "Pi-Long chain: close loops between revisits",
+    "reconstruction.pilong_loop_chunk_size": "Pi-Long: frames around each loop end",
+    "reconstruction.pilong_outlier_refit": "Pi-Long: refit without outlier pixels",
+    "reconstruction.pilong_conf_threshold_coef": "Pi-Long: confidence kept, × chunk mean",
+    "reconstruction.pilong_sample_ratio": "Pi-Long: share of confident points kept",
+    "reconstruction.pilong_precision": "Pi-Long: Pi3 trunk precision",
+    "reconstruction.pilong_device": "Pi-Long: torch device (auto: CUDA if available)",
     "reconstruction.mvs_max_width_px": "MVS: downscale frames wider than",
-    "reconstruction.mvs_max_frames":
-        "MVS: frames that get a depth map, spread over the flight (0: all)",
-    "reconstruction.mvs_neighbours": "MVS: source frames matched against each reference frame",
-    "reconstruction.mvs_triangulation_deg":
-        "MVS: preferred angle between reference and neighbour rays",
-    "reconstruction.mvs_min_triangulation_deg":
-        "MVS: smallest angle between reference and neighbour rays",
-    "reconstruction.mvs_max_triangulation_deg":
-        "MVS: largest angle between reference and neighbour rays",
-    "reconstruction.mvs_window_px": "MVS: side of the NCC matching window (odd)",
-    "reconstruction.mvs_support_gamma":
-        "MVS: colour difference (0..1) at which a window pixel's weight falls to 1/e",
-    "reconstruction.mvs_search_range_m": "MVS: height range searched around the look-at point",
-    "reconstruction.mvs_range_downscale":
-        "MVS: resolution divisor of the coarse height-range sweep",
-    "reconstruction.mvs_range_planes": "MVS: planes of the coarse height-range sweep",
-    "reconstruction.mvs_range_min_ncc": "MVS: score a coarse estimate needs to bound the sweep",
-    "reconstruction.mvs_range_margin_m": "MVS: margin added to the coarse height range",
-    "reconstruction.mvs_sweep_step_px": "MVS: plane spacing of the full sweep, as parallax",
-    "reconstruction.mvs_min_ncc": "MVS: drop pixels whose best NCC score (-1..1) is lower",
-    "reconstruction.mvs_consistency_frames": "MVS: frames whose depth maps check each point",
-    "reconstruction.mvs_consistent_views": "MVS: depth maps that must agree to keep a point",
-    "reconstruction.mvs_reprojection_px":
-        "MVS: reprojection error allowed in the consistency check",
-    "reconstruction.mvs_depth_tolerance":
-        "MVS: relative depth difference allowed in the consistency check",
-    "reconstruction.mvs_visibility_frames":
-        "MVS: frames that check each point for free-space violations",
-    "reconstruction.mvs_visibility_violations":
-        "MVS: drop a point seen through by this many frames",
-    "reconstruction.mvs_visibility_tolerance":
-        "MVS: relative depth by which a violating surface lies behind",
-    "reconstruction.mvs_roi_radius_m":
-        "MVS: keep points within this distance of the look-at point "
-        "(0: the orbit radius; negative: all)",
-    "reconstruction.mvs_voxel_m": "MVS: voxel size for averaging fused points (0: no thinning)",
-    "reconstruction.mvs_device": "MVS: torch device (auto: CUDA when available)",
+    "reconstruction.mvs_max_frames": "MVS: frames with a depth map (0: all)",
+    "reconstruction.mvs_neighbours": "MVS: source frames per reference frame",
+    "reconstruction.mvs_triangulation_deg": "MVS: preferred angle between rays",
+    "reconstruction.mvs_min_triangulation_deg": "MVS: smallest angle between rays",
+    "reconstruction.mvs_max_triangulation_deg": "MVS: largest angle between rays",
+    "reconstruction.mvs_window_px": "MVS: matching window side (odd)",
+    "reconstruction.mvs_support_gamma": "MVS: colour difference for weight 1/e (0..1)",
+    "reconstruction.mvs_search_range_m": "MVS: height range searched",
+    "reconstruction.mvs_range_downscale": "MVS: coarse sweep resolution divisor",
+    "reconstruction.mvs_range_planes": "MVS: coarse sweep planes",
+    "reconstruction.mvs_range_min_ncc": "MVS: coarse sweep score kept",
+    "reconstruction.mvs_range_margin_m": "MVS: margin on the coarse height range",
+    "reconstruction.mvs_sweep_step_px": "MVS: plane spacing of the full sweep",
+    "reconstruction.mvs_min_ncc": "MVS: lowest matching score kept (-1..1)",
+    "reconstruction.mvs_consistency_frames": "MVS: depth maps that check each point",
+    "reconstruction.mvs_consistent_views": "MVS: depth maps that must agree",
+    "reconstruction.mvs_reprojection_px": "MVS: consistency reprojection error",
+    "reconstruction.mvs_depth_tolerance": "MVS: consistency relative depth difference",
+    "reconstruction.mvs_visibility_frames": "MVS: frames checking free space",
+    "reconstruction.mvs_visibility_violations": "MVS: drop a point seen through by",
+    "reconstruction.mvs_visibility_tolerance": "MVS: relative depth of a violation",
+    "reconstruction.mvs_roi_radius_m": "MVS: keep points within (0: orbit; <0: all)",
+    "reconstruction.mvs_voxel_m": "MVS: voxel size of fused points (0: all)",
+    "reconstruction.mvs_device": "MVS: torch device",
+    "plan.pattern": "Flight pattern",
+    "plan.direction": "Direction of flight seen from above",
+    "plan.radius_m": "Distance from the target (0: derived)",
+    "plan.altitude_m": "Camera height above ground (0: derived)",
+    "plan.tilt_deg": "Camera tilt from straight down (0: 45° or derived)",
+    "plan.frames": "Number of images",
+    "plan.frame_rate": "Frame rate (frames per second)",
+    "plan.width": "Image width (px)",
+    "plan.height": "Image height (px)",
+    "plan.fov_deg": "Vertical field of view",
+    "plan.turns": "Spiral: revolutions",
+    "plan.inner_radius_m": "Spiral: final radius (0: a quarter of the radius)",
+    "plan.start_bearing_deg": "Bearing of the first camera from the target",
+    "plan.area_radius_m": "Radius of the area around the point",
+    "plan.min_overlap": "Refuse below this overlap of consecutive frames",
+    "plan.min_coverage": "Refuse below this share of the area well seen",
+    "plan.min_views": "Frames that must see each point of the area",
+    "plan.max_view_step_deg": "Refuse above this angle between neighbouring views",
 }
 """Wording of the engine's configuration keys; a key missing here is named after itself."""
 
@@ -158,6 +148,8 @@ class ConfigParameter:
     """The values a text key takes, when it takes one of a few (else free text)."""
     doc: str = ""
     """What the key does, in the engine's words (the parameter's help)."""
+    labels: tuple[str, ...] | None = None
+    """What the dialog lists for each of `choices` (the engine's labels)."""
 
     @property
     def name(self) -> str:
@@ -184,7 +176,7 @@ class ConfigParameter:
             param = QgsProcessingParameterCrs(name, text, defaultValue=default or None,
                                               optional=True)
         elif self.choices:
-            param = QgsProcessingParameterEnum(name, text, list(self.choices),
+            param = QgsProcessingParameterEnum(name, text, list(self.labels or self.choices),
                                                defaultValue=self.choices.index(default))
         elif isinstance(default, bool):
             param = QgsProcessingParameterBoolean(name, text, defaultValue=default)
@@ -223,31 +215,42 @@ def crs_argument(crs: QgsCoordinateReferenceSystem) -> str:
     return (crs.authid() or crs.toWkt()) if crs.isValid() else ""
 
 
-def config_parameters(engine_config: dict[str, Any], sections: tuple[str, ...]
-                      ) -> list[ConfigParameter]:
-    """The scalar keys of `sections` in the engine's configuration (`engine.engine_config`),
-    in the engine's order."""
-    found = []
-    for section in sections:
+def config_parameters(engine_config: dict[str, Any], selection: tuple[str, ...],
+                      excluded: tuple[str, ...] = ()) -> list[ConfigParameter]:
+    """The scalar keys of the engine's configuration (`engine.engine_config`) that
+    `selection` names, in its order: an entry is a section (its keys in the engine's order)
+    or one "section.key"; a key named twice comes where it is first named. `excluded` keys
+    ("section.key") are left out."""
+    found: dict[str, ConfigParameter] = {}
+    for entry in selection:
+        section, _, only = entry.partition(".")
         for key, described in engine_config.get(section, {}).items():
-            default = described["value"]
-            if isinstance(default, bool | int | float | str):
-                choices = described.get("choices")
-                found.append(ConfigParameter(section, key, default,
-                                             tuple(choices) if choices else None,
-                                             described.get("doc", "")))
-    return found
+            default, dotted = described["value"], f"{section}.{key}"
+            if ((only and key != only) or dotted in found or dotted in excluded
+                    or not isinstance(default, bool | int | float | str)):
+                continue
+            choices, labels = described.get("choices"), described.get("labels") or {}
+            found[dotted] = ConfigParameter(
+                section, key, default, tuple(choices) if choices else None,
+                described.get("doc", ""),
+                tuple(labels.get(choice, choice) for choice in choices) if choices else None)
+    return list(found.values())
 
 
-def preset_and_file_parameters() -> list[QgsProcessingParameterDefinition]:
+def preset_and_file_parameters(with_preset: bool = True
+                               ) -> list[QgsProcessingParameterDefinition]:
+    """The preset (advanced: left at its default, the dialog shows ForestFuel's settings)
+    and a configuration file (advanced)."""
     preset = QgsProcessingParameterEnum(
-        PRESET, "Preset (parameters left at their defaults follow it)", list(PRESETS),
-        defaultValue=0)
+        PRESET, "Preset (parameters left at their defaults follow it)",
+        list(PRESET_LABELS), defaultValue=0)
+    preset.setHelp("default: ForestFuel's settings, each difference from the paper measured; "
+                   "paper: the published method exactly.")
     config_file = QgsProcessingParameterFile(
         CONFIG_FILE, "Configuration file (TOML, from `forestfuel config --dump`)",
         extension="toml", optional=True)
     config_file.setFlags(config_file.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
-    return [preset, config_file]
+    return [preset, config_file] if with_preset else [config_file]
 
 
 def toml_text(document: dict[str, Any]) -> str:

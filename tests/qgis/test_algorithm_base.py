@@ -25,7 +25,8 @@ from plugin.algorithm import Delivery, ForestFuelAlgorithm
 
 ENGINE_CONFIG = {"raster": {
     "cell_size_m": {"value": 0.25, "choices": None, "doc": "Raster cell size."},
-    "leveling": {"value": "none", "choices": ["none", "pca"], "doc": "Levelling."},
+    "leveling": {"value": "none", "choices": ["none", "pca"], "doc": "Levelling.",
+                 "labels": {"none": "No levelling", "pca": "Plane of the least axis"}},
     "fill_holes": {"value": True, "choices": None, "doc": "Fill holes."},
     "min_height_m": {"value": 2.0, "choices": None, "doc": "Lowest canopy."},
 }}
@@ -39,7 +40,7 @@ class Echo(ForestFuelAlgorithm):
     display_name = "Echo"
     group_key = "pipeline"
     command = "work"
-    config_sections = ("raster",)
+    config_keys = ("raster",)
     deliveries = (Delivery("out/result.txt", "OUTPUT"),)
 
     def initAlgorithm(self, config=None):
@@ -75,7 +76,8 @@ def test_outputs_delivered_and_config_passed(with_fake_engine, tmp_path):
     engine = json.loads(target.read_text())
     assert engine["args"][-2:] == ["--config", engine["args"][-1]]
     assert engine["args"][engine["args"].index("--preset") + 1] == "paper"
-    # only the changed values, so the others follow the preset
+    # only the changed values, so the others follow the preset; a choice by its value, not
+    # the label the dialog lists
     assert engine["config"] == '\n[raster]\ncell_size_m = 0.5\nleveling = "pca"\n'
 
 
@@ -197,30 +199,21 @@ def steps(name: str, parameters: dict) -> list[list[str]]:
 
 def test_pipeline_sources(loaded_plugin, small_chm):
     cameras = ["track", "/e/t.json", "--out", "/stage/run/cameras.gpkg"]
-    assert steps("pipeline", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
+    assert steps("fuel_from_ges", {"TRACK": "/e/t.json", "RECON": "/r"}) == [
         ["run", "/e/t.json", "--recon", "/r", "--out", "/stage/run"], cameras]
-    assert steps("pipeline", {"TRACK": "/e/t.json"}) == [  # the engine reconstructs first
+    assert steps("fuel_from_ges", {"TRACK": "/e/t.json"}) == [  # the engine reconstructs first
         ["run", "/e/t.json", "--out", "/stage/run"], cameras]
-    assert steps("pipeline", {"CHM": str(small_chm)}) == [
+    assert steps("fuel_from_chm", {"CHM": str(small_chm)}) == [
         ["run", "--chm", str(small_chm), "--out", "/stage/run"]]
     crs = QgsCoordinateReferenceSystem("EPSG:26912")
-    assert steps("pipeline", {"CLOUD": "/c.laz", "CRS": crs}) == [
+    assert steps("fuel_from_cloud", {"CLOUD": "/c.laz", "CRS": crs}) == [
         ["run", "--cloud", "/c.laz", "--crs", "EPSG:26912", "--out", "/stage/run"]]
-    pipeline = algorithm("pipeline")
-    assert [pipeline.stage_count(p) for p in ({"CHM": "x"}, {"TRACK": "t", "RECON": "r"},
-                                              {"TRACK": "t"})] == [3, 5, 6]
-    context = QgsProcessingContext()
-    ok, message = pipeline.checkParameterValues({"OUTPUT": "/o"}, context)
-    assert not ok and "exactly one input" in message
-    ok, message = pipeline.checkParameterValues(
-        {"CLOUD": "/c.laz", "CHM": str(small_chm), "OUTPUT": "/o"}, context)
-    assert not ok
-    ok, message = pipeline.checkParameterValues({"CLOUD": "/c.laz", "RECON": "/r",
-                                                 "OUTPUT": "/o"}, context)
-    assert not ok and "reconstruction folder" in message
-    ok, message = pipeline.checkParameterValues({"CHM": str(small_chm), "CRS": crs,
-                                                 "OUTPUT": "/o"}, context)
-    assert not ok and "point cloud only" in message
+    assert steps("fuel_from_cloud", {"CLOUD": "/c.laz"}) == [
+        ["run", "--cloud", "/c.laz", "--out", "/stage/run"]]
+    stages = [algorithm(name).stage_count(parameters) for name, parameters in (
+        ("fuel_from_chm", {"CHM": "x"}), ("fuel_from_cloud", {"CLOUD": "c"}),
+        ("fuel_from_ges", {"TRACK": "t", "RECON": "r"}), ("fuel_from_ges", {"TRACK": "t"}))]
+    assert stages == [3, 3, 5, 6]
 
 
 def test_fuel_gives_the_engine_a_copy_of_the_crowns(with_fake_engine, tmp_path):
@@ -246,28 +239,32 @@ def test_fuel_gives_the_engine_a_copy_of_the_crowns(with_fake_engine, tmp_path):
     assert leftovers(tmp_path) == ["refuelled.gpkg"]
 
 
-def test_plan_arguments(loaded_plugin, small_chm):
+def test_plan_arguments(loaded_plugin, small_chm, tmp_path):
     point = "500000.0,5400000.0 [EPSG:32633]"  # on the central meridian of UTM 33N: 15° E
-    args = arguments("plan", {"TARGET": point, "GROUND_M": 312.5, "PATTERN": 1,
-                              "RADIUS_M": 120.0, "FRAMES": 90, "NAME": "Stand 4",
-                              "OUTPUT": "/o/scene.esp", "PREVIEW": "/o/p.gpkg"})
-    assert args[:6] == ["--out", "/stage/scene.esp", "--preview", "/stage/preview.gpkg",
-                        "--name", "Stand 4"]
-    assert float(args[args.index("--lon") + 1]) == pytest.approx(15.0)
-    assert float(args[args.index("--lat") + 1]) == pytest.approx(48.75, abs=0.01)
-    assert args[args.index("--ground-m") + 1] == "312.5"
-    assert args[args.index("--pattern") + 1] == "spiral"
-    assert args[args.index("--frames") + 1] == "90"
-    assert "--tilt-deg" not in args and "--direction" not in args  # engine defaults
-    with_dem = arguments("plan", {"TARGET": point, "DEM": str(small_chm),
-                                  "OUTPUT": "/o/my flight.esp"})
+    args = arguments("plan_point", {"TARGET": point, "GROUND_M": 312.5, "NAME": "Stand 4",
+                                    "OUTPUT": "/o/scene.esp", "PREVIEW": "/o/p.gpkg"})
+    assert args == ["--out", "/stage/scene.esp", "--preview", "/stage/preview.gpkg",
+                    "--name", "Stand 4", "--lat", args[7], "--lon", args[9],
+                    "--ground-m", "312.5"]  # the flight's settings go in --config
+    assert float(args[9]) == pytest.approx(15.0)
+    assert float(args[7]) == pytest.approx(48.75, abs=0.01)
+    with_dem = arguments("plan_point", {"TARGET": point, "DEM": str(small_chm),
+                                        "OUTPUT": "/o/my flight.esp"})
     assert with_dem[with_dem.index("--dem") + 1] == str(small_chm)
     assert with_dem[with_dem.index("--name") + 1] == "my flight"
-    plan = algorithm("plan")
+    plan = algorithm("plan_point")
     context = QgsProcessingContext()
-    ok, message = plan.checkParameterValues({"GROUND_M": 1.0, "OUTPUT": "/o.esp",
-                                             "PREVIEW": "/p.gpkg"}, context)
-    assert not ok and "point or as an area" in message
     ok, message = plan.checkParameterValues({"TARGET": point, "OUTPUT": "/o.esp",
                                              "PREVIEW": "/p.gpkg"}, context)
     assert not ok and "above sea level" in message
+    ok, message = plan.checkParameterValues({"GROUND_M": 1.0, "OUTPUT": "/o.esp",
+                                             "PREVIEW": "/p.gpkg"}, context)
+    assert not ok  # the target is required
+    # the flight's settings: only those changed, as the [plan] table, and no preset
+    arguments_of_config = plan._config_arguments(
+        {"PLAN_PATTERN": 1, "PLAN_FRAMES": 90, "PLAN_RADIUS_M": 120.0}, context, tmp_path)
+    assert arguments_of_config == ["--config", str(tmp_path / "parameters.toml")]
+    assert (tmp_path / "parameters.toml").read_text() == (
+        '\n[plan]\npattern = "spiral"\nradius_m = 120.0\nframes = 90\n')
+    area = algorithm("plan_area")
+    assert area.parameterDefinition("PLAN_AREA_RADIUS_M") is None  # an area brings its own

@@ -12,8 +12,8 @@ from qgis.core import (
 
 import plugin
 
-EXPECTED_ALGORITHMS = {"plan", "track", "reconstruct", "align", "canopy", "segment", "fuel",
-                       "pipeline"}
+EXPECTED_ALGORITHMS = {"plan_point", "plan_area", "track", "reconstruct", "align", "canopy",
+                       "segment", "fuel", "fuel_from_ges", "fuel_from_cloud", "fuel_from_chm"}
 
 
 def forestfuel_provider():
@@ -95,9 +95,13 @@ def test_config_parameters_come_from_the_engine(loaded_plugin):
     threshold = algorithm.parameterDefinition("RASTER_MIN_HEIGHT_M")
     assert threshold.flags() & QgsProcessingParameterDefinition.FlagAdvanced
     leveling = algorithm.parameterDefinition("RASTER_LEVELING")
-    assert leveling.options()[leveling.defaultValue()] == defaults.raster.leveling
-    terrain = algorithm.parameterDefinition("RASTER_TERRAIN")
-    assert tuple(terrain.options()) == described["raster"]["terrain"]["choices"]
+    leveling_labels = described["raster"]["leveling"]["labels"]
+    assert leveling.options()[leveling.defaultValue()] == leveling_labels[
+        defaults.raster.leveling]
+    terrain = algorithm.parameterDefinition("RASTER_TERRAIN")  # the engine's labels, in order
+    terrain_labels = described["raster"]["terrain"]["labels"]
+    assert terrain.options() == [terrain_labels[choice]
+                                 for choice in described["raster"]["terrain"]["choices"]]
     assert terrain.help() == described["raster"]["terrain"]["doc"] and "class 2" in terrain.help()
     segment = QgsApplication.processingRegistry().algorithmById("forestfuel:segment")
     assert segment.parameterDefinition("FUEL_RHO_CONIFER").defaultValue() == \
@@ -109,7 +113,7 @@ def test_the_output_crs_is_a_crs_selector_passed_as_its_authority_code(loaded_pl
 
     from plugin.parameters import ConfigParameter
 
-    algorithm = QgsApplication.processingRegistry().algorithmById("forestfuel:pipeline")
+    algorithm = QgsApplication.processingRegistry().algorithmById("forestfuel:fuel_from_ges")
     definition = algorithm.parameterDefinition("ALIGN_CRS")
     assert isinstance(definition, QgsProcessingParameterCrs)
     assert definition.flags() & QgsProcessingParameterDefinition.FlagOptional

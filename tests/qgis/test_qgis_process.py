@@ -26,7 +26,8 @@ from qgis_samples import (
 
 from forestfuel_core import qgis_package
 
-ALGORITHMS = {"plan", "track", "reconstruct", "align", "canopy", "segment", "fuel", "pipeline"}
+ALGORITHMS = {"plan_point", "plan_area", "track", "reconstruct", "align", "canopy", "segment",
+              "fuel", "fuel_from_ges", "fuel_from_cloud", "fuel_from_chm"}
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CROWN_FIELDS = {"tree_id", "height_max_m", "area_m2", "area_corrected_m2", "species", "lai",
                 "fuel_kg"}
@@ -84,7 +85,7 @@ def test_all_algorithms_listed(qgis):
 def pipeline_run(qgis, small_chm, tmp_path_factory) -> tuple[Path, dict]:
     """The pipeline algorithm run once on the small CHM: (its parent folder, its results)."""
     parent = tmp_path_factory.mktemp("pipeline")
-    result = qgis.run_algorithm("pipeline", CHM=small_chm, OUTPUT=parent / "run")
+    result = qgis.run_algorithm("fuel_from_chm", CHM=small_chm, OUTPUT=parent / "run")
     assert result.returncode == 0, result.stdout + result.stderr
     return parent, json_answer(result)["results"]
 
@@ -231,7 +232,7 @@ def test_pipeline_from_a_ges_export_and_its_reconstruction(qgis, ges_export, rec
     """Track + reconstruction -> metric cloud, rasters, crowns, cameras, all in UTM.
     (Without RECON the engine reconstructs first: the same `run`, mapped as in
     test_algorithm_base.test_pipeline_sources.)"""
-    result = qgis.run_algorithm("pipeline", TRACK=ges_export,
+    result = qgis.run_algorithm("fuel_from_ges", TRACK=ges_export,
                                 RECON=reconstructed[1]["OUTPUT"], OUTPUT=tmp_path / "run")
     assert result.returncode == 0, result.stdout + result.stderr
     results = json_answer(result)["results"]
@@ -264,8 +265,8 @@ def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
 
 def test_plan_an_orbit_around_a_clicked_point(qgis, tmp_path):
     esp, preview = tmp_path / "stand 4.esp", tmp_path / "stand 4.gpkg"
-    result = qgis.run_algorithm("plan", TARGET="-119.5,49.2 [EPSG:4326]", GROUND_M=900,
-                                FRAMES=72, OUTPUT=esp, PREVIEW=preview)
+    result = qgis.run_algorithm("plan_point", TARGET="-119.5,49.2 [EPSG:4326]", GROUND_M=900,
+                                PLAN_FRAMES=72, OUTPUT=esp, PREVIEW=preview)
     assert result.returncode == 0, result.stdout + result.stderr
     results = json_answer(result)["results"]
     project = json.loads(esp.read_text())
