@@ -253,9 +253,9 @@ class CanopyHeightModel(ForestFuelAlgorithm):
     )
     layers = (
         OutputLayer("CHM", "CHM", "Canopy height model", "chm", raster=True),
-        OutputLayer("DSM", "DSM", "Surface model", raster=True),
-        OutputLayer("DTM", "DTM", "Terrain model", raster=True),
-        OutputLayer("DENSITY", "DENSITY", "Point density", raster=True),
+        OutputLayer("DSM", "DSM", "Surface model", "elevation", raster=True),
+        OutputLayer("DTM", "DTM", "Terrain model", "elevation", raster=True),
+        OutputLayer("DENSITY", "DENSITY", "Point density", "density", raster=True),
     )
 
     def initAlgorithm(self, config=None):

@@ -1,24 +1,22 @@
 <!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>
-<!-- ForestFuel canopy height model: a fixed height ramp in metres, so that scenes compare.
-     Below 2 m (the canopy threshold) is ground; 35 m and above share the darkest green. -->
+<!-- ForestFuel canopy height model: light (ground) to dark (the tallest trees), in greys so that
+     crowns coloured by species or fuel stand out on it. The plugin stretches the ramp to the
+     layer's own height range when it loads it (styles.stretch_ramp). -->
 <qgis version="3.22.0" styleCategories="Symbology">
   <pipe>
-    <rasterrenderer type="singlebandpseudocolor" band="1" opacity="1" alphaBand="-1" classificationMin="0" classificationMax="35" nodataColor="">
+    <rasterrenderer type="singlebandpseudocolor" band="1" opacity="1" alphaBand="-1" classificationMin="0" classificationMax="1" nodataColor="">
       <minMaxOrigin>
-        <limits>None</limits>
+        <limits>MinMax</limits>
         <extent>WholeRaster</extent>
-        <statAccuracy>Estimated</statAccuracy>
+        <statAccuracy>Exact</statAccuracy>
       </minMaxOrigin>
       <rastershader>
-        <colorrampshader colorRampType="INTERPOLATED" classificationMode="1" minimumValue="0" maximumValue="35" clip="0" labelPrecision="0">
-          <item value="0" color="#efe6d0" alpha="255" label="0 m (ground)"/>
-          <item value="2" color="#d9f0a3" alpha="255" label="2 m"/>
-          <item value="5" color="#addd8e" alpha="255" label="5 m"/>
-          <item value="10" color="#78c679" alpha="255" label="10 m"/>
-          <item value="15" color="#41ab5d" alpha="255" label="15 m"/>
-          <item value="20" color="#238443" alpha="255" label="20 m"/>
-          <item value="27" color="#006837" alpha="255" label="27 m"/>
-          <item value="35" color="#00391c" alpha="255" label="35 m"/>
+        <colorrampshader colorRampType="INTERPOLATED" classificationMode="1" minimumValue="0" maximumValue="1" clip="0" labelPrecision="1">
+          <item value="0" color="#f7f7f7" alpha="255" label="0 m"/>
+          <item value="0.25" color="#d9d9d9" alpha="255" label="0.25 m"/>
+          <item value="0.5" color="#969696" alpha="255" label="0.5 m"/>
+          <item value="0.75" color="#525252" alpha="255" label="0.75 m"/>
+          <item value="1" color="#1a1a1a" alpha="255" label="1 m"/>
           <rampLegendSettings orientation="2" direction="0" prefix="" suffix=" m" useContinuousLegend="1" maximumLabel="" minimumLabel=""/>
         </colorrampshader>
       </rastershader>
