@@ -190,15 +190,15 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         return "<p>" + "</p><p>".join(parts) + "</p>"
 
     def add_config_parameters(self) -> None:
-        """The preset, a configuration file and one parameter per engine key (advanced but
-        for `main_config_keys`)."""
+        """One parameter per engine key (advanced but for `main_config_keys`), then the preset
+        and a configuration file."""
         if not self.config_keys:
             return
-        for definition in preset_and_file_parameters(self.uses_preset):
-            self.addParameter(definition)
         for config_parameter in self._config_parameters():
             self.addParameter(config_parameter.definition(
                 advanced=config_parameter.dotted not in self.main_config_keys))
+        for definition in preset_and_file_parameters(self.uses_preset):
+            self.addParameter(definition)
 
     def add_report_outputs(self) -> None:
         for value in self.report_values:

@@ -32,7 +32,7 @@ from qgis.core import (
 )
 
 from .algorithm import Delivery, ForestFuelAlgorithm, OutputLayer, ReportValue
-from .parameters import crs_argument
+from .parameters import WORDING, crs_argument
 
 GEOPACKAGE = "GeoPackage (*.gpkg)"
 CROWNS_LAYER = "tree_crowns"
@@ -49,7 +49,7 @@ FORESTRY_KEYS = ("segmentation.method", "segmentation.min_tree_height_m", "fuel.
 
 def latitude_parameter() -> QgsProcessingParameterNumber:
     return QgsProcessingParameterNumber(
-        "LATITUDE", "Latitude for the fuel factor α_geo (°; empty: from the data's position)",
+        "LATITUDE", "Latitude for α_geo (°; empty: where the data is)",
         QgsProcessingParameterNumber.Double, optional=True, minValue=-90.0, maxValue=90.0)
 
 
@@ -113,12 +113,12 @@ class ImportTrack(ForestFuelAlgorithm):
         self.addParameter(QgsProcessingParameterFile("TRACK", "GES 3D tracking JSON",
                                                      extension="json"))
         self.addParameter(QgsProcessingParameterFile(
-            "FOOTAGE", "Folder of the rendered frames (empty: footage/ beside the JSON)",
+            "FOOTAGE", "Rendered frames (empty: footage/ beside the JSON)",
             behavior=QgsProcessingParameterFile.Folder, optional=True))
         self.addParameter(QgsProcessingParameterBoolean(
             "REQUIRE_FRAMES", "Fail when the frames are not on disk", defaultValue=False))
         self.addParameter(QgsProcessingParameterCrs(
-            "OUT_CRS", "Output CRS (projected, in metres; empty: the scene's WGS 84 / UTM zone)",
+            "OUT_CRS", WORDING["align.crs"],
             optional=True))
         self.addParameter(QgsProcessingParameterFileDestination("OUTPUT", "Cameras",
                                                                 GEOPACKAGE))
@@ -202,7 +202,7 @@ class Align(ForestFuelAlgorithm):
             "RECON", "Reconstruction: Pi-Long folder or COLMAP text model folder",
             behavior=QgsProcessingParameterFile.Folder))
         self.addParameter(QgsProcessingParameterFile(
-            "TRAJECTORY", "Trajectory of a cloud reconstruction (TUM or COLMAP images.txt)",
+            "TRAJECTORY", "Trajectory of a cloud (TUM, or COLMAP images.txt)",
             optional=True))
         self.addParameter(QgsProcessingParameterEnum(
             "MATCH", "Pair frames by", list(self.MATCH), defaultValue=0))

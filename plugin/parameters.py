@@ -167,6 +167,9 @@ class ConfigParameter:
     def description(self) -> str:
         text = WORDING.get(self.dotted, self.key.replace("_", " ").capitalize())
         unit = next((unit for suffix, unit in UNITS.items() if self.key.endswith(suffix)), None)
+        if unit and text.endswith(")"):  # "Overlap (0: none)" -> "Overlap (m; 0: none)"
+            head, _, aside = text[:-1].rpartition(" (")
+            return f"{head} ({unit}; {aside})"
         return f"{text} ({unit})" if unit else text
 
     def definition(self, advanced: bool = True) -> QgsProcessingParameterDefinition:
