@@ -19,13 +19,33 @@ from plugin.algorithm import README_URL
 
 PIPELINES = {"fuel_from_ges": "TRACK", "fuel_from_cloud": "CLOUD", "fuel_from_chm": "CHM"}
 """Each pipeline algorithm and its one input."""
-REQUIRED_INPUTS = {**PIPELINES, "plan_point": "TARGET", "plan_area": "AOI", "track": "TRACK",
-                   "reconstruct": "EXPORT", "align": "TRACK", "canopy": "CLOUD",
-                   "segment": "CHM", "fuel": "CROWNS"}
+REQUIRED_INPUTS = {
+    **PIPELINES,
+    "plan_point": "TARGET",
+    "plan_area": "AOI",
+    "track": "TRACK",
+    "reconstruct": "EXPORT",
+    "align": "TRACK",
+    "canopy": "CLOUD",
+    "segment": "CHM",
+    "fuel": "CROWNS",
+}
 MAX_LABEL_CHARACTERS = 60
 """Longer labels (a check box's text does not wrap) widen the dialog past its default size."""
-OPTIONAL_WITHOUT_DEFAULT = {"RECON", "CRS", "ALIGN_CRS", "OUT_CRS", "CONFIG_FILE", "FOOTAGE", "TRAJECTORY",
-                            "LATITUDE", "GROUND_M", "DEM", "NAME", "RECONSTRUCTION_WEIGHTS"}
+OPTIONAL_WITHOUT_DEFAULT = {
+    "RECON",
+    "CRS",
+    "ALIGN_CRS",
+    "OUT_CRS",
+    "CONFIG_FILE",
+    "FOOTAGE",
+    "TRAJECTORY",
+    "LATITUDE",
+    "GROUND_M",
+    "DEM",
+    "NAME",
+    "RECONSTRUCTION_WEIGHTS",
+}
 """Optional parameters whose empty field means something, which their label says."""
 
 
@@ -55,13 +75,13 @@ def wrappers(window) -> dict:
 
 def label_of(wrapper) -> str:
     """The text beside the widget; a check box carries it itself."""
+    from qgis.PyQt.QtWidgets import QCheckBox
+
     label = wrapper.wrappedLabel()
     if label is not None:
         return label.text()
-    from qgis.PyQt.QtWidgets import QCheckBox
-
-    return wrapper.wrappedWidget().findChild(QCheckBox).text() if not isinstance(
-        wrapper.wrappedWidget(), QCheckBox) else wrapper.wrappedWidget().text()
+    widget = wrapper.wrappedWidget()
+    return (widget if isinstance(widget, QCheckBox) else widget.findChild(QCheckBox)).text()
 
 
 def algorithm(name: str):
@@ -78,8 +98,7 @@ def test_the_required_input_is_required(dialog, name):
 
 
 def test_each_pipeline_shows_only_what_applies_to_its_input(loaded_plugin):
-    names = {name: {d.name() for d in algorithm(name).parameterDefinitions()}
-             for name in PIPELINES}
+    names = {name: {d.name() for d in algorithm(name).parameterDefinitions()} for name in PIPELINES}
     inputs = set(PIPELINES.values())
     for name, own_input in PIPELINES.items():
         assert names[name] & inputs == {own_input}, name
@@ -97,20 +116,37 @@ def test_parameters_in_a_foresters_order(loaded_plugin):
     choices outside the Advanced section, and first within it too."""
     definitions = algorithm("fuel_from_ges").parameterDefinitions()
     order = [d.name() for d in definitions]
-    assert order.index("TRACK") < order.index("ALIGN_CRS") < order.index(
-        "SEGMENTATION_METHOD") < order.index("FUEL_SPECIES_RULE") < order.index(
-        "RECONSTRUCTION_BACKEND")
-    advanced = [d.name().split("_")[0] for d in definitions
-                if d.flags() & QgsProcessingParameterDefinition.FlagAdvanced
-                and d.name() not in ("PRESET", "CONFIG_FILE")]
+    assert (
+        order.index("TRACK")
+        < order.index("ALIGN_CRS")
+        < order.index("SEGMENTATION_METHOD")
+        < order.index("FUEL_SPECIES_RULE")
+        < order.index("RECONSTRUCTION_BACKEND")
+    )
+    advanced = [
+        d.name().split("_")[0]
+        for d in definitions
+        if d.flags() & QgsProcessingParameterDefinition.FlagAdvanced
+        and d.name() not in ("PRESET", "CONFIG_FILE")
+    ]
     sections = list(dict.fromkeys(advanced))
     assert sections == ["RASTER", "SEGMENTATION", "FUEL", "RECONSTRUCTION", "ALIGN"]
-    main = [d.name() for d in definitions
-            if not d.flags() & QgsProcessingParameterDefinition.FlagAdvanced
-            and not d.isDestination()]
-    assert main == ["TRACK", "RECON", "ALIGN_CRS", "RASTER_CELL_SIZE_M", "SEGMENTATION_METHOD",
-                    "SEGMENTATION_MIN_TREE_HEIGHT_M", "FUEL_SPECIES_RULE",
-                    "RECONSTRUCTION_BACKEND", "PRESET"]
+    main = [
+        d.name()
+        for d in definitions
+        if not d.flags() & QgsProcessingParameterDefinition.FlagAdvanced and not d.isDestination()
+    ]
+    assert main == [
+        "TRACK",
+        "RECON",
+        "ALIGN_CRS",
+        "RASTER_CELL_SIZE_M",
+        "SEGMENTATION_METHOD",
+        "SEGMENTATION_MIN_TREE_HEIGHT_M",
+        "FUEL_SPECIES_RULE",
+        "RECONSTRUCTION_BACKEND",
+        "PRESET",
+    ]
 
 
 def test_choice_lists_show_the_engines_labels(dialog, engine_executable):
@@ -195,8 +231,7 @@ def two_chms(tmp_path) -> list[Path]:
     return [write_small_chm(tmp_path / f"stand {index}.tif") for index in (1, 2)]
 
 
-def test_batch_process_over_two_chms(loaded_plugin, qgis_iface, monkeypatch, two_chms,
-                                     tmp_path):
+def test_batch_process_over_two_chms(loaded_plugin, qgis_iface, monkeypatch, two_chms, tmp_path):
     """Processing's own batch dialog, two rows (two CHMs into two folders), run as the user's
     Run button does."""
     from processing.gui.BatchAlgorithmDialog import BatchAlgorithmDialog
@@ -213,16 +248,21 @@ def test_batch_process_over_two_chms(loaded_plugin, qgis_iface, monkeypatch, two
     outputs = [tmp_path / f"run {index}" for index in (1, 2)]
     for row, (chm, out) in enumerate(zip(two_chms, outputs, strict=True)):
         panel.addRow()
-        panel.wrappers[row][panel.parameter_to_column["CHM"]].setParameterValue(str(chm),
-                                                                                context)
+        panel.wrappers[row][panel.parameter_to_column["CHM"]].setParameterValue(str(chm), context)
         panel.tblParameters.cellWidget(row + 1, panel.parameter_to_column["OUTPUT"]).setValue(
-            str(out))
+            str(out)
+        )
     rows = [panel.parametersForRow(row, None, False)[0] for row in range(len(two_chms))]
     assert [Path(parameters["OUTPUT"]) for parameters in rows] == outputs
     batch.runAlgorithm()
     for out in outputs:
         assert sorted(path.name for path in out.iterdir()) == [
-            "chm.tif", "labels.tif", "report.png", "summary.json", "trees.gpkg"]
+            "chm.tif",
+            "labels.tif",
+            "report.png",
+            "summary.json",
+            "trees.gpkg",
+        ]
     assert (outputs[0] / "summary.json").read_bytes() != b""
     names = [layer.name() for layer in QgsProject.instance().mapLayers().values()]
     assert names.count("Tree crowns") == 2  # each run's outputs loaded
