@@ -1,7 +1,7 @@
 <!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>
 <!-- ForestFuel tree crowns, style "Species": conifers teal, broadleaves orange (hues that stand
      out on the grey CHM), outlined dashed where the survey cuts them (at_survey_edge), labelled
-     with the fuel load at 1:2500 and closer; field names in words, values rounded to what they
+     with the fuel load at 1:1000 and closer; field names in words, values rounded to what they
      mean (heights to the cm, areas to 0.1 m², fuel to 0.1 kg). The plugin adds the second style,
      "Fuel load" (crowns_fuel.qml). -->
 <qgis version="3.22.0" styleCategories="Symbology|Labeling|Fields|Forms" labelsEnabled="1">
@@ -92,8 +92,8 @@
         <text-buffer bufferDraw="1" bufferSize="0.7" bufferSizeUnits="MM" bufferColor="255,255,255,220" bufferOpacity="1"/>
       </text-style>
       <placement placement="1" centroidInside="1" fitInPolygonOnly="0" priority="5"/>
-      <!-- scaleMax is QGIS's minimumScale: labels show only at 1:2500 and closer -->
-      <rendering scaleVisibility="1" scaleMin="0" scaleMax="2500" obstacle="1" drawLabels="1"/>
+      <!-- scaleMax is QGIS's minimumScale: labels show only at 1:1000 and closer -->
+      <rendering scaleVisibility="1" scaleMin="0" scaleMax="1000" obstacle="1" drawLabels="1"/>
     </settings>
   </labeling>
   <fieldConfiguration>

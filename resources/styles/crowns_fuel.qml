@@ -55,8 +55,8 @@
         <text-buffer bufferDraw="1" bufferSize="0.7" bufferSizeUnits="MM" bufferColor="255,255,255,220" bufferOpacity="1"/>
       </text-style>
       <placement placement="1" centroidInside="1" fitInPolygonOnly="0" priority="5"/>
-      <!-- scaleMax is QGIS's minimumScale: labels show only at 1:2500 and closer -->
-      <rendering scaleVisibility="1" scaleMin="0" scaleMax="2500" obstacle="1" drawLabels="1"/>
+      <!-- scaleMax is QGIS's minimumScale: labels show only at 1:1000 and closer -->
+      <rendering scaleVisibility="1" scaleMin="0" scaleMax="1000" obstacle="1" drawLabels="1"/>
     </settings>
   </labeling>
   <fieldConfiguration>

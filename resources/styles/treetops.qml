@@ -1,6 +1,6 @@
 <!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>
 <!-- ForestFuel treetops: a small yellow dot at each tree's highest point, labelled with its height
-     at 1:1000 and closer; field names in words, heights to the cm. -->
+     at 1:500 and closer; field names in words, heights to the cm. -->
 <qgis version="3.22.0" styleCategories="Symbology|Labeling|Fields|Forms" labelsEnabled="1">
   <renderer-v2 type="singleSymbol" symbollevels="0" forceraster="0" enableorderby="0">
     <symbols>
@@ -25,8 +25,8 @@
         <text-buffer bufferDraw="1" bufferSize="0.6" bufferSizeUnits="MM" bufferColor="255,255,255,220" bufferOpacity="1"/>
       </text-style>
       <placement placement="0" dist="0.8" distUnits="MM" priority="4"/>
-      <!-- scaleMax is QGIS's minimumScale: labels show only at 1:1000 and closer -->
-      <rendering scaleVisibility="1" scaleMin="0" scaleMax="1000" obstacle="0" drawLabels="1"/>
+      <!-- scaleMax is QGIS's minimumScale: labels show only at 1:500 and closer -->
+      <rendering scaleVisibility="1" scaleMin="0" scaleMax="500" obstacle="0" drawLabels="1"/>
     </settings>
   </labeling>
   <fieldConfiguration>

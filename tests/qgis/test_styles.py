@@ -122,7 +122,7 @@ def test_crowns_have_a_second_style_by_fuel_classed_on_their_own_values():
     assert ranges[-1].label() == f"{ranges[-1].lowerValue():.1f} – 310.0 kg"
     colors = [r.symbol().color() for r in ranges]  # pale to dark
     assert colors[0].lightness() > colors[-1].lightness()
-    assert layer.labelsEnabled() and layer.labeling().settings().minimumScale == 2500
+    assert layer.labelsEnabled() and layer.labeling().settings().minimumScale == 1000
 
 
 def test_species_by_hue_with_contrast_to_the_chm():
@@ -167,9 +167,10 @@ def test_fields_have_aliases_and_display_precision(style, field, alias, precisio
 
 
 def test_labels_only_below_a_map_scale():
-    """Fuel labels at 1:2500 and closer, treetop heights at 1:1000 and closer."""
-    for style, uri, scale in (("crowns", LAYERS["crowns"][0], 2500),
-                              ("treetops", LAYERS["treetops"][0], 1000)):
+    """Fuel labels at 1:1000 and closer, treetop heights at 1:500 and closer: crowns a few
+    metres wide are a few millimetres on screen there."""
+    for style, uri, scale in (("crowns", LAYERS["crowns"][0], 1000),
+                              ("treetops", LAYERS["treetops"][0], 500)):
         layer = QgsVectorLayer(uri, style, "memory")
         layer.loadNamedStyle(str(style_path(style)))
         settings = layer.labeling().settings()
