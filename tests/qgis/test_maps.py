@@ -128,7 +128,7 @@ def hues(style: str) -> dict[str, int]:
 
 
 FAMILIES = {
-    "fuel_from_chm": lambda inputs: {"CHM": str(KOOTENAY_CHM)},
+    "fuel_from_chm": lambda inputs: {"CHM": str(inputs.copy(KOOTENAY_CHM))},
     "fuel_from_cloud": lambda inputs: {
         "CLOUD": str(MIXED_CONIFER),
         "RASTER_HEIGHT_NORMALIZED": True,
@@ -146,6 +146,10 @@ class Inputs:
 
     def __init__(self, folder: Path, engine: Path):
         self.folder, self.engine = folder, engine
+
+    def copy(self, path: Path) -> Path:
+        """A copy of test data (QGIS and GDAL may write statistics beside a raster)."""
+        return Path(shutil.copy(path, self.folder / path.name))
 
     def ges_export(self) -> Path:
         from qgis_samples import write_ges_export
