@@ -29,7 +29,7 @@ from typing import Any
 import tomli_w
 
 from forestfuel_core.errors import InputError
-from forestfuel_core.methods import method_class, method_names
+from forestfuel_core.methods import method_class, method_labels, method_names
 
 PRESETS = ("default", "paper")
 
@@ -98,9 +98,12 @@ MOVED = {
 that says so)."""
 
 
-def choice(default: str, *others: str) -> Any:
-    """A text parameter that takes one of a few values: `default`, then the others."""
-    return field(default=default, metadata={"choices": (default, *others)})
+def choice(default: tuple[str, str], *others: tuple[str, str]) -> Any:
+    """A text parameter that takes one of a few values, each given as (value, label): the
+    default first. The label is what a dialog shows for the value (`config --describe`)."""
+    options = (default, *others)
+    return field(default=default[0], metadata={"choices": tuple(value for value, _ in options),
+                                               "labels": dict(options)})
 
 
 def step(name: str, default: str) -> Any:
@@ -174,7 +177,8 @@ class RasterConfig(Section):
     """Raster cell size; 0.25 m suits photogrammetric clouds, 0.5 m airborne LiDAR."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
-    leveling: str = choice("none", "pca")
+    leveling: str = choice(("none", "None: trust the georeferenced up axis"),
+                            ("pca", "Plane of the least principal axis (paper)"))
     """"pca" subtracts the plane normal to the cloud's least principal axis from z (paper);
     "none" trusts the georeferenced up axis."""
     terrain: str = step("terrain", "ground_filter")
@@ -253,15 +257,67 @@ class ReconstructionConfig(Section):
 
 
 @dataclass
+class PlanConfig(Section):
+    """GES flight planning (`forestfuel plan`; its options override these). The camera looks
+    at the target, so radius, altitude and tilt are tied: tan(tilt) = radius / altitude."""
+
+    pattern: str = choice(("orbit", "Orbit: one circle"),
+                          ("spiral", "Spiral: tightening toward the centre"))
+    """"orbit" (one circle around the target) or "spiral" (tightening toward the centre at
+    constant altitude)."""
+    direction: str = choice(("cw", "Clockwise"), ("ccw", "Counter-clockwise"))
+    """Direction of flight seen from above: "cw" clockwise, "ccw" counter-clockwise."""
+    radius_m: float = 0.0
+    """Horizontal distance of the cameras from the target (a spiral's outer radius); 0: from
+    the altitude and tilt, or where every frame sees the whole area."""
+    altitude_m: float = 0.0
+    """Camera height above the target's ground; 0: from the radius and tilt, or where every
+    frame sees the whole area."""
+    tilt_deg: float = 0.0
+    """Camera tilt at the radius, 0 < tilt < 89 (straight down is 0, the horizon 90); 0: 45
+    degrees unless radius and altitude imply it. Give at most two of radius, altitude, tilt."""
+    frames: int = 180
+    """Number of images (at least 2)."""
+    frame_rate: float = 30.0
+    """Frames per second of the GES project."""
+    width: int = 1920
+    """Image width in pixels."""
+    height: int = 1080
+    """Image height in pixels."""
+    fov_deg: float = 30.0
+    """Vertical field of view (GES allows 1 to 179 degrees)."""
+    turns: float = 2.0
+    """Spiral: revolutions from the outer to the inner radius."""
+    inner_radius_m: float = 0.0
+    """Spiral: the radius it ends at; 0: a quarter of the radius."""
+    start_bearing_deg: float = 180.0
+    """Where the first camera is, seen from the target, clockwise from north (180: south)."""
+    area_radius_m: float = 100.0
+    """Radius of the area around a point target (an area of interest brings its own)."""
+    min_overlap: float = 0.6
+    """Refuse the plan when consecutive frames share less than this fraction of their ground
+    footprint (matching breaks up below about 0.6 to 0.7)."""
+    min_coverage: float = 0.8
+    """Refuse the plan when less than this share of the area is seen by min_views frames."""
+    min_views: int = 3
+    """Frames that must see a point of the area (three lets one bad view be outvoted)."""
+    max_view_step_deg: float = 15.0
+    """Refuse the plan when neighbouring views, seen from the target, are more than this
+    apart (circular-flight guidance: one image every 5 to 10 degrees)."""
+
+
+@dataclass
 class Config:
     """Every parameter, by section, and the preset they started from."""
 
-    preset: str = choice("default", "paper")
+    preset: str = choice(("default", "ForestFuel default (measured improvements)"),
+                          ("paper", "The paper's method exactly"))
     align: AlignConfig = field(default_factory=AlignConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     fuel: FuelConfig = field(default_factory=FuelConfig)
     reconstruction: ReconstructionConfig = field(default_factory=ReconstructionConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
 
     def sections(self) -> dict[str, Section]:
         """{section name: section}, in order."""
@@ -373,6 +429,15 @@ def choices_of(section: Any, key: str) -> tuple[str, ...] | None:
     return metadata.get("choices")
 
 
+def labels_of(section: Any, key: str) -> dict[str, str] | None:
+    """{choice: label} of a text parameter (what a dialog lists for each choice), None for
+    the others."""
+    metadata = {f.name: f for f in dataclasses.fields(section)}[key].metadata
+    if "step" in metadata:
+        return method_labels(metadata["step"])
+    return metadata.get("labels")
+
+
 def check_choice(section: Any, key: str, path: str | Path | None = None,
                  table: str | None = None) -> str:
     """`section.key`, or an InputError naming the key and its choices when it is not one.
@@ -396,9 +461,10 @@ def _section_name(section: Any) -> str:
 
 
 def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
-    """Every parameter of `config`: {section: {key: {"value", "choices", "doc", "step",
-    "method"}}}, with the choices of the text parameters that take one of a few (else None)
-    and the documentation written under each field. A section's own keys come first; then
+    """Every parameter of `config`: {section: {key: {"value", "choices", "labels", "doc",
+    "step", "method"}}}, with the choices of the text parameters that take one of a few (else
+    None), a label for each choice ({choice: label}, what a dialog lists; else None) and the
+    documentation written under each field. A section's own keys come first; then
     each method's parameters as "method.key". "step" is the section key that chooses a
     method: on a method's parameter, the key that chooses its method ("method" is that
     method's name); on the choosing key itself, its own name; None (and "method" None) on
@@ -422,7 +488,8 @@ def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
 def _described(owner: Any, key: str, step_key: str | None, method: str | None
                ) -> dict[str, Any]:
     return {"value": getattr(owner, key), "choices": choices_of(owner, key),
-            "doc": field_docs(type(owner)).get(key, ""), "step": step_key, "method": method}
+            "labels": labels_of(owner, key), "doc": field_docs(type(owner)).get(key, ""),
+            "step": step_key, "method": method}
 
 
 @functools.cache

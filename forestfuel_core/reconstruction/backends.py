@@ -67,7 +67,8 @@ class PiLong:
     """Frames per Pi3 run."""
     chunk_overlap: int = 30
     """Frames shared by neighbouring chunks (they tie the chunks together)."""
-    mode: str = choice("anchored", "chain")
+    mode: str = choice(("anchored", "Anchored to the GES cameras (no drift)"),
+                      ("chain", "Chunk chain with loop closure (paper)"))
     """"anchored" (each chunk Sim3-aligned to the GES camera centres, no drift) or "chain"
     (paper: chunk-to-chunk alignment + loop closure; metric scale comes from `align`)."""
     image_width: int = 504
@@ -83,7 +84,8 @@ class PiLong:
     """Keep points with confidence >= coef x the chunk's mean confidence."""
     sample_ratio: float = 0.015
     """Fraction of the confident points kept (random, seeded); 1.0 keeps all."""
-    precision: str = choice("bfloat16", "float32")
+    precision: str = choice(("bfloat16", "bfloat16 (faster, less memory)"),
+                           ("float32", "float32 (full precision)"))
     """Pi3 trunk precision: "bfloat16" (autocast) or "float32"; output heads are float32."""
     device: str = "auto"
     """"auto" (CUDA when available, else CPU), or a torch device such as "cuda:1"."""
@@ -159,7 +161,8 @@ class Mvs:
     largest horizontal distance from it (the orbit radius); negative: keep all."""
     voxel_m: float = 0.05
     """Fused points are averaged on a voxel grid of this size (0: no thinning)."""
-    device: str = choice("auto", "cpu", "cuda")
+    device: str = choice(("auto", "Automatic: CUDA when available"), ("cpu", "CPU"),
+                        ("cuda", "CUDA GPU"))
     """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
 
 
