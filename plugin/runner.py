@@ -147,7 +147,7 @@ def _read_lines(name: str, stream, lines: queue.Queue) -> None:
 
 
 def _relay(line: str, feedback: Feedback, progress: StageProgress, tail: deque[str]) -> None:
-    """One stderr line: a JSON progress or info record, or plain text (warnings, errors)."""
+    """One stderr line: a JSON progress record, a message with its level, or plain text."""
     record = _json_record(line)
     if record is None:
         if line.strip():
@@ -159,7 +159,7 @@ def _relay(line: str, feedback: Feedback, progress: StageProgress, tail: deque[s
     stage = str(record.get("stage", ""))
     level = record.get("level")
     if level is not None:
-        if level in ("warning", "error") or message.startswith("warning:"):
+        if level in ("warning", "error"):
             feedback.pushWarning(message)
         else:
             feedback.pushInfo(message)

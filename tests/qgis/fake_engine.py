@@ -64,7 +64,8 @@ def main(argv: list[str]) -> int:
         for fraction in (0.0, 0.5, 1.0):
             emit({"stage": stage, "fraction": fraction, "message": f"{stage} {fraction}"})
     emit({"stage": "second", "level": "info", "message": "stand fuel 12.5 t"})
-    emit({"stage": "second", "level": "info", "message": "warning: overlap 65 %"})
+    emit({"stage": "second", "level": "warning", "message": "overlap 65 %"})
+    emit({"stage": "second", "level": "info", "message": "warning: is plain text at info"})
     print("plain text on stderr", file=sys.stderr)
     print("result on stdout")
     config = option(args, "--config")

@@ -64,7 +64,8 @@ def test_progress_and_messages_are_relayed(fake_engine, tmp_path):
     assert 45.0 <= feedback.progress[len(feedback.progress) // 2] <= 55.0
     assert "[first] first 0.0" in feedback.infos and "[second] second 0.0" in feedback.infos
     assert "stand fuel 12.5 t" in feedback.infos
-    assert feedback.warnings == ["warning: overlap 65 %"]
+    assert "warning: is plain text at info" in feedback.infos  # the level decides, not text
+    assert feedback.warnings == ["overlap 65 %"]
     assert "second: second 0.5" in feedback.texts
     assert feedback.console == ["plain text on stderr"]
     assert "--progress jsonl work" in feedback.commands[0]
