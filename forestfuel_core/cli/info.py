@@ -8,8 +8,12 @@ import json
 import platform
 import sys
 
+import pyproj
+import rasterio
+
 from forestfuel_core import __version__
 from forestfuel_core.cli.options import add_config_options, config_from_args
+from forestfuel_core.errors import InputError
 from forestfuel_core.optional import require
 
 LIBRARIES = ("numpy", "scipy", "rasterio", "pyproj", "shapely", "geopandas", "pyogrio",
@@ -26,12 +30,8 @@ def register(subparsers) -> None:
 
 def installation_facts(weights: str = "") -> dict:
     """Versions of the engine and its libraries, GDAL/PROJ, torch device and Pi3 weights."""
-    import pyproj
-    import rasterio
-
     torch = require("torch", "report the torch device")
-
-    from forestfuel_core.errors import InputError
+    # weights.py imports torch: only after require() has said what is missing
     from forestfuel_core.reconstruction.pi3.weights import resolve_weights_path
 
     versions = {}
