@@ -81,8 +81,8 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
     assert segmentation["treetops"]["choices"] == ["variable_window", "tree_cores"]
     assert segmentation["treetops"]["step"] == "treetops"
     assert segmentation["variable_window.slope"] == {
-        "value": 0.07, "choices": None, "step": "treetops", "method": "variable_window",
-        "doc": segmentation["variable_window.slope"]["doc"]}
+        "value": 0.07, "choices": None, "labels": None, "step": "treetops",
+        "method": "variable_window", "doc": segmentation["variable_window.slope"]["doc"]}
     assert segmentation["min_tree_height_m"]["method"] is None
     assert segmentation["min_tree_height_m"]["step"] is None
     align = printed["sections"]["align"]

@@ -11,7 +11,6 @@ little of the area is seen by enough frames, or neighbouring views are too far a
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 from functools import partial
 from pathlib import Path
@@ -167,7 +166,7 @@ def run(args: argparse.Namespace, progress) -> int:
 def plan_settings(args: argparse.Namespace) -> PlanConfig:
     """The [plan] table of --config (else the defaults) with the options given on top."""
     settings = load_config(args.config).plan
-    for name in (f.name for f in dataclasses.fields(settings)):
+    for name in settings.own_keys():
         if getattr(args, name) is not None:
             setattr(settings, name, getattr(args, name))
     return settings

@@ -44,7 +44,7 @@ OPTIONAL_WITHOUT_DEFAULT = {
     "GROUND_M",
     "DEM",
     "NAME",
-    "RECONSTRUCTION_WEIGHTS",
+    "RECONSTRUCTION_PILONG_WEIGHTS",
 }
 """Optional parameters whose empty field means something, which their label says."""
 
@@ -119,7 +119,7 @@ def test_parameters_in_a_foresters_order(loaded_plugin):
     assert (
         order.index("TRACK")
         < order.index("ALIGN_CRS")
-        < order.index("SEGMENTATION_METHOD")
+        < order.index("SEGMENTATION_TREETOPS")
         < order.index("FUEL_SPECIES_RULE")
         < order.index("RECONSTRUCTION_BACKEND")
     )
@@ -141,7 +141,7 @@ def test_parameters_in_a_foresters_order(loaded_plugin):
         "RECON",
         "ALIGN_CRS",
         "RASTER_CELL_SIZE_M",
-        "SEGMENTATION_METHOD",
+        "SEGMENTATION_TREETOPS",
         "SEGMENTATION_MIN_TREE_HEIGHT_M",
         "FUEL_SPECIES_RULE",
         "RECONSTRUCTION_BACKEND",
@@ -156,14 +156,15 @@ def test_choice_lists_show_the_engines_labels(dialog, engine_executable):
     from plugin.engine import engine_config
 
     described = engine_config([str(engine_executable)])
+    by_parameter = {f"{section}_{key.replace('.', '_')}".upper(): entry
+                    for section, keys in described.items() for key, entry in keys.items()}
     window = dialog("fuel_from_ges")
     seen = 0
     for name, wrapper in wrappers(window).items():
         definition = window.algorithm().parameterDefinition(name)
         if not isinstance(definition, QgsProcessingParameterEnum) or name == "PRESET":
             continue
-        section, key = name.lower().split("_", 1)
-        entry = described[section][key]
+        entry = by_parameter[name]
         combo = wrapper.wrappedWidget()
         assert isinstance(combo, QComboBox), name
         shown = [combo.itemText(i) for i in range(combo.count())]
