@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from forestfuel_core.canopy.chm import canopy_mask, fill_chm  # noqa: E402
 from forestfuel_core.config import preset  # noqa: E402
+from forestfuel_core.evaluation.matching import match_treetops  # noqa: E402
 from forestfuel_core.fuel.inventory import delineate_trees, write_tree_outputs  # noqa: E402
-from forestfuel_core.synthetic.evaluation import match_treetops  # noqa: E402
 from forestfuel_core.trees.crowns import segment_crowns  # noqa: E402
 from forestfuel_core.trees.metrics import crown_polygons, crown_statistics  # noqa: E402
 from tests.synthetic_stand import make_stand, photogrammetric_chm  # noqa: E402

@@ -17,7 +17,7 @@ import rasterio
 from forestfuel_core.canopy.chm import canopy_mask, canopy_rasters, fill_chm
 from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
-from forestfuel_core.synthetic.evaluation import match_treetops
+from forestfuel_core.evaluation.matching import match_treetops
 from forestfuel_core.trees.crowns import (
     core_markers,
     flood,

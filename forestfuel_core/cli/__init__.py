@@ -16,7 +16,7 @@ from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import make_progress
 
 COMMANDS = ("demo", "run", "plan", "esp", "track", "synth", "reconstruct", "align", "canopy",
-            "segment", "fuel", "config", "weights", "qgis", "info")
+            "segment", "fuel", "evaluate", "config", "weights", "qgis", "info")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
 EXIT_USER_ERROR = 2

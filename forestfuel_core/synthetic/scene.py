@@ -43,13 +43,14 @@ from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.config import FuelConfig
 from forestfuel_core.errors import InputError
+from forestfuel_core.evaluation.matching import match_treetops
+from forestfuel_core.evaluation.scores import detection_scores, versus
 from forestfuel_core.fuel.load import corrected_areas, fuel_load_kg
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import NODATA, write_cog
 from forestfuel_core.io.vectors import write_layers
 from forestfuel_core.progress import ProgressCallback, no_progress
-from forestfuel_core.synthetic.evaluation import match_treetops
 
 SYNTH_VERSION = 1
 """Bumped whenever the same spec would render differently (caches key on it)."""
@@ -846,18 +847,10 @@ def compare_inventory(summary: dict, treetops_xy: np.ndarray, truth: Truth, lati
     reference = np.column_stack([truth.trees.geometry.x, truth.trees.geometry.y])
     matching = match_treetops(treetops_xy, reference, max_distance_m)
     true_fuel = truth_fuel_t(truth, latitude_deg, config)
-
-    def versus(found: float, true: float) -> dict:
-        return {"found": round(found, 3), "truth": round(true, 3),
-                "error": round(found / true - 1.0, 4) if true else None}
-
     return {
         "tree_count": versus(summary["tree_count"], len(truth.trees)),
         "forest_area_m2": versus(summary["forest_area_m2"], truth.canopy_area_m2),
         "fuel_load_t": versus(summary["fuel_load_t"], true_fuel),
-        "detection": {"max_distance_m": max_distance_m, "f1": round(matching.f1, 4),
-                      "precision": round(matching.precision, 4),
-                      "recall": round(matching.recall, 4),
-                      "matched": matching.true_positives},
+        "detection": {"max_distance_m": max_distance_m, **detection_scores(matching)},
         "truth_canopy_cover_area_m2": round(truth.canopy_cover_area_m2, 3),
     }
