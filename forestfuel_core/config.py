@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import functools
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,8 +51,11 @@ class AlignConfig:
 class RasterConfig:
     """Rasterisation, terrain and canopy definition (method.md section 4)."""
 
-    cell_size_m: float = 0.25
-    """Raster cell size; 0.25 m suits photogrammetric clouds, 0.5 m airborne LiDAR."""
+    cell_size_m: float | str = field(default="auto", metadata={"number_or": "auto"})
+    """Raster cell size in metres, or "auto": the mean spacing of the cloud's first returns
+    (sqrt(1 / density), density from the header's point count and extent), rounded to a
+    multiple of 0.25 m and kept within 0.25-1.0 m (canopy.chm.auto_cell_size_m). Dense
+    photogrammetric clouds get 0.25 m, airborne LiDAR of 2-8 points/m2 0.5 m."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
     leveling: str = choice("none", "pca")
@@ -276,7 +280,8 @@ def preset(name: str) -> Config:
         return Config(
             preset="paper",
             align=AlignConfig(robust=False),
-            raster=RasterConfig(leveling="pca", terrain="lowest", canopy_threshold="relative",
+            raster=RasterConfig(cell_size_m=0.25, leveling="pca", terrain="lowest",
+                                canopy_threshold="relative",
                                 min_relative_density=0.0, fill_holes=False),
             segmentation=SegmentationConfig(method="core_watershed", min_tree_height_m=0.0,
                                             smoothing_sigma_m=0.0, watershed_halo_m=0.0),
@@ -310,6 +315,10 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
         for key, value in values.items():
             if key not in known:
                 raise InputError("unknown config key", path, f"{section}.{key}")
+            number_or = known[key].metadata.get("number_or")
+            if number_or is not None:
+                setattr(target, key, number_or_word(value, number_or, path, f"{section}.{key}"))
+                continue
             expected = type(getattr(target, key))
             if expected is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
@@ -319,6 +328,20 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
             setattr(target, key, value)
             check_choice(target, key, path)
     return config
+
+
+def number_or_word(value: Any, word: str, path: str | Path | None = None,
+                   name: str = "") -> float | str:
+    """A positive number (also written as text, as the QGIS plugin passes it) or `word`."""
+    if value == word:
+        return word
+    try:
+        number = float(value) if not isinstance(value, bool) else math.nan
+    except (TypeError, ValueError):
+        number = math.nan
+    if not number > 0 or math.isinf(number):
+        raise InputError(f"expected a positive number or {word!r}, got {value!r}", path, name)
+    return number
 
 
 def choices_of(section: Any, key: str) -> tuple[str, ...] | None:

@@ -159,8 +159,13 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
         cloud_crs = _choose_crs(cloud, info.crs, crs, progress)
         ground = ground_class_source(cloud) if info.has_classification else None
         rasters = canopy_rasters(chunks, cloud_crs, config.raster, bounds=bounds,
-                                 point_count=info.point_count, ground_chunks=ground,
+                                 point_count=info.point_count,
+                                 first_returns=info.first_return_count, ground_chunks=ground,
                                  on_progress=on_progress)
+    cell = rasters.info["cell_size"]
+    if cell["rule"] != "explicit":
+        progress.info(f"cell size {cell['cell_size_m']} m (auto: {cell['density_per_m2']:.1f} "
+                      f"{cell['density_from']} per m2)")
     inputs = {"cloud": str(cloud), "format": info.format, "crs": _crs_name(cloud_crs),
               "crs_from": "option" if crs is not None else "file",
               "point_count": info.point_count,

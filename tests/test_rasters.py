@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pyproj
 import pytest
 
 from forestfuel_core.canopy.chm import (
+    auto_cell_size_m,
     canopy_mask,
     canopy_rasters,
     fill_chm,
     fill_holes,
     normalized_height,
+    resolve_cell_size,
 )
 from forestfuel_core.canopy.rasterize import (
     SurfaceAccumulator,
@@ -25,7 +29,7 @@ from forestfuel_core.canopy.terrain import (
     harmonic_fill,
     progressive_morphological_ground,
 )
-from forestfuel_core.config import RasterConfig, preset
+from forestfuel_core.config import RasterConfig, load_config, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
 from tests.synthetic_stand import chunked, make_stand, sample_points
@@ -321,3 +325,29 @@ def test_accumulator_refuses_wrong_shapes():
     acc = SurfaceAccumulator(GridSpec(0.0, 1.0, 1.0, 1, 1, UTM33))
     with pytest.raises(InputError, match="shape"):
         acc.add(np.zeros((3, 4)))
+
+
+@pytest.mark.parametrize("density, cell", [(200.0, 0.25), (16.0, 0.25), (4.65, 0.5),
+                                           (1.5, 0.75), (1.0, 1.0), (0.1, 1.0), (0.0, 1.0)])
+def test_auto_cell_size_is_the_point_spacing_in_quarter_metres(density, cell):
+    assert auto_cell_size_m(density) == cell
+
+
+def test_an_explicit_cell_size_wins_and_auto_counts_first_returns():
+    bounds = (0.0, 0.0, 100.0, 100.0)
+    explicit, info = resolve_cell_size(RasterConfig(cell_size_m=0.3), bounds, 10**6)
+    assert explicit == 0.3 and info["rule"] == "explicit"
+    # 10 points/m2 in all, 1 first return/m2
+    auto, info = resolve_cell_size(RasterConfig(), bounds, 100_000, first_returns=10_000)
+    assert auto == 1.0 and info["density_from"] == "first returns"
+    assert resolve_cell_size(RasterConfig(), bounds, 100_000)[0] == 0.25
+
+
+@pytest.mark.parametrize("value", ["big", 0, -0.5, True])
+def test_cell_size_is_a_positive_number_or_auto(tmp_path, value):
+    path = tmp_path / "c.toml"
+    path.write_text(f"[raster]\ncell_size_m = {json.dumps(value)}\n")
+    with pytest.raises(InputError, match="raster.cell_size_m"):
+        load_config(path)
+    path.write_text('[raster]\ncell_size_m = "0.5"\n')  # as the QGIS plugin passes text
+    assert load_config(path).raster.cell_size_m == 0.5

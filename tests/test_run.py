@@ -77,7 +77,10 @@ def test_run_cloud_writes_every_output(stand_run):
     assert summary["fuel_load_t"] == pytest.approx(
         sum(s["fuel_t"] for s in summary["species"].values()), abs=1e-3)
     assert summary["preset"] == "default" and "alignment" not in summary
-    assert summary["parameters"]["raster"]["cell_size_m"] == 0.25
+    # 12 points/m2 without return numbers: "auto" picks 0.25 m from all points
+    assert summary["parameters"]["raster"]["cell_size_m"] == "auto"
+    assert summary["rasters"]["cell_size"]["cell_size_m"] == summary["grid"]["cell_size_m"] == 0.25
+    assert summary["rasters"]["cell_size"]["density_from"] == "all points"
     assert {"forestfuel", "gdal", "proj", "numpy"} <= set(summary["versions"])
     assert summary["inputs"]["crs"] == "EPSG:32633"
     with rasterio.open(stand_run / "chm.tif") as chm, rasterio.open(stand_run / "labels.tif") \
@@ -211,8 +214,13 @@ def test_run_height_normalized_lidar(data_dir, tmp_path):
     out = tmp_path / "mixed"
     cloud = data_dir / "lidR" / "MixedConifer.laz"
     assert main(["--progress", "none", "run", "--cloud", str(cloud), "--height-normalized",
-                 "--cell-size", "0.5", "--out", str(out)]) == 0
+                 "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    # 37,657 first returns on 0.81 ha: 4.65 per m2, mean spacing 0.46 m -> 0.5 m cells
+    assert summary["rasters"]["cell_size"] == {
+        "rule": "auto: sqrt(1 / density) rounded to 0.25 m, within 0.25-1.0 m",
+        "density_from": "first returns", "density_per_m2": 4.655, "cell_size_m": 0.5}
+    assert summary["grid"]["cell_size_m"] == 0.5
     assert summary["inputs"]["crs"] == "EPSG:26912"
     assert summary["inputs"]["height_normalized"] is True
     with rasterio.open(out / "dtm.tif") as dtm:

@@ -77,6 +77,9 @@ class CloudInfo:
     crs: pyproj.CRS | None
     encoding: str = ""
     """PLY only: "ascii", "binary_little_endian" or "binary_big_endian"."""
+    first_return_count: int | None = None
+    """LAS/LAZ: the header's count of first returns; None when it records none (PLY, or a
+    writer that leaves the counts by return at zero)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -359,7 +362,8 @@ def read_cloud_info(path: str | Path) -> CloudInfo:
         return CloudInfo(path, path.suffix.lower()[1:], header.point_count,
                          {"red", "green", "blue"} <= dims,
                          any(n in dims for n in CONFIDENCE_NAMES), True,
-                         _las_crs(path, header))
+                         _las_crs(path, header),
+                         first_return_count=int(header.number_of_points_by_return[0]) or None)
 
 
 def read_cloud_crs(path: str | Path) -> pyproj.CRS | None:
