@@ -104,8 +104,11 @@ class RasterConfig:
 class SegmentationConfig:
     """Tree crowns (method.md section 5)."""
 
-    method: str = choice("variable_window", "core_watershed")
-    """"variable_window" (default) or "core_watershed" (paper, after Chen et al. 2006)."""
+    method: str = choice("prominence", "variable_window", "core_watershed")
+    """"prominence" (default: variable-window treetops, less those whose saddle to a taller
+    top is shallow or whose crown would be a fragment, relative to the tree's height),
+    "variable_window" (those treetops as they are) or "core_watershed" (paper, after Chen et
+    al. 2006)."""
     min_tree_height_m: float = 2.0
     """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
     core_alpha: float = 0.5
@@ -119,6 +122,14 @@ class SegmentationConfig:
     window_max_radius_m: float = 8.0
     """Default: the treetop search radius is capped at this (bounds the work on very tall
     trees)."""
+    prominence_ratio: float = 0.01
+    """prominence: a treetop whose CHM dips less than this share of its height (or less than
+    min_prominence_m) on the way to a taller top joins that top's crown."""
+    min_prominence_m: float = 0.1
+    """prominence: the dip in metres below which a treetop always joins the taller one."""
+    min_crown_radius_ratio: float = 0.06
+    """prominence: a treetop whose crown would be smaller than a disc of this radius (share
+    of its height) joins its taller neighbour; a lone young tree stays whatever its size."""
     smoothing_sigma_m: float = 0.1
     """Gaussian smoothing of the CHM before the treetop search and the watershed; 0 is none."""
     watershed_halo_m: float = 20.0

@@ -18,7 +18,7 @@ Everything is vectorised: on 2 cores a 1 km stand of 30,000 trees takes 2 s, its
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -55,6 +55,12 @@ class Stand:
     """Terrain rise per metre to the east and to the north."""
     undulation_m: float
     """Amplitude of the terrain's waves."""
+    bumps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4)))
+    """(trees, k, 4): sub-crown bumps of broadleaf crowns, each (dx, dy from the stem, height,
+    width as a Gaussian sigma; metres); (0, 0, 4) or zero heights for none."""
+    flatness: float = 2.0
+    """Exponent p of a broadleaf cap's profile (1 - d^p)^(1/p): 2 is an ellipsoid, larger is
+    flatter-topped."""
 
     @cached_property
     def conifer(self) -> np.ndarray:
@@ -95,38 +101,64 @@ class Stand:
             r = self.crown_radius_m[tree]
             c0, c1 = np.searchsorted(x, [self.x[tree] - r - cell, self.x[tree] + r + cell])
             r0, r1 = np.searchsorted(-y, [-self.y[tree] - r - cell, -self.y[tree] + r + cell])
-            d = np.hypot(x[None, c0:c1] - self.x[tree], y[r0:r1, None] - self.y[tree])
+            dx, dy = x[None, c0:c1] - self.x[tree], y[r0:r1, None] - self.y[tree]
             window = out[r0:r1, c0:c1]
-            np.maximum(window, self.crown_elevation(tree, d), out=window)
+            np.maximum(window, self.crown_elevation(tree, dx, dy), out=window)
         return out
 
     def canopy_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height of the top surface above the ground (0 in gaps)."""
         return self.surface(x, y) - self.terrain(x, y)
 
-    def crown_elevation(self, tree: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
-        """Height of the crowns of `tree` at horizontal distances from their stems (-inf
+    def crown_elevation(self, tree: np.ndarray, dx_m: np.ndarray, dy_m: np.ndarray
+                        ) -> np.ndarray:
+        """Height of the crowns of `tree` at offsets (dx_m, dy_m) from their stems (-inf
         outside the crown)."""
         h, r = self.height_m[tree], self.crown_radius_m[tree]
-        d = distance_m / r
+        d = np.hypot(dx_m, dy_m) / r
         cone = h - CONIFER_CROWN_LENGTH * h * d
         depth = BROADLEAF_CROWN_DEPTH * h
-        cap = h - depth + depth * np.sqrt(np.clip(1 - d**2, 0, None))
+        p = self.flatness
+        cap = h - depth + depth * np.clip(1 - np.clip(d, 0, 1) ** p, 0, None) ** (1 / p)
+        if self.bumps.size:
+            for k in range(self.bumps.shape[1]):
+                bx, by, amplitude, width = (self.bumps[tree, k, i] for i in range(4))
+                cap = cap + amplitude * np.exp(-((dx_m - bx) ** 2 + (dy_m - by) ** 2)
+                                               / (2 * width**2))
         crown = np.where(self.conifer[tree], cone, cap)
         return np.where(d <= 1, self.stem_ground_m[tree] + crown, -np.inf)
+
+    @cached_property
+    def tops(self) -> np.ndarray:
+        """(trees, 3): each crown's highest point (x, y, z); the stem, unless bumps rise
+        higher elsewhere on the crown (searched on a 0.1 m grid)."""
+        tops = np.c_[self.x, self.y, self.stem_ground_m + self.height_m]
+        if not self.bumps.size:
+            return tops
+        for tree in np.flatnonzero(~self.conifer & (self.bumps[:, :, 2] > 0).any(axis=1)):
+            r = self.crown_radius_m[tree]
+            offsets = np.arange(-r, r + 0.05, 0.1)
+            dx, dy = np.meshgrid(offsets, offsets)
+            z = self.crown_elevation(np.full(dx.shape, tree), dx, dy)
+            best = np.unravel_index(np.argmax(z), z.shape)
+            tops[tree] = (self.x[tree] + dx[best], self.y[tree] + dy[best], z[best])
+        return tops
 
     def visible(self) -> np.ndarray:
         """Per tree: its top is the highest point of the surface within 1 m of its stem.
         Trees whose top is a shoulder on a taller neighbour's crown cannot be told apart in a
         CHM by any method; detection is scored against the visible trees."""
-        top = self.stem_ground_m + self.height_m
-        reach = self.crown_radius_m.max(initial=0.0) + VISIBLE_WITHIN_M
+        tx, ty, top = self.tops.T
+        reach = 2 * self.crown_radius_m.max(initial=0.0) + VISIBLE_WITHIN_M
         pairs = cKDTree(np.c_[self.x, self.y]).query_pairs(reach, output_type="ndarray")
         visible = np.ones(len(self.x), dtype=bool)
-        for i, j in (pairs.T, pairs.T[::-1]):  # does crown j rise above top i near stem i?
-            gap = np.hypot(self.x[i] - self.x[j], self.y[i] - self.y[j])
-            nearest = np.maximum(gap - VISIBLE_WITHIN_M, 0.0)  # crowns fall off from the stem
-            above = self.crown_elevation(j, nearest) > top[i] + 1e-6
+        for i, j in (pairs.T, pairs.T[::-1]):  # does crown j rise above top i near top i?
+            gap = np.hypot(tx[i] - self.x[j], ty[i] - self.y[j])
+            step = np.minimum(VISIBLE_WITHIN_M, gap) / np.maximum(gap, 1e-9)
+            # the point within 1 m of top i nearest to stem j (crowns fall off from the stem)
+            px = tx[i] + (self.x[j] - tx[i]) * step
+            py = ty[i] + (self.y[j] - ty[i]) * step
+            above = self.crown_elevation(j, px - self.x[j], py - self.y[j]) > top[i] + 1e-6
             visible[i[above]] = False
         return visible
 
@@ -169,8 +201,8 @@ class _CrownLookup:
         height = self.stand.terrain(x, y)
         for slot, end in enumerate(with_more):
             tree = self.table[bucket[:end], slot]
-            d = np.hypot(x[:end] - self.stand.x[tree], y[:end] - self.stand.y[tree])
-            np.maximum(height[:end], self.stand.crown_elevation(tree, d), out=height[:end])
+            dx, dy = x[:end] - self.stand.x[tree], y[:end] - self.stand.y[tree]
+            np.maximum(height[:end], self.stand.crown_elevation(tree, dx, dy), out=height[:end])
         out = np.empty_like(height)
         out[order] = height
         return out
@@ -180,9 +212,13 @@ def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
                height_range_m: tuple[float, float] = (8.0, 30.0),
                conifer_fraction: float = 0.5, slope: tuple[float, float] = (0.15, -0.08),
                undulation_m: float = 1.5, crown_spacing: float = 0.8,
-               seed: int = 0) -> Stand:
+               broadleaf_radius_m: tuple[float, float] | None = None, bumps: int = 0,
+               flatness: float = 2.0, seed: int = 0) -> Stand:
     """A square stand of side `size_m` with about `density_per_ha` trees, heights uniform in
-    `height_range_m`, crown radii 0.12-0.18 x height (conifers) or 0.2-0.28 x (broadleaf).
+    `height_range_m`, crown radii 0.12-0.18 x height (conifers) or 0.2-0.28 x (broadleaf;
+    uniform in `broadleaf_radius_m` metres when given). Broadleaf crowns get `bumps`
+    sub-crown bumps each (0.3-1.5 m high, sigma 0.15-0.3 x the radius, 0.2-0.75 x the radius
+    from the stem) and caps of profile exponent `flatness` (Stand.flatness).
 
     Dart throwing: candidate trees come one after another, and one is kept when its stem is
     at least `crown_spacing` x the sum of the two crown radii and 0.5 m more than the larger
@@ -200,7 +236,9 @@ def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
         tries += n
         conifer = rng.random(n) < conifer_fraction
         height = rng.uniform(*height_range_m, n)
-        radius = height * np.where(conifer, rng.uniform(0.12, 0.18, n), rng.uniform(0.2, 0.28, n))
+        broad = (rng.uniform(*broadleaf_radius_m, n) if broadleaf_radius_m
+                 else height * rng.uniform(0.2, 0.28, n))
+        radius = np.where(conifer, height * rng.uniform(0.12, 0.18, n), broad)
         batch = np.c_[rng.uniform(2.0, size_m - 2.0, (n, 2)), height, radius, conifer]
         if len(kept):
             i, j = _close_pairs(cKDTree(batch[:, :2]), cKDTree(kept[:, :2]), reach)
@@ -217,7 +255,39 @@ def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
     x, y, height, radius, conifer = kept.T
     species = np.where(conifer > 0, "conifer", "broadleaf").astype(object)
     return Stand(float(size_m), ORIGIN_E + x, ORIGIN_N + y, height, radius, species,
-                 tuple(slope), float(undulation_m))
+                 tuple(slope), float(undulation_m), _bumps(radius, bumps, seed), flatness)
+
+
+def _bumps(radius_m: np.ndarray, count: int, seed: int) -> np.ndarray:
+    """(trees, count, 4) random sub-crown bumps (Stand.bumps), from their own random stream
+    so that a stand's trees do not depend on them."""
+    if count == 0:
+        return np.zeros((0, 0, 4))
+    rng = np.random.default_rng([seed, 1])
+    shape = (len(radius_m), count)
+    r = radius_m[:, None]
+    angle = rng.uniform(0, 2 * np.pi, shape)
+    reach = rng.uniform(0.2, 0.75, shape) * r
+    return np.stack([reach * np.cos(angle), reach * np.sin(angle), rng.uniform(0.3, 1.5, shape),
+                     rng.uniform(0.15, 0.3, shape) * r], axis=-1)
+
+
+FORESTS = {
+    "open": {},
+    "closed": {"density_per_ha": 450.0, "crown_spacing": 0.5},
+    "broadleaf": {"density_per_ha": 130.0, "height_range_m": (12.0, 28.0),
+                  "conifer_fraction": 0.1, "crown_spacing": 0.55,
+                  "broadleaf_radius_m": (4.0, 10.0), "bumps": 4, "flatness": 4.0,
+                  "slope": (0.2, 0.1)},
+}
+"""Stand kinds: an open mixed stand (crowns touch at their edges); a closed mixed canopy
+(crowns overlap); a closed, mostly broadleaf stand on a slope with broad (8-20 m) flat-topped
+crowns carrying 0.3-1.5 m bumps and a few narrow conifers, like the paper's stands."""
+
+
+def forest_stand(kind: str, size_m: float = 100.0, seed: int = 0, **overrides) -> Stand:
+    """A stand of one of the FORESTS kinds."""
+    return make_stand(size_m=size_m, seed=seed, **{**FORESTS[kind], **overrides})
 
 
 DART_BATCH = 2048
@@ -260,8 +330,8 @@ class StandCHM:
 
     @property
     def visible_xy(self) -> np.ndarray:
-        """Map positions of the visible trees' stems (their tops)."""
-        return np.c_[self.stand.x, self.stand.y][self.visible]
+        """Map positions of the visible trees' tops."""
+        return self.stand.tops[self.visible, :2]
 
     @property
     def visible_species(self) -> np.ndarray:

@@ -13,7 +13,7 @@ def test_presets_differ_where_the_paper_does():
     paper, default = preset("paper"), preset("default")
     assert paper.align.robust is False and default.align.robust is True
     assert paper.segmentation.method == "core_watershed"
-    assert default.segmentation.method == "variable_window"
+    assert default.segmentation.method == "prominence"
     assert paper.raster.canopy_threshold == "relative"
 
 

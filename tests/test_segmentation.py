@@ -19,6 +19,7 @@ from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation.matching import match_treetops
 from forestfuel_core.trees.crowns import (
+    ProminenceMaxima,
     core_markers,
     flood,
     highest_cells,
@@ -26,7 +27,7 @@ from forestfuel_core.trees.crowns import (
     smooth,
     variable_window_maxima,
 )
-from tests.synthetic_stand import chunked, make_stand, photogrammetric_chm
+from tests.synthetic_stand import chunked, forest_stand, make_stand, photogrammetric_chm
 
 
 def cone(shape, row, col, height_m, radius_cells):
@@ -158,6 +159,45 @@ def test_no_canopy_gives_no_crowns():
     assert crowns.count == 0 and not crowns.labels.any()
 
 
+def cap(shape, row, col, height_m, radius_cells):
+    """A broadleaf cap (half ellipsoid, 0.35 h deep) as a CHM, 0 outside."""
+    rr, cc = np.indices(shape)
+    d = np.hypot(rr - row, cc - col) / radius_cells
+    return np.where(d <= 1, height_m * (0.65 + 0.35 * np.sqrt(np.clip(1 - d**2, 0, None))), 0)
+
+
+def bump(shape, row, col, height_m, sigma_cells):
+    rr, cc = np.indices(shape)
+    return height_m * np.exp(-((rr - row) ** 2 + (cc - col) ** 2) / (2 * sigma_cells**2))
+
+
+def test_prominence_merges_a_bump_but_keeps_two_crowns_apart():
+    # two 20 m and 19 m caps of radius 8 m (16 cells at 0.5 m), 13 m apart; a 1 m bump 4 m
+    # from the first top peaks 0.18 m above it, beyond the window (0.07 h + 0.8 = 2.2 m):
+    # the window makes it a third tree; the CHM dips only 0.09 m between the two tops, less
+    # than 0.01 h and 0.1 m, so they are one crown
+    shape = (40, 70)
+    chm = np.maximum(cap(shape, 20, 18, 20.0, 16), cap(shape, 20, 44, 19.0, 16))
+    chm = chm + bump(shape, 20, 10, 1.0, 2.0) * (chm > 0)
+    candidates = chm >= 2
+    assert variable_window_maxima(chm, 0.5, candidates, 0.07, 0.8)[1].tolist() == [11, 18, 44]
+    rows, cols = ProminenceMaxima().detect(chm, 0.5, candidates)
+    assert cols.tolist() == [11, 44]
+
+
+def test_prominence_keeps_a_small_lone_tree_and_merges_a_cut_off_fragment():
+    shape = (40, 60)
+    chm = cone(shape, 20, 15, 20.0, 10).astype(np.float32)
+    chm[20, 50] = 3.0  # a young tree of one cell, on its own
+    chm[20, 27:29] = 9.0  # a two-cell speck off the cone's flank, beyond a one-cell gap
+    candidates = chm >= 2
+    rows, cols = ProminenceMaxima().detect(chm, 0.5, candidates)
+    assert sorted(zip(rows.tolist(), cols.tolist(), strict=True)) == [(20, 15), (20, 50)]
+    # without the fragment rule the speck is a tree of its own
+    rows, _ = ProminenceMaxima(min_crown_radius_ratio=0.0).detect(chm, 0.5, candidates)
+    assert len(rows) == 3
+
+
 # --- detection scores -----------------------------------------------------------------
 
 def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
@@ -201,6 +241,27 @@ def test_synthetic_stand_detection(trees, chm, capsys):
             assert accuracy >= 0.9
     with capsys.disabled():
         print(f"\nsynthetic {trees} {chm}:\n  " + "\n  ".join(lines))
+
+
+def test_broadleaf_bumps_split_fewer_crowns_than_the_window_alone(capsys):
+    # broad flat-topped crowns with 0.3-1.5 m bumps in a closed canopy: the window alone
+    # makes trees of bumps; prominence and the fragment rule merge many of them
+    stand = photogrammetric_chm(forest_stand("broadleaf", size_m=80.0, seed=3))
+    config = preset("default")
+    chm = fill_chm(stand.chm, stand.cell_size_m, config.raster)
+    canopy = canopy_mask(chm, config.raster)
+    found = {}
+    for method in ("prominence", "variable_window"):
+        segmentation = dataclasses.replace(config.segmentation, method=method)
+        crowns = segment_crowns(chm, stand.cell_size_m, canopy, segmentation)
+        xy = np.c_[stand.grid.x_min + (crowns.top_cols + 0.5) * stand.cell_size_m,
+                   stand.grid.y_max - (crowns.top_rows + 0.5) * stand.cell_size_m]
+        found[method] = match_treetops(xy, stand.visible_xy, 3.0)
+    with capsys.disabled():
+        print("\nsynthetic broadleaf: " + "; ".join(f"{k}: {m.summary()}"
+                                                     for k, m in found.items()))
+    assert found["prominence"].precision > found["variable_window"].precision
+    assert found["prominence"].f1 >= found["variable_window"].f1
 
 
 def mixed_conifer_chm(data_dir, cell_size_m=0.5):

@@ -9,10 +9,13 @@ Two methods:
 - ``core_watershed`` (paper preset, after Chen et al. 2006): tree cores are the canopy cells
   with h > mu_h + alpha * sigma_h; the local maxima of the cores' Euclidean distance
   transform are the markers; a watershed from them fills the canopy mask.
-- ``variable_window`` (default preset): treetops are cells that are the highest within a
-  radius that grows with their height (variable window filter, Popescu and Wynne 2004) on
-  the hole-filled, lightly smoothed CHM; a watershed on the inverted CHM grows them into
-  crowns inside the canopy mask.
+- ``variable_window``: treetops are cells that are the highest within a radius that grows
+  with their height (variable window filter, Popescu and Wynne 2004) on the hole-filled,
+  lightly smoothed CHM; a watershed on the inverted CHM grows them into crowns inside the
+  canopy mask.
+- ``prominence`` (default preset, `ProminenceMaxima`): the variable-window treetops, less
+  those that stand too little above the saddle to a taller top or whose crown would be a
+  fragment, both relative to the tree's height; crowns grow as for ``variable_window``.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ from forestfuel_core.progress import ProgressCallback, no_progress
 
 TILE_CELLS = 512
 """Side of the tiles the watershed floods one at a time (see `flood`)."""
+GAP_M = 0.5
+"""ProminenceMaxima: crown fragments separated by a gap up to this wide still meet."""
 
 
 @dataclass(frozen=True)
@@ -66,10 +71,17 @@ def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
     report(0.1, "treetops")
     surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
     halo_cells = round(config.watershed_halo_m / cell_size_m)
-    if config.method == "variable_window":
-        rows, cols = variable_window_maxima(
-            surface, cell_size_m, canopy & (surface >= config.min_tree_height_m),
-            config.window_slope, config.window_intercept_m, config.window_max_radius_m)
+    if config.method in ("variable_window", "prominence"):
+        candidates = canopy & (surface >= config.min_tree_height_m)
+        if config.method == "prominence":
+            detector = ProminenceMaxima(config.prominence_ratio, config.min_prominence_m,
+                                        config.min_crown_radius_ratio, config.window_slope,
+                                        config.window_intercept_m, config.window_max_radius_m)
+            rows, cols = detector.detect(surface, cell_size_m, candidates)
+        else:
+            rows, cols = variable_window_maxima(
+                surface, cell_size_m, candidates, config.window_slope,
+                config.window_intercept_m, config.window_max_radius_m)
         markers = _marker_image(chm.shape, rows, cols)
         report(0.4, f"{len(rows)} treetops; growing crowns")
         labels = flood(-np.nan_to_num(surface, nan=0.0), markers, canopy, halo_cells)
@@ -281,3 +293,115 @@ def _checked(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
                          f"{chm.shape}", field="canopy_mask")
     check_choice(config, "method")
     return chm, canopy_mask
+
+
+@dataclass(frozen=True)
+class ProminenceMaxima:
+    """Treetops that do not split one crown: the variable-window tops (`window_*`, as for
+    ``variable_window``), then those that stand too little above their neighbours merged.
+
+    Each top floods a basin (watershed of the inverted CHM, reaching GAP_M past the canopy
+    so that a fragment cut off by a narrow gap still meets its neighbour). Basins join in
+    order of their dividing saddle, highest first (union-find over the basin adjacency; a
+    saddle is the highest 4-adjacent cell pair across the boundary, each pair at its lower
+    cell). When a top's component meets one holding a taller top, the top's prominence is
+    its height minus that saddle: how far the CHM dips between it and any taller tree. A top
+    whose prominence is under the larger of `prominence_ratio` x its height and
+    `min_prominence_m`, or
+    whose basin (with the basins merged into it) is smaller than a disc of radius
+    `min_crown_radius_ratio` x its height, joins the taller neighbour instead of being a
+    tree. Both limits grow with the tree's height: no absolute minimum area removes young
+    trees, while bumps of a broad broadleaf crown and specks on a crown's flank merge. A top
+    that never meets a taller one (a lone tree) stays. `detect` is the method's interface;
+    the fields mirror `SegmentationConfig`.
+    """
+
+    prominence_ratio: float = 0.01
+    min_prominence_m: float = 0.1
+    min_crown_radius_ratio: float = 0.06
+    window_slope: float = 0.07
+    window_intercept_m: float = 0.8
+    window_max_radius_m: float = 8.0
+
+    def detect(self, surface: np.ndarray, cell_size_m: float,
+               candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Treetop cells (rows, cols) of `surface` (metres, NaN = no data) among the cells of
+        `candidates`; raster order."""
+        height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
+        rows, cols = variable_window_maxima(surface, cell_size_m, candidates,
+                                            self.window_slope, self.window_intercept_m,
+                                            self.window_max_radius_m)
+        count = len(rows)
+        if count == 0:
+            return rows, cols
+        markers = _marker_image(surface.shape, rows, cols)
+        # basins also flood the cells just outside the canopy (within GAP_M), so that a
+        # fragment cut off by a gap of a cell or two still meets its neighbour (at the
+        # gap's low saddle) and can be judged by its area
+        reach = ndi.binary_dilation(candidates, np.ones((3, 3), bool),
+                                    iterations=max(1, round(GAP_M / cell_size_m)))
+        basins = flood(-np.where(np.isfinite(height), height, 0.0),
+                       markers.astype(np.int32), reach & np.isfinite(height), 0)
+        top = height[rows, cols]
+        area_m2 = (np.bincount(basins[candidates], minlength=count + 1)[1:]
+                   * cell_size_m**2)
+        keep = self._survivors(top, area_m2, *_saddles(basins, height))
+        order = np.lexsort((cols[keep], rows[keep]))
+        return rows[keep][order], cols[keep][order]
+
+    def _survivors(self, top: np.ndarray, area_m2: np.ndarray, a: np.ndarray, b: np.ndarray,
+                   saddle: np.ndarray) -> np.ndarray:
+        """Which tops stay trees, joining basins over saddles from the highest down."""
+        count = len(top)
+        parent = np.arange(count)
+        peak = np.arange(count)  # the highest top of each component (at its root)
+        own_area = area_m2.astype(np.float64).copy()  # a top's basin and those merged into it
+        keep = np.ones(count, dtype=bool)
+        min_prominence = np.maximum(self.min_prominence_m, self.prominence_ratio * top)
+        min_area = np.pi * (self.min_crown_radius_ratio * top) ** 2
+
+        def root(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for k in np.argsort(-saddle, kind="stable"):
+            ra, rb = root(int(a[k])), root(int(b[k]))
+            if ra == rb:
+                continue
+            high, low = (ra, rb) if _higher(top, peak[ra], peak[rb]) else (rb, ra)
+            lower_top = peak[low]
+            if (top[lower_top] - saddle[k] < min_prominence[lower_top]
+                    or own_area[lower_top] < min_area[lower_top]):
+                keep[lower_top] = False
+                own_area[peak[high]] += own_area[lower_top]
+            parent[low] = high
+        return keep
+
+
+def _higher(top: np.ndarray, i: int, j: int) -> bool:
+    """Top i is higher than top j (ties: the lower index)."""
+    return bool(top[i] > top[j] or (top[i] == top[j] and i < j))
+
+
+def _saddles(basins: np.ndarray, height: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of adjacent basins (0-based ids a < b) and the height of their saddle: the
+    highest of min(h1, h2) over 4-adjacent cell pairs across their boundary."""
+    pairs_a, pairs_b, levels = [], [], []
+    for la, lb, ha, hb in ((basins[:, :-1], basins[:, 1:], height[:, :-1], height[:, 1:]),
+                           (basins[:-1, :], basins[1:, :], height[:-1, :], height[1:, :])):
+        across = (la != lb) & (la > 0) & (lb > 0)
+        first, second = la[across], lb[across]
+        pairs_a.append(np.minimum(first, second))
+        pairs_b.append(np.maximum(first, second))
+        levels.append(np.minimum(ha[across], hb[across]))
+    a, b, level = np.concatenate(pairs_a), np.concatenate(pairs_b), np.concatenate(levels)
+    if len(a) == 0:
+        return a, b, level
+    key = a.astype(np.int64) * (int(basins.max()) + 1) + b
+    order = np.lexsort((-level, key))
+    first = np.r_[True, key[order][1:] != key[order][:-1]]
+    pick = order[first]
+    return a[pick] - 1, b[pick] - 1, level[pick]
