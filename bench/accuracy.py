@@ -70,8 +70,11 @@ def mixed_conifer(work: Path, options: list[str]) -> dict:
 def kootenay(work: Path, options: list[str]) -> dict:
     folder = DATA / "ForestTools"
     cli("run", "--chm", str(folder / "kootenayCHM.tif"), "--out", str(work), *options)
+    crowns = evaluate(work, folder / "kootenayCrowns.geojson", "--reference-crs", "EPSG:32611")
     return {"evaluation": evaluate(work, folder / "kootenayTrees.geojson",
-                                   "--reference-crs", "EPSG:32611")}
+                                   "--reference-crs", "EPSG:32611"),
+            "crown area": crowns["crown_area"]["total_m2"]["error"],
+            "height RMSE m": crowns["height"]["rmse_m"]}
 
 
 def synthetic(kind: str):
@@ -112,7 +115,10 @@ def row(name: str, preset: str, result: dict, seconds: float) -> str:
     if "species" in result:
         extra.append(f"species {result['species']:.3f}")
     if "area" in result:
-        extra.append(f"area {result['area']:+.1%}")
+        extra.append(f"canopy area {result['area']:+.1%}")
+    if "crown area" in result:
+        extra.append(f"crown area vs ForestTools {result['crown area']:+.1%}, height RMSE "
+                     f"{result['height RMSE m']:.2f} m")
     return (f"| {name} | {preset} | {detection['f1']:.3f} | {detection['precision']:.3f} | "
             f"{detection['recall']:.3f} | {detection['detected']} / {detection['reference']} "
             f"({evaluation['tree_count']['error']:+.1%}) | {', '.join(extra)} | "

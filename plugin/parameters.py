@@ -71,6 +71,11 @@ WORDING = {
                                  "intercept (m per m)",
     "segmentation.window_intercept_m": "Treetop window radius at zero height",
     "segmentation.window_max_radius_m": "Largest treetop window radius",
+    "segmentation.prominence_ratio": "Merge a treetop whose dip to a taller one is below this "
+                                     "share of its height",
+    "segmentation.min_prominence_m": "Merge a treetop whose dip to a taller one is below",
+    "segmentation.min_crown_radius_ratio": "Merge a crown smaller than a disc of this radius "
+                                           "(share of its height)",
     "segmentation.smoothing_sigma_m": "Gaussian smoothing σ of the CHM before the treetop "
                                       "search",
     "segmentation.watershed_halo_m": "Watershed tile overlap (0: one flood of the whole "

@@ -76,7 +76,8 @@ def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
         if config.method == "prominence":
             detector = ProminenceMaxima(config.prominence_ratio, config.min_prominence_m,
                                         config.min_crown_radius_ratio, config.window_slope,
-                                        config.window_intercept_m, config.window_max_radius_m)
+                                        config.window_intercept_m, config.window_max_radius_m,
+                                        config.watershed_halo_m)
             rows, cols = detector.detect(surface, cell_size_m, candidates)
         else:
             rows, cols = variable_window_maxima(
@@ -322,6 +323,8 @@ class ProminenceMaxima:
     window_slope: float = 0.07
     window_intercept_m: float = 0.8
     window_max_radius_m: float = 8.0
+    halo_m: float = 20.0
+    """The basins flood in tiles with this overlap, as the crowns do (`flood`)."""
 
     def detect(self, surface: np.ndarray, cell_size_m: float,
                candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -340,14 +343,13 @@ class ProminenceMaxima:
         # gap's low saddle) and can be judged by its area
         reach = ndi.binary_dilation(candidates, np.ones((3, 3), bool),
                                     iterations=max(1, round(GAP_M / cell_size_m)))
-        basins = flood(-np.where(np.isfinite(height), height, 0.0),
-                       markers.astype(np.int32), reach & np.isfinite(height), 0)
+        basins = flood(-np.where(np.isfinite(height), height, 0.0), markers,
+                       reach & np.isfinite(height), round(self.halo_m / cell_size_m))
         top = height[rows, cols]
         area_m2 = (np.bincount(basins[candidates], minlength=count + 1)[1:]
                    * cell_size_m**2)
         keep = self._survivors(top, area_m2, *_saddles(basins, height))
-        order = np.lexsort((cols[keep], rows[keep]))
-        return rows[keep][order], cols[keep][order]
+        return rows[keep], cols[keep]
 
     def _survivors(self, top: np.ndarray, area_m2: np.ndarray, a: np.ndarray, b: np.ndarray,
                    saddle: np.ndarray) -> np.ndarray:
