@@ -126,7 +126,9 @@ class SegmentationConfig:
     """prominence: a treetop whose CHM dips less than this share of its height (or less than
     min_prominence_m) on the way to a taller top joins that top's crown."""
     min_prominence_m: float = 0.1
-    """prominence: the dip in metres below which a treetop always joins the taller one."""
+    """prominence: the dip in metres below which a treetop always joins the taller one; so
+    does a dip no deeper than the CHM's cell-to-cell noise (its median absolute difference
+    from the 3 x 3 median: 0.47 m on MixedConifer's LiDAR CHM, 0.14 m on Kootenay's)."""
     min_crown_radius_ratio: float = 0.06
     """prominence: a treetop whose crown would be smaller than a disc of this radius (share
     of its height) joins its taller neighbour; a lone young tree stays whatever its size."""

@@ -23,6 +23,7 @@ from forestfuel_core.trees.crowns import (
     core_markers,
     flood,
     highest_cells,
+    roughness_m,
     segment_crowns,
     smooth,
     variable_window_maxima,
@@ -198,6 +199,22 @@ def test_prominence_keeps_a_small_lone_tree_and_merges_a_cut_off_fragment():
     assert len(rows) == 3
 
 
+def test_a_dip_no_deeper_than_the_chm_noise_does_not_part_two_tops():
+    # two 10 m tops 4 m apart (8 cells at 0.5 m) with a 0.3 m dip between them: two trees
+    # on a smooth CHM, one when the CHM is rougher than that elsewhere (a noisy stand beside)
+    shape = (30, 250)
+    chm = np.maximum(cone(shape, 15, 16, 10.0, 133), cone(shape, 15, 24, 10.0, 133))
+    chm[:, 41:] = 0.0
+    candidates = chm >= 2
+    rows, cols = ProminenceMaxima().detect(chm, 0.5, candidates)
+    assert cols.tolist() == [16, 24]
+    chm[:, 50:] = 8.0 + np.random.default_rng(0).normal(0.0, 1.0, (30, 200))
+    candidates = chm >= 2
+    assert roughness_m(chm, candidates) > 0.3
+    rows, cols = ProminenceMaxima().detect(chm, 0.5, candidates)
+    assert cols[cols < 41].tolist() == [16]
+
+
 # --- detection scores -----------------------------------------------------------------
 
 def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
@@ -288,7 +305,7 @@ def test_mixed_conifer_against_lidr_reference(data_dir, capsys):
     with capsys.disabled():
         print(f"\nMixedConifer (lidR treeID reference, 3 m one-to-one):\n"
               f"  default: {default.summary()}\n  paper:   {paper.summary()}")
-    assert default.f1 >= 0.85
+    assert default.f1 >= 0.90
 
 
 def test_kootenay_against_foresttools_treetops(data_dir, capsys):
@@ -304,4 +321,4 @@ def test_kootenay_against_foresttools_treetops(data_dir, capsys):
     with capsys.disabled():
         print(f"\nKootenay (ForestTools vwf treetops, 3 m one-to-one):\n"
               f"  default: {default.summary()}\n  paper:   {paper.summary()}")
-    assert default.f1 >= 0.9  # the same kind of method: a regression guard, not a target
+    assert default.f1 >= 0.93  # the same kind of window as ForestTools': agreement, not truth

@@ -307,8 +307,8 @@ class ProminenceMaxima:
     saddle is the highest 4-adjacent cell pair across the boundary, each pair at its lower
     cell). When a top's component meets one holding a taller top, the top's prominence is
     its height minus that saddle: how far the CHM dips between it and any taller tree. A top
-    whose prominence is under the larger of `prominence_ratio` x its height and
-    `min_prominence_m`, or
+    whose prominence is under the largest of `prominence_ratio` x its height,
+    `min_prominence_m` and the CHM's roughness (`roughness_m`), or
     whose basin (with the basins merged into it) is smaller than a disc of radius
     `min_crown_radius_ratio` x its height, joins the taller neighbour instead of being a
     tree. Both limits grow with the tree's height: no absolute minimum area removes young
@@ -348,18 +348,20 @@ class ProminenceMaxima:
         top = height[rows, cols]
         area_m2 = (np.bincount(basins[candidates], minlength=count + 1)[1:]
                    * cell_size_m**2)
-        keep = self._survivors(top, area_m2, *_saddles(basins, height))
+        keep = self._survivors(top, area_m2, roughness_m(surface, candidates),
+                               *_saddles(basins, height))
         return rows[keep], cols[keep]
 
-    def _survivors(self, top: np.ndarray, area_m2: np.ndarray, a: np.ndarray, b: np.ndarray,
-                   saddle: np.ndarray) -> np.ndarray:
+    def _survivors(self, top: np.ndarray, area_m2: np.ndarray, roughness: float,
+                   a: np.ndarray, b: np.ndarray, saddle: np.ndarray) -> np.ndarray:
         """Which tops stay trees, joining basins over saddles from the highest down."""
         count = len(top)
         parent = np.arange(count)
         peak = np.arange(count)  # the highest top of each component (at its root)
         own_area = area_m2.astype(np.float64).copy()  # a top's basin and those merged into it
         keep = np.ones(count, dtype=bool)
-        min_prominence = np.maximum(self.min_prominence_m, self.prominence_ratio * top)
+        min_prominence = np.maximum(max(self.min_prominence_m, roughness),
+                                    self.prominence_ratio * top)
         min_area = np.pi * (self.min_crown_radius_ratio * top) ** 2
 
         def root(i: int) -> int:
@@ -380,6 +382,16 @@ class ProminenceMaxima:
                 own_area[peak[high]] += own_area[lower_top]
             parent[low] = high
         return keep
+
+
+def roughness_m(surface: np.ndarray, cells: np.ndarray) -> float:
+    """The CHM's cell-to-cell noise: the median absolute difference between `surface` and its
+    3 x 3 median over `cells` (0 when there are none). A dip no deeper than this says
+    nothing about where one crown ends (LiDAR pits between branches, stereo noise)."""
+    if not cells.any():
+        return 0.0
+    filled = np.where(np.isfinite(surface), surface, 0.0)
+    return float(np.median(np.abs(filled - ndi.median_filter(filled, size=3))[cells]))
 
 
 def _higher(top: np.ndarray, i: int, j: int) -> bool:
