@@ -328,7 +328,8 @@ def test_accumulator_refuses_wrong_shapes():
 
 
 @pytest.mark.parametrize("density, cell", [(200.0, 0.25), (16.0, 0.25), (4.65, 0.5),
-                                           (1.5, 0.75), (1.0, 1.0), (0.1, 1.0), (0.0, 1.0)])
+                                           (1.5, 0.75), (1.0, 1.0), (0.1, 1.0),
+                                           (0.01, 0.25), (0.0, 0.25)])
 def test_auto_cell_size_is_the_point_spacing_in_quarter_metres(density, cell):
     assert auto_cell_size_m(density) == cell
 

@@ -98,6 +98,10 @@ def normalized_height(height_m: np.ndarray) -> np.ndarray:
 
 AUTO_CELL_STEP_M = 0.25
 AUTO_CELL_RANGE_M = (0.25, 1.0)
+AUTO_MIN_DENSITY_PER_M2 = 1.0 / 16.0
+"""Below this (points more than 4 m apart on average over the extent) the extent is not a
+surveyed canopy (stray points, a wrong CRS): "auto" takes the finest cell, so that the grid's
+size limit names the problem instead of a coarse grid hiding it."""
 
 
 def auto_cell_size_m(points_per_m2: float) -> float:
@@ -108,11 +112,12 @@ def auto_cell_size_m(points_per_m2: float) -> float:
     heights, coarser merges neighbouring tops (measured on MixedConifer, 4.7 first
     returns/m2, variable-window treetops, F1 against lidR: 0.815 at 0.25 m, 0.888 at 0.4 m,
     0.889 at 0.5 m, 0.875 at 0.75 m, 0.870 at 1 m). Photogrammetric clouds are denser than
-    16 points/m2 and get 0.25 m, about their ground sampling distance.
+    16 points/m2 and get 0.25 m, about their ground sampling distance. Clouds sparser than
+    AUTO_MIN_DENSITY_PER_M2 get 0.25 m too.
     """
     low, high = AUTO_CELL_RANGE_M
-    if not points_per_m2 > 0:
-        return high
+    if not points_per_m2 >= AUTO_MIN_DENSITY_PER_M2:
+        return low
     spacing = math.sqrt(1.0 / points_per_m2)
     return min(max(round(spacing / AUTO_CELL_STEP_M) * AUTO_CELL_STEP_M, low), high)
 
