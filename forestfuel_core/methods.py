@@ -19,6 +19,7 @@ import importlib
 
 REGISTRY: dict[str, dict[str, str]] = {
     "treetops": {
+        "prominence": "forestfuel_core.trees.crowns:Prominence",
         "variable_window": "forestfuel_core.trees.crowns:VariableWindow",
         "tree_cores": "forestfuel_core.trees.crowns:TreeCores",
     },
@@ -53,7 +54,8 @@ REGISTRY: dict[str, dict[str, str]] = {
 
 
 LABELS: dict[str, dict[str, str]] = {
-    "treetops": {"variable_window": "Variable window: highest cell within a height-based radius",
+    "treetops": {"prominence": "Prominence: window treetops, shallow saddles merged",
+                 "variable_window": "Variable window: highest cell within a height-based radius",
                  "tree_cores": "Tree cores and two-stage watershed (paper)"},
     "canopy": {"absolute": "Absolute: CHM at least the minimum height",
                "relative": "Relative: share of the height range (paper)"},

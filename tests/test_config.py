@@ -14,7 +14,7 @@ def test_presets_differ_where_the_paper_does():
     paper, default = preset("paper"), preset("default")
     assert paper.align.estimator == "umeyama" and default.align.estimator == "robust"
     assert paper.segmentation.treetops == "tree_cores"
-    assert default.segmentation.treetops == "variable_window"
+    assert default.segmentation.treetops == "prominence"
     assert paper.segmentation.methods["watershed"].halo_m == 0.0
     assert default.segmentation.chosen("crowns").halo_m == 20.0
     assert paper.raster.canopy_threshold == "relative"

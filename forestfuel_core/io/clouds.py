@@ -84,6 +84,9 @@ class CloudInfo:
     """Metres per z unit where the header says so apart from the CRS (LAS VerticalUnitsGeoKey)."""
     crs_notes: tuple[str, ...] = ()
     """What the user should know about how the CRS was read (e.g. WKT and GeoKeys disagree)."""
+    first_return_count: int | None = None
+    """LAS/LAZ: the header's count of first returns; None when it records none (PLY, or a
+    writer that leaves the counts by return at zero)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -462,7 +465,8 @@ def read_cloud_info(path: str | Path) -> CloudInfo:
         return CloudInfo(path, path.suffix.lower()[1:], header.point_count,
                          {"red", "green", "blue"} <= dims,
                          any(n in dims for n in CONFIDENCE_NAMES), True, crs.crs,
-                         vertical_unit_m=crs.vertical_unit_m, crs_notes=crs.notes)
+                         vertical_unit_m=crs.vertical_unit_m, crs_notes=crs.notes,
+                         first_return_count=int(header.number_of_points_by_return[0]) or None)
 
 
 def read_cloud_crs(path: str | Path) -> pyproj.CRS | None:
