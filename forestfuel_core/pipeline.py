@@ -230,7 +230,7 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
                                  on_progress=on_progress)
     cell = rasters.info["cell_size"]
     if cell["rule"] != "explicit":
-        progress.info(f"cell size {cell['cell_size_m']} m (auto: {cell['density_per_m2']:.1f} "
+        log.info(f"cell size {cell['cell_size_m']} m (auto: {cell['density_per_m2']:.1f} "
                       f"{cell['density_from']} per m2)")
     inputs = {"cloud": str(cloud), "format": info.format, "crs": _crs_name(cloud_crs),
               "crs_from": "option" if crs is not None else "file",

@@ -236,9 +236,10 @@ def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
         tries += n
         conifer = rng.random(n) < conifer_fraction
         height = rng.uniform(*height_range_m, n)
+        narrow = height * rng.uniform(0.12, 0.18, n)  # drawn first, as stands always were
         broad = (rng.uniform(*broadleaf_radius_m, n) if broadleaf_radius_m
                  else height * rng.uniform(0.2, 0.28, n))
-        radius = np.where(conifer, height * rng.uniform(0.12, 0.18, n), broad)
+        radius = np.where(conifer, narrow, broad)
         batch = np.c_[rng.uniform(2.0, size_m - 2.0, (n, 2)), height, radius, conifer]
         if len(kept):
             i, j = _close_pairs(cKDTree(batch[:, :2]), cKDTree(kept[:, :2]), reach)

@@ -78,7 +78,7 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
     assert printed["preset"] == name
     segmentation = printed["sections"]["segmentation"]
     assert segmentation["treetops"]["value"] == config.segmentation.treetops
-    assert segmentation["treetops"]["choices"] == ["variable_window", "tree_cores"]
+    assert segmentation["treetops"]["choices"] == ["prominence", "variable_window", "tree_cores"]
     assert segmentation["treetops"]["step"] == "treetops"
     assert segmentation["variable_window.slope"] == {
         "value": 0.07, "choices": None, "labels": None, "step": "treetops",

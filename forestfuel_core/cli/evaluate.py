@@ -16,7 +16,19 @@ trees' CRS when both declare one.
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
+
+from forestfuel_core.errors import InputError
+from forestfuel_core.evaluation.scores import (
+    EVALUATION_FILE,
+    LAYERS_FILE,
+    evaluate,
+    write_evaluation,
+)
+from forestfuel_core.evaluation.trees import in_crs, read_trees
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -36,15 +48,6 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
-    from forestfuel_core.errors import InputError
-    from forestfuel_core.evaluation.scores import (
-        EVALUATION_FILE,
-        LAYERS_FILE,
-        evaluate,
-        write_evaluation,
-    )
-    from forestfuel_core.evaluation.trees import in_crs, read_trees
-
     if not args.max_distance > 0:
         raise InputError(f"must be positive, got {args.max_distance}", field="--max-distance")
     out = Path(args.out)
@@ -63,7 +66,7 @@ def run(args: argparse.Namespace, progress) -> int:
     on_progress(1.0, "done")
     detection = record["detection"]
     height = record["height"]
-    progress.info(
+    log.info(
         f"F1 {detection['f1']:.3f} (precision {detection['precision']:.3f}, recall "
         f"{detection['recall']:.3f}); {detection['detected']} detected, "
         f"{detection['reference']} reference, {detection['matched']} matched"
