@@ -18,6 +18,7 @@ from typing import Any
 import tomli_w
 
 from forestfuel_core.errors import InputError
+from forestfuel_core.plausibility import check_config_values
 
 PRESETS = ("default", "paper")
 
@@ -299,7 +300,10 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"not valid TOML: {exc}", path) from exc
     name = preset_name or overrides.get("preset", "default")
-    config = preset(name)
+    try:
+        config = preset(name)
+    except InputError as exc:
+        raise InputError(exc.message, None if preset_name else path, "preset") from None
     for section, values in overrides.items():
         if section == "preset":
             continue
@@ -318,6 +322,7 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
                                  f"{section}.{key}")
             setattr(target, key, value)
             check_choice(target, key, path)
+    check_config_values(overrides, path)
     return config
 
 

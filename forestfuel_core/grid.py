@@ -10,9 +10,13 @@ import pyproj
 from affine import Affine
 
 from forestfuel_core.errors import InputError
+from forestfuel_core.memory import grid_bytes, require_memory
 
 MAX_CELLS = 2**31
 """Grids beyond this many cells are refused: an extent that large is a unit or CRS mistake."""
+CANOPY_BYTES_PER_CELL = 96
+"""Bytes per cell the canopy rasters and crown segmentation hold at their peak (the point
+surfaces, terrain, CHM, masks, labels and their float64 temporaries), for memory checks."""
 
 
 @dataclass(frozen=True)
@@ -28,8 +32,10 @@ class GridSpec:
 
     @classmethod
     def covering(cls, x_min: float, y_min: float, x_max: float, y_max: float,
-                 cell_size_m: float, crs: pyproj.CRS) -> GridSpec:
-        """The smallest grid, aligned to multiples of the cell size, that covers the bounds."""
+                 cell_size_m: float, crs: pyproj.CRS,
+                 bytes_per_cell: int = CANOPY_BYTES_PER_CELL) -> GridSpec:
+        """The smallest grid, aligned to multiples of the cell size, that covers the bounds;
+        refused when the rasters of `bytes_per_cell` bytes per cell would not fit in memory."""
         if not all(math.isfinite(v) for v in (x_min, y_min, x_max, y_max)):
             raise InputError("extent is not finite (NaN or infinite coordinates)", field="extent")
         if cell_size_m <= 0:
@@ -47,6 +53,11 @@ class GridSpec:
                 f"extent {x_max - x_min:.0f} m x {y_max - y_min:.0f} m at {cell_size_m} m cells "
                 f"would need {width * height:,} cells (limit {MAX_CELLS:,}); check the CRS "
                 "and units of the input", field="extent")
+        require_memory(grid_bytes((height, width), bytes_per_cell),
+                       f"a {width:,} x {height:,} grid at {cell_size_m:g} m", field="extent",
+                       hint=f"the points span {x_max - x_min:,.0f} m x {y_max - y_min:,.0f} m: "
+                            "remove stray points far from the stand, check the CRS, or use "
+                            "larger cells (raster.cell_size_m)")
         return cls(x0, y1, cell_size_m, width, height, crs)
 
     @property

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pyproj
 
-from forestfuel_core import __version__
+from forestfuel_core import __version__, plausibility
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.canopy.chm import (
     CanopyRasters,
@@ -108,6 +108,8 @@ def load_chm(path: str | Path, config: RasterConfig) -> tuple[np.ndarray, GridSp
     (rasters.fill_chm), its grid, and the counts of empty and filled cells. `forestfuel run
     --chm` and `forestfuel segment` both start here, so they segment the same surface."""
     heights, grid = read_chm(path)
+    heights[plausibility.z_outlier_cells(heights, heights)] = np.nan
+    plausibility.check_chm_heights(heights, path, "band 1")
     empty = int(np.count_nonzero(np.isnan(heights)))
     heights = fill_chm(heights, grid.cell_size_m, config)
     return heights, grid, {"empty_cells": empty,

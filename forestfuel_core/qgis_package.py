@@ -18,7 +18,7 @@ import zipfile
 from pathlib import Path
 
 from forestfuel_core import __version__
-from forestfuel_core.atomic import atomic_file
+from forestfuel_core.atomic import atomic_file, check_output
 from forestfuel_core.errors import ForestFuelError, InputError
 
 PLUGIN_NAME = "forestfuel"
@@ -127,6 +127,9 @@ def install(profile: str = "default", engine_command: list[str] | None = None,
         raise InputError(f"not a profile name: {profile!r}", field="profile")
     profile_dir = (config_root or qgis_config_root()) / "profiles" / profile
     plugins_dir = profile_dir / "python" / "plugins"
+    where = "QGIS_CUSTOM_CONFIG_PATH" if os.environ.get("QGIS_CUSTOM_CONFIG_PATH") else "profile"
+    check_output(plugins_dir, "dir", field=where)
+    check_output(profile_dir / "QGIS" / "QGIS3.ini", "file", field=where)
     plugins_dir.mkdir(parents=True, exist_ok=True)
     target = plugins_dir / PLUGIN_NAME
     stage = Path(tempfile.mkdtemp(prefix=f".{PLUGIN_NAME}.install.", dir=plugins_dir))

@@ -204,6 +204,8 @@ def read_esp(path: str | Path) -> EspProject:
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
                          path) from exc
+    except RecursionError:
+        raise InputError("not usable JSON: nested too deeply", path, "json") from None
     return decode_esp(document, path)
 
 

@@ -166,6 +166,8 @@ def read_tracking_json(path: str | Path) -> GesTracking:
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
                          path) from None
+    except RecursionError:
+        raise InputError("not usable JSON: nested too deeply", path, "json") from None
     return _Parser(path).tracking(doc)
 
 

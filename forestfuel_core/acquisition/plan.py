@@ -38,6 +38,7 @@ from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.errors import DegenerateInputError, InputError
 from forestfuel_core.geodesy import LocalFrame, transform_points, utm_crs_for
 from forestfuel_core.io.vectors import write_geopackage
+from forestfuel_core.memory import require_memory
 
 PATTERNS = ("orbit", "spiral")
 DEFAULT_TILT_DEG = 45.0
@@ -58,6 +59,9 @@ DEM_SURFACE = "the DEM (where each corner ray first goes below it)"
 Terrain = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """terrain(lat_deg, lon_deg) -> heights (m above sea level), NaN where unknown."""
 _COVERAGE_SAMPLES = 4000
+PLAN_BYTES_PER_FRAME = 16 * 1024
+"""Peak bytes per frame of a plan: poses, terrain samples of the view rays, the footprint
+polygon, its keyframe in the .esp and its features in the preview."""
 
 
 @dataclass(frozen=True)
@@ -136,6 +140,8 @@ class FlightParams:
         if self.frames < 2:
             raise InputError(f"a flight needs at least 2 frames, got {self.frames}",
                              field="frames")
+        require_memory(self.frames * PLAN_BYTES_PER_FRAME, f"a flight of {self.frames:,} "
+                       "frames", field="frames", hint="plan fewer frames")
         if not 1.0 <= self.fov_deg <= 179.0:
             raise InputError(f"must be within GES's [1, 179] degrees, got {self.fov_deg}",
                              field="fov_deg")
@@ -288,7 +294,7 @@ def read_aoi(path: str | Path, layer: str | None = None) -> AreaOfInterest:
     if not kinds <= {"Polygon", "MultiPolygon"}:
         raise InputError(f"must hold polygons, found {', '.join(sorted(kinds))}", path, where)
     geographic = geometries.to_crs("EPSG:4326")
-    lon0, lat0 = _bbox_centre(geographic.total_bounds)
+    lon0, lat0 = _bbox_centre(shapely.get_coordinates(geographic.values), path)
     crs = utm_crs_for(lat0, lon0)
     polygon = shapely.make_valid(shapely.union_all(geometries.to_crs(crs).values))
     centroid = polygon.centroid
@@ -302,12 +308,19 @@ def read_aoi(path: str | Path, layer: str | None = None) -> AreaOfInterest:
     return AreaOfInterest(float(lat), float(lon), polygon, final_crs, str(path))
 
 
-def _bbox_centre(bounds: np.ndarray) -> tuple[float, float]:
-    lon_min, lat_min, lon_max, lat_max = bounds
-    if lon_max - lon_min > 180.0:
-        raise InputError("the area of interest spans more than 180 degrees of longitude "
-                         "(or crosses the antimeridian)", field="aoi")
-    return (lon_min + lon_max) / 2.0, (lat_min + lat_max) / 2.0
+def _bbox_centre(lon_lat: np.ndarray, path: Path) -> tuple[float, float]:
+    """Centre (lon, lat) of the bounding box of (n, 2) WGS84 vertices. An area that crosses
+    the antimeridian is either written with longitudes beyond 180 degrees, or split there
+    into parts (RFC 7946) that touch both -180 and 180: those get the box across it."""
+    lon, lat = lon_lat[:, 0], lon_lat[:, 1]
+    if np.isclose(lon.min(), -180.0) and np.isclose(lon.max(), 180.0):
+        lon = np.mod(lon, 360.0)
+    if np.ptp(lon) > 180.0:
+        raise InputError("the area of interest spans more than 180 degrees of longitude (an "
+                         "area across the antimeridian must be split there, or written with "
+                         "longitudes beyond 180)", path, "longitude")
+    centre = (lon.min() + lon.max()) / 2.0
+    return float((centre + 180.0) % 360.0 - 180.0), float((lat.min() + lat.max()) / 2.0)
 
 
 def sample_dem(path: str | Path, lat_deg, lon_deg) -> np.ndarray:

@@ -22,6 +22,7 @@ import pyproj
 from rasterio.fill import fillnodata
 from scipy import ndimage
 
+from forestfuel_core import plausibility
 from forestfuel_core.canopy.rasterize import (
     ChunkSource,
     _check_scan,
@@ -157,8 +158,12 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
                             "empty_cells": int(np.count_nonzero(points.count == 0))}
     sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
     info["sparse_cells"] = int(np.count_nonzero(sparse))
-    surface = np.where(sparse, np.nan, points.z_max.astype(np.float64))
+    outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
+    info["z_outlier_cells"] = int(np.count_nonzero(outliers))
+    surface = np.where(sparse | outliers, np.nan, points.z_max.astype(np.float64))
+    z_min = np.where(outliers, np.nan, points.z_min)
     if config.height_normalized:
+        plausibility.check_normalized_ground(z_min)
         terrain = np.zeros(grid.shape)
     elif config.terrain == "lowest":
         terrain = np.full(grid.shape, float(np.nanmin(surface)))
@@ -168,8 +173,9 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
         info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
         terrain = classified_terrain(ground.z_min, grid.cell_size_m, config)
     else:
-        terrain = terrain_model(points.z_min, grid.cell_size_m, config)
+        terrain = terrain_model(z_min, grid.cell_size_m, config)
     chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
+    info["cells_above_max_tree_height"] = plausibility.warn_tall_cells(chm)
     if config.fill_holes:
         on_progress(0.9, "filling holes")
     chm = fill_chm(chm, grid.cell_size_m, config)

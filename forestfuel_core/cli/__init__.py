@@ -1,7 +1,8 @@
 """The `forestfuel` command line. One module per subcommand, each with `register(subparsers)`.
 
 Errors a user can act on (`ForestFuelError`) print as one line and exit with status 2;
-nothing partial is left behind because every writer stages its output (atomic.py).
+nothing partial is left behind because every writer stages its output (atomic.py). Any other
+exception prints one line with the path of a crash report (crash.py) and exits with 1.
 """
 
 from __future__ import annotations
@@ -9,16 +10,20 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 
 from forestfuel_core import __version__
+from forestfuel_core.cli.crash import one_line, write_crash_report
 from forestfuel_core.errors import ForestFuelError
+from forestfuel_core.plausibility import PlausibilityWarning
 from forestfuel_core.progress import make_progress
 
 COMMANDS = ("demo", "run", "plan", "esp", "track", "synth", "reconstruct", "align", "canopy",
             "segment", "fuel", "config", "weights", "qgis", "info")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
+EXIT_CRASH = 1
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 
@@ -42,7 +47,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     progress = make_progress(args.progress)
     try:
-        return int(args.func(args, progress) or 0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", PlausibilityWarning)
+            warnings.showwarning = _warnings_to(progress, warnings.showwarning)
+            return int(args.func(args, progress) or 0)
     except ForestFuelError as exc:
         progress.close()
         print(f"forestfuel: error: {exc}", file=sys.stderr)
@@ -51,5 +59,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         progress.close()
         print("forestfuel: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as exc:  # a bug, or input that no check foresaw: report, never a traceback
+        progress.close()
+        report = write_crash_report(exc, argv)
+        where = f"crash report: {report}" if report else "no crash report could be written"
+        print(f"forestfuel: internal error: {one_line(exc)} ({where}; please send it to the "
+              "developers)", file=sys.stderr)
+        return EXIT_CRASH
     finally:
         progress.close()
+
+
+def _warnings_to(progress, show):
+    """A `warnings.showwarning` that prints plausibility warnings as one "warning:" line."""
+    def showwarning(message, category, *rest, **options):
+        if issubclass(category, PlausibilityWarning):
+            progress.info(f"warning: {message}")
+        else:
+            show(message, category, *rest, **options)
+
+    return showwarning

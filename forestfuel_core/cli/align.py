@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 
 from forestfuel_core.acquisition.ges import read_track
+from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.options import (
     add_config_options,
     add_output_crs_option,
@@ -52,6 +53,7 @@ def _positive_int(text: str) -> int:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir", inputs=(args.track, args.recon, args.trajectory, args.config))
     config = config_from_args(args)
     track = read_track(args.track)
     recon = read_reconstruction(args.recon, args.trajectory)

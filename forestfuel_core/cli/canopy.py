@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 
+from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.pipeline import make_canopy
+from forestfuel_core.plausibility import check_cell_size
 
 
 def register(subparsers) -> None:
@@ -42,11 +44,12 @@ def raster_config_from_args(args: argparse.Namespace):
     if args.height_normalized:
         config.raster.height_normalized = True
     if args.cell_size is not None:
-        config.raster.cell_size_m = args.cell_size
+        config.raster.cell_size_m = check_cell_size(args.cell_size, field="--cell-size")
     return config
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir", inputs=(args.cloud, args.config))
     rasters = make_canopy(args.cloud, args.out, raster_config_from_args(args), crs=args.crs,
                           progress=progress)
     grid = rasters.grid

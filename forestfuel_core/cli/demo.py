@@ -24,7 +24,7 @@ import numpy as np
 
 from forestfuel_core import __version__
 from forestfuel_core.acquisition.ges import read_track
-from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.atomic import atomic_output_dir, check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.config import Config
 from forestfuel_core.progress import Progress
@@ -158,6 +158,8 @@ def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir", inputs=(args.config,))
+    check_output(args.cache or default_cache_dir(), "dir", field="--cache")
     config = config_from_args(args)
     if args.backend:
         config.reconstruction.backend = args.backend

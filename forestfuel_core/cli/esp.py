@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from forestfuel_core.acquisition.esp import keyframe_layers, read_esp
+from forestfuel_core.atomic import check_output
 from forestfuel_core.errors import InputError
 from forestfuel_core.io.vectors import write_geopackage
 
@@ -28,6 +29,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace, progress) -> int:
     if args.out.suffix.lower() != ".gpkg":
         raise InputError("the output must be a GeoPackage (.gpkg)", args.out)
+    check_output(args.out, "file", inputs=(args.project,))
     report = progress.start("esp", f"reading {args.project.name}")
     project = read_esp(args.project)
     layers, metadata = keyframe_layers(project)

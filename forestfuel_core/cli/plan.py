@@ -18,7 +18,7 @@ import numpy as np
 
 from forestfuel_core.acquisition import plan as planning
 from forestfuel_core.acquisition.esp import write_esp
-from forestfuel_core.atomic import atomic_file
+from forestfuel_core.atomic import atomic_file, check_output
 from forestfuel_core.errors import InputError
 
 
@@ -109,6 +109,8 @@ def run(args: argparse.Namespace, progress) -> int:
         raise InputError("the preview must be a GeoPackage (.gpkg)", preview)
     if preview.resolve() == out.resolve():
         raise InputError("the preview and the project must be different files", preview)
+    check_output(out, "file", inputs=(args.aoi, args.dem))
+    check_output(preview, "file", inputs=(args.aoi, args.dem), field="--preview")
     report = progress.start("plan", "reading the target")
     aoi = _area_of_interest(args)
     if (args.ground_m is None) == (args.dem is None):

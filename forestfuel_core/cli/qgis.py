@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from forestfuel_core import qgis_package
+from forestfuel_core.atomic import check_output
 
 
 def register(subparsers) -> None:
@@ -32,6 +33,7 @@ def register(subparsers) -> None:
 
 
 def run_package(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir")
     print(qgis_package.build_zip(args.out))
     return 0
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from forestfuel_core.acquisition.ges import read_track
+from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.cli.run import track_json
 from forestfuel_core.reconstruction.backends import (
@@ -36,6 +37,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir", inputs=(args.export, args.config))
     config = config_from_args(args).reconstruction
     if args.backend:
         config.backend = args.backend

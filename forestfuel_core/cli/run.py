@@ -16,6 +16,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.canopy import add_raster_options, raster_config_from_args
 from forestfuel_core.cli.options import add_config_options, add_output_crs_option
 from forestfuel_core.errors import InputError
@@ -53,6 +54,8 @@ def run(args: argparse.Namespace, progress) -> int:
     if len(sources) != 1:
         raise InputError("give exactly one of TRACK_OR_EXPORT (with --recon), --cloud or "
                          f"--chm; got {', '.join(sources) or 'none'}", field="run")
+    check_output(args.out, "dir", inputs=(args.track, args.recon, args.trajectory, args.cloud,
+                                          args.chm, args.config))
     config = raster_config_from_args(args)
     if args.track:
         _refuse(args, "--crs", "--height-normalized", reason="the track places the cloud (the "

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.atomic import atomic_output_dir, check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.pipeline import load_chm
 
@@ -32,6 +32,7 @@ def run(args: argparse.Namespace, progress) -> int:
     # imported here: the CLI imports every command module at start-up
     from forestfuel_core.fuel.inventory import delineate_trees, write_tree_outputs
 
+    check_output(args.out, "dir", inputs=(args.chm, args.config))
     config = config_from_args(args)
     chm, grid, _ = load_chm(args.chm, config.raster)
     inventory = delineate_trees(chm, grid, latitude_deg=args.latitude, config=config,

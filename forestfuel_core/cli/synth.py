@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
+from forestfuel_core.atomic import check_output
 from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec, write_synthetic_export
 
 
@@ -52,6 +53,7 @@ def spec_from_args(args: argparse.Namespace) -> SceneSpec:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir")
     track = write_synthetic_export(spec_from_args(args), args.out, progress.start("synth"))
     progress.info(f"wrote {track} (frames in {track.parent / 'footage'}, truth beside it)")
     return 0

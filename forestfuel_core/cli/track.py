@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 
 from forestfuel_core.acquisition.ges import read_track
+from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.options import add_output_crs_option
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import projected_crs
@@ -37,6 +38,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace, progress) -> int:
     if args.out.suffix.lower() != ".gpkg":
         raise InputError("the output must be a GeoPackage (.gpkg)", args.out)
+    check_output(args.out, "file", inputs=(args.track_json, args.footage))
     crs = projected_crs(args.out_crs, "--out-crs") if args.out_crs else None
     report = progress.start("track", f"reading {args.track_json}")
     track = read_track(args.track_json, args.footage, require_frames=args.require_frames)

@@ -20,7 +20,7 @@ import pandas as pd
 import pyproj
 import shapely
 
-from forestfuel_core.atomic import atomic_file
+from forestfuel_core.atomic import atomic_file, check_rewritable
 from forestfuel_core.canopy.chm import canopy_mask as canopy_mask_of
 from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
@@ -29,6 +29,7 @@ from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import write_cog
 from forestfuel_core.io.summary import SUMMARY_FILE, write_summary
 from forestfuel_core.io.vectors import read_layers, write_layers
+from forestfuel_core.plausibility import valid_polygons
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.trees.crowns import segment_crowns
 from forestfuel_core.trees.metrics import crown_polygons, crown_statistics, crowns_at_survey_edge
@@ -171,13 +172,15 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
     defaults to that of the layer's centre. Every other layer and column is kept as it was.
     The file is rewritten atomically. Returns the stand totals.
     """
-    path = Path(path)
+    path = check_rewritable(path)
     config = config or FuelConfig()
     layers = read_layers(path)
     if CROWNS_LAYER not in layers:
         raise InputError(f"no {CROWNS_LAYER!r} layer (layers: {', '.join(layers) or 'none'})",
                          path, "layer")
     crowns, crowns_kind = layers[CROWNS_LAYER]
+    crowns = crowns.set_geometry(
+        valid_polygons(crowns.geometry, path, f"{CROWNS_LAYER}.geometry"))
     if "species" not in crowns.columns:
         raise InputError("the crowns have no species column", path,
                          f"{CROWNS_LAYER}.species")
@@ -198,6 +201,8 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
     layers[CROWNS_LAYER] = (crowns, crowns_kind)
     summary_path = path.parent / SUMMARY_FILE
     summary = _read_summary(summary_path)
+    if summary is not None:
+        check_rewritable(summary_path)
     totals = load.stand_totals(species, area * factor, lai, fuel_kg,
                                summary.get("forest_area_m2") if summary else None)
     with atomic_file(path) as tmp:

@@ -93,6 +93,9 @@ class _PlyLayout:
     skip_before: int
     """Binary: bytes of other elements before the vertices; ascii: lines."""
     comments: tuple[str, ...]
+    after: int | None = 0
+    """Binary: bytes of the elements after the vertices; ascii: lines; None when unknown
+    (list properties)."""
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -138,7 +141,7 @@ def _parse_ply_header(path: Path) -> _PlyLayout:
 
     order = _PLY_ENCODINGS[encoding] or "<"
     skip = 0
-    for name, count, props in elements:
+    for index, (name, count, props) in enumerate(elements):
         if name != "vertex":
             if any(kind is None for _, kind in props) and encoding != "ascii":
                 raise InputError(f"binary PLY element {name!r} with list properties comes "
@@ -153,7 +156,12 @@ def _parse_ply_header(path: Path) -> _PlyLayout:
             if axis not in names:
                 raise InputError("PLY vertices have no such property", path, f"vertex.{axis}")
         dtype = np.dtype([(p, order + kind) for p, kind in props])
-        return _PlyLayout(encoding, match.end(), count, dtype, skip, tuple(comments))
+        later = elements[index + 1:]
+        after = sum(n if encoding == "ascii" else n * sum(np.dtype(k).itemsize for _, k in ps)
+                    for _, n, ps in later)
+        if encoding != "ascii" and any(k is None for _, _, ps in later for _, k in ps):
+            after = None
+        return _PlyLayout(encoding, match.end(), count, dtype, skip, tuple(comments), after)
     raise InputError("PLY file has no vertex element", path, "element vertex")
 
 
@@ -166,6 +174,11 @@ def _vertex_offset(path: Path, layout: _PlyLayout) -> int:
         raise InputError(f"file is truncated: the header declares {layout.vertex_count} "
                          f"vertices ({needed} bytes) but only {max(available, 0)} bytes follow",
                          path, "element vertex")
+    if layout.after is not None and available > needed + layout.after:
+        extra = available - needed - layout.after
+        raise InputError(f"the header declares {layout.vertex_count} vertices but the file "
+                         f"holds {extra} bytes more (about {extra // layout.vertex_dtype.itemsize}"
+                         " vertices): is the header's count wrong?", path, "element vertex")
     return offset
 
 
@@ -250,6 +263,11 @@ def _iter_ply_records(path: Path, layout: _PlyLayout, chunk_points: int) -> Iter
                                  path, "element vertex")
             yield _parse_ascii_rows(path, block, layout, done)
             done += len(block)
+        extra = sum(1 for line in itertools.islice(f, layout.after, None) if line.strip())
+        if extra:
+            raise InputError(f"the header declares {layout.vertex_count} vertices but "
+                             f"{extra} more lines follow them: is the header's count wrong?",
+                             path, "element vertex")
 
 
 def _parse_ascii_rows(path: Path, block: list[str], layout: _PlyLayout,
@@ -285,11 +303,19 @@ def _ply_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
 # --------------------------------------------------------------------------------------------
 # LAS / LAZ
 
+try:
+    from lazrs import LazrsError
+
+    _LAZ_ERRORS: tuple[type[Exception], ...] = (LazrsError,)
+    """What the LAZ decoder raises on a truncated or damaged file."""
+except ImportError:  # laspy then decodes LAZ with another backend, or not at all
+    _LAZ_ERRORS = ()
+
 
 def _open_las(path: Path) -> laspy.LasReader:
     try:
         return laspy.open(path)
-    except (laspy.LaspyException, OSError, ValueError) as exc:
+    except (laspy.LaspyException, OSError, ValueError, *_LAZ_ERRORS) as exc:
         raise InputError(f"cannot read LAS/LAZ: {exc}", path) from exc
 
 
@@ -300,8 +326,10 @@ def _las_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
         dims = set(header.point_format.dimension_names)
         has_rgb = {"red", "green", "blue"} <= dims
         conf_name = next((n for n in CONFIDENCE_NAMES if n in dims), None)
+        done = 0
         try:
             for points in reader.chunk_iterator(chunk_points):
+                done += len(points)
                 xyz = np.column_stack([
                     np.asarray(points[dim], dtype=np.float64) * header.scales[i]
                     + header.offsets[i] for i, dim in enumerate("XYZ")])
@@ -313,8 +341,12 @@ def _las_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
                               else np.asarray(points[conf_name], dtype=np.float32))
                 classification = np.asarray(points.classification, dtype=np.uint8)
                 yield CloudChunk(xyz, colors, confidence, classification)
-        except laspy.LaspyException as exc:
-            raise InputError(f"cannot read LAS/LAZ points: {exc}", path) from exc
+        except (laspy.LaspyException, *_LAZ_ERRORS) as exc:
+            raise InputError(f"cannot read LAS/LAZ points (truncated or damaged file?): {exc}",
+                             path, "points") from exc
+        if done < header.point_count:
+            raise InputError(f"file is truncated: the header declares {header.point_count:,} "
+                             f"points, the file holds {done:,}", path, "point count")
 
 
 def _las_crs(path: Path, header: laspy.LasHeader) -> pyproj.CRS | None:

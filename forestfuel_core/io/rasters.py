@@ -19,7 +19,9 @@ from rasterio.io import MemoryFile
 from forestfuel_core.atomic import atomic_file
 from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import projected_crs
-from forestfuel_core.grid import GridSpec
+from forestfuel_core.grid import CANOPY_BYTES_PER_CELL, GridSpec
+from forestfuel_core.memory import grid_bytes, require_memory
+from forestfuel_core.plausibility import check_cell_size
 
 NODATA = -9999.0
 """No-data value of float rasters on disk (NaN in memory)."""
@@ -87,7 +89,15 @@ def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
         unit = (dataset.units[0] or "").strip().lower()
         if unit not in ("", "m", "metre", "meter", "metres", "meters"):
             raise InputError(f"heights are in {unit!r}; a CHM must hold metres", path, "units")
-        heights = dataset.read(1, masked=True).astype(np.float32).filled(np.nan)
+        check_cell_size(float(t.a), path, "cell size")
+        require_memory(grid_bytes(dataset.shape, CANOPY_BYTES_PER_CELL),
+                       f"a {dataset.width:,} x {dataset.height:,} grid at {t.a:g} m", path,
+                       "size", hint="crop the CHM to the stand or resample it to larger cells")
+        try:
+            heights = dataset.read(1, masked=True).astype(np.float32).filled(np.nan)
+        except RasterioIOError as exc:
+            raise InputError(f"cannot read the cells (truncated or damaged file?): {exc}",
+                             path, "band 1") from exc
         grid = GridSpec(t.c, t.f, float(t.a), dataset.width, dataset.height, crs)
     heights[~np.isfinite(heights)] = np.nan
     if np.isnan(heights).all():

@@ -48,6 +48,7 @@ from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import NODATA, write_cog
 from forestfuel_core.io.vectors import write_layers
+from forestfuel_core.memory import grid_bytes, require_memory
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.synthetic.evaluation import match_treetops
 
@@ -554,8 +555,46 @@ def orbit_poses(orbit: OrbitSpec) -> np.ndarray:
                      (0.0, 0.0, target_z), start_azimuth_deg=orbit.start_azimuth_deg)
 
 
+RENDER_BYTES_PER_RAY = 256
+"""Peak bytes per ray (pixel x supersample^2) of the renderer: directions, hits, shading."""
+BYTES_PER_TREE = 1024
+"""Bytes per tree of the generated stand and its crown geometry."""
+
+
+def check_spec(spec: SceneSpec) -> None:
+    """Refuse a spec that cannot give a scene (bad numbers) or would not fit in memory."""
+    stand, orbit = spec.stand, spec.orbit
+    rules = [
+        ("stand", "latitude_deg", -80.0 <= stand.latitude_deg <= 84.0,
+         "within -80..84 degrees (the UTM zones the outputs are in)"),
+        ("stand", "longitude_deg", -180.0 <= stand.longitude_deg <= 180.0,
+         "within -180..180 degrees"),
+        ("stand", "ground_altitude_m", -500.0 <= stand.ground_altitude_m <= 9000.0,
+         "between -500 and 9000 m"),
+        ("stand", "size_m", 0.0 < stand.size_m <= 2000.0, "in (0, 2000] m"),
+        ("stand", "slope_deg", 0.0 <= stand.slope_deg < 60.0, "in [0, 60) degrees"),
+        ("stand", "n_trees", stand.n_trees >= 0, "at least 0"),
+        ("stand", "conifer_fraction", 0.0 <= stand.conifer_fraction <= 1.0,
+         "between 0 and 1"),
+        ("orbit", "fov_vertical_deg", 1.0 <= orbit.fov_vertical_deg <= 179.0,
+         "within GES's [1, 179] degrees"),
+        ("orbit", "width", orbit.width >= 16, "at least 16 px"),
+        ("orbit", "height", orbit.height >= 16, "at least 16 px"),
+    ]
+    for section, key, ok, rule in rules:
+        if not ok:  # NaN fails every comparison, so it is refused too
+            value = getattr(stand if section == "stand" else orbit, key)
+            raise InputError(f"must be {rule}, got {value!r}", field=f"{section}.{key}")
+    rays = grid_bytes((orbit.height * spec.supersample, orbit.width * spec.supersample),
+                      RENDER_BYTES_PER_RAY)
+    require_memory(rays + stand.n_trees * BYTES_PER_TREE,
+                   f"{orbit.width:,} x {orbit.height:,} px frames of {stand.n_trees:,} trees",
+                   field="orbit", hint="render smaller frames or fewer trees")
+
+
 def build_scene(spec: SceneSpec) -> SyntheticScene:
     """Generate the stand, place the cameras and build the renderer (nothing is written)."""
+    check_spec(spec)
     rng = np.random.default_rng(spec.stand.seed)
     frame = LocalFrame(spec.stand.latitude_deg, spec.stand.longitude_deg,
                        spec.stand.ground_altitude_m, "synthetic stand centre")
