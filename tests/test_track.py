@@ -162,7 +162,10 @@ def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(pyogrio, "write_dataframe", broken)
-    with pytest.raises(OSError):
-        main(["--progress", "none", "track", str(path), "--out", str(out)])
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert main(["--progress", "none", "track", str(path), "--out", str(out)]) == 1  # crash
     assert out.read_bytes() == b"previous"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cameras.gpkg", "wellington.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache", "cameras.gpkg",
+                                                          "wellington.json"]
+    report = next((tmp_path / "cache" / "forestfuel" / "crashes").iterdir())
+    assert "OSError: disk full" in report.read_text()

@@ -53,7 +53,7 @@ def spec_from_args(args: argparse.Namespace) -> SceneSpec:
 
 
 def run(args: argparse.Namespace, progress) -> int:
-    check_output(args.out, "dir")
+    check_output(args.out, "dir", field="OUT")
     track = write_synthetic_export(spec_from_args(args), args.out, progress.start("synth"))
     progress.info(f"wrote {track} (frames in {track.parent / 'footage'}, truth beside it)")
     return 0

@@ -96,8 +96,8 @@ def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
         try:
             heights = dataset.read(1, masked=True).astype(np.float32).filled(np.nan)
         except RasterioIOError as exc:
-            raise InputError(f"cannot read the cells (truncated or damaged file?): {exc}",
-                             path, "band 1") from exc
+            raise InputError("cannot read the cells (truncated or damaged file?): "
+                             f"{exc.__cause__ or exc}", path, "band 1") from exc
         grid = GridSpec(t.c, t.f, float(t.a), dataset.width, dataset.height, crs)
     heights[~np.isfinite(heights)] = np.nan
     if np.isnan(heights).all():

@@ -299,7 +299,7 @@ def _cases() -> list[Case]:
     for key, argv in folder_commands.items():
         out = ["--out"] if key != "synth" else []
         add(f"{key}_out_is_a_file", *argv, *out, "{i}/a_file.txt",
-            names=("a_file.txt", "--out" if out else "a folder"))
+            names=("a_file.txt", "--out" if out else "OUT"))
         add(f"{key}_out_below_a_file", *argv, *out, "{i}/a_file.txt/out",
             names=("a_file.txt",))
     for key, source in (("run_cloud", "good.laz"), ("run_chm", "chm.tif"),
