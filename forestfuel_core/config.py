@@ -31,6 +31,7 @@ import tomli_w
 
 from forestfuel_core.errors import InputError
 from forestfuel_core.methods import method_class, method_labels, method_names
+from forestfuel_core.plausibility import check_config_values
 
 PRESETS = ("default", "paper")
 
@@ -368,7 +369,10 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"not valid TOML: {exc}", path) from exc
     name = preset_name or overrides.get("preset", "default")
-    config = preset(name)
+    try:
+        config = preset(name)
+    except InputError as exc:
+        raise InputError(exc.message, None if preset_name else path, "preset") from None
     sections = config.sections()
     for section_name, values in overrides.items():
         if section_name == "preset":
@@ -376,6 +380,7 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
         if section_name not in sections or not isinstance(values, dict):
             raise InputError("unknown config section", path, section_name)
         _apply(sections[section_name], section_name, values, path)
+    check_config_values(overrides, path)
     return config
 
 

@@ -23,6 +23,7 @@ import pyproj
 from rasterio.fill import fillnodata
 from scipy import ndimage
 
+from forestfuel_core import plausibility
 from forestfuel_core.canopy.rasterize import (
     ChunkSource,
     _check_scan,
@@ -244,9 +245,13 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
                             "empty_cells": int(np.count_nonzero(points.count == 0))}
     sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
     info["sparse_cells"] = int(np.count_nonzero(sparse))
-    surface = np.where(sparse, np.float32(np.nan), points.z_max)
+    outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
+    info["z_outlier_cells"] = int(np.count_nonzero(outliers))
+    surface = np.where(sparse | outliers, np.float32(np.nan), points.z_max)
+    z_min = np.where(outliers, np.float32(np.nan), points.z_min)
     on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64
+        plausibility.check_normalized_ground(z_min)
         terrain = np.zeros(grid.shape, dtype=np.float32)
     else:
         ground_lowest = None
@@ -255,8 +260,9 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
             ground = rasterize_points(ground_chunks, grid, level)
             info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
             ground_lowest = ground.z_min
-        terrain = model.dtm(SurfaceCells(surface, points.z_min, ground_lowest), grid.cell_size_m)
+        terrain = model.dtm(SurfaceCells(surface, z_min, ground_lowest), grid.cell_size_m)
     chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
+    info["cells_above_max_tree_height"] = plausibility.warn_tall_cells(chm)
     if config.fill_holes:
         on_progress(0.9, "filling holes")
     chm = fill_chm(chm, grid.cell_size_m, config)

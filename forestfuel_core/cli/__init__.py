@@ -1,7 +1,8 @@
 """The `forestfuel` command line. One module per subcommand, each with `register(subparsers)`.
 
 Errors a user can act on (`ForestFuelError`) print as one line and exit with status 2;
-nothing partial is left behind because every writer stages its output (atomic.py).
+nothing partial is left behind because every writer stages its output (atomic.py). Any other
+exception prints one line with the path of a crash report (crash.py) and exits with 1.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from forestfuel_core import __version__
+from forestfuel_core.cli.crash import one_line, write_crash_report
 from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import log_to, make_progress
 
@@ -19,6 +21,7 @@ COMMANDS = ("demo", "run", "plan", "esp", "track", "synth", "reconstruct", "alig
             "segment", "fuel", "evaluate", "config", "weights", "qgis", "info")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
+EXIT_CRASH = 1
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 
@@ -69,5 +72,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         progress.close()
         print("forestfuel: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as exc:  # a bug, or input that no check foresaw: report, never a traceback
+        progress.close()
+        report = write_crash_report(exc, argv)
+        where = f"crash report: {report}" if report else "no crash report could be written"
+        print(f"forestfuel: internal error: {one_line(exc)} ({where}; please send it to the "
+              "developers)", file=sys.stderr)
+        return EXIT_CRASH
     finally:
         progress.close()

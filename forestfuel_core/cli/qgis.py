@@ -6,6 +6,7 @@ import argparse
 import logging
 
 from forestfuel_core import qgis_package
+from forestfuel_core.atomic import check_output
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +36,7 @@ def register(subparsers) -> None:
 
 
 def run_package(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir")
     print(qgis_package.build_zip(args.out))
     return 0
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 
-from forestfuel_core.atomic import atomic_output_dir
+from forestfuel_core.atomic import atomic_output_dir, check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.fuel.inventory import delineate_trees, write_tree_outputs
 from forestfuel_core.pipeline import load_chm
@@ -33,6 +33,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir", inputs=(args.chm, args.config))
     config = config_from_args(args)
     chm, grid, _ = load_chm(args.chm, config.raster)
     inventory = delineate_trees(chm, grid, latitude_deg=args.latitude, config=config,
