@@ -118,11 +118,14 @@ def test_bad_csv_names_the_field(stand, tmp_path, capsys, text, field):
 
 def test_output_never_overwrites_an_input(stand, tmp_path):
     detected, _ = stand
+    out = tmp_path / "evaluation"
     assert main(["--progress", "none", "evaluate", str(detected), str(detected), "--out",
-                 str(tmp_path)]) == 0
-    clash = tmp_path / "evaluation.gpkg"
+                 str(out)]) == 0
+    clash = out / "evaluation.gpkg"
+    before = clash.read_bytes()
     assert main(["--progress", "none", "evaluate", str(clash), str(detected), "--out",
-                 str(tmp_path)]) == 2
+                 str(out)]) == 2
+    assert clash.read_bytes() == before
 
 
 def test_empty_sets_score_zero():

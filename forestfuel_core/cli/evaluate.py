@@ -17,12 +17,10 @@ from __future__ import annotations
 
 import argparse
 import logging
-from pathlib import Path
 
+from forestfuel_core.atomic import check_output
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation.scores import (
-    EVALUATION_FILE,
-    LAYERS_FILE,
     evaluate,
     write_evaluation,
 )
@@ -50,12 +48,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace, progress) -> int:
     if not args.max_distance > 0:
         raise InputError(f"must be positive, got {args.max_distance}", field="--max-distance")
-    out = Path(args.out)
-    for given in (args.detected, args.reference):
-        if Path(given).resolve() in {(out / name).resolve()
-                                     for name in (EVALUATION_FILE, LAYERS_FILE)}:
-            raise InputError("an output would overwrite this input; choose another --out",
-                             given)
+    out = check_output(args.out, "dir", inputs=(args.detected, args.reference))
     on_progress = progress.start("evaluate", "reading trees")
     detected = read_trees(args.detected)
     reference = read_trees(args.reference, crs=args.reference_crs, tree_id=args.tree_id)

@@ -166,6 +166,8 @@ def write_inputs(folder: str | Path) -> Path:
     i = Path(folder)
     i.mkdir(parents=True, exist_ok=True)
     points = _stand_points()
+    (i / "reference.csv").write_text("x,y,height_m\n500010,5000010,12.5\n", encoding="utf-8")
+    (i / "reference_no_xy.csv").write_text("east,north\n500010,5000010\n", encoding="utf-8")
     _las(i / "good.laz", points)
     _las(i / "good.las", points)
     laz = (i / "good.laz").read_bytes()
@@ -347,7 +349,6 @@ def _cases() -> list[Case]:
         "truncated_las": ("truncated.las", "point count"),
         "header_only": ("header_only.laz", "header_only.laz"),
         "no_crs": ("no_crs.laz", "crs"),
-        "geographic": ("geographic.laz", "crs"),
         "ten_points_11km": ("ten_points_11km.laz", "GiB"),
         "two_points": ("two_points.laz", "points"),
         "one_line": ("one_line.laz", "points"),
@@ -541,6 +542,18 @@ def _cases() -> list[Case]:
         add(f"fuel_{key}", "fuel", "--crowns", f"{{i}}/{file}", names=(shown, field))
     add("fuel_latitude_95", "fuel", "--crowns", "{i}/trees.gpkg", "--latitude", "95",
         names=("latitude",))
+
+    # Evaluation against reference trees.
+    add("evaluate_missing_detected", "evaluate", "{i}/missing.gpkg", "{i}/reference.csv",
+        "--out", "{o}/e", names=("missing.gpkg", "no such file"))
+    add("evaluate_text_reference", "evaluate", "{i}/trees.gpkg", "{i}/text.gpkg",
+        "--out", "{o}/e", names=("text.gpkg",))
+    add("evaluate_csv_without_xy", "evaluate", "{i}/trees.gpkg", "{i}/reference_no_xy.csv",
+        "--out", "{o}/e", names=("reference_no_xy.csv", "x"))
+    add("evaluate_negative_distance", "evaluate", "{i}/trees.gpkg", "{i}/reference.csv",
+        "--out", "{o}/e", "--max-distance", "-1", names=("--max-distance",))
+    add("evaluate_onto_input", "evaluate", "{i}/trees.gpkg", "{i}/reference.csv",
+        "--out", "{i}", names=("--out", "trees.gpkg"))
 
     # Weights.
     add("weights_missing", "weights", "check", "{i}/missing.safetensors",

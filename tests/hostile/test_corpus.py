@@ -31,6 +31,10 @@ def corpus(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("hostile")
     write_inputs(root / "in")
     (root / "cache").mkdir()
+    # matplotlib writes its font cache under XDG_CACHE_HOME when first imported: make it
+    # now, so that no case is blamed for it
+    subprocess.run([sys.executable, "-c", "import matplotlib.figure"], check=True,
+                   env={**os.environ, "XDG_CACHE_HOME": str(root / "cache")})
     return root
 
 
