@@ -52,7 +52,7 @@ from forestfuel_core.optional import require
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.synthetic.evaluation import match_treetops
 
-SYNTH_VERSION = 1
+SYNTH_VERSION = 2
 """Bumped whenever the same spec would render differently (caches key on it)."""
 CONIFER, BROADLEAF = "conifer", "broadleaf"
 CANOPY_MIN_HEIGHT_M = 2.0
@@ -432,18 +432,21 @@ class SceneRenderer:
         """(H, W, 3) uint8 sRGB image."""
         k = intrinsics
         ss = supersample
-        u = (np.arange(k.width * ss) + 0.5) / ss
-        v = (np.arange(k.height * ss) + 0.5) / ss
-        uu, vv = np.meshgrid(u, v, indexing="xy")
-        cam = np.stack([(uu - k.cx) / k.fx, (vv - k.cy) / k.fy, np.ones_like(uu)], -1)
-        directions = cam.reshape(-1, 3) @ c2w[:3, :3].T
+        u = (np.arange(k.width * ss, dtype=np.float32) + 0.5) / ss
+        v = (np.arange(k.height * ss, dtype=np.float32) + 0.5) / ss
+        uu, vv = np.meshgrid((u - k.cx) / k.fx, (v - k.cy) / k.fy, indexing="xy")
+        cam = np.stack([uu, vv, np.ones_like(uu)], -1).reshape(-1, 3)
+        directions = cam @ c2w[:3, :3].T.astype(np.float32)
         directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-        origins = np.broadcast_to(c2w[:3, 3], directions.shape)
+        origins = np.broadcast_to(c2w[:3, 3].astype(np.float32), directions.shape)
         linear = self._shade(origins, directions)
         image = linear.reshape(k.height, ss, k.width, ss, 3).mean(axis=(1, 3))
         return (np.clip(image, 0.0, 1.0) ** (1.0 / 2.2) * 255.0 + 0.5).astype(np.uint8)
 
     def _shade(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Linear RGB of float32 rays (N, 3): albedo under ambient light plus the sun where
+        the surface faces it and nothing lies between (an any-hit shadow ray, cheaper than
+        finding the nearest hit)."""
         hits = self._cast(self.scene, origins, directions)
         t = hits["t_hit"]
         hit = np.isfinite(t)
@@ -451,20 +454,20 @@ class SceneRenderer:
         if not hit.any():
             return colour
         points = origins[hit] + t[hit, None] * directions[hit]
-        normals = hits["primitive_normals"][hit].astype(np.float64)
-        facing = np.sum(normals * directions[hit], axis=1) > 0
+        normals = hits["primitive_normals"][hit]
+        facing = np.einsum("ij,ij->i", normals, directions[hit]) > 0
         normals[facing] *= -1.0
         albedo = self._albedo(points, hits["geometry_ids"][hit], hits["primitive_ids"][hit])
-        sun = self.lighting.sun_direction
+        sun = self.lighting.sun_direction.astype(np.float32)
         lambert = np.clip(normals @ sun, 0.0, None)
-        lit = lambert > 0
+        lit = np.flatnonzero(lambert > 0)
         shadow_origins = points[lit] + 0.05 * normals[lit] + 0.02 * sun
-        shadow = self._cast(self.scene, shadow_origins,
-                            np.broadcast_to(sun, shadow_origins.shape))
+        rays = np.concatenate([shadow_origins, np.broadcast_to(sun, shadow_origins.shape)], 1)
+        occluded = self.scene.test_occlusions(self._o3d.core.Tensor(rays)).numpy()
         in_sun = np.zeros(len(points), dtype=bool)
-        in_sun[np.flatnonzero(lit)[~np.isfinite(shadow["t_hit"])]] = True
+        in_sun[lit[~occluded]] = True
         light = self.lighting.ambient + self.lighting.direct * lambert * in_sun
-        colour[hit] = albedo * light[:, None].astype(np.float32)
+        colour[hit] = albedo * light[:, None]
         return colour
 
     def _albedo(self, points: np.ndarray, geometry: np.ndarray, primitive: np.ndarray
