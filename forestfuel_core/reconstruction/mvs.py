@@ -245,6 +245,7 @@ class _Level:
         self.K = torch.tensor(np.array([i.K for i in k]), dtype=torch.float64, device=device)
         self.R = torch.tensor(c2w[:, :3, :3], dtype=torch.float64, device=device)
         self.C = torch.tensor(c2w[:, :3, 3], dtype=torch.float64, device=device)
+        self.ray_matrix = self.R @ torch.linalg.inv(self.K)  # pixel (u, v, 1) -> world ray
         self.window, self.gamma = window, gamma
 
     @classmethod
@@ -266,8 +267,7 @@ class _Level:
                               torch.arange(self.width, device=device, dtype=torch.float64) + 0.5,
                               indexing="ij")
         pix = torch.stack([u, v, torch.ones_like(u)])
-        cam = torch.linalg.solve(self.K[i], pix.reshape(3, -1))
-        return (self.R[i] @ cam).reshape(3, self.height, self.width)
+        return (self.ray_matrix[i] @ pix.reshape(3, -1)).reshape(3, self.height, self.width)
 
 
 class _Support:
@@ -293,13 +293,20 @@ class _Support:
         self.ref_mean = self.sum(padded_grey)[0]
         variance = self.sum(padded_grey * padded_grey)[0] - self.ref_mean**2
         self.ref_variance = variance.clamp_min(0.0) + _VARIANCE_FLOOR
+        # the weights times the reference's grey at each window pixel: the cross term of the
+        # NCC is then one weighted sum of the warped image (no product image per plane)
+        self.ref_weights = torch.stack([
+            w * padded_grey[0, dy:dy + height, dx:dx + width]
+            for (dy, dx), w in zip(self.offsets, self.weights, strict=True)])
 
-    def sum(self, padded: torch.Tensor) -> torch.Tensor:
-        """Weighted window sums of (D, H, W), given zero-padded by window // 2 each side."""
-        height, width = self.weights.shape[1:]
+    def sum(self, padded: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
+        """Weighted window sums of (D, H, W), given zero-padded by window // 2 each side
+        (`weights`: (window**2, H, W); default the support weights)."""
+        weights = self.weights if weights is None else weights
+        height, width = weights.shape[1:]
         (dy, dx), *others = self.offsets
-        out = padded[..., dy:dy + height, dx:dx + width] * self.weights[0]
-        for (dy, dx), w in zip(others, self.weights[1:], strict=True):
+        out = padded[..., dy:dy + height, dx:dx + width] * weights[0]
+        for (dy, dx), w in zip(others, weights[1:], strict=True):
             out.addcmul_(padded[..., dy:dy + height, dx:dx + width], w)
         return out
 
@@ -331,17 +338,15 @@ class _Sweep:
         given heights (D, H, W); zero outside the neighbour."""
         level = self.level
         depth = (heights - self.camera_z) * self.inverse_ray_z
+        grid = torch.empty((*heights.shape, 2), device=heights.device)
+        w = torch.empty_like(depth)
         for j, a, b in self.projections:
-            w = depth * a[2]
-            w += b[2]
-            gx = depth * a[0]
-            gx += b[0]
-            gx /= w
-            gy = depth * a[1]
-            gy += b[1]
-            gy /= w
-            grid = torch.stack([gx, gy], -1).reshape(1, -1, level.width, 2)
-            warped = F.grid_sample(level.grey[j][None, None], grid, mode="bilinear",
+            torch.mul(depth, a[2], out=w).add_(b[2])
+            for axis in (0, 1):
+                out = grid[..., axis]
+                torch.mul(depth, a[axis], out=out).add_(b[axis]).div_(w)
+            warped = F.grid_sample(level.grey[j][None, None],
+                                   grid.reshape(1, -1, level.width, 2), mode="bilinear",
                                    padding_mode="zeros", align_corners=False)
             yield warped.reshape(heights.shape)
 
@@ -360,13 +365,12 @@ class _Sweep:
         edge matches by the pixels of its own surface rather than by the crown's."""
         support = self.support
         r = support.window // 2
-        ref = F.pad(self.level.grey[self.ref], (r, r, r, r))
         per_neighbour = []
         for warped in self._warped(heights):
             warped = F.pad(warped, (r, r, r, r))
             total = support.sum(warped)
             squares = support.sum(warped * warped)
-            cross = support.sum(warped * ref)
+            cross = support.sum(warped, support.ref_weights)
             cross -= total * support.ref_mean
             squares -= total * total
             squares += _VARIANCE_FLOOR
@@ -459,6 +463,7 @@ def sweep_frames(level: _Level, neighbours: list[list[int]], z_range: tuple[floa
         return _Sweep(level, r, neighbours[r]).best(hypotheses.contiguous())
 
     references = [r for r in range(n) if neighbours[r]]
+    on_progress(0.0, f"depth map 0/{len(references)}")  # timings: the sweep begins here
     for done, (r, (height, score)) in enumerate(_map_frames(one_frame, references, device), 1):
         heights[r], scores[r] = height, score
         on_progress(done / len(references), f"depth map {done}/{len(references)}")
