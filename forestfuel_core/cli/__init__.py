@@ -15,8 +15,8 @@ from forestfuel_core import __version__
 from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import log_to, make_progress
 
-COMMANDS = ("demo", "run", "plan", "esp", "track", "synth", "reconstruct", "align", "canopy",
-            "segment", "fuel", "config", "weights", "qgis", "info")
+COMMANDS = ("demo", "run", "catalog", "plan", "esp", "track", "synth", "reconstruct", "align",
+            "canopy", "segment", "fuel", "config", "weights", "qgis", "info")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
 EXIT_USER_ERROR = 2

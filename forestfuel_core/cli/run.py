@@ -4,6 +4,9 @@
   forestfuel run TRACK_OR_EXPORT --recon RECON --out DIR   GES track + reconstruction
   forestfuel run --cloud CLOUD.laz --out DIR               a georeferenced cloud
   forestfuel run --chm CHM.tif --out DIR                   a CHM made by another tool
+  forestfuel run TILES... --out DIR --tile-size 500 --buffer 30
+                                                           LAS/LAZ/PLY tiles of a large area,
+                                                           in buffered chunks on Dask
 
 DIR receives the canopy rasters (COG), trees.gpkg (tree_crowns, tree_tops), labels.tif,
 summary.json and report.png; from a track also cloud.laz and alignment.json. Nothing is
@@ -34,8 +37,9 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "run", help="GES flight, cloud or CHM -> rasters, tree crowns, fuel load, report",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("track", nargs="?", metavar="TRACK_OR_EXPORT",
-                        help="GES 3D tracking JSON, or the GES export folder holding it")
+    parser.add_argument("track", nargs="*", metavar="TRACK_OR_EXPORT",
+                        help="GES 3D tracking JSON, or the GES export folder holding it; or "
+                             "several cloud tiles (files, folders, globs) for a tiled run")
     parser.add_argument("--recon", metavar="RECON",
                         help="reconstruction of the track's frames (Pi-Long folder, COLMAP "
                              "model, or a cloud with a TUM trajectory); without it the "
@@ -51,10 +55,31 @@ def register(subparsers) -> None:
     add_output_crs_option(parser)
     add_raster_options(parser)
     add_config_options(parser)
+    add_tiling_options(parser)
     parser.set_defaults(func=run)
 
 
+def add_tiling_options(parser: argparse.ArgumentParser) -> None:
+    """Options of a tiled run (more than one input, or --tile-size)."""
+    group = parser.add_argument_group("tiled runs (docs: forestfuel_core/tiling)")
+    group.add_argument("--tile-size", type=float, metavar="M",
+                       help="side of the processing chunks, a multiple of the cell size "
+                            "(default 500 when several tiles are given)")
+    group.add_argument("--buffer", type=float, default=30.0, metavar="M",
+                       help="points read around each chunk (default 30): at least the largest "
+                            "crown radius plus the treetop window")
+    group.add_argument("--max-crown-radius", type=float, default=15.0, metavar="M",
+                       help="largest crown radius the buffer must hold (default 15)")
+    group.add_argument("--scheduler", metavar="ADDRESS",
+                       help="a running Dask scheduler (default: a local cluster)")
+    group.add_argument("--workers", type=int, metavar="N",
+                       help="worker processes of the local cluster (default: one per core)")
+
+
 def run(args: argparse.Namespace, progress) -> int:
+    if len(args.track) > 1 or args.tile_size is not None:
+        return _run_tiles(args, progress)
+    args.track = args.track[0] if args.track else None
     sources = [name for name, given in (("TRACK_OR_EXPORT", args.track),
                                         ("--cloud", args.cloud), ("--chm", args.chm)) if given]
     if len(sources) != 1:
@@ -81,6 +106,21 @@ def run(args: argparse.Namespace, progress) -> int:
                 reason="a CHM brings its own grid and CRS")
         run_chm(args.chm, args.out, config, progress=progress)
     return 0
+
+
+def _run_tiles(args: argparse.Namespace, progress) -> int:
+    """Exit status 1 when a chunk failed (the others' results are written)."""
+    from forestfuel_core.tiling.run import run_tiles
+
+    _refuse(args, "--recon", "--trajectory", "--backend", "--cloud", "--chm", "--crs",
+            "--out-crs", reason="a tiled run takes georeferenced tiles that declare their CRS")
+    if not args.track:
+        raise InputError("a tiled run needs the tiles (files, folders or globs)", field="run")
+    result = run_tiles(args.track, args.out, raster_config_from_args(args),
+                       tile_size_m=args.tile_size or 500.0, buffer_m=args.buffer,
+                       max_crown_radius_m=args.max_crown_radius, scheduler=args.scheduler,
+                       workers=args.workers, progress=progress)
+    return 1 if result.summary["failed_chunks"] else 0
 
 
 def track_json(path: str | Path) -> Path:

@@ -51,11 +51,16 @@ def write_cog(path: str | Path, array: np.ndarray, grid: GridSpec, *, descriptio
         dataset.set_band_description(1, description)
         dataset.set_band_unit(1, unit)
         dataset.update_tags(AREA_OR_POINT="Area", **(tags or {}))
-        rasterio.shutil.copy(dataset, tmp, driver="COG", COMPRESS="DEFLATE",
-                             PREDICTOR="YES", LEVEL="1", BLOCKSIZE=str(BLOCK_SIZE),
-                             OVERVIEWS="AUTO", RESAMPLING=resampling.upper(),
-                             NUM_THREADS="1")
+        copy_as_cog(dataset, tmp, resampling)
     return path
+
+
+def copy_as_cog(source, path: str | Path, resampling: str = "average") -> None:
+    """Copy a raster (an open dataset or a path GDAL reads, such as a mosaic VRT) to `path` as
+    a COG with the options above; GDAL streams it, so the raster need not fit in memory."""
+    rasterio.shutil.copy(source, path, driver="COG", COMPRESS="DEFLATE", PREDICTOR="YES",
+                         LEVEL="1", BLOCKSIZE=str(BLOCK_SIZE), OVERVIEWS="AUTO",
+                         RESAMPLING=resampling.upper(), NUM_THREADS="1")
 
 
 def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
