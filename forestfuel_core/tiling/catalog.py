@@ -186,10 +186,12 @@ def require_usable(catalog: Catalog) -> pyproj.CRS:
             raise InputError("the tile declares no CRS; every tile of a tiled run needs one",
                              tile.path, "crs")
     if catalog.crs is None:
-        first = next(t for t in catalog.tiles if t.crs is not None
-                     and not t.crs.equals(catalog.tiles[0].crs, ignore_axis_order=True))
-        raise InputError(f"{first.problems[-1]}; reproject the tiles to one CRS", first.path,
-                         "crs")
+        first = catalog.tiles[0]
+        other = next(t for t in catalog.tiles
+                     if not t.crs.equals(first.crs, ignore_axis_order=True))
+        raise InputError(f"its CRS {crs_name(other.crs)} differs from other tiles' "
+                         f"({crs_name(first.crs)} in {first.path.name}); reproject the tiles "
+                         "to one CRS", other.path, "crs")
     return catalog.crs
 
 
