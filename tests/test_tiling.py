@@ -4,7 +4,6 @@ crowns across chunk seams, a real LocalCluster of worker processes, resuming, an
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import geopandas as gpd
@@ -152,50 +151,53 @@ def test_crowns_across_seams_and_corners(scheduler, tmp_path):
     assert_same_as_single(tmp_path / "single", tmp_path / "tiled")
 
 
-def test_local_cluster_of_worker_processes_and_resume(tmp_path, capsys):
-    """The default scheduler: a LocalCluster of 2 worker processes. A rerun skips every
-    finished chunk and writes the same bytes."""
+def test_local_cluster_of_worker_processes_and_resume(scheduler, tmp_path, capsys):
+    """The default scheduler, a LocalCluster of 2 worker processes; a rerun (here on the
+    shared cluster) skips every finished chunk and writes the same bytes."""
     xyz = lidar_points(make_stand(size_m=60.0, seed=3), seed=4)
     cut_into_tiles(xyz, 60.0, 2, tmp_path / "tiles")
     args = ["--progress", "jsonl", "run", str(tmp_path / "tiles"), "--out",
-            str(tmp_path / "out"), *OPTIONS, "--tile-size", "30", "--buffer", "26",
-            "--workers", "2"]
-    assert main(args) == 0
+            str(tmp_path / "out"), *OPTIONS, "--tile-size", "30", "--buffer", "26"]
+    assert main([*args, "--workers", "2"]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
     chunk_lines = [line for line in lines if line["stage"] == "chunks" and line["fraction"]]
     assert len(chunk_lines) == 9 and chunk_lines[-1]["fraction"] == 1.0
+    assert all(line["message"].endswith("trees") for line in chunk_lines)
     first = {p.name: p.read_bytes() for p in (tmp_path / "out").iterdir() if p.is_file()}
-    assert main(args) == 0
+    assert main([*args, "--scheduler", scheduler]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
-    assert sum("skipped" in line["message"] for line in lines) == 9
+    assert sum("skipped" in line.get("message", "") for line in lines) == 9
     again = {p.name: p.read_bytes() for p in (tmp_path / "out").iterdir() if p.is_file()}
     assert again == first
 
 
 def test_a_failing_chunk_is_reported_and_the_others_finish(scheduler, tmp_path, capsys):
     xyz = lidar_points(make_stand(size_m=SIZE_M, seed=5), seed=6)
-    tiles = cut_into_tiles(xyz, SIZE_M, 2, tmp_path / "tiles", overlap_m=0.0)
-    broken = tiles[0]  # south-west tile: its header is intact, its points cut short
-    data = broken.read_bytes()
-    broken.write_bytes(data[: len(data) // 2])
+    tiles = cut_into_tiles(xyz, SIZE_M, 2, tmp_path / "tiles", overlap_m=0.0, suffix=".laz")
+    broken = tiles[0]  # the south-west tile: its header is intact, its points are not
+    data = bytearray(broken.read_bytes())
+    data[len(data) // 2:len(data) // 2 + 4000] = bytes(4000)
+    broken.write_bytes(bytes(data))
     out = tmp_path / "out"
     args = ["--progress", "none", "run", str(tmp_path / "tiles"), "--out", str(out),
-            *OPTIONS, *TILED, "--scheduler", scheduler]
+            *OPTIONS, "--tile-size", "25", "--buffer", "24", "--max-crown-radius", "10",
+            "--scheduler", scheduler]
     assert main(args) == 1
     assert "failed" in capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     failed = summary["failed_chunks"]
-    assert failed and all("cannot read" in f["error"] for f in failed)
-    assert all(f["core"][0] < ORIGIN_E + 50 + 30 and f["core"][1] < ORIGIN_N + 50 + 30
-               for f in failed)  # the chunks whose buffer reaches the broken tile
-    assert summary["tiling"]["done"] > 0 and summary["tree_count"] > 0
+    assert failed and all(f["error"] for f in failed)
+    # only the chunks whose buffered window reaches into the broken tile
+    assert all(f["core"][0] < ORIGIN_E + 50 + 24 and f["core"][1] < ORIGIN_N + 50 + 24
+               for f in failed)
+    assert 0 < summary["tiling"]["done"] < summary["tiling"]["chunk_count"]
+    assert summary["tree_count"] > 0
     done_before = {p.parent.name for p in (out / ".chunks").glob(f"*/{DONE_FILE}")}
-    shutil.copy(tmp_path / "tiles" / "tile_0_1.las", tmp_path / "spare.las")
     write_points(broken, xyz[(xyz[:, 0] < ORIGIN_E + 50) & (xyz[:, 1] < ORIGIN_N + 50)])
-    assert main(args) == 0  # the rerun redoes the failed chunks (their tile changed) only
+    assert main(args) == 0  # the rerun redoes the chunks that failed
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["failed_chunks"] == [] and summary["tree_count"] > 0
-    assert done_before <= {p.parent.name for p in (out / ".chunks").glob(f"*/{DONE_FILE}")}
+    assert summary["failed_chunks"] == [] and summary["tiling"]["failed"] == 0
+    assert done_before < {p.parent.name for p in (out / ".chunks").glob(f"*/{DONE_FILE}")}
 
 
 def test_catalog_shows_tiles_and_their_problems(tmp_path):

@@ -24,7 +24,7 @@ def write_points(path: Path, xyz: np.ndarray) -> Path:
 
 
 def cut_into_tiles(xyz: np.ndarray, size_m: float, per_side: int, folder: Path,
-                   overlap_m: float = 4.0, seed: int = 0) -> list[Path]:
+                   overlap_m: float = 4.0, seed: int = 0, suffix: str = ".las") -> list[Path]:
     """`per_side` x `per_side` tiles of a stand of side `size_m`: each tile's points lie
     within `overlap_m` of its square, so neighbouring files overlap, but every point is in
     exactly one file (a point in an overlap goes to one of the tiles at random)."""
@@ -39,5 +39,5 @@ def cut_into_tiles(xyz: np.ndarray, size_m: float, per_side: int, folder: Path,
     for r in range(per_side):
         for c in range(per_side):
             mine = (col == c) & (row == r)
-            paths.append(write_points(folder / f"tile_{r}_{c}.las", xyz[mine]))
+            paths.append(write_points(folder / f"tile_{r}_{c}{suffix}", xyz[mine]))
     return paths
