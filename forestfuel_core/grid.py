@@ -28,8 +28,9 @@ class GridSpec:
 
     @classmethod
     def covering(cls, x_min: float, y_min: float, x_max: float, y_max: float,
-                 cell_size_m: float, crs: pyproj.CRS) -> GridSpec:
-        """The smallest grid, aligned to multiples of the cell size, that covers the bounds."""
+                 cell_size_m: float, crs: pyproj.CRS, max_cells: int = MAX_CELLS) -> GridSpec:
+        """The smallest grid, aligned to multiples of the cell size, that covers the bounds
+        (refused beyond `max_cells`; a tiled run, which never holds it, lifts the limit)."""
         if not all(math.isfinite(v) for v in (x_min, y_min, x_max, y_max)):
             raise InputError("extent is not finite (NaN or infinite coordinates)", field="extent")
         if cell_size_m <= 0:
@@ -42,10 +43,10 @@ class GridSpec:
             width += 1  # a point exactly on the right edge still needs a cell
         if y1 - y_min == height * cell_size_m:
             height += 1
-        if width * height > MAX_CELLS:
+        if width * height > max_cells:
             raise InputError(
                 f"extent {x_max - x_min:.0f} m x {y_max - y_min:.0f} m at {cell_size_m} m cells "
-                f"would need {width * height:,} cells (limit {MAX_CELLS:,}); check the CRS "
+                f"would need {width * height:,} cells (limit {max_cells:,}); check the CRS "
                 "and units of the input", field="extent")
         return cls(x0, y1, cell_size_m, width, height, crs)
 

@@ -14,6 +14,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+import shapely
+
 from forestfuel_core.config import Config
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
@@ -115,7 +118,8 @@ def plan_chunks(catalog: Catalog, config: Config, tile_size_m: float,
                 buffer_m: float) -> Plan:
     """The chunks that cover the catalogue's tiles (`check_tiling` first)."""
     cell = config.raster.cell_size_m
-    grid = GridSpec.covering(*catalog.bounds, cell, catalog.crs)
+    # the global grid is never held in memory: only chunk windows of it are
+    grid = GridSpec.covering(*catalog.bounds, cell, catalog.crs, max_cells=2**62)
     margin = math.ceil(buffer_m / cell - 1e-9)
     per_chunk = round(tile_size_m / cell)
     tiles = [t for t in catalog.tiles if t.readable]
@@ -129,7 +133,7 @@ def plan_chunks(catalog: Catalog, config: Config, tile_size_m: float,
             for row in range(math.ceil((y0 - cell) / tile_size_m) - 1,
                              math.ceil((y1 + cell) / tile_size_m)):
                 wanted.add((col, row))
-    chunks = []
+    placed = []
     for col, row in sorted(wanted, key=lambda cr: (-cr[1], cr[0])):
         core = (col * tile_size_m, row * tile_size_m, (col + 1) * tile_size_m,
                 (row + 1) * tile_size_m)
@@ -138,16 +142,24 @@ def plan_chunks(catalog: Catalog, config: Config, tile_size_m: float,
         row0 = round((grid.y_max - core[3]) / cell)
         window = (max(row0, 0), min(row0 + per_chunk, grid.height),
                   max(col0, 0), min(col0 + per_chunk, grid.width))
-        if window[0] >= window[1] or window[2] >= window[3]:
-            continue
-        buffered = GridSpec(grid.x_min + (col0 - margin) * cell,
-                            grid.y_max - (row0 - margin) * cell, cell, per_chunk + 2 * margin,
-                            per_chunk + 2 * margin, grid.crs)
-        bx0, by0 = buffered.x_min, buffered.y_max - buffered.height * cell
-        bx1, by1 = bx0 + buffered.width * cell, buffered.y_max
-        files = tuple(str(t.path) for t in tiles
-                      if t.bounds[0] < bx1 and t.bounds[2] >= bx0
-                      and t.bounds[1] <= by1 and t.bounds[3] > by0)
-        chunks.append(Chunk(col, row, core, window, buffered, files,
-                            (row0 - margin, col0 - margin)))
-    return Plan(grid, float(tile_size_m), float(buffer_m), tuple(chunks))
+        if window[0] < window[1] and window[2] < window[3]:
+            buffered = GridSpec(grid.x_min + (col0 - margin) * cell,
+                                grid.y_max - (row0 - margin) * cell, cell,
+                                per_chunk + 2 * margin, per_chunk + 2 * margin, grid.crs)
+            placed.append((col, row, core, window, buffered, (row0 - margin, col0 - margin)))
+    side = (per_chunk + 2 * margin) * cell
+    windows = np.array([[b.x_min, b.y_max - side, b.x_min + side, b.y_max]
+                        for *_, b, _ in placed]).reshape(-1, 4)
+    boxes = np.array([t.bounds for t in tiles])
+    # one bulk query, then the grid's half-open rule on the candidate pairs
+    chunk_of, tile_of = shapely.STRtree(shapely.box(*boxes.T)).query(shapely.box(*windows.T))
+    w, b = windows[chunk_of], boxes[tile_of]
+    meets = (b[:, 0] < w[:, 2]) & (b[:, 2] >= w[:, 0]) & (b[:, 1] <= w[:, 3]) & (b[:, 3] > w[:, 1])
+    pairs = np.lexsort((tile_of[meets], chunk_of[meets]))
+    chunk_of, tile_of = chunk_of[meets][pairs], tile_of[meets][pairs]
+    starts = np.searchsorted(chunk_of, np.arange(len(placed) + 1))
+    chunks = tuple(Chunk(col, row, core, window, buffered,
+                         tuple(str(tiles[t].path) for t in tile_of[starts[k]:starts[k + 1]]),
+                         origin)
+                   for k, (col, row, core, window, buffered, origin) in enumerate(placed))
+    return Plan(grid, float(tile_size_m), float(buffer_m), chunks)
