@@ -31,11 +31,13 @@ import pyogrio
 import rasterio
 import shapely
 from rasterio.enums import Resampling
+from rasterio.windows import Window
 
 from forestfuel_core.canopy.chm import CANOPY_LAYERS
 from forestfuel_core.config import Config
 from forestfuel_core.fuel import load
 from forestfuel_core.fuel.inventory import (
+    CROWN_COLUMNS,
     CROWNS_LAYER,
     LABELS_FILE,
     TOPS_LAYER,
@@ -249,8 +251,6 @@ def _trees(done, offsets: np.ndarray, grid: GridSpec) -> tuple[gpd.GeoDataFrame,
             frame["tree_id"] = frame["tree_id"].astype(np.int32) + np.int32(offset)
             parts.append(frame)
     if not crowns:
-        from forestfuel_core.fuel.inventory import CROWN_COLUMNS
-
         empty = {name: [] for name in CROWN_COLUMNS}
         return (gpd.GeoDataFrame(empty, geometry=gpd.GeoSeries([], crs=grid.crs)),
                 gpd.GeoDataFrame({"tree_id": [], "height_m": []},
@@ -286,9 +286,14 @@ def _report(out: Path, grid: GridSpec, tops: gpd.GeoDataFrame, summary: dict[str
     factor = max(1, math.ceil(max(grid.width, grid.height) / REPORT_CELLS))
     small = GridSpec(grid.x_min, grid.y_max, grid.cell_size_m * factor,
                      math.ceil(grid.width / factor), math.ceil(grid.height / factor), grid.crs)
+    # a window of whole blocks of `factor` cells (beyond the raster: no data), read onto
+    # the small grid, so that every small cell is exactly `factor` x `factor` cells
+    window = Window(0, 0, small.width * factor, small.height * factor)
     with rasterio.open(out / "chm.tif") as dataset:
-        chm = dataset.read(1, out_shape=small.shape, masked=True,
-                           resampling=Resampling.average).astype(np.float32).filled(np.nan)
+        chm = dataset.read(1, window=window, out_shape=small.shape, boundless=True,
+                           masked=True, resampling=Resampling.average)
+        chm = chm.astype(np.float32).filled(np.nan)
     with rasterio.open(out / LABELS_FILE) as dataset:
-        labels = dataset.read(1, out_shape=small.shape, resampling=Resampling.nearest)
+        labels = dataset.read(1, window=window, out_shape=small.shape, boundless=True,
+                              fill_value=0, resampling=Resampling.nearest)
     report.write_report(out / REPORT_FILE, chm, small, labels, tops, summary)
