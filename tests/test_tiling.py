@@ -151,6 +151,7 @@ def test_crowns_across_seams_and_corners(scheduler, tmp_path):
     assert_same_as_single(tmp_path / "single", tmp_path / "tiled")
 
 
+@pytest.mark.slow
 def test_local_cluster_of_worker_processes_and_resume(scheduler, tmp_path, capsys):
     """The default scheduler, a LocalCluster of 2 worker processes; a rerun (here on the
     shared cluster) skips every finished chunk and writes the same bytes."""
@@ -229,7 +230,7 @@ def test_bad_tilings_are_refused_before_anything_is_written(tmp_path, capsys):
     tiles = cut_into_tiles(xyz, 40.0, 2, tmp_path / "tiles")
     out = tmp_path / "out"
     base = ["--progress", "none", "run", str(tmp_path / "tiles"), "--out", str(out), *OPTIONS]
-    assert main([*base, "--tile-size", "50", "--buffer", "10"]) == 2
+    assert main([*base, "--buffer", "10"]) == 2  # a folder of tiles is a tiled run
     assert "--buffer" in capsys.readouterr().err
     assert main([*base, "--tile-size", "50.2"]) == 2
     assert "multiple of the cell size" in capsys.readouterr().err

@@ -16,6 +16,7 @@ written unless the whole run succeeds.
 from __future__ import annotations
 
 import argparse
+import glob
 import tempfile
 from pathlib import Path
 
@@ -77,7 +78,8 @@ def add_tiling_options(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
-    if len(args.track) > 1 or args.tile_size is not None:
+    if len(args.track) > 1 or args.tile_size is not None or (
+            args.track and _names_tiles(args.track[0])):
         return _run_tiles(args, progress)
     args.track = args.track[0] if args.track else None
     sources = [name for name, given in (("TRACK_OR_EXPORT", args.track),
@@ -106,6 +108,15 @@ def run(args: argparse.Namespace, progress) -> int:
                 reason="a CHM brings its own grid and CRS")
         run_chm(args.chm, args.out, config, progress=progress)
     return 0
+
+
+def _names_tiles(item: str) -> bool:
+    """A glob pattern, or a folder of cloud files (a GES export holds frames and a JSON)."""
+    path = Path(item)
+    if glob.has_magic(item):
+        return True
+    return path.is_dir() and any(p.suffix.lower() in (".las", ".laz", ".ply")
+                                 for p in path.iterdir())
 
 
 def _run_tiles(args: argparse.Namespace, progress) -> int:
