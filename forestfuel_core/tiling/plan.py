@@ -147,6 +147,7 @@ def plan_chunks(catalog: Catalog, config: Config, tile_size_m: float,
                                 grid.y_max - (row0 - margin) * cell, cell,
                                 per_chunk + 2 * margin, per_chunk + 2 * margin, grid.crs)
             placed.append((col, row, core, window, buffered, (row0 - margin, col0 - margin)))
+    placed = _fold_thin_edges(placed, margin)
     side = (per_chunk + 2 * margin) * cell
     windows = np.array([[b.x_min, b.y_max - side, b.x_min + side, b.y_max]
                         for *_, b, _ in placed]).reshape(-1, 4)
@@ -163,3 +164,33 @@ def plan_chunks(catalog: Catalog, config: Config, tile_size_m: float,
                          origin)
                    for k, (col, row, core, window, buffered, origin) in enumerate(placed))
     return Plan(grid, float(tile_size_m), float(buffer_m), chunks)
+
+
+def _fold_thin_edges(placed: list[tuple], margin: int) -> list[tuple]:
+    """Chunks whose clipped core is thinner than the buffer (the column or row of cells that a
+    point exactly on the area's edge adds, common with tiles cut on round kilometres) are
+    folded into their neighbour, whose buffered grid holds those cells anyway: the
+    neighbour's core and window grow by the strip, and the strip costs no chunk of its own."""
+    by_place = {(p[0], p[1]): list(p) for p in placed}
+    for along, across in (((2, 3), (0, 1)), ((0, 1), (2, 3))):  # thin columns, then rows
+        for key in sorted(by_place):
+            strip = by_place.get(key)
+            if strip is None or strip[3][along[1]] - strip[3][along[0]] >= margin:
+                continue
+            col, row, core, window = strip[:4]
+            steps = ((col - 1, row), (col + 1, row)) if along == (2, 3) else \
+                ((col, row - 1), (col, row + 1))
+            for step in steps:
+                other = by_place.get(step)
+                if other is None or [other[3][i] for i in across] != [window[i] for i in across]:
+                    continue
+                if other[3][along[1]] - other[3][along[0]] < margin:
+                    continue
+                ow, oc = other[3], other[2]
+                other[3] = (min(ow[0], window[0]), max(ow[1], window[1]),
+                            min(ow[2], window[2]), max(ow[3], window[3]))
+                other[2] = (min(oc[0], core[0]), min(oc[1], core[1]), max(oc[2], core[2]),
+                            max(oc[3], core[3]))
+                del by_place[key]
+                break
+    return [tuple(p) for p in sorted(by_place.values(), key=lambda p: (-p[1], p[0]))]
