@@ -62,11 +62,12 @@ CHUNKS_DIR = ".chunks"
 CHUNKS_LAYER = "chunks"
 CORE_LABELS = "labels.tif"
 """Each chunk's core with run-wide crown ids (remade by every merge)."""
-BYTES_PER_CELL = 120
-"""Worker memory per cell of a buffered chunk (the canopy rasters, the segmentation's
-temporaries and the crown tables; measured by bench/bench_tiles.py)."""
-BYTES_BASE = 600 * 2**20
-"""Worker memory beside the chunk: the interpreter, libraries and one block of points."""
+BYTES_PER_CELL = 700
+"""Worker memory per cell of a buffered chunk: the canopy rasters, the segmentation's
+temporaries and the crown tables (bench/bench_tiles.py: 679 MiB peak for 384,400 cells)."""
+BYTES_BASE = 512 * 2**20
+"""Worker memory beside the chunk: the interpreter and libraries (280 MiB) and one block of
+a million points with the reader's buffers."""
 REPORT_CELLS = 2000
 """The report draws the mosaic decimated to at most this many cells across."""
 
