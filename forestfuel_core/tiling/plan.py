@@ -166,16 +166,21 @@ def plan_chunks(catalog: Catalog, config: Config, tile_size_m: float,
     return Plan(grid, float(tile_size_m), float(buffer_m), chunks)
 
 
+THIN_CELLS = 2
+"""A chunk whose clipped core is at most this many cells wide is a strip at the area's edge."""
+
+
 def _fold_thin_edges(placed: list[tuple], margin: int) -> list[tuple]:
-    """Chunks whose clipped core is thinner than the buffer (the column or row of cells that a
-    point exactly on the area's edge adds, common with tiles cut on round kilometres) are
-    folded into their neighbour, whose buffered grid holds those cells anyway: the
+    """Chunks whose clipped core is a strip of at most THIN_CELLS cells (the column or row
+    that a point exactly on the area's edge adds, common with tiles cut on round kilometres)
+    are folded into their neighbour, whose buffered grid holds those cells anyway: the
     neighbour's core and window grow by the strip, and the strip costs no chunk of its own."""
+    thin = min(THIN_CELLS, margin)
     by_place = {(p[0], p[1]): list(p) for p in placed}
     for along, across in (((2, 3), (0, 1)), ((0, 1), (2, 3))):  # thin columns, then rows
         for key in sorted(by_place):
             strip = by_place.get(key)
-            if strip is None or strip[3][along[1]] - strip[3][along[0]] >= margin:
+            if strip is None or strip[3][along[1]] - strip[3][along[0]] > thin:
                 continue
             col, row, core, window = strip[:4]
             steps = ((col - 1, row), (col + 1, row)) if along == (2, 3) else \
@@ -184,7 +189,7 @@ def _fold_thin_edges(placed: list[tuple], margin: int) -> list[tuple]:
                 other = by_place.get(step)
                 if other is None or [other[3][i] for i in across] != [window[i] for i in across]:
                     continue
-                if other[3][along[1]] - other[3][along[0]] < margin:
+                if other[3][along[1]] - other[3][along[0]] <= thin:
                     continue
                 ow, oc = other[3], other[2]
                 other[3] = (min(ow[0], window[0]), max(ow[1], window[1]),
