@@ -8,8 +8,13 @@ import json
 import platform
 import sys
 
+import pyproj
+import rasterio
+
 from forestfuel_core import __version__
 from forestfuel_core.cli.options import add_config_options, config_from_args
+from forestfuel_core.errors import InputError
+from forestfuel_core.optional import require
 
 LIBRARIES = ("numpy", "scipy", "rasterio", "pyproj", "shapely", "geopandas", "pyogrio",
              "scikit-image", "laspy", "open3d-cpu", "torch", "safetensors")
@@ -25,11 +30,8 @@ def register(subparsers) -> None:
 
 def installation_facts(weights: str = "") -> dict:
     """Versions of the engine and its libraries, GDAL/PROJ, torch device and Pi3 weights."""
-    import pyproj
-    import rasterio
-    import torch
-
-    from forestfuel_core.errors import InputError
+    torch = require("torch", "report the torch device")
+    # weights.py imports torch: only after require() has said what is missing
     from forestfuel_core.reconstruction.pi3.weights import resolve_weights_path
 
     versions = {}
@@ -58,7 +60,7 @@ def installation_facts(weights: str = "") -> dict:
 
 
 def run(args: argparse.Namespace, progress) -> int:
-    facts = installation_facts(config_from_args(args).reconstruction.weights)
+    facts = installation_facts(config_from_args(args).reconstruction.methods["pilong"].weights)
     if args.json:
         print(json.dumps(facts, indent=2))
         return 0

@@ -2,7 +2,9 @@
 
   forestfuel run EXPORT_DIR --out DIR                      GES export: reconstruct, then all
   forestfuel run TRACK_OR_EXPORT --recon RECON --out DIR   GES track + reconstruction
-  forestfuel run --cloud CLOUD.laz --out DIR               a georeferenced cloud
+  forestfuel run --cloud CLOUD.laz --out DIR               a georeferenced cloud (one in
+                                                           feet or degrees is reprojected to
+                                                           --out-crs, else its UTM zone)
   forestfuel run --chm CHM.tif --out DIR                   a CHM made by another tool
   forestfuel run TILES... --out DIR --tile-size 500 --buffer 30
                                                            LAS/LAZ/PLY tiles of a large area,
@@ -99,7 +101,7 @@ def run(args: argparse.Namespace, progress) -> int:
             _refuse(args, "--trajectory", reason="it belongs to a --recon cloud")
             _reconstruct_and_run(track_json(args.track), args, config, progress)
     elif args.cloud:
-        _refuse(args, "--recon", "--trajectory", "--backend", "--out-crs",
+        _refuse(args, "--recon", "--trajectory", "--backend",
                 reason="--cloud is already georeferenced")
         run_cloud(args.cloud, args.out, config, crs=args.crs, progress=progress)
     else:

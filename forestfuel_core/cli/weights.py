@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import logging
 
+from forestfuel_core.optional import require
+
 log = logging.getLogger(__name__)
 
 
@@ -28,6 +30,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    require("torch", "load and check the Pi3 weights")
     from forestfuel_core.reconstruction.pi3 import weights  # torch: only when used
 
     if args.action == "download":

@@ -4,6 +4,7 @@ Every raster ForestFuel writes is a COG (GDAL's COG driver): tiled 256 x 256, DE
 predictor (level 1: measured 2 % larger than level 6 on canopy rasters, 30 % faster),
 internal overviews, nodata set, a band description and a unit, the grid's CRS.
 Files are written atomically and contain no timestamps, so equal arrays give equal bytes.
+Tiles are compressed on every core (NUM_THREADS=ALL_CPUS: the same bytes as one thread).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def copy_as_cog(source, path: str | Path, resampling: str = "average") -> None:
     a COG with the options above; GDAL streams it, so the raster need not fit in memory."""
     rasterio.shutil.copy(source, path, driver="COG", COMPRESS="DEFLATE", PREDICTOR="YES",
                          LEVEL="1", BLOCKSIZE=str(BLOCK_SIZE), OVERVIEWS="AUTO",
-                         RESAMPLING=resampling.upper(), NUM_THREADS="1")
+                         RESAMPLING=resampling.upper(), NUM_THREADS="ALL_CPUS")
 
 
 def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:

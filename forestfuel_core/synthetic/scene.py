@@ -48,6 +48,7 @@ from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import NODATA, write_cog
 from forestfuel_core.io.vectors import write_layers
+from forestfuel_core.optional import require
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.synthetic.evaluation import match_treetops
 
@@ -384,7 +385,8 @@ class SceneRenderer:
 
     def __init__(self, stand: Stand, terrain: Terrain, terrain_half_extent_m: float,
                  rng: np.random.Generator, lighting: Lighting | None = None):
-        import open3d as o3d  # half a second to import: only when a scene is rendered
+        # half a second to import: only when a scene is rendered
+        o3d = require("open3d", "render the synthetic scene")
 
         self.stand = stand
         self.lighting = lighting or Lighting()
