@@ -80,7 +80,8 @@ def required_buffer_m(config: Config, max_crown_radius_m: float) -> float:
     delineated as in one run over the whole area: the largest crown radius, the treetop
     search window, the smoothing kernel (4 sigma) and the hole-filling distance."""
     seg = config.segmentation
-    window_m = seg.window_max_radius_m if seg.method == "variable_window" else 0.0
+    window_m = (seg.methods["variable_window"].max_radius_m
+                if seg.treetops == "variable_window" else 0.0)
     return (max_crown_radius_m + window_m + 4.0 * seg.smoothing_sigma_m
             + (config.raster.fill_max_distance_m if config.raster.fill_holes else 0.0))
 
@@ -105,7 +106,7 @@ def check_tiling(config: Config, tile_size_m: float, buffer_m: float,
                   ("raster.terrain", "lowest"): "takes one ground height for the whole cloud",
                   ("raster.canopy_threshold", "relative"): "scales heights by the whole "
                   "cloud's range",
-                  ("segmentation.method", "core_watershed"): "sets tree cores from the "
+                  ("segmentation.treetops", "tree_cores"): "sets tree cores from the "
                   "whole CHM's mean and spread"}
     for (key, value), why in whole_area.items():
         section, name = key.split(".")
