@@ -20,6 +20,7 @@ import ast
 import dataclasses
 import functools
 import inspect
+import math
 import textwrap
 import tomllib
 from dataclasses import dataclass, field
@@ -30,12 +31,13 @@ import tomli_w
 
 from forestfuel_core.errors import InputError
 from forestfuel_core.methods import method_class, method_labels, method_names
+from forestfuel_core.plausibility import check_config_values
 
 PRESETS = ("default", "paper")
 
 MOVED = {
-    "segmentation.method": 'segmentation.treetops ("variable_window", or "tree_cores" for '
-                           'the former "core_watershed")',
+    "segmentation.method": 'segmentation.treetops ("prominence", "variable_window", or '
+                           '"tree_cores" for the former "core_watershed")',
     "segmentation.core_alpha": "segmentation.tree_cores.alpha",
     "segmentation.window_slope": "segmentation.variable_window.slope",
     "segmentation.window_intercept_m": "segmentation.variable_window.intercept_m",
@@ -173,8 +175,11 @@ class AlignConfig(Section):
 class RasterConfig(Section):
     """Rasterisation, terrain and canopy definition (docs/method.md#canopy-rasters)."""
 
-    cell_size_m: float = 0.25
-    """Raster cell size; 0.25 m suits photogrammetric clouds, 0.5 m airborne LiDAR."""
+    cell_size_m: float | str = field(default="auto", metadata={"number_or": "auto"})
+    """Raster cell size in metres, or "auto": the mean spacing of the cloud's first returns
+    (sqrt(1 / density), density from the header's point count and extent), rounded to a
+    multiple of 0.25 m and kept within 0.25-1.0 m (canopy.chm.auto_cell_size_m). Dense
+    photogrammetric clouds get 0.25 m, airborne LiDAR of 2-8 points/m2 0.5 m."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
     leveling: str = choice(("none", "None: trust the georeferenced up axis"),
@@ -208,10 +213,11 @@ class RasterConfig(Section):
 class SegmentationConfig(Section):
     """Tree crowns (docs/method.md#treetops-and-crowns): treetops, then crowns grown from them."""
 
-    treetops: str = step("treetops", "variable_window")
-    """Treetop detector: "variable_window" (default: the highest cell within a radius that
-    grows with height) or "tree_cores" (paper, after Chen et al. 2006: the centres of the
-    tallest canopy)."""
+    treetops: str = step("treetops", "prominence")
+    """Treetop detector: "prominence" (default: the variable-window treetops, less those whose
+    saddle to a taller top is shallow or whose crown would be a fragment, relative to the
+    tree's height), "variable_window" (those treetops as they are) or "tree_cores" (paper,
+    after Chen et al. 2006: the centres of the tallest canopy)."""
     crowns: str = step("crowns", "watershed")
     """Crown grower: "watershed" (the crowns flood down from the treetops)."""
     min_tree_height_m: float = 2.0
@@ -337,7 +343,8 @@ def preset(name: str) -> Config:
         config = Config(
             preset="paper",
             align=AlignConfig(estimator="umeyama"),
-            raster=RasterConfig(leveling="pca", terrain="lowest", canopy_threshold="relative",
+            raster=RasterConfig(cell_size_m=0.25, leveling="pca", terrain="lowest",
+                                canopy_threshold="relative",
                                 min_relative_density=0.0, fill_holes=False),
             segmentation=SegmentationConfig(treetops="tree_cores", min_tree_height_m=0.0,
                                             smoothing_sigma_m=0.0),
@@ -362,7 +369,10 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"not valid TOML: {exc}", path) from exc
     name = preset_name or overrides.get("preset", "default")
-    config = preset(name)
+    try:
+        config = preset(name)
+    except InputError as exc:
+        raise InputError(exc.message, None if preset_name else path, "preset") from None
     sections = config.sections()
     for section_name, values in overrides.items():
         if section_name == "preset":
@@ -370,6 +380,7 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
         if section_name not in sections or not isinstance(values, dict):
             raise InputError("unknown config section", path, section_name)
         _apply(sections[section_name], section_name, values, path)
+    check_config_values(overrides, path)
     return config
 
 
@@ -385,6 +396,10 @@ def _apply(section: Section, section_name: str, values: dict[str, Any],
             section.methods = {**section.methods,
                                key: _replaced(section.methods[key], value, path, dotted)}
         elif key in section.own_keys():
+            number_or = _metadata(section, key).get("number_or")
+            if number_or is not None:
+                setattr(section, key, number_or_word(value, number_or, path, dotted))
+                continue
             setattr(section, key, _typed(value, type(getattr(section, key)), path, dotted))
             check_choice(section, key, path)
         elif dotted in MOVED:
@@ -410,6 +425,10 @@ def _replaced(method: Any, values: dict[str, Any], path: str | Path | None,
         raise InputError(exc.message, path, exc.field) from exc
 
 
+def _metadata(section: Any, key: str) -> Any:
+    return {f.name: f for f in dataclasses.fields(section)}[key].metadata
+
+
 def _typed(value: Any, expected: type, path: str | Path | None, dotted: str) -> Any:
     """`value` as a parameter of type `expected` (an int is a float), else an InputError."""
     if expected is float and isinstance(value, int) and not isinstance(value, bool):
@@ -417,6 +436,20 @@ def _typed(value: Any, expected: type, path: str | Path | None, dotted: str) -> 
     if not isinstance(value, expected):
         raise InputError(f"expected {expected.__name__}, got {value!r}", path, dotted)
     return value
+
+
+def number_or_word(value: Any, word: str, path: str | Path | None = None,
+                   name: str = "") -> float | str:
+    """A positive number (also written as text, as the QGIS plugin passes it) or `word`."""
+    if value == word:
+        return word
+    try:
+        number = float(value) if not isinstance(value, bool) else math.nan
+    except (TypeError, ValueError):
+        number = math.nan
+    if not number > 0 or math.isinf(number):
+        raise InputError(f"expected a positive number or {word!r}, got {value!r}", path, name)
+    return number
 
 
 def choices_of(section: Any, key: str) -> tuple[str, ...] | None:

@@ -26,7 +26,7 @@ import numpy as np
 import pyproj
 import rasterio
 
-from forestfuel_core import __version__
+from forestfuel_core import __version__, plausibility
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.canopy.chm import (
@@ -162,6 +162,8 @@ def load_chm(path: str | Path, config: RasterConfig) -> tuple[np.ndarray, GridSp
     (rasters.fill_chm), its grid, and the counts of empty and filled cells. `forestfuel run
     --chm` and `forestfuel segment` both start here, so they segment the same surface."""
     heights, grid = read_chm(path)
+    heights[plausibility.z_outlier_cells(heights, heights)] = np.nan
+    plausibility.check_chm_heights(heights, path, "band 1")
     empty = int(np.count_nonzero(np.isnan(heights)))
     heights = fill_chm(heights, grid.cell_size_m, config)
     return heights, grid, {"empty_cells": empty,
@@ -225,8 +227,13 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
                                    else cloud_crs, "crs", cloud)
         ground = ground_class_source(cloud, reprojection) if info.has_classification else None
         rasters = canopy_rasters(chunks, raster_crs, config.raster, bounds=bounds,
-                                 point_count=info.point_count, ground_chunks=ground,
+                                 point_count=info.point_count,
+                                 first_returns=info.first_return_count, ground_chunks=ground,
                                  on_progress=on_progress)
+    cell = rasters.info["cell_size"]
+    if cell["rule"] != "explicit":
+        log.info(f"cell size {cell['cell_size_m']} m (auto: {cell['density_per_m2']:.1f} "
+                      f"{cell['density_from']} per m2)")
     inputs = {"cloud": str(cloud), "format": info.format, "crs": _crs_name(cloud_crs),
               "crs_from": "option" if crs is not None else "file",
               "point_count": info.point_count,

@@ -14,7 +14,7 @@ def test_presets_differ_where_the_paper_does():
     paper, default = preset("paper"), preset("default")
     assert paper.align.estimator == "umeyama" and default.align.estimator == "robust"
     assert paper.segmentation.treetops == "tree_cores"
-    assert default.segmentation.treetops == "variable_window"
+    assert default.segmentation.treetops == "prominence"
     assert paper.segmentation.methods["watershed"].halo_m == 0.0
     assert default.segmentation.chosen("crowns").halo_m == 20.0
     assert paper.raster.canopy_threshold == "relative"
@@ -78,11 +78,11 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
     assert printed["preset"] == name
     segmentation = printed["sections"]["segmentation"]
     assert segmentation["treetops"]["value"] == config.segmentation.treetops
-    assert segmentation["treetops"]["choices"] == ["variable_window", "tree_cores"]
+    assert segmentation["treetops"]["choices"] == ["prominence", "variable_window", "tree_cores"]
     assert segmentation["treetops"]["step"] == "treetops"
     assert segmentation["variable_window.slope"] == {
-        "value": 0.07, "choices": None, "step": "treetops", "method": "variable_window",
-        "doc": segmentation["variable_window.slope"]["doc"]}
+        "value": 0.07, "choices": None, "labels": None, "step": "treetops",
+        "method": "variable_window", "doc": segmentation["variable_window.slope"]["doc"]}
     assert segmentation["min_tree_height_m"]["method"] is None
     assert segmentation["min_tree_height_m"]["step"] is None
     align = printed["sections"]["align"]

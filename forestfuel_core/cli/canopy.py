@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import logging
 
+from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.pipeline import make_canopy
+from forestfuel_core.plausibility import check_cell_size
 
 log = logging.getLogger(__name__)
 
@@ -45,11 +47,12 @@ def raster_config_from_args(args: argparse.Namespace):
     if args.height_normalized:
         config.raster.height_normalized = True
     if args.cell_size is not None:
-        config.raster.cell_size_m = args.cell_size
+        config.raster.cell_size_m = check_cell_size(args.cell_size, field="--cell-size")
     return config
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir", inputs=(args.cloud, args.config))
     rasters = make_canopy(args.cloud, args.out, raster_config_from_args(args), crs=args.crs,
                           progress=progress)
     grid = rasters.grid

@@ -11,7 +11,6 @@ little of the area is seen by enough frames, or neighbouring views are too far a
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 from functools import partial
 from pathlib import Path
@@ -20,7 +19,7 @@ import numpy as np
 
 from forestfuel_core.acquisition import plan as planning
 from forestfuel_core.acquisition.esp import write_esp
-from forestfuel_core.atomic import atomic_file
+from forestfuel_core.atomic import atomic_file, check_output
 from forestfuel_core.config import Config, PlanConfig, choices_of, load_config
 from forestfuel_core.errors import InputError
 
@@ -117,6 +116,8 @@ def run(args: argparse.Namespace, progress) -> int:
         raise InputError("the preview must be a GeoPackage (.gpkg)", preview)
     if preview.resolve() == out.resolve():
         raise InputError("the preview and the project must be different files", preview)
+    check_output(out, "file", inputs=(args.aoi, args.dem))
+    check_output(preview, "file", inputs=(args.aoi, args.dem), field="--preview")
     settings = plan_settings(args)
     report = progress.start("plan", "reading the target")
     aoi = _area_of_interest(args, settings.area_radius_m)
@@ -167,7 +168,7 @@ def run(args: argparse.Namespace, progress) -> int:
 def plan_settings(args: argparse.Namespace) -> PlanConfig:
     """The [plan] table of --config (else the defaults) with the options given on top."""
     settings = load_config(args.config).plan
-    for name in (f.name for f in dataclasses.fields(settings)):
+    for name in settings.own_keys():
         if getattr(args, name) is not None:
             setattr(settings, name, getattr(args, name))
     return settings

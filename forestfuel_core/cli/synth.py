@@ -6,6 +6,7 @@ import argparse
 import logging
 from dataclasses import replace
 
+from forestfuel_core.atomic import check_output
 from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec, write_synthetic_export
 
 log = logging.getLogger(__name__)
@@ -55,6 +56,7 @@ def spec_from_args(args: argparse.Namespace) -> SceneSpec:
 
 
 def run(args: argparse.Namespace, progress) -> int:
+    check_output(args.out, "dir", field="OUT")
     track = write_synthetic_export(spec_from_args(args), args.out, progress.start("synth"))
     log.info(f"wrote {track} (frames in {track.parent / 'footage'}, truth beside it)")
     return 0

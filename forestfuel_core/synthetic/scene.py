@@ -43,14 +43,16 @@ from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.config import FuelConfig
 from forestfuel_core.errors import InputError
+from forestfuel_core.evaluation.matching import match_treetops
+from forestfuel_core.evaluation.scores import detection_scores, versus
 from forestfuel_core.fuel.load import corrected_areas, fuel_load_kg
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import NODATA, write_cog
 from forestfuel_core.io.vectors import write_layers
+from forestfuel_core.memory import grid_bytes, require_memory
 from forestfuel_core.optional import require
 from forestfuel_core.progress import ProgressCallback, no_progress
-from forestfuel_core.synthetic.evaluation import match_treetops
 
 SYNTH_VERSION = 1
 """Bumped whenever the same spec would render differently (caches key on it)."""
@@ -556,8 +558,46 @@ def orbit_poses(orbit: OrbitSpec) -> np.ndarray:
                      (0.0, 0.0, target_z), start_azimuth_deg=orbit.start_azimuth_deg)
 
 
+RENDER_BYTES_PER_RAY = 256
+"""Peak bytes per ray (pixel x supersample^2) of the renderer: directions, hits, shading."""
+BYTES_PER_TREE = 1024
+"""Bytes per tree of the generated stand and its crown geometry."""
+
+
+def check_spec(spec: SceneSpec) -> None:
+    """Refuse a spec that cannot give a scene (bad numbers) or would not fit in memory."""
+    stand, orbit = spec.stand, spec.orbit
+    rules = [
+        ("stand", "latitude_deg", -80.0 <= stand.latitude_deg <= 84.0,
+         "within -80..84 degrees (the UTM zones the outputs are in)"),
+        ("stand", "longitude_deg", -180.0 <= stand.longitude_deg <= 180.0,
+         "within -180..180 degrees"),
+        ("stand", "ground_altitude_m", -500.0 <= stand.ground_altitude_m <= 9000.0,
+         "between -500 and 9000 m"),
+        ("stand", "size_m", 0.0 < stand.size_m <= 2000.0, "in (0, 2000] m"),
+        ("stand", "slope_deg", 0.0 <= stand.slope_deg < 60.0, "in [0, 60) degrees"),
+        ("stand", "n_trees", stand.n_trees >= 0, "at least 0"),
+        ("stand", "conifer_fraction", 0.0 <= stand.conifer_fraction <= 1.0,
+         "between 0 and 1"),
+        ("orbit", "fov_vertical_deg", 1.0 <= orbit.fov_vertical_deg <= 179.0,
+         "within GES's [1, 179] degrees"),
+        ("orbit", "width", orbit.width >= 16, "at least 16 px"),
+        ("orbit", "height", orbit.height >= 16, "at least 16 px"),
+    ]
+    for section, key, ok, rule in rules:
+        if not ok:  # NaN fails every comparison, so it is refused too
+            value = getattr(stand if section == "stand" else orbit, key)
+            raise InputError(f"must be {rule}, got {value!r}", field=f"{section}.{key}")
+    rays = grid_bytes((orbit.height * spec.supersample, orbit.width * spec.supersample),
+                      RENDER_BYTES_PER_RAY)
+    require_memory(rays + stand.n_trees * BYTES_PER_TREE,
+                   f"{orbit.width:,} x {orbit.height:,} px frames of {stand.n_trees:,} trees",
+                   field="orbit", hint="render smaller frames or fewer trees")
+
+
 def build_scene(spec: SceneSpec) -> SyntheticScene:
     """Generate the stand, place the cameras and build the renderer (nothing is written)."""
+    check_spec(spec)
     rng = np.random.default_rng(spec.stand.seed)
     frame = LocalFrame(spec.stand.latitude_deg, spec.stand.longitude_deg,
                        spec.stand.ground_altitude_m, "synthetic stand centre")
@@ -848,18 +888,10 @@ def compare_inventory(summary: dict, treetops_xy: np.ndarray, truth: Truth, lati
     reference = np.column_stack([truth.trees.geometry.x, truth.trees.geometry.y])
     matching = match_treetops(treetops_xy, reference, max_distance_m)
     true_fuel = truth_fuel_t(truth, latitude_deg, config)
-
-    def versus(found: float, true: float) -> dict:
-        return {"found": round(found, 3), "truth": round(true, 3),
-                "error": round(found / true - 1.0, 4) if true else None}
-
     return {
         "tree_count": versus(summary["tree_count"], len(truth.trees)),
         "forest_area_m2": versus(summary["forest_area_m2"], truth.canopy_area_m2),
         "fuel_load_t": versus(summary["fuel_load_t"], true_fuel),
-        "detection": {"max_distance_m": max_distance_m, "f1": round(matching.f1, 4),
-                      "precision": round(matching.precision, 4),
-                      "recall": round(matching.recall, 4),
-                      "matched": matching.true_positives},
+        "detection": {"max_distance_m": max_distance_m, **detection_scores(matching)},
         "truth_canopy_cover_area_m2": round(truth.canopy_cover_area_m2, 3),
     }

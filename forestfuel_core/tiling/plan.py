@@ -120,7 +120,8 @@ def plan_chunks(catalog: Catalog, config: Config, tile_size_m: float,
     """The chunks that cover the catalogue's tiles (`check_tiling` first)."""
     cell = config.raster.cell_size_m
     # the global grid is never held in memory: only chunk windows of it are
-    grid = GridSpec.covering(*catalog.bounds, cell, catalog.crs, max_cells=2**62)
+    grid = GridSpec.covering(*catalog.bounds, cell, catalog.crs, bytes_per_cell=0,
+                             max_cells=2**62)
     margin = math.ceil(buffer_m / cell - 1e-9)
     per_chunk = round(tile_size_m / cell)
     tiles = [t for t in catalog.tiles if t.readable]
