@@ -123,8 +123,9 @@ def _process(task: ChunkTask, stage: Path) -> dict[str, Any]:
             ground_chunks=(window_source(chunk.files, chunk.buffered, ground_only=True)
                            if classified else None))
     except InputError as exc:
-        if exc.field != "points":
+        if exc.field != "points" or exc.path is not None:  # a reader's error names its file
             raise
+        # the canopy stage found (almost) no point in the window: nothing to do here
         return {"status": "empty", "tree_count": 0, "point_count": 0, "canopy_cells": 0}
     if rasters.grid != grid:
         raise RuntimeError(f"chunk grid {rasters.grid} is not the planned {grid}")
