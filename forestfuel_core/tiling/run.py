@@ -15,6 +15,7 @@ crash, a cancel or a failed chunk redoes only what is missing and gives the same
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import os
@@ -33,7 +34,7 @@ import shapely
 from rasterio.enums import Resampling
 from rasterio.windows import Window
 
-from forestfuel_core.canopy.chm import CANOPY_LAYERS
+from forestfuel_core.canopy.chm import CANOPY_LAYERS, resolve_cell_size
 from forestfuel_core.config import Config
 from forestfuel_core.fuel import load
 from forestfuel_core.fuel.inventory import (
@@ -46,7 +47,6 @@ from forestfuel_core.fuel.inventory import (
 )
 from forestfuel_core.geodesy import projected_crs
 from forestfuel_core.grid import GridSpec
-from forestfuel_core.io import report
 from forestfuel_core.io.summary import REPORT_FILE, SUMMARY_FILE, versions, write_summary
 from forestfuel_core.io.vectors import write_geopackage
 from forestfuel_core.pipeline import RunResult
@@ -87,6 +87,10 @@ def run_tiles(inputs: Sequence[str | Path], out_dir: str | Path, config: Config,
     on_progress = progress.start("catalog", "reading tile headers")
     catalog = read_catalog(inputs)
     crs = projected_crs(require_usable(catalog), "crs", catalog.tiles[0].path)
+    # one cell size for every chunk ("auto": from the density over the whole catalogue)
+    config = copy.deepcopy(config)
+    config.raster.cell_size_m, _ = resolve_cell_size(config.raster, catalog.bounds,
+                                                     catalog.point_count)
     check_tiling(config, tile_size_m, buffer_m, max_crown_radius_m)
     plan = plan_chunks(catalog, config, tile_size_m, buffer_m)
     on_progress(1.0, f"{len(catalog.tiles)} tiles, {catalog.point_count:,} points, "
@@ -284,6 +288,8 @@ def _chunks_layer(plan: Plan, records: list[dict[str, Any]]) -> gpd.GeoDataFrame
 
 def _report(out: Path, grid: GridSpec, tops: gpd.GeoDataFrame, summary: dict[str, Any]) -> None:
     """report.png from the mosaics decimated to at most REPORT_CELLS across."""
+    from forestfuel_core.io import report  # matplotlib: only once there is a report to draw
+
     factor = max(1, math.ceil(max(grid.width, grid.height) / REPORT_CELLS))
     small = GridSpec(grid.x_min, grid.y_max, grid.cell_size_m * factor,
                      math.ceil(grid.width / factor), math.ceil(grid.height / factor), grid.crs)

@@ -548,6 +548,15 @@ def _cases() -> list[Case]:
     add("weights_pickle", "weights", "check", "{i}/weights.bin", names=("weights.bin",))
     add("weights_garbage", "weights", "check", "{i}/weights.safetensors",
         names=("weights.safetensors",))
+    # Tiled runs: the catalogue and the tiling are checked before any chunk is planned.
+    add("catalog_missing_input", "catalog", "{i}/no_such_tiles", "--out", "{o}/catalog.gpkg",
+        names=("no_such_tiles",))
+    add("catalog_empty_folder", "catalog", "{i}/a_folder.esp", "--out", "{o}/catalog.gpkg",
+        names=("a_folder.esp", "no LAS/LAZ/PLY"))
+    add("run_tiles_buffer_too_small", "run", "{i}/good.laz", "--tile-size", "50", "--buffer",
+        "1", "--out", "{o}/tiled", names=("--buffer",))
+    add("run_tiles_tile_size_off_grid", "run", "{i}/good.laz", "--tile-size", "10.1",
+        "--out", "{o}/tiled", names=("--tile-size",))
     return cases
 
 
