@@ -33,9 +33,11 @@ class GridSpec:
     @classmethod
     def covering(cls, x_min: float, y_min: float, x_max: float, y_max: float,
                  cell_size_m: float, crs: pyproj.CRS,
-                 bytes_per_cell: int = CANOPY_BYTES_PER_CELL) -> GridSpec:
+                 bytes_per_cell: int = CANOPY_BYTES_PER_CELL,
+                 max_cells: int = MAX_CELLS) -> GridSpec:
         """The smallest grid, aligned to multiples of the cell size, that covers the bounds;
-        refused when the rasters of `bytes_per_cell` bytes per cell would not fit in memory."""
+        refused when the rasters of `bytes_per_cell` bytes per cell would not fit in memory
+        or beyond `max_cells` (a tiled run, which never holds its global grid, lifts both)."""
         if not all(math.isfinite(v) for v in (x_min, y_min, x_max, y_max)):
             raise InputError("extent is not finite (NaN or infinite coordinates)", field="extent")
         if cell_size_m <= 0:
@@ -48,10 +50,10 @@ class GridSpec:
             width += 1  # a point exactly on the right edge still needs a cell
         if y1 - y_min == height * cell_size_m:
             height += 1
-        if width * height > MAX_CELLS:
+        if width * height > max_cells:
             raise InputError(
                 f"extent {x_max - x_min:.0f} m x {y_max - y_min:.0f} m at {cell_size_m} m cells "
-                f"would need {width * height:,} cells (limit {MAX_CELLS:,}); check the CRS "
+                f"would need {width * height:,} cells (limit {max_cells:,}); check the CRS "
                 "and units of the input", field="extent")
         require_memory(grid_bytes((height, width), bytes_per_cell),
                        f"a {width:,} x {height:,} grid at {cell_size_m:g} m", field="extent",

@@ -17,8 +17,8 @@ from forestfuel_core.cli.crash import one_line, write_crash_report
 from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import log_to, make_progress
 
-COMMANDS = ("demo", "run", "plan", "esp", "track", "synth", "reconstruct", "align", "canopy",
-            "segment", "fuel", "evaluate", "config", "weights", "qgis", "info")
+COMMANDS = ("demo", "run", "catalog", "plan", "esp", "track", "synth", "reconstruct", "align",
+            "canopy", "segment", "fuel", "evaluate", "config", "weights", "qgis", "info")
 """Subcommand modules of this package, in the order `--help` lists them."""
 
 EXIT_CRASH = 1
