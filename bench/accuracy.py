@@ -71,10 +71,13 @@ def kootenay(work: Path, options: list[str]) -> dict:
     folder = DATA / "ForestTools"
     cli("run", "--chm", str(folder / "kootenayCHM.tif"), "--out", str(work), *options)
     crowns = evaluate(work, folder / "kootenayCrowns.geojson", "--reference-crs", "EPSG:32611")
-    return {"evaluation": evaluate(work, folder / "kootenayTrees.geojson",
-                                   "--reference-crs", "EPSG:32611"),
-            "crown area": crowns["crown_area"]["total_m2"]["error"],
-            "height RMSE m": crowns["height"]["rmse_m"]}
+    return {
+        "evaluation": evaluate(
+            work, folder / "kootenayTrees.geojson", "--reference-crs", "EPSG:32611"
+        ),
+        "crown area": crowns["crown_area"]["total_m2"]["error"],
+        "height RMSE m": crowns["height"]["rmse_m"],
+    }
 
 
 def synthetic(kind: str):
@@ -84,28 +87,38 @@ def synthetic(kind: str):
         stand = forest_stand(kind, seed=SYNTHETIC_SEED)
         truth = photogrammetric_chm(stand)
         work.mkdir(parents=True)
-        cloud = write_las(work / "cloud.laz", sample_points(
-            stand, SYNTHETIC_POINTS_PER_M2, holes=8, seed=SYNTHETIC_SEED))
+        cloud = write_las(
+            work / "cloud.laz",
+            sample_points(stand, SYNTHETIC_POINTS_PER_M2, holes=8, seed=SYNTHETIC_SEED),
+        )
         reference = work / "truth.csv"
         with reference.open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
             writer.writerow(["x", "y", "height_m"])
-            writer.writerows(np.c_[truth.visible_xy,
-                                   stand.tops[truth.visible, 2] - stand.stem_ground_m[
-                                       truth.visible]].tolist())
+            writer.writerows(
+                np.c_[
+                    truth.visible_xy,
+                    stand.tops[truth.visible, 2] - stand.stem_ground_m[truth.visible],
+                ].tolist()
+            )
         out = work / "run"
         cli("run", "--cloud", str(cloud), "--out", str(out), *options)
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
         evaluation = evaluate(out, reference, "--reference-crs", "EPSG:32633")
-        return {"evaluation": evaluation,
-                "species": species_accuracy(out, list(truth.visible_species)),
-                "area": summary["forest_area_m2"] / truth.true_canopy_area_m2 - 1}
+        return {
+            "evaluation": evaluation,
+            "species": species_accuracy(out, list(truth.visible_species)),
+            "area": summary["forest_area_m2"] / truth.true_canopy_area_m2 - 1,
+        }
+
     return stand_run
 
 
-STANDS = {"mixedconifer": ("MixedConifer (lidR, ALS)", mixed_conifer),
-          "kootenay": ("Kootenay CHM (ForestTools, UAV)", kootenay),
-          **{kind: (f"synthetic {kind}", synthetic(kind)) for kind in FORESTS}}
+STANDS = {
+    "mixedconifer": ("MixedConifer (lidR, ALS)", mixed_conifer),
+    "kootenay": ("Kootenay CHM (ForestTools, UAV)", kootenay),
+    **{kind: (f"synthetic {kind}", synthetic(kind)) for kind in FORESTS},
+}
 
 
 def row(name: str, preset: str, result: dict, seconds: float) -> str:
@@ -117,41 +130,50 @@ def row(name: str, preset: str, result: dict, seconds: float) -> str:
     if "area" in result:
         extra.append(f"canopy area {result['area']:+.1%}")
     if "crown area" in result:
-        extra.append(f"crown area vs ForestTools {result['crown area']:+.1%}, height RMSE "
-                     f"{result['height RMSE m']:.2f} m")
-    return (f"| {name} | {preset} | {detection['f1']:.3f} | {detection['precision']:.3f} | "
-            f"{detection['recall']:.3f} | {detection['detected']} / {detection['reference']} "
-            f"({evaluation['tree_count']['error']:+.1%}) | {', '.join(extra)} | "
-            f"{seconds:.0f} s |")
+        extra.append(
+            f"crown area vs ForestTools {result['crown area']:+.1%}, height RMSE "
+            f"{result['height RMSE m']:.2f} m"
+        )
+    return (
+        f"| {name} | {preset} | {detection['f1']:.3f} | {detection['precision']:.3f} | "
+        f"{detection['recall']:.3f} | {detection['detected']} / {detection['reference']} "
+        f"({evaluation['tree_count']['error']:+.1%}) | {', '.join(extra)} | "
+        f"{seconds:.0f} s |"
+    )
 
 
 def demo_row(folder: Path) -> str:
     evaluation = json.loads((folder / "evaluation.json").read_text(encoding="utf-8"))
     detection = evaluation["detection"]
-    return (f"| forestfuel demo | default | {detection['f1']:.3f} | "
-            f"{detection['precision']:.3f} | {detection['recall']:.3f} | "
-            f"{evaluation['tree_count']['found']:.0f} / {evaluation['tree_count']['truth']:.0f} "
-            f"({evaluation['tree_count']['error']:+.1%}) | area "
-            f"{evaluation['forest_area_m2']['error']:+.1%}, fuel "
-            f"{evaluation['fuel_load_t']['error']:+.1%} | - |")
+    return (
+        f"| forestfuel demo | default | {detection['f1']:.3f} | "
+        f"{detection['precision']:.3f} | {detection['recall']:.3f} | "
+        f"{evaluation['tree_count']['found']:.0f} / {evaluation['tree_count']['truth']:.0f} "
+        f"({evaluation['tree_count']['error']:+.1%}) | area "
+        f"{evaluation['forest_area_m2']['error']:+.1%}, fuel "
+        f"{evaluation['fuel_load_t']['error']:+.1%} | - |"
+    )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--preset", nargs="+", default=["default", "paper"])
     parser.add_argument("--config", help="a --config file passed to every run")
     parser.add_argument("--only", nargs="+", choices=list(STANDS), default=list(STANDS))
     parser.add_argument("--demo", type=Path, help="a finished `forestfuel demo --out` folder")
     args = parser.parse_args()
-    print("| stand | preset | F1 | precision | recall | trees found / reference | other | "
-          "time |\n|---|---|---|---|---|---|---|---|", flush=True)
+    print(
+        "| stand | preset | F1 | precision | recall | trees found / reference | other | "
+        "time |\n|---|---|---|---|---|---|---|---|",
+        flush=True,
+    )
     with tempfile.TemporaryDirectory(prefix="ff-accuracy-") as scratch:
         for key in args.only:
             name, run = STANDS[key]
             for preset in args.preset:
-                options = ["--preset", preset] + (["--config", args.config] if args.config
-                                                  else [])
+                options = ["--preset", preset] + (["--config", args.config] if args.config else [])
                 start = time.perf_counter()
                 result = run(Path(scratch) / f"{key}-{preset}", options)
                 print(row(name, preset, result, time.perf_counter() - start), flush=True)

@@ -54,22 +54,36 @@ def child_map(path: str) -> None:
     arrays = cloud_io.read_cloud(path)
     total = np.zeros(3)
     for start in range(0, len(arrays.points), cloud_io.DEFAULT_CHUNK_POINTS):
-        total += arrays.points[start:start + cloud_io.DEFAULT_CHUNK_POINTS].sum(axis=0,
-                                                                             dtype=np.float64)
+        total += arrays.points[start : start + cloud_io.DEFAULT_CHUNK_POINTS].sum(
+            axis=0, dtype=np.float64
+        )
 
 
 def child_align(folder: str) -> None:
     from forestfuel_core.cli import main
 
     folder = Path(folder)
-    code = main(["--progress", "none", "align", str(folder / "Forest.json"),
-                 str(folder / "pilong"), "--out", str(folder / "aligned")])
+    code = main(
+        [
+            "--progress",
+            "none",
+            "align",
+            str(folder / "Forest.json"),
+            str(folder / "pilong"),
+            "--out",
+            str(folder / "aligned"),
+        ]
+    )
     if code:
         raise SystemExit(code)
 
 
-CHILDREN = {"baseline": child_baseline, "stream": child_stream, "map": child_map,
-            "align": child_align}
+CHILDREN = {
+    "baseline": child_baseline,
+    "stream": child_stream,
+    "map": child_map,
+    "align": child_align,
+}
 
 
 def peak_rss_bytes() -> int:
@@ -84,8 +98,13 @@ def peak_rss_bytes() -> int:
 def timed_child(mode: str, path: Path) -> tuple[float, float]:
     """Run one child mode in a fresh interpreter; (seconds, its peak RSS in bytes)."""
     start = time.perf_counter()
-    done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", mode,
-                           str(path)], cwd=ROOT, check=True, capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "--child", mode, str(path)],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return time.perf_counter() - start, float(done.stdout.split()[-1])
 
 
@@ -98,21 +117,27 @@ def make_align_input(folder: Path, n_points: int) -> Path:
 
     frame = LocalFrame(46.55, 7.98, 420.0)
     c2w = orbit_c2w(120, 300.0, 160.0)
-    track = write_tracking_json(folder / "Forest.json", c2w, frame, width=1920, height=1080,
-                                name="Forest")
+    track = write_tracking_json(
+        folder / "Forest.json", c2w, frame, width=1920, height=1080, name="Forest"
+    )
     to_recon = Sim3(0.05, np.eye(3), np.zeros(3))
     (folder / "pilong" / "pcd").mkdir(parents=True, exist_ok=True)
-    np.savetxt(folder / "pilong" / "camera_poses.txt",
-               to_recon.apply_to_poses(c2w).reshape(-1, 16), fmt="%.17g")
-    cloud_io.write_ply(folder / "pilong" / "pcd" / "combined_pcd.ply",
-                       (c._replace(xyz=to_recon.apply(c.xyz * 5.0))
-                        for c in synthetic_chunks(n_points, seed=1)))
+    np.savetxt(
+        folder / "pilong" / "camera_poses.txt",
+        to_recon.apply_to_poses(c2w).reshape(-1, 16),
+        fmt="%.17g",
+    )
+    cloud_io.write_ply(
+        folder / "pilong" / "pcd" / "combined_pcd.ply",
+        (c._replace(xyz=to_recon.apply(c.xyz * 5.0)) for c in synthetic_chunks(n_points, seed=1)),
+    )
     return track
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--points", type=int, default=50_000_000)
     parser.add_argument("--align-points", type=int, default=5_000_000)
     parser.add_argument("--dir", default=tempfile.gettempdir())
@@ -130,16 +155,24 @@ def main() -> None:
         start = time.perf_counter()
         cloud_io.write_ply(path, synthetic_chunks(args.points))
         size = path.stat().st_size
-        print(f"wrote {args.points:,} points, {size / 1e6:,.0f} MB binary PLY in "
-              f"{time.perf_counter() - start:.1f} s", flush=True)
+        print(
+            f"wrote {args.points:,} points, {size / 1e6:,.0f} MB binary PLY in "
+            f"{time.perf_counter() - start:.1f} s",
+            flush=True,
+        )
         _, baseline = timed_child("baseline", path)
         print(f"baseline (interpreter + imports): peak RSS {baseline / 1e6:,.0f} MB", flush=True)
-        for mode, label in (("stream", "iter_xyz_chunks (float64 chunks + colours)"),
-                            ("map", "read_cloud (memory map, chunked reduction)")):
+        for mode, label in (
+            ("stream", "iter_xyz_chunks (float64 chunks + colours)"),
+            ("map", "read_cloud (memory map, chunked reduction)"),
+        ):
             seconds, peak = timed_child(mode, path)
-            print(f"{label}: {seconds:.1f} s, {args.points / seconds / 1e6:.1f} M points/s, "
-                  f"peak RSS {peak / 1e6:,.0f} MB = {peak / size:.2f} x file size, "
-                  f"{(peak - baseline) / size:.2f} x above the baseline", flush=True)
+            print(
+                f"{label}: {seconds:.1f} s, {args.points / seconds / 1e6:.1f} M points/s, "
+                f"peak RSS {peak / 1e6:,.0f} MB = {peak / size:.2f} x file size, "
+                f"{(peak - baseline) / size:.2f} x above the baseline",
+                flush=True,
+            )
         path.unlink()
 
         if args.align_points > 0:
@@ -148,11 +181,14 @@ def main() -> None:
             size = cloud.stat().st_size
             seconds, peak = timed_child("align", tmp)
             laz = (tmp / "aligned" / "cloud.laz").stat().st_size
-            print(f"forestfuel align, {args.align_points:,} points: {seconds:.1f} s, "
-                  f"{args.align_points / seconds / 1e6:.2f} M points/s, peak RSS "
-                  f"{peak / 1e6:,.0f} MB = {peak / size:.2f} x the PLY, "
-                  f"{(peak - baseline) / size:.2f} x above the baseline; cloud.laz "
-                  f"{laz / 1e6:,.0f} MB", flush=True)
+            print(
+                f"forestfuel align, {args.align_points:,} points: {seconds:.1f} s, "
+                f"{args.align_points / seconds / 1e6:.2f} M points/s, peak RSS "
+                f"{peak / 1e6:,.0f} MB = {peak / size:.2f} x the PLY, "
+                f"{(peak - baseline) / size:.2f} x above the baseline; cloud.laz "
+                f"{laz / 1e6:,.0f} MB",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -85,21 +85,33 @@ def timed_run(out: Path, cache: Path, label: str, profile_top: int = 0) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--keep", metavar="DIR", help="write the outputs here and keep them")
-    parser.add_argument("--profile-stereo", metavar="N", type=int, default=0,
-                        help="profile the second run (scene cached) and print the top N")
+    parser.add_argument(
+        "--profile-stereo",
+        metavar="N",
+        type=int,
+        default=0,
+        help="profile the second run (scene cached) and print the top N",
+    )
     args = parser.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"torch {torch.__version__} with {torch.get_num_threads()} threads, "
-          f"CUDA {'yes' if torch.cuda.is_available() else 'no'}; "
-          f"load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"torch {torch.__version__} with {torch.get_num_threads()} threads, "
+        f"CUDA {'yes' if torch.cuda.is_available() else 'no'}; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
     with tempfile.TemporaryDirectory(prefix="bench-demo-") as tmp:
         root = Path(args.keep) if args.keep else Path(tmp)
         timed_run(root / "first", root / "cache", "first run (renders the scene)")
-        timed_run(root / "second", root / "cache", "second run (scene from the cache)",
-                  args.profile_stereo)
+        timed_run(
+            root / "second",
+            root / "cache",
+            "second run (scene from the cache)",
+            args.profile_stereo,
+        )
 
 
 if __name__ == "__main__":

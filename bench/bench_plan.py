@@ -27,8 +27,10 @@ def timed(fn, *args, **kwargs):
 
 def main() -> None:
     aoi = aoi_from_point(46.5, 9.0, 200.0)
-    print(f"{'pattern':8} {'frames':>6} {'plan s':>7} {'esp s':>6} {'esp MB':>7} "
-          f"{'preview s':>9} {'read s':>6}")
+    print(
+        f"{'pattern':8} {'frames':>6} {'plan s':>7} {'esp s':>6} {'esp MB':>7} "
+        f"{'preview s':>9} {'read s':>6}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for pattern in ("orbit", "spiral"):
             for frames in (180, 900, 2700):
@@ -38,8 +40,10 @@ def main() -> None:
                 _, t_esp = timed(write_esp, esp, plan.esp_project("bench"))
                 _, t_preview = timed(write_preview, esp.with_suffix(".gpkg"), plan)
                 _, t_read = timed(read_esp, esp)
-                print(f"{pattern:8} {frames:6d} {t_plan:7.2f} {t_esp:6.2f} "
-                      f"{esp.stat().st_size / 1e6:7.2f} {t_preview:9.2f} {t_read:6.2f}")
+                print(
+                    f"{pattern:8} {frames:6d} {t_plan:7.2f} {t_esp:6.2f} "
+                    f"{esp.stat().st_size / 1e6:7.2f} {t_preview:9.2f} {t_read:6.2f}"
+                )
 
 
 if __name__ == "__main__":

@@ -34,13 +34,19 @@ UTM33 = pyproj.CRS.from_epsg(32633)
 
 def throughput(points: int = 10_000_000, chunk: int = 1_000_000, repeats: int = 5) -> None:
     rng = np.random.default_rng(0)
-    xyz = np.column_stack([ORIGIN_E + rng.uniform(0, 1000, points),
-                           ORIGIN_N + rng.uniform(0, 1000, points),
-                           rng.uniform(100, 130, points)])
+    xyz = np.column_stack(
+        [
+            ORIGIN_E + rng.uniform(0, 1000, points),
+            ORIGIN_N + rng.uniform(0, 1000, points),
+            rng.uniform(100, 130, points),
+        ]
+    )
     scan = xyz[np.lexsort((xyz[:, 0], -np.floor(xyz[:, 1] / 20.0)))]
     grid = GridSpec.covering(ORIGIN_E, ORIGIN_N, ORIGIN_E + 1000, ORIGIN_N + 1000, 0.25, UTM33)
-    print(f"DSM throughput: {points / 1e6:.0f} M points, grid {grid.width} x {grid.height} "
-          f"cells of 0.25 m, chunks of {chunk / 1e6:g} M, best of {repeats}")
+    print(
+        f"DSM throughput: {points / 1e6:.0f} M points, grid {grid.width} x {grid.height} "
+        f"cells of 0.25 m, chunks of {chunk / 1e6:g} M, best of {repeats}"
+    )
     for order, cloud in (("random order", xyz), ("scan order", scan)):
         dsm_only, full = [], []
         for _ in range(repeats):
@@ -48,18 +54,20 @@ def throughput(points: int = 10_000_000, chunk: int = 1_000_000, repeats: int = 
             dsm = np.full(grid.width * grid.height, -np.inf, dtype=np.float32)
             clocks = _clocks()
             for s in range(0, points, BLOCK_POINTS):  # as SurfaceAccumulator.add does
-                cell, z = acc.cells_and_heights(cloud[s:s + BLOCK_POINTS])
+                cell, z = acc.cells_and_heights(cloud[s : s + BLOCK_POINTS])
                 np.maximum.at(dsm, cell, z)
             dsm_only.append(_since(clocks))
             clocks = _clocks()
             for s in range(0, points, chunk):
-                acc.add(cloud[s:s + chunk])
+                acc.add(cloud[s : s + chunk])
             full.append(_since(clocks))
         cpu, wall = min(t[0] for t in dsm_only), min(t[1] for t in dsm_only)
         cpu_all, wall_all = min(t[0] for t in full), min(t[1] for t in full)
-        print(f"  {order:12s}: DSM {points / cpu / 1e6:5.1f} M points/s/core "
-              f"(wall {points / wall / 1e6:5.1f}); DSM + lowest + count "
-              f"{points / cpu_all / 1e6:5.1f} (wall {points / wall_all / 1e6:5.1f})")
+        print(
+            f"  {order:12s}: DSM {points / cpu / 1e6:5.1f} M points/s/core "
+            f"(wall {points / wall / 1e6:5.1f}); DSM + lowest + count "
+            f"{points / cpu_all / 1e6:5.1f} (wall {points / wall_all / 1e6:5.1f})"
+        )
 
 
 def _clocks() -> tuple[float, float]:
@@ -88,21 +96,29 @@ def memory(laz: Path, points: int, cell_size_m: float) -> None:
     if not laz.exists():
         size_m = 1000.0
         start = time.perf_counter()
-        written = write_stand_laz(laz, make_stand(size_m=size_m, seed=7),
-                                  points / size_m**2, strip_m=25.0)
-        print(f"generated {laz} ({written / 1e6:.1f} M points, "
-              f"{laz.stat().st_size / 1e9:.2f} GB) in {time.perf_counter() - start:.0f} s")
+        written = write_stand_laz(
+            laz, make_stand(size_m=size_m, seed=7), points / size_m**2, strip_m=25.0
+        )
+        print(
+            f"generated {laz} ({written / 1e6:.1f} M points, "
+            f"{laz.stat().st_size / 1e9:.2f} GB) in {time.perf_counter() - start:.0f} s"
+        )
     out = laz.with_suffix(".canopy")
     subprocess.run(["rm", "-rf", str(out)], check=True)
-    result = subprocess.run([sys.executable, "-c", CHILD, str(laz), str(out), str(cell_size_m)],
-                            capture_output=True, text=True,
-                            cwd=Path(__file__).resolve().parents[1])
+    result = subprocess.run(
+        [sys.executable, "-c", CHILD, str(laz), str(out), str(cell_size_m)],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     if result.returncode:
         sys.exit(result.stderr)
     count, width, height, elapsed, peak_gb = result.stdout.split()
-    print(f"rasterise {int(count) / 1e6:.1f} M-point LAZ onto {width} x {height} cells of "
-          f"{cell_size_m} m (all four COGs written): {float(elapsed):.1f} s, "
-          f"peak memory {float(peak_gb):.2f} GB")
+    print(
+        f"rasterise {int(count) / 1e6:.1f} M-point LAZ onto {width} x {height} cells of "
+        f"{cell_size_m} m (all four COGs written): {float(elapsed):.1f} s, "
+        f"peak memory {float(peak_gb):.2f} GB"
+    )
 
 
 def main() -> None:

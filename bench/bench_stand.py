@@ -33,9 +33,11 @@ from forestfuel_core.pipeline import run_cloud  # noqa: E402
 from forestfuel_core.progress import Progress  # noqa: E402
 from tests.synthetic_stand import make_stand, write_stand_laz  # noqa: E402
 
-LIDR = ("lidR 4.3.2 on this machine, same 10 M-point stand, 0.25 m: 66-72 s for readLAS, "
-        "CHM (p2r 0.25 m), lmf treetops, dalponte crowns, convex crown metrics, writing the "
-        "CHM and crowns; 79-85 s and 2.6 GB for the whole R process (issue 15)")
+LIDR = (
+    "lidR 4.3.2 on this machine, same 10 M-point stand, 0.25 m: 66-72 s for readLAS, "
+    "CHM (p2r 0.25 m), lmf treetops, dalponte crowns, convex crown metrics, writing the "
+    "CHM and crowns; 79-85 s and 2.6 GB for the whole R process (issue 15)"
+)
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 NOTES = """why the dearer steps cost what they do:
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
@@ -90,8 +92,7 @@ class StepClock(Progress):
         self._last = ""
 
     def _mark(self, name: str) -> None:
-        self.marks.append((name, time.perf_counter(), time.process_time(),
-                           self.memory.take_peak()))
+        self.marks.append((name, time.perf_counter(), time.process_time(), self.memory.take_peak()))
 
     def start(self, stage: str, message: str = ""):
         self._last = ""
@@ -105,11 +106,13 @@ class StepClock(Progress):
 
     def table(self) -> str:
         self._mark("end")
-        rows = [f"  {'step (from the progress messages)':<50}{'wall s':>8}{'cpu s':>8}"
-                f"{'peak MB':>9}"]
+        rows = [
+            f"  {'step (from the progress messages)':<50}{'wall s':>8}{'cpu s':>8}{'peak MB':>9}"
+        ]
         for (name, wall, cpu, _), (_, next_wall, next_cpu, peak) in pairwise(self.marks):
-            rows.append(f"  {name:<50}{next_wall - wall:>8.2f}{next_cpu - cpu:>8.2f}"
-                        f"{peak / 2**20:>9.0f}")
+            rows.append(
+                f"  {name:<50}{next_wall - wall:>8.2f}{next_cpu - cpu:>8.2f}{peak / 2**20:>9.0f}"
+            )
         return "\n".join(rows)
 
 
@@ -117,16 +120,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=10_000_000)
     parser.add_argument("--cell-size", type=float, default=Config().raster.cell_size_m)
-    parser.add_argument("--terrain", action="store_true",
-                        help="run the ground filter instead of --height-normalized")
+    parser.add_argument(
+        "--terrain",
+        action="store_true",
+        help="run the ground filter instead of --height-normalized",
+    )
     parser.add_argument("--laz", type=Path, help="default /tmp/forestfuel_bench_stand_<M>M_hn.laz")
     parser.add_argument("--keep", type=Path, help="write the outputs here and keep them")
     args = parser.parse_args()
     laz = args.laz or Path(f"/tmp/forestfuel_bench_stand_{args.points / 1e6:g}M_hn.laz")
     stand = make_stand(size_m=1000.0, density_per_ha=300.0, height_range_m=(5.0, 30.0), seed=21)
     if not laz.exists():
-        written = write_stand_laz(laz, stand, args.points / 1e6, ground_fraction=0.1,
-                                  height_normalized=True)
+        written = write_stand_laz(
+            laz, stand, args.points / 1e6, ground_fraction=0.1, height_normalized=True
+        )
         print(f"generated {laz}: {written / 1e6:.1f} M points")
     out = args.keep or laz.with_suffix(".run")
     shutil.rmtree(out, ignore_errors=True)
@@ -141,13 +148,17 @@ def main() -> None:
     table = clock.table()
     memory.stop()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
-          f"{stand.x.size} true trees, cells {args.cell_size} m, "
-          f"{'ground filter' if args.terrain else 'height-normalised'}, "
-          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end")
+    print(
+        f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
+        f"{stand.x.size} true trees, cells {args.cell_size} m, "
+        f"{'ground filter' if args.terrain else 'height-normalised'}, "
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end"
+    )
     print(table)
-    print(f"cloud -> every output: {end - start:.2f} s wall, {cpu:.2f} s CPU (all threads), "
-          f"peak {peak / 2**30:.2f} GB, {summary['tree_count']} trees found")
+    print(
+        f"cloud -> every output: {end - start:.2f} s wall, {cpu:.2f} s CPU (all threads), "
+        f"peak {peak / 2**30:.2f} GB, {summary['tree_count']} trees found"
+    )
     print(NOTES)
     print(TARGET)
     print(LIDR)

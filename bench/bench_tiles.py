@@ -46,8 +46,9 @@ def make_tiles(folder: Path, side: int, tile_m: float, points: int) -> list[Path
         paths.append(path)
         if path.exists():
             continue
-        stand = make_stand(size_m=tile_m, density_per_ha=300.0, height_range_m=(5.0, 30.0),
-                           seed=100 + k)
+        stand = make_stand(
+            size_m=tile_m, density_per_ha=300.0, height_range_m=(5.0, 30.0), seed=100 + k
+        )
         xyz = sample_points(stand, points / tile_m**2, ground_fraction=0.1, seed=200 + k)
         xyz[:, 2] -= stand.terrain(xyz[:, 0], xyz[:, 1])
         xyz[:, 0] += (k % side) * tile_m
@@ -61,26 +62,42 @@ def dry_run(tiles: int, config: Config) -> None:
     side = int(np.ceil(np.sqrt(tiles)))
     tracemalloc.start()
     started = time.perf_counter()
-    fake = [Tile(Path(f"/data/tile_{k}.laz"), "laz", 10_000_000,
-                 (ORIGIN_E + (k % side) * 1000.0, ORIGIN_N + (k // side) * 1000.0,
-                  ORIGIN_E + (k % side + 1) * 1000.0 - 0.001,
-                  ORIGIN_N + (k // side + 1) * 1000.0 - 0.001), CRS) for k in range(tiles)]
+    fake = [
+        Tile(
+            Path(f"/data/tile_{k}.laz"),
+            "laz",
+            10_000_000,
+            (
+                ORIGIN_E + (k % side) * 1000.0,
+                ORIGIN_N + (k // side) * 1000.0,
+                ORIGIN_E + (k % side + 1) * 1000.0 - 0.001,
+                ORIGIN_N + (k // side + 1) * 1000.0 - 0.001,
+            ),
+            CRS,
+        )
+        for k in range(tiles)
+    ]
     catalog = catalog_of(fake)
     catalogued = time.perf_counter()
     plan = plan_chunks(catalog, config, 500.0, 30.0)
-    tasks = [ChunkTask(c, config, 45.0, f"/out/.chunks/{c.name}", "0" * 64)
-             for c in plan.chunks]
+    tasks = [ChunkTask(c, config, 45.0, f"/out/.chunks/{c.name}", "0" * 64) for c in plan.chunks]
     built = time.perf_counter()
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     payload = sum(len(pickle.dumps(t)) for t in tasks)
     graph_tasks = 2 * len(tasks) + 5  # chunks, label seams, five mosaics
-    print(f"dry run: {tiles:,} tiles of 1 km2 ({catalog.point_count / 1e9:,.0f} G points), "
-          f"chunks of 500 m with 30 m buffers")
-    print(f"  catalogue (overlaps, gaps) {catalogued - started:.1f} s, plan + tasks "
-          f"{built - catalogued:.1f} s, peak memory {peak / 2**20:.0f} MiB")
-    print(f"  graph: {graph_tasks:,} tasks; chunk tasks pickled {payload / 2**20:.1f} MiB "
-          f"({payload / len(tasks):.0f} B each, paths and bounds only)")
+    print(
+        f"dry run: {tiles:,} tiles of 1 km2 ({catalog.point_count / 1e9:,.0f} G points), "
+        f"chunks of 500 m with 30 m buffers"
+    )
+    print(
+        f"  catalogue (overlaps, gaps) {catalogued - started:.1f} s, plan + tasks "
+        f"{built - catalogued:.1f} s, peak memory {peak / 2**20:.0f} MiB"
+    )
+    print(
+        f"  graph: {graph_tasks:,} tasks; chunk tasks pickled {payload / 2**20:.1f} MiB "
+        f"({payload / len(tasks):.0f} B each, paths and bounds only)"
+    )
     print(f"  worker memory limit per chunk: {worker_memory_bytes(plan) / 2**30:.2f} GiB")
 
 
@@ -101,9 +118,11 @@ def main() -> None:
     folder = args.folder / f"{args.side}x{args.tile_m:g}m_{args.points}"
     started = time.perf_counter()
     tiles = make_tiles(folder / "tiles", args.side, args.tile_m, args.points)
-    print(f"tiles: {len(tiles)} of {args.tile_m:g} m x {args.tile_m:g} m, "
-          f"{args.points / 1e6:g} M points each ({time.perf_counter() - started:.0f} s to "
-          f"make or find)")
+    print(
+        f"tiles: {len(tiles)} of {args.tile_m:g} m x {args.tile_m:g} m, "
+        f"{args.points / 1e6:g} M points each ({time.perf_counter() - started:.0f} s to "
+        f"make or find)"
+    )
     single = 0.0
     trees = 0
     for path in tiles:
@@ -115,19 +134,24 @@ def main() -> None:
     out = folder / "tiled"
     shutil.rmtree(out, ignore_errors=True)
     t0 = time.perf_counter()
-    result = run_tiles(tiles, out, config, tile_size_m=args.tile_m, buffer_m=30.0,
-                       workers=args.workers)
+    result = run_tiles(
+        tiles, out, config, tile_size_m=args.tile_m, buffer_m=30.0, workers=args.workers
+    )
     tiled = time.perf_counter() - t0
     records = [json.loads(p.read_text()) for p in sorted((out / ".chunks").glob("*/done.json"))]
     done = [r for r in records if r["status"] == "done"]
     print(f"single runs, one tile at a time: {single:.1f} s in all, {trees} trees")
-    print(f"tiled run, {args.workers} workers: {tiled:.1f} s wall, {result.tree_count} trees, "
-          f"{len(records)} chunks ({result.summary['tiling']['failed']} failed); "
-          f"ratio tiled / sum of singles {tiled / single:.2f}")
-    print(f"  chunk time {np.median([r['seconds'] for r in done]):.1f} s median, "
-          f"{max(r['seconds'] for r in done):.1f} s max; peak worker memory "
-          f"{max(r['peak_rss_mb'] for r in done):.0f} MiB (limit "
-          f"{worker_memory_bytes(plan_chunks_for(result)) / 2**20:.0f} MiB)")
+    print(
+        f"tiled run, {args.workers} workers: {tiled:.1f} s wall, {result.tree_count} trees, "
+        f"{len(records)} chunks ({result.summary['tiling']['failed']} failed); "
+        f"ratio tiled / sum of singles {tiled / single:.2f}"
+    )
+    print(
+        f"  chunk time {np.median([r['seconds'] for r in done]):.1f} s median, "
+        f"{max(r['seconds'] for r in done):.1f} s max; peak worker memory "
+        f"{max(r['peak_rss_mb'] for r in done):.0f} MiB (limit "
+        f"{worker_memory_bytes(plan_chunks_for(result)) / 2**20:.0f} MiB)"
+    )
 
 
 def plan_chunks_for(result):
@@ -135,8 +159,7 @@ def plan_chunks_for(result):
     from forestfuel_core.tiling.catalog import read_catalog
 
     tiling = result.summary["tiling"]
-    catalog = read_catalog(sorted(str(p) for p in Path(result.out_dir).parent.glob(
-        "tiles/*.laz")))
+    catalog = read_catalog(sorted(str(p) for p in Path(result.out_dir).parent.glob("tiles/*.laz")))
     config = Config()
     config.raster.cell_size_m = result.summary["grid"]["cell_size_m"]
     return plan_chunks(catalog, config, tiling["tile_size_m"], tiling["buffer_m"])

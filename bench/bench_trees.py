@@ -33,8 +33,10 @@ from tests.synthetic_stand import make_stand, photogrammetric_chm  # noqa: E402
 def timed(label: str):
     wall, cpu = time.perf_counter(), time.process_time()
     yield
-    print(f"  {label:<58} {time.perf_counter() - wall:6.2f} s wall "
-          f"{time.process_time() - cpu:6.2f} s CPU")
+    print(
+        f"  {label:<58} {time.perf_counter() - wall:6.2f} s wall "
+        f"{time.process_time() - cpu:6.2f} s CPU"
+    )
 
 
 def main() -> None:
@@ -46,9 +48,11 @@ def main() -> None:
     stand = photogrammetric_chm(make_stand(args.size_m, density_per_ha=300, seed=0), args.cell)
     chm, grid = stand.chm, stand.grid
     truth_xy, truth_species = stand.visible_xy, stand.visible_species
-    print(f"stand: {chm.shape[0]} x {chm.shape[1]} cells ({chm.size / 1e6:.1f} M), "
-          f"{len(truth_xy)} trees visible from above, made in {time.perf_counter() - t:.1f} s; "
-          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"stand: {chm.shape[0]} x {chm.shape[1]} cells ({chm.size / 1e6:.1f} M), "
+        f"{len(truth_xy)} trees visible from above, made in {time.perf_counter() - t:.1f} s; "
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}"
+    )
     for name in ("default", "paper"):
         config = preset(name)
         print(f"{name} preset:")

@@ -45,15 +45,17 @@ def main() -> int:
     started = time.perf_counter()
     model = synthetic_pi3().to(device)
     build_s = time.perf_counter() - started
-    frames = np.random.default_rng(0).integers(0, 256, (args.frames, args.height, args.width, 3),
-                                               dtype=np.uint8)
+    frames = np.random.default_rng(0).integers(
+        0, 256, (args.frames, args.height, args.width, 3), dtype=np.uint8
+    )
     if device.type == "cuda":
         torch.backends.cuda.matmul.allow_tf32 = False
         name = torch.cuda.get_device_name(device)
     else:
         name = f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads"
-    weights_gib = (peak_rss_gib() if device.type == "cpu"
-                   else torch.cuda.memory_allocated(device) / 2**30)
+    weights_gib = (
+        peak_rss_gib() if device.type == "cpu" else torch.cuda.memory_allocated(device) / 2**30
+    )
     for _ in range(args.warmup):
         predict(model, frames, device, args.precision)
     times = []
@@ -66,15 +68,20 @@ def main() -> int:
         if device.type == "cuda":
             torch.cuda.synchronize(device)
         times.append(time.perf_counter() - t0)
-        print(f"pass {i + 1}: {times[-1]:.2f} s, {args.frames / times[-1]:.2f} frames/s",
-              flush=True)
-    peak = (torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda"
-            else peak_rss_gib())
+        print(
+            f"pass {i + 1}: {times[-1]:.2f} s, {args.frames / times[-1]:.2f} frames/s", flush=True
+        )
+    peak = (
+        torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else peak_rss_gib()
+    )
     summary = {
-        "device": f"{device.type}: {name}", "frames": args.frames,
-        "size": f"{args.width}x{args.height}", "precision": args.precision,
+        "device": f"{device.type}: {name}",
+        "frames": args.frames,
+        "size": f"{args.width}x{args.height}",
+        "precision": args.precision,
         "build_and_synthetic_weights_s": round(build_s, 1),
-        "forward_s": round(min(times), 2), "frames_per_s": round(args.frames / min(times), 3),
+        "forward_s": round(min(times), 2),
+        "frames_per_s": round(args.frames / min(times), 3),
         "memory_after_weights_gib": round(weights_gib, 2),
         "peak_memory_gib": round(peak, 2),
         "peak_kind": "cuda max_memory_allocated" if device.type == "cuda" else "process max RSS",

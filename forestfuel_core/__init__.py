@@ -21,25 +21,40 @@ __version__ = "0.1.0"
 
 _API = {
     # foundation
-    "Config": "config", "load_config": "config", "preset": "config",
-    "ForestFuelError": "errors", "InputError": "errors", "GridSpec": "grid",
+    "Config": "config",
+    "load_config": "config",
+    "preset": "config",
+    "ForestFuelError": "errors",
+    "InputError": "errors",
+    "GridSpec": "grid",
     # acquisition
-    "read_track": "acquisition.ges", "CameraTrack": "acquisition.cameras",
-    "read_esp": "acquisition.esp", "plan_flight": "acquisition.plan",
+    "read_track": "acquisition.ges",
+    "CameraTrack": "acquisition.cameras",
+    "read_esp": "acquisition.esp",
+    "plan_flight": "acquisition.plan",
     # reconstruction and georeferencing
     "reconstruct_track": "reconstruction.backends",
     "read_reconstruction": "reconstruction.readers",
-    "align_reconstruction": "georef.alignment", "AlignmentResult": "georef.alignment",
+    "align_reconstruction": "georef.alignment",
+    "AlignmentResult": "georef.alignment",
     # canopy
-    "read_cloud": "io.clouds", "read_chm": "io.rasters",
-    "canopy_rasters": "canopy.chm", "CanopyRasters": "canopy.chm", "fill_chm": "canopy.chm",
+    "read_cloud": "io.clouds",
+    "read_chm": "io.rasters",
+    "canopy_rasters": "canopy.chm",
+    "CanopyRasters": "canopy.chm",
+    "fill_chm": "canopy.chm",
     # trees and fuel
-    "segment_crowns": "trees.crowns", "Crowns": "trees.crowns",
+    "segment_crowns": "trees.crowns",
+    "Crowns": "trees.crowns",
     "classify_species": "trees.species",
-    "fuel_load_kg": "fuel.load", "delineate_trees": "fuel.inventory",
-    "TreeInventory": "fuel.inventory", "write_tree_outputs": "fuel.inventory",
+    "fuel_load_kg": "fuel.load",
+    "delineate_trees": "fuel.inventory",
+    "TreeInventory": "fuel.inventory",
+    "write_tree_outputs": "fuel.inventory",
     # the whole run
-    "run_cloud": "pipeline", "run_chm": "pipeline", "run_track": "pipeline",
+    "run_cloud": "pipeline",
+    "run_chm": "pipeline",
+    "run_track": "pipeline",
     "RunResult": "pipeline",
 }
 

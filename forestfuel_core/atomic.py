@@ -21,8 +21,13 @@ STAGING_ERRORS = (PermissionError, NotADirectoryError, IsADirectoryError, FileEx
 """What the file system raises when an output cannot go where the user pointed it."""
 
 
-def check_output(path: str | Path, kind: Literal["dir", "file"], *,
-                 inputs: Iterable[str | Path | None] = (), field: str = "--out") -> Path:
+def check_output(
+    path: str | Path,
+    kind: Literal["dir", "file"],
+    *,
+    inputs: Iterable[str | Path | None] = (),
+    field: str = "--out",
+) -> Path:
     """Refuse, before any work, an output the command could not write or that would destroy
     an input: `path` must be (or be creatable as) a folder (`kind` "dir") or a file, in a
     writable folder, and must not be an input, hold an input, or lie inside an input folder
@@ -37,21 +42,27 @@ def check_output(path: str | Path, kind: Literal["dir", "file"], *,
         if given is None:
             continue
         source = Path(given).resolve()
-        same = resolved == source or (path.exists() and source.exists()
-                                      and os.path.samefile(path, source))  # hard links
-        if (same or (kind == "dir" and source.is_relative_to(resolved))
-                or (path.exists() and resolved.is_relative_to(source))):
-            raise InputError(f"would overwrite the input {given}; choose an output that is "
-                             "not an input and does not hold one", path, field)
+        same = resolved == source or (
+            path.exists() and source.exists() and os.path.samefile(path, source)
+        )  # hard links
+        if (
+            same
+            or (kind == "dir" and source.is_relative_to(resolved))
+            or (path.exists() and resolved.is_relative_to(source))
+        ):
+            raise InputError(
+                f"would overwrite the input {given}; choose an output that is "
+                "not an input and does not hold one",
+                path,
+                field,
+            )
     folder = resolved if kind == "dir" and path.is_dir() else resolved.parent
     while not folder.exists():
         folder = folder.parent
     if not folder.is_dir():
-        raise InputError(f"{folder} is a file, so the output cannot be made below it", path,
-                         field)
+        raise InputError(f"{folder} is a file, so the output cannot be made below it", path, field)
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"cannot write in the folder {folder} (permission denied)", path,
-                         field)
+        raise InputError(f"cannot write in the folder {folder} (permission denied)", path, field)
     return path
 
 
@@ -61,13 +72,18 @@ def check_rewritable(path: str | Path, field: str | None = None) -> Path:
     path = Path(path)
     if not path.is_file():
         raise InputError("not found" if not path.exists() else "is not a file", path, field)
-    if not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH) \
-            or not os.access(path, os.W_OK):
-        raise InputError("is read-only; it is rewritten in place, so make it writable or "
-                         "work on a copy", path, field)
+    if not path.stat().st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH) or not os.access(
+        path, os.W_OK
+    ):
+        raise InputError(
+            "is read-only; it is rewritten in place, so make it writable or work on a copy",
+            path,
+            field,
+        )
     if not os.access(path.parent, os.W_OK | os.X_OK):
-        raise InputError(f"cannot write in the folder {path.parent} (permission denied)", path,
-                         field)
+        raise InputError(
+            f"cannot write in the folder {path.parent} (permission denied)", path, field
+        )
     return path
 
 
@@ -89,8 +105,9 @@ def atomic_file(path: str | Path) -> Iterator[Path]:
     path = Path(path)
     with _staging(path):
         made = _make_parents(path)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix,
-                                        dir=path.parent)
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent
+        )
         os.close(fd)
     tmp = Path(tmp_name)
     tmp.unlink()  # writers such as GDAL refuse to overwrite an empty non-dataset file

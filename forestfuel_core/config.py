@@ -37,7 +37,7 @@ PRESETS = ("default", "paper")
 
 MOVED = {
     "segmentation.method": 'segmentation.treetops ("prominence", "variable_window", or '
-                           '"tree_cores" for the former "core_watershed")',
+    '"tree_cores" for the former "core_watershed")',
     "segmentation.core_alpha": "segmentation.tree_cores.alpha",
     "segmentation.window_slope": "segmentation.variable_window.slope",
     "segmentation.window_intercept_m": "segmentation.variable_window.intercept_m",
@@ -49,7 +49,7 @@ MOVED = {
     "align.min_outlier_threshold_m": "align.robust.min_outlier_threshold_m",
     "raster.relative_threshold": "raster.relative.threshold",
     "raster.ground_cell_size_m": "raster.ground_filter.cell_size_m (and "
-                                 "raster.ground_class.cell_size_m)",
+    "raster.ground_class.cell_size_m)",
     "raster.ground_max_window_m": "raster.ground_filter.max_window_m",
     "raster.ground_slope": "raster.ground_filter.slope",
     "raster.ground_initial_distance_m": "raster.ground_filter.initial_distance_m",
@@ -104,8 +104,10 @@ def choice(default: tuple[str, str], *others: tuple[str, str]) -> Any:
     """A text parameter that takes one of a few values, each given as (value, label): the
     default first. The label is what a dialog shows for the value (`config --describe`)."""
     options = (default, *others)
-    return field(default=default[0], metadata={"choices": tuple(value for value, _ in options),
-                                               "labels": dict(options)})
+    return field(
+        default=default[0],
+        metadata={"choices": tuple(value for value, _ in options), "labels": dict(options)},
+    )
 
 
 def step(name: str, default: str) -> Any:
@@ -131,8 +133,7 @@ class Section:
     @classmethod
     def steps(cls) -> dict[str, str]:
         """{key: step} of the keys that choose a method."""
-        return {f.name: f.metadata["step"] for f in dataclasses.fields(cls)
-                if "step" in f.metadata}
+        return {f.name: f.metadata["step"] for f in dataclasses.fields(cls) if "step" in f.metadata}
 
     @classmethod
     def own_keys(cls) -> tuple[str, ...]:
@@ -146,15 +147,22 @@ class Section:
     def tune(self, method: str, **parameters: Any) -> None:
         """Set parameters of `method` (as a preset does). The section gets a new `methods`
         dict, so a copy made with `dataclasses.replace` keeps its own."""
-        self.methods = {**self.methods,
-                        method: dataclasses.replace(self.methods[method], **parameters)}
+        self.methods = {
+            **self.methods,
+            method: dataclasses.replace(self.methods[method], **parameters),
+        }
 
     def to_dict(self) -> dict[str, Any]:
         """The section's keys, then a table per method that has parameters (what TOML and
         summary.json hold)."""
-        return {**{key: getattr(self, key) for key in self.own_keys()},
-                **{name: dataclasses.asdict(method) for name, method in self.methods.items()
-                   if dataclasses.fields(method)}}
+        return {
+            **{key: getattr(self, key) for key in self.own_keys()},
+            **{
+                name: dataclasses.asdict(method)
+                for name, method in self.methods.items()
+                if dataclasses.fields(method)
+            },
+        }
 
 
 @dataclass
@@ -182,8 +190,10 @@ class RasterConfig(Section):
     photogrammetric clouds get 0.25 m, airborne LiDAR of 2-8 points/m2 0.5 m."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
-    leveling: str = choice(("none", "None: trust the georeferenced up axis"),
-                            ("pca", "Plane of the least principal axis (paper)"))
+    leveling: str = choice(
+        ("none", "None: trust the georeferenced up axis"),
+        ("pca", "Plane of the least principal axis (paper)"),
+    )
     """"pca" subtracts the plane normal to the cloud's least principal axis from z (paper);
     "none" trusts the georeferenced up axis."""
     terrain: str = step("terrain", "ground_filter")
@@ -267,8 +277,9 @@ class PlanConfig(Section):
     """GES flight planning (`forestfuel plan`; its options override these). The camera looks
     at the target, so radius, altitude and tilt are tied: tan(tilt) = radius / altitude."""
 
-    pattern: str = choice(("orbit", "Orbit: one circle"),
-                          ("spiral", "Spiral: tightening toward the centre"))
+    pattern: str = choice(
+        ("orbit", "Orbit: one circle"), ("spiral", "Spiral: tightening toward the centre")
+    )
     """"orbit" (one circle around the target) or "spiral" (tightening toward the centre at
     constant altitude)."""
     direction: str = choice(("cw", "Clockwise"), ("ccw", "Counter-clockwise"))
@@ -316,8 +327,10 @@ class PlanConfig(Section):
 class Config:
     """Every parameter, by section, and the preset they started from."""
 
-    preset: str = choice(("default", "ForestFuel default (measured improvements)"),
-                          ("paper", "The paper's method exactly"))
+    preset: str = choice(
+        ("default", "ForestFuel default (measured improvements)"),
+        ("paper", "The paper's method exactly"),
+    )
     align: AlignConfig = field(default_factory=AlignConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
@@ -327,12 +340,15 @@ class Config:
 
     def sections(self) -> dict[str, Section]:
         """{section name: section}, in order."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                if f.name != "preset"}
+        return {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "preset"
+        }
 
     def to_dict(self) -> dict[str, Any]:
-        return {"preset": self.preset,
-                **{name: section.to_dict() for name, section in self.sections().items()}}
+        return {
+            "preset": self.preset,
+            **{name: section.to_dict() for name, section in self.sections().items()},
+        }
 
 
 def preset(name: str) -> Config:
@@ -343,18 +359,23 @@ def preset(name: str) -> Config:
         config = Config(
             preset="paper",
             align=AlignConfig(estimator="umeyama"),
-            raster=RasterConfig(cell_size_m=0.25, leveling="pca", terrain="lowest",
-                                canopy_threshold="relative",
-                                min_relative_density=0.0, fill_holes=False),
-            segmentation=SegmentationConfig(treetops="tree_cores", min_tree_height_m=0.0,
-                                            smoothing_sigma_m=0.0),
+            raster=RasterConfig(
+                cell_size_m=0.25,
+                leveling="pca",
+                terrain="lowest",
+                canopy_threshold="relative",
+                min_relative_density=0.0,
+                fill_holes=False,
+            ),
+            segmentation=SegmentationConfig(
+                treetops="tree_cores", min_tree_height_m=0.0, smoothing_sigma_m=0.0
+            ),
             fuel=FuelConfig(species_rule="height_stats"),
         )
         config.segmentation.tune("watershed", halo_m=0.0)
         config.reconstruction.tune("pilong", mode="chain", outlier_refit=False)
         return config
-    raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}",
-                     field="preset")
+    raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}", field="preset")
 
 
 def load_config(path: str | Path | None = None, preset_name: str | None = None) -> Config:
@@ -384,17 +405,23 @@ def load_config(path: str | Path | None = None, preset_name: str | None = None) 
     return config
 
 
-def _apply(section: Section, section_name: str, values: dict[str, Any],
-           path: str | Path | None) -> None:
+def _apply(
+    section: Section, section_name: str, values: dict[str, Any], path: str | Path | None
+) -> None:
     """Set the keys and method tables of one TOML section on `section`."""
     for key, value in values.items():
         dotted = f"{section_name}.{key}"
         if key in section.methods:
             if not isinstance(value, dict):
-                raise InputError(f"expected a table of the {key} method's parameters, got "
-                                 f"{value!r}", path, dotted)
-            section.methods = {**section.methods,
-                               key: _replaced(section.methods[key], value, path, dotted)}
+                raise InputError(
+                    f"expected a table of the {key} method's parameters, got {value!r}",
+                    path,
+                    dotted,
+                )
+            section.methods = {
+                **section.methods,
+                key: _replaced(section.methods[key], value, path, dotted),
+            }
         elif key in section.own_keys():
             number_or = _metadata(section, key).get("number_or")
             if number_or is not None:
@@ -403,14 +430,14 @@ def _apply(section: Section, section_name: str, values: dict[str, Any],
             setattr(section, key, _typed(value, type(getattr(section, key)), path, dotted))
             check_choice(section, key, path)
         elif dotted in MOVED:
-            raise InputError(f"this key is now {MOVED[dotted]} (see `forestfuel config "
-                             "--dump`)", path, dotted)
+            raise InputError(
+                f"this key is now {MOVED[dotted]} (see `forestfuel config --dump`)", path, dotted
+            )
         else:
             raise InputError("unknown config key", path, dotted)
 
 
-def _replaced(method: Any, values: dict[str, Any], path: str | Path | None,
-              table: str) -> Any:
+def _replaced(method: Any, values: dict[str, Any], path: str | Path | None, table: str) -> Any:
     """`method` with the parameters of its TOML table set, each checked."""
     known = {f.name for f in dataclasses.fields(method)}
     changes = {}
@@ -438,8 +465,9 @@ def _typed(value: Any, expected: type, path: str | Path | None, dotted: str) -> 
     return value
 
 
-def number_or_word(value: Any, word: str, path: str | Path | None = None,
-                   name: str = "") -> float | str:
+def number_or_word(
+    value: Any, word: str, path: str | Path | None = None, name: str = ""
+) -> float | str:
     """A positive number (also written as text, as the QGIS plugin passes it) or `word`."""
     if value == word:
         return word
@@ -471,25 +499,26 @@ def labels_of(section: Any, key: str) -> dict[str, str] | None:
     return metadata.get("labels")
 
 
-def check_choice(section: Any, key: str, path: str | Path | None = None,
-                 table: str | None = None) -> str:
+def check_choice(
+    section: Any, key: str, path: str | Path | None = None, table: str | None = None
+) -> str:
     """`section.key`, or an InputError naming the key and its choices when it is not one.
     `section` is a config section, or a method object whose `table` is given (such as
     "reconstruction.mvs")."""
     value = getattr(section, key)
-    _check_value(value, choices_of(section, key), path,
-                 f"{table or _section_name(section)}.{key}")
+    _check_value(value, choices_of(section, key), path, f"{table or _section_name(section)}.{key}")
     return value
 
 
-def _check_value(value: Any, choices: tuple[str, ...] | None, path: str | Path | None,
-                 dotted: str) -> None:
+def _check_value(
+    value: Any, choices: tuple[str, ...] | None, path: str | Path | None, dotted: str
+) -> None:
     if choices is not None and value not in choices:
         raise InputError(f"{value!r} is not one of {', '.join(choices)}", path, dotted)
 
 
 def _section_name(section: Any) -> str:
-    """"raster" for a RasterConfig, and so on."""
+    """ "raster" for a RasterConfig, and so on."""
     return next(f.name for f in dataclasses.fields(Config) if f.default_factory is type(section))
 
 
@@ -507,22 +536,32 @@ def describe_config(config: Config) -> dict[str, dict[str, dict[str, Any]]]:
     described: dict[str, dict[str, dict[str, Any]]] = {}
     for section_name, section in config.sections().items():
         steps = section.steps()
-        table = {key: _described(section, key, key if key in steps else None, None)
-                 for key in section.own_keys()}
+        table = {
+            key: _described(section, key, key if key in steps else None, None)
+            for key in section.own_keys()
+        }
         for key, step_name in steps.items():
             for method in method_names(step_name):
                 parameters = section.methods[method]
-                table.update({f"{method}.{f.name}": _described(parameters, f.name, key, method)
-                              for f in dataclasses.fields(parameters)})
+                table.update(
+                    {
+                        f"{method}.{f.name}": _described(parameters, f.name, key, method)
+                        for f in dataclasses.fields(parameters)
+                    }
+                )
         described[section_name] = table
     return described
 
 
-def _described(owner: Any, key: str, step_key: str | None, method: str | None
-               ) -> dict[str, Any]:
-    return {"value": getattr(owner, key), "choices": choices_of(owner, key),
-            "labels": labels_of(owner, key), "doc": field_docs(type(owner)).get(key, ""),
-            "step": step_key, "method": method}
+def _described(owner: Any, key: str, step_key: str | None, method: str | None) -> dict[str, Any]:
+    return {
+        "value": getattr(owner, key),
+        "choices": choices_of(owner, key),
+        "labels": labels_of(owner, key),
+        "doc": field_docs(type(owner)).get(key, ""),
+        "step": step_key,
+        "method": method,
+    }
 
 
 @functools.cache
@@ -532,10 +571,13 @@ def field_docs(cls: type) -> dict[str, str]:
     node = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0]
     docs = {}
     for statement, following in zip(node.body, node.body[1:], strict=False):
-        if (isinstance(statement, ast.AnnAssign) and isinstance(statement.target, ast.Name)
-                and isinstance(following, ast.Expr)
-                and isinstance(following.value, ast.Constant)
-                and isinstance(following.value.value, str)):
+        if (
+            isinstance(statement, ast.AnnAssign)
+            and isinstance(statement.target, ast.Name)
+            and isinstance(following, ast.Expr)
+            and isinstance(following.value, ast.Constant)
+            and isinstance(following.value.value, str)
+        ):
             docs[statement.target.id] = " ".join(following.value.value.split())
     return docs
 

@@ -53,8 +53,13 @@ class LocalFrame:
     def enu_to_geodetic(self, enu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N, 3) ENU metres -> latitude, longitude (degrees), height (m)."""
         enu = np.atleast_2d(np.asarray(enu, dtype=np.float64))
-        lon, lat, h = transform_points(self._to_enu, enu[:, 0], enu[:, 1], enu[:, 2],
-                                 direction=pyproj.enums.TransformDirection.INVERSE)
+        lon, lat, h = transform_points(
+            self._to_enu,
+            enu[:, 0],
+            enu[:, 1],
+            enu[:, 2],
+            direction=pyproj.enums.TransformDirection.INVERSE,
+        )
         return lat, lon, h
 
     @cached_property
@@ -104,8 +109,9 @@ def utm_crs_for(lat_deg: float, lon_deg: float) -> pyproj.CRS:
     return pyproj.CRS.from_epsg((32600 if lat_deg >= 0 else 32700) + zone)
 
 
-def projected_crs(value: str | pyproj.CRS, field: str,
-                  path: str | Path | None = None) -> pyproj.CRS:
+def projected_crs(
+    value: str | pyproj.CRS, field: str, path: str | Path | None = None
+) -> pyproj.CRS:
     """`value` (an EPSG code such as "EPSG:25832", WKT or a PROJ string) as a CRS that
     rasters and areas can use: projected, in metres; of a compound CRS (horizontal + vertical)
     its horizontal part, without the null authority codes of some LiDAR tiles. Units are judged
@@ -114,12 +120,19 @@ def projected_crs(value: str | pyproj.CRS, field: str,
     crs = without_null_ids(horizontal_crs(_parse_crs(value, field, path)))
     if not crs.is_projected:
         kind = " (it is geographic)" if crs.is_geographic else ""
-        raise InputError(f"{crs.name} is not a projected CRS{kind}; rasters and areas need one "
-                         "in metres (e.g. a UTM zone)", path, field)
+        raise InputError(
+            f"{crs.name} is not a projected CRS{kind}; rasters and areas need one "
+            "in metres (e.g. a UTM zone)",
+            path,
+            field,
+        )
     if not is_metre(linear_unit_m(crs)):
-        raise InputError(f"{crs.name} is in {crs.axis_info[0].unit_name} "
-                         f"({linear_unit_m(crs):.10g} m); rasters and areas need metres",
-                         path, field)
+        raise InputError(
+            f"{crs.name} is in {crs.axis_info[0].unit_name} "
+            f"({linear_unit_m(crs):.10g} m); rasters and areas need metres",
+            path,
+            field,
+        )
     return crs
 
 
@@ -209,9 +222,12 @@ class Reprojection:
         return np.column_stack([x, y, xyz[:, 2] * self.z_unit_m])
 
 
-def metric_reprojection(crs: pyproj.CRS, centre_xy: Callable[[], tuple[float, float]],
-                        out_crs: pyproj.CRS | None = None,
-                        z_unit_m: float | None = None) -> Reprojection | None:
+def metric_reprojection(
+    crs: pyproj.CRS,
+    centre_xy: Callable[[], tuple[float, float]],
+    out_crs: pyproj.CRS | None = None,
+    z_unit_m: float | None = None,
+) -> Reprojection | None:
     """How a cloud in `crs` gets into the metric CRS a run writes in, or None where it is
     already there.
 
@@ -228,13 +244,18 @@ def metric_reprojection(crs: pyproj.CRS, centre_xy: Callable[[], tuple[float, fl
     if out_crs is None and horizontal.is_projected and is_metre(unit_m):
         if is_metre(z_unit_m):
             return None
-        return Reprojection(horizontal, horizontal, z_unit_m,
-                            f"heights are in {linear_unit_name(z_unit_m)}: converted to "
-                            f"metres (x {z_unit_m:.10g}) while reading")
+        return Reprojection(
+            horizontal,
+            horizontal,
+            z_unit_m,
+            f"heights are in {linear_unit_name(z_unit_m)}: converted to "
+            f"metres (x {z_unit_m:.10g}) while reading",
+        )
     if out_crs is None:
         lon, lat = transform_points(
             pyproj.Transformer.from_crs(horizontal, "EPSG:4326", always_xy=True),
-            *(np.array([v]) for v in centre_xy()))
+            *(np.array([v]) for v in centre_xy()),
+        )
         out_crs = utm_crs_for(float(lat[0]), float(lon[0]))
         why = "the UTM zone of its centre"
     else:
@@ -246,9 +267,12 @@ def metric_reprojection(crs: pyproj.CRS, centre_xy: Callable[[], tuple[float, fl
         what = f"the cloud is geographic ({horizontal.name}, {unit}s; heights taken as metres)"
     else:
         what = f"the cloud is in {crs.name} ({unit})"
-    heights = ("" if is_metre(z_unit_m) else
-               f"; heights from {linear_unit_name(z_unit_m)} to metres (x {z_unit_m:.10g})")
-    message = (f"{what}: reprojected to {_crs_label(out_crs)} ({why}) while reading{heights}")
+    heights = (
+        ""
+        if is_metre(z_unit_m)
+        else f"; heights from {linear_unit_name(z_unit_m)} to metres (x {z_unit_m:.10g})"
+    )
+    message = f"{what}: reprojected to {_crs_label(out_crs)} ({why}) while reading{heights}"
     return Reprojection(horizontal, out_crs, z_unit_m, message, horizontal.is_geographic)
 
 
@@ -273,8 +297,7 @@ def _crs_label(crs: pyproj.CRS) -> str:
 
 @lru_cache(maxsize=8)
 def _from_wgs84(crs_wkt: str) -> pyproj.Transformer:
-    return pyproj.Transformer.from_crs("EPSG:4326", pyproj.CRS.from_wkt(crs_wkt),
-                                       always_xy=True)
+    return pyproj.Transformer.from_crs("EPSG:4326", pyproj.CRS.from_wkt(crs_wkt), always_xy=True)
 
 
 def _float_arrays(*values) -> tuple[np.ndarray, ...]:

@@ -31,10 +31,17 @@ class GridSpec:
     crs: pyproj.CRS
 
     @classmethod
-    def covering(cls, x_min: float, y_min: float, x_max: float, y_max: float,
-                 cell_size_m: float, crs: pyproj.CRS,
-                 bytes_per_cell: int = CANOPY_BYTES_PER_CELL,
-                 max_cells: int = MAX_CELLS) -> GridSpec:
+    def covering(
+        cls,
+        x_min: float,
+        y_min: float,
+        x_max: float,
+        y_max: float,
+        cell_size_m: float,
+        crs: pyproj.CRS,
+        bytes_per_cell: int = CANOPY_BYTES_PER_CELL,
+        max_cells: int = MAX_CELLS,
+    ) -> GridSpec:
         """The smallest grid, aligned to multiples of the cell size, that covers the bounds;
         refused when the rasters of `bytes_per_cell` bytes per cell would not fit in memory
         or beyond `max_cells` (a tiled run, which never holds its global grid, lifts both)."""
@@ -54,12 +61,17 @@ class GridSpec:
             raise InputError(
                 f"extent {x_max - x_min:.0f} m x {y_max - y_min:.0f} m at {cell_size_m} m cells "
                 f"would need {width * height:,} cells (limit {max_cells:,}); check the CRS "
-                "and units of the input", field="extent")
-        require_memory(grid_bytes((height, width), bytes_per_cell),
-                       f"a {width:,} x {height:,} grid at {cell_size_m:g} m", field="extent",
-                       hint=f"the points span {x_max - x_min:,.0f} m x {y_max - y_min:,.0f} m: "
-                            "remove stray points far from the stand, check the CRS, or use "
-                            "larger cells (raster.cell_size_m)")
+                "and units of the input",
+                field="extent",
+            )
+        require_memory(
+            grid_bytes((height, width), bytes_per_cell),
+            f"a {width:,} x {height:,} grid at {cell_size_m:g} m",
+            field="extent",
+            hint=f"the points span {x_max - x_min:,.0f} m x {y_max - y_min:,.0f} m: "
+            "remove stray points far from the stand, check the CRS, or use "
+            "larger cells (raster.cell_size_m)",
+        )
         return cls(x0, y1, cell_size_m, width, height, crs)
 
     @property

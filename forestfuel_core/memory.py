@@ -51,13 +51,19 @@ def grid_bytes(shape: tuple[int, ...], bytes_per_cell: int, layers: int = 1) -> 
     return cells * int(bytes_per_cell) * int(layers)
 
 
-def require_memory(needed_bytes: int, what: str, path: str | Path | None = None,
-                   field: str | None = None, hint: str = "") -> None:
+def require_memory(
+    needed_bytes: int,
+    what: str,
+    path: str | Path | None = None,
+    field: str | None = None,
+    hint: str = "",
+) -> None:
     """Raise an InputError saying "needs X GiB for `what`; Y GiB available" when the step
     would need more memory than is available; `hint` says what to change."""
     available = available_bytes()
     if needed_bytes <= available:
         return
-    message = (f"needs {needed_bytes / GIB:,.1f} GiB for {what}; "
-               f"{available / GIB:,.1f} GiB available")
+    message = (
+        f"needs {needed_bytes / GIB:,.1f} GiB for {what}; {available / GIB:,.1f} GiB available"
+    )
     raise InputError(f"{message}; {hint}" if hint else message, path, field)

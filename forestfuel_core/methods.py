@@ -54,22 +54,34 @@ REGISTRY: dict[str, dict[str, str]] = {
 
 
 LABELS: dict[str, dict[str, str]] = {
-    "treetops": {"prominence": "Prominence: window treetops, shallow saddles merged",
-                 "variable_window": "Variable window: highest cell within a height-based radius",
-                 "tree_cores": "Tree cores and two-stage watershed (paper)"},
-    "canopy": {"absolute": "Absolute: CHM at least the minimum height",
-               "relative": "Relative: share of the height range (paper)"},
+    "treetops": {
+        "prominence": "Prominence: window treetops, shallow saddles merged",
+        "variable_window": "Variable window: highest cell within a height-based radius",
+        "tree_cores": "Tree cores and two-stage watershed (paper)",
+    },
+    "canopy": {
+        "absolute": "Absolute: CHM at least the minimum height",
+        "relative": "Relative: share of the height range (paper)",
+    },
     "crowns": {"watershed": "Watershed from the treetops"},
-    "backend": {"auto": "Automatic: Pi-Long when weights are found, else MVS",
-                "mvs": "Multi-view stereo (CPU, no weights)",
-                "pilong": "Pi-Long (paper; Pi3 weights, GPU)"},
-    "sim3": {"robust": "Robust: outlier frames rejected",
-             "umeyama": "Umeyama: least squares over every frame (paper)"},
-    "terrain": {"ground_filter": "Ground filter on the lowest points",
-                "ground_class": "Ground points of the LAS file (class 2)",
-                "lowest": "Flat ground at the lowest cell (paper)"},
-    "species": {"crown_shape": "Crown shape: a pointed apex is a conifer",
-                "height_stats": "Crown height statistics (paper)"},
+    "backend": {
+        "auto": "Automatic: Pi-Long when weights are found, else MVS",
+        "mvs": "Multi-view stereo (CPU, no weights)",
+        "pilong": "Pi-Long (paper; Pi3 weights, GPU)",
+    },
+    "sim3": {
+        "robust": "Robust: outlier frames rejected",
+        "umeyama": "Umeyama: least squares over every frame (paper)",
+    },
+    "terrain": {
+        "ground_filter": "Ground filter on the lowest points",
+        "ground_class": "Ground points of the LAS file (class 2)",
+        "lowest": "Flat ground at the lowest cell (paper)",
+    },
+    "species": {
+        "crown_shape": "Crown shape: a pointed apex is a conifer",
+        "height_stats": "Crown height statistics (paper)",
+    },
 }
 """{step: {method name: the short label a dialog lists for it}}: every registered method."""
 

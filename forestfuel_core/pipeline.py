@@ -84,8 +84,9 @@ class RunResult:
     def path(self, name: str) -> Path:
         """The output file `name` (e.g. "chm.tif", "trees.gpkg") in the run's folder."""
         if name not in self.summary["outputs"]:
-            raise KeyError(f"{name!r} is not among this run's outputs "
-                           f"({', '.join(self.summary['outputs'])})")
+            raise KeyError(
+                f"{name!r} is not among this run's outputs ({', '.join(self.summary['outputs'])})"
+            )
         return self.out_dir / name
 
     def crowns(self) -> gpd.GeoDataFrame:
@@ -97,9 +98,15 @@ class RunResult:
         return gpd.read_file(self.path(TREES_FILE), layer=TOPS_LAYER, engine="pyogrio")
 
 
-def run_cloud(cloud: str | Path, out_dir: str | Path, config: Config, *,
-              crs: pyproj.CRS | str | None = None, progress: Progress | None = None,
-              alignment: dict[str, Any] | None = None) -> RunResult:
+def run_cloud(
+    cloud: str | Path,
+    out_dir: str | Path,
+    config: Config,
+    *,
+    crs: pyproj.CRS | str | None = None,
+    progress: Progress | None = None,
+    alignment: dict[str, Any] | None = None,
+) -> RunResult:
     """Georeferenced cloud (LAS/LAZ/PLY) -> canopy rasters, trees, summary and report in
     `out_dir`. The CRS is `crs` when given, else the file's; `config.raster.height_normalized`
     says z is already height above ground."""
@@ -109,9 +116,16 @@ def run_cloud(cloud: str | Path, out_dir: str | Path, config: Config, *,
     return RunResult(Path(out_dir), summary)
 
 
-def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config: Config, *,
-              trajectory: str | Path | None = None, match: str = "auto",
-              progress: Progress | None = None) -> RunResult:
+def run_track(
+    track: str | Path,
+    recon: str | Path,
+    out_dir: str | Path,
+    config: Config,
+    *,
+    trajectory: str | Path | None = None,
+    match: str = "auto",
+    progress: Progress | None = None,
+) -> RunResult:
     """GES track + reconstruction -> Sim3 into metres and UTM (cloud.laz, alignment.json),
     then everything `run_cloud` writes, in one atomic folder."""
     progress = progress or Progress()
@@ -122,22 +136,29 @@ def run_track(track: str | Path, recon: str | Path, out_dir: str | Path, config:
             log.warning(warning)
         reconstruction = read_reconstruction(recon, trajectory)
         result = align_reconstruction(camera_track, reconstruction, config.align, match=match)
-        record = write_alignment(stage, camera_track, reconstruction, result, config,
-                                 on_progress=on_progress)
-        log.info(f"Sim3 scale {record['scale']:.6g}, RMSE {record['rmse_m']:.3f} m, "
-                      f"{len(record['rejected_frames'])} frame(s) rejected")
-        alignment = {key: record[key] for key in
-                     ("scale", "rotation", "translation", "rmse_m", "rejected_frames", "crs")
-                     if key in record}
+        record = write_alignment(
+            stage, camera_track, reconstruction, result, config, on_progress=on_progress
+        )
+        log.info(
+            f"Sim3 scale {record['scale']:.6g}, RMSE {record['rmse_m']:.3f} m, "
+            f"{len(record['rejected_frames'])} frame(s) rejected"
+        )
+        alignment = {
+            key: record[key]
+            for key in ("scale", "rotation", "translation", "rmse_m", "rejected_frames", "crs")
+            if key in record
+        }
         alignment["file"] = "alignment.json"
         inputs = {"track": str(track), "reconstruction": str(recon)}
-        summary = _cloud_to_outputs(stage / "cloud.laz", stage, config, None, progress,
-                                    alignment, inputs)
+        summary = _cloud_to_outputs(
+            stage / "cloud.laz", stage, config, None, progress, alignment, inputs
+        )
     return RunResult(Path(out_dir), summary)
 
 
-def run_chm(chm: str | Path, out_dir: str | Path, config: Config, *,
-            progress: Progress | None = None) -> RunResult:
+def run_chm(
+    chm: str | Path, out_dir: str | Path, config: Config, *, progress: Progress | None = None
+) -> RunResult:
     """A CHM GeoTIFF another tool made (lidR, ODM, a LiDAR provider) -> trees, summary and
     report. Holes are filled as for a cloud (`load_chm`); chm.tif is rewritten as a COG with
     the filled heights."""
@@ -149,15 +170,21 @@ def run_chm(chm: str | Path, out_dir: str | Path, config: Config, *,
     on_progress(1.0, f"{grid.width} x {grid.height} cells")
     inputs = {"chm": str(chm), "crs": _crs_name(grid.crs)}
     with atomic_output_dir(out_dir) as stage:
-        write_cog(stage / "chm.tif", heights, grid, description="canopy height", unit="m",
-                  tags=_tags(config))
-        summary = _trees_and_summary(stage, heights, grid, mask, config, progress, inputs,
-                                     raster_info=raster_info)
+        write_cog(
+            stage / "chm.tif",
+            heights,
+            grid,
+            description="canopy height",
+            unit="m",
+            tags=_tags(config),
+        )
+        summary = _trees_and_summary(
+            stage, heights, grid, mask, config, progress, inputs, raster_info=raster_info
+        )
     return RunResult(Path(out_dir), summary)
 
 
-def load_chm(path: str | Path, config: RasterConfig) -> tuple[np.ndarray, GridSpec,
-                                                               dict[str, int]]:
+def load_chm(path: str | Path, config: RasterConfig) -> tuple[np.ndarray, GridSpec, dict[str, int]]:
     """A CHM GeoTIFF (raster_io.read_chm) with its holes filled as a cloud's CHM is
     (rasters.fill_chm), its grid, and the counts of empty and filled cells. `forestfuel run
     --chm` and `forestfuel segment` both start here, so they segment the same surface."""
@@ -166,13 +193,21 @@ def load_chm(path: str | Path, config: RasterConfig) -> tuple[np.ndarray, GridSp
     plausibility.check_chm_heights(heights, path, "band 1")
     empty = int(np.count_nonzero(np.isnan(heights)))
     heights = fill_chm(heights, grid.cell_size_m, config)
-    return heights, grid, {"empty_cells": empty,
-                           "filled_cells": empty - int(np.count_nonzero(np.isnan(heights)))}
+    return (
+        heights,
+        grid,
+        {"empty_cells": empty, "filled_cells": empty - int(np.count_nonzero(np.isnan(heights)))},
+    )
 
 
-def make_canopy(cloud: str | Path, out_dir: str | Path, config: Config, *,
-                crs: pyproj.CRS | str | None = None,
-                progress: Progress | None = None) -> CanopyRasters:
+def make_canopy(
+    cloud: str | Path,
+    out_dir: str | Path,
+    config: Config,
+    *,
+    crs: pyproj.CRS | str | None = None,
+    progress: Progress | None = None,
+) -> CanopyRasters:
     """`forestfuel canopy`: the four canopy rasters of a cloud, written atomically."""
     progress = progress or Progress()
     cloud = Path(cloud)
@@ -182,8 +217,9 @@ def make_canopy(cloud: str | Path, out_dir: str | Path, config: Config, *,
     return rasters
 
 
-def cloud_source(path: Path, reprojection: Reprojection | None = None
-                 ) -> tuple[ChunkSource, clouds.CloudInfo, tuple | None]:
+def cloud_source(
+    path: Path, reprojection: Reprojection | None = None
+) -> tuple[ChunkSource, clouds.CloudInfo, tuple | None]:
     """A re-iterable chunk source over a cloud file, its header facts, and its bounds when the
     header holds them (LAS/LAZ) and no `reprojection` applies, so the rasteriser needs one pass
     instead of two. `reprojection` is applied to each chunk as it is read (bounded memory)."""
@@ -202,6 +238,7 @@ def cloud_source(path: Path, reprojection: Reprojection | None = None
 
 def ground_class_source(path: Path, reprojection: Reprojection | None = None) -> ChunkSource:
     """A re-iterable chunk source over the points of a LAS/LAZ file classified as ground."""
+
     def chunks() -> Iterator[np.ndarray]:
         for chunk in clouds.iter_xyz_chunks(path):
             ground = chunk.xyz[chunk.classification == GROUND_CLASS]
@@ -210,8 +247,9 @@ def ground_class_source(path: Path, reprojection: Reprojection | None = None) ->
     return chunks
 
 
-def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
-               progress: Progress) -> tuple[CanopyRasters, dict[str, Any]]:
+def _rasterize(
+    cloud: Path, config: Config, crs: pyproj.CRS | str | None, progress: Progress
+) -> tuple[CanopyRasters, dict[str, Any]]:
     on_progress = progress.start("rasters", f"reading {cloud.name}")
     with _naming(cloud):
         info = clouds.read_cloud_info(cloud)
@@ -220,31 +258,47 @@ def _rasterize(cloud: Path, config: Config, crs: pyproj.CRS | str | None,
         cloud_crs = _choose_crs(cloud, info.crs, crs, progress)
         reprojection = _reprojection(cloud, cloud_crs, info, config)
         if reprojection is not None:
-            log.log(logging.WARNING if reprojection.warning else logging.INFO,
-                    f"{cloud.name}: {reprojection.message}")
+            log.log(
+                logging.WARNING if reprojection.warning else logging.INFO,
+                f"{cloud.name}: {reprojection.message}",
+            )
         chunks, info, bounds = cloud_source(cloud, reprojection)
-        raster_crs = projected_crs(reprojection.target if reprojection is not None
-                                   else cloud_crs, "crs", cloud)
+        raster_crs = projected_crs(
+            reprojection.target if reprojection is not None else cloud_crs, "crs", cloud
+        )
         ground = ground_class_source(cloud, reprojection) if info.has_classification else None
-        rasters = canopy_rasters(chunks, raster_crs, config.raster, bounds=bounds,
-                                 point_count=info.point_count,
-                                 first_returns=info.first_return_count, ground_chunks=ground,
-                                 on_progress=on_progress)
+        rasters = canopy_rasters(
+            chunks,
+            raster_crs,
+            config.raster,
+            bounds=bounds,
+            point_count=info.point_count,
+            first_returns=info.first_return_count,
+            ground_chunks=ground,
+            on_progress=on_progress,
+        )
     cell = rasters.info["cell_size"]
     if cell["rule"] != "explicit":
-        log.info(f"cell size {cell['cell_size_m']} m (auto: {cell['density_per_m2']:.1f} "
-                      f"{cell['density_from']} per m2)")
-    inputs = {"cloud": str(cloud), "format": info.format, "crs": _crs_name(cloud_crs),
-              "crs_from": "option" if crs is not None else "file",
-              "point_count": info.point_count,
-              "height_normalized": config.raster.height_normalized}
+        log.info(
+            f"cell size {cell['cell_size_m']} m (auto: {cell['density_per_m2']:.1f} "
+            f"{cell['density_from']} per m2)"
+        )
+    inputs = {
+        "cloud": str(cloud),
+        "format": info.format,
+        "crs": _crs_name(cloud_crs),
+        "crs_from": "option" if crs is not None else "file",
+        "point_count": info.point_count,
+        "height_normalized": config.raster.height_normalized,
+    }
     if reprojection is not None:
         inputs["reprojected"] = reprojection.message
     return rasters, inputs
 
 
-def _reprojection(cloud: Path, cloud_crs: pyproj.CRS, info: clouds.CloudInfo,
-                  config: Config) -> Reprojection | None:
+def _reprojection(
+    cloud: Path, cloud_crs: pyproj.CRS, info: clouds.CloudInfo, config: Config
+) -> Reprojection | None:
     """How the cloud gets into the metric CRS of the run's outputs: align.crs (--out-crs),
     else its own where projected in metres, else the UTM zone of its centre."""
     out_crs = projected_crs(config.align.crs, "align.crs") if config.align.crs else None
@@ -256,9 +310,15 @@ def _reprojection(cloud: Path, cloud_crs: pyproj.CRS, info: clouds.CloudInfo,
     return metric_reprojection(cloud_crs, centre, out_crs, info.vertical_unit_m)
 
 
-def _cloud_to_outputs(cloud: Path, stage: Path, config: Config, crs, progress: Progress,
-                      alignment: dict[str, Any] | None,
-                      inputs: dict[str, Any] | None = None) -> dict[str, Any]:
+def _cloud_to_outputs(
+    cloud: Path,
+    stage: Path,
+    config: Config,
+    crs,
+    progress: Progress,
+    alignment: dict[str, Any] | None,
+    inputs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Rasters, trees, summary and report of `cloud` into `stage`; `inputs` (the track and
     reconstruction a staged cloud came from) replace the cloud's path in the summary."""
     rasters, cloud_inputs = _rasterize(cloud, config, crs, progress)
@@ -272,20 +332,37 @@ def _cloud_to_outputs(cloud: Path, stage: Path, config: Config, crs, progress: P
         writing = pool.submit(write_canopy_rasters, rasters, stage, tags=_tags(config))
         chm_m, grid, canopy, info = rasters.chm_m, rasters.grid, rasters.canopy, rasters.info
         del rasters
-        return _trees_and_summary(stage, chm_m, grid, canopy, config, progress, inputs,
-                                  raster_info=info, alignment=alignment, writing=writing)
+        return _trees_and_summary(
+            stage,
+            chm_m,
+            grid,
+            canopy,
+            config,
+            progress,
+            inputs,
+            raster_info=info,
+            alignment=alignment,
+            writing=writing,
+        )
 
 
-def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: np.ndarray,
-                       config: Config, progress: Progress, inputs: dict[str, Any], *,
-                       raster_info: dict[str, Any],
-                       alignment: dict[str, Any] | None = None,
-                       writing: Future | None = None) -> dict[str, Any]:
+def _trees_and_summary(
+    stage: Path,
+    chm_m: np.ndarray,
+    grid: GridSpec,
+    canopy: np.ndarray,
+    config: Config,
+    progress: Progress,
+    inputs: dict[str, Any],
+    *,
+    raster_info: dict[str, Any],
+    alignment: dict[str, Any] | None = None,
+    writing: Future | None = None,
+) -> dict[str, Any]:
     """Trees, trees.gpkg, labels.tif, report.png and summary.json into `stage`; `writing`
     is a write still under way into `stage` that the summary's list of outputs waits for."""
     on_progress = progress.start("trees", "segmenting crowns")
-    inventory = delineate_trees(chm_m, grid, canopy, config=config,
-                                      on_progress=on_progress)
+    inventory = delineate_trees(chm_m, grid, canopy, config=config, on_progress=on_progress)
     on_progress = progress.start("outputs", "writing trees.gpkg")
     write_tree_outputs(inventory, stage)
     on_progress(0.5, "summary and report")
@@ -296,9 +373,14 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
         "latitude_deg": round(inventory.latitude_deg, 6),
         "preset": config.preset,
         "inputs": inputs,
-        "grid": {"crs": _crs_name(grid.crs), "cell_size_m": grid.cell_size_m,
-                 "width": grid.width, "height": grid.height, "x_min": grid.x_min,
-                 "y_max": grid.y_max},
+        "grid": {
+            "crs": _crs_name(grid.crs),
+            "cell_size_m": grid.cell_size_m,
+            "width": grid.width,
+            "height": grid.height,
+            "x_min": grid.x_min,
+            "y_max": grid.y_max,
+        },
         "rasters": raster_info,
         **({"alignment": alignment} if alignment is not None else {}),
         "parameters": config.to_dict(),
@@ -306,12 +388,13 @@ def _trees_and_summary(stage: Path, chm_m: np.ndarray, grid: GridSpec, canopy: n
         "outputs": sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
         + [REPORT_FILE, SUMMARY_FILE],
     }
-    report.write_report(stage / REPORT_FILE, chm_m, grid, inventory.labels, inventory.tops,
-                        summary)
+    report.write_report(stage / REPORT_FILE, chm_m, grid, inventory.labels, inventory.tops, summary)
     write_summary(stage / SUMMARY_FILE, summary)
     on_progress(1.0, f"{summary['tree_count']} trees, {summary['fuel_load_t']:.1f} t fuel")
-    log.info(f"{summary['tree_count']} trees on {summary['forest_area_m2'] / 1e4:.2f} ha "
-                  f"of canopy, {summary['fuel_load_t']:.1f} t of fuel")
+    log.info(
+        f"{summary['tree_count']} trees on {summary['forest_area_m2'] / 1e4:.2f} ha "
+        f"of canopy, {summary['fuel_load_t']:.1f} t of fuel"
+    )
     return summary
 
 
@@ -319,37 +402,47 @@ def redraw_report(folder: str | Path) -> Path:
     """Draw report.png of a run folder again from the files in it (chm.tif, labels.tif,
     trees.gpkg, summary.json), as after `forestfuel fuel` changed the totals."""
     folder = Path(folder)
-    needed = [folder / name for name in ("chm.tif", LABELS_FILE, TREES_FILE,
-                                         SUMMARY_FILE)]
+    needed = [folder / name for name in ("chm.tif", LABELS_FILE, TREES_FILE, SUMMARY_FILE)]
     missing = [path.name for path in needed if not path.is_file()]
     if missing:
-        raise InputError(f"cannot redraw the report without {', '.join(missing)}",
-                         folder / REPORT_FILE)
+        raise InputError(
+            f"cannot redraw the report without {', '.join(missing)}", folder / REPORT_FILE
+        )
     chm_m, grid = read_chm(needed[0])
     with rasterio.open(needed[1]) as dataset:
         labels = dataset.read(1)
     if labels.shape != chm_m.shape:
-        raise InputError(f"labels.tif is {labels.shape[1]} x {labels.shape[0]} cells, chm.tif "
-                         f"{chm_m.shape[1]} x {chm_m.shape[0]}", needed[1], "size")
+        raise InputError(
+            f"labels.tif is {labels.shape[1]} x {labels.shape[0]} cells, chm.tif "
+            f"{chm_m.shape[1]} x {chm_m.shape[0]}",
+            needed[1],
+            "size",
+        )
     tops = gpd.read_file(needed[2], layer=TOPS_LAYER, engine="pyogrio")
     summary = json.loads(needed[3].read_text(encoding="utf-8"))
     return report.write_report(folder / REPORT_FILE, chm_m, grid, labels, tops, summary)
 
 
-def _choose_crs(cloud: Path, file_crs: pyproj.CRS | None, option: pyproj.CRS | str | None,
-                progress: Progress) -> pyproj.CRS:
+def _choose_crs(
+    cloud: Path, file_crs: pyproj.CRS | None, option: pyproj.CRS | str | None, progress: Progress
+) -> pyproj.CRS:
     if option is not None:
         try:
             chosen = pyproj.CRS.from_user_input(option)
         except pyproj.exceptions.CRSError as exc:
             raise InputError(f"not a CRS: {option!r} ({exc})", field="--crs") from exc
         if file_crs is not None and not chosen.equals(file_crs, ignore_axis_order=True):
-            log.warning(f"{cloud.name} declares {_crs_name(file_crs)}; using "
-                          f"--crs {_crs_name(chosen)}")
+            log.warning(
+                f"{cloud.name} declares {_crs_name(file_crs)}; using --crs {_crs_name(chosen)}"
+            )
         return chosen
     if file_crs is None:
-        raise InputError("the cloud declares no CRS and there is no GES track to place it; "
-                         "pass --crs (e.g. --crs EPSG:32633)", cloud, "crs")
+        raise InputError(
+            "the cloud declares no CRS and there is no GES track to place it; "
+            "pass --crs (e.g. --crs EPSG:32633)",
+            cloud,
+            "crs",
+        )
     return file_crs
 
 
@@ -370,5 +463,8 @@ def _crs_name(crs: pyproj.CRS) -> str:
 
 
 def _tags(config: Config) -> dict[str, str]:
-    return {"FORESTFUEL_VERSION": __version__, "FORESTFUEL_PRESET": config.preset,
-            "FORESTFUEL_RASTER_PARAMETERS": json.dumps(config.raster.to_dict(), sort_keys=True)}
+    return {
+        "FORESTFUEL_VERSION": __version__,
+        "FORESTFUEL_PRESET": config.preset,
+        "FORESTFUEL_RASTER_PARAMETERS": json.dumps(config.raster.to_dict(), sort_keys=True),
+    }

@@ -41,13 +41,18 @@ def warn(message: str) -> None:
     log.warning(message)
 
 
-def check_cell_size(cell_size_m: float, path: str | Path | None = None,
-                    field: str = "cell_size_m") -> float:
+def check_cell_size(
+    cell_size_m: float, path: str | Path | None = None, field: str = "cell_size_m"
+) -> float:
     """`cell_size_m`, or an InputError when it is outside CELL_SIZE_RANGE_M."""
     low, high = CELL_SIZE_RANGE_M
     if not (math.isfinite(cell_size_m) and low <= cell_size_m <= high):
-        raise InputError(f"cell size {cell_size_m:g} m is outside the {low:g}-{high:g} m that "
-                         "can resolve tree crowns; check the units and the CRS", path, field)
+        raise InputError(
+            f"cell size {cell_size_m:g} m is outside the {low:g}-{high:g} m that "
+            "can resolve tree crowns; check the units and the CRS",
+            path,
+            field,
+        )
     return cell_size_m
 
 
@@ -68,12 +73,16 @@ def z_outlier_cells(z_max: np.ndarray, z_min: np.ndarray) -> np.ndarray:
             found = sign * (values - limit) > 0
         if found.any():
             extreme = float(np.nanmax(values[found]) if sign > 0 else np.nanmin(values[found]))
-            reports.append(f"{np.count_nonzero(found):,} {label} {limit:,.1f} m "
-                           f"(most extreme {extreme:,.1f} m)")
+            reports.append(
+                f"{np.count_nonzero(found):,} {label} {limit:,.1f} m "
+                f"(most extreme {extreme:,.1f} m)"
+            )
             outliers |= found
     if reports:
-        warn(f"removed the points of {np.count_nonzero(outliers):,} cells as z outliers, far "
-             f"from the cloud's median height: {'; '.join(reports)}")
+        warn(
+            f"removed the points of {np.count_nonzero(outliers):,} cells as z outliers, far "
+            f"from the cloud's median height: {'; '.join(reports)}"
+        )
     return outliers
 
 
@@ -87,11 +96,14 @@ def check_normalized_ground(z_min: np.ndarray) -> None:
         raise InputError(
             f"--height-normalized (raster.height_normalized) says z is height above ground, "
             f"but the cloud's low points lie at {ground_m:,.1f} m, not near 0: these look like "
-            "heights above sea level; drop the option", field="raster.height_normalized")
+            "heights above sea level; drop the option",
+            field="raster.height_normalized",
+        )
 
 
-def check_chm_heights(chm_m: np.ndarray, path: str | Path | None = None,
-                      field: str | None = None) -> None:
+def check_chm_heights(
+    chm_m: np.ndarray, path: str | Path | None = None, field: str | None = None
+) -> None:
     """Refuse a CHM whose every height is negative (say so instead of finding 0 trees);
     warn when none is above 0 and about cells taller than any tree."""
     finite = chm_m[np.isfinite(chm_m)]
@@ -99,8 +111,12 @@ def check_chm_heights(chm_m: np.ndarray, path: str | Path | None = None,
         return
     highest = float(finite.max())
     if highest < 0:
-        raise InputError(f"every height is negative (highest {highest:g} m): a CHM holds "
-                         "heights above ground; was it computed as DTM - DSM?", path, field)
+        raise InputError(
+            f"every height is negative (highest {highest:g} m): a CHM holds "
+            "heights above ground; was it computed as DTM - DSM?",
+            path,
+            field,
+        )
     if highest == 0:
         warn(f"{path or 'the CHM'}: no cell is above 0 m, so there are no trees")
     warn_tall_cells(chm_m, path)
@@ -111,9 +127,11 @@ def warn_tall_cells(chm_m: np.ndarray, path: str | Path | None = None) -> int:
     with np.errstate(invalid="ignore"):
         tall = int(np.count_nonzero(chm_m > MAX_TREE_HEIGHT_M))
     if tall:
-        warn(f"{path or 'the canopy height model'}: {tall:,} cells are higher than "
-             f"{MAX_TREE_HEIGHT_M:g} m above ground (highest {float(np.nanmax(chm_m)):,.1f} m), "
-             "taller than any tree: check the height units and the terrain")
+        warn(
+            f"{path or 'the canopy height model'}: {tall:,} cells are higher than "
+            f"{MAX_TREE_HEIGHT_M:g} m above ground (highest {float(np.nanmax(chm_m)):,.1f} m), "
+            "taller than any tree: check the height units and the terrain"
+        )
     return tall
 
 
@@ -207,23 +225,33 @@ def valid_polygons(geometry: Any, path: str | Path | None, field: str) -> Any:
         numbers = np.flatnonzero(mask)
         listed = ", ".join(str(n) for n in numbers[:5])
         return f"row{'s' if len(numbers) > 1 else ''} {listed}" + (
-            f" and {len(numbers) - 5} more" if len(numbers) > 5 else "")
+            f" and {len(numbers) - 5} more" if len(numbers) > 5 else ""
+        )
 
     values = np.asarray(geometry.array, dtype=object)
     missing = shapely.is_missing(values) | shapely.is_empty(values)
     if missing.any():
-        raise InputError(f"{np.count_nonzero(missing)} feature(s) have no geometry "
-                         f"({rows(missing)}); draw or delete them", path, field)
+        raise InputError(
+            f"{np.count_nonzero(missing)} feature(s) have no geometry "
+            f"({rows(missing)}); draw or delete them",
+            path,
+            field,
+        )
     invalid = ~shapely.is_valid(values)
     if not invalid.any():
         return geometry
     values = values.copy()
-    values[invalid] = shapely.make_valid(values[invalid], method="structure",
-                                         keep_collapsed=False)
+    values[invalid] = shapely.make_valid(values[invalid], method="structure", keep_collapsed=False)
     collapsed = shapely.is_empty(values) | (shapely.area(values) <= 0)
     if collapsed.any():
-        raise InputError(f"{np.count_nonzero(collapsed)} invalid polygon(s) enclose no area "
-                         f"({rows(collapsed)}); redraw or delete them", path, field)
-    warn(f"{path}: {field}: made {np.count_nonzero(invalid)} invalid polygon(s) valid "
-         f"({rows(invalid)})")
+        raise InputError(
+            f"{np.count_nonzero(collapsed)} invalid polygon(s) enclose no area "
+            f"({rows(collapsed)}); redraw or delete them",
+            path,
+            field,
+        )
+    warn(
+        f"{path}: {field}: made {np.count_nonzero(invalid)} invalid polygon(s) valid "
+        f"({rows(invalid)})"
+    )
     return type(geometry)(values, index=geometry.index, crs=geometry.crs, name=geometry.name)

@@ -54,8 +54,11 @@ class JsonlProgress(Progress):
     """One JSON object a line: {"stage", "fraction", "message"}; info lines have "level"."""
 
     def report(self, fraction: float, message: str = "") -> None:
-        record = {"stage": self.stage_name, "fraction": round(float(fraction), 4),
-                  "message": message}
+        record = {
+            "stage": self.stage_name,
+            "fraction": round(float(fraction), 4),
+            "message": message,
+        }
         self.stream.write(json.dumps(record) + "\n")
         self.stream.flush()
 

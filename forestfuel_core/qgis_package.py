@@ -27,8 +27,17 @@ SOURCE_ROOT = Path(__file__).resolve().parents[1]
 ENGINE_RECORD = "engine.json"
 """Read by plugin/engine.py: {"command": [argv...]}, how the plugin starts the engine."""
 
-REQUIRED_METADATA = ("name", "qgisMinimumVersion", "description", "about", "version",
-                     "author", "email", "repository", "tracker")
+REQUIRED_METADATA = (
+    "name",
+    "qgisMinimumVersion",
+    "description",
+    "about",
+    "version",
+    "author",
+    "email",
+    "repository",
+    "tracker",
+)
 """What the plugins.qgis.org validator refuses a plugin without."""
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 """Every entry gets this time stamp, so the same sources make the same zip."""
@@ -37,15 +46,23 @@ ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 def plugin_files(root: Path = SOURCE_ROOT) -> list[tuple[Path, str]]:
     """Each file of the plugin and its path below the plugin folder, sorted by that path."""
     if not (root / "plugin" / "__init__.py").is_file():
-        raise ForestFuelError(f"no QGIS plugin sources in {root} (plugin/__init__.py); "
-                              "`forestfuel qgis` works from a source checkout or an editable "
-                              "install (bash scripts/setup.sh)")
+        raise ForestFuelError(
+            f"no QGIS plugin sources in {root} (plugin/__init__.py); "
+            "`forestfuel qgis` works from a source checkout or an editable "
+            "install (bash scripts/setup.sh)"
+        )
     files = [(root / "metadata.txt", "metadata.txt"), (root / "LICENSE", "LICENSE")]
-    files += [(path, path.relative_to(root / "plugin").as_posix())
-              for path in _tree(root / "plugin") if path.suffix == ".py"]
-    files += [(path, path.relative_to(root).as_posix())
-              for folder in ("resources/icons", "resources/styles")
-              for path in _tree(root / folder) if path.suffix in (".svg", ".png", ".qml")]
+    files += [
+        (path, path.relative_to(root / "plugin").as_posix())
+        for path in _tree(root / "plugin")
+        if path.suffix == ".py"
+    ]
+    files += [
+        (path, path.relative_to(root).as_posix())
+        for folder in ("resources/icons", "resources/styles")
+        for path in _tree(root / folder)
+        if path.suffix in (".svg", ".png", ".qml")
+    ]
     for path, _ in files:
         if not path.is_file():
             raise ForestFuelError(f"{path}: missing from the plugin sources")
@@ -68,8 +85,11 @@ def read_metadata(path: Path = SOURCE_ROOT / "metadata.txt") -> dict[str, str]:
         if not metadata.get(field, "").strip():
             raise InputError("required by plugins.qgis.org but missing", path, field)
     if metadata["version"] != __version__:
-        raise InputError(f"plugin version {metadata['version']} differs from the engine's "
-                         f"{__version__}", path, "version")
+        raise InputError(
+            f"plugin version {metadata['version']} differs from the engine's {__version__}",
+            path,
+            "version",
+        )
     return metadata
 
 
@@ -92,8 +112,9 @@ def qgis_config_root() -> Path:
     if custom:
         return Path(custom)
     if sys.platform == "win32":
-        return Path(os.environ.get("APPDATA", Path.home() / "AppData" / "Roaming")) / "QGIS" / \
-            "QGIS3"
+        return (
+            Path(os.environ.get("APPDATA", Path.home() / "AppData" / "Roaming")) / "QGIS" / "QGIS3"
+        )
     if sys.platform == "darwin":
         return Path.home() / "Library" / "Application Support" / "QGIS" / "QGIS3"
     data_home = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
@@ -113,8 +134,12 @@ def default_engine_command() -> list[str]:
     return [sys.executable, "-m", "forestfuel_core"]
 
 
-def install(profile: str = "default", engine_command: list[str] | None = None,
-            config_root: Path | None = None, root: Path = SOURCE_ROOT) -> Path:
+def install(
+    profile: str = "default",
+    engine_command: list[str] | None = None,
+    config_root: Path | None = None,
+    root: Path = SOURCE_ROOT,
+) -> Path:
     """Install the plugin into a QGIS profile, record the engine and enable the plugin.
 
     Replaces an installed ForestFuel plugin in one rename. Returns the plugin folder.
@@ -140,7 +165,8 @@ def install(profile: str = "default", engine_command: list[str] | None = None,
             shutil.copyfile(path, staged / name)
         (staged / ENGINE_RECORD).write_text(
             json.dumps({"command": command, "engine_version": __version__}, indent=2) + "\n",
-            encoding="utf-8")
+            encoding="utf-8",
+        )
         previous = stage / "previous"
         if target.exists():
             os.replace(target, previous)
@@ -165,15 +191,17 @@ def enable_plugin(ini_path: Path) -> None:
     ini_path.parent.mkdir(parents=True, exist_ok=True)
     lines = ini_path.read_text(encoding="utf-8").splitlines() if ini_path.exists() else []
     entry = f"{PLUGIN_NAME}=true"
-    section = next((i for i, line in enumerate(lines) if line.strip() == "[PythonPlugins]"),
-                   None)
+    section = next((i for i, line in enumerate(lines) if line.strip() == "[PythonPlugins]"), None)
     if section is None:
-        lines += (["", "[PythonPlugins]", entry] if lines else ["[PythonPlugins]", entry])
+        lines += ["", "[PythonPlugins]", entry] if lines else ["[PythonPlugins]", entry]
     else:
-        end = next((i for i in range(section + 1, len(lines))
-                    if lines[i].strip().startswith("[")), len(lines))
-        keys = [i for i in range(section + 1, end)
-                if lines[i].split("=", 1)[0].strip() == PLUGIN_NAME]
+        end = next(
+            (i for i in range(section + 1, len(lines)) if lines[i].strip().startswith("[")),
+            len(lines),
+        )
+        keys = [
+            i for i in range(section + 1, end) if lines[i].split("=", 1)[0].strip() == PLUGIN_NAME
+        ]
         if keys:
             lines[keys[0]] = entry
         else:
@@ -184,7 +212,12 @@ def enable_plugin(ini_path: Path) -> None:
 
 def _tree(folder: Path) -> list[Path]:
     """Files under `folder`, without caches, compiled files or hidden entries."""
-    return [path for path in folder.rglob("*")
-            if path.is_file() and path.suffix != ".pyc"
-            and not any(part.startswith(".") or part == "__pycache__"
-                        for part in path.relative_to(folder).parts)]
+    return [
+        path
+        for path in folder.rglob("*")
+        if path.is_file()
+        and path.suffix != ".pyc"
+        and not any(
+            part.startswith(".") or part == "__pycache__" for part in path.relative_to(folder).parts
+        )
+    ]

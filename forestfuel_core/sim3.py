@@ -45,12 +45,19 @@ class Sim3:
 
     def compose(self, other: Sim3) -> Sim3:
         """self after other: x -> self(other(x))."""
-        return Sim3(self.scale * other.scale, self.rotation @ other.rotation,
-                    self.scale * self.rotation @ other.translation + self.translation)
+        return Sim3(
+            self.scale * other.scale,
+            self.rotation @ other.rotation,
+            self.scale * self.rotation @ other.translation + self.translation,
+        )
 
 
-def umeyama(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None = None,
-            with_scale: bool = True) -> Sim3:
+def umeyama(
+    source: np.ndarray,
+    target: np.ndarray,
+    weights: np.ndarray | None = None,
+    with_scale: bool = True,
+) -> Sim3:
     """Least-squares Sim3 taking `source` (N, 3) onto `target` (N, 3) (Umeyama 1991).
 
     SVD of the (weighted) cross-covariance with the reflection guard; scale =

@@ -40,14 +40,18 @@ from .runner import StageProgress, run_engine
 from .settings import engine_command
 from .styles import StyleLoader, icon_path
 
-PAPER = ("Wu, Gao, Sun, Xu, Sun, Xu, Chen et al.: Rapid Forest Fuel Load Estimation via "
-         "Virtual Remote Sensing and Metric-Scale Feed-Forward 3D Reconstruction")
+PAPER = (
+    "Wu, Gao, Sun, Xu, Sun, Xu, Chen et al.: Rapid Forest Fuel Load Estimation via "
+    "Virtual Remote Sensing and Metric-Scale Feed-Forward 3D Reconstruction"
+)
 
 README_URL = "https://github.com/forestfuel/forestfuel#"
 """The README on the project's homepage (metadata.txt); an algorithm's help links a section."""
-UNITS_NOTE = ("Units: heights, distances and cell sizes in metres (m), areas in square "
-              "metres (m²), fuel load in kilograms (kg) per tree and tonnes (t) per stand, "
-              "angles in degrees (°).")
+UNITS_NOTE = (
+    "Units: heights, distances and cell sizes in metres (m), areas in square "
+    "metres (m²), fuel load in kilograms (kg) per tree and tonnes (t) per stand, "
+    "angles in degrees (°)."
+)
 
 GROUPS = {
     "acquisition": "1. Virtual acquisition",
@@ -128,13 +132,15 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         self.engine_config = engine_config or {}
 
     # -- what a subclass provides --------------------------------------------------------
-    def engine_arguments(self, parameters: dict, context: QgsProcessingContext, feedback,
-                         stage: Path) -> list[str]:
+    def engine_arguments(
+        self, parameters: dict, context: QgsProcessingContext, feedback, stage: Path
+    ) -> list[str]:
         """The subcommand's arguments; outputs go under `stage` (see `deliveries`)."""
         raise NotImplementedError
 
-    def engine_steps(self, parameters: dict, context: QgsProcessingContext, feedback,
-                     stage: Path) -> list[list[str]]:
+    def engine_steps(
+        self, parameters: dict, context: QgsProcessingContext, feedback, stage: Path
+    ) -> list[list[str]]:
         """The engine runs, in order: by default the one subcommand. The configuration
         options go to the steps whose subcommand is in `configured_commands`."""
         return [[self.command, *self.engine_arguments(parameters, context, feedback, stage)]]
@@ -177,15 +183,20 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
     def shortHelpString(self) -> str:
         parts = [self.summary, UNITS_NOTE]
         if self.config_keys and self.uses_preset:
-            parts.append("Advanced parameters are the engine's configuration (their "
-                         "defaults come from `forestfuel config --describe`). Left at their "
-                         "defaults they follow the preset: 'paper' is the published method "
-                         "exactly, 'default' is ForestFuel's measured improvement. A "
-                         "configuration file is applied on top of the preset, changed "
-                         "parameters on top of the file.")
-        parts.append(f"Runs <code>forestfuel {self.command}</code> as a separate process. "
-                     "Reference: " + PAPER
-                     + (f", section {self.paper_section}." if self.paper_section else "."))
+            parts.append(
+                "Advanced parameters are the engine's configuration (their "
+                "defaults come from `forestfuel config --describe`). Left at their "
+                "defaults they follow the preset: 'paper' is the published method "
+                "exactly, 'default' is ForestFuel's measured improvement. A "
+                "configuration file is applied on top of the preset, changed "
+                "parameters on top of the file."
+            )
+        parts.append(
+            f"Runs <code>forestfuel {self.command}</code> as a separate process. "
+            "Reference: "
+            + PAPER
+            + (f", section {self.paper_section}." if self.paper_section else ".")
+        )
         parts.append(f'More in the <a href="{self.helpUrl()}">ForestFuel README</a>.')
         return "<p>" + "</p><p>".join(parts) + "</p>"
 
@@ -195,8 +206,11 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         if not self.config_keys:
             return
         for config_parameter in self._config_parameters():
-            self.addParameter(config_parameter.definition(
-                advanced=config_parameter.dotted not in self.main_config_keys))
+            self.addParameter(
+                config_parameter.definition(
+                    advanced=config_parameter.dotted not in self.main_config_keys
+                )
+            )
         for definition in preset_and_file_parameters(self.uses_preset):
             self.addParameter(definition)
 
@@ -219,8 +233,12 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
             try:
                 for step in steps:
                     configured = step[0] in self.configured_commands
-                    run_engine(command, [*step, *(config_arguments if configured else [])],
-                               feedback, progress)
+                    run_engine(
+                        command,
+                        [*step, *(config_arguments if configured else [])],
+                        feedback,
+                        progress,
+                    )
             except EngineError as exc:
                 raise QgsProcessingException(str(exc)) from None
             feedback.setProgress(100.0)
@@ -230,7 +248,8 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                 staged = stage / delivery.staged
                 if not staged.exists():
                     raise QgsProcessingException(
-                        f"The engine finished but wrote no {delivery.staged}.")
+                        f"The engine finished but wrote no {delivery.staged}."
+                    )
                 deliver(staged, destinations[delivery.parameter])
         results: dict[str, Any] = {name: str(path) for name, path in destinations.items()}
         results.update(self._load_layers(destinations, context))
@@ -239,8 +258,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
 
     # -- helpers ---------------------------------------------------------------------------
     def _config_parameters(self) -> list[ConfigParameter]:
-        return config_parameters(self.engine_config, self.config_keys,
-                                 self.excluded_config_keys)
+        return config_parameters(self.engine_config, self.config_keys, self.excluded_config_keys)
 
     def _config_arguments(self, parameters: dict, context, stage: Path) -> list[str]:
         """--preset and, when anything differs from the defaults, --config with a TOML file:
@@ -254,7 +272,8 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                 document = read_toml(Path(config_file))
             except (OSError, ValueError) as exc:
                 raise QgsProcessingException(
-                    f"{config_file}: cannot read the configuration file: {exc}") from None
+                    f"{config_file}: cannot read the configuration file: {exc}"
+                ) from None
         document.pop("preset", None)
         for config_parameter in self._config_parameters():
             value = config_parameter.engine_value(self, parameters, context)
@@ -265,8 +284,11 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                 for name in tables:
                     table = table.setdefault(name, {})
                 table[key] = value
-        arguments = (["--preset", PRESETS[self.parameterAsEnum(parameters, PRESET, context)]]
-                     if self.uses_preset else [])
+        arguments = (
+            ["--preset", PRESETS[self.parameterAsEnum(parameters, PRESET, context)]]
+            if self.uses_preset
+            else []
+        )
         if document:
             path = stage / "parameters.toml"
             path.write_text(toml_text(document), encoding="utf-8")
@@ -294,8 +316,9 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                 try:
                     reports[path] = json.loads(path.read_text(encoding="utf-8"))
                 except (OSError, ValueError) as exc:
-                    raise QgsProcessingException(f"{path}: cannot read the engine's report: "
-                                                 f"{exc}") from None
+                    raise QgsProcessingException(
+                        f"{path}: cannot read the engine's report: {exc}"
+                    ) from None
             values[value.output] = reports[path].get(value.key)
         return values
 
@@ -312,20 +335,25 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
             uri = f"{path}|layername={layer.sublayer}" if layer.sublayer else str(path)
             results[layer.output] = uri
             definition = self.parameterDefinition(layer.parameter)
-            own_destination = (layer.inside is None and layer.sublayer is None
-                               and not isinstance(definition,
-                                                  QgsProcessingParameterFolderDestination))
+            own_destination = (
+                layer.inside is None
+                and layer.sublayer is None
+                and not isinstance(definition, QgsProcessingParameterFolderDestination)
+            )
             if own_destination:
                 # Processing loads a raster destination itself when the user asked for it.
                 if layer.style and context.willLoadLayerOnCompletion(str(path)):
                     context.layerToLoadOnCompletionDetails(str(path)).setPostProcessor(
-                        StyleLoader(layer.style))
+                        StyleLoader(layer.style)
+                    )
                 continue
-            details = QgsProcessingContext.LayerDetails(layer.name, context.project(),
-                                                        layer.output)
+            details = QgsProcessingContext.LayerDetails(layer.name, context.project(), layer.output)
             details.forceName = True
-            details.layerTypeHint = (QgsProcessingUtils.LayerHint.Raster if layer.raster
-                                     else QgsProcessingUtils.LayerHint.Vector)
+            details.layerTypeHint = (
+                QgsProcessingUtils.LayerHint.Raster
+                if layer.raster
+                else QgsProcessingUtils.LayerHint.Vector
+            )
             if layer.style:
                 details.setPostProcessor(StyleLoader(layer.style))
             context.addLayerToLoadOnCompletion(uri, details)

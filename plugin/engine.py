@@ -18,8 +18,9 @@ from typing import Any
 ENGINE_RECORD = "engine.json"
 """Written into the installed plugin by `forestfuel qgis install`: {"command": [argv...]}."""
 
-ENGINE_NAMES = ("forestfuel.exe", "forestfuel.bat", "forestfuel") if os.name == "nt" else (
-    "forestfuel",)
+ENGINE_NAMES = (
+    ("forestfuel.exe", "forestfuel.bat", "forestfuel") if os.name == "nt" else ("forestfuel",)
+)
 
 INSTALL_HINT = (
     "Install the engine (in a ForestFuel checkout: `bash scripts/setup.sh`, which makes "
@@ -29,8 +30,14 @@ INSTALL_HINT = (
 
 # Variables that QGIS (notably OSGeo4W on Windows) sets for its own Python, GDAL and PROJ.
 # The engine has its own stack; inheriting these would point it at the wrong proj.db.
-QGIS_ONLY_VARIABLES = ("PYTHONHOME", "PYTHONPATH", "GDAL_DATA", "GDAL_DRIVER_PATH",
-                       "PROJ_LIB", "PROJ_DATA")
+QGIS_ONLY_VARIABLES = (
+    "PYTHONHOME",
+    "PYTHONPATH",
+    "GDAL_DATA",
+    "GDAL_DRIVER_PATH",
+    "PROJ_LIB",
+    "PROJ_DATA",
+)
 
 
 class EngineError(Exception):
@@ -51,9 +58,10 @@ def find_engine(setting: str, plugin_dir: Path) -> list[str]:
     if setting.strip():
         path = Path(setting.strip()).expanduser()
         if not _is_executable(path):
-            raise EngineNotFoundError(f"The engine executable set in the ForestFuel provider "
-                                 f"settings does not exist or cannot be run: {path}. "
-                                 + INSTALL_HINT)
+            raise EngineNotFoundError(
+                f"The engine executable set in the ForestFuel provider "
+                f"settings does not exist or cannot be run: {path}. " + INSTALL_HINT
+            )
         return [str(path)]
     recorded = recorded_engine(plugin_dir)
     if recorded is not None:
@@ -65,8 +73,9 @@ def find_engine(setting: str, plugin_dir: Path) -> list[str]:
     on_path = shutil.which("forestfuel")
     if on_path:
         return [on_path]
-    raise EngineNotFoundError("The ForestFuel engine (the `forestfuel` command) was not found. "
-                         + INSTALL_HINT)
+    raise EngineNotFoundError(
+        "The ForestFuel engine (the `forestfuel` command) was not found. " + INSTALL_HINT
+    )
 
 
 def recorded_engine(plugin_dir: Path) -> list[str] | None:
@@ -76,9 +85,12 @@ def recorded_engine(plugin_dir: Path) -> list[str] | None:
     except (OSError, ValueError):
         return None
     command = record.get("command") if isinstance(record, dict) else None
-    if (not isinstance(command, list) or not command
-            or not all(isinstance(part, str) for part in command)
-            or not _is_executable(Path(command[0]))):
+    if (
+        not isinstance(command, list)
+        or not command
+        or not all(isinstance(part, str) for part in command)
+        or not _is_executable(Path(command[0]))
+    ):
         return None
     return command
 
@@ -99,23 +111,34 @@ def engine_config(command: list[str], timeout_s: float = 120.0) -> dict[str, Any
     """The engine's parameters (`forestfuel config --describe`): {section: {key: {"value",
     "choices", "doc"}}}, the default preset's values."""
     try:
-        result = subprocess.run([*command, "--progress", "none", "config", "--describe"],
-                                capture_output=True, text=True, encoding="utf-8",
-                                errors="replace", timeout=timeout_s, env=engine_environment(),
-                                stdin=subprocess.DEVNULL, creationflags=subprocess_flags())
+        result = subprocess.run(
+            [*command, "--progress", "none", "config", "--describe"],
+            capture_output=True,
+            text=True,
+            encoding="utf-8",
+            errors="replace",
+            timeout=timeout_s,
+            env=engine_environment(),
+            stdin=subprocess.DEVNULL,
+            creationflags=subprocess_flags(),
+        )
     except OSError as exc:
-        raise EngineNotFoundError(f"Cannot run the ForestFuel engine {command[0]}: {exc}. "
-                             + INSTALL_HINT) from exc
+        raise EngineNotFoundError(
+            f"Cannot run the ForestFuel engine {command[0]}: {exc}. " + INSTALL_HINT
+        ) from exc
     except subprocess.TimeoutExpired as exc:
-        raise EngineError(f"`{' '.join(command)} config --describe` did not answer within "
-                          f"{timeout_s:.0f} s") from exc
+        raise EngineError(
+            f"`{' '.join(command)} config --describe` did not answer within {timeout_s:.0f} s"
+        ) from exc
     if result.returncode != 0:
         raise EngineError(engine_message(result.stderr.splitlines(), result.returncode))
     try:
         return json.loads(result.stdout)["sections"]
     except (ValueError, KeyError, TypeError) as exc:
-        raise EngineError(f"`forestfuel config --describe` printed no parameter description "
-                          f"({exc!r}); is the engine older than the plugin?") from exc
+        raise EngineError(
+            f"`forestfuel config --describe` printed no parameter description "
+            f"({exc!r}); is the engine older than the plugin?"
+        ) from exc
 
 
 def engine_message(stderr_lines: list[str], returncode: int) -> str:
@@ -126,7 +149,8 @@ def engine_message(stderr_lines: list[str], returncode: int) -> str:
         return errors[-1]
     tail = "\n".join(line.rstrip() for line in stderr_lines[-20:] if line.strip())
     return f"The ForestFuel engine stopped with exit status {returncode}." + (
-        f"\n{tail}" if tail else "")
+        f"\n{tail}" if tail else ""
+    )
 
 
 def _is_executable(path: Path) -> bool:

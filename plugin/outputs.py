@@ -40,7 +40,7 @@ def remove_orphaned_staging(folder: Path) -> None:
     if os.name != "posix":
         return
     for candidate in folder.glob(f"{STAGING_PREFIX}*-*"):
-        pid = candidate.name[len(STAGING_PREFIX):].split("-", 1)[0]
+        pid = candidate.name[len(STAGING_PREFIX) :].split("-", 1)[0]
         if candidate.is_dir() and pid.isdigit() and not _process_exists(int(pid)):
             shutil.rmtree(candidate, ignore_errors=True)
 

@@ -40,7 +40,7 @@ WORDING = {
     "align.robust.outlier_threshold_m": "Outlier residual threshold (0: from the residuals)",
     "align.robust.outlier_sigmas": "Outlier rule: robust σ beyond which a frame is dropped",
     "align.robust.min_outlier_threshold_m": "Outlier rule: never drop a frame with a residual "
-                                            "below",
+    "below",
     "align.crs": "Output CRS (empty: the UTM zone or a metric cloud's own)",
     "raster.cell_size_m": "Raster cell size",
     "raster.height_normalized": "Cloud heights are already above ground",
@@ -69,7 +69,7 @@ WORDING = {
     "segmentation.prominence.ratio": "Prominence: merge a top whose dip is below this share",
     "segmentation.prominence.min_prominence_m": "Prominence: merge a top whose dip is below",
     "segmentation.prominence.min_crown_radius_ratio": "Prominence: merge a crown smaller than "
-                                                      "this radius share",
+    "this radius share",
     "segmentation.prominence.slope": "Prominence: treetop window growth (m per m)",
     "segmentation.prominence.intercept_m": "Prominence: treetop window at zero height",
     "segmentation.prominence.max_radius_m": "Prominence: largest treetop window radius",
@@ -148,6 +148,7 @@ WORDING = {
 }
 """Wording of the engine's configuration keys; a key missing here is named after itself."""
 
+
 @dataclass(frozen=True)
 class ConfigParameter:
     """One engine configuration key offered as a Processing parameter."""
@@ -176,8 +177,7 @@ class ConfigParameter:
         return self.key == "crs" and isinstance(self.default, str)
 
     def description(self) -> str:
-        text = WORDING.get(self.dotted, self.key.replace("_", " ").replace(".", ": ")
-                           .capitalize())
+        text = WORDING.get(self.dotted, self.key.replace("_", " ").replace(".", ": ").capitalize())
         unit = next((unit for suffix, unit in UNITS.items() if self.key.endswith(suffix)), None)
         if unit and text.endswith(")"):  # "Overlap (0: none)" -> "Overlap (m; 0: none)"
             head, _, aside = text[:-1].rpartition(" (")
@@ -188,22 +188,30 @@ class ConfigParameter:
         """The Processing parameter; `advanced` ones sit in the dialog's Advanced section."""
         name, text, default = self.name, self.description(), self.default
         if self.is_crs:
-            param = QgsProcessingParameterCrs(name, text, defaultValue=default or None,
-                                              optional=True)
+            param = QgsProcessingParameterCrs(
+                name, text, defaultValue=default or None, optional=True
+            )
         elif self.choices:
-            param = QgsProcessingParameterEnum(name, text, list(self.labels or self.choices),
-                                               defaultValue=self.choices.index(default))
+            param = QgsProcessingParameterEnum(
+                name,
+                text,
+                list(self.labels or self.choices),
+                defaultValue=self.choices.index(default),
+            )
         elif isinstance(default, bool):
             param = QgsProcessingParameterBoolean(name, text, defaultValue=default)
         elif isinstance(default, int):
-            param = QgsProcessingParameterNumber(name, text, QgsProcessingParameterNumber.Integer,
-                                                 defaultValue=default)
+            param = QgsProcessingParameterNumber(
+                name, text, QgsProcessingParameterNumber.Integer, defaultValue=default
+            )
         elif isinstance(default, float):
-            param = QgsProcessingParameterNumber(name, text, QgsProcessingParameterNumber.Double,
-                                                 defaultValue=default)
+            param = QgsProcessingParameterNumber(
+                name, text, QgsProcessingParameterNumber.Double, defaultValue=default
+            )
         else:
-            param = QgsProcessingParameterString(name, text, defaultValue=str(default),
-                                                 optional=True)
+            param = QgsProcessingParameterString(
+                name, text, defaultValue=str(default), optional=True
+            )
         if advanced:
             param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
         param.setHelp(self.doc)
@@ -230,8 +238,9 @@ def crs_argument(crs: QgsCoordinateReferenceSystem) -> str:
     return (crs.authid() or crs.toWkt()) if crs.isValid() else ""
 
 
-def config_parameters(engine_config: dict[str, Any], selection: tuple[str, ...],
-                      excluded: tuple[str, ...] = ()) -> list[ConfigParameter]:
+def config_parameters(
+    engine_config: dict[str, Any], selection: tuple[str, ...], excluded: tuple[str, ...] = ()
+) -> list[ConfigParameter]:
     """The scalar keys of the engine's configuration (`engine.engine_config`) that
     `selection` names, in its order: an entry is a section (its keys in the engine's order)
     or one "section.key"; a key named twice comes where it is first named. `excluded` keys
@@ -241,29 +250,44 @@ def config_parameters(engine_config: dict[str, Any], selection: tuple[str, ...],
         section, _, only = entry.partition(".")
         for key, described in engine_config.get(section, {}).items():
             default, dotted = described["value"], f"{section}.{key}"
-            if ((only and key != only) or dotted in found or dotted in excluded
-                    or not isinstance(default, bool | int | float | str)):
+            if (
+                (only and key != only)
+                or dotted in found
+                or dotted in excluded
+                or not isinstance(default, bool | int | float | str)
+            ):
                 continue
             choices, labels = described.get("choices"), described.get("labels") or {}
             found[dotted] = ConfigParameter(
-                section, key, default, tuple(choices) if choices else None,
+                section,
+                key,
+                default,
+                tuple(choices) if choices else None,
                 described.get("doc", ""),
-                tuple(labels.get(choice, choice) for choice in choices) if choices else None)
+                tuple(labels.get(choice, choice) for choice in choices) if choices else None,
+            )
     return list(found.values())
 
 
-def preset_and_file_parameters(with_preset: bool = True
-                               ) -> list[QgsProcessingParameterDefinition]:
+def preset_and_file_parameters(with_preset: bool = True) -> list[QgsProcessingParameterDefinition]:
     """The preset (advanced: left at its default, the dialog shows ForestFuel's settings)
     and a configuration file (advanced)."""
     preset = QgsProcessingParameterEnum(
-        PRESET, "Preset (parameters left at their defaults follow it)",
-        list(PRESET_LABELS), defaultValue=0)
-    preset.setHelp("default: ForestFuel's settings, each difference from the paper measured; "
-                   "paper: the published method exactly.")
+        PRESET,
+        "Preset (parameters left at their defaults follow it)",
+        list(PRESET_LABELS),
+        defaultValue=0,
+    )
+    preset.setHelp(
+        "default: ForestFuel's settings, each difference from the paper measured; "
+        "paper: the published method exactly."
+    )
     config_file = QgsProcessingParameterFile(
-        CONFIG_FILE, "Configuration file (TOML, from `forestfuel config --dump`)",
-        extension="toml", optional=True)
+        CONFIG_FILE,
+        "Configuration file (TOML, from `forestfuel config --dump`)",
+        extension="toml",
+        optional=True,
+    )
     config_file.setFlags(config_file.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
     return [preset, config_file] if with_preset else [config_file]
 
@@ -274,8 +298,11 @@ def toml_text(document: dict[str, Any], table: str = "") -> str:
 
     QGIS's Python has no TOML writer, and the engine's configuration needs nothing more.
     """
-    lines = [f"{key} = {_toml_value(value)}" for key, value in document.items()
-             if not isinstance(value, dict)]
+    lines = [
+        f"{key} = {_toml_value(value)}"
+        for key, value in document.items()
+        if not isinstance(value, dict)
+    ]
     text = "\n".join(lines) + "\n" if lines else ""
     for key, value in document.items():
         if isinstance(value, dict):

@@ -36,9 +36,16 @@ class ForestFuelProvider(QgsProcessingProvider):
 
     def load(self) -> bool:
         ProcessingConfig.settingIcons[self.name()] = self.icon()
-        ProcessingConfig.addSetting(Setting(
-            self.name(), ENGINE_SETTING, "Engine executable (the `forestfuel` command)", "",
-            valuetype=Setting.FILE, placeholder="found automatically"))
+        ProcessingConfig.addSetting(
+            Setting(
+                self.name(),
+                ENGINE_SETTING,
+                "Engine executable (the `forestfuel` command)",
+                "",
+                valuetype=Setting.FILE,
+                placeholder="found automatically",
+            )
+        )
         ProcessingConfig.readSettings()
         self.refreshAlgorithms()
         return True
@@ -54,8 +61,7 @@ class ForestFuelProvider(QgsProcessingProvider):
             command = engine_command()
             config = engine_config(command)
             self._warning = ""
-            QgsMessageLog.logMessage(f"ForestFuel engine: {' '.join(command)}", LOG_TAG,
-                                     Qgis.Info)
+            QgsMessageLog.logMessage(f"ForestFuel engine: {' '.join(command)}", LOG_TAG, Qgis.Info)
         except EngineError as exc:
             self._warning = str(exc)
             QgsMessageLog.logMessage(self._warning, LOG_TAG, Qgis.Warning)

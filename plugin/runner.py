@@ -72,8 +72,12 @@ class StageProgress:
         return self.percent, new_stage
 
 
-def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
-               progress: StageProgress | None = None) -> list[str]:
+def run_engine(
+    command: list[str],
+    arguments: list[str],
+    feedback: Feedback,
+    progress: StageProgress | None = None,
+) -> list[str]:
     """Run `command --progress jsonl arguments...` and return what it printed on stdout.
 
     Progress lines on stderr go to `feedback` (through `progress`, which may span several
@@ -82,22 +86,34 @@ def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
     and `EngineError` with the engine's message on failure.
     """
     if shutil.which(command[0]) is None:
-        raise EngineNotFoundError(f"The ForestFuel engine {command[0]} does not exist or "
-                                  "cannot be run. " + INSTALL_HINT)
+        raise EngineNotFoundError(
+            f"The ForestFuel engine {command[0]} does not exist or cannot be run. " + INSTALL_HINT
+        )
     argv = [*command, "--progress", "jsonl", *arguments]
     feedback.pushCommandInfo(shlex.join(argv))
     try:
-        child = subprocess.Popen(_stopped_with_parent(argv), stdin=subprocess.DEVNULL,
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                 encoding="utf-8", errors="replace", env=engine_environment(),
-                                 bufsize=1, creationflags=subprocess_flags())
+        child = subprocess.Popen(
+            _stopped_with_parent(argv),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            encoding="utf-8",
+            errors="replace",
+            env=engine_environment(),
+            bufsize=1,
+            creationflags=subprocess_flags(),
+        )
     except OSError as exc:
-        raise EngineNotFoundError(f"Cannot run the ForestFuel engine {command[0]}: {exc}. "
-                             + INSTALL_HINT) from exc
+        raise EngineNotFoundError(
+            f"Cannot run the ForestFuel engine {command[0]}: {exc}. " + INSTALL_HINT
+        ) from exc
 
     lines: queue.Queue[tuple[str, str | None]] = queue.Queue()
-    readers = [threading.Thread(target=_read_lines, args=(name, stream, lines), daemon=True)
-               for name, stream in (("stdout", child.stdout), ("stderr", child.stderr))]
+    readers = [
+        threading.Thread(target=_read_lines, args=(name, stream, lines), daemon=True)
+        for name, stream in (("stdout", child.stdout), ("stderr", child.stderr))
+    ]
     for reader in readers:
         reader.start()
 
@@ -125,8 +141,9 @@ def run_engine(command: list[str], arguments: list[str], feedback: Feedback,
             _relay(line.rstrip("\n"), feedback, progress, stderr_tail)
     returncode = child.wait()
     if canceled or feedback.isCanceled():
-        raise EngineCanceledError("Canceled: the ForestFuel engine was stopped and no output "
-                             "was written.")
+        raise EngineCanceledError(
+            "Canceled: the ForestFuel engine was stopped and no output was written."
+        )
     if returncode != 0:
         raise EngineError(engine_message(list(stderr_tail), returncode))
     return stdout

@@ -55,7 +55,8 @@ def stretch_ramp(layer: QgsRasterLayer) -> None:
     if not isinstance(renderer, QgsSingleBandPseudoColorRenderer):
         return
     stats = layer.dataProvider().bandStatistics(
-        renderer.band(), QgsRasterBandStats.Min | QgsRasterBandStats.Max)
+        renderer.band(), QgsRasterBandStats.Min | QgsRasterBandStats.Max
+    )
     low, high = stats.minimumValue, stats.maximumValue
     if not low < high:
         return  # empty or constant: keep the style's own range
@@ -67,8 +68,9 @@ def stretch_ramp(layer: QgsRasterLayer) -> None:
     items = []
     for item in shader.colorRampItemList():
         value = low + (item.value - old_low) * scale
-        items.append(QgsColorRampShader.ColorRampItem(value, item.color,
-                                                      f"{value:.{precision}f}{suffix}"))
+        items.append(
+            QgsColorRampShader.ColorRampItem(value, item.color, f"{value:.{precision}f}{suffix}")
+        )
     shader.setColorRampItemList(items)
     shader.setMinimumValue(low)
     shader.setMaximumValue(high)
@@ -83,8 +85,14 @@ def classify(layer: QgsVectorLayer) -> None:
     renderer = layer.renderer()
     if not isinstance(renderer, QgsGraduatedSymbolRenderer):
         return
-    unit = next((unit for suffix, unit in UNIT_SUFFIXES.items()
-                 if renderer.classAttribute().endswith(suffix)), "")
+    unit = next(
+        (
+            unit
+            for suffix, unit in UNIT_SUFFIXES.items()
+            if renderer.classAttribute().endswith(suffix)
+        ),
+        "",
+    )
     method = renderer.classificationMethod()
     method.setLabelFormat(f"%1 – %2{unit}")
     method.setLabelPrecision(1)

@@ -22,12 +22,22 @@ from forestfuel_core.config import describe_config, preset  # noqa: E402
 
 METHOD_MD = ROOT / "docs" / "method.md"
 HEADING = "\n## Constants\n"
-UNITS = {"_m": "m", "_m2": "m2", "_deg": "deg", "_px": "px", "_s": "s", "_kg": "kg",
-         "_per_m2": "1/m2", "_t": "t"}
-INTRO = ("Every key of the configuration with its unit and default; where the paper preset "
-         "differs, its value is in brackets. [Presets](#presets) says why. This section is "
-         "written by `scripts/constants_table.py` from the engine's own descriptions "
-         "(`forestfuel config --describe`).\n")
+UNITS = {
+    "_m": "m",
+    "_m2": "m2",
+    "_deg": "deg",
+    "_px": "px",
+    "_s": "s",
+    "_kg": "kg",
+    "_per_m2": "1/m2",
+    "_t": "t",
+}
+INTRO = (
+    "Every key of the configuration with its unit and default; where the paper preset "
+    "differs, its value is in brackets. [Presets](#presets) says why. This section is "
+    "written by `scripts/constants_table.py` from the engine's own descriptions "
+    "(`forestfuel config --describe`).\n"
+)
 
 
 def _unit(key: str) -> str:

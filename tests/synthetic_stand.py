@@ -74,8 +74,12 @@ class Stand:
     def terrain(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Ground height at map coordinates."""
         u, v = np.asarray(x) - ORIGIN_E, np.asarray(y) - ORIGIN_N
-        return (GROUND_M + self.slope[0] * u + self.slope[1] * v
-                + self.undulation_m * np.sin(u / 60.0) * np.cos(v / 80.0))
+        return (
+            GROUND_M
+            + self.slope[0] * u
+            + self.slope[1] * v
+            + self.undulation_m * np.sin(u / 60.0) * np.cos(v / 80.0)
+        )
 
     def surface(self, x: np.ndarray, y: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
         """Height of the top surface (the highest crown, else the ground) at map
@@ -110,8 +114,7 @@ class Stand:
         """Height of the top surface above the ground (0 in gaps)."""
         return self.surface(x, y) - self.terrain(x, y)
 
-    def crown_elevation(self, tree: np.ndarray, dx_m: np.ndarray, dy_m: np.ndarray
-                        ) -> np.ndarray:
+    def crown_elevation(self, tree: np.ndarray, dx_m: np.ndarray, dy_m: np.ndarray) -> np.ndarray:
         """Height of the crowns of `tree` at offsets (dx_m, dy_m) from their stems (-inf
         outside the crown)."""
         h, r = self.height_m[tree], self.crown_radius_m[tree]
@@ -123,8 +126,9 @@ class Stand:
         if self.bumps.size:
             for k in range(self.bumps.shape[1]):
                 bx, by, amplitude, width = (self.bumps[tree, k, i] for i in range(4))
-                cap = cap + amplitude * np.exp(-((dx_m - bx) ** 2 + (dy_m - by) ** 2)
-                                               / (2 * width**2))
+                cap = cap + amplitude * np.exp(
+                    -((dx_m - bx) ** 2 + (dy_m - by) ** 2) / (2 * width**2)
+                )
         crown = np.where(self.conifer[tree], cone, cap)
         return np.where(d <= 1, self.stem_ground_m[tree] + crown, -np.inf)
 
@@ -196,8 +200,9 @@ class _CrownLookup:
         # with a k-th candidate crown are a prefix
         order = np.argsort(-self.count[bucket], kind="stable")
         x, y, bucket = x[order], y[order], bucket[order]
-        with_more = np.searchsorted(-self.count[bucket], -np.arange(self.table.shape[1]),
-                                    side="left")
+        with_more = np.searchsorted(
+            -self.count[bucket], -np.arange(self.table.shape[1]), side="left"
+        )
         height = self.stand.terrain(x, y)
         for slot, end in enumerate(with_more):
             tree = self.table[bucket[:end], slot]
@@ -208,12 +213,19 @@ class _CrownLookup:
         return out
 
 
-def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
-               height_range_m: tuple[float, float] = (8.0, 30.0),
-               conifer_fraction: float = 0.5, slope: tuple[float, float] = (0.15, -0.08),
-               undulation_m: float = 1.5, crown_spacing: float = 0.8,
-               broadleaf_radius_m: tuple[float, float] | None = None, bumps: int = 0,
-               flatness: float = 2.0, seed: int = 0) -> Stand:
+def make_stand(
+    size_m: float = 100.0,
+    density_per_ha: float = 250.0,
+    height_range_m: tuple[float, float] = (8.0, 30.0),
+    conifer_fraction: float = 0.5,
+    slope: tuple[float, float] = (0.15, -0.08),
+    undulation_m: float = 1.5,
+    crown_spacing: float = 0.8,
+    broadleaf_radius_m: tuple[float, float] | None = None,
+    bumps: int = 0,
+    flatness: float = 2.0,
+    seed: int = 0,
+) -> Stand:
     """A square stand of side `size_m` with about `density_per_ha` trees, heights uniform in
     `height_range_m`, crown radii 0.12-0.18 x height (conifers) or 0.2-0.28 x (broadleaf;
     uniform in `broadleaf_radius_m` metres when given). Broadleaf crowns get `bumps`
@@ -237,8 +249,11 @@ def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
         conifer = rng.random(n) < conifer_fraction
         height = rng.uniform(*height_range_m, n)
         narrow = height * rng.uniform(0.12, 0.18, n)  # drawn first, as stands always were
-        broad = (rng.uniform(*broadleaf_radius_m, n) if broadleaf_radius_m
-                 else height * rng.uniform(0.2, 0.28, n))
+        broad = (
+            rng.uniform(*broadleaf_radius_m, n)
+            if broadleaf_radius_m
+            else height * rng.uniform(0.2, 0.28, n)
+        )
         radius = np.where(conifer, narrow, broad)
         batch = np.c_[rng.uniform(2.0, size_m - 2.0, (n, 2)), height, radius, conifer]
         if len(kept):
@@ -252,11 +267,21 @@ def make_stand(size_m: float = 100.0, density_per_ha: float = 250.0,
         keep = np.zeros(len(batch), dtype=bool)
         for b in range(len(batch)):
             keep[b] = not any(keep[a] for a in earlier[b])
-        kept = np.vstack([kept, batch[keep][:target - len(kept)]])
+        kept = np.vstack([kept, batch[keep][: target - len(kept)]])
     x, y, height, radius, conifer = kept.T
     species = np.where(conifer > 0, "conifer", "broadleaf").astype(object)
-    return Stand(float(size_m), ORIGIN_E + x, ORIGIN_N + y, height, radius, species,
-                 tuple(slope), float(undulation_m), _bumps(radius, bumps, seed), flatness)
+    return Stand(
+        float(size_m),
+        ORIGIN_E + x,
+        ORIGIN_N + y,
+        height,
+        radius,
+        species,
+        tuple(slope),
+        float(undulation_m),
+        _bumps(radius, bumps, seed),
+        flatness,
+    )
 
 
 def _bumps(radius_m: np.ndarray, count: int, seed: int) -> np.ndarray:
@@ -269,17 +294,30 @@ def _bumps(radius_m: np.ndarray, count: int, seed: int) -> np.ndarray:
     r = radius_m[:, None]
     angle = rng.uniform(0, 2 * np.pi, shape)
     reach = rng.uniform(0.2, 0.75, shape) * r
-    return np.stack([reach * np.cos(angle), reach * np.sin(angle), rng.uniform(0.3, 1.5, shape),
-                     rng.uniform(0.15, 0.3, shape) * r], axis=-1)
+    return np.stack(
+        [
+            reach * np.cos(angle),
+            reach * np.sin(angle),
+            rng.uniform(0.3, 1.5, shape),
+            rng.uniform(0.15, 0.3, shape) * r,
+        ],
+        axis=-1,
+    )
 
 
 FORESTS = {
     "open": {},
     "closed": {"density_per_ha": 450.0, "crown_spacing": 0.5},
-    "broadleaf": {"density_per_ha": 130.0, "height_range_m": (12.0, 28.0),
-                  "conifer_fraction": 0.1, "crown_spacing": 0.55,
-                  "broadleaf_radius_m": (4.0, 10.0), "bumps": 4, "flatness": 4.0,
-                  "slope": (0.2, 0.1)},
+    "broadleaf": {
+        "density_per_ha": 130.0,
+        "height_range_m": (12.0, 28.0),
+        "conifer_fraction": 0.1,
+        "crown_spacing": 0.55,
+        "broadleaf_radius_m": (4.0, 10.0),
+        "bumps": 4,
+        "flatness": 4.0,
+        "slope": (0.2, 0.1),
+    },
 }
 """Stand kinds: an open mixed stand (crowns touch at their edges); a closed mixed canopy
 (crowns overlap); a closed, mostly broadleaf stand on a slope with broad (8-20 m) flat-topped
@@ -304,8 +342,9 @@ def _close_pairs(a: cKDTree, b: cKDTree | None, reach: float) -> tuple[np.ndarra
     return pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
 
 
-def _clash(a: np.ndarray, b: np.ndarray, i: np.ndarray, j: np.ndarray,
-           crown_spacing: float) -> np.ndarray:
+def _clash(
+    a: np.ndarray, b: np.ndarray, i: np.ndarray, j: np.ndarray, crown_spacing: float
+) -> np.ndarray:
     """Whether trees a[i] and b[j] stand too close (the dart throwing rule)."""
     gap = np.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1])
     ri, rj = a[i, 3], b[j, 3]
@@ -343,17 +382,21 @@ class StandCHM:
         return float(np.count_nonzero(self.true_chm >= 2.0) * self.cell_size_m**2)
 
 
-def photogrammetric_chm(stand: Stand, cell_size_m: float = 0.25, noise_m: float = 0.15,
-                        blur_m: float = 0.1, hole_fraction: float = 0.02,
-                        seed: int = 1) -> StandCHM:
+def photogrammetric_chm(
+    stand: Stand,
+    cell_size_m: float = 0.25,
+    noise_m: float = 0.15,
+    blur_m: float = 0.1,
+    hole_fraction: float = 0.02,
+    seed: int = 1,
+) -> StandCHM:
     """The stand's CHM on a grid of `cell_size_m` covering it: the top surface at the cell
     centres, blurred (Gaussian, `blur_m`) as image matching blurs it, with Gaussian height
     noise of `noise_m`, minus the terrain; `hole_fraction` of the cells empty (NaN), in
     small clusters."""
     rng = np.random.default_rng(seed)
     n_cells = int(round(stand.size_m / cell_size_m))
-    grid = GridSpec(ORIGIN_E, ORIGIN_N + n_cells * cell_size_m, cell_size_m, n_cells, n_cells,
-                    CRS)
+    grid = GridSpec(ORIGIN_E, ORIGIN_N + n_cells * cell_size_m, cell_size_m, n_cells, n_cells, CRS)
     x, y = grid.cell_centers(*np.indices(grid.shape))
     terrain = stand.terrain(x, y)
     surface = stand.surface_on(grid)
@@ -368,10 +411,17 @@ def photogrammetric_chm(stand: Stand, cell_size_m: float = 0.25, noise_m: float 
     return StandCHM(stand, grid, chm, true_chm, stand.visible())
 
 
-def sample_points(stand: Stand, points_per_m2: float, noise_m: float = 0.05,
-                  ground_fraction: float = 0.0, holes: int = 0, hole_radius_m: float = 1.0,
-                  seed: int = 1, shuffle: bool = True,
-                  rows_m: tuple[float, float] | None = None) -> np.ndarray:
+def sample_points(
+    stand: Stand,
+    points_per_m2: float,
+    noise_m: float = 0.05,
+    ground_fraction: float = 0.0,
+    holes: int = 0,
+    hole_radius_m: float = 1.0,
+    seed: int = 1,
+    shuffle: bool = True,
+    rows_m: tuple[float, float] | None = None,
+) -> np.ndarray:
     """(n, 3) float64 points on the stand's top surface, uniform over the stand.
 
     `ground_fraction` of the points are returned from the ground instead (LiDAR
@@ -404,8 +454,15 @@ def sample_points(stand: Stand, points_per_m2: float, noise_m: float = 0.05,
     return xyz
 
 
-def write_stand_laz(path, stand: Stand, points_per_m2: float, strip_m: float = 50.0,
-                    seed: int = 1, height_normalized: bool = False, **options) -> int:
+def write_stand_laz(
+    path,
+    stand: Stand,
+    points_per_m2: float,
+    strip_m: float = 50.0,
+    seed: int = 1,
+    height_normalized: bool = False,
+    **options,
+) -> int:
     """Stream the stand into a LAZ file strip by strip (scan order, memory bounded by one
     strip) in the stand's CRS; `height_normalized`: z is height above the stand's terrain.
     Returns the number of points."""
@@ -420,8 +477,14 @@ def write_stand_laz(path, stand: Stand, points_per_m2: float, strip_m: float = 5
         south = 0.0
         while south < stand.size_m:
             north = min(south + strip_m, stand.size_m)
-            xyz = sample_points(stand, points_per_m2, seed=seed + int(south), shuffle=False,
-                                rows_m=(south, north), **options)
+            xyz = sample_points(
+                stand,
+                points_per_m2,
+                seed=seed + int(south),
+                shuffle=False,
+                rows_m=(south, north),
+                **options,
+            )
             if height_normalized:
                 xyz[:, 2] -= stand.terrain(xyz[:, 0], xyz[:, 1])
             points = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=header)
@@ -434,7 +497,9 @@ def write_stand_laz(path, stand: Stand, points_per_m2: float, strip_m: float = 5
 
 def chunked(xyz: np.ndarray, chunk_points: int = 1_000_000):
     """A ChunkSource over an in-memory array."""
+
     def chunks():
         for start in range(0, len(xyz), chunk_points):
-            yield xyz[start:start + chunk_points]
+            yield xyz[start : start + chunk_points]
+
     return chunks

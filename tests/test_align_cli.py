@@ -29,45 +29,54 @@ N_FRAMES = 60
 def true_utm(enu, lat0, lon0, h0, epsg):
     """ENU -> ECEF with the textbook rotation, then ECEF -> WGS84 -> UTM with pyproj."""
     lat, lon = math.radians(lat0), math.radians(lon0)
-    m0 = np.array([[-math.sin(lon), math.cos(lon), 0.0],
-                   [-math.sin(lat) * math.cos(lon), -math.sin(lat) * math.sin(lon),
-                    math.cos(lat)],
-                   [math.cos(lat) * math.cos(lon), math.cos(lat) * math.sin(lon),
-                    math.sin(lat)]])
+    m0 = np.array(
+        [
+            [-math.sin(lon), math.cos(lon), 0.0],
+            [-math.sin(lat) * math.cos(lon), -math.sin(lat) * math.sin(lon), math.cos(lat)],
+            [math.cos(lat) * math.cos(lon), math.cos(lat) * math.sin(lon), math.sin(lat)],
+        ]
+    )
     to_ecef = pyproj.Transformer.from_crs("EPSG:4979", "EPSG:4978", always_xy=True)
     origin = np.array(to_ecef.transform(lon0, lat0, h0))
     ecef = origin + enu @ m0
     lon_p, lat_p, h_p = to_ecef.transform(*ecef.T, direction="INVERSE")
-    x, y = pyproj.Transformer.from_crs("EPSG:4326", f"EPSG:{epsg}",
-                                       always_xy=True).transform(lon_p, lat_p)
+    x, y = pyproj.Transformer.from_crs("EPSG:4326", f"EPSG:{epsg}", always_xy=True).transform(
+        lon_p, lat_p
+    )
     return np.column_stack([x, y, h_p])
 
 
 class Scene:
     """A GES orbit, known ENU points, and a reconstruction of both in a random Sim3 frame."""
 
-    def __init__(self, tmp_path, lat, lon, *, scale, seed, outlier_fraction=0.1,
-                 noise_m=0.3):
+    def __init__(self, tmp_path, lat, lon, *, scale, seed, outlier_fraction=0.1, noise_m=0.3):
         rng = np.random.default_rng(seed)
         self.lat, self.lon, self.h0 = lat, lon, 420.0
         self.frame = LocalFrame(lat, lon, self.h0)
         c2w = orbit_c2w(N_FRAMES, RADIUS_M, 160.0)
-        self.track = write_tracking_json(tmp_path / "Forest.json", c2w, self.frame,
-                                         width=1920, height=1080, name="Forest")
+        self.track = write_tracking_json(
+            tmp_path / "Forest.json", c2w, self.frame, width=1920, height=1080, name="Forest"
+        )
         # the ENU -> reconstruction-frame similarity a feed-forward model might produce
-        self.truth = Sim3(scale, Rotation.random(random_state=seed).as_matrix(),
-                          rng.normal(size=3) * 200.0)
+        self.truth = Sim3(
+            scale, Rotation.random(random_state=seed).as_matrix(), rng.normal(size=3) * 200.0
+        )
         to_recon = self.truth.inverse()
         poses = c2w.copy()
         poses[:, :3, 3] += rng.normal(size=(N_FRAMES, 3)) * noise_m
-        self.outliers = np.sort(rng.choice(N_FRAMES, int(outlier_fraction * N_FRAMES),
-                                           replace=False))
-        poses[self.outliers, :3, 3] += rng.uniform(0.1, 0.5, (len(self.outliers), 1)) * \
-            RADIUS_M * _unit(rng, len(self.outliers))
+        self.outliers = np.sort(
+            rng.choice(N_FRAMES, int(outlier_fraction * N_FRAMES), replace=False)
+        )
+        poses[self.outliers, :3, 3] += (
+            rng.uniform(0.1, 0.5, (len(self.outliers), 1))
+            * RADIUS_M
+            * _unit(rng, len(self.outliers))
+        )
         self.recon_c2w = to_recon.apply_to_poses(poses)
         # known points: ground and crowns inside the orbit, then unrelated clutter
-        self.known_enu = np.column_stack([rng.uniform(-250, 250, (400, 2)),
-                                          rng.uniform(-5, 35, 400)])
+        self.known_enu = np.column_stack(
+            [rng.uniform(-250, 250, (400, 2)), rng.uniform(-5, 35, 400)]
+        )
         clutter = rng.normal(size=(600, 3)) * [150, 150, 10]
         enu = np.vstack([self.known_enu, clutter])
         self.points = to_recon.apply(enu)
@@ -79,8 +88,9 @@ class Scene:
     def write_pilong(self, folder):
         (folder / "pcd").mkdir(parents=True)
         np.savetxt(folder / "camera_poses.txt", self.recon_c2w.reshape(-1, 16), fmt="%.17g")
-        cloud_io.write_ply(folder / "pcd" / "combined_pcd.ply",
-                           [CloudChunk(self.points, self.colors)])
+        cloud_io.write_ply(
+            folder / "pcd" / "combined_pcd.ply", [CloudChunk(self.points, self.colors)]
+        )
         return folder
 
     def write_colmap(self, folder, skip=()):
@@ -92,25 +102,41 @@ class Scene:
             r_w2c = pose[:3, :3].T
             t = -r_w2c @ pose[:3, 3]
             qx, qy, qz, qw = Rotation.from_matrix(r_w2c).as_quat()
-            lines += [f"{i + 1} {qw!r} {qx!r} {qy!r} {qz!r} {t[0]!r} {t[1]!r} {t[2]!r} 1 "
-                      f"Forest_{i:03d}.jpeg", ""]
+            lines += [
+                f"{i + 1} {qw!r} {qx!r} {qy!r} {qz!r} {t[0]!r} {t[1]!r} {t[2]!r} 1 "
+                f"Forest_{i:03d}.jpeg",
+                "",
+            ]
         (folder / "images.txt").write_text("\n".join(lines) + "\n")
-        rows = [f"{k} {p[0]!r} {p[1]!r} {p[2]!r} {c[0]} {c[1]} {c[2]} 0.4 1 2"
-                for k, (p, c) in enumerate(zip(self.points, self.colors, strict=True))]
+        rows = [
+            f"{k} {p[0]!r} {p[1]!r} {p[2]!r} {c[0]} {c[1]} {c[2]} 0.4 1 2"
+            for k, (p, c) in enumerate(zip(self.points, self.colors, strict=True))
+        ]
         (folder / "points3D.txt").write_text("\n".join(rows) + "\n")
         return folder
 
     def write_cloud_tum(self, cloud_path, stamps):
         if cloud_path.suffix == ".ply":
-            cloud_io.write_ply(cloud_path, [CloudChunk(self.points, self.colors)],
-                               xyz_dtype="float64")
+            cloud_io.write_ply(
+                cloud_path, [CloudChunk(self.points, self.colors)], xyz_dtype="float64"
+            )
         else:  # an arbitrary frame: no CRS
-            cloud_io.write_laz(cloud_path, [CloudChunk(self.points, self.colors)], None,
-                               scale_m=1e-6 / self.truth.scale)
-        rows = [[t, *pose[:3, 3], *Rotation.from_matrix(pose[:3, :3]).as_quat()]
-                for t, pose in zip(stamps, self.recon_c2w, strict=True)]
-        np.savetxt(cloud_path.with_suffix(".tum"), rows, fmt="%.17g",
-                   header="timestamp tx ty tz qx qy qz qw")
+            cloud_io.write_laz(
+                cloud_path,
+                [CloudChunk(self.points, self.colors)],
+                None,
+                scale_m=1e-6 / self.truth.scale,
+            )
+        rows = [
+            [t, *pose[:3, 3], *Rotation.from_matrix(pose[:3, :3]).as_quat()]
+            for t, pose in zip(stamps, self.recon_c2w, strict=True)
+        ]
+        np.savetxt(
+            cloud_path.with_suffix(".tum"),
+            rows,
+            fmt="%.17g",
+            header="timestamp tx ty tz qx qy qz qw",
+        )
         return cloud_path
 
 
@@ -210,8 +236,12 @@ def test_align_reads_every_format(tmp_path, fmt):
 def test_paper_preset_runs_plain_umeyama(tmp_path):
     scene = Scene(tmp_path, 46.55, 7.98, scale=0.5, seed=1, outlier_fraction=0.0)
     out = tmp_path / "out"
-    assert run_align(scene.track, scene.write_pilong(tmp_path / "r"), "--out", out,
-                     "--preset", "paper") == 0
+    assert (
+        run_align(
+            scene.track, scene.write_pilong(tmp_path / "r"), "--out", out, "--preset", "paper"
+        )
+        == 0
+    )
     report, _ = assert_recovered(scene, out, 32632)
     assert report["method"] == "umeyama" and report["rejected_frames"] == []
     assert report["parameters"]["estimator"] == "umeyama" and report["preset"] == "paper"
@@ -229,8 +259,22 @@ def test_output_is_deterministic_and_chunking_does_not_matter(tmp_path):
 def test_jsonl_progress(tmp_path, capsys):
     scene = Scene(tmp_path, 46.55, 7.98, scale=1.0, seed=4)
     recon = scene.write_pilong(tmp_path / "r")
-    assert main(["--progress", "jsonl", "align", str(scene.track), str(recon), "--out",
-                 str(tmp_path / "o"), "--chunk-points", "250"]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "jsonl",
+                "align",
+                str(scene.track),
+                str(recon),
+                "--out",
+                str(tmp_path / "o"),
+                "--chunk-points",
+                "250",
+            ]
+        )
+        == 0
+    )
     records = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
     fractions = [r["fraction"] for r in records if "fraction" in r]
     assert records[0]["stage"] == "align" and fractions[-1] == 1.0 and len(fractions) >= 4
@@ -258,24 +302,38 @@ def test_refuses_count_mismatch(tmp_path, capsys, scene):
     recon = scene.write_pilong(tmp_path / "r")
     lines = (recon / "camera_poses.txt").read_text().splitlines()
     (recon / "camera_poses.txt").write_text("\n".join(lines[:-2]) + "\n")
-    err = assert_refused(capsys, tmp_path, tmp_path / "out", [scene.track, recon],
-                         "frame count mismatch: the reconstruction has 58 camera poses, the "
-                         "GES track 60 frames")
+    err = assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [scene.track, recon],
+        "frame count mismatch: the reconstruction has 58 camera poses, the GES track 60 frames",
+    )
     assert "GES frames 58, 59 have no pose" in err and "camera_poses.txt" in err
 
 
 def test_refuses_nan_pose(tmp_path, capsys, scene):
     scene.recon_c2w[[3, 9], 0, 3] = np.nan
     recon = scene.write_pilong(tmp_path / "r")
-    assert_refused(capsys, tmp_path, tmp_path / "out", [scene.track, recon],
-                   "reconstructed camera centres of frames 3, 9 are NaN or infinite")
+    assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [scene.track, recon],
+        "reconstructed camera centres of frames 3, 9 are NaN or infinite",
+    )
 
 
 def test_refuses_coincident_centres(tmp_path, capsys, scene):
     scene.recon_c2w[:, :3, 3] = [1.0, 2.0, 3.0]
     recon = scene.write_pilong(tmp_path / "r")
-    assert_refused(capsys, tmp_path, tmp_path / "out", [scene.track, recon],
-                   "all 60 reconstructed camera centres coincide")
+    assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [scene.track, recon],
+        "all 60 reconstructed camera centres coincide",
+    )
 
 
 def test_refuses_fewer_than_three_frames(tmp_path, capsys):
@@ -284,10 +342,14 @@ def test_refuses_fewer_than_three_frames(tmp_path, capsys):
     track = write_tracking_json(tmp_path / "two.json", c2w, frame, width=640, height=360)
     (tmp_path / "r" / "pcd").mkdir(parents=True)
     np.savetxt(tmp_path / "r" / "camera_poses.txt", c2w.reshape(-1, 16))
-    cloud_io.write_ply(tmp_path / "r" / "pcd" / "combined_pcd.ply",
-                       [CloudChunk(np.ones((5, 3)))])
-    assert_refused(capsys, tmp_path, tmp_path / "out", [track, tmp_path / "r"],
-                   "needs at least 3 reconstructed camera centres, got 2")
+    cloud_io.write_ply(tmp_path / "r" / "pcd" / "combined_pcd.ply", [CloudChunk(np.ones((5, 3)))])
+    assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [track, tmp_path / "r"],
+        "needs at least 3 reconstructed camera centres, got 2",
+    )
 
 
 def test_refuses_collinear_flight(tmp_path, capsys):
@@ -299,49 +361,69 @@ def test_refuses_collinear_flight(tmp_path, capsys):
     track = write_tracking_json(tmp_path / "line.json", c2w, frame, width=640, height=360)
     (tmp_path / "r" / "pcd").mkdir(parents=True)
     np.savetxt(tmp_path / "r" / "camera_poses.txt", (c2w * [1, 1, 1, 1]).reshape(-1, 16))
-    cloud_io.write_ply(tmp_path / "r" / "pcd" / "combined_pcd.ply",
-                       [CloudChunk(np.ones((5, 3)))])
-    assert_refused(capsys, tmp_path, tmp_path / "out", [track, tmp_path / "r"],
-                   "camera centres are (nearly) collinear")
+    cloud_io.write_ply(tmp_path / "r" / "pcd" / "combined_pcd.ply", [CloudChunk(np.ones((5, 3)))])
+    assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [track, tmp_path / "r"],
+        "camera centres are (nearly) collinear",
+    )
 
 
 def test_refuses_empty_cloud(tmp_path, capsys, scene):
     recon = scene.write_pilong(tmp_path / "r")
     cloud_io.write_ply(recon / "pcd" / "combined_pcd.ply", [CloudChunk(np.zeros((0, 3)))])
-    assert_refused(capsys, tmp_path, tmp_path / "out", [scene.track, recon],
-                   "combined_pcd.ply: the cloud has no points")
+    assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [scene.track, recon],
+        "combined_pcd.ply: the cloud has no points",
+    )
 
 
 def test_refuses_all_nan_cloud_after_streaming(tmp_path, capsys, scene):
     scene.points[:] = np.nan
     recon = scene.write_pilong(tmp_path / "r")
-    assert_refused(capsys, tmp_path, tmp_path / "out", [scene.track, recon, "--ply",
-                                                        "--chunk-points", "100"],
-                   "combined_pcd.ply: the reconstruction has no finite points (all 1000")
+    assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [scene.track, recon, "--ply", "--chunk-points", "100"],
+        "combined_pcd.ply: the reconstruction has no finite points (all 1000",
+    )
 
 
 def test_refuses_missing_files(tmp_path, capsys, scene):
     recon = scene.write_pilong(tmp_path / "r")
     out = tmp_path / "out"
     assert_refused(capsys, tmp_path, out, [tmp_path / "nope.json", recon], "nope.json")
-    assert_refused(capsys, tmp_path, out, [scene.track, tmp_path / "nothing"],
-                   "nothing: reconstruction not found")
+    assert_refused(
+        capsys,
+        tmp_path,
+        out,
+        [scene.track, tmp_path / "nothing"],
+        "nothing: reconstruction not found",
+    )
     (recon / "pcd" / "combined_pcd.ply").unlink()
-    assert_refused(capsys, tmp_path, out, [scene.track, recon],
-                   "missing pcd/combined_pcd.ply")
+    assert_refused(capsys, tmp_path, out, [scene.track, recon], "missing pcd/combined_pcd.ply")
     cloud = scene.write_cloud_tum(tmp_path / "c.ply", np.arange(N_FRAMES))
     cloud.with_suffix(".tum").unlink()
-    assert_refused(capsys, tmp_path, out, [scene.track, cloud],
-                   "no trajectory beside the cloud")
+    assert_refused(capsys, tmp_path, out, [scene.track, cloud], "no trajectory beside the cloud")
 
 
 def test_refuses_frames_that_match_nothing(tmp_path, capsys, scene):
     recon = scene.write_colmap(tmp_path / "colmap")
     text = (recon / "images.txt").read_text().replace("Forest_007.jpeg", "Forest_099.jpeg")
     (recon / "images.txt").write_text(text.replace("Forest_011.jpeg", "sky.jpeg"))
-    assert_refused(capsys, tmp_path, tmp_path / "out", [scene.track, recon],
-                   "reconstruction frames Forest_099.jpeg, sky.jpeg match no frame of the "
-                   "GES track")
+    assert_refused(
+        capsys,
+        tmp_path,
+        tmp_path / "out",
+        [scene.track, recon],
+        "reconstruction frames Forest_099.jpeg, sky.jpeg match no frame of the GES track",
+    )
 
 
 def test_existing_output_folder_is_left_untouched_on_error(tmp_path, capsys, scene):

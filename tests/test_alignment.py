@@ -22,8 +22,11 @@ def orbit_centres(n=80, radius=300.0, seed=0):
 
 def random_sim3(rng, scale=None):
     scale = float(np.exp(rng.uniform(np.log(0.01), np.log(100.0)))) if scale is None else scale
-    return Sim3(scale, Rotation.random(random_state=rng.integers(1 << 30)).as_matrix(),
-                rng.normal(size=3) * 100.0)
+    return Sim3(
+        scale,
+        Rotation.random(random_state=rng.integers(1 << 30)).as_matrix(),
+        rng.normal(size=3) * 100.0,
+    )
 
 
 def reconstructed(gt, truth, rng, noise_m=0.3, outlier_fraction=0.1):
@@ -84,8 +87,7 @@ def test_plain_umeyama_is_what_the_paper_preset_runs_and_outliers_bias_it():
     robust_err = abs(robust.sim3.scale / truth.scale - 1)
     assert plain_err > 10 * robust_err
     clean, _ = reconstructed(gt, truth, rng, outlier_fraction=0.0)
-    assert abs(estimate_sim3(clean, gt, preset("paper").align).sim3.scale / truth.scale
-               - 1) < 1e-3
+    assert abs(estimate_sim3(clean, gt, preset("paper").align).sim3.scale / truth.scale - 1) < 1e-3
 
 
 def test_robust_fit_survives_thirty_percent_outliers():
@@ -123,8 +125,9 @@ def test_fixed_threshold_and_too_small_threshold():
     fixed = estimate_sim3(recon, gt, robust(outlier_threshold_m=5.0))
     assert fixed.threshold_m == 5.0
     assert list(fixed.rejected_frames) == [str(i) for i in outliers]
-    with pytest.raises(DegenerateInputError,
-                       match=r"of 80 frames are farther than 0\.01 m from the aligned track"):
+    with pytest.raises(
+        DegenerateInputError, match=r"of 80 frames are farther than 0\.01 m from the aligned track"
+    ):
         estimate_sim3(recon, gt, robust(outlier_threshold_m=0.01))
 
 
@@ -135,8 +138,16 @@ def test_result_is_deterministic_and_json_ready():
     a, b = estimate_sim3(recon, gt), estimate_sim3(recon, gt)
     assert a.to_dict() == b.to_dict()
     record = json.loads(json.dumps(a.to_dict()))
-    assert set(record) >= {"scale", "rotation", "translation", "rmse_m", "residuals_m",
-                           "rejected_frames", "method", "frame_count"}
+    assert set(record) >= {
+        "scale",
+        "rotation",
+        "translation",
+        "rmse_m",
+        "residuals_m",
+        "rejected_frames",
+        "method",
+        "frame_count",
+    }
     assert len(record["residuals_m"]) == 2000 and len(record["rotation"]) == 3
 
 
@@ -147,8 +158,9 @@ def test_named_frames_appear_in_the_result():
     names = [f"Forest_{i:03d}.jpeg" for i in range(30)]
     result = estimate_sim3(recon, gt, frame_names=names)
     assert result.frame_names == tuple(names)
-    assert result.rejected_frames == tuple(n for n, keep in zip(names, result.inliers,
-                                                                strict=True) if not keep)
+    assert result.rejected_frames == tuple(
+        n for n, keep in zip(names, result.inliers, strict=True) if not keep
+    )
     assert {names[i] for i in outliers} <= set(result.rejected_frames)
 
 
@@ -156,8 +168,9 @@ def test_named_frames_appear_in_the_result():
 
 
 def test_fewer_than_three_frames():
-    with pytest.raises(DegenerateInputError,
-                       match="needs at least 3 reconstructed camera centres, got 2"):
+    with pytest.raises(
+        DegenerateInputError, match="needs at least 3 reconstructed camera centres, got 2"
+    ):
         estimate_sim3(np.eye(3)[:2], np.eye(3)[:2])
 
 
@@ -165,8 +178,10 @@ def test_nan_centre_names_the_frame():
     gt = orbit_centres(10)
     recon = gt.copy()
     recon[[4, 7], 1] = [np.nan, np.inf]
-    with pytest.raises(DegenerateInputError,
-                       match="reconstructed camera centres of frames f4, f7 are NaN or infinite"):
+    with pytest.raises(
+        DegenerateInputError,
+        match="reconstructed camera centres of frames f4, f7 are NaN or infinite",
+    ):
         estimate_sim3(recon, gt, frame_names=[f"f{i}" for i in range(10)])
     with pytest.raises(DegenerateInputError, match="GES camera centres of frames 4, 7"):
         estimate_sim3(gt, recon)
@@ -183,23 +198,26 @@ def test_coincident_centres():
 def test_collinear_centres_even_with_noise():
     rng = np.random.default_rng(0)
     line = np.outer(np.linspace(-500, 500, 40), [0.6, 0.8, 0.0]) + rng.normal(size=(40, 3)) * 0.5
-    with pytest.raises(DegenerateInputError,
-                       match=r"GES camera centres are \(nearly\) collinear.*fly an orbit"):
+    with pytest.raises(
+        DegenerateInputError, match=r"GES camera centres are \(nearly\) collinear.*fly an orbit"
+    ):
         estimate_sim3(orbit_centres(40), line)
 
 
 def test_planar_centres_are_fine():
     gt = orbit_centres(40)
     gt[:, 2] = 150.0  # a flat orbit: rank 2 is enough
-    truth = Sim3(0.05, Rotation.from_euler("xyz", [10, 20, 30], degrees=True).as_matrix(),
-                 np.ones(3))
+    truth = Sim3(
+        0.05, Rotation.from_euler("xyz", [10, 20, 30], degrees=True).as_matrix(), np.ones(3)
+    )
     result = estimate_sim3(truth.inverse().apply(gt), gt)
     assert result.sim3.scale == pytest.approx(0.05, rel=1e-9)
 
 
 def test_count_mismatch():
-    with pytest.raises(DegenerateInputError,
-                       match="frame count mismatch: 10 reconstructed centres, 11 GES centres"):
+    with pytest.raises(
+        DegenerateInputError, match="frame count mismatch: 10 reconstructed centres, 11 GES centres"
+    ):
         estimate_sim3(orbit_centres(10), orbit_centres(11))
 
 

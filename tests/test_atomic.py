@@ -84,8 +84,13 @@ def test_output_must_not_be_or_hold_an_input(tmp_path):
     chm.write_bytes(b"chm")
     os.link(chm, tmp_path / "hard_link.tif")
     (tmp_path / "link").symlink_to(folder)
-    for out, kind in ((folder, "dir"), (tmp_path, "dir"), (tmp_path / "link", "dir"),
-                      (chm, "file"), (tmp_path / "hard_link.tif", "file")):
+    for out, kind in (
+        (folder, "dir"),
+        (tmp_path, "dir"),
+        (tmp_path / "link", "dir"),
+        (chm, "file"),
+        (tmp_path / "hard_link.tif", "file"),
+    ):
         with pytest.raises(InputError, match="would overwrite the input") as error:
             check_output(out, kind, inputs=[None, chm])
         assert error.value.path == out and "chm.tif" in str(error.value)

@@ -13,8 +13,17 @@ from forestfuel_core.io.clouds import CloudChunk
 UTM33 = pyproj.CRS.from_epsg(32633)
 
 
-def write_test_ply(path, xyz, *, encoding="binary_little_endian", xyz_type="float",
-                   colors=None, confidence=None, extra_before=0, comments=()):
+def write_test_ply(
+    path,
+    xyz,
+    *,
+    encoding="binary_little_endian",
+    xyz_type="float",
+    colors=None,
+    confidence=None,
+    extra_before=0,
+    comments=(),
+):
     """A PLY written here by hand (not by cloud_io), so the reader is tested independently."""
     order = {"binary_little_endian": "<", "binary_big_endian": ">", "ascii": "<"}[encoding]
     kinds = {"float": "f4", "double": "f8"}
@@ -29,8 +38,13 @@ def write_test_ply(path, xyz, *, encoding="binary_little_endian", xyz_type="floa
     head = ["ply", f"format {encoding} 1.0", *[f"comment {c}" for c in comments]]
     if extra_before:
         head += [f"element camera {extra_before}", "property float focal"]
-    head += [f"element vertex {len(xyz)}", *props, "element face 0",
-             "property list uchar int vertex_indices", "end_header"]
+    head += [
+        f"element vertex {len(xyz)}",
+        *props,
+        "element face 0",
+        "property list uchar int vertex_indices",
+        "end_header",
+    ]
     records = np.zeros(len(xyz), dtype=fields)
     for i, a in enumerate("xyz"):
         records[a] = xyz[:, i]
@@ -45,8 +59,15 @@ def write_test_ply(path, xyz, *, encoding="binary_little_endian", xyz_type="floa
             for _ in range(extra_before):
                 f.write(b"500.0\n")
             for r in records:
-                f.write((" ".join(repr(float(v)) if isinstance(v, np.floating) else str(v)
-                                  for v in r.tolist()) + "\n").encode())
+                f.write(
+                    (
+                        " ".join(
+                            repr(float(v)) if isinstance(v, np.floating) else str(v)
+                            for v in r.tolist()
+                        )
+                        + "\n"
+                    ).encode()
+                )
         else:
             f.write(np.zeros(extra_before, dtype=order + "f4").tobytes())
             f.write(records.tobytes())
@@ -66,8 +87,10 @@ def read_all(path, chunk_points=300):
     chunks = list(cloud_io.iter_xyz_chunks(path, chunk_points))
     assert all(len(c.xyz) <= chunk_points for c in chunks)
     assert all(c.xyz.dtype == np.float64 and c.xyz.shape[1] == 3 for c in chunks)
-    cat = [np.concatenate(parts) if parts[0] is not None else None
-           for parts in zip(*chunks, strict=True)]
+    cat = [
+        np.concatenate(parts) if parts[0] is not None else None
+        for parts in zip(*chunks, strict=True)
+    ]
     return CloudChunk(*cat), len(chunks)
 
 
@@ -75,8 +98,15 @@ def read_all(path, chunk_points=300):
 @pytest.mark.parametrize("xyz_type", ["float", "double"])
 def test_ply_encodings_read_back(tmp_path, cloud, encoding, xyz_type):
     xyz, colors, confidence = cloud
-    path = write_test_ply(tmp_path / "c.ply", xyz, encoding=encoding, xyz_type=xyz_type,
-                          colors=colors, confidence=confidence, extra_before=2)
+    path = write_test_ply(
+        tmp_path / "c.ply",
+        xyz,
+        encoding=encoding,
+        xyz_type=xyz_type,
+        colors=colors,
+        confidence=confidence,
+        extra_before=2,
+    )
     got, n_chunks = read_all(path)
     assert n_chunks == 4
     tol = 1e-5 * 100 if xyz_type == "float" else 0.0
@@ -133,23 +163,42 @@ def test_empty_cloud_is_refused(tmp_path):
         cloud_io.read_cloud(path)
 
 
-@pytest.mark.parametrize(("content", "message"), [
-    (b"hello world\n", "not a PLY file"),
-    (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n",
-     "no 'end_header'"),
-    (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n"
-     b"property float y\nend_header\n", r"vertex\.z: PLY vertices have no such property"),
-    (b"ply\nformat binary_middle_endian 1.0\nend_header\n", "format: unknown PLY format"),
-    (b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n"
-     b"end_header\n3 0 1 2\n", "element vertex: PLY file has no vertex element"),
-    (b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\n"
-     b"property float y\nproperty float z\nend_header\n" + bytes(12 * 4),
-     r"truncated: the header declares 10 vertices \(120 bytes\) but only 48"),
-    (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-     b"property float z\nend_header\n1 2 3\n4 5 6\n", "truncated: the header declares 3"),
-    (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
-     b"property float z\nend_header\n1 2 3\n4 five 6\n", "bad ASCII vertex rows"),
-])
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"hello world\n", "not a PLY file"),
+        (
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n",
+            "no 'end_header'",
+        ),
+        (
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n"
+            b"property float y\nend_header\n",
+            r"vertex\.z: PLY vertices have no such property",
+        ),
+        (b"ply\nformat binary_middle_endian 1.0\nend_header\n", "format: unknown PLY format"),
+        (
+            b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n"
+            b"end_header\n3 0 1 2\n",
+            "element vertex: PLY file has no vertex element",
+        ),
+        (
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\n"
+            b"property float y\nproperty float z\nend_header\n" + bytes(12 * 4),
+            r"truncated: the header declares 10 vertices \(120 bytes\) but only 48",
+        ),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+            b"property float z\nend_header\n1 2 3\n4 5 6\n",
+            "truncated: the header declares 3",
+        ),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+            b"property float z\nend_header\n1 2 3\n4 five 6\n",
+            "bad ASCII vertex rows",
+        ),
+    ],
+)
 def test_malformed_ply_names_file(tmp_path, content, message):
     path = tmp_path / "bad.ply"
     path.write_bytes(content)
@@ -172,12 +221,18 @@ def test_missing_and_unsupported_files(tmp_path):
 def test_laz_round_trip_keeps_mm_and_crs(tmp_path, cloud):
     xyz, colors, confidence = cloud
     utm = xyz + [512_345.678, 6_543_210.987, 250.0]
-    chunks = [CloudChunk(utm[i:i + 400], colors[i:i + 400], confidence[i:i + 400])
-              for i in range(0, 1000, 400)]
+    chunks = [
+        CloudChunk(utm[i : i + 400], colors[i : i + 400], confidence[i : i + 400])
+        for i in range(0, 1000, 400)
+    ]
     assert cloud_io.write_laz(tmp_path / "c.laz", chunks, UTM33) == 1000
     info = cloud_io.read_cloud_info(tmp_path / "c.laz")
     assert (info.format, info.point_count, info.has_colors, info.has_confidence) == (
-        "laz", 1000, True, True)
+        "laz",
+        1000,
+        True,
+        True,
+    )
     assert cloud_io.read_cloud_crs(tmp_path / "c.laz").to_epsg() == 32633
     got, _ = read_all(tmp_path / "c.laz")
     assert np.abs(got.xyz - utm).max() <= 0.0005 + 1e-9
@@ -191,8 +246,12 @@ def test_laz_round_trip_keeps_mm_and_crs(tmp_path, cloud):
 def test_laz_other_readers_see_wkt_crs(tmp_path, cloud):
     import laspy
 
-    cloud_io.write_laz(tmp_path / "c.laz", [CloudChunk(cloud[0] + 500_000.0)], UTM33,
-                       offsets_m=[500_000.0, 0.0, 0.0])
+    cloud_io.write_laz(
+        tmp_path / "c.laz",
+        [CloudChunk(cloud[0] + 500_000.0)],
+        UTM33,
+        offsets_m=[500_000.0, 0.0, 0.0],
+    )
     las = laspy.read(tmp_path / "c.laz")
     assert las.header.version.minor == 4 and las.header.point_format.id == 6
     assert las.header.global_encoding.wkt
@@ -213,8 +272,10 @@ def test_writer_failure_leaves_no_file(tmp_path, cloud):
         yield CloudChunk(cloud[0])
         raise RuntimeError("upstream failed")
 
-    for name, write in (("out.laz", lambda p: cloud_io.write_laz(p, chunks(), UTM33)),
-                        ("out.ply", lambda p: cloud_io.write_ply(p, chunks()))):
+    for name, write in (
+        ("out.laz", lambda p: cloud_io.write_laz(p, chunks(), UTM33)),
+        ("out.ply", lambda p: cloud_io.write_ply(p, chunks())),
+    ):
         with pytest.raises(RuntimeError):
             write(tmp_path / name)
         assert list(tmp_path.iterdir()) == []
@@ -223,8 +284,10 @@ def test_writer_failure_leaves_no_file(tmp_path, cloud):
 def test_ply_writer_round_trip_with_crs_comment(tmp_path, cloud):
     xyz, colors, confidence = cloud
     utm = xyz + [512_345.678, 6_543_210.987, 250.0]
-    chunks = [CloudChunk(utm[:600], colors[:600], confidence[:600]),
-              CloudChunk(utm[600:], colors[600:], confidence[600:])]
+    chunks = [
+        CloudChunk(utm[:600], colors[:600], confidence[:600]),
+        CloudChunk(utm[600:], colors[600:], confidence[600:]),
+    ]
     assert cloud_io.write_ply(tmp_path / "c.ply", chunks, xyz_dtype="float64", crs=UTM33) == 1000
     assert cloud_io.read_cloud_crs(tmp_path / "c.ply").to_epsg() == 32633
     got, _ = read_all(tmp_path / "c.ply")

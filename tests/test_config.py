@@ -33,13 +33,16 @@ def test_file_overrides_preset(tmp_path):
     assert config.raster.cell_size_m == 1.0 and config.raster.leveling == "pca"
 
 
-@pytest.mark.parametrize("text, field", [
-    ("[raster]\ncell_sise_m = 1\n", "raster.cell_sise_m"),
-    ("[rasters]\ncell_size_m = 1\n", "rasters"),
-    ('[raster]\ncell_size_m = "big"\n', "raster.cell_size_m"),
-    ('[raster]\nterrain = "lidar"\n', "raster.terrain: 'lidar' is not one of ground_filter"),
-    ('[reconstruction]\nbackend = "colmap"\n', "reconstruction.backend"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("[raster]\ncell_sise_m = 1\n", "raster.cell_sise_m"),
+        ("[rasters]\ncell_size_m = 1\n", "rasters"),
+        ('[raster]\ncell_size_m = "big"\n', "raster.cell_size_m"),
+        ('[raster]\nterrain = "lidar"\n', "raster.terrain: 'lidar' is not one of ground_filter"),
+        ('[reconstruction]\nbackend = "colmap"\n', "reconstruction.backend"),
+    ],
+)
 def test_bad_keys_name_the_field(tmp_path, text, field):
     path = tmp_path / "c.toml"
     path.write_text(text)
@@ -57,10 +60,12 @@ def test_cli_dump(capsys):
 def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name, capsys):
     config = preset(name)
     described = describe_config(config)
-    assert {section: {key: item["value"] for key, item in table.items()}
-            for section, table in described.items()} == \
-        {section: flat(table) for section, table in config.to_dict().items()
-         if section != "preset"}
+    assert {
+        section: {key: item["value"] for key, item in table.items()}
+        for section, table in described.items()
+    } == {
+        section: flat(table) for section, table in config.to_dict().items() if section != "preset"
+    }
     for section, table in described.items():
         for key, item in table.items():
             assert item["doc"] and "\n" not in item["doc"], f"{section}.{key}"
@@ -70,8 +75,7 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
                 assert all(item["labels"].values()), f"{section}.{key}"
             else:
                 assert item["labels"] is None
-    assert described["raster"]["terrain"]["choices"] == ("ground_filter", "ground_class",
-                                                         "lowest")
+    assert described["raster"]["terrain"]["choices"] == ("ground_filter", "ground_class", "lowest")
     assert described["reconstruction"]["pilong.device"]["choices"] is None  # "cuda:1" too
     assert main(["config", "--describe", "--preset", name]) == 0
     printed = json.loads(capsys.readouterr().out)
@@ -81,8 +85,13 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
     assert segmentation["treetops"]["choices"] == ["prominence", "variable_window", "tree_cores"]
     assert segmentation["treetops"]["step"] == "treetops"
     assert segmentation["variable_window.slope"] == {
-        "value": 0.07, "choices": None, "labels": None, "step": "treetops",
-        "method": "variable_window", "doc": segmentation["variable_window.slope"]["doc"]}
+        "value": 0.07,
+        "choices": None,
+        "labels": None,
+        "step": "treetops",
+        "method": "variable_window",
+        "doc": segmentation["variable_window.slope"]["doc"],
+    }
     assert segmentation["min_tree_height_m"]["method"] is None
     assert segmentation["min_tree_height_m"]["step"] is None
     align = printed["sections"]["align"]
@@ -93,36 +102,53 @@ def test_describe_holds_every_parameter_with_its_value_choices_and_meaning(name,
 
 def flat(table: dict) -> dict:
     """A config section with its method tables as "method.key" entries."""
-    return {f"{key}.{inner}" if isinstance(value, dict) else key: inner_value
-            for key, value in table.items()
-            for inner, inner_value in (value.items() if isinstance(value, dict)
-                                       else [(None, value)])}
+    return {
+        f"{key}.{inner}" if isinstance(value, dict) else key: inner_value
+        for key, value in table.items()
+        for inner, inner_value in (value.items() if isinstance(value, dict) else [(None, value)])
+    }
 
 
 def test_a_method_table_sets_that_methods_parameters(tmp_path):
     path = tmp_path / "c.toml"
-    path.write_text('[segmentation]\ntreetops = "tree_cores"\n'
-                    '[segmentation.tree_cores]\nalpha = 1\n')
+    path.write_text(
+        '[segmentation]\ntreetops = "tree_cores"\n[segmentation.tree_cores]\nalpha = 1\n'
+    )
     segmentation = load_config(path).segmentation
     assert segmentation.chosen("treetops").alpha == 1.0
     assert segmentation.methods["variable_window"].slope == 0.07
 
 
-@pytest.mark.parametrize("text, message", [
-    ("[segmentation]\nwindow_slope = 0.1\n",
-     "segmentation.window_slope: this key is now segmentation.variable_window.slope"),
-    ('[segmentation]\nmethod = "core_watershed"\n',
-     'segmentation.method: this key is now segmentation.treetops'),
-    ("[segmentation.variable_window]\nslop = 0.1\n",
-     "segmentation.variable_window.slop: unknown parameter"),
-    ('[segmentation.variable_window]\nslope = "x"\n',
-     "segmentation.variable_window.slope: expected float"),
-    ("[segmentation]\nvariable_window = 1\n", "segmentation.variable_window: expected a table"),
-    ("[raster.ground_filter]\ncell_size_m = 0\n",
-     "raster.ground_filter.cell_size_m: must be positive"),
-    ("[raster]\nground_slope = 0.2\n", "raster.ground_slope: this key is now "
-                                       "raster.ground_filter.slope"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "[segmentation]\nwindow_slope = 0.1\n",
+            "segmentation.window_slope: this key is now segmentation.variable_window.slope",
+        ),
+        (
+            '[segmentation]\nmethod = "core_watershed"\n',
+            "segmentation.method: this key is now segmentation.treetops",
+        ),
+        (
+            "[segmentation.variable_window]\nslop = 0.1\n",
+            "segmentation.variable_window.slop: unknown parameter",
+        ),
+        (
+            '[segmentation.variable_window]\nslope = "x"\n',
+            "segmentation.variable_window.slope: expected float",
+        ),
+        ("[segmentation]\nvariable_window = 1\n", "segmentation.variable_window: expected a table"),
+        (
+            "[raster.ground_filter]\ncell_size_m = 0\n",
+            "raster.ground_filter.cell_size_m: must be positive",
+        ),
+        (
+            "[raster]\nground_slope = 0.2\n",
+            "raster.ground_slope: this key is now raster.ground_filter.slope",
+        ),
+    ],
+)
 def test_old_and_bad_method_keys_say_what_to_write(tmp_path, text, message):
     path = tmp_path / "c.toml"
     path.write_text(text)
@@ -161,8 +187,16 @@ def test_plan_defaults_are_the_planners():
     from forestfuel_core.acquisition import plan as planning
 
     settings, flight, limits = Config().plan, planning.FlightParams(), planning.Thresholds()
-    for name in ("pattern", "frames", "frame_rate", "width", "height", "fov_deg", "turns",
-                 "start_bearing_deg"):
+    for name in (
+        "pattern",
+        "frames",
+        "frame_rate",
+        "width",
+        "height",
+        "fov_deg",
+        "turns",
+        "start_bearing_deg",
+    ):
         assert getattr(settings, name) == getattr(flight, name), name
     for name in ("radius_m", "altitude_m", "tilt_deg", "inner_radius_m"):
         assert getattr(flight, name) is None and getattr(settings, name) == 0.0, name

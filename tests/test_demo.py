@@ -55,8 +55,15 @@ def test_end_to_end_trees_and_scale(medium):
     assert evaluation["backend"] == "mvs"
     written = json.loads((medium["out"] / "evaluation.json").read_text(encoding="utf-8"))
     assert written["detection"] == evaluation["detection"]
-    for name in ("summary.json", "trees.gpkg", "chm.tif", "report.png", "cloud.laz",
-                 "reconstruction/camera_poses.txt", "reconstruction/pcd/combined_pcd.ply"):
+    for name in (
+        "summary.json",
+        "trees.gpkg",
+        "chm.tif",
+        "report.png",
+        "cloud.laz",
+        "reconstruction/camera_poses.txt",
+        "reconstruction/pcd/combined_pcd.ply",
+    ):
         assert (medium["out"] / name).is_file(), name
 
 
@@ -75,8 +82,12 @@ def test_hole_filling_does_not_grow_the_crowns_into_unseen_ground(medium, tmp_pa
     config = Config()
     config.raster.fill_holes = False
     export = next((medium["cache"] / "scenes").iterdir())
-    unfilled = run_track(export / f"{MEDIUM.name}.json", medium["out"] / "reconstruction",
-                         tmp_path / "nofill", config).summary
+    unfilled = run_track(
+        export / f"{MEDIUM.name}.json",
+        medium["out"] / "reconstruction",
+        tmp_path / "nofill",
+        config,
+    ).summary
     filled = json.loads((medium["out"] / "summary.json").read_text(encoding="utf-8"))
     assert filled["forest_area_m2"] == pytest.approx(unfilled["forest_area_m2"], rel=0.01)
 
@@ -89,8 +100,11 @@ def test_scene_is_rendered_once_then_taken_from_the_cache(tmp_path):
     assert second == first and second.stat().st_mtime_ns == stamp
     assert [m for _, m in progress.started] == ["rendering", "cached"]
     assert read_scene_summary(first.parent)["trees"] == 6
-    other = cached_scene(SceneSpec(stand=StandSpec(size_m=24.0, n_trees=5, seed=2),
-                                   orbit=TINY.orbit), tmp_path, progress)
+    other = cached_scene(
+        SceneSpec(stand=StandSpec(size_m=24.0, n_trees=5, seed=2), orbit=TINY.orbit),
+        tmp_path,
+        progress,
+    )
     assert other != first
 
 
@@ -101,12 +115,31 @@ def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
     config = tmp_path / "quick.toml"
     config.write_text("[reconstruction.mvs]\nconsistent_views = 2\n", encoding="utf-8")
     out = tmp_path / "out"
-    code = main(["--progress", "none", "demo", "--out", str(out), "--cache",
-                 str(tmp_path / "cache"), "--config", str(config)])
+    code = main(
+        [
+            "--progress",
+            "none",
+            "demo",
+            "--out",
+            str(out),
+            "--cache",
+            str(tmp_path / "cache"),
+            "--config",
+            str(config),
+        ]
+    )
     assert code == 0
     err = capsys.readouterr().err
-    for words in ("found", "truth", "trees", "forest area (ha)", "fuel load (t)",
-                  "detection F1", "Sim(3) scale", str(out)):
+    for words in (
+        "found",
+        "truth",
+        "trees",
+        "forest area (ha)",
+        "fuel load (t)",
+        "detection F1",
+        "Sim(3) scale",
+        str(out),
+    ):
         assert words in err
     evaluation = json.loads((out / "evaluation.json").read_text(encoding="utf-8"))
     assert evaluation["tree_count"]["truth"] == 6

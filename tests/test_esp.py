@@ -29,6 +29,7 @@ def load(data_dir, name):
 
 def camera_leaf(document, kind):
     """The raw JSON attribute of type `kind` under the camera group (for independent checks)."""
+
     def walk(node):
         if node.get("type") == kind:
             return node
@@ -37,6 +38,7 @@ def camera_leaf(document, kind):
             if found is not None:
                 return found
         return None
+
     return walk(document["scenes"][0]["attributes"][0])
 
 
@@ -65,12 +67,15 @@ def test_navlab_sample_settings_and_keyframes(data_dir):
 def test_navlab_values_use_the_documented_default_ranges(data_dir):
     document = load(data_dir, NAVLAB)
     k = read_esp(data_dir / NAVLAB).keyframes
-    raw = {kind: np.array([f["value"] for f in camera_leaf(document, kind)["keyframes"]])
-           for kind in ("longitude", "latitude", "altitude")}
+    raw = {
+        kind: np.array([f["value"] for f in camera_leaf(document, kind)["keyframes"]])
+        for kind in ("longitude", "latitude", "altitude")
+    }
     np.testing.assert_allclose(k.longitude_deg, -180.0 + 360.0 * raw["longitude"])
     np.testing.assert_allclose(k.latitude_deg, -89.9999 + 2 * 89.9999 * raw["latitude"])
-    np.testing.assert_allclose(k.altitude_m,
-                               ALT_RANGE[0] + (ALT_RANGE[1] - ALT_RANGE[0]) * raw["altitude"])
+    np.testing.assert_allclose(
+        k.altitude_m, ALT_RANGE[0] + (ALT_RANGE[1] - ALT_RANGE[0]) * raw["altitude"]
+    )
     # San Francisco's Transamerica Pyramid; the flight climbs from 326 m to about 2.96 km
     assert k.latitude_deg[0] == pytest.approx(37.7967, abs=1e-4)
     assert k.longitude_deg[0] == pytest.approx(-122.4028, abs=1e-4)
@@ -110,15 +115,17 @@ def test_lard_sample_uses_its_explicit_ranges(data_dir):
     k = project.keyframes
     assert len(k) == 2 and k.orientation == "rotation" and k.target is None
     np.testing.assert_allclose(k.time, [0.0, 1.0])
-    np.testing.assert_allclose(k.longitude_deg, -180 + 360 * np.array(
-        [0.5039455469999415, 0.5038145050311585]))
-    np.testing.assert_allclose(k.altitude_m, 1 + 65117480 * np.array(
-        [0.000009139870595462624, 0.000002817582876996673]))
+    np.testing.assert_allclose(
+        k.longitude_deg, -180 + 360 * np.array([0.5039455469999415, 0.5038145050311585])
+    )
+    np.testing.assert_allclose(
+        k.altitude_m, 1 + 65117480 * np.array([0.000009139870595462624, 0.000002817582876996673])
+    )
     # pan on its explicit [-180, 180], tilt on [0, 180], fov on [1, 179]
-    np.testing.assert_allclose(k.pan_deg, -180 + 360 * np.array(
-        [0.8957609382125012, 0.8965902503009804]))
-    np.testing.assert_allclose(k.tilt_deg, 180 * np.array([0.4896226803385097,
-                                                           0.4763105965373928]))
+    np.testing.assert_allclose(
+        k.pan_deg, -180 + 360 * np.array([0.8957609382125012, 0.8965902503009804])
+    )
+    np.testing.assert_allclose(k.tilt_deg, 180 * np.array([0.4896226803385097, 0.4763105965373928]))
     np.testing.assert_allclose(k.fov_deg, 20.0)
     assert project.track_points == ()
 
@@ -151,8 +158,9 @@ def test_relative_encoding_round_trips():
     for log in (False, True):
         relative = encode_relative(values, *ALT_RANGE, logarithmic=log)
         assert ((relative >= 0) & (relative <= 1)).all()
-        np.testing.assert_allclose(decode_relative(relative, *ALT_RANGE, logarithmic=log),
-                                   values, rtol=1e-9)
+        np.testing.assert_allclose(
+            decode_relative(relative, *ALT_RANGE, logarithmic=log), values, rtol=1e-9
+        )
     assert LOGARITHMIC_EXPONENT == 15
 
 
@@ -164,8 +172,9 @@ def test_default_pan_range_depends_on_model_version(data_dir):
     assert v17.orientation == "rotation"
     np.testing.assert_allclose(v17.pan_deg, 360.0 * relative)
     document["modelVersion"] = 16
-    np.testing.assert_allclose(decode_esp(document).keyframes.pan_deg,
-                               (-180.0 + 360.0 * relative) % 360.0)
+    np.testing.assert_allclose(
+        decode_esp(document).keyframes.pan_deg, (-180.0 + 360.0 * relative) % 360.0
+    )
     document["modelVersion"] = 99
     project = decode_esp(document)
     assert "modelVersion 99" in project.notes[0]
@@ -207,15 +216,20 @@ def test_writer_key_structure_matches_the_samples(data_dir):
     written = esp_document(read_esp(data_dir / NAVLAB))
     sample_paths = set().union(*(key_paths(s) for s in samples))
     assert key_paths(written) <= sample_paths
-    for essential in ("modelVersion", "settings.frameRate", "settings.dimensions.width",
-                      "settings.duration", "scenes[].animationModel.logarithmic",
-                      "scenes[].attributes[].attributes[].attributes[].attributes[].value."
-                      "maxValueRange",
-                      "scenes[].attributes[].attributes[].attributes[].attributes[].keyframes[]."
-                      "time", "scenes[].cameraExport.trackPoints[].isOrigin",
-                      "playbackManager.range.end"):
+    for essential in (
+        "modelVersion",
+        "settings.frameRate",
+        "settings.dimensions.width",
+        "settings.duration",
+        "scenes[].animationModel.logarithmic",
+        "scenes[].attributes[].attributes[].attributes[].attributes[].value.maxValueRange",
+        "scenes[].attributes[].attributes[].attributes[].attributes[].keyframes[].time",
+        "scenes[].cameraExport.trackPoints[].isOrigin",
+        "playbackManager.range.end",
+    ):
         assert essential in key_paths(written)
     assert attribute_types(written) <= set().union(*(attribute_types(s) for s in samples))
+
     # every animated camera attribute carries its value range explicitly
     def leaves(node):
         if "attributes" in node:
@@ -223,11 +237,22 @@ def test_writer_key_structure_matches_the_samples(data_dir):
                 yield from leaves(child)
         else:
             yield node
-    animated = [leaf for leaf in leaves(written["scenes"][0]["attributes"][0])
-                if "keyframes" in leaf]
+
+    animated = [
+        leaf for leaf in leaves(written["scenes"][0]["attributes"][0]) if "keyframes" in leaf
+    ]
     assert {leaf["type"] for leaf in animated} == {
-        "longitude", "latitude", "altitude", "longitudePOI", "latitudePOI", "altitudePOI",
-        "rotationX", "rotationY", "rotationZ", "fov"}
+        "longitude",
+        "latitude",
+        "altitude",
+        "longitudePOI",
+        "latitudePOI",
+        "altitudePOI",
+        "rotationX",
+        "rotationY",
+        "rotationZ",
+        "fov",
+    }
     for leaf in animated:
         assert {"minValueRange", "maxValueRange", "relative"} <= set(leaf["value"])
         assert all(0.0 <= kf["value"] <= 1.0 for kf in leaf["keyframes"])
@@ -238,34 +263,49 @@ def test_write_then_read_round_trips(tmp_path, data_dir):
     path = write_esp(tmp_path / "copy.esp", original)
     again = read_esp(path)
     for name in ("time", "latitude_deg", "longitude_deg", "altitude_m", "tilt_deg", "fov_deg"):
-        np.testing.assert_allclose(getattr(again.keyframes, name),
-                                   getattr(original.keyframes, name), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            getattr(again.keyframes, name), getattr(original.keyframes, name), rtol=0, atol=1e-9
+        )
     assert angle_diff(again.keyframes.pan_deg, original.keyframes.pan_deg).max() < 1e-9
     assert (again.width, again.height, again.frame_rate, again.duration_frames) == (
-        640, 480, 25.0, 1)
+        640,
+        480,
+        25.0,
+        1,
+    )
     assert [p.name for p in tmp_path.iterdir()] == ["copy.esp"]
     navlab = read_esp(data_dir / NAVLAB)
     again = read_esp(write_esp(tmp_path / "navlab.esp", navlab))
     assert again.track_points[0].name == "building_bottom" and again.track_points[0].is_origin
     for a, b in zip(again.track_points, navlab.track_points, strict=True):
         assert (a.latitude_deg, a.longitude_deg, a.altitude_m) == pytest.approx(
-            (b.latitude_deg, b.longitude_deg, b.altitude_m), abs=1e-9)
+            (b.latitude_deg, b.longitude_deg, b.altitude_m), abs=1e-9
+        )
     np.testing.assert_allclose(again.keyframes.target, navlab.keyframes.target, atol=1e-9)
 
 
-@pytest.mark.parametrize(("edit", "field"), [
-    (lambda d: d["settings"].pop("frameRate"), "settings.frameRate"),
-    (lambda d: d["settings"]["dimensions"].update(width="wide"), "settings.dimensions.width"),
-    (lambda d: d["settings"].update(duration=0), "settings.duration"),
-    (lambda d: d.update(scenes=[]), "scenes"),
-    (lambda d: d["scenes"][0]["attributes"].pop(0), "scenes[0].attributes"),
-    (lambda d: camera_leaf(d, "altitude")["keyframes"][3].update(value=None),
-     "scenes[0].attributes[0].attributes[0].attributes[0].attributes[2].keyframes[3].value"),
-    (lambda d: camera_leaf(d, "latitude")["keyframes"][1].update(time=1.5),
-     "scenes[0].attributes[0].attributes[0].attributes[0].attributes[1].keyframes[1].time"),
-    (lambda d: camera_leaf(d, "fov")["value"].update(minValueRange=179, maxValueRange=1),
-     "scenes[0].attributes[0].attributes[3].attributes[0].value.maxValueRange"),
-])
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda d: d["settings"].pop("frameRate"), "settings.frameRate"),
+        (lambda d: d["settings"]["dimensions"].update(width="wide"), "settings.dimensions.width"),
+        (lambda d: d["settings"].update(duration=0), "settings.duration"),
+        (lambda d: d.update(scenes=[]), "scenes"),
+        (lambda d: d["scenes"][0]["attributes"].pop(0), "scenes[0].attributes"),
+        (
+            lambda d: camera_leaf(d, "altitude")["keyframes"][3].update(value=None),
+            "scenes[0].attributes[0].attributes[0].attributes[0].attributes[2].keyframes[3].value",
+        ),
+        (
+            lambda d: camera_leaf(d, "latitude")["keyframes"][1].update(time=1.5),
+            "scenes[0].attributes[0].attributes[0].attributes[0].attributes[1].keyframes[1].time",
+        ),
+        (
+            lambda d: camera_leaf(d, "fov")["value"].update(minValueRange=179, maxValueRange=1),
+            "scenes[0].attributes[0].attributes[3].attributes[0].value.maxValueRange",
+        ),
+    ],
+)
 def test_bad_fields_are_named(tmp_path, data_dir, edit, field):
     document = load(data_dir, NAVLAB)
     edit(document)
@@ -282,8 +322,19 @@ def test_cli_writes_the_keyframes_layer(tmp_path, data_dir):
     assert main(["--progress", "none", "esp", str(data_dir / NAVLAB), "--out", str(out)]) == 0
     frame = pyogrio.read_dataframe(out, layer="keyframes")
     assert len(frame) == 35
-    for column in ("time_s", "lat", "lon", "alt_m", "pan_deg", "tilt_deg", "roll_deg", "fov_deg",
-                   "target_lat", "target_lon", "target_alt_m"):
+    for column in (
+        "time_s",
+        "lat",
+        "lon",
+        "alt_m",
+        "pan_deg",
+        "tilt_deg",
+        "roll_deg",
+        "fov_deg",
+        "target_lat",
+        "target_lon",
+        "target_alt_m",
+    ):
         assert column in frame.columns
     assert frame.crs.to_epsg() == 4326
     np.testing.assert_allclose(frame.geometry.z, frame.alt_m)

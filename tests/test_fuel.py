@@ -36,10 +36,20 @@ def test_table1_conifer_stand():
     assert totals["species"]["conifer"]["area_m2"] == pytest.approx(10_305.6)
 
 
-@pytest.mark.parametrize("latitude, expected", [
-    (50.0, 0.85), (-50.0, 0.85), (89.9, 0.85), (49.99, 1.0), (23.5, 1.0), (-23.5, 1.0),
-    (23.49, 1.15), (0.0, 1.15), (-10.0, 1.15),
-])
+@pytest.mark.parametrize(
+    "latitude, expected",
+    [
+        (50.0, 0.85),
+        (-50.0, 0.85),
+        (89.9, 0.85),
+        (49.99, 1.0),
+        (23.5, 1.0),
+        (-23.5, 1.0),
+        (23.49, 1.15),
+        (0.0, 1.15),
+        (-10.0, 1.15),
+    ],
+)
 def test_alpha_geo_bands(latitude, expected):
     assert fuel.alpha_geo(latitude) == expected
 
@@ -51,8 +61,9 @@ def test_alpha_geo_refuses_impossible_latitudes(latitude):
 
 
 def test_fuel_formula_per_crown_uses_config_constants():
-    config = dataclasses.replace(FuelConfig(), rho_broadleaf=2.0, lai_conifer=4.0,
-                                 alpha_geo_tropical=1.5)
+    config = dataclasses.replace(
+        FuelConfig(), rho_broadleaf=2.0, lai_conifer=4.0, alpha_geo_tropical=1.5
+    )
     species = np.array(["broadleaf", "conifer"], dtype=object)
     lai, kg = fuel.fuel_load_kg(np.array([10.0, 20.0]), species, 5.0, config)
     assert lai == pytest.approx([5.5 * 1.5, 4.0 * 1.5])
@@ -71,7 +82,7 @@ def test_paper_species_rule_is_holmgren_persson_heights():
     assert config.species_rule == "height_stats"
     height_max = np.array([20.0, 20.0, 20.0, 20.0])
     height_mean = np.array([13.0, 12.0, 13.0, 15.0])  # 0.65, 0.60 (not >), 0.65, 0.75 of max
-    height_std = np.array([1.5, 1.0, 2.0, 2.5])     # < 2, < 2, not < 2, not < 2
+    height_std = np.array([1.5, 1.0, 2.0, 2.5])  # < 2, < 2, not < 2, not < 2
     species = classify_species(height_max, height_mean, height_std, config=config)
     assert species.tolist() == ["conifer", "broadleaf", "broadleaf", "broadleaf"]
 
@@ -88,8 +99,9 @@ def test_default_species_rule_is_the_crown_apex_slope():
 
 def test_unknown_rule_and_species_are_named():
     with pytest.raises(InputError, match="fuel.species_rule: 'guess' is not one of"):
-        classify_species(np.ones(1), np.ones(1), np.ones(1), np.ones(1),
-                         FuelConfig(species_rule="guess"))
+        classify_species(
+            np.ones(1), np.ones(1), np.ones(1), np.ones(1), FuelConfig(species_rule="guess")
+        )
     with pytest.raises(InputError, match=r"'oak' in row 2 \(2 rows\)") as info:
         fuel.validate_species(np.array(["conifer", "oak", None], dtype=object), "crowns")
     assert info.value.field == "species"
@@ -101,8 +113,12 @@ def test_stand_totals_per_species():
     lai, kg = fuel.fuel_load_kg(area, species, 45.0)
     totals = fuel.stand_totals(species, area, lai, kg)
     assert totals["tree_count"] == 3
-    assert totals["species"]["conifer"] == {"tree_count": 2, "area_m2": 40.0, "lai": 3.0,
-                                            "fuel_t": pytest.approx(0.3)}
+    assert totals["species"]["conifer"] == {
+        "tree_count": 2,
+        "area_m2": 40.0,
+        "lai": 3.0,
+        "fuel_t": pytest.approx(0.3),
+    }
     assert totals["species"]["broadleaf"]["fuel_t"] == pytest.approx(20 * 5.5 * 3.8 / 1000)
     assert totals["fuel_load_t"] == pytest.approx(0.3 + 0.418)
     assert totals["forest_area_m2"] == 60.0

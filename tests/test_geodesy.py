@@ -7,9 +7,15 @@ from forestfuel_core.errors import InputError
 from forestfuel_core.geodesy import LocalFrame, projected_crs, utm_crs_for
 
 
-@pytest.mark.parametrize("lat, lon, epsg", [
-    (45.5, -73.6, 32618), (-33.9, 18.4, 32734), (69.6, 18.9, 32634), (0.1, 5.999, 32631),
-])
+@pytest.mark.parametrize(
+    "lat, lon, epsg",
+    [
+        (45.5, -73.6, 32618),
+        (-33.9, 18.4, 32734),
+        (69.6, 18.9, 32634),
+        (0.1, 5.999, 32631),
+    ],
+)
 def test_utm_zone(lat, lon, epsg):
     assert utm_crs_for(lat, lon).to_epsg() == epsg
 
@@ -39,14 +45,16 @@ def test_enu_to_other_projected_crs():
     7 26' 22.50" E maps to E 2,600,072.37, N 1,200,147.07."""
     lat, lon = 46 + 57 / 60 + 8.66 / 3600, 7 + 26 / 60 + 22.5 / 3600
     frame = LocalFrame(lat, lon, 550.0)
-    lv95 = frame.enu_to_projected(np.array([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]]),
-                                  projected_crs("EPSG:2056", "crs"))
+    lv95 = frame.enu_to_projected(
+        np.array([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]]), projected_crs("EPSG:2056", "crs")
+    )
     assert lv95[0, :2] == pytest.approx([2_600_072.37, 1_200_147.07], abs=2.0)
     assert lv95[1, 0] - lv95[0, 0] == pytest.approx(100.0, abs=0.1)  # east stays east
     assert lv95[0, 2] == pytest.approx(550.0, abs=1e-6)  # heights are passed through
     utm = frame.utm_crs
-    np.testing.assert_array_equal(frame.enu_to_projected([[5.0, 6.0, 7.0]], utm),
-                                  frame.enu_to_utm([[5.0, 6.0, 7.0]]))
+    np.testing.assert_array_equal(
+        frame.enu_to_projected([[5.0, 6.0, 7.0]], utm), frame.enu_to_utm([[5.0, 6.0, 7.0]])
+    )
 
 
 def test_northing_first_crs_still_gives_x_east():
@@ -56,11 +64,14 @@ def test_northing_first_crs_still_gives_x_east():
     assert 600_000 < x < 750_000 and 6_500_000 < y < 6_650_000
 
 
-@pytest.mark.parametrize("value, message", [
-    ("EPSG:4326", "not a projected CRS"),
-    ("EPSG:2263", "foot"),          # NAD83 / New York Long Island, US survey feet
-    ("no such crs", "not a CRS"),
-])
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("EPSG:4326", "not a projected CRS"),
+        ("EPSG:2263", "foot"),  # NAD83 / New York Long Island, US survey feet
+        ("no such crs", "not a CRS"),
+    ],
+)
 def test_projected_crs_refuses_what_rasters_cannot_use(value, message):
     with pytest.raises(InputError, match=message) as info:
         projected_crs(value, "align.crs")

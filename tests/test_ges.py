@@ -34,12 +34,26 @@ def _vectors(data_dir):
 
 def _single_frame_json(tmp_path, vector) -> dict:
     """A one-frame GES file holding a test vector (no track point: anchored at frame 0)."""
-    doc = {"name": "v", "width": 1920, "height": 1080, "frameRate": 30, "numFrames": 0,
-           "durationSeconds": 0, "cameraFrames": [{
-               "rotation": vector["rotation"],
-               "coordinate": {"latitude": vector["latitude"], "longitude": vector["longitude"],
-                              "altitude": vector.get("altitude", 1000.0)},
-               "fovVertical": 30}], "trackPoints": []}
+    doc = {
+        "name": "v",
+        "width": 1920,
+        "height": 1080,
+        "frameRate": 30,
+        "numFrames": 0,
+        "durationSeconds": 0,
+        "cameraFrames": [
+            {
+                "rotation": vector["rotation"],
+                "coordinate": {
+                    "latitude": vector["latitude"],
+                    "longitude": vector["longitude"],
+                    "altitude": vector.get("altitude", 1000.0),
+                },
+                "fovVertical": 30,
+            }
+        ],
+        "trackPoints": [],
+    }
     path = tmp_path / "v.json"
     path.write_text(json.dumps(doc))
     return read_track(path)
@@ -67,14 +81,28 @@ def _orbit(n=13, radius=300.0, height=250.0, target=(0.0, 0.0, 0.0)):
     return orbit_c2w(n, radius, height, target)
 
 
-@pytest.mark.parametrize("options", [
-    {}, {"coordinate_space": "local"}, {"with_coordinate": False},
-    {"with_coordinate": False, "coordinate_space": "local"},
-])
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"coordinate_space": "local"},
+        {"with_coordinate": False},
+        {"with_coordinate": False, "coordinate_space": "local"},
+    ],
+)
 def test_round_trip_is_exact(tmp_path, options):
     c2w = _orbit()
-    path = write_tracking_json(tmp_path / "scene.json", c2w, FRAME, width=1920, height=1080,
-                               fov_vertical_deg=34.5, name="scene", frame_rate=24, **options)
+    path = write_tracking_json(
+        tmp_path / "scene.json",
+        c2w,
+        FRAME,
+        width=1920,
+        height=1080,
+        fov_vertical_deg=34.5,
+        name="scene",
+        frame_rate=24,
+        **options,
+    )
     track = read_track(path)
     assert track.frame.lat0_deg == FRAME.lat0_deg and track.frame.h0_m == FRAME.h0_m
     assert track.frame.origin_source == "track point 'origin' (isOrigin)"
@@ -92,14 +120,28 @@ def test_round_trip_is_exact(tmp_path, options):
 
 @pytest.mark.parametrize("form", ["attributes", "plain"])
 def test_writer_matches_ges_layout(tmp_path, form):
-    path = write_tracking_json(tmp_path / "s.json", _orbit(5), FRAME, width=640, height=360,
-                               track_points=[TrackPoint("tower", 46.501, 7.251, 1300.0)],
-                               track_point_form=form)
+    path = write_tracking_json(
+        tmp_path / "s.json",
+        _orbit(5),
+        FRAME,
+        width=640,
+        height=360,
+        track_points=[TrackPoint("tower", 46.501, 7.251, 1300.0)],
+        track_point_form=form,
+    )
     text = path.read_text()
     assert "\n" not in text and ": " not in text  # minified like GES
     doc = json.loads(text)
-    assert list(doc) == ["name", "width", "height", "frameRate", "numFrames",
-                         "durationSeconds", "cameraFrames", "trackPoints"]
+    assert list(doc) == [
+        "name",
+        "width",
+        "height",
+        "frameRate",
+        "numFrames",
+        "durationSeconds",
+        "cameraFrames",
+        "trackPoints",
+    ]
     assert doc["numFrames"] == 4 and len(doc["cameraFrames"]) == 5
     assert list(doc["cameraFrames"][0]) == ["position", "rotation", "coordinate", "fovVertical"]
     assert list(doc["cameraFrames"][0]["coordinate"]) == ["latitude", "longitude", "altitude"]
@@ -118,8 +160,9 @@ def test_writer_matches_ges_layout(tmp_path, form):
     # `position` is the GES sphere, not WGS84 ECEF.
     lat, lon = math.radians(46.5), math.radians(7.25)
     r = GES_SPHERE_RADIUS_M + 1200.0
-    expected = r * np.array([math.cos(lat) * math.cos(lon), math.cos(lat) * math.sin(lon),
-                             math.sin(lat)])
+    expected = r * np.array(
+        [math.cos(lat) * math.cos(lon), math.cos(lat) * math.sin(lon), math.sin(lat)]
+    )
     p = origin["position"]
     assert np.allclose([p["x"], p["y"], p["z"]], expected, atol=1e-6)
     tracking = read_tracking_json(path)
@@ -127,18 +170,29 @@ def test_writer_matches_ges_layout(tmp_path, form):
     point = tracking.track_points[1]
     assert (point.name, point.is_origin) == ("tower", False)
     assert (point.latitude_deg, point.longitude_deg, point.altitude_m) == pytest.approx(
-        (46.501, 7.251, 1300.0), abs=1e-11)
+        (46.501, 7.251, 1300.0), abs=1e-11
+    )
 
 
 def test_position_decoded_on_the_sphere_when_coordinate_missing(tmp_path):
     lat, lon, alt = -33.86, 151.21, 812.5
     r = GES_SPHERE_RADIUS_M + alt
     la, lo = math.radians(lat), math.radians(lon)
-    position = {"x": r * math.cos(la) * math.cos(lo), "y": r * math.cos(la) * math.sin(lo),
-                "z": r * math.sin(la)}
-    doc = {"name": "syd", "width": 100, "height": 50, "frameRate": 30, "numFrames": 0,
-           "cameraFrames": [{"position": position, "rotation": {"x": 0, "y": 0, "z": 0},
-                             "fovVertical": 20}]}
+    position = {
+        "x": r * math.cos(la) * math.cos(lo),
+        "y": r * math.cos(la) * math.sin(lo),
+        "z": r * math.sin(la),
+    }
+    doc = {
+        "name": "syd",
+        "width": 100,
+        "height": 50,
+        "frameRate": 30,
+        "numFrames": 0,
+        "cameraFrames": [
+            {"position": position, "rotation": {"x": 0, "y": 0, "z": 0}, "fovVertical": 20}
+        ],
+    }
     path = tmp_path / "syd.json"
     path.write_text(json.dumps(doc))
     tracking = read_tracking_json(path)
@@ -158,8 +212,14 @@ def test_coordinate_wins_over_position_and_disagreement_is_noted(tmp_path):
 
 
 def test_local_export_decodes_track_points_and_checks_positions(tmp_path):
-    doc = tracking_json_dict(_orbit(3), FRAME, width=64, height=36, coordinate_space="local",
-                             track_points=[TrackPoint("mast", 46.502, 7.249, 1250.0)])
+    doc = tracking_json_dict(
+        _orbit(3),
+        FRAME,
+        width=64,
+        height=36,
+        coordinate_space="local",
+        track_points=[TrackPoint("mast", 46.502, 7.249, 1250.0)],
+    )
     del doc["trackPoints"][0]["position"]  # the origin's offset is zero by definition
     del doc["trackPoints"][1]["coordinate"]  # only the offset: decoded via the origin
     doc["cameraFrames"][2]["position"]["z"] -= 3.0
@@ -174,20 +234,28 @@ def test_local_export_decodes_track_points_and_checks_positions(tmp_path):
 
 def test_anchor_at_look_at_centre_without_origin(tmp_path):
     target = np.array([120.0, -80.0, 35.0])
-    path = write_tracking_json(tmp_path / "s.json", _orbit(24, 400, 300, target), FRAME,
-                               width=64, height=36, origin_name=None)
+    path = write_tracking_json(
+        tmp_path / "s.json",
+        _orbit(24, 400, 300, target),
+        FRAME,
+        width=64,
+        height=36,
+        origin_name=None,
+    )
     frame = read_track(path).frame
     assert frame.origin_source.startswith("centre of the look-at region")
     # The anchor is the orbit's target: its ENU position in the writer's frame.
-    assert np.allclose(FRAME.geodetic_to_enu(frame.lat0_deg, frame.lon0_deg, frame.h0_m)[0],
-                       target, atol=1e-6)
+    assert np.allclose(
+        FRAME.geodetic_to_enu(frame.lat0_deg, frame.lon0_deg, frame.h0_m)[0], target, atol=1e-6
+    )
 
 
 def test_anchor_falls_back_to_frame_0_for_parallel_rays(tmp_path):
     eyes = np.column_stack([np.linspace(0, 500, 6), np.zeros(6), np.full(6, 300.0)])
     c2w = look_at_c2w(eyes, eyes - [0, 0, 300.0])  # a straight nadir line: rays never meet
-    path = write_tracking_json(tmp_path / "s.json", c2w, FRAME, width=64, height=36,
-                               origin_name=None)
+    path = write_tracking_json(
+        tmp_path / "s.json", c2w, FRAME, width=64, height=36, origin_name=None
+    )
     track = read_track(path)
     assert track.frame.origin_source.startswith("frame 0")
     assert track.frame.h0_m == 0.0
@@ -200,8 +268,14 @@ def test_anchor_falls_back_to_frame_0_for_parallel_rays(tmp_path):
 
 
 def _export(tmp_path, name="scene", n=4, size=(64, 36), json_size=(1920, 1080)):
-    path = write_tracking_json(tmp_path / f"{name}.json", _orbit(n), FRAME, width=json_size[0],
-                               height=json_size[1], name=name)
+    path = write_tracking_json(
+        tmp_path / f"{name}.json",
+        _orbit(n),
+        FRAME,
+        width=json_size[0],
+        height=json_size[1],
+        name=name,
+    )
     footage = tmp_path / "footage"
     footage.mkdir()
     return path, footage, size
@@ -234,7 +308,10 @@ def test_renamed_frames_are_found_when_unambiguous(tmp_path):
     for i in range(3):
         _image(footage / f"other_{i:03d}.jpg", size)
     assert [p.name for p in read_track(path).image_paths] == [
-        "other_000.jpg", "other_001.jpg", "other_002.jpg"]
+        "other_000.jpg",
+        "other_001.jpg",
+        "other_002.jpg",
+    ]
 
 
 def test_missing_and_extra_frames_are_named(tmp_path):
@@ -287,8 +364,11 @@ def test_find_frames_sorts_by_integer_suffix(tmp_path):
         find_frames(tmp_path, "x", 3)
     for i in range(3, 10):
         _image(tmp_path / f"x_{i}.png")
-    assert [p.name for p in find_frames(tmp_path, "x", 11)][-3:] == ["x_8.png", "x_9.png",
-                                                                     "x_10.png"]
+    assert [p.name for p in find_frames(tmp_path, "x", 11)][-3:] == [
+        "x_8.png",
+        "x_9.png",
+        "x_10.png",
+    ]
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -308,19 +388,28 @@ def _set(field_path, value):
             del obj[last]
         else:
             obj[last] = value
+
     return mutate
 
 
 BAD_DOCS = [
     (_set(["cameraFrames", 12, "rotation", "x"], KeyError), "cameraFrames[12].rotation.x: missing"),
-    (_set(["cameraFrames", 3, "rotation", "y"], "12"),
-     "cameraFrames[3].rotation.y: must be a number, got the string '12'"),
-    (_set(["cameraFrames", 3, "fovVertical"], True),
-     "cameraFrames[3].fovVertical: must be a number, got a boolean"),
-    (_set(["cameraFrames", 5, "coordinate", "altitude"], float("nan")),
-     "cameraFrames[5].coordinate.altitude: must be a finite number, got nan"),
-    (_set(["cameraFrames", 0, "coordinate", "latitude"], 91.0),
-     "cameraFrames[0].coordinate.latitude: must be in [-90, 90], got 91"),
+    (
+        _set(["cameraFrames", 3, "rotation", "y"], "12"),
+        "cameraFrames[3].rotation.y: must be a number, got the string '12'",
+    ),
+    (
+        _set(["cameraFrames", 3, "fovVertical"], True),
+        "cameraFrames[3].fovVertical: must be a number, got a boolean",
+    ),
+    (
+        _set(["cameraFrames", 5, "coordinate", "altitude"], float("nan")),
+        "cameraFrames[5].coordinate.altitude: must be a finite number, got nan",
+    ),
+    (
+        _set(["cameraFrames", 0, "coordinate", "latitude"], 91.0),
+        "cameraFrames[0].coordinate.latitude: must be in [-90, 90], got 91",
+    ),
     (_set(["cameraFrames", 2, "fovVertical"], 0), "fovVertical: must be in (0, 180), got 0"),
     (_set(["cameraFrames", 2, "fovVertical"], KeyError), "cameraFrames[2].fovVertical: missing"),
     (_set(["cameraFrames", 7], [1, 2]), "cameraFrames[7]: must be an object, got a list"),
@@ -366,8 +455,9 @@ def test_position_magnitude_that_fits_no_export(tmp_path):
 
 
 def test_local_export_without_origin_and_coordinate(tmp_path):
-    doc = tracking_json_dict(_orbit(3), FRAME, width=64, height=36, coordinate_space="local",
-                             with_coordinate=False)
+    doc = tracking_json_dict(
+        _orbit(3), FRAME, width=64, height=36, coordinate_space="local", with_coordinate=False
+    )
     doc["trackPoints"] = []
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
@@ -377,8 +467,14 @@ def test_local_export_without_origin_and_coordinate(tmp_path):
 
 def test_local_track_points_that_nothing_places_are_skipped(tmp_path):
     """Frames with coordinates read fine; 'Local' track points without one cannot be placed."""
-    doc = tracking_json_dict(_orbit(3), FRAME, width=64, height=36, coordinate_space="local",
-                             track_points=[TrackPoint("mast", 46.502, 7.249, 1250.0)])
+    doc = tracking_json_dict(
+        _orbit(3),
+        FRAME,
+        width=64,
+        height=36,
+        coordinate_space="local",
+        track_points=[TrackPoint("mast", 46.502, 7.249, 1250.0)],
+    )
     for point in doc["trackPoints"]:
         del point["coordinate"]
     path = tmp_path / "local.json"
@@ -388,17 +484,23 @@ def test_local_track_points_that_nothing_places_are_skipped(tmp_path):
     assert tracking.warnings == tuple(
         f"track point '{name}' (trackPoints[{i}]) skipped: it has only a 'Local' position and "
         "no isOrigin track point with a coordinate places it"
-        for i, name in enumerate(["origin", "mast"]))
+        for i, name in enumerate(["origin", "mast"])
+    )
     assert "centre of the look-at region" in read_track(path).frame.origin_source
 
 
-@pytest.mark.parametrize(("content", "message"), [
-    (b'{"name": "s", "width": 64,', "not valid JSON: Expecting property name enclosed in "
-                                    "double quotes at line 1 column 27"),
-    (b"[1, 2]", "must hold a JSON object, got a list"),
-    (b"\xff\xfe{}", "not UTF-8 text"),
-    (b"", "not valid JSON"),
-])
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (
+            b'{"name": "s", "width": 64,',
+            "not valid JSON: Expecting property name enclosed in double quotes at line 1 column 27",
+        ),
+        (b"[1, 2]", "must hold a JSON object, got a list"),
+        (b"\xff\xfe{}", "not UTF-8 text"),
+        (b"", "not valid JSON"),
+    ],
+)
 def test_unreadable_files(tmp_path, content, message):
     path = tmp_path / "bad.json"
     path.write_bytes(content)

@@ -22,8 +22,11 @@ from forestfuel_core.acquisition.orbit import heading_tilt_roll_deg
 from forestfuel_core.cli import main
 from forestfuel_core.errors import InputError
 
-RANGES = {"longitude": (-180.0, 180.0), "latitude": (-89.9999, 89.9999),
-          "altitude": (1.0, 65117481.0)}  # ges-format.md, modelVersion 16/17 defaults
+RANGES = {
+    "longitude": (-180.0, 180.0),
+    "latitude": (-89.9999, 89.9999),
+    "altitude": (1.0, 65117481.0),
+}  # ges-format.md, modelVersion 16/17 defaults
 ORIGIN = (44.0512, -121.3198, 1120.0)  # latitude, longitude, altitude (m above sea level)
 TOWER = (44.0530, -121.3170, 1185.0)
 SPHERE = pyproj.Transformer.from_pipeline("+proj=cart +R=6371010")
@@ -34,7 +37,8 @@ def _topocentric(origin) -> pyproj.Transformer:
     lat0, lon0, h0 = origin
     return pyproj.Transformer.from_pipeline(
         "+proj=pipeline +step +proj=cart +ellps=WGS84 +step +proj=topocentric +ellps=WGS84 "
-        f"+lat_0={lat0} +lon_0={lon0} +h_0={h0}")
+        f"+lat_0={lat0} +lon_0={lon0} +h_0={h0}"
+    )
 
 
 def _relative(kind: str, value: float) -> float:
@@ -53,15 +57,24 @@ def _track_point(name, geodetic, *, is_origin, explicit_ranges) -> dict:
     for kind, v in (("longitude", lon), ("latitude", lat), ("altitude", alt)):
         value = {"relative": _relative(kind, v)}
         if explicit_ranges:
-            value = {"minValueRange": RANGES[kind][0], "maxValueRange": RANGES[kind][1],
-                     **value}
+            value = {"minValueRange": RANGES[kind][0], "maxValueRange": RANGES[kind][1], **value}
         attributes.append({"type": kind, "value": value})
-    return {"name": name, "position": _sphere(*geodetic),
-            "coordinate": {"name": name, "color": "#148fbc", "visible": True,
-                           "isOrigin": is_origin,
-                           "position": {"type": "position", "value": {"lockedAxis": None},
-                                        "attributes": attributes}},
-            "visible": True}
+    return {
+        "name": name,
+        "position": _sphere(*geodetic),
+        "coordinate": {
+            "name": name,
+            "color": "#148fbc",
+            "visible": True,
+            "isOrigin": is_origin,
+            "position": {
+                "type": "position",
+                "value": {"lockedAxis": None},
+                "attributes": attributes,
+            },
+        },
+        "visible": True,
+    }
 
 
 def _cameras(n=5, radius_m=300.0, height_m=250.0):
@@ -69,8 +82,9 @@ def _cameras(n=5, radius_m=300.0, height_m=250.0):
     expected ENU centres, heading and tilt (in ORIGIN's ENU frame)."""
     enu_frame = _topocentric(ORIGIN)
     angle = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False) + 0.3
-    enu = np.column_stack([radius_m * np.sin(angle), radius_m * np.cos(angle),
-                           np.full(n, height_m)])
+    enu = np.column_stack(
+        [radius_m * np.sin(angle), radius_m * np.cos(angle), np.full(n, height_m)]
+    )
     lon, lat, alt = enu_frame.transform(*enu.T, direction="INVERSE")
     cam = np.column_stack(TO_ECEF.transform(lon, lat, alt))
     target = np.array(TO_ECEF.transform(ORIGIN[1], ORIGIN[0], ORIGIN[2]))
@@ -92,17 +106,30 @@ def real_form_export() -> dict:
     """A GES tracking export as real GES writes it: two track points (the first the origin,
     explicit ranges; the second on the default ranges), extra fields GES may add."""
     geodetic, rotations, *_ = _cameras()
-    frames = [{"position": _sphere(*g), "rotation": dict(zip("xyz", r, strict=True)),
-               "coordinate": {"latitude": g[0], "longitude": g[1], "altitude": g[2]},
-               "fovVertical": 25.0, "roll": 0} for g, r in zip(geodetic, rotations, strict=True)]
-    return {"name": "Deschutes", "width": 1920, "height": 1080, "frameRate": 30,
-            "numFrames": len(frames) - 1, "durationSeconds": (len(frames) - 1) / 30,
-            "cameraFrames": frames,
-            "trackPoints": [_track_point("plot centre", ORIGIN, is_origin=True,
-                                         explicit_ranges=True),
-                            _track_point("fire tower", TOWER, is_origin=False,
-                                         explicit_ranges=False)],
-            "exportVersion": 3}
+    frames = [
+        {
+            "position": _sphere(*g),
+            "rotation": dict(zip("xyz", r, strict=True)),
+            "coordinate": {"latitude": g[0], "longitude": g[1], "altitude": g[2]},
+            "fovVertical": 25.0,
+            "roll": 0,
+        }
+        for g, r in zip(geodetic, rotations, strict=True)
+    ]
+    return {
+        "name": "Deschutes",
+        "width": 1920,
+        "height": 1080,
+        "frameRate": 30,
+        "numFrames": len(frames) - 1,
+        "durationSeconds": (len(frames) - 1) / 30,
+        "cameraFrames": frames,
+        "trackPoints": [
+            _track_point("plot centre", ORIGIN, is_origin=True, explicit_ranges=True),
+            _track_point("fire tower", TOWER, is_origin=False, explicit_ranges=False),
+        ],
+        "exportVersion": 3,
+    }
 
 
 def _write(tmp_path, doc, name="Deschutes.json"):
@@ -118,7 +145,8 @@ def test_real_form_export_matches_an_independent_decoding(tmp_path):
     assert track.warnings == ()
     assert track.frame.origin_source == "track point 'plot centre' (isOrigin)"
     assert (track.frame.lat0_deg, track.frame.lon0_deg, track.frame.h0_m) == pytest.approx(
-        ORIGIN, abs=1e-9)
+        ORIGIN, abs=1e-9
+    )
     assert np.abs(track.centers_enu - enu).max() < 1e-6
     angles = heading_tilt_roll_deg(track.c2w_enu)
     assert angles[:, 0] == pytest.approx(heading, abs=1e-6)
@@ -128,7 +156,8 @@ def test_real_form_export_matches_an_independent_decoding(tmp_path):
     assert origin.name == "plot centre" and origin.is_origin
     assert tower.name == "fire tower" and not tower.is_origin
     assert (tower.latitude_deg, tower.longitude_deg, tower.altitude_m) == pytest.approx(
-        TOWER, abs=1e-9)
+        TOWER, abs=1e-9
+    )
 
 
 def test_track_cli_on_a_real_form_export(tmp_path, capsys):
@@ -142,16 +171,17 @@ def test_track_cli_on_a_real_form_export(tmp_path, capsys):
     assert pyogrio.read_info(out, layer="cameras")["crs"] == "EPSG:32610"  # 121.3 W
     to_utm = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32610", always_xy=True)
     x, y = to_utm.transform(geodetic[:, 1], geodetic[:, 0])
-    assert np.allclose(cams.geometry.x, x, atol=1e-6) and np.allclose(cams.geometry.y, y,
-                                                                       atol=1e-6)
+    assert np.allclose(cams.geometry.x, x, atol=1e-6) and np.allclose(cams.geometry.y, y, atol=1e-6)
     assert np.allclose(cams[["east_m", "north_m", "up_m"]], enu, atol=1e-6)
     # The layer's angles are against north and up at each camera (PROJ's topocentric there).
     for i, (lat, lon, alt) in enumerate(geodetic):
         e, n, u = _topocentric((lat, lon, alt)).transform(ORIGIN[1], ORIGIN[0], ORIGIN[2])
         assert cams.loc[i, "heading_deg"] == pytest.approx(
-            np.degrees(np.arctan2(e, n)) % 360.0, abs=1e-6)
+            np.degrees(np.arctan2(e, n)) % 360.0, abs=1e-6
+        )
         assert cams.loc[i, "tilt_deg"] == pytest.approx(
-            np.degrees(np.arctan2(np.hypot(e, n), -u)), abs=1e-6)
+            np.degrees(np.arctan2(np.hypot(e, n), -u)), abs=1e-6
+        )
     assert np.abs(cams["heading_deg"] - heading).max() < 0.01  # ~convergence over 300 m
     assert np.abs(cams["tilt_deg"] - tilt).max() < 0.01
 
@@ -166,20 +196,34 @@ def _drop_latitude(doc):
 
 
 SKIPPED = [
-    (_drop_latitude, "track point 'fire tower' (trackPoints[1]) skipped: "
-     "trackPoints[1].coordinate.position.attributes: no latitude attribute"),
-    (lambda doc: _tower(doc)["coordinate"]["position"]["attributes"][1]["value"].update(
-        relative=1.2), "trackPoints[1].coordinate.position.attributes[1].value.relative: "
-     "latitude 126 is outside [-90, 90]"),
-    (lambda doc: _tower(doc)["coordinate"]["position"]["attributes"][2]["value"].pop(
-        "relative"), "trackPoints[1].coordinate.position.attributes[2].value.relative: "
-     "altitude has no value"),
-    (lambda doc: _tower(doc)["coordinate"].update(isOrigin="no"),
-     "trackPoints[1].coordinate.isOrigin: must be true or false"),
-    (lambda doc: _tower(doc)["coordinate"].pop("position"),
-     "trackPoints[1].coordinate.latitude: missing"),
-    (lambda doc: doc["trackPoints"].__setitem__(1, "tower"),
-     "trackPoints[1] skipped: trackPoints[1]: must be an object"),
+    (
+        _drop_latitude,
+        "track point 'fire tower' (trackPoints[1]) skipped: "
+        "trackPoints[1].coordinate.position.attributes: no latitude attribute",
+    ),
+    (
+        lambda doc: _tower(doc)["coordinate"]["position"]["attributes"][1]["value"].update(
+            relative=1.2
+        ),
+        "trackPoints[1].coordinate.position.attributes[1].value.relative: "
+        "latitude 126 is outside [-90, 90]",
+    ),
+    (
+        lambda doc: _tower(doc)["coordinate"]["position"]["attributes"][2]["value"].pop("relative"),
+        "trackPoints[1].coordinate.position.attributes[2].value.relative: altitude has no value",
+    ),
+    (
+        lambda doc: _tower(doc)["coordinate"].update(isOrigin="no"),
+        "trackPoints[1].coordinate.isOrigin: must be true or false",
+    ),
+    (
+        lambda doc: _tower(doc)["coordinate"].pop("position"),
+        "trackPoints[1].coordinate.latitude: missing",
+    ),
+    (
+        lambda doc: doc["trackPoints"].__setitem__(1, "tower"),
+        "trackPoints[1] skipped: trackPoints[1]: must be an object",
+    ),
 ]
 
 
@@ -192,8 +236,7 @@ def test_undecodable_track_point_is_skipped_with_a_warning(tmp_path, capsys, mut
     assert len(track.warnings) == 1 and warning in track.warnings[0]
     assert [p.name for p in read_tracking_json(path).track_points] == ["plot centre"]
     assert np.abs(track.centers_enu - _cameras()[2]).max() < 1e-6  # frames unaffected
-    assert main(["--progress", "none", "track", str(path), "--out",
-                 str(tmp_path / "c.gpkg")]) == 0
+    assert main(["--progress", "none", "track", str(path), "--out", str(tmp_path / "c.gpkg")]) == 0
     assert f"warning: {track.warnings[0]}" in capsys.readouterr().err
 
 
@@ -211,10 +254,15 @@ def test_track_point_far_from_its_sphere_position_is_a_warning(tmp_path):
     doc = real_form_export()
     _tower(doc)["position"]["z"] += 5.0
     track = read_track(_write(tmp_path, doc))
-    assert track.warnings == ("track point 'fire tower' (trackPoints[1]): coordinate and "
-                              "position disagree by 5.0 m; coordinate (WGS84) used",)
-    (tower,) = [p for p in read_tracking_json(tmp_path / "Deschutes.json").track_points
-                if p.name == "fire tower"]
+    assert track.warnings == (
+        "track point 'fire tower' (trackPoints[1]): coordinate and "
+        "position disagree by 5.0 m; coordinate (WGS84) used",
+    )
+    (tower,) = [
+        p
+        for p in read_tracking_json(tmp_path / "Deschutes.json").track_points
+        if p.name == "fire tower"
+    ]
     assert tower.altitude_m == pytest.approx(TOWER[2], abs=1e-9)
 
 

@@ -49,8 +49,21 @@ def small(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("mvs")
     export, recon = root / "export", root / "recon"
     write_synthetic_export(SMALL, export)
-    assert main(["--progress", "none", "reconstruct", str(export), "--backend", "mvs",
-                 "--out", str(recon)]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "reconstruct",
+                str(export),
+                "--backend",
+                "mvs",
+                "--out",
+                str(recon),
+            ]
+        )
+        == 0
+    )
     return export, recon
 
 
@@ -90,8 +103,20 @@ def test_folder_reads_back_like_pilong_with_colours_and_confidence(small):
 
 def test_sim3_stage_reports_scale_one(small, tmp_path):
     export, recon_dir = small
-    assert main(["--progress", "none", "align", str(export / f"{NAME}.json"), str(recon_dir),
-                 "--out", str(tmp_path / "aligned")]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "align",
+                str(export / f"{NAME}.json"),
+                str(recon_dir),
+                "--out",
+                str(tmp_path / "aligned"),
+            ]
+        )
+        == 0
+    )
     alignment = json.loads((tmp_path / "aligned" / "alignment.json").read_text("utf-8"))
     assert alignment["scale"] == pytest.approx(1.0, rel=0.005)
     assert alignment["rmse_m"] < 0.01
@@ -110,8 +135,7 @@ def test_neighbours_straddle_the_reference_at_useful_angles():
         assert any(s > 0 for s in steps) and any(s < 0 for s in steps)
         assert all(1 <= abs(s) <= 4 for s in steps)
     checkers = consistency_frames(scene.c2w_enu, neighbours, 8)
-    assert all(len(c) == 8 and set(n) <= set(c) for c, n in zip(checkers, neighbours,
-                                                                 strict=True))
+    assert all(len(c) == 8 and set(n) <= set(c) for c, n in zip(checkers, neighbours, strict=True))
     geometry = scene_geometry(scene.c2w_enu, config)
     np.testing.assert_allclose(geometry.look_at, [0.0, 0.0, 0.0], atol=1e-6)
     assert geometry.roi_radius_m == pytest.approx(SceneSpec().orbit.radius_m)
@@ -147,8 +171,18 @@ def _copy(export: Path, tmp_path: Path) -> Path:
 
 
 def _reconstruct(export: Path, tmp_path: Path, capsys) -> tuple[int, str]:
-    code = main(["--progress", "none", "reconstruct", str(export), "--backend", "mvs",
-                 "--out", str(tmp_path / "recon")])
+    code = main(
+        [
+            "--progress",
+            "none",
+            "reconstruct",
+            str(export),
+            "--backend",
+            "mvs",
+            "--out",
+            str(tmp_path / "recon"),
+        ]
+    )
     return code, capsys.readouterr().err
 
 
@@ -166,7 +200,7 @@ def test_unreadable_frames_are_named(tiny, tmp_path, capsys):
     for i in (4, 7):  # truncated JPEGs: the headers still read, the pixels do not
         frame = export / "footage" / f"{NAME}_{i:03d}.jpeg"
         data = frame.read_bytes()
-        frame.write_bytes(data[:len(data) * 2 // 3])
+        frame.write_bytes(data[: len(data) * 2 // 3])
     code, err = _reconstruct(export, tmp_path, capsys)
     assert code == 2 and "2 frame(s) cannot be decoded" in err
     assert f"{NAME}_004.jpeg" in err and f"{NAME}_007.jpeg" in err
@@ -201,8 +235,20 @@ def test_frames_resized_alike_are_accepted(tiny):
 def test_pilong_without_weights_is_a_clear_error(tiny, tmp_path, capsys):
     config = tmp_path / "pilong.toml"
     config.write_text(f'[reconstruction.pilong]\nweights = "{tmp_path / "none.safetensors"}"\n')
-    code = main(["--progress", "none", "reconstruct", str(tiny), "--backend", "pilong",
-                 "--config", str(config), "--out", str(tmp_path / "recon")])
+    code = main(
+        [
+            "--progress",
+            "none",
+            "reconstruct",
+            str(tiny),
+            "--backend",
+            "pilong",
+            "--config",
+            str(config),
+            "--out",
+            str(tmp_path / "recon"),
+        ]
+    )
     assert code == 2 and "Pi3 weights not found" in capsys.readouterr().err
     assert not (tmp_path / "recon").exists()
 
@@ -220,27 +266,57 @@ def test_run_reconstructs_an_export_without_recon(tiny, tmp_path):
     (origin,) = json.loads((tiny / f"{TINY.name}.json").read_text())["trackPoints"]
     assert origin["coordinate"]["isOrigin"] and "attributes" in origin["coordinate"]["position"]
     out = tmp_path / "out"
-    assert main(["--progress", "none", "run", str(tiny), "--backend", "mvs",
-                 "--out", str(out)]) == 0
+    assert (
+        main(["--progress", "none", "run", str(tiny), "--backend", "mvs", "--out", str(out)]) == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["alignment"]["scale"] == pytest.approx(1.0, abs=0.005)
     assert (out / "cloud.laz").is_file() and (out / "trees.gpkg").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no scratch folder left
 
 
-def test_run_refuses_a_wrong_output_crs_before_reconstructing(tiny, tmp_path, capsys,
-                                                             monkeypatch):
+def test_run_refuses_a_wrong_output_crs_before_reconstructing(tiny, tmp_path, capsys, monkeypatch):
     import forestfuel_core.reconstruction.mvs as mvs
 
     monkeypatch.setattr(mvs, "reconstruct_mvs", lambda *a, **k: pytest.fail("reconstructed"))
-    assert main(["--progress", "none", "run", str(tiny), "--backend", "mvs", "--out-crs",
-                 "EPSG:4326", "--out", str(tmp_path / "out")]) == 2
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                str(tiny),
+                "--backend",
+                "mvs",
+                "--out-crs",
+                "EPSG:4326",
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        == 2
+    )
     assert "align.crs: WGS 84 is not a projected CRS" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
 def test_run_refuses_backend_with_recon(tiny, tmp_path, capsys):
-    assert main(["--progress", "none", "run", str(tiny), "--recon", str(tmp_path),
-                 "--backend", "mvs", "--out", str(tmp_path / "out")]) == 2
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                str(tiny),
+                "--recon",
+                str(tmp_path),
+                "--backend",
+                "mvs",
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        == 2
+    )
     assert "--backend does not apply here" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()

@@ -51,8 +51,16 @@ def test_orbit_geometry():
 
 
 def test_spiral_and_endpoint():
-    c2w = orbit_c2w(5, 100.0, 50.0, end_radius_m=300.0, end_height_m=150.0, sweep_deg=720,
-                    clockwise=False, endpoint=True)
+    c2w = orbit_c2w(
+        5,
+        100.0,
+        50.0,
+        end_radius_m=300.0,
+        end_height_m=150.0,
+        sweep_deg=720,
+        clockwise=False,
+        endpoint=True,
+    )
     offsets = c2w[:, :3, 3]
     assert np.allclose(np.hypot(offsets[:, 0], offsets[:, 1]), [100, 150, 200, 250, 300])
     assert np.allclose(offsets[:, 2], [50, 75, 100, 125, 150])
@@ -61,16 +69,22 @@ def test_spiral_and_endpoint():
 
 def test_heading_tilt_roll_round_trip():
     rng = np.random.default_rng(7)
-    htr = np.column_stack([rng.uniform(0, 360, 500), rng.uniform(0.5, 179.5, 500),
-                           rng.uniform(-179, 179, 500)])
+    htr = np.column_stack(
+        [rng.uniform(0, 360, 500), rng.uniform(0.5, 179.5, 500), rng.uniform(-179, 179, 500)]
+    )
     R = c2w_rotation_from_heading_tilt_roll(*htr.T)
     assert R.shape == (500, 3, 3)
     assert np.allclose(heading_tilt_roll_deg(R), htr, atol=1e-9)
 
 
-@pytest.mark.parametrize(("heading", "tilt", "forward"), [
-    (0.0, 90.0, [0, 1, 0]), (90.0, 90.0, [1, 0, 0]), (270.0, 45.0, [-0.7071068, 0, -0.7071068]),
-])
+@pytest.mark.parametrize(
+    ("heading", "tilt", "forward"),
+    [
+        (0.0, 90.0, [0, 1, 0]),
+        (90.0, 90.0, [1, 0, 0]),
+        (270.0, 45.0, [-0.7071068, 0, -0.7071068]),
+    ],
+)
 def test_heading_tilt_meaning(heading, tilt, forward):
     R = c2w_rotation_from_heading_tilt_roll(heading, tilt)
     assert np.allclose(R[:, 2], forward, atol=1e-7)

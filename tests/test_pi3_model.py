@@ -15,8 +15,18 @@ from forestfuel_core.reconstruction.pi3 import Pi3, Pi3Config, weights
 from forestfuel_core.reconstruction.pi3.inference import predict
 from forestfuel_core.reconstruction.pi3.preprocess import frame_size, load_frames, target_size
 
-TINY = Pi3Config(dim=32, encoder_depth=2, encoder_heads=2, pos_grid=5, decoder_depth=4,
-                 decoder_heads=2, head_dim=32, head_depth=1, head_heads=2, camera_dim=16)
+TINY = Pi3Config(
+    dim=32,
+    encoder_depth=2,
+    encoder_heads=2,
+    pos_grid=5,
+    decoder_depth=4,
+    decoder_heads=2,
+    head_dim=32,
+    head_depth=1,
+    head_heads=2,
+    camera_dim=16,
+)
 
 
 def tiny_model(seed: int = 0) -> Pi3:
@@ -85,13 +95,16 @@ def test_bfloat16_autocast_runs_trunk_in_bf16_and_heads_in_fp32():
     assert 0 < rel < 0.1
 
 
-@pytest.mark.parametrize(("size", "width", "expected"), [
-    ((1920, 1080), 504, (504, 280)),
-    ((1280, 720), 504, (504, 280)),
-    ((4096, 2160), 504, (504, 266)),
-    ((1000, 1000), 504, (504, 504)),
-    ((1920, 1080), 1000, (672, 378)),  # shrunk to stay under 255,000 pixels
-])
+@pytest.mark.parametrize(
+    ("size", "width", "expected"),
+    [
+        ((1920, 1080), 504, (504, 280)),
+        ((1280, 720), 504, (504, 280)),
+        ((4096, 2160), 504, (504, 266)),
+        ((1000, 1000), 504, (504, 504)),
+        ((1920, 1080), 1000, (672, 378)),  # shrunk to stay under 255,000 pixels
+    ],
+)
 def test_target_size_as_pi_long(size, width, expected):
     w, h = target_size(*size, image_width=width)
     assert (w, h) == expected
@@ -116,6 +129,7 @@ def test_frames_load_resized_and_mixed_sizes_are_refused(tmp_path):
 
 # --- weights ---
 
+
 def save_tiny_checkpoint(path, model: Pi3, drop: str | None = None):
     save_file({k: v.contiguous() for k, v in model.state_dict().items() if k != drop}, str(path))
     return path
@@ -124,22 +138,26 @@ def save_tiny_checkpoint(path, model: Pi3, drop: str | None = None):
 def test_checkpoint_loads_strictly_and_reproduces_the_model(tmp_path):
     model = tiny_model(seed=3)
     path = save_tiny_checkpoint(tmp_path / "model.safetensors", model)
-    assert weights.verify_weights_file(path, TINY) == sum(p.numel() for p in
-                                                          model.state_dict().values())
+    assert weights.verify_weights_file(path, TINY) == sum(
+        p.numel() for p in model.state_dict().values()
+    )
     loaded = weights.load_pi3(path, "cpu", TINY)
     images = torch.rand(1, 2, 3, 28, 28)
     with torch.no_grad():
         assert torch.equal(loaded(images).points, model(images).points)
 
 
-@pytest.mark.parametrize(("kind", "message"), [
-    ("missing", "not a Pi3 checkpoint: 1 missing keys"),
-    ("shape", "camera_head.fc_t.bias: shape \\[4\\], expected \\[3\\]"),
-    ("header", "not a readable safetensors file"),
-    ("truncated", "not a readable safetensors file .*not fully covered"),
-    ("pickle", "must be a .safetensors file"),
-    ("absent", "Pi3 weights not found; run `forestfuel weights download pi3`"),
-])
+@pytest.mark.parametrize(
+    ("kind", "message"),
+    [
+        ("missing", "not a Pi3 checkpoint: 1 missing keys"),
+        ("shape", "camera_head.fc_t.bias: shape \\[4\\], expected \\[3\\]"),
+        ("header", "not a readable safetensors file"),
+        ("truncated", "not a readable safetensors file .*not fully covered"),
+        ("pickle", "must be a .safetensors file"),
+        ("absent", "Pi3 weights not found; run `forestfuel weights download pi3`"),
+    ],
+)
 def test_bad_checkpoints_are_refused_with_the_reason(tmp_path, kind, message):
     model = tiny_model()
     path = tmp_path / "model.safetensors"
@@ -178,7 +196,8 @@ def test_missing_weights_say_how_to_get_them(tmp_path, monkeypatch):
 
 
 def test_weights_download_command_states_the_licence_and_checks_the_file(
-        tmp_path, monkeypatch, capsys):
+    tmp_path, monkeypatch, capsys
+):
     cached = save_tiny_checkpoint(tmp_path / "model.safetensors", tiny_model())
     calls = []
 
@@ -188,8 +207,9 @@ def test_weights_download_command_states_the_licence_and_checks_the_file(
 
     monkeypatch.setattr("huggingface_hub.hf_hub_download", fake_download)
     real_verify = weights.verify_weights_file
-    monkeypatch.setattr(weights, "verify_weights_file", lambda path, config=None: real_verify(
-        path, TINY))
+    monkeypatch.setattr(
+        weights, "verify_weights_file", lambda path, config=None: real_verify(path, TINY)
+    )
     assert main(["--progress", "jsonl", "weights", "download", "pi3"]) == 0
     out, err = capsys.readouterr()
     assert calls == [("yyfz233/Pi3", "model.safetensors")]

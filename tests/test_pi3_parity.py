@@ -35,8 +35,9 @@ def test_state_dict_matches_official_keys_and_shapes():
 
 def fixture_input() -> torch.Tensor:
     """The fixture's input rule: (1, 3, 3, 224, 308), computed in float64, cast to float32."""
-    n, c, y, x = torch.meshgrid(torch.arange(3), torch.arange(3), torch.arange(224),
-                                torch.arange(308), indexing="ij")
+    n, c, y, x = torch.meshgrid(
+        torch.arange(3), torch.arange(3), torch.arange(224), torch.arange(308), indexing="ij"
+    )
     n, c, y, x = (t.double() for t in (n, c, y, x))
     img = 0.5 + 0.4 * torch.sin(0.05 * (x + 1) * (c + 1) + 0.07 * (y + 1) + 1.3 * n)
     return img.float().unsqueeze(0)
@@ -52,8 +53,9 @@ def checksum_mismatches(key: str, tensor: torch.Tensor, expected: list[str]) -> 
         problems.append(f"{key}: sum")
     if abs(flat.double().abs().sum().item() - abs_total) > 1e-7 * max(1.0, abs_total):
         problems.append(f"{key}: abs sum")
-    if not np.allclose(flat[:3].tolist() + [flat[-1].item()], first3 + [last], rtol=1e-7,
-                       atol=1e-9):
+    if not np.allclose(
+        flat[:3].tolist() + [flat[-1].item()], first3 + [last], rtol=1e-7, atol=1e-9
+    ):
         problems.append(f"{key}: values")
     return problems
 
@@ -79,16 +81,19 @@ def parity_run():
 
     def hook(name, step=None, shape=(3, 357, -1)):
         """A forward hook that stores a copy (or the fixture's sample) of a module's output."""
+
         def record(_module, _inputs, out):
             if step is not None:
                 value = sample(out, step)
             else:
                 value = (out if shape is None else out.reshape(shape)).numpy().copy()
             captured.setdefault(name, []).append(value)
+
         return record
 
-    handles = [b.register_forward_hook(hook("encoder_block_samples", 64))
-               for b in model.encoder.blocks]
+    handles = [
+        b.register_forward_hook(hook("encoder_block_samples", 64)) for b in model.encoder.blocks
+    ]
     handles += [b.register_forward_hook(hook("decoder_block_samples", 64)) for b in model.decoder]
     handles += [model.decoder[i].register_forward_hook(hook("decoder_hidden")) for i in (-2, -1)]
     handles += [
@@ -109,9 +114,15 @@ def parity_run():
         handle.remove()
 
     ours = {name: (np.stack(v) if len(v) > 1 else v[0]) for name, v in captured.items()}
-    for name in ("point_decoder_out_samples", "conf_decoder_out_samples",
-                 "camera_decoder_out_samples", "encoder_tokens", "camera_head_feat",
-                 "camera_head_t_raw", "camera_head_rot_raw"):
+    for name in (
+        "point_decoder_out_samples",
+        "conf_decoder_out_samples",
+        "camera_decoder_out_samples",
+        "encoder_tokens",
+        "camera_head_feat",
+        "camera_head_t_raw",
+        "camera_head_rot_raw",
+    ):
         ours[name] = captured[name][0]
     ours["decoder_hidden"] = np.concatenate(captured["decoder_hidden"], axis=-1)
     ours["pos_embed_interp"] = pos_embed.numpy()
@@ -133,10 +144,21 @@ def test_synthetic_weights_match_the_fixture_checksums(parity_run):
     assert parity_run["mismatches"] == []
 
 
-FP32_ARRAYS = ["points", "local_points", "conf", "camera_poses", "encoder_tokens",
-               "encoder_block_samples", "decoder_block_samples", "point_decoder_out_samples",
-               "conf_decoder_out_samples", "camera_decoder_out_samples", "camera_head_feat",
-               "camera_head_t_raw", "camera_head_rot_raw"]
+FP32_ARRAYS = [
+    "points",
+    "local_points",
+    "conf",
+    "camera_poses",
+    "encoder_tokens",
+    "encoder_block_samples",
+    "decoder_block_samples",
+    "point_decoder_out_samples",
+    "conf_decoder_out_samples",
+    "camera_decoder_out_samples",
+    "camera_head_feat",
+    "camera_head_t_raw",
+    "camera_head_rot_raw",
+]
 
 
 @pytest.mark.slow

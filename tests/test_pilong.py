@@ -36,9 +36,14 @@ from forestfuel_core.sim3 import Sim3, umeyama
 # --- synthetic flights ---
 
 
-def orbit_track(n_frames: int, frames_per_rev: float, radius_m: float = 100.0,
-                altitude_m: float = 60.0, image_paths=None,
-                size: tuple[int, int] = (112, 84)) -> CameraTrack:
+def orbit_track(
+    n_frames: int,
+    frames_per_rev: float,
+    radius_m: float = 100.0,
+    altitude_m: float = 60.0,
+    image_paths=None,
+    size: tuple[int, int] = (112, 84),
+) -> CameraTrack:
     c2w = orbit_c2w(n_frames, radius_m, altitude_m, sweep_deg=360.0 * n_frames / frames_per_rev)
     return make_track(c2w, image_paths, size)
 
@@ -47,9 +52,15 @@ def make_track(c2w: np.ndarray, image_paths=None, size=(112, 84)) -> CameraTrack
     frame = LocalFrame(46.0, 7.0, 500.0, "test")
     lat, lon, h = frame.enu_to_geodetic(c2w[:, :3, 3])
     k = Intrinsics.from_vertical_fov(*size, 50.0)
-    return CameraTrack("test", Path("track.json"), frame, (k,) * len(c2w), c2w,
-                       np.column_stack([lat, lon, h]),
-                       tuple(image_paths) if image_paths else None)
+    return CameraTrack(
+        "test",
+        Path("track.json"),
+        frame,
+        (k,) * len(c2w),
+        c2w,
+        np.column_stack([lat, lon, h]),
+        tuple(image_paths) if image_paths else None,
+    )
 
 
 def write_frames(folder: Path, n_frames: int, size=(112, 84)) -> list[Path]:
@@ -81,8 +92,11 @@ class SceneModel(torch.nn.Module):
         ids = torch.round(images[0, :, 0].mean(dim=(-1, -2)) * 255).long().tolist()
         rng = np.random.default_rng(1000 + self.calls)
         self.calls += 1
-        gauge = Sim3(float(rng.uniform(0.5, 2.0)) / 100.0,
-                     Rotation.random(random_state=rng).as_matrix(), rng.normal(0, 1, 3))
+        gauge = Sim3(
+            float(rng.uniform(0.5, 2.0)) / 100.0,
+            Rotation.random(random_state=rng).as_matrix(),
+            rng.normal(0, 1, 3),
+        )
         k = self.track.intrinsics[0].scaled(w, h)
         u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
         rays_cam = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], -1)
@@ -92,8 +106,10 @@ class SceneModel(torch.nn.Module):
             rays = rays_cam @ c2w[:3, :3].T
             depth = -c2w[2, 3] / rays[..., 2]
             world = c2w[:3, 3] + depth[..., None] * rays
-            points.append(gauge.apply(world.reshape(-1, 3)).reshape(h, w, 3)
-                          + rng.normal(0, self.noise, (h, w, 3)))
+            points.append(
+                gauge.apply(world.reshape(-1, 3)).reshape(h, w, 3)
+                + rng.normal(0, self.noise, (h, w, 3))
+            )
             local.append(rays_cam * depth[..., None] * gauge.scale)
             poses.append(gauge.apply_to_poses(c2w[None])[0])
         conf = 2.0 + 0.1 * rng.standard_normal((1, n, h, w, 1))
@@ -101,8 +117,12 @@ class SceneModel(torch.nn.Module):
         def tensor(a):
             return torch.tensor(np.asarray(a), dtype=torch.float32)
 
-        return Pi3Output(points=tensor(points)[None], local_points=tensor(local)[None],
-                         conf_logits=tensor(conf), camera_poses=tensor(poses)[None])
+        return Pi3Output(
+            points=tensor(points)[None],
+            local_points=tensor(local)[None],
+            conf_logits=tensor(conf),
+            camera_poses=tensor(poses)[None],
+        )
 
 
 def centre_rmse(c2w: np.ndarray, truth: np.ndarray) -> float:
@@ -112,13 +132,16 @@ def centre_rmse(c2w: np.ndarray, truth: np.ndarray) -> float:
 # --- chunk scheduling and bookkeeping ---
 
 
-@pytest.mark.parametrize(("n", "size", "overlap", "expected"), [
-    (4, 4, 2, [(0, 4)]),
-    (10, 4, 2, [(0, 4), (2, 6), (4, 8), (6, 10)]),
-    (11, 4, 2, [(0, 4), (2, 6), (4, 8), (6, 10), (8, 11)]),
-    (150, 60, 30, [(0, 60), (30, 90), (60, 120), (90, 150)]),
-    (151, 60, 30, [(0, 60), (30, 90), (60, 120), (90, 150), (120, 151)]),
-])
+@pytest.mark.parametrize(
+    ("n", "size", "overlap", "expected"),
+    [
+        (4, 4, 2, [(0, 4)]),
+        (10, 4, 2, [(0, 4), (2, 6), (4, 8), (6, 10)]),
+        (11, 4, 2, [(0, 4), (2, 6), (4, 8), (6, 10), (8, 11)]),
+        (150, 60, 30, [(0, 60), (30, 90), (60, 120), (90, 150)]),
+        (151, 60, 30, [(0, 60), (30, 90), (60, 120), (90, 150), (120, 151)]),
+    ],
+)
 def test_chunk_schedule_as_pi_long(n, size, overlap, expected):
     chunks = chunk_ranges(n, size, overlap)
     assert chunks == expected
@@ -169,8 +192,11 @@ def corrupted_overlap(seed: int):
     the new chunk's pixels grossly wrong while their confidence looks normal."""
     rng = np.random.default_rng(seed)
     ref, conf_ref = overlap_point_maps(rng)
-    truth = Sim3(float(np.exp(rng.uniform(np.log(0.1), np.log(10)))),
-                 Rotation.random(random_state=rng).as_matrix(), rng.normal(0, 5, 3))
+    truth = Sim3(
+        float(np.exp(rng.uniform(np.log(0.1), np.log(10)))),
+        Rotation.random(random_state=rng).as_matrix(),
+        rng.normal(0, 5, 3),
+    )
     # the new chunk sees the same pixels in its own frame: truth maps it onto the reference
     new = truth.inverse().apply(ref.reshape(-1, 3)).reshape(ref.shape)
     new += rng.normal(0, 0.005 / truth.scale, new.shape)
@@ -191,8 +217,10 @@ def test_overlap_alignment_recovers_sim3_through_noise_and_corrupted_pixels(seed
     found = align_overlap(*maps)
     scale_error, angle = sim3_errors(found, truth)
     huber_scale_error, huber_angle = sim3_errors(align_overlap(*maps, outlier_refit=False), truth)
-    print(f"seed {seed}: scale error {scale_error:.2e}, rotation {angle:.4f} deg "
-          f"(Huber IRLS only: {huber_scale_error:.2e}, {huber_angle:.4f} deg)")
+    print(
+        f"seed {seed}: scale error {scale_error:.2e}, rotation {angle:.4f} deg "
+        f"(Huber IRLS only: {huber_scale_error:.2e}, {huber_angle:.4f} deg)"
+    )
     assert scale_error < 0.005 and angle < 0.2
     assert scale_error < huber_scale_error
     probe = maps[0].reshape(-1, 3)[::97]
@@ -205,7 +233,7 @@ def test_overlap_alignment_ignores_low_confidence_pixels():
     truth = Sim3(2.0, Rotation.from_euler("z", 40, degrees=True).as_matrix(), np.ones(3))
     new = truth.inverse().apply(ref.reshape(-1, 3)).reshape(ref.shape)
     unsure = rng.random(ref.shape[:3]) < 0.4
-    new[unsure] = rng.normal(0, 50, (unsure.sum(), 3))   # garbage the network flags as unsure
+    new[unsure] = rng.normal(0, 50, (unsure.sum(), 3))  # garbage the network flags as unsure
     conf_new = np.where(unsure, 0.01, 0.9)
     found = align_overlap(ref, conf_ref, new, conf_new)
     assert found.scale == pytest.approx(2.0, rel=1e-6)
@@ -226,15 +254,20 @@ def test_an_orbit_flown_one_and_a_half_times_closes_on_itself():
     pairs = find_loop_pairs(track, chunks)
     assert pairs
     for i, j in pairs:
-        assert 90 <= j - i <= 110          # one revolution apart
+        assert 90 <= j - i <= 110  # one revolution apart
         assert home_chunk(j, chunks) - home_chunk(i, chunks) >= 2
-    assert all(abs(a[0] - b[0]) > 25 or abs(a[1] - b[1]) > 25
-               for a in pairs for b in pairs if a != b)
+    assert all(
+        abs(a[0] - b[0]) > 25 or abs(a[1] - b[1]) > 25 for a in pairs for b in pairs if a != b
+    )
 
 
 def test_a_single_pass_has_no_loop_pairs():
-    straight = np.stack([look_at_c2w(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 0.0, 0.0]))
-                         for x in np.linspace(0, 500, 80)])
+    straight = np.stack(
+        [
+            look_at_c2w(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 0.0, 0.0]))
+            for x in np.linspace(0, 500, 80)
+        ]
+    )
     assert find_loop_pairs(make_track(straight), chunk_ranges(80, 20, 10)) == []
     # half an orbit: the far ends look at the centre from opposite sides
     assert find_loop_pairs(orbit_track(60, frames_per_rev=120), chunk_ranges(60, 20, 10)) == []
@@ -250,13 +283,19 @@ def drifting_chain(n_chunks=12, seed=0):
     truth = [Sim3.identity()]
     for k in range(1, n_chunks):
         angle = 2 * np.pi * k / n_chunks
-        truth.append(Sim3(float(np.exp(rng.normal(0, 0.3))),
-                          Rotation.from_euler("z", angle).as_matrix(),
-                          np.array([10 * np.cos(angle), 10 * np.sin(angle), 0.0])))
-    drift = Sim3(1.01, Rotation.from_rotvec(np.radians([0.3, 0.5, 0.8])).as_matrix(),
-                 np.array([0.1, -0.05, 0.08]))
-    measured = [truth[k - 1].inverse().compose(truth[k]).compose(drift)
-                for k in range(1, n_chunks)]
+        truth.append(
+            Sim3(
+                float(np.exp(rng.normal(0, 0.3))),
+                Rotation.from_euler("z", angle).as_matrix(),
+                np.array([10 * np.cos(angle), 10 * np.sin(angle), 0.0]),
+            )
+        )
+    drift = Sim3(
+        1.01,
+        Rotation.from_rotvec(np.radians([0.3, 0.5, 0.8])).as_matrix(),
+        np.array([0.1, -0.05, 0.08]),
+    )
+    measured = [truth[k - 1].inverse().compose(truth[k]).compose(drift) for k in range(1, n_chunks)]
     loop = Sim3Edge(0, n_chunks - 1, truth[0].inverse().compose(truth[-1]))
     return truth, measured, loop
 
@@ -271,16 +310,17 @@ def test_pose_graph_removes_most_of_the_loop_drift():
     chained = chain_to_absolute(measured)
     optimized = optimize_pose_graph(measured, [loop])
     before, after = end_to_end_error(chained, truth), end_to_end_error(optimized, truth)
-    print(f"end-to-end drift: chain {before:.3f}, after loop closure {after:.4f} "
-          f"({1 - after / before:.1%} removed)")
+    print(
+        f"end-to-end drift: chain {before:.3f}, after loop closure {after:.4f} "
+        f"({1 - after / before:.1%} removed)"
+    )
     assert after <= 0.1 * before
-    assert np.array_equal(optimized[0].matrix, np.eye(4))   # chunk 0 fixes the gauge
+    assert np.array_equal(optimized[0].matrix, np.eye(4))  # chunk 0 fixes the gauge
 
 
 def test_pose_graph_without_loops_is_the_chain():
     _, measured, _ = drifting_chain()
-    for a, b in zip(optimize_pose_graph(measured, []), chain_to_absolute(measured),
-                    strict=True):
+    for a, b in zip(optimize_pose_graph(measured, []), chain_to_absolute(measured), strict=True):
         assert np.allclose(a.matrix, b.matrix)
 
 
@@ -292,43 +332,64 @@ def test_anchored_beats_chain_on_the_same_drift():
     track = orbit_track(n_frames, frames_per_rev=120)
     gt = track.c2w_enu
     # chunk frame -> ENU: Pi3's unit is a fraction of the scene, here 50-200 m
-    gauges = [Sim3(float(rng.uniform(50, 200)), Rotation.random(random_state=rng).as_matrix(),
-                   rng.normal(0, 100, 3)) for _ in chunks]
-    predicted = [g.inverse().apply_to_poses(gt[s:e]) for g, (s, e) in zip(gauges, chunks,
-                                                                           strict=True)]
+    gauges = [
+        Sim3(
+            float(rng.uniform(50, 200)),
+            Rotation.random(random_state=rng).as_matrix(),
+            rng.normal(0, 100, 3),
+        )
+        for _ in chunks
+    ]
+    predicted = [
+        g.inverse().apply_to_poses(gt[s:e]) for g, (s, e) in zip(gauges, chunks, strict=True)
+    ]
     for pred in predicted:
         pred[:, :3, 3] += rng.normal(0, 0.001, (len(pred), 3))  # 0.05-0.2 m in ENU
-    drift = Sim3(1.005, Rotation.from_rotvec(np.radians([0.2, -0.3, 0.4])).as_matrix(),
-                 np.zeros(3))
+    drift = Sim3(1.005, Rotation.from_rotvec(np.radians([0.2, -0.3, 0.4])).as_matrix(), np.zeros(3))
     to_chunk0 = [gauges[0].inverse().compose(g) for g in gauges]
-    measured = [to_chunk0[k - 1].inverse().compose(to_chunk0[k]).compose(drift)
-                for k in range(1, len(chunks))]
+    measured = [
+        to_chunk0[k - 1].inverse().compose(to_chunk0[k]).compose(drift)
+        for k in range(1, len(chunks))
+    ]
     loop_k = len(chunks) - 1
     loops = [Sim3Edge(0, loop_k, to_chunk0[loop_k])]
 
     def rmse_after_global_umeyama(absolute):
-        poses = np.concatenate([a.apply_to_poses(p) for a, p in zip(absolute, predicted,
-                                                                      strict=True)])
+        poses = np.concatenate(
+            [a.apply_to_poses(p) for a, p in zip(absolute, predicted, strict=True)]
+        )
         truth = np.concatenate([gt[s:e] for s, e in chunks])
-        return centre_rmse(umeyama(poses[:, :3, 3], truth[:, :3, 3]).apply_to_poses(poses),
-                           truth)
+        return centre_rmse(umeyama(poses[:, :3, 3], truth[:, :3, 3]).apply_to_poses(poses), truth)
 
     chain = rmse_after_global_umeyama(chain_to_absolute(measured))
     chain_loop = rmse_after_global_umeyama(optimize_pose_graph(measured, loops))
-    anchored_poses = np.concatenate([anchor_to_track(p, gt[s:e]).apply_to_poses(p)
-                                     for p, (s, e) in zip(predicted, chunks, strict=True)])
+    anchored_poses = np.concatenate(
+        [
+            anchor_to_track(p, gt[s:e]).apply_to_poses(p)
+            for p, (s, e) in zip(predicted, chunks, strict=True)
+        ]
+    )
     anchored = centre_rmse(anchored_poses, np.concatenate([gt[s:e] for s, e in chunks]))
-    print(f"camera-centre RMSE on a 100 m orbit: chain {chain:.2f} m, chain + loop closure "
-          f"{chain_loop:.2f} m, anchored {anchored:.2f} m")
+    print(
+        f"camera-centre RMSE on a 100 m orbit: chain {chain:.2f} m, chain + loop closure "
+        f"{chain_loop:.2f} m, anchored {anchored:.2f} m"
+    )
     assert anchored < chain_loop < chain
     assert anchored < 0.5
 
 
 def test_anchoring_a_straight_flight_line_uses_the_camera_orientations():
-    line = np.stack([look_at_c2w(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 20.0, 0.0]))
-                     for x in np.linspace(0, 100, 10)])
-    truth = Sim3(0.02, Rotation.from_euler("xyz", [10, -20, 30], degrees=True).as_matrix(),
-                 np.array([1.0, 2.0, 3.0]))
+    line = np.stack(
+        [
+            look_at_c2w(np.array([x, 0.0, 80.0]), np.array([x + 60.0, 20.0, 0.0]))
+            for x in np.linspace(0, 100, 10)
+        ]
+    )
+    truth = Sim3(
+        0.02,
+        Rotation.from_euler("xyz", [10, -20, 30], degrees=True).as_matrix(),
+        np.array([1.0, 2.0, 3.0]),
+    )
     predicted = truth.apply_to_poses(line)
     found = anchor_to_track(predicted, line)
     assert np.allclose(found.apply_to_poses(predicted), line, atol=1e-6)
@@ -340,8 +401,15 @@ def test_anchoring_a_straight_flight_line_uses_the_camera_orientations():
 
 
 def pilong_config(**changes) -> PiLong:
-    base = dict(chunk_size=12, chunk_overlap=6, image_width=56, loop_chunk_size=6,
-                precision="float32", sample_ratio=1.0, device="cpu")
+    base = dict(
+        chunk_size=12,
+        chunk_overlap=6,
+        image_width=56,
+        loop_chunk_size=6,
+        precision="float32",
+        sample_ratio=1.0,
+        device="cpu",
+    )
     base.update(changes)
     return PiLong(**base)
 
@@ -359,8 +427,13 @@ def test_true_geometry_comes_back_in_both_modes(flight, mode):
     model = SceneModel(track)
     progress = []
     with pytest.warns(RuntimeWarning, match=r"Pi3 is running on the CPU: expect about"):
-        recon = reconstruct_pilong(track, paths, pilong_config(mode=mode),
-                                   lambda f, m: progress.append((f, m)), model=model)
+        recon = reconstruct_pilong(
+            track,
+            paths,
+            pilong_config(mode=mode),
+            lambda f, m: progress.append((f, m)),
+            model=model,
+        )
     n_chunks = len(chunk_ranges(52, 12, 6))
     assert recon.backend == "pilong" and recon.metric == (mode == "anchored")
     assert recon.frame_names == [p.name for p in paths]
@@ -371,7 +444,7 @@ def test_true_geometry_comes_back_in_both_modes(flight, mode):
     assert len(recon.points) == 52 * 56 * 42
     c2w, points = recon.c2w, recon.points.astype(np.float64)
     if mode == "chain":
-        assert model.calls > n_chunks            # loop chunks ran
+        assert model.calls > n_chunks  # loop chunks ran
         assert recon.info["loop_chunks"]
         sim = umeyama(c2w[:, :3, 3], track.centers_enu)
         c2w, points = sim.apply_to_poses(c2w), sim.apply(points)
@@ -379,9 +452,11 @@ def test_true_geometry_comes_back_in_both_modes(flight, mode):
         assert model.calls == n_chunks
         assert max(recon.info["anchor_rmse_m"]) < 0.1
     assert centre_rmse(c2w, track.c2w_enu) < 0.1
-    assert np.abs(points[:, 2]).max() < 0.5      # the ground plane, in metres
-    rot_err = [np.degrees(Rotation.from_matrix(a[:3, :3] @ b[:3, :3].T).magnitude())
-               for a, b in zip(c2w, track.c2w_enu, strict=True)]
+    assert np.abs(points[:, 2]).max() < 0.5  # the ground plane, in metres
+    rot_err = [
+        np.degrees(Rotation.from_matrix(a[:3, :3] @ b[:3, :3].T).magnitude())
+        for a, b in zip(c2w, track.c2w_enu, strict=True)
+    ]
     assert max(rot_err) < 0.1
 
 
@@ -392,7 +467,7 @@ def test_tiny_pi3_runs_the_whole_backend_and_writes_pi_long_files(flight, tmp_pa
         recon = reconstruct_pilong(track, paths, config, model=tiny_model())
     with pytest.warns(RuntimeWarning):
         again = reconstruct_pilong(track, paths, config, model=tiny_model())
-    assert np.array_equal(recon.points, again.points)      # deterministic, sampling included
+    assert np.array_equal(recon.points, again.points)  # deterministic, sampling included
     assert np.isfinite(recon.points).all() and np.isfinite(recon.c2w).all()
     assert recon.colors.dtype == np.uint8 and recon.colors.shape == recon.points.shape
     assert ((recon.confidence > 0) & (recon.confidence <= 1)).all()
@@ -408,12 +483,20 @@ def test_tiny_pi3_runs_the_whole_backend_and_writes_pi_long_files(flight, tmp_pa
     assert b"format binary_little_endian 1.0" in header
     assert f"element vertex {len(recon.points)}".encode() in header
     # Pi-Long's layout (float xyz, uchar rgb) first; our confidence follows as an extra property
-    vertex = np.frombuffer(body, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-                                        ("r", "u1"), ("g", "u1"), ("b", "u1"), ("c", "<f4")])
-    assert np.array_equal(np.column_stack([vertex["x"], vertex["y"], vertex["z"]]),
-                          recon.points)
-    assert np.array_equal(np.column_stack([vertex["r"], vertex["g"], vertex["b"]]),
-                          recon.colors)
+    vertex = np.frombuffer(
+        body,
+        dtype=[
+            ("x", "<f4"),
+            ("y", "<f4"),
+            ("z", "<f4"),
+            ("r", "u1"),
+            ("g", "u1"),
+            ("b", "u1"),
+            ("c", "<f4"),
+        ],
+    )
+    assert np.array_equal(np.column_stack([vertex["x"], vertex["y"], vertex["z"]]), recon.points)
+    assert np.array_equal(np.column_stack([vertex["r"], vertex["g"], vertex["b"]]), recon.colors)
     assert np.allclose(vertex["c"], recon.confidence)
     again = read_reconstruction(out)
     assert np.array_equal(again.points, recon.points) and np.allclose(again.c2w, recon.c2w)
@@ -423,18 +506,21 @@ def test_tiny_pi3_runs_the_whole_backend_and_writes_pi_long_files(flight, tmp_pa
 def test_frame_colours_come_from_the_frames(flight):
     track, paths = flight
     with pytest.warns(RuntimeWarning):
-        recon = reconstruct_pilong(None, paths[:12], pilong_config(mode="chain"),
-                                   model=SceneModel(track))
-    assert set(np.unique(recon.colors[:, 0])) == set(range(12))   # red = frame index
+        recon = reconstruct_pilong(
+            None, paths[:12], pilong_config(mode="chain"), model=SceneModel(track)
+        )
+    assert set(np.unique(recon.colors[:, 0])) == set(range(12))  # red = frame index
 
 
-@pytest.mark.parametrize(("changes", "message"), [
-    ({"mode": "bundle"},
-     "reconstruction.pilong.mode: 'bundle' is not one of anchored, chain"),
-    ({"precision": "float16"}, "reconstruction.pilong.precision"),
-    ({"sample_ratio": 0.0}, "reconstruction.pilong.sample_ratio: must be in"),
-    ({"chunk_overlap": 12}, "reconstruction.pilong.chunk_overlap"),
-])
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"mode": "bundle"}, "reconstruction.pilong.mode: 'bundle' is not one of anchored, chain"),
+        ({"precision": "float16"}, "reconstruction.pilong.precision"),
+        ({"sample_ratio": 0.0}, "reconstruction.pilong.sample_ratio: must be in"),
+        ({"chunk_overlap": 12}, "reconstruction.pilong.chunk_overlap"),
+    ],
+)
 def test_bad_settings_are_refused(flight, changes, message):
     track, paths = flight
     with pytest.raises(InputError, match=message):

@@ -47,8 +47,11 @@ def angle_diff(a, b):
 
 @pytest.fixture(scope="module")
 def orbit():
-    return plan_flight(aoi_from_point(LAT, LON, 100.0), GROUND,
-                       FlightParams(radius_m=300.0, altitude_m=300.0, frames=120))
+    return plan_flight(
+        aoi_from_point(LAT, LON, 100.0),
+        GROUND,
+        FlightParams(radius_m=300.0, altitude_m=300.0, frames=120),
+    )
 
 
 def test_orbit_geometry(orbit):
@@ -84,8 +87,9 @@ def test_footprint_and_gsd_of_an_oblique_camera(orbit):
     f = orbit.intrinsics.fy
     distance = math.hypot(300.0, 300.0)
     np.testing.assert_allclose(orbit.gsd_m, distance / f, rtol=1e-6)
-    np.testing.assert_allclose(orbit.gsd_along_m, distance / f / math.cos(math.radians(45)),
-                               rtol=1e-4)
+    np.testing.assert_allclose(
+        orbit.gsd_along_m, distance / f / math.cos(math.radians(45)), rtol=1e-4
+    )
     # frame 0 looks north: near and far edges at h * tan(tilt -/+ fov/2) from its nadir point
     x0, y0, _ = orbit.frame.enu_to_utm(orbit.c2w_enu[:1, :3, 3])[0]
     minx, miny, maxx, maxy = orbit.footprints[0].bounds
@@ -118,8 +122,9 @@ def test_resolve_geometry_from_any_two():
 
 def test_default_distance_sees_the_whole_area():
     for tilt in (20.0, 45.0, 70.0):
-        plan = plan_flight(aoi_from_point(LAT, LON, 250.0), GROUND,
-                           FlightParams(tilt_deg=tilt, frames=90))
+        plan = plan_flight(
+            aoi_from_point(LAT, LON, 250.0), GROUND, FlightParams(tilt_deg=tilt, frames=90)
+        )
         assert plan.coverage == 1.0
         assert all(fp.covers(plan.aoi.polygon_utm) for fp in plan.footprints)
         slant = math.hypot(plan.params.radius_m, plan.params.altitude_m)
@@ -127,9 +132,11 @@ def test_default_distance_sees_the_whole_area():
 
 
 def test_spiral_tightens_toward_the_centre():
-    plan = plan_flight(aoi_from_point(LAT, LON, 100.0), GROUND,
-                       FlightParams(pattern="spiral", radius_m=400, altitude_m=300, turns=3,
-                                    frames=240))
+    plan = plan_flight(
+        aoi_from_point(LAT, LON, 100.0),
+        GROUND,
+        FlightParams(pattern="spiral", radius_m=400, altitude_m=300, turns=3, frames=240),
+    )
     radius = np.hypot(*plan.c2w_enu[:, :2, 3].T)
     assert radius[0] == pytest.approx(400) and radius[-1] == pytest.approx(100)
     assert (np.diff(radius) < 0).all()
@@ -138,15 +145,30 @@ def test_spiral_tightens_toward_the_centre():
     assert plan.tilt_deg[-1] == pytest.approx(math.degrees(math.atan2(100, 300)), abs=0.01)
     assert np.isnan(plan.overlap_next[-1]) and np.isfinite(plan.overlap_next[:-1]).all()
     with pytest.raises(InputError, match="tightens"):
-        resolve_geometry(FlightParams(pattern="spiral", radius_m=100, inner_radius_m=150),
-                         plan.aoi)
+        resolve_geometry(FlightParams(pattern="spiral", radius_m=100, inner_radius_m=150), plan.aoi)
 
 
 def test_planned_esp_decodes_back_to_the_planned_cameras(tmp_path, orbit):
     path = tmp_path / "scene.esp"
-    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
-                   "--radius-m", "300", "--altitude-m", "300", "--frames", "120",
-                   "--out", str(path)) == 0
+    assert (
+        run_cli(
+            "--lat",
+            str(LAT),
+            "--lon",
+            str(LON),
+            "--ground-m",
+            str(GROUND),
+            "--radius-m",
+            "300",
+            "--altitude-m",
+            "300",
+            "--frames",
+            "120",
+            "--out",
+            str(path),
+        )
+        == 0
+    )
     project = read_esp(path)
     assert (project.width, project.height, project.frame_rate) == (1920, 1080, 30.0)
     assert project.duration_frames == 119  # GES renders duration + 1 = 120 frames
@@ -177,17 +199,47 @@ def test_planned_esp_decodes_back_to_the_planned_cameras(tmp_path, orbit):
 
 def test_preview_layers(tmp_path):
     esp = tmp_path / "forest.esp"
-    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
-                   "--frames", "90", "--out", str(esp)) == 0
+    assert (
+        run_cli(
+            "--lat",
+            str(LAT),
+            "--lon",
+            str(LON),
+            "--ground-m",
+            str(GROUND),
+            "--frames",
+            "90",
+            "--out",
+            str(esp),
+        )
+        == 0
+    )
     preview = tmp_path / "forest_preview.gpkg"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["forest.esp", "forest_preview.gpkg"]
     layers = dict(pyogrio.list_layers(preview))
-    assert layers == {"cameras": "Point Z", "footprints": "Polygon", "path": "LineString Z",
-                      "aoi": "Polygon", "target": "Point Z"}
+    assert layers == {
+        "cameras": "Point Z",
+        "footprints": "Polygon",
+        "path": "LineString Z",
+        "aoi": "Polygon",
+        "target": "Point Z",
+    }
     cameras = gpd.read_file(preview, layer="cameras")
     assert cameras.crs == utm_crs_for(LAT, LON) and len(cameras) == 90
-    for column in ("frame", "time_s", "lat", "lon", "alt_m", "agl_m", "pan_deg", "tilt_deg",
-                   "gsd_m", "gsd_along_m", "overlap_next", "view_step_deg"):
+    for column in (
+        "frame",
+        "time_s",
+        "lat",
+        "lon",
+        "alt_m",
+        "agl_m",
+        "pan_deg",
+        "tilt_deg",
+        "gsd_m",
+        "gsd_along_m",
+        "overlap_next",
+        "view_step_deg",
+    ):
         assert column in cameras.columns
     footprints = gpd.read_file(preview, layer="footprints")
     assert footprints.is_valid.all() and len(footprints) == 90
@@ -215,8 +267,9 @@ def test_aoi_in_a_non_utm_crs(tmp_path):
     assert aoi.polygon_utm.area == pytest.approx(120_000, rel=1e-3)
     assert aoi.radius_m == pytest.approx(250, abs=0.5)
     esp = tmp_path / "stand.esp"
-    assert run_cli("--aoi", str(path), "--ground-m", "900", "--frames", "90",
-                   "--out", str(esp)) == 0
+    assert (
+        run_cli("--aoi", str(path), "--ground-m", "900", "--frames", "90", "--out", str(esp)) == 0
+    )
     target = read_esp(esp).keyframes.target[0]
     np.testing.assert_allclose(target, [aoi.latitude_deg, aoi.longitude_deg, 900.0])
 
@@ -242,9 +295,18 @@ def write_dem(path, heights, crs=32632, origin=None, cell=10.0, nodata=-9999.0):
     if origin is None:
         cx, cy = pyproj.Transformer.from_crs(4326, crs, always_xy=True).transform(LON, LAT)
         origin = (cx - cols * cell / 2, cy + rows * cell / 2)
-    with rasterio.open(path, "w", driver="GTiff", width=cols, height=rows, count=1,
-                       dtype="float32", crs=rasterio.crs.CRS.from_epsg(crs),
-                       transform=from_origin(*origin, cell, cell), nodata=nodata) as dst:
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=cols,
+        height=rows,
+        count=1,
+        dtype="float32",
+        crs=rasterio.crs.CRS.from_epsg(crs),
+        transform=from_origin(*origin, cell, cell),
+        nodata=nodata,
+    ) as dst:
         dst.write(heights.astype(np.float32), 1)
 
 
@@ -254,17 +316,30 @@ def test_dem_sampling(tmp_path):
     write_dem(dem, 800.0 + cols * 1.0)  # rises 0.1 m per m eastward; 2 km square
     assert ground_from_dem(dem, LAT, LON) == pytest.approx(900.0, abs=1.0)
     east = pyproj.Geod(ellps="WGS84").fwd(LON, LAT, 90.0, 500.0)
-    np.testing.assert_allclose(sample_dem(dem, [LAT, east[1]], [LON, east[0]]),
-                               [900.0, 950.0], atol=1.0)
+    np.testing.assert_allclose(
+        sample_dem(dem, [LAT, east[1]], [LON, east[0]]), [900.0, 950.0], atol=1.0
+    )
     assert np.isnan(sample_dem(dem, LAT + 1.0, LON)[0])  # outside
     esp = tmp_path / "s.esp"
-    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--dem", str(dem), "--frames", "90",
-                   "--out", str(esp)) == 0
+    assert (
+        run_cli(
+            "--lat",
+            str(LAT),
+            "--lon",
+            str(LON),
+            "--dem",
+            str(dem),
+            "--frames",
+            "90",
+            "--out",
+            str(esp),
+        )
+        == 0
+    )
     assert read_esp(esp).keyframes.target[0, 2] == pytest.approx(900.0, abs=1.0)
     # a DEM in geographic coordinates works the same
     geo = tmp_path / "geo.tif"
-    write_dem(geo, np.full((20, 20), 432.0), crs=4326, origin=(LON - 0.1, LAT + 0.1),
-              cell=0.01)
+    write_dem(geo, np.full((20, 20), 432.0), crs=4326, origin=(LON - 0.1, LAT + 0.1), cell=0.01)
     assert ground_from_dem(geo, LAT, LON) == 432.0
 
 
@@ -310,9 +385,22 @@ def test_camera_inside_a_hill_is_refused(tmp_path):
     ring = np.hypot(rows - 100, cols - 100) * 10.0  # metres from the target
     write_dem(dem, np.where(ring > 250, 1500.0, 1000.0))  # a 500 m wall beyond 250 m
     out = tmp_path / "s.esp"
-    code = run_cli("--lat", str(LAT), "--lon", str(LON), "--dem", str(dem),
-                   "--radius-m", "300", "--altitude-m", "300", "--frames", "90",
-                   "--out", str(out))
+    code = run_cli(
+        "--lat",
+        str(LAT),
+        "--lon",
+        str(LON),
+        "--dem",
+        str(dem),
+        "--radius-m",
+        "300",
+        "--altitude-m",
+        "300",
+        "--frames",
+        "90",
+        "--out",
+        str(out),
+    )
     assert code == 2
     assert list(tmp_path.iterdir()) == [dem]
 
@@ -339,43 +427,66 @@ def test_low_overlap_is_refused():
 
 def test_low_coverage_is_refused(tmp_path):
     # a 1 km area flown at 100 m: each frame sees a small patch of it
-    args = ["--lat", str(LAT), "--lon", str(LON), "--area-radius-m", "1000", "--ground-m", "0",
-            "--radius-m", "100", "--altitude-m", "100", "--out", str(tmp_path / "s.esp")]
+    args = [
+        "--lat",
+        str(LAT),
+        "--lon",
+        str(LON),
+        "--area-radius-m",
+        "1000",
+        "--ground-m",
+        "0",
+        "--radius-m",
+        "100",
+        "--altitude-m",
+        "100",
+        "--out",
+        str(tmp_path / "s.esp"),
+    ]
     assert run_cli(*args) == 2
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(DegenerateInputError, match="of the area of interest") as info:
-        plan_flight(aoi_from_point(LAT, LON, 1000.0), 0.0,
-                    FlightParams(radius_m=100, altitude_m=100))
+        plan_flight(
+            aoi_from_point(LAT, LON, 1000.0), 0.0, FlightParams(radius_m=100, altitude_m=100)
+        )
     assert info.value.field == "coverage"
     # the user may accept it: the plan is then written with a warning
     assert run_cli(*args, "--min-coverage", "0") == 0
 
 
 def test_horizon_rays_are_clamped():
-    plan = plan_flight(aoi_from_point(LAT, LON, 100.0), GROUND,
-                       FlightParams(tilt_deg=84.0, altitude_m=40.0, fov_deg=30.0, frames=120),
-                       Thresholds(min_coverage=0.0))
+    plan = plan_flight(
+        aoi_from_point(LAT, LON, 100.0),
+        GROUND,
+        FlightParams(tilt_deg=84.0, altitude_m=40.0, fov_deg=30.0, frames=120),
+        Thresholds(min_coverage=0.0),
+    )
     assert plan.horizon_clamped.all()
     assert all(fp.is_valid and np.isfinite(fp.area) for fp in plan.footprints)
-    reach = max(np.hypot(*(shapely.get_coordinates(fp) - plan.aoi.centre_utm).T).max()
-                for fp in plan.footprints)
+    reach = max(
+        np.hypot(*(shapely.get_coordinates(fp) - plan.aoi.centre_utm).T).max()
+        for fp in plan.footprints
+    )
     assert reach < 40.0 / math.tan(math.radians(5.0)) + 400 + 1  # at most the clamp distance
     assert any("horizon" in w for w in plan.warnings)
 
 
-@pytest.mark.parametrize("args", [
-    ["--lat", "95", "--lon", "9", "--ground-m", "0"],
-    ["--lat", "46", "--ground-m", "0"],
-    ["--lat", "46", "--lon", "9"],
-    ["--lat", "46", "--lon", "9", "--ground-m", "0", "--dem", "x.tif"],
-    ["--lat", "46", "--lon", "9", "--ground-m", "0", "--frames", "1"],
-    ["--lat", "46", "--lon", "9", "--ground-m", "0", "--fov-deg", "0"],
-    ["--lat", "46", "--lon", "9", "--ground-m", "0", "--tilt-deg", "95"],
-    ["--lat", "46", "--lon", "9", "--ground-m", "0", "--radius-m", "-5"],
-    ["--lat", "46", "--lon", "9", "--ground-m", "0", "--min-overlap", "1.5"],
-    ["--lat", "46", "--lon", "9", "--ground-m", "nan"],
-    ["--lat", "46", "--lon", "9", "--dem", "missing.tif"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--lat", "95", "--lon", "9", "--ground-m", "0"],
+        ["--lat", "46", "--ground-m", "0"],
+        ["--lat", "46", "--lon", "9"],
+        ["--lat", "46", "--lon", "9", "--ground-m", "0", "--dem", "x.tif"],
+        ["--lat", "46", "--lon", "9", "--ground-m", "0", "--frames", "1"],
+        ["--lat", "46", "--lon", "9", "--ground-m", "0", "--fov-deg", "0"],
+        ["--lat", "46", "--lon", "9", "--ground-m", "0", "--tilt-deg", "95"],
+        ["--lat", "46", "--lon", "9", "--ground-m", "0", "--radius-m", "-5"],
+        ["--lat", "46", "--lon", "9", "--ground-m", "0", "--min-overlap", "1.5"],
+        ["--lat", "46", "--lon", "9", "--ground-m", "nan"],
+        ["--lat", "46", "--lon", "9", "--dem", "missing.tif"],
+    ],
+)
 def test_bad_arguments_exit_2_without_output(tmp_path, capsys, args):
     out = tmp_path / "s.esp"
     assert run_cli(*args, "--out", str(out)) == 2
@@ -386,8 +497,21 @@ def test_bad_arguments_exit_2_without_output(tmp_path, capsys, args):
 def test_refusal_keeps_an_existing_project(tmp_path):
     out = tmp_path / "s.esp"
     out.write_text("previous")
-    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", "0", "--frames", "8",
-                   "--out", str(out)) == 2
+    assert (
+        run_cli(
+            "--lat",
+            str(LAT),
+            "--lon",
+            str(LON),
+            "--ground-m",
+            "0",
+            "--frames",
+            "8",
+            "--out",
+            str(out),
+        )
+        == 2
+    )
     assert out.read_text() == "previous"
     assert list(tmp_path.iterdir()) == [out]
 
@@ -403,15 +527,64 @@ def test_plan_table_of_a_config_file_sets_the_defaults(tmp_path):
     """[plan] in --config gives the same project as the options; an option overrides it."""
     by_options, by_file = tmp_path / "options.esp", tmp_path / "file.esp"
     config = tmp_path / "plan.toml"
-    config.write_text('[plan]\nframes = 90\nradius_m = 300.0\naltitude_m = 400.0\n'
-                      'direction = "ccw"\n', encoding="utf-8")
-    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
-                   "--frames", "90", "--radius-m", "300", "--altitude-m", "250",
-                   "--direction", "ccw", "--out", str(by_options)) == 0
-    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
-                   "--config", str(config), "--altitude-m", "250", "--name", "options",
-                   "--out", str(by_file)) == 0
+    config.write_text(
+        '[plan]\nframes = 90\nradius_m = 300.0\naltitude_m = 400.0\ndirection = "ccw"\n',
+        encoding="utf-8",
+    )
+    assert (
+        run_cli(
+            "--lat",
+            str(LAT),
+            "--lon",
+            str(LON),
+            "--ground-m",
+            str(GROUND),
+            "--frames",
+            "90",
+            "--radius-m",
+            "300",
+            "--altitude-m",
+            "250",
+            "--direction",
+            "ccw",
+            "--out",
+            str(by_options),
+        )
+        == 0
+    )
+    assert (
+        run_cli(
+            "--lat",
+            str(LAT),
+            "--lon",
+            str(LON),
+            "--ground-m",
+            str(GROUND),
+            "--config",
+            str(config),
+            "--altitude-m",
+            "250",
+            "--name",
+            "options",
+            "--out",
+            str(by_file),
+        )
+        == 0
+    )
     assert by_file.read_bytes() == by_options.read_bytes()
     config.write_text('[plan]\npattern = "zigzag"\n', encoding="utf-8")
-    assert run_cli("--lat", str(LAT), "--lon", str(LON), "--ground-m", str(GROUND),
-                   "--config", str(config), "--out", str(tmp_path / "bad.esp")) == 2
+    assert (
+        run_cli(
+            "--lat",
+            str(LAT),
+            "--lon",
+            str(LON),
+            "--ground-m",
+            str(GROUND),
+            "--config",
+            str(config),
+            "--out",
+            str(tmp_path / "bad.esp"),
+        )
+        == 2
+    )

@@ -33,8 +33,9 @@ def test_z_outliers_go_and_are_reported(caplog):
 def test_config_ranges_name_file_and_key(tmp_path):
     with pytest.raises(InputError) as error:
         plausibility.check_config_values({"fuel": {"lai_broadleaf": -1.0}}, tmp_path / "c.toml")
-    assert str(error.value) == (f"{tmp_path / 'c.toml'}: fuel.lai_broadleaf: must be between 0 "
-                                "and 20, got -1")
+    assert str(error.value) == (
+        f"{tmp_path / 'c.toml'}: fuel.lai_broadleaf: must be between 0 and 20, got -1"
+    )
     plausibility.check_config_values({"fuel": {"lai_broadleaf": 0.0}, "preset": "paper"}, None)
 
 
@@ -42,9 +43,13 @@ def test_memory_refusal_gives_the_figures():
     available = memory.available_bytes()
     assert available > 0
     memory.require_memory(1024, "a tiny grid")
-    with pytest.raises(InputError, match=r"needs [\d,.]+ GiB for a huge grid; [\d,.]+ GiB "
-                                         r"available; crop it") as error:
-        memory.require_memory(2 * available + memory.GIB, "a huge grid", field="size",
-                              hint="crop it")
+    with pytest.raises(
+        InputError,
+        match=r"needs [\d,.]+ GiB for a huge grid; [\d,.]+ GiB "
+        r"available; crop it",
+    ) as error:
+        memory.require_memory(
+            2 * available + memory.GIB, "a huge grid", field="size", hint="crop it"
+        )
     assert error.value.field == "size"
     assert memory.grid_bytes((1000, 2000), 4, layers=3) == 24_000_000

@@ -26,8 +26,9 @@ def test_a_log_gets_one_plain_line_per_tenth_of_a_stage():
     lines = log.getvalue().splitlines()
     assert "\r" not in log.getvalue()
     assert lines[0].startswith("rasters") and "0%" in lines[0] and lines[0].endswith("reading")
-    assert [line.split("]")[1].split()[0] for line in lines[1:-1]] == \
-        [f"{10 * i}%" for i in range(1, 11)]
+    assert [line.split("]")[1].split()[0] for line in lines[1:-1]] == [
+        f"{10 * i}%" for i in range(1, 11)
+    ]
     assert lines[-2].endswith("1000 points") and lines[-1] == "done"
 
 

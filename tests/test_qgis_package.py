@@ -26,16 +26,26 @@ def plugin_zip(tmp_path) -> Path:
 def test_zip_layout(plugin_zip):
     names = zipfile.ZipFile(plugin_zip).namelist()
     assert {name.split("/")[0] for name in names} == {"forestfuel"}
-    assert not [name for name in names
-                if "__pycache__" in name or name.endswith(".pyc") or "/." in name]
-    for required in ("__init__.py", "metadata.txt", "LICENSE", "provider.py",
-                     "algorithms.py", "resources/icons/forestfuel.svg",
-                     "resources/styles/chm.qml", "resources/styles/crowns.qml",
-                     "resources/styles/treetops.qml", "resources/styles/cameras.qml"):
+    assert not [
+        name for name in names if "__pycache__" in name or name.endswith(".pyc") or "/." in name
+    ]
+    for required in (
+        "__init__.py",
+        "metadata.txt",
+        "LICENSE",
+        "provider.py",
+        "algorithms.py",
+        "resources/icons/forestfuel.svg",
+        "resources/styles/chm.qml",
+        "resources/styles/crowns.qml",
+        "resources/styles/treetops.qml",
+        "resources/styles/cameras.qml",
+    ):
         assert f"forestfuel/{required}" in names, required
     source_modules = {path.name for path in (REPO_ROOT / "plugin").glob("*.py")}
-    assert {name.split("/")[1] for name in names if name.count("/") == 1
-            and name.endswith(".py")} == source_modules
+    assert {
+        name.split("/")[1] for name in names if name.count("/") == 1 and name.endswith(".py")
+    } == source_modules
 
 
 def test_zip_metadata_is_complete_and_points_at_its_icon(plugin_zip):
@@ -44,8 +54,15 @@ def test_zip_metadata_is_complete_and_points_at_its_icon(plugin_zip):
         parser.optionxform = str
         parser.read_string(zipped.read("forestfuel/metadata.txt").decode("utf-8"))
         metadata = parser["general"]
-        for field in (*qgis_package.REQUIRED_METADATA, "homepage", "tags", "category", "icon",
-                      "experimental", "hasProcessingProvider"):
+        for field in (
+            *qgis_package.REQUIRED_METADATA,
+            "homepage",
+            "tags",
+            "category",
+            "icon",
+            "experimental",
+            "hasProcessingProvider",
+        ):
             assert metadata.get(field, "").strip(), field
         assert metadata["qgisMinimumVersion"] == "3.22"
         assert metadata["hasProcessingProvider"] == "yes"
@@ -66,7 +83,8 @@ def test_metadata_without_a_required_field_is_refused(tmp_path):
     shutil.copy(REPO_ROOT / "LICENSE", root / "LICENSE")
     text = (REPO_ROOT / "metadata.txt").read_text(encoding="utf-8")
     (root / "metadata.txt").write_text(
-        "\n".join(line for line in text.splitlines() if not line.startswith("tracker=")))
+        "\n".join(line for line in text.splitlines() if not line.startswith("tracker="))
+    )
     with pytest.raises(InputError) as error:
         qgis_package.build_zip(tmp_path / "dist", root=root)
     assert error.value.field == "tracker"
@@ -78,8 +96,10 @@ def test_install_into_a_profile(tmp_path, monkeypatch):
     monkeypatch.setenv("QGIS_CUSTOM_CONFIG_PATH", str(config_root))
     ini = config_root / "profiles" / "work" / "QGIS" / "QGIS3.ini"
     ini.parent.mkdir(parents=True)
-    ini.write_text("[qgis]\nsymbolsListGroupsIndex=0\n\n[PythonPlugins]\nforestfuel=false\n"
-                   "other=true\n\n[Processing]\nConfiguration\\X=1\n")
+    ini.write_text(
+        "[qgis]\nsymbolsListGroupsIndex=0\n\n[PythonPlugins]\nforestfuel=false\n"
+        "other=true\n\n[Processing]\nConfiguration\\X=1\n"
+    )
     engine = tmp_path / "bin" / "forestfuel"
     engine.parent.mkdir()
     engine.write_text("#!/bin/sh\n")
@@ -87,9 +107,11 @@ def test_install_into_a_profile(tmp_path, monkeypatch):
     target = config_root / "profiles" / "work" / "python" / "plugins" / "forestfuel"
     assert (target / "__init__.py").exists() and (target / "resources/styles/chm.qml").exists()
     assert json.loads((target / "engine.json").read_text())["command"] == [str(engine)]
-    assert ini.read_text() == ("[qgis]\nsymbolsListGroupsIndex=0\n\n[PythonPlugins]\n"
-                               "forestfuel=true\nother=true\n\n[Processing]\n"
-                               "Configuration\\X=1\n")
+    assert ini.read_text() == (
+        "[qgis]\nsymbolsListGroupsIndex=0\n\n[PythonPlugins]\n"
+        "forestfuel=true\nother=true\n\n[Processing]\n"
+        "Configuration\\X=1\n"
+    )
     # installing again replaces the plugin and leaves nothing staged beside it
     (target / "stale.py").write_text("")
     qgis_package.install("work", engine_command=[str(engine)])
@@ -104,8 +126,9 @@ def test_install_into_a_fresh_profile_records_this_engine(tmp_path, monkeypatch)
     assert target == tmp_path / "profiles" / "default" / "python" / "plugins" / "forestfuel"
     command = json.loads((target / "engine.json").read_text())["command"]
     assert Path(command[0]).exists()
-    assert (tmp_path / "profiles/default/QGIS/QGIS3.ini").read_text() == \
-        "[PythonPlugins]\nforestfuel=true\n"
+    assert (
+        tmp_path / "profiles/default/QGIS/QGIS3.ini"
+    ).read_text() == "[PythonPlugins]\nforestfuel=true\n"
 
 
 def test_install_refuses_bad_profile_and_missing_engine(tmp_path):

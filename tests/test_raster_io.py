@@ -75,8 +75,15 @@ def test_same_array_gives_the_same_bytes(tmp_path):
 def test_integer_rasters_keep_their_type(tmp_path):
     labels = np.zeros(GRID.shape, dtype=np.int32)
     labels[100:200, 100:300] = 7
-    path = write_cog(tmp_path / "labels.tif", labels, GRID, description="tree_id", unit="",
-                     nodata=0, resampling="nearest")
+    path = write_cog(
+        tmp_path / "labels.tif",
+        labels,
+        GRID,
+        description="tree_id",
+        unit="",
+        nodata=0,
+        resampling="nearest",
+    )
     with rasterio.open(path) as dataset:
         assert dataset.dtypes == ("int32",) and dataset.nodata == 0
         np.testing.assert_array_equal(dataset.read(1), labels)
@@ -88,8 +95,7 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
 
     monkeypatch.setattr(raster_io.rasterio.shutil, "copy", broken_copy)
     with pytest.raises(RuntimeError):
-        write_cog(tmp_path / "chm.tif", synthetic_rasters().chm_m, GRID, description="x",
-                  unit="m")
+        write_cog(tmp_path / "chm.tif", synthetic_rasters().chm_m, GRID, description="x", unit="m")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -101,30 +107,42 @@ def test_read_chm_round_trip(written):
     assert grid.cell_size_m == 0.25 and grid.crs.equals(UTM33)
 
 
-def write_plain(path, array, *, crs="EPSG:32633", transform=None, count=1, unit=None,
-                nodata=-9999.0):
+def write_plain(
+    path, array, *, crs="EPSG:32633", transform=None, count=1, unit=None, nodata=-9999.0
+):
     transform = transform or from_origin(500_000, 5_000_010, 0.5, 0.5)
-    with rasterio.open(path, "w", driver="GTiff", width=array.shape[-1],
-                       height=array.shape[-2], count=count, dtype="float32", crs=crs,
-                       transform=transform, nodata=nodata) as dataset:
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=array.shape[-1],
+        height=array.shape[-2],
+        count=count,
+        dtype="float32",
+        crs=crs,
+        transform=transform,
+        nodata=nodata,
+    ) as dataset:
         dataset.write(np.broadcast_to(array, (count, *array.shape[-2:])).astype(np.float32))
         if unit:
             dataset.set_band_unit(1, unit)
     return path
 
 
-@pytest.mark.parametrize(("options", "message", "field"), [
-    ({"crs": None}, "the CHM has no CRS", "crs"),
-    ({"crs": "EPSG:4326"}, "geographic", "crs"),
-    ({"crs": "EPSG:2227"}, "US survey foot", "crs"),
-    ({"transform": Affine(0.5, 0, 500_000, 0, -0.25, 5_000_010)}, "not square", "transform"),
-    ({"transform": Affine(0.5, 0.1, 500_000, 0.1, -0.5, 5_000_010)}, "rotated", "transform"),
-    ({"transform": Affine(0.5, 0, 500_000, 0, 0.5, 5_000_010)}, "not north-up", "transform"),
-    ({"count": 3}, "one band", "bands"),
-    ({"unit": "ft"}, "'ft'", "units"),
-])
-def test_read_chm_refuses_rasters_that_would_give_wrong_crowns(tmp_path, options, message,
-                                                               field):
+@pytest.mark.parametrize(
+    ("options", "message", "field"),
+    [
+        ({"crs": None}, "the CHM has no CRS", "crs"),
+        ({"crs": "EPSG:4326"}, "geographic", "crs"),
+        ({"crs": "EPSG:2227"}, "US survey foot", "crs"),
+        ({"transform": Affine(0.5, 0, 500_000, 0, -0.25, 5_000_010)}, "not square", "transform"),
+        ({"transform": Affine(0.5, 0.1, 500_000, 0.1, -0.5, 5_000_010)}, "rotated", "transform"),
+        ({"transform": Affine(0.5, 0, 500_000, 0, 0.5, 5_000_010)}, "not north-up", "transform"),
+        ({"count": 3}, "one band", "bands"),
+        ({"unit": "ft"}, "'ft'", "units"),
+    ],
+)
+def test_read_chm_refuses_rasters_that_would_give_wrong_crowns(tmp_path, options, message, field):
     path = write_plain(tmp_path / "chm.tif", np.ones((20, 20)), **options)
     with pytest.raises(InputError, match=message) as caught:
         read_chm(path)
@@ -135,9 +153,9 @@ def test_read_chm_nodata_becomes_nan(tmp_path):
     heights = np.full((4, 4), 7.0)
     heights[0, 0] = -9999.0
     for nodata in (-9999.0, np.nan):
-        values, grid = read_chm(write_plain(tmp_path / "chm.tif",
-                                            np.where(heights < 0, nodata, heights),
-                                            nodata=nodata))
+        values, grid = read_chm(
+            write_plain(tmp_path / "chm.tif", np.where(heights < 0, nodata, heights), nodata=nodata)
+        )
         assert np.isnan(values[0, 0]) and values[1, 1] == 7.0 and grid.cell_size_m == 0.5
         assert values.dtype == np.float32
 

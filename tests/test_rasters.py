@@ -69,8 +69,14 @@ def closed_photogrammetric_stand():
 
 def test_dsm_density_and_lowest_points_per_cell():
     grid = GridSpec(0.0, 2.0, 1.0, 2, 2, UTM33)
-    xyz = np.array([[0.2, 1.8, 5.0], [0.7, 1.1, 7.5], [0.5, 1.5, 6.0],  # cell (0, 0)
-                    [1.5, 0.5, 2.0]])                                   # cell (1, 1)
+    xyz = np.array(
+        [
+            [0.2, 1.8, 5.0],
+            [0.7, 1.1, 7.5],
+            [0.5, 1.5, 6.0],  # cell (0, 0)
+            [1.5, 0.5, 2.0],
+        ]
+    )  # cell (1, 1)
     points = rasterize_points(chunked(xyz, 2), grid)
     assert points.z_max[0, 0] == 7.5 and points.z_min[0, 0] == 5.0
     assert points.z_max[1, 1] == 2.0 and points.count.tolist() == [[3, 0], [0, 1]]
@@ -108,8 +114,9 @@ def test_default_preset_recovers_sloped_terrain_and_canopy(closed_photogrammetri
     assert np.median(chm_error) < 0.3 and np.percentile(chm_error, 90) < 1.0
     true_canopy = (canopy >= 2.0)[inner]
     assert abs(rasters.canopy[inner].mean() - true_canopy.mean()) < 0.03 * true_canopy.mean()
-    np.testing.assert_allclose(rasters.chm_m, np.clip(rasters.dsm_m - rasters.dtm_m, 0, None),
-                               atol=1e-3)
+    np.testing.assert_allclose(
+        rasters.chm_m, np.clip(rasters.dsm_m - rasters.dtm_m, 0, None), atol=1e-3
+    )
     density = rasters.density_per_m2[inner].mean()
     assert 15.0 < density < 30.0  # 25 points per m2 less the holes
     assert rasters.chm_m.dtype == np.float32 and rasters.info["point_count"] == len(xyz)
@@ -140,11 +147,14 @@ def test_holes_are_filled_only_when_asked(photogrammetric_stand):
 
 
 def test_fill_keeps_no_data_far_from_points():
-    xyz = np.array([[0.1, 0.1, 1.0], [0.2, 0.9, 1.0], [0.9, 0.5, 1.0],
-                    [30.0, 30.0, 1.0], [29.5, 29.0, 1.0]])
-    rasters = canopy_rasters(chunked(xyz), UTM33,
-                             RasterConfig(cell_size_m=1.0, height_normalized=True,
-                                          fill_max_distance_m=3.0))
+    xyz = np.array(
+        [[0.1, 0.1, 1.0], [0.2, 0.9, 1.0], [0.9, 0.5, 1.0], [30.0, 30.0, 1.0], [29.5, 29.0, 1.0]]
+    )
+    rasters = canopy_rasters(
+        chunked(xyz),
+        UTM33,
+        RasterConfig(cell_size_m=1.0, height_normalized=True, fill_max_distance_m=3.0),
+    )
     assert np.isnan(rasters.chm_m[15, 15]) and np.isnan(rasters.dtm_m[15, 15])
     assert np.isfinite(rasters.chm_m[-1, 2])  # two cells from a point: filled
 
@@ -160,8 +170,7 @@ def crown_beside_ground(hole_cols: slice) -> np.ndarray:
 
 def test_a_hole_that_reaches_the_ground_fills_at_ground_level():
     """The shadow beside a crown that no camera saw into stays ground, not crown."""
-    filled = fill_chm(crown_beside_ground(slice(8, 14)), 1.0,
-                      RasterConfig(fill_max_distance_m=4.0))
+    filled = fill_chm(crown_beside_ground(slice(8, 14)), 1.0, RasterConfig(fill_max_distance_m=4.0))
     assert np.isfinite(filled).all()
     np.testing.assert_allclose(filled[4:12, 8:14], 0.1)
     assert not canopy_mask(filled, RasterConfig())[:, 10:].any()
@@ -194,13 +203,15 @@ def test_noise_in_a_sparse_rim_does_not_become_canopy():
     """A dense flat ground with a sparse rim (1 point per 4 m2) holding one point 3 m up:
     without the density rule that point is a canopy cell, with it the rim is no data."""
     rng = np.random.default_rng(5)
-    dense = np.column_stack([rng.uniform(0, 30, 27_000), rng.uniform(0, 30, 27_000),
-                             np.zeros(27_000)])
+    dense = np.column_stack(
+        [rng.uniform(0, 30, 27_000), rng.uniform(0, 30, 27_000), np.zeros(27_000)]
+    )
     rim = np.column_stack([rng.uniform(30, 40, 75), rng.uniform(0, 30, 75), np.zeros(75)])
     rim[0] = [35.0, 15.0, 3.0]
     xyz = np.vstack([dense, rim]) + [500_000.0, 5_000_000.0, 0.0]  # z: height above ground
-    kept = canopy_rasters(chunked(xyz), UTM33,
-                          RasterConfig(height_normalized=True, min_relative_density=0.0))
+    kept = canopy_rasters(
+        chunked(xyz), UTM33, RasterConfig(height_normalized=True, min_relative_density=0.0)
+    )
     ruled = canopy_rasters(chunked(xyz), UTM33, RasterConfig(height_normalized=True))
     assert kept.canopy.sum() == 1 and not ruled.canopy.any()
     assert ruled.info["sparse_cells"] > 0 and kept.info["sparse_cells"] == 0
@@ -247,8 +258,9 @@ def test_harmonic_fill_is_exact_on_planes_and_bounded_at_edges():
     plane = 3.0 + 0.4 * cols - 0.25 * rows
     known = np.ones(plane.shape, dtype=bool)
     known[5:30, 10:40] = False
-    np.testing.assert_allclose(harmonic_fill(np.where(known, plane, np.nan), known), plane,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        harmonic_fill(np.where(known, plane, np.nan), known), plane, atol=1e-9
+    )
     known[:, 45:] = False  # touching the edge: mirror boundary, stays within the known range
     filled = harmonic_fill(np.where(known, plane, np.nan), known)
     assert plane[known].min() - 1e-9 <= filled.min() and filled.max() <= plane[known].max()
@@ -295,20 +307,24 @@ def test_header_bounds_skip_the_scan_and_stale_bounds_are_refused():
 
 
 def test_nonfinite_points_are_dropped_and_counted():
-    xyz = np.array([[0.5, 0.5, 1.0], [3.5, 3.5, 2.0], [np.nan, 1.0, 1.0], [2.0, 2.0, np.inf],
-                    [1.0, 3.0, 1.0]])
+    xyz = np.array(
+        [[0.5, 0.5, 1.0], [3.5, 3.5, 2.0], [np.nan, 1.0, 1.0], [2.0, 2.0, np.inf], [1.0, 3.0, 1.0]]
+    )
     rasters = canopy_rasters(chunked(xyz), UTM33, RasterConfig(cell_size_m=1.0))
     assert rasters.info["point_count"] == 3 and rasters.info["nonfinite_points_dropped"] == 2
 
 
-@pytest.mark.parametrize(("xyz", "message"), [
-    (np.empty((0, 3)), "no points"),
-    (np.full((10, 3), np.nan), "all 10 points have NaN"),
-    (np.array([[1.0, 2.0, 3.0]]), "1 point"),
-    (np.array([[1.0, 2.0, 3.0], [1.0, 5.0, 3.0], [1.0, 9.0, 4.0]]), "covers no area"),
-    (np.array([[0.0, 0.0, 0.0], [1e7, 1e7, 0.0], [5.0, 5.0, 1.0]]), "2,147,483,648"),
-    (np.zeros((4, 2)), "shape"),
-])
+@pytest.mark.parametrize(
+    ("xyz", "message"),
+    [
+        (np.empty((0, 3)), "no points"),
+        (np.full((10, 3), np.nan), "all 10 points have NaN"),
+        (np.array([[1.0, 2.0, 3.0]]), "1 point"),
+        (np.array([[1.0, 2.0, 3.0], [1.0, 5.0, 3.0], [1.0, 9.0, 4.0]]), "covers no area"),
+        (np.array([[0.0, 0.0, 0.0], [1e7, 1e7, 0.0], [5.0, 5.0, 1.0]]), "2,147,483,648"),
+        (np.zeros((4, 2)), "shape"),
+    ],
+)
 def test_bad_clouds_are_refused_clearly(xyz, message):
     with pytest.raises(InputError, match=message):
         canopy_rasters(chunked(xyz), UTM33, RasterConfig())
@@ -330,9 +346,19 @@ def test_accumulator_refuses_wrong_shapes():
         acc.add(np.zeros((3, 4)))
 
 
-@pytest.mark.parametrize("density, cell", [(200.0, 0.25), (16.0, 0.25), (4.65, 0.5),
-                                           (1.5, 0.75), (1.0, 1.0), (0.1, 1.0),
-                                           (0.01, 0.25), (0.0, 0.25)])
+@pytest.mark.parametrize(
+    "density, cell",
+    [
+        (200.0, 0.25),
+        (16.0, 0.25),
+        (4.65, 0.5),
+        (1.5, 0.75),
+        (1.0, 1.0),
+        (0.1, 1.0),
+        (0.01, 0.25),
+        (0.0, 0.25),
+    ],
+)
 def test_auto_cell_size_is_the_point_spacing_in_quarter_metres(density, cell):
     assert auto_cell_size_m(density) == cell
 

@@ -43,9 +43,12 @@ def write_pilong(folder, c2w, cloud):
 
 
 def write_colmap_images(path, names, c2w):
-    lines = ["# Image list with two lines of data per image:",
-             "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
-             "#   POINTS2D[] as (X, Y, POINT3D_ID)", f"# Number of images: {len(names)}"]
+    lines = [
+        "# Image list with two lines of data per image:",
+        "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
+        "#   POINTS2D[] as (X, Y, POINT3D_ID)",
+        f"# Number of images: {len(names)}",
+    ]
     for i, (name, pose) in enumerate(zip(names, c2w, strict=True), start=1):
         r_w2c = pose[:3, :3].T
         t = -r_w2c @ pose[:3, 3]
@@ -58,8 +61,10 @@ def write_colmap_images(path, names, c2w):
 def write_colmap(folder, names, c2w, cloud):
     folder.mkdir(parents=True, exist_ok=True)
     write_colmap_images(folder / "images.txt", names, c2w)
-    rows = ["# 3D point list with one line of data per point:",
-            "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)"]
+    rows = [
+        "# 3D point list with one line of data per point:",
+        "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)",
+    ]
     for i, (p, c) in enumerate(zip(cloud.xyz, cloud.colors, strict=True)):
         track = " ".join(f"{k} {k * 3}" for k in range(1 + i % 4))
         rows.append(f"{i} {p[0]!r} {p[1]!r} {p[2]!r} {c[0]} {c[1]} {c[2]} 0.5 {track}")
@@ -101,8 +106,9 @@ def test_c2w_lines_errors(tmp_path):
         read_c2w_lines(path)
     pose = np.eye(4)
     pose[3, 0] = 0.5
-    path.write_text(" ".join(map(str, np.eye(4).ravel())) + "\n"
-                    + " ".join(map(str, pose.ravel())) + "\n")
+    path.write_text(
+        " ".join(map(str, np.eye(4).ravel())) + "\n" + " ".join(map(str, pose.ravel())) + "\n"
+    )
     with pytest.raises(InputError, match="pose 2 is not a 4x4 rigid transform"):
         read_c2w_lines(path)
     path.write_text("# nothing\n")
@@ -123,8 +129,9 @@ def test_pilong_folder_without_cloud(tmp_path):
 def test_colmap_text_model(tmp_path):
     names = [f"Forest_{i:03d}.jpeg" for i in (5, 1, 3, 2)]
     c2w, cloud = random_poses(4, seed=2), small_cloud(40)
-    recon = read_reconstruction(write_colmap(tmp_path / "sparse" / "0", names, c2w, cloud)
-                                .parent.parent)
+    recon = read_reconstruction(
+        write_colmap(tmp_path / "sparse" / "0", names, c2w, cloud).parent.parent
+    )
     assert recon.backend == "colmap" and recon.info["frame_naming"] == "image"
     order = np.argsort(names)
     assert recon.frame_names == sorted(names)
@@ -134,8 +141,9 @@ def test_colmap_text_model(tmp_path):
 
 
 def test_colmap_errors(tmp_path):
-    folder = write_colmap(tmp_path / "m", ["a.png", "b.png", "c.png"], random_poses(3),
-                          small_cloud(5))
+    folder = write_colmap(
+        tmp_path / "m", ["a.png", "b.png", "c.png"], random_poses(3), small_cloud(5)
+    )
     (folder / "points3D.txt").unlink()
     with pytest.raises(InputError, match="missing points3D.txt"):
         read_reconstruction(folder)
@@ -213,13 +221,19 @@ def test_cloud_with_colmap_images_as_trajectory(tmp_path):
 
 def test_trajectory_search_errors(tmp_path):
     cloud_io.write_ply(tmp_path / "c.ply", [small_cloud()])
-    with pytest.raises(InputError, match=r"c\.ply: no trajectory beside the cloud \(looked for "
-                                         r"c\.tum, c_trajectory\.txt"):
+    with pytest.raises(
+        InputError,
+        match=r"c\.ply: no trajectory beside the cloud \(looked for "
+        r"c\.tum, c_trajectory\.txt",
+    ):
         read_reconstruction(tmp_path / "c.ply")
     write_tum(tmp_path / "c.tum", range(3), random_poses(3))
     write_tum(tmp_path / "trajectory.txt", range(3), random_poses(3))
-    with pytest.raises(InputError, match=r"several trajectories beside the cloud \(c\.tum, "
-                                         r"trajectory\.txt\)"):
+    with pytest.raises(
+        InputError,
+        match=r"several trajectories beside the cloud \(c\.tum, "
+        r"trajectory\.txt\)",
+    ):
         read_reconstruction(tmp_path / "c.ply")
     with pytest.raises(InputError, match=r"nope\.tum: trajectory file not found"):
         read_reconstruction(tmp_path / "c.ply", trajectory=tmp_path / "nope.tum")
@@ -249,28 +263,36 @@ def test_unknown_and_missing_paths(tmp_path):
 
 
 def recon_named(names, naming):
-    return Reconstruction(np.zeros((1, 3), np.float32), random_poses(len(names)), names, "test",
-                          info={"frame_naming": naming, "poses_path": "poses.txt"})
+    return Reconstruction(
+        np.zeros((1, 3), np.float32),
+        random_poses(len(names)),
+        names,
+        "test",
+        info={"frame_naming": naming, "poses_path": "poses.txt"},
+    )
 
 
 GES_NAMES = [f"Forêt_{i:04d}.jpeg" for i in range(10)]
 
 
 def test_match_by_order_requires_equal_counts():
-    track_idx, recon_idx = match_frames(recon_named([str(i) for i in range(10)], "order"),
-                                        GES_NAMES)
+    track_idx, recon_idx = match_frames(
+        recon_named([str(i) for i in range(10)], "order"), GES_NAMES
+    )
     assert track_idx.tolist() == recon_idx.tolist() == list(range(10))
-    with pytest.raises(DegenerateInputError, match=r"poses\.txt: frame count mismatch: the "
-                       r"reconstruction has 8 camera poses, the GES track 10 frames.*GES frames "
-                       r"Forêt_0008\.jpeg, Forêt_0009\.jpeg have no pose"):
+    with pytest.raises(
+        DegenerateInputError,
+        match=r"poses\.txt: frame count mismatch: the "
+        r"reconstruction has 8 camera poses, the GES track 10 frames.*GES frames "
+        r"Forêt_0008\.jpeg, Forêt_0009\.jpeg have no pose",
+    ):
         match_frames(recon_named([str(i) for i in range(8)], "order"), GES_NAMES)
     with pytest.raises(DegenerateInputError, match="reconstruction poses 10, 11 have no GES"):
         match_frames(recon_named([str(i) for i in range(12)], "order"), GES_NAMES)
 
 
 def test_match_by_image_name_exact_and_by_frame_number():
-    exact = recon_named(["images/Forêt_0007.jpeg", "Forêt_0002.jpeg", "Forêt_0004.jpeg"],
-                        "image")
+    exact = recon_named(["images/Forêt_0007.jpeg", "Forêt_0002.jpeg", "Forêt_0004.jpeg"], "image")
     track_idx, recon_idx = match_frames(exact, GES_NAMES)
     assert track_idx.tolist() == [2, 4, 7] and recon_idx.tolist() == [1, 2, 0]
     renamed = recon_named(["frame_3.png", "frame_1.png", "frame_9.png"], "image")
@@ -281,12 +303,18 @@ def test_match_by_image_name_exact_and_by_frame_number():
 
 def test_unmatched_and_duplicate_names_are_errors_naming_them():
     bad = recon_named(["Forêt_0001.jpeg", "sky.png", "Forêt_0042.jpeg"], "image")
-    with pytest.raises(InputError, match=r"reconstruction frames sky\.png, Forêt_0042\.jpeg "
-                                         r"match no frame of the GES track \(10 frames"):
+    with pytest.raises(
+        InputError,
+        match=r"reconstruction frames sky\.png, Forêt_0042\.jpeg "
+        r"match no frame of the GES track \(10 frames",
+    ):
         match_frames(bad, GES_NAMES)
     dup = recon_named(["a_1.png", "b_1.png", "a_2.png"], "image")
-    with pytest.raises(InputError, match=r"frames 'a_1\.png' and 'b_1\.png' both match GES "
-                                         r"frame 'Forêt_0001\.jpeg'"):
+    with pytest.raises(
+        InputError,
+        match=r"frames 'a_1\.png' and 'b_1\.png' both match GES "
+        r"frame 'Forêt_0001\.jpeg'",
+    ):
         match_frames(dup, GES_NAMES)
 
 

@@ -28,66 +28,82 @@ from tests.synthetic_stand import make_stand, sample_points
 FT_US = 1200.0 / 3937.0  # the US survey foot, metres
 FT = 0.3048  # the international foot
 
-_NAD83 = ('GEOGCS["NAD83",DATUM["North_American_Datum_1983",SPHEROID["GRS 1980",6378137,'
-          '298.257222101]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433]]')
-_ESRI_NAD83 = ('GEOGCS["GCS_North_American_1983",DATUM["D_North_American_1983",'
-               'SPHEROID["GRS_1980",6378137.0,298.257222101]],PRIMEM["Greenwich",0.0],'
-               'UNIT["Degree",0.0174532925199433]]')
-_TM13 = ('PROJECTION["Transverse_Mercator"],PARAMETER["latitude_of_origin",0],'
-         'PARAMETER["central_meridian",-105],PARAMETER["scale_factor",0.9996],'
-         'PARAMETER["false_easting",500000],PARAMETER["false_northing",0]')
-_CO_CENTRAL = ('PROJECTION["Lambert_Conformal_Conic_2SP"],PARAMETER["standard_parallel_1",39.75],'
-               'PARAMETER["standard_parallel_2",38.45],'
-               'PARAMETER["latitude_of_origin",37.8333333333333],'
-               'PARAMETER["central_meridian",-105.5],PARAMETER["false_easting",3000000],'
-               'PARAMETER["false_northing",1000000]')
+_NAD83 = (
+    'GEOGCS["NAD83",DATUM["North_American_Datum_1983",SPHEROID["GRS 1980",6378137,'
+    '298.257222101]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433]]'
+)
+_ESRI_NAD83 = (
+    'GEOGCS["GCS_North_American_1983",DATUM["D_North_American_1983",'
+    'SPHEROID["GRS_1980",6378137.0,298.257222101]],PRIMEM["Greenwich",0.0],'
+    'UNIT["Degree",0.0174532925199433]]'
+)
+_TM13 = (
+    'PROJECTION["Transverse_Mercator"],PARAMETER["latitude_of_origin",0],'
+    'PARAMETER["central_meridian",-105],PARAMETER["scale_factor",0.9996],'
+    'PARAMETER["false_easting",500000],PARAMETER["false_northing",0]'
+)
+_CO_CENTRAL = (
+    'PROJECTION["Lambert_Conformal_Conic_2SP"],PARAMETER["standard_parallel_1",39.75],'
+    'PARAMETER["standard_parallel_2",38.45],'
+    'PARAMETER["latitude_of_origin",37.8333333333333],'
+    'PARAMETER["central_meridian",-105.5],PARAMETER["false_easting",3000000],'
+    'PARAMETER["false_northing",1000000]'
+)
 
 UTM13_GEOID12A = (  # USGS 3DEP / LAStools style: ESRI "Meter", EPSG 0 authorities
     'PROJCS["UTM Zone 13N Geoid12A",GEOGCS["NAD83(2011)",'
     'DATUM["NAD83_National_Spatial_Reference_System_2011",SPHEROID["GRS 1980",6378137,'
     '298.257222101,AUTHORITY["EPSG","0"]],AUTHORITY["EPSG","0"]],PRIMEM["Greenwich",0],'
     f'UNIT["degree",0.0174532925199433]],{_TM13},UNIT["Meter",1.0],AXIS["Easting",EAST],'
-    'AXIS["Northing",NORTH],AUTHORITY["EPSG","0"]]')
+    'AXIS["Northing",NORTH],AUTHORITY["EPSG","0"]]'
+)
 ESRI_UTM13_VERTCS = (  # ESRI writes the vertical CS after the projected one
     f'PROJCS["NAD_1983_UTM_Zone_13N",{_ESRI_NAD83},PROJECTION["Transverse_Mercator"],'
     'PARAMETER["False_Easting",500000.0],PARAMETER["False_Northing",0.0],'
     'PARAMETER["Central_Meridian",-105.0],PARAMETER["Scale_Factor",0.9996],'
     'PARAMETER["Latitude_Of_Origin",0.0],UNIT["Meter",1.0]],'
     'VERTCS["NAVD88_Geoid12A_Meters",VDATUM["North_American_Vertical_Datum_1988"],'
-    'PARAMETER["Vertical_Shift",0.0],PARAMETER["Direction",1.0],UNIT["Meter",1.0]]')
+    'PARAMETER["Vertical_Shift",0.0],PARAMETER["Direction",1.0],UNIT["Meter",1.0]]'
+)
 COMPD_UTM13_NAVD88 = (
     'COMPD_CS["NAD83 / UTM zone 13N + NAVD88 height - Geoid12B (metre)",'
     f'PROJCS["NAD83 / UTM zone 13N",{_NAD83},{_TM13},UNIT["metre",1,AUTHORITY["EPSG","9001"]]],'
     'VERT_CS["NAVD88 height - Geoid12B (metre)",VERT_DATUM["North American Vertical Datum '
-    '1988",2005,AUTHORITY["EPSG","5103"]],UNIT["metre",1],AXIS["Gravity-related height",UP]]]')
+    '1988",2005,AUTHORITY["EPSG","5103"]],UNIT["metre",1],AXIS["Gravity-related height",UP]]]'
+)
 COMPD_UTM13_NAVD88_FTUS = (
     'COMPD_CS["NAD83 / UTM zone 13N + NAVD88 height (ftUS)",'
     f'PROJCS["NAD83 / UTM zone 13N",{_NAD83},{_TM13},UNIT["metre",1]],'
     'VERT_CS["NAVD88 height (ftUS)",VERT_DATUM["North American Vertical Datum 1988",2005],'
-    'UNIT["US survey foot",0.304800609601219],AXIS["Gravity-related height",UP]]]')
+    'UNIT["US survey foot",0.304800609601219],AXIS["Gravity-related height",UP]]]'
+)
 ESRI_STATE_PLANE_FTUS = (
     f'PROJCS["NAD_1983_StatePlane_Colorado_Central_FIPS_0502_Feet",{_ESRI_NAD83},'
     'PROJECTION["Lambert_Conformal_Conic"],PARAMETER["False_Easting",3000000.000316083],'
     'PARAMETER["False_Northing",999999.999996],PARAMETER["Central_Meridian",-105.5],'
     'PARAMETER["Standard_Parallel_1",38.45],PARAMETER["Standard_Parallel_2",39.75],'
-    'PARAMETER["Latitude_Of_Origin",37.83333333333334],UNIT["Foot_US",0.3048006096012192]]')
+    'PARAMETER["Latitude_Of_Origin",37.83333333333334],UNIT["Foot_US",0.3048006096012192]]'
+)
 COMPD_STATE_PLANE_FTUS = (
     'COMPD_CS["NAD83 / Colorado Central (ftUS) + NAVD88 height (ftUS)",'
     f'PROJCS["NAD83 / Colorado Central (ftUS)",{_NAD83},{_CO_CENTRAL},'
     'UNIT["US survey foot",0.304800609601219]],VERT_CS["NAVD88 height (ftUS)",'
     'VERT_DATUM["North American Vertical Datum 1988",2005],'
-    'UNIT["US survey foot",0.304800609601219]]]')
+    'UNIT["US survey foot",0.304800609601219]]]'
+)
 COMPD_STATE_PLANE_FTUS_METRE_HEIGHTS = (
     'COMPD_CS["NAD83 / Colorado Central (ftUS) + NAVD88 height",'
     f'PROJCS["NAD83 / Colorado Central (ftUS)",{_NAD83},{_CO_CENTRAL},'
     'UNIT["US survey foot",0.304800609601219]],VERT_CS["NAVD88 height",'
-    'VERT_DATUM["North American Vertical Datum 1988",2005],UNIT["metre",1]]]')
+    'VERT_DATUM["North American Vertical Datum 1988",2005],UNIT["metre",1]]]'
+)
 INTERNATIONAL_FOOT = (
     f'PROJCS["NAD83 / Michigan South (ft)",{_NAD83},PROJECTION["Lambert_Conformal_Conic_2SP"],'
     'PARAMETER["latitude_of_origin",41.5],PARAMETER["central_meridian",-84.3666666666667],'
     'PARAMETER["standard_parallel_1",43.6666666666667],'
     'PARAMETER["standard_parallel_2",42.1],PARAMETER["false_easting",13123359.58],'
-    'PARAMETER["false_northing",0],UNIT["foot",0.3048]]')
+    'PARAMETER["false_northing",0],UNIT["foot",0.3048]]'
+)
 
 # name: (CRS text, metres per horizontal unit, metres per z unit)
 VARIANTS = {
@@ -98,13 +114,16 @@ VARIANTS = {
     "compound UTM metre + NAVD88 ftUS": (COMPD_UTM13_NAVD88_FTUS, 1.0, FT_US),
     "ESRI State Plane, Foot_US": (ESRI_STATE_PLANE_FTUS, FT_US, FT_US),
     "compound State Plane ftUS + NAVD88 ftUS": (COMPD_STATE_PLANE_FTUS, FT_US, FT_US),
-    "compound State Plane ftUS + NAVD88 metre": (COMPD_STATE_PLANE_FTUS_METRE_HEIGHTS, FT_US,
-                                                 1.0),
+    "compound State Plane ftUS + NAVD88 metre": (COMPD_STATE_PLANE_FTUS_METRE_HEIGHTS, FT_US, 1.0),
     "international foot": (INTERNATIONAL_FOOT, FT, FT),
     "geographic EPSG:4326": ("EPSG:4326", None, 1.0),
 }
-CENTRES = {1.0: (500_000.0, 4_400_000.0), FT_US: (3_100_000.0, 1_700_000.0),
-           FT: (13_100_000.0, 300_000.0), None: (-105.0, 39.75)}
+CENTRES = {
+    1.0: (500_000.0, 4_400_000.0),
+    FT_US: (3_100_000.0, 1_700_000.0),
+    FT: (13_100_000.0, 300_000.0),
+    None: (-105.0, 39.75),
+}
 
 
 @pytest.mark.parametrize("name", VARIANTS)
@@ -125,10 +144,12 @@ def test_units_are_judged_by_their_factor(name):
         assert reprojection.target.to_epsg() in (32613, 32616)  # Colorado, Michigan
     assert reprojection.z_unit_m == pytest.approx(z_unit_m, rel=1e-12)
     x, y = CENTRES[unit_m]
-    expected = pyproj.Transformer.from_crs(crs.sub_crs_list[0] if crs.is_compound else crs,
-                                           reprojection.target, always_xy=True).transform(x, y)
+    expected = pyproj.Transformer.from_crs(
+        crs.sub_crs_list[0] if crs.is_compound else crs, reprojection.target, always_xy=True
+    ).transform(x, y)
     assert reprojection.apply(np.array([[x, y, 10.0]]))[0] == pytest.approx(
-        [*expected, 10.0 * z_unit_m], abs=1e-6)
+        [*expected, 10.0 * z_unit_m], abs=1e-6
+    )
     assert reprojection.warning == (unit_m is None)
 
 
@@ -145,8 +166,9 @@ def _geokeys(**keys: int) -> GeoKeyDirectoryVlr:
     vlr = GeoKeyDirectoryVlr()
     entries = [(1024, 1), (1025, 1)]  # GTModelType projected, GTRasterType PixelIsArea
     entries += [(int(k[1:]), v) for k, v in keys.items()]
-    vlr.geo_keys = [GeoKeyEntryStruct(id=k, tiff_tag_location=0, count=1, value_offset=v)
-                    for k, v in entries]
+    vlr.geo_keys = [
+        GeoKeyEntryStruct(id=k, tiff_tag_location=0, count=1, value_offset=v) for k, v in entries
+    ]
     vlr.geo_keys_header.number_of_keys = len(entries)
     return vlr
 
@@ -177,29 +199,63 @@ POINTS_FT = np.array([[3_100_010.0, 1_700_010.0, 5300.0], [3_100_160.0, 1_700_15
 
 HEADERS = {  # name: (write_tile options, points, metres per x/y unit, per z unit, note)
     "WKT only, 3DEP style": ({"wkt": UTM13_GEOID12A}, POINTS, 1.0, 1.0, None),
-    "WKT only, NUL-terminated": ({"wkt": COMPD_UTM13_NAVD88 + "\x00"}, POINTS, 1.0, 1.0,
-                                 None),
-    "GeoKeys only, UTM + NAVD88": ({"geokeys": _geokeys(k3072=6342, k4096=5703)}, POINTS,
-                                   1.0, 1.0, None),
+    "WKT only, NUL-terminated": ({"wkt": COMPD_UTM13_NAVD88 + "\x00"}, POINTS, 1.0, 1.0, None),
+    "GeoKeys only, UTM + NAVD88": (
+        {"geokeys": _geokeys(k3072=6342, k4096=5703)},
+        POINTS,
+        1.0,
+        1.0,
+        None,
+    ),
     "GeoKeys only, State Plane ftUS + NAVD88 ftUS": (
-        {"geokeys": _geokeys(k3072=2232, k4096=6360, k4099=9003)}, POINTS_FT, FT_US, FT_US,
-        None),
+        {"geokeys": _geokeys(k3072=2232, k4096=6360, k4099=9003)},
+        POINTS_FT,
+        FT_US,
+        FT_US,
+        None,
+    ),
     "GeoKeys only, State Plane ftUS, no vertical": (
-        {"geokeys": _geokeys(k3072=2232)}, POINTS_FT, FT_US, FT_US, None),
+        {"geokeys": _geokeys(k3072=2232)},
+        POINTS_FT,
+        FT_US,
+        FT_US,
+        None,
+    ),
     "GeoKeys only, metre horizontal, heights in ftUS": (
-        {"geokeys": _geokeys(k3072=26913, k4099=9003)}, POINTS, 1.0, FT_US, None),
-    "WKT and GeoKeys agree": ({"wkt": UTM13_GEOID12A, "geokeys": _geokeys(k3072=26913)},
-                              POINTS, 1.0, 1.0, None),
+        {"geokeys": _geokeys(k3072=26913, k4099=9003)},
+        POINTS,
+        1.0,
+        FT_US,
+        None,
+    ),
+    "WKT and GeoKeys agree": (
+        {"wkt": UTM13_GEOID12A, "geokeys": _geokeys(k3072=26913)},
+        POINTS,
+        1.0,
+        1.0,
+        None,
+    ),
     "ESRI WKT and EPSG GeoKeys agree, in feet": (
-        {"wkt": ESRI_STATE_PLANE_FTUS, "geokeys": _geokeys(k3072=2232)}, POINTS_FT, FT_US,
-        FT_US, None),
+        {"wkt": ESRI_STATE_PLANE_FTUS, "geokeys": _geokeys(k3072=2232)},
+        POINTS_FT,
+        FT_US,
+        FT_US,
+        None,
+    ),
     "WKT and GeoKeys disagree, WKT bit set": (
-        {"wkt": UTM13_GEOID12A, "geokeys": _geokeys(k3072=26912)}, POINTS, 1.0, 1.0,
-        "the WKT is used (the global encoding's WKT bit is set), the GeoKeys ignored"),
+        {"wkt": UTM13_GEOID12A, "geokeys": _geokeys(k3072=26912)},
+        POINTS,
+        1.0,
+        1.0,
+        "the WKT is used (the global encoding's WKT bit is set), the GeoKeys ignored",
+    ),
     "WKT and GeoKeys disagree, no WKT bit": (
         {"wkt": ESRI_STATE_PLANE_FTUS, "geokeys": _geokeys(k3072=26913), "wkt_bit": False},
-        POINTS, 1.0, 1.0,
-        "the GeoKeys is used (the global encoding's WKT bit is not set), the WKT ignored"),
+        POINTS,
+        1.0,
+        1.0,
+        "the GeoKeys is used (the global encoding's WKT bit is not set), the WKT ignored",
+    ),
 }
 
 
@@ -208,8 +264,9 @@ def test_las_header_crs(tmp_path, name):
     options, xyz, unit_m, z_unit_m, note = HEADERS[name]
     info = read_cloud_info(write_tile(tmp_path / "tile.las", xyz, **options))
     assert info.crs is not None
-    reprojection = metric_reprojection(info.crs, lambda: tuple(xyz[:, :2].mean(axis=0)),
-                                       z_unit_m=info.vertical_unit_m)
+    reprojection = metric_reprojection(
+        info.crs, lambda: tuple(xyz[:, :2].mean(axis=0)), z_unit_m=info.vertical_unit_m
+    )
     if unit_m == 1.0 and z_unit_m == 1.0:
         assert reprojection is None
     else:
@@ -251,14 +308,14 @@ def stand_tiles(tmp_path_factory):
     metric = write_tile(root / "3dep.laz", xyz, wkt=UTM13_GEOID12A)
     to_feet = pyproj.Transformer.from_crs(NAD83_UTM13, "EPSG:2232", always_xy=True)
     feet = np.column_stack([*to_feet.transform(xyz[:, 0], xyz[:, 1]), xyz[:, 2] / FT_US])
-    state_plane = write_tile(root / "state_plane.las", feet,
-                             geokeys=_geokeys(k3072=2232, k4096=6360, k4099=9003))
+    state_plane = write_tile(
+        root / "state_plane.las", feet, geokeys=_geokeys(k3072=2232, k4096=6360, k4099=9003)
+    )
     return metric, state_plane, stand
 
 
 def _run(tile, out, capsys, *extra):
-    assert main(["--progress", "none", "run", "--cloud", str(tile), "--out", str(out),
-                 *extra]) == 0
+    assert main(["--progress", "none", "run", "--cloud", str(tile), "--out", str(out), *extra]) == 0
     return json.loads((out / "summary.json").read_text()), capsys.readouterr().err
 
 
@@ -266,7 +323,8 @@ def _tall_trees(stand, crs):
     """The stand's trees above 12 m, in `crs` (an independent pyproj transform)."""
     tall = stand.height_m > 12.0
     x, y = pyproj.Transformer.from_crs(NAD83_UTM13, crs, always_xy=True).transform(
-        stand.x[tall] + SHIFT[0], stand.y[tall] + SHIFT[1])
+        stand.x[tall] + SHIFT[0], stand.y[tall] + SHIFT[1]
+    )
     return gpd.GeoSeries(gpd.points_from_xy(x, y), crs=crs), stand.height_m[tall]
 
 
@@ -291,9 +349,11 @@ def test_3dep_style_tile_runs_as_is(stand_tiles, tmp_path, capsys):
 def test_state_plane_feet_tile_is_reprojected_to_utm_metres(stand_tiles, tmp_path, capsys):
     metric, state_plane, stand = stand_tiles
     summary, err = _run(state_plane, tmp_path / "out", capsys)
-    assert ("state_plane.las: the cloud is in NAD83 / Colorado Central (ftUS) + NAVD88 height "
-            "(ftUS) (US survey foot): reprojected to EPSG:32613 (the UTM zone of its centre) "
-            "while reading; heights from US survey foot to metres") in err.replace("\n", " ")
+    assert (
+        "state_plane.las: the cloud is in NAD83 / Colorado Central (ftUS) + NAVD88 height "
+        "(ftUS) (US survey foot): reprojected to EPSG:32613 (the UTM zone of its centre) "
+        "while reading; heights from US survey foot to metres"
+    ) in err.replace("\n", " ")
     assert summary["inputs"]["reprojected"].startswith("the cloud is in NAD83 / Colorado")
     assert summary["grid"]["crs"] == "EPSG:32613"
     with rasterio.open(tmp_path / "out" / "dtm.tif") as dtm:  # ground ~1,600 m, in metres
@@ -326,7 +386,8 @@ def test_geographic_tile_is_reprojected_with_a_warning(tmp_path, capsys):
     stand = make_stand(size_m=30.0, seed=5)
     xyz = sample_points(stand, points_per_m2=10.0, seed=6) + SHIFT
     lon, lat = pyproj.Transformer.from_crs(NAD83_UTM13, "EPSG:4326", always_xy=True).transform(
-        xyz[:, 0], xyz[:, 1])
+        xyz[:, 0], xyz[:, 1]
+    )
     header = laspy.LasHeader(point_format=3, version="1.2")
     header.vlrs.append(_geokeys(k2048=4326))
     header.scales, header.offsets = [1e-8, 1e-8, 0.001], [-105.0, 39.0, 0.0]
@@ -334,8 +395,10 @@ def test_geographic_tile_is_reprojected_with_a_warning(tmp_path, capsys):
     las.x, las.y, las.z = lon, lat, xyz[:, 2]
     las.write(tmp_path / "geographic.las")
     summary, err = _run(tmp_path / "geographic.las", tmp_path / "out", capsys)
-    assert ("warning: geographic.las: the cloud is geographic (WGS 84, degrees; heights taken "
-            "as metres): reprojected to EPSG:32613") in err.replace("\n", " ")
+    assert (
+        "warning: geographic.las: the cloud is geographic (WGS 84, degrees; heights taken "
+        "as metres): reprojected to EPSG:32613"
+    ) in err.replace("\n", " ")
     assert summary["grid"]["crs"] == "EPSG:32613" and summary["tree_count"] > 3
 
 
@@ -345,14 +408,19 @@ def test_ground_class_points_are_reprojected_too(tmp_path):
     from forestfuel_core.config import Config
     from forestfuel_core.pipeline import _reprojection, cloud_source, ground_class_source
 
-    path = write_tile(tmp_path / "ground.las", POINTS_FT,
-                      geokeys=_geokeys(k3072=2232, k4096=6360), classification=[2, 5])
+    path = write_tile(
+        tmp_path / "ground.las",
+        POINTS_FT,
+        geokeys=_geokeys(k3072=2232, k4096=6360),
+        classification=[2, 5],
+    )
     info = read_cloud_info(path)
     reprojection = _reprojection(path, info.crs, info, Config())
     (ground,) = list(ground_class_source(path, reprojection)())
     (every,) = list(cloud_source(path, reprojection)[0]())
     x, y = pyproj.Transformer.from_crs("EPSG:2232", "EPSG:32613", always_xy=True).transform(
-        POINTS_FT[:, 0], POINTS_FT[:, 1])
+        POINTS_FT[:, 0], POINTS_FT[:, 1]
+    )
     expected = np.column_stack([x, y, POINTS_FT[:, 2] * FT_US])
     assert np.abs(every - expected).max() < 1e-3  # LAS steps of 0.001 ft
     assert np.abs(ground - expected[:1]).max() < 1e-3

@@ -75,8 +75,9 @@ def test_links_between_the_documents_exist(doc):
 def test_method_documents_every_parameter():
     """docs/method.md#constants is what scripts/constants_table.py writes from the engine's
     own parameter list: every key, its default, the paper's value and its description."""
-    spec = importlib.util.spec_from_file_location("constants_table",
-                                                  ROOT / "scripts" / "constants_table.py")
+    spec = importlib.util.spec_from_file_location(
+        "constants_table", ROOT / "scripts" / "constants_table.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     text = (DOCS / "method.md").read_text(encoding="utf-8")

@@ -46,8 +46,10 @@ def write_las(path, xyz, crs=UTM33, classification=None):
 
 
 def write_ply(path, xyz):
-    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(xyz)}\n"
-              "property float x\nproperty float y\nproperty float z\nend_header\n")
+    header = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(xyz)}\n"
+        "property float x\nproperty float y\nproperty float z\nend_header\n"
+    )
     path.write_bytes(header.encode() + xyz.astype("<f4").tobytes())
     return path
 
@@ -62,8 +64,7 @@ def stand_laz(tmp_path_factory):
 @pytest.fixture(scope="module")
 def stand_run(stand_laz, tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "out"
-    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out",
-                 str(out)]) == 0
+    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out", str(out)]) == 0
     return out
 
 
@@ -75,7 +76,8 @@ def test_run_cloud_writes_every_output(stand_run):
     for totals in summary["species"].values():
         assert set(totals) >= {"tree_count", "area_m2", "lai", "fuel_t"}
     assert summary["fuel_load_t"] == pytest.approx(
-        sum(s["fuel_t"] for s in summary["species"].values()), abs=1e-3)
+        sum(s["fuel_t"] for s in summary["species"].values()), abs=1e-3
+    )
     assert summary["preset"] == "default" and "alignment" not in summary
     # 12 points/m2 without return numbers: "auto" picks 0.25 m from all points
     assert summary["parameters"]["raster"]["cell_size_m"] == "auto"
@@ -83,8 +85,10 @@ def test_run_cloud_writes_every_output(stand_run):
     assert summary["rasters"]["cell_size"]["density_from"] == "all points"
     assert {"forestfuel", "gdal", "proj", "numpy"} <= set(summary["versions"])
     assert summary["inputs"]["crs"] == "EPSG:32633"
-    with rasterio.open(stand_run / "chm.tif") as chm, rasterio.open(stand_run / "labels.tif") \
-            as labels:
+    with (
+        rasterio.open(stand_run / "chm.tif") as chm,
+        rasterio.open(stand_run / "labels.tif") as labels,
+    ):
         assert chm.crs == labels.crs and chm.transform == labels.transform
         forest_m2 = np.count_nonzero(chm.read(1) >= 2.0) * 0.25**2
     assert summary["forest_area_m2"] == pytest.approx(forest_m2, rel=1e-6)
@@ -92,16 +96,29 @@ def test_run_cloud_writes_every_output(stand_run):
 
 def test_rerun_gives_byte_identical_outputs(stand_laz, stand_run, tmp_path):
     again = tmp_path / "again"
-    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out",
-                 str(again)]) == 0
+    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out", str(again)]) == 0
     for name in RUN_OUTPUTS:
         assert (again / name).read_bytes() == (stand_run / name).read_bytes(), name
 
 
 def test_canopy_cli_writes_the_four_rasters(stand_laz, tmp_path, capsys):
     out = tmp_path / "canopy"
-    assert main(["--progress", "jsonl", "canopy", "--cloud", str(stand_laz), "--out",
-                 str(out), "--cell-size", "0.5"]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "jsonl",
+                "canopy",
+                "--cloud",
+                str(stand_laz),
+                "--out",
+                str(out),
+                "--cell-size",
+                "0.5",
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in out.iterdir()) == list(RASTERS)
     with rasterio.open(out / "chm.tif") as dataset:
         assert dataset.res == (0.5, 0.5) and dataset.units == ("m",)
@@ -117,8 +134,22 @@ def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["--progress", "none", "canopy", "--cloud", str(cloud), "--out", str(out)]) == 2
     assert "declares no CRS" in capsys.readouterr().err and not out.exists()
-    assert main(["--progress", "none", "canopy", "--cloud", str(cloud), "--out", str(out),
-                 "--crs", "EPSG:32633"]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "canopy",
+                "--cloud",
+                str(cloud),
+                "--out",
+                str(out),
+                "--crs",
+                "EPSG:32633",
+            ]
+        )
+        == 0
+    )
     with rasterio.open(out / "dsm.tif") as dataset:
         assert dataset.crs.to_epsg() == 32633
 
@@ -133,8 +164,13 @@ def kootenay_run(tmp_path_factory):
 
 def test_run_chm_on_kootenay(kootenay_run):
     out = kootenay_run
-    assert {p.name for p in out.iterdir()} == {"chm.tif", "labels.tif", "report.png",
-                                               "summary.json", "trees.gpkg"}
+    assert {p.name for p in out.iterdir()} == {
+        "chm.tif",
+        "labels.tif",
+        "report.png",
+        "summary.json",
+        "trees.gpkg",
+    }
     summary = json.loads((out / "summary.json").read_text())
     assert summary["inputs"]["crs"] == "EPSG:32611"
     assert 49.0 < summary["latitude_deg"] < 51.0  # Kootenay, British Columbia
@@ -180,8 +216,9 @@ def test_fuel_after_a_run_updates_its_summary(kootenay_run, tmp_path):
     assert summary["fuel_load_t"] > before["fuel_load_t"]  # broadleaf: LAI 5.5, rho 3.8
     assert summary["forest_area_m2"] == before["forest_area_m2"]
     assert summary["latitude_deg"] == pytest.approx(before["latitude_deg"], abs=1e-6)
-    assert {key: summary[key] for key in ("inputs", "grid", "preset", "versions")} == \
-        {key: before[key] for key in ("inputs", "grid", "preset", "versions")}
+    assert {key: summary[key] for key in ("inputs", "grid", "preset", "versions")} == {
+        key: before[key] for key in ("inputs", "grid", "preset", "versions")
+    }
 
 
 def test_fuel_says_when_the_report_cannot_be_redrawn(kootenay_run, tmp_path, capsys):
@@ -196,8 +233,20 @@ def test_fuel_says_when_the_report_cannot_be_redrawn(kootenay_run, tmp_path, cap
 
 
 def test_jsonl_progress_is_one_object_a_line(stand_laz, tmp_path, capsys):
-    assert main(["--progress", "jsonl", "run", "--cloud", str(stand_laz), "--out",
-                 str(tmp_path / "out")]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "jsonl",
+                "run",
+                "--cloud",
+                str(stand_laz),
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        == 0
+    )
     records = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
     progress = [r for r in records if "level" not in r]
     assert all(set(r) == {"stage", "fraction", "message"} for r in progress)
@@ -213,13 +262,29 @@ def test_jsonl_progress_is_one_object_a_line(stand_laz, tmp_path, capsys):
 def test_run_height_normalized_lidar(data_dir, tmp_path):
     out = tmp_path / "mixed"
     cloud = data_dir / "lidR" / "MixedConifer.laz"
-    assert main(["--progress", "none", "run", "--cloud", str(cloud), "--height-normalized",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                "--cloud",
+                str(cloud),
+                "--height-normalized",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     # 37,657 first returns on 0.81 ha: 4.65 per m2, mean spacing 0.46 m -> 0.5 m cells
     assert summary["rasters"]["cell_size"] == {
         "rule": "auto: sqrt(1 / density) rounded to 0.25 m, within 0.25-1.0 m",
-        "density_from": "first returns", "density_per_m2": 4.655, "cell_size_m": 0.5}
+        "density_from": "first returns",
+        "density_per_m2": 4.655,
+        "cell_size_m": 0.5,
+    }
     assert summary["grid"]["cell_size_m"] == 0.5
     assert summary["inputs"]["crs"] == "EPSG:26912"
     assert summary["inputs"]["height_normalized"] is True
@@ -236,8 +301,13 @@ def classified_lidar(path):
     xyz = sample_points(stand, points_per_m2=10.0, ground_fraction=0.3, seed=22)
     ground = np.abs(xyz[:, 2] - stand.terrain(xyz[:, 0], xyz[:, 1])) < 0.2
     rng = np.random.default_rng(23)
-    noise = np.column_stack([ORIGIN_E + rng.uniform(20.0, 26.0, 400),
-                             ORIGIN_N + rng.uniform(20.0, 26.0, 400), np.zeros(400)])
+    noise = np.column_stack(
+        [
+            ORIGIN_E + rng.uniform(20.0, 26.0, 400),
+            ORIGIN_N + rng.uniform(20.0, 26.0, 400),
+            np.zeros(400),
+        ]
+    )
     noise[:, 2] = stand.terrain(noise[:, 0], noise[:, 1]) - 4.0
     classes = np.r_[np.where(ground, 2, 1), np.full(len(noise), 7)]
     return stand, write_las(path, np.vstack([xyz, noise]), classification=classes)
@@ -250,8 +320,22 @@ def test_terrain_from_the_files_ground_class(tmp_path):
         config = tmp_path / f"{terrain}.toml"
         config.write_text(f'[raster]\nterrain = "{terrain}"\ncell_size_m = 0.5\n')
         out = tmp_path / terrain
-        assert main(["--progress", "none", "run", "--cloud", str(cloud), "--config",
-                     str(config), "--out", str(out)]) == 0
+        assert (
+            main(
+                [
+                    "--progress",
+                    "none",
+                    "run",
+                    "--cloud",
+                    str(cloud),
+                    "--config",
+                    str(config),
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         with rasterio.open(out / "dtm.tif") as dtm:
             heights = dtm.read(1, masked=True)
             rows, cols = np.nonzero(~heights.mask)
@@ -272,11 +356,24 @@ def test_ground_class_terrain_needs_classified_ground(tmp_path, capsys):
     _, tile = classified_lidar(tmp_path / "tile.laz")
     unclassified = write_las(tmp_path / "unclassified.laz", laspy.read(tile).xyz)
     ply = write_ply(tmp_path / "tile.ply", laspy.read(tile).xyz)
-    for cloud, message in ((unclassified, "no point classified as ground"),
-                           (ply, "has no classification")):
+    for cloud, message in (
+        (unclassified, "no point classified as ground"),
+        (ply, "has no classification"),
+    ):
         out = tmp_path / "out"
-        args = ["--progress", "none", "run", "--cloud", str(cloud), "--config", str(config),
-                "--crs", "EPSG:32633", "--out", str(out)]
+        args = [
+            "--progress",
+            "none",
+            "run",
+            "--cloud",
+            str(cloud),
+            "--config",
+            str(config),
+            "--crs",
+            "EPSG:32633",
+            "--out",
+            str(out),
+        ]
         assert main(args) == 2
         error = capsys.readouterr().err
         assert message in error and "raster.terrain" in error and cloud.name in error
@@ -285,8 +382,22 @@ def test_ground_class_terrain_needs_classified_ground(tmp_path, capsys):
 
 def test_paper_preset_runs_and_is_recorded(stand_laz, tmp_path):
     out = tmp_path / "paper"
-    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out", str(out),
-                 "--preset", "paper"]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                "--cloud",
+                str(stand_laz),
+                "--out",
+                str(out),
+                "--preset",
+                "paper",
+            ]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["preset"] == "paper" and "level_plane" in summary["rasters"]
     assert summary["parameters"]["raster"]["canopy_threshold"] == "relative"
@@ -301,16 +412,17 @@ def ges_scene(tmp_path_factory):
     export.mkdir()
     frame = LocalFrame(46.5, 7.9, 900.0)
     c2w = orbit_c2w(36, 120.0, 150.0)
-    write_tracking_json(export / "Forest.json", c2w, frame, width=1920, height=1080,
-                        name="Forest")
+    write_tracking_json(export / "Forest.json", c2w, frame, width=1920, height=1080, name="Forest")
     xyz = sample_points(make_stand(size_m=50.0, seed=31), 12.0, seed=32)
     enu = xyz - [ORIGIN_E + 25.0, ORIGIN_N + 25.0, 100.0]
-    to_recon = Sim3(0.037, Rotation.random(random_state=3).as_matrix(),
-                    np.array([4.0, -2.0, 9.0])).inverse()
+    to_recon = Sim3(
+        0.037, Rotation.random(random_state=3).as_matrix(), np.array([4.0, -2.0, 9.0])
+    ).inverse()
     recon = root / "recon"
     (recon / "pcd").mkdir(parents=True)
-    np.savetxt(recon / "camera_poses.txt", to_recon.apply_to_poses(c2w).reshape(-1, 16),
-               fmt="%.17g")
+    np.savetxt(
+        recon / "camera_poses.txt", to_recon.apply_to_poses(c2w).reshape(-1, 16), fmt="%.17g"
+    )
     cloud_io.write_ply(recon / "pcd" / "combined_pcd.ply", [CloudChunk(to_recon.apply(enu))])
     return export, recon
 
@@ -318,8 +430,10 @@ def ges_scene(tmp_path_factory):
 def test_run_from_a_ges_export_and_reconstruction(ges_scene, tmp_path):
     export, recon = ges_scene
     out = tmp_path / "out"
-    assert main(["--progress", "none", "run", str(export), "--recon", str(recon), "--out",
-                 str(out)]) == 0
+    assert (
+        main(["--progress", "none", "run", str(export), "--recon", str(recon), "--out", str(out)])
+        == 0
+    )
     assert {p.name for p in out.iterdir()} == RUN_OUTPUTS | {"cloud.laz", "alignment.json"}
     summary = json.loads((out / "summary.json").read_text())
     assert summary["alignment"]["scale"] == pytest.approx(0.037, rel=1e-6)
@@ -331,8 +445,10 @@ def test_run_from_a_ges_export_and_reconstruction(ges_scene, tmp_path):
     with rasterio.open(out / "dtm.tif") as dtm:  # the stand's ground is 900 m above the datum
         assert np.nanmedian(dtm.read(1, masked=True).compressed()) == pytest.approx(900, abs=5)
     again = tmp_path / "again"
-    assert main(["--progress", "none", "run", str(export), "--recon", str(recon), "--out",
-                 str(again)]) == 0
+    assert (
+        main(["--progress", "none", "run", str(export), "--recon", str(recon), "--out", str(again)])
+        == 0
+    )
     for name in ("summary.json", "trees.gpkg", "chm.tif", "cloud.laz"):
         assert (again / name).read_bytes() == (out / name).read_bytes(), name
 
@@ -344,8 +460,23 @@ def test_outputs_in_another_projected_crs(ges_scene, tmp_path):
     runs = {}
     for crs in ("EPSG:32632", "EPSG:2056"):
         out = tmp_path / crs.replace(":", "_")
-        assert main(["--progress", "none", "run", str(export), "--recon", str(recon),
-                     "--out-crs", crs, "--out", str(out)]) == 0
+        assert (
+            main(
+                [
+                    "--progress",
+                    "none",
+                    "run",
+                    str(export),
+                    "--recon",
+                    str(recon),
+                    "--out-crs",
+                    crs,
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         runs[crs] = out
     out = runs["EPSG:2056"]
     summary = json.loads((out / "summary.json").read_text())
@@ -354,8 +485,9 @@ def test_outputs_in_another_projected_crs(ges_scene, tmp_path):
     with rasterio.open(out / "chm.tif") as chm, laspy.open(out / "cloud.laz") as cloud:
         assert chm.crs.to_epsg() == 2056 and cloud.header.parse_crs().to_epsg() == 2056
         assert 2_500_000 < chm.bounds.left < 2_900_000  # LV95 eastings start at 2,480,000
-    tops = {crs: gpd.read_file(folder / "trees.gpkg", layer="tree_tops")
-            for crs, folder in runs.items()}
+    tops = {
+        crs: gpd.read_file(folder / "trees.gpkg", layer="tree_tops") for crs, folder in runs.items()
+    }
     assert tops["EPSG:2056"].crs.to_epsg() == 2056
     swiss = tops["EPSG:2056"].to_crs("EPSG:32632")
     nearest = swiss.sindex.nearest(tops["EPSG:32632"].geometry, return_distance=True)[1]
@@ -366,17 +498,29 @@ def test_outputs_in_another_projected_crs(ges_scene, tmp_path):
 
 def bad_clouds(tmp_path):
     one = np.array([[500_000.0, 5_000_000.0, 100.0]])
-    far = np.array([[500_000.0, 5_000_000.0, 100.0], [520_000.0, 5_020_000.0, 100.0],
-                    [500_010.0, 5_000_010.0, 101.0]])
-    near = np.array([[500_000.0, 5_000_000.0, 100.0], [500_010.0, 5_000_010.0, 101.0],
-                     [500_015.0, 5_000_010.0, 101.0]])
+    far = np.array(
+        [
+            [500_000.0, 5_000_000.0, 100.0],
+            [520_000.0, 5_020_000.0, 100.0],
+            [500_010.0, 5_000_010.0, 101.0],
+        ]
+    )
+    near = np.array(
+        [
+            [500_000.0, 5_000_000.0, 100.0],
+            [500_010.0, 5_000_010.0, 101.0],
+            [500_015.0, 5_000_010.0, 101.0],
+        ]
+    )
     return {
         "empty": (write_las(tmp_path / "empty.laz", np.empty((0, 3))), "no points"),
         "nan": (write_ply(tmp_path / "nan.ply", np.full((50, 3), np.nan)), "no finite points"),
         "one point": (write_las(tmp_path / "one.laz", one), "1 point"),
         "absurd extent": (write_las(tmp_path / "far.laz", far), "cells (limit 2,147,483,648)"),
-        "no crs": (write_las(tmp_path / "nocrs.laz", near, crs=None),
-                   "declares no CRS and there is no GES track"),
+        "no crs": (
+            write_las(tmp_path / "nocrs.laz", near, crs=None),
+            "declares no CRS and there is no GES track",
+        ),
     }
 
 
@@ -404,14 +548,17 @@ def test_failed_run_leaves_an_existing_folder_untouched(tmp_path, capsys):
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--cloud", "a.laz", "--chm", "b.tif"], "exactly one of"),
-    ([], "exactly one of"),
-    (["track.json", "--trajectory", "t.txt"], "--trajectory does not apply"),
-    (["--cloud", "a.laz", "--backend", "mvs"], "--backend does not apply"),
-    (["--chm", "b.tif", "--crs", "EPSG:32633"], "--crs does not apply"),
-    (["--cloud", "a.laz", "--recon", "r"], "--recon does not apply"),
-])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--cloud", "a.laz", "--chm", "b.tif"], "exactly one of"),
+        ([], "exactly one of"),
+        (["track.json", "--trajectory", "t.txt"], "--trajectory does not apply"),
+        (["--cloud", "a.laz", "--backend", "mvs"], "--backend does not apply"),
+        (["--chm", "b.tif", "--crs", "EPSG:32633"], "--crs does not apply"),
+        (["--cloud", "a.laz", "--recon", "r"], "--recon does not apply"),
+    ],
+)
 def test_run_refuses_inconsistent_sources(tmp_path, capsys, args, message):
     assert main(["--progress", "none", "run", *args, "--out", str(tmp_path / "o")]) == 2
     assert message in capsys.readouterr().err

@@ -42,8 +42,7 @@ def test_variable_window_keeps_a_peak_outside_the_taller_ones_window():
     chm = np.maximum(cone((40, 40), 10, 10, 30.0, 10), cone((40, 40), 10, 19, 12.0, 3))
     chm = np.maximum(chm, cone((40, 40), 30, 30, 15.0, 4))
     rows, cols = variable_window_maxima(chm, 1.0, chm >= 2, 0.1, 0.0)
-    assert sorted(zip(rows.tolist(), cols.tolist(), strict=True)) == [(10, 10), (10, 19),
-                                                                     (30, 30)]
+    assert sorted(zip(rows.tolist(), cols.tolist(), strict=True)) == [(10, 10), (10, 19), (30, 30)]
     rows, cols = variable_window_maxima(chm, 1.0, chm >= 2, 0.5, 0.0)
     assert sorted(zip(rows.tolist(), cols.tolist(), strict=True)) == [(10, 10), (30, 30)]
 
@@ -137,13 +136,16 @@ def test_deterministic():
         assert (a.labels == b.labels).all()
 
 
-@pytest.mark.parametrize("chm, cell, mask_shape, message", [
-    (np.full((5, 5), np.nan), 0.5, (5, 5), "all NaN"),
-    (np.zeros((2, 5, 5)), 0.5, (5, 5), "2-D"),
-    (np.zeros((0, 5)), 0.5, (0, 5), "non-empty"),
-    (np.ones((5, 5)), 0.0, (5, 5), "cell size"),
-    (np.ones((5, 5)), 0.5, (4, 5), "canopy mask shape"),
-])
+@pytest.mark.parametrize(
+    "chm, cell, mask_shape, message",
+    [
+        (np.full((5, 5), np.nan), 0.5, (5, 5), "all NaN"),
+        (np.zeros((2, 5, 5)), 0.5, (5, 5), "2-D"),
+        (np.zeros((0, 5)), 0.5, (0, 5), "non-empty"),
+        (np.ones((5, 5)), 0.0, (5, 5), "cell size"),
+        (np.ones((5, 5)), 0.5, (4, 5), "canopy mask shape"),
+    ],
+)
 def test_bad_input(chm, cell, mask_shape, message):
     with pytest.raises(InputError, match=message):
         segment_crowns(chm, cell, np.ones(mask_shape, bool))
@@ -151,8 +153,9 @@ def test_bad_input(chm, cell, mask_shape, message):
 
 def test_unknown_method_is_named():
     with pytest.raises(InputError, match="segmentation.treetops: 'magic' is not one of"):
-        segment_crowns(np.ones((5, 5)), 1.0, np.ones((5, 5), bool),
-                       SegmentationConfig(treetops="magic"))
+        segment_crowns(
+            np.ones((5, 5)), 1.0, np.ones((5, 5), bool), SegmentationConfig(treetops="magic")
+        )
 
 
 def test_no_canopy_gives_no_crowns():
@@ -217,6 +220,7 @@ def test_a_dip_no_deeper_than_the_chm_noise_does_not_part_two_tops():
 
 # --- detection scores -----------------------------------------------------------------
 
+
 def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
     """Treetop matching of a preset's crowns on `chm`, holes filled and canopy masked as the
     pipeline does."""
@@ -224,16 +228,21 @@ def score(chm, cell_size_m, x0, y1, reference_xy, preset_name):
     chm = fill_chm(chm, cell_size_m, config.raster)
     canopy = canopy_mask(chm, config.raster)
     crowns = segment_crowns(chm, cell_size_m, canopy, config.segmentation)
-    xy = np.c_[x0 + (crowns.top_cols + 0.5) * cell_size_m,
-               y1 - (crowns.top_rows + 0.5) * cell_size_m]
+    xy = np.c_[
+        x0 + (crowns.top_cols + 0.5) * cell_size_m, y1 - (crowns.top_rows + 0.5) * cell_size_m
+    ]
     return match_treetops(xy, reference_xy, 3.0), crowns
 
 
-@pytest.mark.parametrize("trees, chm", [
-    ({"seed": 11}, {}),
-    ({"seed": 12, "conifer_fraction": 0.3, "slope": (0.3, 0.0)}, {}),
-    ({"seed": 13}, {"cell_size_m": 0.5, "noise_m": 0.3}),
-], ids=["mixed", "broadleaf-steep", "coarse-noisy"])
+@pytest.mark.parametrize(
+    "trees, chm",
+    [
+        ({"seed": 11}, {}),
+        ({"seed": 12, "conifer_fraction": 0.3, "slope": (0.3, 0.0)}, {}),
+        ({"seed": 13}, {"cell_size_m": 0.5, "noise_m": 0.3}),
+    ],
+    ids=["mixed", "broadleaf-steep", "coarse-noisy"],
+)
 def test_synthetic_stand_detection(trees, chm, capsys):
     from forestfuel_core.trees.metrics import crown_statistics
     from forestfuel_core.trees.species import classify_species
@@ -241,17 +250,24 @@ def test_synthetic_stand_detection(trees, chm, capsys):
     stand = photogrammetric_chm(make_stand(**trees), **chm)
     lines = []
     for name in ("default", "paper"):
-        match, crowns = score(stand.chm, stand.cell_size_m, stand.grid.x_min,
-                              stand.grid.y_max, stand.visible_xy, name)
+        match, crowns = score(
+            stand.chm, stand.cell_size_m, stand.grid.x_min, stand.grid.y_max, stand.visible_xy, name
+        )
         area = crowns.labels.astype(bool).sum() * stand.cell_size_m**2
         area_error = area / stand.true_canopy_area_m2 - 1
         stats = crown_statistics(crowns, stand.cell_size_m)
-        species = classify_species(stats["height_max_m"], stats["height_mean_m"],
-                                   stats["height_std_m"], stats["apex_slope"],
-                                   preset(name).fuel)
+        species = classify_species(
+            stats["height_max_m"],
+            stats["height_mean_m"],
+            stats["height_std_m"],
+            stats["apex_slope"],
+            preset(name).fuel,
+        )
         accuracy = np.mean(species[match.detected] == stand.visible_species[match.reference])
-        lines.append(f"{name}: {match.summary()}, canopy area {area_error:+.1%}, "
-                     f"species accuracy {accuracy:.3f}")
+        lines.append(
+            f"{name}: {match.summary()}, canopy area {area_error:+.1%}, "
+            f"species accuracy {accuracy:.3f}"
+        )
         if name == "default":
             assert match.f1 >= 0.9
             assert abs(area_error) <= 0.03
@@ -271,12 +287,15 @@ def test_broadleaf_bumps_split_fewer_crowns_than_the_window_alone(capsys):
     for method in ("prominence", "variable_window"):
         segmentation = dataclasses.replace(config.segmentation, treetops=method)
         crowns = segment_crowns(chm, stand.cell_size_m, canopy, segmentation)
-        xy = np.c_[stand.grid.x_min + (crowns.top_cols + 0.5) * stand.cell_size_m,
-                   stand.grid.y_max - (crowns.top_rows + 0.5) * stand.cell_size_m]
+        xy = np.c_[
+            stand.grid.x_min + (crowns.top_cols + 0.5) * stand.cell_size_m,
+            stand.grid.y_max - (crowns.top_rows + 0.5) * stand.cell_size_m,
+        ]
         found[method] = match_treetops(xy, stand.visible_xy, 3.0)
     with capsys.disabled():
-        print("\nsynthetic broadleaf: " + "; ".join(f"{k}: {m.summary()}"
-                                                     for k, m in found.items()))
+        print(
+            "\nsynthetic broadleaf: " + "; ".join(f"{k}: {m.summary()}" for k, m in found.items())
+        )
     assert found["prominence"].precision > found["variable_window"].precision
     assert found["prominence"].f1 >= found["variable_window"].f1
 
@@ -303,8 +322,10 @@ def test_mixed_conifer_against_lidr_reference(data_dir, capsys):
     default, _ = score(chm, 0.5, x0, y1, reference, "default")
     paper, _ = score(chm, 0.5, x0, y1, reference, "paper")
     with capsys.disabled():
-        print(f"\nMixedConifer (lidR treeID reference, 3 m one-to-one):\n"
-              f"  default: {default.summary()}\n  paper:   {paper.summary()}")
+        print(
+            f"\nMixedConifer (lidR treeID reference, 3 m one-to-one):\n"
+            f"  default: {default.summary()}\n  paper:   {paper.summary()}"
+        )
     assert default.f1 >= 0.90
 
 
@@ -319,6 +340,8 @@ def test_kootenay_against_foresttools_treetops(data_dir, capsys):
     default, _ = score(chm, transform.a, transform.c, transform.f, reference, "default")
     paper, _ = score(chm, transform.a, transform.c, transform.f, reference, "paper")
     with capsys.disabled():
-        print(f"\nKootenay (ForestTools vwf treetops, 3 m one-to-one):\n"
-              f"  default: {default.summary()}\n  paper:   {paper.summary()}")
+        print(
+            f"\nKootenay (ForestTools vwf treetops, 3 m one-to-one):\n"
+            f"  default: {default.summary()}\n  paper:   {paper.summary()}"
+        )
     assert default.f1 >= 0.93  # the same kind of window as ForestTools': agreement, not truth

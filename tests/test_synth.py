@@ -25,8 +25,9 @@ from forestfuel_core.synthetic.scene import (
 
 SMALL = SceneSpec(
     stand=StandSpec(size_m=40.0, n_trees=20, seed=3),
-    orbit=OrbitSpec(radius_m=50.0, height_m=80.0, frames=5, width=160, height=90,
-                    fov_vertical_deg=30.0),
+    orbit=OrbitSpec(
+        radius_m=50.0, height_m=80.0, frames=5, width=160, height=90, fov_vertical_deg=30.0
+    ),
 )
 
 
@@ -39,8 +40,15 @@ def small_export(tmp_path_factory) -> Path:
 
 def test_export_is_laid_out_like_ges(small_export):
     doc = json.loads((small_export / "forestfuel_synthetic.json").read_text(encoding="utf-8"))
-    assert list(doc)[:7] == ["name", "width", "height", "frameRate", "numFrames",
-                             "durationSeconds", "cameraFrames"]
+    assert list(doc)[:7] == [
+        "name",
+        "width",
+        "height",
+        "frameRate",
+        "numFrames",
+        "durationSeconds",
+        "cameraFrames",
+    ]
     assert doc["numFrames"] == SMALL.orbit.frames - 1
     assert len(doc["cameraFrames"]) == SMALL.orbit.frames
     frame0 = doc["cameraFrames"][0]
@@ -58,7 +66,10 @@ def test_tracking_json_round_trips_to_the_rendering_cameras(small_export):
     np.testing.assert_allclose(track.c2w_enu[:, :3, 3], scene.c2w_enu[:, :3, 3], atol=1e-6)
     np.testing.assert_allclose(track.c2w_enu[:, :3, :3], scene.c2w_enu[:, :3, :3], atol=1e-9)
     assert (track.frame.lat0_deg, track.frame.lon0_deg, track.frame.h0_m) == (
-        scene.frame.lat0_deg, scene.frame.lon0_deg, scene.frame.h0_m)
+        scene.frame.lat0_deg,
+        scene.frame.lon0_deg,
+        scene.frame.h0_m,
+    )
     assert all(k == scene.intrinsics for k in track.intrinsics)
     assert track.image_paths is not None and len(track.image_paths) == 5
 
@@ -77,15 +88,17 @@ def test_truth_matches_the_stand(small_export):
     assert len(truth.trees) == 20
     assert set(truth.trees["species"]) <= {"conifer", "broadleaf"}
     assert (truth.trees["species"] == CONIFER).sum() == np.count_nonzero(
-        scene.stand.species == CONIFER)
+        scene.stand.species == CONIFER
+    )
     # the surface peaks at each tree's apex, over its stem (the nearest cell centre lies up to
     # 0.18 m from a steep apex)
     surface = truth.chm_m.astype(np.float64) + truth.dtm_m
-    rows, cols = truth.grid.cell_of(truth.trees.geometry.x.to_numpy(),
-                                    truth.trees.geometry.y.to_numpy())
+    rows, cols = truth.grid.cell_of(
+        truth.trees.geometry.x.to_numpy(), truth.trees.geometry.y.to_numpy()
+    )
     apex = (truth.trees["ground_altitude_m"] + truth.trees["height_m"]).to_numpy()
     for r, c, z in zip(rows, cols, apex, strict=True):
-        assert z - 0.8 < surface[r - 2:r + 3, c - 2:c + 3].max() <= z + 0.01
+        assert z - 0.8 < surface[r - 2 : r + 3, c - 2 : c + 3].max() <= z + 0.01
     # visible crowns partition the canopy
     canopy = np.count_nonzero(truth.chm_m >= 2.0) * truth.grid.cell_area_m2
     assert truth.crowns["area_m2"].sum() == pytest.approx(canopy)
@@ -97,15 +110,20 @@ def test_truth_matches_the_stand(small_export):
 def test_same_seed_same_files(small_export, tmp_path):
     again = tmp_path / "again"
     write_synthetic_export(SMALL, again)
-    for name in ("forestfuel_synthetic.json", "footage/forestfuel_synthetic_003.jpeg",
-                 "truth/chm.tif", "truth/truth.gpkg"):
+    for name in (
+        "forestfuel_synthetic.json",
+        "footage/forestfuel_synthetic_003.jpeg",
+        "truth/chm.tif",
+        "truth/truth.gpkg",
+    ):
         assert (again / name).read_bytes() == (small_export / name).read_bytes()
 
 
 def test_other_seed_other_stand():
     a = build_scene(SMALL).stand
-    b = build_scene(SceneSpec(stand=StandSpec(size_m=40.0, n_trees=20, seed=4),
-                              orbit=SMALL.orbit)).stand
+    b = build_scene(
+        SceneSpec(stand=StandSpec(size_m=40.0, n_trees=20, seed=4), orbit=SMALL.orbit)
+    ).stand
     assert not np.allclose(a.x_m, b.x_m)
 
 
@@ -116,12 +134,32 @@ def test_refuses_an_overcrowded_stand():
 
 def test_cli_writes_an_export_and_refuses_a_used_folder(tmp_path, capsys):
     out = tmp_path / "cli"
-    argv = ["--progress", "none", "synth", str(out), "--frames", "3", "--size-px", "96", "54",
-            "--trees", "10", "--size", "30", "--radius", "40", "--height", "60"]
+    argv = [
+        "--progress",
+        "none",
+        "synth",
+        str(out),
+        "--frames",
+        "3",
+        "--size-px",
+        "96",
+        "54",
+        "--trees",
+        "10",
+        "--size",
+        "30",
+        "--radius",
+        "40",
+        "--height",
+        "60",
+    ]
     assert main(argv) == 0
     assert len(list((out / "footage").glob("*.jpeg"))) == 3
     assert (out / "truth" / "truth.gpkg").is_file()
-    assert sorted(p.name for p in out.iterdir()) == ["footage", "forestfuel_synthetic.json",
-                                                     "truth"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "footage",
+        "forestfuel_synthetic.json",
+        "truth",
+    ]
     assert main(argv) == 2
     assert "not an empty folder" in capsys.readouterr().err

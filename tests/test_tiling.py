@@ -35,8 +35,9 @@ def lidar_points(stand: Stand, seed: int) -> np.ndarray:
 def scheduler():
     """An in-process cluster (threads) that the tiled runs of this module share through
     --scheduler; test_local_cluster_of_worker_processes starts real processes."""
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster:
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
         yield cluster.scheduler_address
 
 
@@ -48,8 +49,21 @@ def stand_area(tmp_path_factory):
     whole = write_points(root / "whole.las", xyz)
     for n in (2, 3):
         cut_into_tiles(xyz, SIZE_M, n, root / f"tiles{n * n}", seed=n)
-    assert main(["--progress", "none", "run", "--cloud", str(whole), "--out",
-                 str(root / "single"), *OPTIONS]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                "--cloud",
+                str(whole),
+                "--out",
+                str(root / "single"),
+                *OPTIONS,
+            ]
+        )
+        == 0
+    )
     return root
 
 
@@ -81,8 +95,12 @@ def assert_same_as_single(single: Path, tiled: Path) -> None:
     assert len(a) == len(b)
     assert np.array_equal(a[["x", "y"]].to_numpy(), b[["x", "y"]].to_numpy())
     inner = ~a["at_survey_edge"].to_numpy()
-    for column in ("height_m", "area_m2", "crown_diameter_m", "apex_slope"
-                   if "apex_slope" in a else "height_std_m"):
+    for column in (
+        "height_m",
+        "area_m2",
+        "crown_diameter_m",
+        "apex_slope" if "apex_slope" in a else "height_std_m",
+    ):
         assert np.array_equal(a[column][inner], b[column][inner]), column
     # scaled by the area's footprint over all crown areas, rim crowns included
     for column in ("area_corrected_m2", "fuel_kg"):
@@ -103,8 +121,23 @@ def assert_same_as_single(single: Path, tiled: Path) -> None:
 @pytest.mark.parametrize("tiles", [4, 9])
 def test_tiles_give_the_single_run(stand_area, scheduler, tiles, tmp_path):
     out = tmp_path / "tiled"
-    assert main(["--progress", "none", "run", str(stand_area / f"tiles{tiles}"), "--out",
-                 str(out), *OPTIONS, *TILED, "--scheduler", scheduler]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                str(stand_area / f"tiles{tiles}"),
+                "--out",
+                str(out),
+                *OPTIONS,
+                *TILED,
+                "--scheduler",
+                scheduler,
+            ]
+        )
+        == 0
+    )
     assert_same_as_single(stand_area / "single", out)
     summary = json.loads((out / "summary.json").read_text())
     single = json.loads((stand_area / "single" / "summary.json").read_text())
@@ -124,8 +157,19 @@ def test_tiles_give_the_single_run(stand_area, scheduler, tiles, tmp_path):
 def seam_stand() -> Stand:
     """Crowns centred exactly on the chunk edges (x or y = 50 m from the origin, with 50 m
     chunks) and on the corner where four chunks meet, and some inside the chunks."""
-    offsets = [(50, 50), (50, 20), (50, 80), (20, 50), (80, 50), (25, 25), (75, 75),
-               (25, 75), (75, 25), (50.25, 35), (35, 49.75)]
+    offsets = [
+        (50, 50),
+        (50, 20),
+        (50, 80),
+        (20, 50),
+        (80, 50),
+        (25, 25),
+        (75, 75),
+        (25, 75),
+        (75, 25),
+        (50.25, 35),
+        (35, 49.75),
+    ]
     x = ORIGIN_E + np.array([o[0] for o in offsets], dtype=float)
     y = ORIGIN_N + np.array([o[1] for o in offsets], dtype=float)
     height = np.linspace(14.0, 26.0, len(offsets))
@@ -139,14 +183,43 @@ def test_crowns_across_seams_and_corners(scheduler, tmp_path):
     xyz = lidar_points(stand, seed=7)
     whole = write_points(tmp_path / "whole.las", xyz)
     tiles = cut_into_tiles(xyz, SIZE_M, 2, tmp_path / "tiles", overlap_m=6.0)
-    assert main(["--progress", "none", "run", "--cloud", str(whole), "--out",
-                 str(tmp_path / "single"), *OPTIONS]) == 0
-    assert main(["--progress", "none", "run", *map(str, tiles), "--out",
-                 str(tmp_path / "tiled"), *OPTIONS, *TILED, "--scheduler", scheduler]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                "--cloud",
+                str(whole),
+                "--out",
+                str(tmp_path / "single"),
+                *OPTIONS,
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "run",
+                *map(str, tiles),
+                "--out",
+                str(tmp_path / "tiled"),
+                *OPTIONS,
+                *TILED,
+                "--scheduler",
+                scheduler,
+            ]
+        )
+        == 0
+    )
     tops = tops_by_position(tmp_path / "tiled")
     assert len(tops) == len(stand.x)  # every crown once: none lost, none twice
-    found = np.hypot(tops["x"].to_numpy()[:, None] - stand.x, tops["y"].to_numpy()[:, None]
-                     - stand.y).min(axis=1)
+    found = np.hypot(
+        tops["x"].to_numpy()[:, None] - stand.x, tops["y"].to_numpy()[:, None] - stand.y
+    ).min(axis=1)
     assert found.max() < 1.0
     assert_same_as_single(tmp_path / "single", tmp_path / "tiled")
 
@@ -157,8 +230,19 @@ def test_local_cluster_of_worker_processes_and_resume(scheduler, tmp_path, capsy
     shared cluster) skips every finished chunk and writes the same bytes."""
     xyz = lidar_points(make_stand(size_m=60.0, seed=3), seed=4)
     cut_into_tiles(xyz, 60.0, 2, tmp_path / "tiles")
-    args = ["--progress", "jsonl", "run", str(tmp_path / "tiles"), "--out",
-            str(tmp_path / "out"), *OPTIONS, "--tile-size", "30", "--buffer", "26"]
+    args = [
+        "--progress",
+        "jsonl",
+        "run",
+        str(tmp_path / "tiles"),
+        "--out",
+        str(tmp_path / "out"),
+        *OPTIONS,
+        "--tile-size",
+        "30",
+        "--buffer",
+        "26",
+    ]
     assert main([*args, "--workers", "2"]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
     chunk_lines = [line for line in lines if line["stage"] == "chunks" and line["fraction"]]
@@ -177,20 +261,35 @@ def test_a_failing_chunk_is_reported_and_the_others_finish(scheduler, tmp_path, 
     tiles = cut_into_tiles(xyz, SIZE_M, 2, tmp_path / "tiles", overlap_m=0.0, suffix=".laz")
     broken = tiles[0]  # the south-west tile: its header is intact, its points are not
     data = bytearray(broken.read_bytes())
-    data[len(data) // 2:len(data) // 2 + 4000] = bytes(4000)
+    data[len(data) // 2 : len(data) // 2 + 4000] = bytes(4000)
     broken.write_bytes(bytes(data))
     out = tmp_path / "out"
-    args = ["--progress", "none", "run", str(tmp_path / "tiles"), "--out", str(out),
-            *OPTIONS, "--tile-size", "25", "--buffer", "24", "--max-crown-radius", "10",
-            "--scheduler", scheduler]
+    args = [
+        "--progress",
+        "none",
+        "run",
+        str(tmp_path / "tiles"),
+        "--out",
+        str(out),
+        *OPTIONS,
+        "--tile-size",
+        "25",
+        "--buffer",
+        "24",
+        "--max-crown-radius",
+        "10",
+        "--scheduler",
+        scheduler,
+    ]
     assert main(args) == 1
     assert "failed" in capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     failed = summary["failed_chunks"]
     assert failed and all(f["error"] for f in failed)
     # only the chunks whose buffered window reaches into the broken tile
-    assert all(f["core"][0] < ORIGIN_E + 50 + 24 and f["core"][1] < ORIGIN_N + 50 + 24
-               for f in failed)
+    assert all(
+        f["core"][0] < ORIGIN_E + 50 + 24 and f["core"][1] < ORIGIN_N + 50 + 24 for f in failed
+    )
     assert 0 < summary["tiling"]["done"] < summary["tiling"]["chunk_count"]
     assert summary["tree_count"] > 0
     done_before = {p.parent.name for p in (out / ".chunks").glob(f"*/{DONE_FILE}")}

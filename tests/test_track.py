@@ -16,8 +16,20 @@ from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.cli import main
 from forestfuel_core.geodesy import LocalFrame
 
-CAMERA_FIELDS = ["frame", "image", "lat", "lon", "alt_m", "east_m", "north_m", "up_m",
-                 "heading_deg", "tilt_deg", "roll_deg", "fov_deg"]
+CAMERA_FIELDS = [
+    "frame",
+    "image",
+    "lat",
+    "lon",
+    "alt_m",
+    "east_m",
+    "north_m",
+    "up_m",
+    "heading_deg",
+    "tilt_deg",
+    "roll_deg",
+    "fov_deg",
+]
 
 
 WELLINGTON = LocalFrame(-41.2, 174.77, 150.0)
@@ -25,8 +37,15 @@ WELLINGTON = LocalFrame(-41.2, 174.77, 150.0)
 
 def _track_json(tmp_path, frame=WELLINGTON, n=12):
     c2w = orbit_c2w(n, 400.0, 300.0)
-    return write_tracking_json(tmp_path / "wellington.json", c2w, frame, width=1280,
-                               height=720, fov_vertical_deg=40.0, name="wellington"), c2w
+    return write_tracking_json(
+        tmp_path / "wellington.json",
+        c2w,
+        frame,
+        width=1280,
+        height=720,
+        fov_vertical_deg=40.0,
+        name="wellington",
+    ), c2w
 
 
 def test_track_writes_cameras_and_flight_path(tmp_path, capsys):
@@ -34,8 +53,10 @@ def test_track_writes_cameras_and_flight_path(tmp_path, capsys):
     out = tmp_path / "out" / "cameras.gpkg"
     assert main(["--progress", "none", "track", str(path), "--out", str(out)]) == 0
     assert "12 cameras, no frames on disk" in capsys.readouterr().err
-    assert [list(x) for x in pyogrio.list_layers(out)] == [["cameras", "Point Z"],
-                                                           ["flight_path", "LineString Z"]]
+    assert [list(x) for x in pyogrio.list_layers(out)] == [
+        ["cameras", "Point Z"],
+        ["flight_path", "LineString Z"],
+    ]
     info = pyogrio.read_info(out, layer="cameras")
     assert info["crs"] == "EPSG:32760"  # southern hemisphere, zone 60
     assert list(info["fields"]) == CAMERA_FIELDS and info["features"] == 12
@@ -58,8 +79,7 @@ def test_track_writes_cameras_and_flight_path(tmp_path, capsys):
     assert np.allclose(cams["alt_m"], 150.0 + 300.0, atol=0.1)
     flight = pyogrio.read_dataframe(out, layer="flight_path")
     assert len(flight) == 1 and flight.loc[0, "frames"] == 12
-    assert flight.loc[0, "length_m"] == pytest.approx(11 * 2 * 400 * np.sin(np.pi / 12),
-                                                      rel=1e-3)
+    assert flight.loc[0, "length_m"] == pytest.approx(11 * 2 * 400 * np.sin(np.pi / 12), rel=1e-3)
     with sqlite3.connect(out) as db:
         assert db.execute("pragma user_version").fetchone()[0] == 10200  # GeoPackage 1.2
 
@@ -68,28 +88,57 @@ def test_track_in_another_projected_crs(tmp_path, capsys):
     """--out-crs EPSG:2193 (NZTM2000, New Zealand's national grid) for the Wellington orbit."""
     path, _ = _track_json(tmp_path)
     out = tmp_path / "nztm.gpkg"
-    assert main(["--progress", "none", "track", str(path), "--out-crs", "EPSG:2193",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            ["--progress", "none", "track", str(path), "--out-crs", "EPSG:2193", "--out", str(out)]
+        )
+        == 0
+    )
     assert "CRS EPSG:2193" in capsys.readouterr().err
     assert pyogrio.read_info(out, layer="cameras")["crs"] == "EPSG:2193"
     cams = pyogrio.read_dataframe(out, layer="cameras")
     x, y = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:2193", always_xy=True).transform(
-        cams["lon"].to_numpy(), cams["lat"].to_numpy())
+        cams["lon"].to_numpy(), cams["lat"].to_numpy()
+    )
     np.testing.assert_allclose(cams.geometry.x, x, atol=1e-3)
     np.testing.assert_allclose(cams.geometry.y, y, atol=1e-3)
     assert x.min() > 1_700_000 and 5_400_000 < y.min() < 5_500_000  # Wellington in NZTM
-    assert main(["track", str(path), "--out-crs", "EPSG:4167", "--out",
-                 str(tmp_path / "geographic.gpkg")]) == 2
+    assert (
+        main(
+            [
+                "track",
+                str(path),
+                "--out-crs",
+                "EPSG:4167",
+                "--out",
+                str(tmp_path / "geographic.gpkg"),
+            ]
+        )
+        == 2
+    )
     assert "--out-crs: NZGD2000 is not a projected CRS" in capsys.readouterr().err
 
 
 def test_headings_match_the_rotation_test_vector(tmp_path, data_dir):
     vector = json.loads((data_dir / "rotation_test_vectors.json").read_text())["vectors"][1]
-    doc = {"name": "sh", "width": 100, "height": 50, "frameRate": 30, "numFrames": 0,
-           "cameraFrames": [{"rotation": vector["rotation"], "fovVertical": 20,
-                             "coordinate": {"latitude": vector["latitude"],
-                                            "longitude": vector["longitude"],
-                                            "altitude": vector["altitude"]}}]}
+    doc = {
+        "name": "sh",
+        "width": 100,
+        "height": 50,
+        "frameRate": 30,
+        "numFrames": 0,
+        "cameraFrames": [
+            {
+                "rotation": vector["rotation"],
+                "fovVertical": 20,
+                "coordinate": {
+                    "latitude": vector["latitude"],
+                    "longitude": vector["longitude"],
+                    "altitude": vector["altitude"],
+                },
+            }
+        ],
+    }
     path = tmp_path / "sh.json"
     path.write_text(json.dumps(doc))
     cams, flight = camera_layers(read_track(path))
@@ -103,8 +152,9 @@ def test_headings_are_against_north_at_each_camera(tmp_path):
     # A 40 km orbit at 70 N: meridians converge by ~1.5 degrees across it; each camera looks
     # at the centre, and its heading must be the bearing to the centre *at the camera*.
     frame = LocalFrame(70.0, 25.0, 0.0)
-    path = write_tracking_json(tmp_path / "far.json", orbit_c2w(8, 20_000.0, 5_000.0), frame,
-                               width=64, height=36)
+    path = write_tracking_json(
+        tmp_path / "far.json", orbit_c2w(8, 20_000.0, 5_000.0), frame, width=64, height=36
+    )
     cams, _ = camera_layers(read_track(path))
     import pyproj
 
@@ -128,12 +178,15 @@ def test_frames_on_disk_are_named(tmp_path):
     assert np.allclose(cams["fov_deg"], 40.0)  # resizing keeps the field of view
 
 
-@pytest.mark.parametrize(("case", "message"), [
-    ("malformed", "not valid JSON"),
-    ("missing_frames", "missing: 1-2"),
-    ("require_frames", "no footage folder"),
-    ("wrong_suffix", "must be a GeoPackage"),
-])
+@pytest.mark.parametrize(
+    ("case", "message"),
+    [
+        ("malformed", "not valid JSON"),
+        ("missing_frames", "missing: 1-2"),
+        ("require_frames", "no footage folder"),
+        ("wrong_suffix", "must be a GeoPackage"),
+    ],
+)
 def test_bad_input_exits_2_and_leaves_nothing(tmp_path, capsys, case, message):
     path, _ = _track_json(tmp_path, n=3)
     out = tmp_path / "out" / ("cameras.shp" if case == "wrong_suffix" else "cameras.gpkg")
@@ -165,7 +218,10 @@ def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     assert main(["--progress", "none", "track", str(path), "--out", str(out)]) == 1  # crash
     assert out.read_bytes() == b"previous"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache", "cameras.gpkg",
-                                                          "wellington.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "cache",
+        "cameras.gpkg",
+        "wellington.json",
+    ]
     report = next((tmp_path / "cache" / "forestfuel" / "crashes").iterdir())
     assert "OSError: disk full" in report.read_text()

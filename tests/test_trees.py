@@ -111,7 +111,7 @@ def test_write_outputs_gpkg_and_labels(stand_inventory, tmp_path):
     assert layers == {"tree_crowns": "Polygon", "tree_tops": "Point"}
     with sqlite3.connect(gpkg) as db:
         assert db.execute("PRAGMA application_id").fetchone()[0] == 0x47504B47  # "GPKG"
-        assert db.execute("PRAGMA user_version").fetchone()[0] == 10200          # 1.2
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 10200  # 1.2
     crowns = gpd.read_file(gpkg, layer="tree_crowns")
     assert crowns.crs == UTM32 and len(crowns) == len(inventory.crowns)
     assert crowns.drop(columns="geometry").equals(inventory.crowns.drop(columns="geometry"))
@@ -165,10 +165,23 @@ def test_chm_and_grid_must_agree():
 
 # --- `forestfuel segment` -------------------------------------------
 
+
 def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     out = tmp_path / "trees"
-    assert main(["--progress", "none", "segment", "--chm", str(data_dir / KOOTENAY_CHM),
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "segment",
+                "--chm",
+                str(data_dir / KOOTENAY_CHM),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in out.iterdir()) == ["labels.tif", "trees.gpkg"]
     crowns = gpd.read_file(out / "trees.gpkg", layer="tree_crowns")
     assert 800 < len(crowns) < 1100 and crowns.crs == "EPSG:32611"
@@ -176,16 +189,32 @@ def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     assert np.allclose(crowns.lai[crowns.species == "conifer"], 3.0)
     assert "trees" in capsys.readouterr().err
     # an explicit latitude wins
-    assert main(["--progress", "none", "segment", "--chm", str(data_dir / KOOTENAY_CHM),
-                 "--out", str(out), "--latitude", "60"]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "segment",
+                "--chm",
+                str(data_dir / KOOTENAY_CHM),
+                "--out",
+                str(out),
+                "--latitude",
+                "60",
+            ]
+        )
+        == 0
+    )
     crowns = gpd.read_file(out / "trees.gpkg", layer="tree_crowns")
     assert np.allclose(crowns.lai[crowns.species == "conifer"], 2.55)
 
 
 def test_segment_gives_the_crowns_of_run_chm(data_dir, tmp_path):
     chm = str(data_dir / KOOTENAY_CHM)
-    assert main(["--progress", "none", "segment", "--chm", chm, "--out",
-                 str(tmp_path / "segment")]) == 0
+    assert (
+        main(["--progress", "none", "segment", "--chm", chm, "--out", str(tmp_path / "segment")])
+        == 0
+    )
     assert main(["--progress", "none", "run", "--chm", chm, "--out", str(tmp_path / "run")]) == 0
     for name in ("trees.gpkg", "labels.tif"):
         assert (tmp_path / "segment" / name).read_bytes() == (tmp_path / "run" / name).read_bytes()
@@ -202,11 +231,24 @@ def test_segment_command_bad_chm_leaves_nothing(tmp_path, capsys):
 
 # --- `forestfuel fuel` ------------------------------------------------------------------
 
+
 @pytest.fixture
 def segmented(data_dir, tmp_path):
     out = tmp_path / "run"
-    assert main(["--progress", "none", "segment", "--chm", str(data_dir / KOOTENAY_CHM),
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--progress",
+                "none",
+                "segment",
+                "--chm",
+                str(data_dir / KOOTENAY_CHM),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     return out / "trees.gpkg"
 
 
@@ -234,8 +276,7 @@ def test_fuel_recomputes_after_species_edits(segmented, capsys):
     assert np.allclose(after.area_corrected_m2, before.area_corrected_m2)
     assert np.allclose(after.area_m2, before.area_m2)
     assert after.geometry.equals(before.geometry)
-    assert dict(pyogrio.list_layers(segmented)) == {"tree_crowns": "Polygon",
-                                                    "tree_tops": "Point"}
+    assert dict(pyogrio.list_layers(segmented)) == {"tree_crowns": "Polygon", "tree_tops": "Point"}
     assert "fuel load" in capsys.readouterr().err
 
 
@@ -244,18 +285,27 @@ def test_fuel_needs_only_species_and_polygons(segmented):
     crowns.to_file(segmented, layer="tree_crowns", driver="GPKG", engine="pyogrio")
     totals = refuel_crowns(segmented, latitude_deg=10.0)
     after = gpd.read_file(segmented, layer="tree_crowns")
-    assert np.allclose(after.area_m2, crowns.area) and np.allclose(after.area_corrected_m2,
-                                                                   crowns.area)
+    assert np.allclose(after.area_m2, crowns.area) and np.allclose(
+        after.area_corrected_m2, crowns.area
+    )
     assert np.allclose(after.lai, np.where(after.species == "conifer", 3.45, 6.325))
     assert totals["tree_count"] == len(crowns)
 
 
 def test_fuel_updates_the_summary_beside_the_crowns(segmented):
     summary_path = segmented.parent / "summary.json"
-    summary_path.write_text(json.dumps({"tree_count": 1, "forest_area_m2": 1234.5,
-                                        "latitude_deg": 49.9,
-                                        "fuel_load_t": 0.0, "preset": "default",
-                                        "parameters": {"fuel": {}, "raster": {"x": 1}}}))
+    summary_path.write_text(
+        json.dumps(
+            {
+                "tree_count": 1,
+                "forest_area_m2": 1234.5,
+                "latitude_deg": 49.9,
+                "fuel_load_t": 0.0,
+                "preset": "default",
+                "parameters": {"fuel": {}, "raster": {"x": 1}},
+            }
+        )
+    )
     set_species(segmented, slice(None), "conifer")
     totals = refuel_crowns(segmented, latitude_deg=55.0)
     summary = json.loads(summary_path.read_text())
@@ -280,12 +330,15 @@ def test_fuel_refuses_unknown_species_and_changes_nothing(segmented, capsys):
     assert sorted(p.name for p in segmented.parent.iterdir()) == ["labels.tif", "trees.gpkg"]
 
 
-@pytest.mark.parametrize("damage, message", [
-    ("no_layer", "no 'tree_crowns' layer"),
-    ("no_species", "no species column"),
-    ("no_crs", "no CRS"),
-    ("not_gpkg", "cannot open"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        ("no_layer", "no 'tree_crowns' layer"),
+        ("no_species", "no species column"),
+        ("no_crs", "no CRS"),
+        ("not_gpkg", "cannot open"),
+    ],
+)
 def test_fuel_bad_files(segmented, damage, message):
     if damage == "not_gpkg":
         segmented.write_text("nonsense")
@@ -295,11 +348,13 @@ def test_fuel_bad_files(segmented, damage, message):
         if damage == "no_layer":
             crowns.to_file(segmented, layer="crowns", driver="GPKG", engine="pyogrio")
         elif damage == "no_species":
-            crowns.drop(columns="species").to_file(segmented, layer="tree_crowns",
-                                                   driver="GPKG", engine="pyogrio")
+            crowns.drop(columns="species").to_file(
+                segmented, layer="tree_crowns", driver="GPKG", engine="pyogrio"
+            )
         else:
             crowns.set_crs(None, allow_override=True).to_file(
-                segmented, layer="tree_crowns", driver="GPKG", engine="pyogrio")
+                segmented, layer="tree_crowns", driver="GPKG", engine="pyogrio"
+            )
     with pytest.raises(InputError, match=message):
         refuel_crowns(segmented)
 
@@ -310,8 +365,7 @@ def test_fuel_latitude_from_a_geographic_layer(segmented, tmp_path):
     crowns.to_file(path, layer="tree_crowns", driver="GPKG", engine="pyogrio")
     refuel_crowns(path)
     after = gpd.read_file(path, layer="tree_crowns")
-    assert np.allclose(after.area_m2, gpd.read_file(segmented, layer="tree_crowns").area,
-                       rtol=1e-3)
+    assert np.allclose(after.area_m2, gpd.read_file(segmented, layer="tree_crowns").area, rtol=1e-3)
     shutil.rmtree(tmp_path / "run", ignore_errors=True)
 
 
@@ -345,7 +399,7 @@ def test_a_crown_in_pieces_is_one_multipolygon(tmp_path):
 def test_labels_overviews_hold_real_ids(tmp_path):
     from forestfuel_core.fuel.inventory import write_labels_tif
 
-    labels = (np.arange(1100)[:, None] // 7 * 200 + np.arange(1100)[None, :] // 7 + 1)
+    labels = np.arange(1100)[:, None] // 7 * 200 + np.arange(1100)[None, :] // 7 + 1
     labels = labels.astype(np.int32)
     grid = GridSpec(0.0, 1100.0, 1.0, 1100, 1100, UTM32)
     inventory = TreeInventory(gpd.GeoDataFrame(), gpd.GeoDataFrame(), labels, grid, 0.0, 45.0)
@@ -369,15 +423,20 @@ def test_trees_gpkg_documents_its_fields_and_keeps_them_after_fuel(data_dir, tmp
 
     def documented() -> dict:
         with sqlite3.connect(gpkg) as db:
-            rows = db.execute("SELECT table_name, column_name, name, description "
-                              "FROM gpkg_data_columns").fetchall()
-            extension = db.execute("SELECT count(*) FROM gpkg_extensions WHERE "
-                                   "extension_name = 'gpkg_schema'").fetchone()[0]
+            rows = db.execute(
+                "SELECT table_name, column_name, name, description FROM gpkg_data_columns"
+            ).fetchall()
+            extension = db.execute(
+                "SELECT count(*) FROM gpkg_extensions WHERE extension_name = 'gpkg_schema'"
+            ).fetchone()[0]
         assert extension == 1
         return {(table, column): (alias, text) for table, column, alias, text in rows}
 
-    expected = {(layer, column): docs for layer, columns in TREE_FIELDS.items()
-                for column, docs in columns.items()}
+    expected = {
+        (layer, column): docs
+        for layer, columns in TREE_FIELDS.items()
+        for column, docs in columns.items()
+    }
     assert documented() == expected
     assert main(["--progress", "none", "fuel", "--crowns", str(gpkg)]) == 0
     assert documented() == expected

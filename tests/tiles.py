@@ -23,8 +23,15 @@ def write_points(path: Path, xyz: np.ndarray) -> Path:
     return path
 
 
-def cut_into_tiles(xyz: np.ndarray, size_m: float, per_side: int, folder: Path,
-                   overlap_m: float = 4.0, seed: int = 0, suffix: str = ".las") -> list[Path]:
+def cut_into_tiles(
+    xyz: np.ndarray,
+    size_m: float,
+    per_side: int,
+    folder: Path,
+    overlap_m: float = 4.0,
+    seed: int = 0,
+    suffix: str = ".las",
+) -> list[Path]:
     """`per_side` x `per_side` tiles of a stand of side `size_m`: each tile's points lie
     within `overlap_m` of its square, so neighbouring files overlap, but every point is in
     exactly one file (a point in an overlap goes to one of the tiles at random)."""

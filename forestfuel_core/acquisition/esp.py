@@ -112,12 +112,11 @@ def look_angles_deg(camera, target) -> tuple[np.ndarray, np.ndarray]:
     camera = np.atleast_2d(np.asarray(camera, dtype=np.float64))
     target = np.broadcast_to(np.atleast_2d(np.asarray(target, dtype=np.float64)), camera.shape)
     to_ecef = pyproj.Transformer.from_crs("EPSG:4979", "EPSG:4978", always_xy=True)
-    cam_ecef = np.column_stack(transform_points(to_ecef, camera[:, 1], camera[:, 0],
-                                                camera[:, 2]))
-    tgt_ecef = np.column_stack(transform_points(to_ecef, target[:, 1], target[:, 0],
-                                                target[:, 2]))
-    rotations = np.stack([LocalFrame(lat, lon, 0.0).ecef_to_enu_rotation()
-                          for lat, lon in camera[:, :2]])
+    cam_ecef = np.column_stack(transform_points(to_ecef, camera[:, 1], camera[:, 0], camera[:, 2]))
+    tgt_ecef = np.column_stack(transform_points(to_ecef, target[:, 1], target[:, 0], target[:, 2]))
+    rotations = np.stack(
+        [LocalFrame(lat, lon, 0.0).ecef_to_enu_rotation() for lat, lon in camera[:, :2]]
+    )
     d = np.einsum("nij,nj->ni", rotations, tgt_ecef - cam_ecef)
     pan = _wrap360(np.degrees(np.arctan2(d[:, 0], d[:, 1])))
     tilt = np.degrees(np.arctan2(np.hypot(d[:, 0], d[:, 1]), -d[:, 2]))
@@ -146,8 +145,9 @@ def read_esp(path: str | Path) -> EspProject:
     try:
         document = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
-                         path) from exc
+        raise InputError(
+            f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", path
+        ) from exc
     except RecursionError:
         raise InputError("not usable JSON: nested too deeply", path, "json") from None
     return decode_esp(document, path)
@@ -162,10 +162,13 @@ def decode_esp(document: Any, path: str | Path | None = None) -> EspProject:
     ranges = DEFAULT_RANGES.get(model_version)
     if ranges is None:
         ranges = DEFAULT_RANGES[17]
-        version_text = "no modelVersion" if model_version is None else (
-            f"modelVersion {model_version}")
-        notes.append(f"{version_text}: attributes without explicit ranges are read with the "
-                     "modelVersion-17 defaults")
+        version_text = (
+            "no modelVersion" if model_version is None else (f"modelVersion {model_version}")
+        )
+        notes.append(
+            f"{version_text}: attributes without explicit ranges are read with the "
+            "modelVersion-17 defaults"
+        )
 
     settings = doc.key("settings")
     frame_rate = settings.key("frameRate").number(positive=True)
@@ -186,17 +189,28 @@ def decode_esp(document: Any, path: str | Path | None = None) -> EspProject:
     for required in ("longitude", "latitude", "altitude"):
         attribute = attributes.get(required)
         if attribute is None or (attribute.value is None and not len(attribute.times)):
-            raise InputError(f"the camera has no {required} (neither keyframes nor a value)",
-                             doc.path, attribute.json_path if attribute else camera_group.where)
+            raise InputError(
+                f"the camera has no {required} (neither keyframes nor a value)",
+                doc.path,
+                attribute.json_path if attribute else camera_group.where,
+            )
 
     keyframes, more_notes = _camera_keyframes(attributes)
     notes.extend(more_notes)
     export = scene.get("cameraExport")
     track_points = tuple(_track_points(export, ranges, scene_log)) if export.value else ()
-    return EspProject(name=name, frame_rate=frame_rate, width=width, height=height,
-                      duration_frames=duration, keyframes=keyframes,
-                      model_version=model_version, track_points=track_points,
-                      source=doc.path, notes=tuple(notes))
+    return EspProject(
+        name=name,
+        frame_rate=frame_rate,
+        width=width,
+        height=height,
+        duration_frames=duration,
+        keyframes=keyframes,
+        model_version=model_version,
+        track_points=track_points,
+        source=doc.path,
+        notes=tuple(notes),
+    )
 
 
 def _camera_attributes(group: JsonNode, ranges, scene_log: bool) -> Iterator[Attribute]:
@@ -208,8 +222,9 @@ def _camera_attributes(group: JsonNode, ranges, scene_log: bool) -> Iterator[Att
         if kind not in wanted:
             continue
         if kind in seen:
-            raise InputError(f"a second {kind!r} attribute in the camera group", group.path,
-                             node.where)
+            raise InputError(
+                f"a second {kind!r} attribute in the camera group", group.path, node.where
+            )
         seen.add(kind)
         yield decode_attribute(node, kind, ranges, scene_log)
 
@@ -217,15 +232,23 @@ def _camera_attributes(group: JsonNode, ranges, scene_log: bool) -> Iterator[Att
 def _camera_keyframes(attributes: dict[str, Attribute]) -> tuple[CameraKeyframes, list[str]]:
     """One row per distinct position keyframe time, every attribute evaluated there."""
     notes = []
-    times = np.unique(np.concatenate(
-        [attributes[k].times for k in ("longitude", "latitude", "altitude")]))
+    times = np.unique(
+        np.concatenate([attributes[k].times for k in ("longitude", "latitude", "altitude")])
+    )
     if not len(times):
         times = np.zeros(1)
-    interpolated = sorted({a.name for a in attributes.values()
-                           if len(a.times) > 1 and not np.isin(times, a.times).all()})
+    interpolated = sorted(
+        {
+            a.name
+            for a in attributes.values()
+            if len(a.times) > 1 and not np.isin(times, a.times).all()
+        }
+    )
     if interpolated:
-        notes.append(f"{', '.join(interpolated)} interpolated linearly between their own "
-                     "keyframes to the position keyframe times (GES eases between keyframes)")
+        notes.append(
+            f"{', '.join(interpolated)} interpolated linearly between their own "
+            "keyframes to the position keyframe times (GES eases between keyframes)"
+        )
 
     def values(kind: str) -> np.ndarray:
         attribute = attributes.get(kind)
@@ -238,8 +261,9 @@ def _camera_keyframes(attributes: dict[str, Attribute]) -> tuple[CameraKeyframes
     target, orientation = None, "rotation"
     enabled = _target_enabled(attributes, times)
     if enabled.any():
-        target = np.column_stack([values(k) for k in ("latitudePOI", "longitudePOI",
-                                                      "altitudePOI")])
+        target = np.column_stack(
+            [values(k) for k in ("latitudePOI", "longitudePOI", "altitudePOI")]
+        )
         if np.isfinite(target).all():
             look_pan, look_tilt = look_angles_deg(camera, target)
             pan = np.where(enabled, look_pan, pan)
@@ -250,10 +274,17 @@ def _camera_keyframes(attributes: dict[str, Attribute]) -> tuple[CameraKeyframes
             notes.append("the camera target is enabled but has no complete position: ignored")
             target = None
     keyframes = CameraKeyframes(
-        time=times, latitude_deg=camera[:, 0], longitude_deg=camera[:, 1],
-        altitude_m=camera[:, 2], pan_deg=_wrap360(pan), tilt_deg=tilt,
-        roll_deg=_wrap360(values("rotationZ") + 180.0) - 180.0, fov_deg=values("fov"),
-        target=target, orientation=orientation)
+        time=times,
+        latitude_deg=camera[:, 0],
+        longitude_deg=camera[:, 1],
+        altitude_m=camera[:, 2],
+        pan_deg=_wrap360(pan),
+        tilt_deg=tilt,
+        roll_deg=_wrap360(values("rotationZ") + 180.0) - 180.0,
+        fov_deg=values("fov"),
+        target=target,
+        orientation=orientation,
+    )
     return keyframes, notes
 
 
@@ -273,9 +304,13 @@ def _track_points(export: JsonNode, ranges, scene_log: bool) -> Iterator[TrackPo
     log = export.get("logarithmic").flag(scene_log)
     for point in export.get("trackPoints").items():
         latitude, longitude, altitude = decode_geodetic(point.key("position"), ranges, log)
-        yield TrackPoint(name=str(point.get("name").value or ""), latitude_deg=latitude,
-                         longitude_deg=longitude, altitude_m=altitude,
-                         is_origin=bool(point.get("isOrigin").value or False))
+        yield TrackPoint(
+            name=str(point.get("name").value or ""),
+            latitude_deg=latitude,
+            longitude_deg=longitude,
+            altitude_m=altitude,
+            is_origin=bool(point.get("isOrigin").value or False),
+        )
 
 
 def _find_group(attributes: JsonNode, kind: str) -> JsonNode:
@@ -299,31 +334,49 @@ def keyframe_layers(project: EspProject) -> tuple[dict[str, Any], dict[str, str]
     points, and their metadata."""
     k = project.keyframes
     columns: dict[str, Any] = {
-        "time_s": project.keyframe_seconds(), "frame": project.keyframe_frames(),
-        "time_norm": k.time, "lat": k.latitude_deg, "lon": k.longitude_deg,
-        "alt_m": k.altitude_m, "pan_deg": k.pan_deg, "tilt_deg": k.tilt_deg,
-        "roll_deg": k.roll_deg, "fov_deg": k.fov_deg, "orientation": k.orientation}
+        "time_s": project.keyframe_seconds(),
+        "frame": project.keyframe_frames(),
+        "time_norm": k.time,
+        "lat": k.latitude_deg,
+        "lon": k.longitude_deg,
+        "alt_m": k.altitude_m,
+        "pan_deg": k.pan_deg,
+        "tilt_deg": k.tilt_deg,
+        "roll_deg": k.roll_deg,
+        "fov_deg": k.fov_deg,
+        "orientation": k.orientation,
+    }
     if k.target is not None:
-        columns.update(target_lat=k.target[:, 0], target_lon=k.target[:, 1],
-                       target_alt_m=k.target[:, 2])
+        columns.update(
+            target_lat=k.target[:, 0], target_lon=k.target[:, 1], target_alt_m=k.target[:, 2]
+        )
     points = shapely.points(np.column_stack([k.longitude_deg, k.latitude_deg, k.altitude_m]))
     layers = {"keyframes": gpd.GeoDataFrame(columns, geometry=points, crs="EPSG:4326")}
     if project.track_points:
         tp = project.track_points
         layers["track_points"] = gpd.GeoDataFrame(
-            {"name": [p.name for p in tp], "alt_m": [p.altitude_m for p in tp],
-             "is_origin": [p.is_origin for p in tp]},
-            geometry=shapely.points([(p.longitude_deg, p.latitude_deg, p.altitude_m)
-                                     for p in tp]), crs="EPSG:4326")
+            {
+                "name": [p.name for p in tp],
+                "alt_m": [p.altitude_m for p in tp],
+                "is_origin": [p.is_origin for p in tp],
+            },
+            geometry=shapely.points([(p.longitude_deg, p.latitude_deg, p.altitude_m) for p in tp]),
+            crs="EPSG:4326",
+        )
     metadata = {
         "source": str(project.source or ""),
-        "project": (f"{project.name}: modelVersion {project.model_version}, "
-                    f"{project.width}x{project.height} px, {project.frame_rate:g} fps, "
-                    f"duration {project.duration_frames:g} frames"),
+        "project": (
+            f"{project.name}: modelVersion {project.model_version}, "
+            f"{project.width}x{project.height} px, {project.frame_rate:g} fps, "
+            f"duration {project.duration_frames:g} frames"
+        ),
         "heights": "alt_m: metres above mean sea level as in GES (Z holds the same value)",
-        "orientation": ("pan clockwise from north; tilt 0 = straight down, 90 = horizon; "
-                        "'target': the look-at toward the camera target, what GES renders"),
-        "notes": " | ".join(project.notes) or "none"}
+        "orientation": (
+            "pan clockwise from north; tilt 0 = straight down, 90 = horizon; "
+            "'target': the look-at toward the camera target, what GES renders"
+        ),
+        "notes": " | ".join(project.notes) or "none",
+    }
     return layers, metadata
 
 
@@ -346,47 +399,95 @@ def esp_document(project: EspProject) -> dict[str, Any]:
     def attribute(kind: str, values: np.ndarray) -> dict[str, Any]:
         lo, hi = ranges[POI_KINDS.get(kind, kind)]
         relative = encode_relative(values, lo, hi)
-        value: dict[str, Any] = {"maxValueRange": hi, "minValueRange": lo,
-                                 "relative": float(relative[0])}
+        value: dict[str, Any] = {
+            "maxValueRange": hi,
+            "minValueRange": lo,
+            "relative": float(relative[0]),
+        }
         if kind in ALTITUDE_KINDS:
             value["logarithmic"] = False
         rows = range(1) if np.all(relative == relative[0]) else range(len(relative))
-        return {"type": kind, "value": value, "keyframes": [
-            {"time": float(k.time[i]), "value": float(relative[i])} for i in rows
-        ], "visible": True}
+        return {
+            "type": kind,
+            "value": value,
+            "keyframes": [{"time": float(k.time[i]), "value": float(relative[i])} for i in rows],
+            "visible": True,
+        }
 
-    position = {"type": "cameraPositionGroup", "attributes": [{
-        "type": "position", "attributes": [
-            attribute("longitude", k.longitude_deg), attribute("latitude", k.latitude_deg),
-            attribute("altitude", k.altitude_m)]}]}
+    position = {
+        "type": "cameraPositionGroup",
+        "attributes": [
+            {
+                "type": "position",
+                "attributes": [
+                    attribute("longitude", k.longitude_deg),
+                    attribute("latitude", k.latitude_deg),
+                    attribute("altitude", k.altitude_m),
+                ],
+            }
+        ],
+    }
     camera = [position]
     if k.target is not None:
-        camera.append({"type": "cameraTargetEffect", "attributes": [
-            {"type": "enabled", "value": {"relative": 1}},
-            {"type": "poi", "attributes": [
-                attribute("longitudePOI", k.target[:, 1]),
-                attribute("latitudePOI", k.target[:, 0]),
-                attribute("altitudePOI", k.target[:, 2])]},
-            {"type": "influence", "value": {"relative": 1}}]})
-    camera.append({"type": "cameraRotationGroup", "attributes": [
-        attribute("rotationX", _wrap360(k.pan_deg)), attribute("rotationY", k.tilt_deg),
-        attribute("rotationZ", _wrap360(k.roll_deg))]})
+        camera.append(
+            {
+                "type": "cameraTargetEffect",
+                "attributes": [
+                    {"type": "enabled", "value": {"relative": 1}},
+                    {
+                        "type": "poi",
+                        "attributes": [
+                            attribute("longitudePOI", k.target[:, 1]),
+                            attribute("latitudePOI", k.target[:, 0]),
+                            attribute("altitudePOI", k.target[:, 2]),
+                        ],
+                    },
+                    {"type": "influence", "value": {"relative": 1}},
+                ],
+            }
+        )
+    camera.append(
+        {
+            "type": "cameraRotationGroup",
+            "attributes": [
+                attribute("rotationX", _wrap360(k.pan_deg)),
+                attribute("rotationY", k.tilt_deg),
+                attribute("rotationZ", _wrap360(k.roll_deg)),
+            ],
+        }
+    )
     camera.append({"type": "cameraLensGroup", "attributes": [attribute("fov", k.fov_deg)]})
 
     duration = _json_number(project.duration_frames)
-    settings = {"name": project.name, "frameRate": _json_number(project.frame_rate),
-                "dimensions": {"width": project.width, "height": project.height},
-                "duration": duration, "timeFormat": "frames"}
-    scene = {"animationModel": {"roving": False, "logarithmic": False, "groupedPosition": True},
-             "duration": duration,
-             "attributes": [{"type": "cameraGroup", "attributes": camera},
-                            {"type": "environmentGroup", "attributes": [
-                                {"type": "planet", "value": {"world": "earth"}}]}]}
+    settings = {
+        "name": project.name,
+        "frameRate": _json_number(project.frame_rate),
+        "dimensions": {"width": project.width, "height": project.height},
+        "duration": duration,
+        "timeFormat": "frames",
+    }
+    scene = {
+        "animationModel": {"roving": False, "logarithmic": False, "groupedPosition": True},
+        "duration": duration,
+        "attributes": [
+            {"type": "cameraGroup", "attributes": camera},
+            {
+                "type": "environmentGroup",
+                "attributes": [{"type": "planet", "value": {"world": "earth"}}],
+            },
+        ],
+    }
     if project.track_points:
-        scene["cameraExport"] = {"trackPoints": [_track_point(p) for p in project.track_points],
-                                 "logarithmic": False}
-    return {"modelVersion": WRITTEN_MODEL_VERSION, "settings": settings, "scenes": [scene],
-            "playbackManager": {"range": {"start": 0, "end": duration}}}
+        scene["cameraExport"] = {
+            "trackPoints": [_track_point(p) for p in project.track_points],
+            "logarithmic": False,
+        }
+    return {
+        "modelVersion": WRITTEN_MODEL_VERSION,
+        "settings": settings,
+        "scenes": [scene],
+        "playbackManager": {"range": {"start": 0, "end": duration}},
+    }
 
 
 def _json_number(value: float) -> int | float:
@@ -396,10 +497,13 @@ def _json_number(value: float) -> int | float:
 
 def _track_point(point: TrackPoint) -> dict[str, Any]:
     """A track point as GES writes it: relative values on the default ranges, no explicit ones."""
-    position = encode_geodetic(point.latitude_deg, point.longitude_deg, point.altitude_m,
-                               ranges=DEFAULT_RANGES[WRITTEN_MODEL_VERSION])
-    return {"name": point.name, "visible": True, "position": position,
-            "isOrigin": point.is_origin}
+    position = encode_geodetic(
+        point.latitude_deg,
+        point.longitude_deg,
+        point.altitude_m,
+        ranges=DEFAULT_RANGES[WRITTEN_MODEL_VERSION],
+    )
+    return {"name": point.name, "visible": True, "position": position, "isOrigin": point.is_origin}
 
 
 def write_esp(path: str | Path, project: EspProject) -> Path:

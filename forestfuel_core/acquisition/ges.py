@@ -68,8 +68,7 @@ latitude and altitude are the same in versions 16 and 17)."""
 
 _GLOBAL_MIN_M = GES_SPHERE_RADIUS_M - 1.0e5
 FRAME_SUFFIXES = (".jpeg", ".jpg", ".png")
-ALTITUDE_NOTE = ("altitudes are GES's, above mean sea level (not ellipsoidal; no geoid "
-                 "applied)")
+ALTITUDE_NOTE = "altitudes are GES's, above mean sea level (not ellipsoidal; no geoid applied)"
 
 # Look-at anchor: the rays must spread enough (smallest eigenvalue of mean(I - d d^T)), every
 # camera must look towards the point, and the rays must pass close to it.
@@ -130,8 +129,9 @@ class GesTracking:
 # --------------------------------------------------------------------------- reading
 
 
-def read_track(path: str | Path, footage_dir: str | Path | None = None, *,
-               require_frames: bool = False) -> CameraTrack:
+def read_track(
+    path: str | Path, footage_dir: str | Path | None = None, *, require_frames: bool = False
+) -> CameraTrack:
     """Read a GES tracking JSON into a `CameraTrack` in the scene's local ENU frame.
 
     Frames are looked for in `footage_dir` (which must then exist), by default `footage/`
@@ -151,15 +151,19 @@ def read_track(path: str | Path, footage_dir: str | Path | None = None, *,
         raise InputError("footage folder not found", footage_dir)
     footage_dir = Path(footage_dir)
     image_paths = None
-    intrinsics = [Intrinsics.from_vertical_fov(tracking.width, tracking.height, float(fov))
-                  for fov in tracking.fov_vertical_deg]
+    intrinsics = [
+        Intrinsics.from_vertical_fov(tracking.width, tracking.height, float(fov))
+        for fov in tracking.fov_vertical_deg
+    ]
     if footage_dir.is_dir():
         image_paths = find_frames(footage_dir, tracking.name, len(tracking))
         width, height = _frame_size(image_paths, tracking)
         if (width, height) != (tracking.width, tracking.height):
             intrinsics = [k.scaled(width, height) for k in intrinsics]
-            notes.append(f"frames on disk are {width}x{height}, the JSON says "
-                         f"{tracking.width}x{tracking.height}: intrinsics rescaled")
+            notes.append(
+                f"frames on disk are {width}x{height}, the JSON says "
+                f"{tracking.width}x{tracking.height}: intrinsics rescaled"
+            )
     elif require_frames:
         raise InputError("no footage folder with the rendered frames", footage_dir)
 
@@ -168,10 +172,17 @@ def read_track(path: str | Path, footage_dir: str | Path | None = None, *,
     c2w[:, :3, 3] = frame.geodetic_to_enu(*tracking.geodetic.T)
     notes.append(ALTITUDE_NOTE)
     return CameraTrack(
-        name=tracking.name, source=tracking.path, frame=frame, intrinsics=tuple(intrinsics),
-        c2w_enu=c2w, geodetic=tracking.geodetic.copy(),
+        name=tracking.name,
+        source=tracking.path,
+        frame=frame,
+        intrinsics=tuple(intrinsics),
+        c2w_enu=c2w,
+        geodetic=tracking.geodetic.copy(),
         image_paths=tuple(image_paths) if image_paths is not None else None,
-        frame_rate=tracking.frame_rate, notes=tuple(notes), warnings=tracking.warnings)
+        frame_rate=tracking.frame_rate,
+        notes=tuple(notes),
+        warnings=tracking.warnings,
+    )
 
 
 def read_tracking_json(path: str | Path) -> GesTracking:
@@ -188,8 +199,9 @@ def read_tracking_json(path: str | Path) -> GesTracking:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
-                         path) from None
+        raise InputError(
+            f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", path
+        ) from None
     except RecursionError:
         raise InputError("not usable JSON: nested too deeply", path, "json") from None
     return _Parser(path).tracking(doc)
@@ -217,8 +229,14 @@ class _Parser:
             raise self.fail(field, f"must be an object, got {_json_type(value)}")
         return value
 
-    def number(self, value, field: str, lo: float = -math.inf, hi: float = math.inf,
-               open_interval: bool = False) -> float:
+    def number(
+        self,
+        value,
+        field: str,
+        lo: float = -math.inf,
+        hi: float = math.inf,
+        open_interval: bool = False,
+    ) -> float:
         """A finite JSON number in [lo, hi] (or (lo, hi) with `open_interval`)."""
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(field, f"must be a number, got {_json_type(value)}")
@@ -248,10 +266,11 @@ class _Parser:
 
     def coordinate(self, value, field: str) -> tuple[float, float, float]:
         obj = self.mapping(value, field)
-        return (self.number(self.get(obj, "latitude", field), f"{field}.latitude", -90, 90),
-                self.number(self.get(obj, "longitude", field), f"{field}.longitude",
-                            -180, 180),
-                self.number(self.get(obj, "altitude", field), f"{field}.altitude"))
+        return (
+            self.number(self.get(obj, "latitude", field), f"{field}.latitude", -90, 90),
+            self.number(self.get(obj, "longitude", field), f"{field}.longitude", -180, 180),
+            self.number(self.get(obj, "altitude", field), f"{field}.altitude"),
+        )
 
     def tracking(self, doc) -> GesTracking:
         if not isinstance(doc, dict):
@@ -273,8 +292,11 @@ class _Parser:
         if not isinstance(frames, list):
             raise self.fail("cameraFrames", f"must be a list, got {_json_type(frames)}")
         if len(frames) != num_frames + 1:
-            raise self.fail("cameraFrames", f"holds {len(frames)} frames but numFrames is "
-                            f"{num_frames} (GES writes numFrames + 1 = {num_frames + 1})")
+            raise self.fail(
+                "cameraFrames",
+                f"holds {len(frames)} frames but numFrames is "
+                f"{num_frames} (GES writes numFrames + 1 = {num_frames + 1})",
+            )
         n = len(frames)
         rotation = np.empty((n, 3))
         fov = np.empty(n)
@@ -284,8 +306,13 @@ class _Parser:
             where = f"cameraFrames[{i}]"
             obj = self.mapping(raw, where)
             rotation[i] = self.vector(self.get(obj, "rotation", where), f"{where}.rotation")
-            fov[i] = self.number(self.get(obj, "fovVertical", where), f"{where}.fovVertical",
-                                 0, 180, open_interval=True)
+            fov[i] = self.number(
+                self.get(obj, "fovVertical", where),
+                f"{where}.fovVertical",
+                0,
+                180,
+                open_interval=True,
+            )
             if "coordinate" in obj:
                 coordinate[i] = self.coordinate(obj["coordinate"], f"{where}.coordinate")
             if "position" in obj:
@@ -304,46 +331,74 @@ class _Parser:
             except InputError as exc:
                 warnings.append(f"{_point_label(raw, i)} skipped: {exc.field}: {exc.message}")
 
-        space = self.coordinate_space(np.vstack([position, [p.position for p in points]])
-                                      if points else position)
+        space = self.coordinate_space(
+            np.vstack([position, [p.position for p in points]]) if points else position
+        )
         notes = []
         offset = np.zeros(3)  # added to `position` to make it a global sphere position
         origin_known = space != "local"
         if space == "local":
-            notes.append("'Local' coordinate-space export: position holds offsets from the "
-                         "isOrigin track point")
+            notes.append(
+                "'Local' coordinate-space export: position holds offsets from the "
+                "isOrigin track point"
+            )
             origin = next((p for p in points if p.is_origin), None)
             if origin is not None and origin.geodetic is not None:
                 offset = _sphere_xyz(*origin.geodetic)[0] - np.nan_to_num(origin.position)
                 origin_known = True
             elif np.isnan(coordinate).any():
-                raise self.fail("trackPoints", "a 'Local' export without coordinate needs "
-                                "a track point with isOrigin and a coordinate")
+                raise self.fail(
+                    "trackPoints",
+                    "a 'Local' export without coordinate needs "
+                    "a track point with isOrigin and a coordinate",
+                )
 
         missing = np.isnan(coordinate[:, 0])
         if missing.any():
             coordinate[missing] = _sphere_geodetic(position[missing] + offset)
-            notes.append(f"{int(missing.sum())} of {n} frames have no 'coordinate': decoded "
-                         f"from 'position' on the GES sphere (R = {GES_SPHERE_RADIUS_M:.0f} m)")
+            notes.append(
+                f"{int(missing.sum())} of {n} frames have no 'coordinate': decoded "
+                f"from 'position' on the GES sphere (R = {GES_SPHERE_RADIUS_M:.0f} m)"
+            )
         elif origin_known:
             notes.extend(self.position_disagreement(position + offset, coordinate))
         track_points = []
         for p in points:
             if p.geodetic is None and not origin_known:
-                warnings.append(f"{p.label} skipped: it has only a 'Local' position and no "
-                                "isOrigin track point with a coordinate places it")
+                warnings.append(
+                    f"{p.label} skipped: it has only a 'Local' position and no "
+                    "isOrigin track point with a coordinate places it"
+                )
                 continue
-            geodetic = (p.geodetic if p.geodetic is not None
-                        else tuple(_sphere_geodetic(p.position + offset)[0]))
+            geodetic = (
+                p.geodetic
+                if p.geodetic is not None
+                else tuple(_sphere_geodetic(p.position + offset)[0])
+            )
             if p.geodetic is not None and origin_known and not np.isnan(p.position).any():
                 gap = float(np.linalg.norm(p.position + offset - _sphere_xyz(*geodetic)[0]))
                 if gap > POSITION_TOLERANCE_M:
-                    warnings.append(f"{p.label}: coordinate and position disagree by "
-                                    f"{gap:.1f} m; coordinate (WGS84) used")
+                    warnings.append(
+                        f"{p.label}: coordinate and position disagree by "
+                        f"{gap:.1f} m; coordinate (WGS84) used"
+                    )
             track_points.append(TrackPoint(p.name, *geodetic, p.is_origin))
-        return GesTracking(self.path, name, width, height, frame_rate, num_frames, duration_s,
-                           coordinate, rotation, fov, tuple(track_points), space, tuple(notes),
-                           tuple(warnings))
+        return GesTracking(
+            self.path,
+            name,
+            width,
+            height,
+            frame_rate,
+            num_frames,
+            duration_s,
+            coordinate,
+            rotation,
+            fov,
+            tuple(track_points),
+            space,
+            tuple(notes),
+            tuple(warnings),
+        )
 
     def track_point(self, raw, i: int) -> _RawPoint:
         """Track point `i` in either form of `coordinate`: plain {latitude, longitude,
@@ -353,15 +408,19 @@ class _Parser:
         name = self.get(obj, "name", where, required=False)
         if name is not None and not isinstance(name, str):
             raise self.fail(f"{where}.name", f"must be a string, got {_json_type(name)}")
-        position = (np.array(self.vector(obj["position"], f"{where}.position"))
-                    if "position" in obj else np.full(3, np.nan))
+        position = (
+            np.array(self.vector(obj["position"], f"{where}.position"))
+            if "position" in obj
+            else np.full(3, np.nan)
+        )
         geo, is_origin = None, False
         if "coordinate" in obj:
             field = f"{where}.coordinate"
             coord = JsonNode(self.mapping(obj["coordinate"], field), field, self.path)
             if "position" in coord.value:
-                geo = decode_geodetic(coord.key("position"),
-                                      DEFAULT_RANGES[TRACKING_RANGES_VERSION])
+                geo = decode_geodetic(
+                    coord.key("position"), DEFAULT_RANGES[TRACKING_RANGES_VERSION]
+                )
                 if name is None and isinstance(coord.get("name").value, str):
                     name = coord.get("name").value
             else:
@@ -380,10 +439,13 @@ class _Parser:
             return "local"
         if known.min() > _GLOBAL_MIN_M:
             return "global"
-        raise self.fail("cameraFrames[].position", "magnitudes fit neither a global export "
-                        f"(about {GES_SPHERE_RADIUS_M / 1000:.0f} km from the Earth's centre) nor "
-                        f"a 'Local' one (under {LOCAL_EXPORT_MAX_M / 1000:.0f} km): "
-                        f"{known.min():.0f} m to {known.max():.0f} m")
+        raise self.fail(
+            "cameraFrames[].position",
+            "magnitudes fit neither a global export "
+            f"(about {GES_SPHERE_RADIUS_M / 1000:.0f} km from the Earth's centre) nor "
+            f"a 'Local' one (under {LOCAL_EXPORT_MAX_M / 1000:.0f} km): "
+            f"{known.min():.0f} m to {known.max():.0f} m",
+        )
 
     @staticmethod
     def position_disagreement(position, coordinate) -> list[str]:
@@ -396,8 +458,10 @@ class _Parser:
         if gap[worst] <= POSITION_TOLERANCE_M:
             return []
         frame = int(np.flatnonzero(has)[worst])
-        return [f"position and coordinate disagree by up to {gap[worst]:.1f} m "
-                f"(cameraFrames[{frame}]); coordinate (WGS84) used"]
+        return [
+            f"position and coordinate disagree by up to {gap[worst]:.1f} m "
+            f"(cameraFrames[{frame}]); coordinate (WGS84) used"
+        ]
 
 
 @dataclass(frozen=True)
@@ -418,8 +482,11 @@ class _RawPoint:
 def _point_label(raw, i: int) -> str:
     """How a warning names track point `i` that could not be read."""
     name = raw.get("name") if isinstance(raw, dict) else None
-    return f"track point '{name}' (trackPoints[{i}])" if isinstance(name, str) else (
-        f"trackPoints[{i}]")
+    return (
+        f"track point '{name}' (trackPoints[{i}])"
+        if isinstance(name, str)
+        else (f"trackPoints[{i}]")
+    )
 
 
 def _json_type(value) -> str:
@@ -456,7 +523,8 @@ def matrix_to_ges_rotation(c2w_ecef) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Gimbal lock detected")
         return Rotation.from_matrix(np.asarray(c2w_ecef, dtype=np.float64)).as_euler(
-            "XYZ", degrees=True)
+            "XYZ", degrees=True
+        )
 
 
 def scene_frame(tracking: GesTracking) -> LocalFrame:
@@ -468,8 +536,12 @@ def scene_frame(tracking: GesTracking) -> LocalFrame:
     """
     origin = tracking.origin_track_point
     if origin is not None:
-        return LocalFrame(origin.latitude_deg, origin.longitude_deg, origin.altitude_m,
-                          f"track point '{origin.name}' (isOrigin)")
+        return LocalFrame(
+            origin.latitude_deg,
+            origin.longitude_deg,
+            origin.altitude_m,
+            f"track point '{origin.name}' (isOrigin)",
+        )
     lat, lon, _ = tracking.geodetic[0]
     provisional = LocalFrame(float(lat), float(lon), 0.0, "frame 0")
     centres = provisional.geodetic_to_enu(*tracking.geodetic.T)
@@ -478,12 +550,19 @@ def scene_frame(tracking: GesTracking) -> LocalFrame:
     if hit is not None:
         point, miss_m = hit
         lat_p, lon_p, h_p = (float(v[0]) for v in provisional.enu_to_geodetic(point))
-        return LocalFrame(lat_p, lon_p, h_p,
-                          f"centre of the look-at region (least-squares intersection of "
-                          f"{len(centres)} viewing rays, RMS miss {miss_m:.1f} m)")
-    return LocalFrame(float(lat), float(lon), 0.0,
-                      "frame 0 (no isOrigin track point and the viewing rays do not meet); "
-                      "h0 = 0 m (sea level)")
+        return LocalFrame(
+            lat_p,
+            lon_p,
+            h_p,
+            f"centre of the look-at region (least-squares intersection of "
+            f"{len(centres)} viewing rays, RMS miss {miss_m:.1f} m)",
+        )
+    return LocalFrame(
+        float(lat),
+        float(lon),
+        0.0,
+        "frame 0 (no isOrigin track point and the viewing rays do not meet); h0 = 0 m (sea level)",
+    )
 
 
 @cache
@@ -493,16 +572,18 @@ def _sphere() -> pyproj.Transformer:
 
 def _sphere_xyz(lat_deg, lon_deg, alt_m) -> np.ndarray:
     """GES `position`: WGS84 degrees and altitude placed on the GES sphere -> (N, 3) metres."""
-    lat, lon, alt = (np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in
-                     (lat_deg, lon_deg, alt_m))
+    lat, lon, alt = (
+        np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (lat_deg, lon_deg, alt_m)
+    )
     return np.column_stack(transform_points(_sphere(), lon, lat, alt))
 
 
 def _sphere_geodetic(xyz) -> np.ndarray:
     """Inverse of `_sphere_xyz`: (N, 3) sphere positions -> (N, 3) latitude, longitude, altitude."""
     xyz = np.atleast_2d(np.asarray(xyz, dtype=np.float64))
-    lon, lat, alt = transform_points(_sphere(), *xyz.T,
-                                     direction=pyproj.enums.TransformDirection.INVERSE)
+    lon, lat, alt = transform_points(
+        _sphere(), *xyz.T, direction=pyproj.enums.TransformDirection.INVERSE
+    )
     return np.column_stack([lat, lon, alt])
 
 
@@ -528,31 +609,37 @@ def find_frames(footage_dir: str | Path, name: str, n_frames: int) -> list[Path]
         if m:
             groups.setdefault(m["prefix"], {}).setdefault(int(m["index"]), []).append(p)
     if not groups:
-        raise InputError(f"no frames named <name>_<index>{'|'.join(FRAME_SUFFIXES)}",
-                         footage_dir)
+        raise InputError(f"no frames named <name>_<index>{'|'.join(FRAME_SUFFIXES)}", footage_dir)
     wanted = unicodedata.normalize("NFC", name)
     if wanted in groups:
         frames = groups[wanted]
     elif len(groups) == 1:
         frames = next(iter(groups.values()))
     else:
-        raise InputError(f"no frames named '{wanted}_<index>', and several other names: "
-                         + ", ".join(sorted(groups)), footage_dir)
+        raise InputError(
+            f"no frames named '{wanted}_<index>', and several other names: "
+            + ", ".join(sorted(groups)),
+            footage_dir,
+        )
     doubles = {i: ps for i, ps in frames.items() if len(ps) > 1}
     if doubles:
         i, ps = min(doubles.items())
-        raise InputError(f"frame {i} is there {len(ps)} times: "
-                         + ", ".join(p.name for p in ps), footage_dir)
+        raise InputError(
+            f"frame {i} is there {len(ps)} times: " + ", ".join(p.name for p in ps), footage_dir
+        )
     missing = sorted(set(range(n_frames)) - set(frames))
     extra = sorted(set(frames) - set(range(n_frames)))
     if missing or extra:
-        parts = [f"the track has {n_frames} frames (0-{n_frames - 1}) but {len(frames)} are "
-                 "on disk"]
+        parts = [
+            f"the track has {n_frames} frames (0-{n_frames - 1}) but {len(frames)} are on disk"
+        ]
         if missing:
             parts.append(f"missing: {_ranges(missing)}")
         if extra:
-            parts.append(f"not in the track: {', '.join(frames[i][0].name for i in extra[:5])}"
-                         + (" ..." if len(extra) > 5 else ""))
+            parts.append(
+                f"not in the track: {', '.join(frames[i][0].name for i in extra[:5])}"
+                + (" ..." if len(extra) > 5 else "")
+            )
         raise InputError("; ".join(parts), footage_dir)
     return [frames[i][0] for i in range(n_frames)]
 
@@ -578,13 +665,17 @@ def _frame_size(paths: Sequence[Path], tracking: GesTracking) -> tuple[int, int]
             raise InputError(f"not a readable image ({exc})", p) from None
     if len(sizes) > 1:
         (s0, p0), (s1, p1) = list(sizes.items())[:2]
-        raise InputError(f"frames differ in size: {p0.name} is {s0[0]}x{s0[1]}, "
-                         f"{p1.name} is {s1[0]}x{s1[1]}", p1.parent)
+        raise InputError(
+            f"frames differ in size: {p0.name} is {s0[0]}x{s0[1]}, {p1.name} is {s1[0]}x{s1[1]}",
+            p1.parent,
+        )
     (width, height), first = next(iter(sizes.items()))
     if abs(width * tracking.height - height * tracking.width) > max(width, height):
-        raise InputError(f"frames are {width}x{height} but the track is {tracking.width}x"
-                         f"{tracking.height}: the aspect ratio changed (cropped frames?)",
-                         first.parent)
+        raise InputError(
+            f"frames are {width}x{height} but the track is {tracking.width}x"
+            f"{tracking.height}: the aspect ratio changed (cropped frames?)",
+            first.parent,
+        )
     return width, height
 
 
@@ -633,10 +724,14 @@ def tracking_json_dict(
     rotation = matrix_to_ges_rotation(frame.ecef_to_enu_rotation().T @ c2w[:, :3, :3])
     points = list(track_points)
     if origin_name is not None:
-        points.insert(0, TrackPoint(origin_name, frame.lat0_deg, frame.lon0_deg, frame.h0_m,
-                                    is_origin=True))
-    offset = (_sphere_xyz(frame.lat0_deg, frame.lon0_deg, frame.h0_m)[0]
-              if coordinate_space == "local" else np.zeros(3))
+        points.insert(
+            0, TrackPoint(origin_name, frame.lat0_deg, frame.lon0_deg, frame.h0_m, is_origin=True)
+        )
+    offset = (
+        _sphere_xyz(frame.lat0_deg, frame.lon0_deg, frame.h0_m)[0]
+        if coordinate_space == "local"
+        else np.zeros(3)
+    )
     position = _sphere_xyz(lat, lon, alt) - offset
 
     def xyz(v) -> dict:
@@ -646,34 +741,64 @@ def tracking_json_dict(
     for i in range(n):
         entry = {"position": xyz(position[i]), "rotation": xyz(rotation[i])}
         if with_coordinate:
-            entry["coordinate"] = {"latitude": float(lat[i]), "longitude": float(lon[i]),
-                                   "altitude": float(alt[i])}
+            entry["coordinate"] = {
+                "latitude": float(lat[i]),
+                "longitude": float(lon[i]),
+                "altitude": float(alt[i]),
+            }
         entry["fovVertical"] = float(fov[i])
         camera_frames.append(entry)
-    point_xyz = _sphere_xyz([p.latitude_deg for p in points], [p.longitude_deg for p in points],
-                            [p.altitude_m for p in points]) - offset if points else []
+    point_xyz = (
+        _sphere_xyz(
+            [p.latitude_deg for p in points],
+            [p.longitude_deg for p in points],
+            [p.altitude_m for p in points],
+        )
+        - offset
+        if points
+        else []
+    )
     return {
-        "name": name, "width": int(width), "height": int(height),
-        "frameRate": float(frame_rate), "numFrames": n - 1,
+        "name": name,
+        "width": int(width),
+        "height": int(height),
+        "frameRate": float(frame_rate),
+        "numFrames": n - 1,
         "durationSeconds": (n - 1) / float(frame_rate),
         "cameraFrames": camera_frames,
         "trackPoints": [
-            {"name": p.name, "position": xyz(point_xyz[j]),
-             "coordinate": _track_point_coordinate(p, track_point_form)}
-            for j, p in enumerate(points)],
+            {
+                "name": p.name,
+                "position": xyz(point_xyz[j]),
+                "coordinate": _track_point_coordinate(p, track_point_form),
+            }
+            for j, p in enumerate(points)
+        ],
     }
 
 
 def _track_point_coordinate(point: TrackPoint, form: str) -> dict:
     """A track point's `coordinate` in `form` (see `tracking_json_dict`)."""
     if form == "plain":
-        return {"latitude": float(point.latitude_deg), "longitude": float(point.longitude_deg),
-                "altitude": float(point.altitude_m), "isOrigin": bool(point.is_origin)}
-    position = encode_geodetic(point.latitude_deg, point.longitude_deg, point.altitude_m,
-                               ranges=DEFAULT_RANGES[TRACKING_RANGES_VERSION],
-                               explicit_ranges=True)
-    return {"name": point.name, "visible": True, "isOrigin": bool(point.is_origin),
-            "position": position}
+        return {
+            "latitude": float(point.latitude_deg),
+            "longitude": float(point.longitude_deg),
+            "altitude": float(point.altitude_m),
+            "isOrigin": bool(point.is_origin),
+        }
+    position = encode_geodetic(
+        point.latitude_deg,
+        point.longitude_deg,
+        point.altitude_m,
+        ranges=DEFAULT_RANGES[TRACKING_RANGES_VERSION],
+        explicit_ranges=True,
+    )
+    return {
+        "name": point.name,
+        "visible": True,
+        "isOrigin": bool(point.is_origin),
+        "position": position,
+    }
 
 
 def _enu_to_geodetic_refined(frame: LocalFrame, enu: np.ndarray):
@@ -703,6 +828,8 @@ def write_tracking_json(path: str | Path, c2w_enu, frame: LocalFrame, **options)
     doc = tracking_json_dict(c2w_enu, frame, **options)
     path = Path(path)
     with atomic_file(path) as tmp:
-        tmp.write_text(json.dumps(doc, ensure_ascii=False, separators=(",", ":"),
-                                  allow_nan=False), encoding="utf-8")
+        tmp.write_text(
+            json.dumps(doc, ensure_ascii=False, separators=(",", ":"), allow_nan=False),
+            encoding="utf-8",
+        )
     return path

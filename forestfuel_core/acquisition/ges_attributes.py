@@ -79,8 +79,11 @@ class JsonNode:
         self.value, self.where, self.path = value, where, path
 
     def _child(self, key: str | int, value: Any) -> JsonNode:
-        where = f"{self.where}[{key}]" if isinstance(key, int) else (
-            f"{self.where}.{key}" if self.where else key)
+        where = (
+            f"{self.where}[{key}]"
+            if isinstance(key, int)
+            else (f"{self.where}.{key}" if self.where else key)
+        )
         return JsonNode(value, where, self.path)
 
     def get(self, key: str) -> JsonNode:
@@ -105,8 +108,11 @@ class JsonNode:
 
     def number(self, positive: bool = False) -> float:
         value = self.value
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
-                value):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
             raise InputError(f"expected a finite number, got {value!r}", self.path, self.where)
         if positive and value <= 0:
             raise InputError(f"must be positive, got {value!r}", self.path, self.where)
@@ -117,8 +123,7 @@ class JsonNode:
         if self.value is None:
             return default
         if not isinstance(self.value, bool):
-            raise InputError(f"must be true or false, got {self.value!r}", self.path,
-                             self.where)
+            raise InputError(f"must be true or false, got {self.value!r}", self.path, self.where)
         return self.value
 
 
@@ -145,19 +150,23 @@ class Attribute:
         return np.full(len(times), np.nan if self.value is None else self.value)
 
 
-def decode_attribute(node: JsonNode, kind: str, ranges: dict[str, tuple[float, float]],
-                     logarithmic_default: bool) -> Attribute:
+def decode_attribute(
+    node: JsonNode, kind: str, ranges: dict[str, tuple[float, float]], logarithmic_default: bool
+) -> Attribute:
     """Decode the attribute `node` of type `kind`; `ranges` are the defaults where the file
     gives none, `logarithmic_default` the enclosing flag an altitude without its own takes."""
     value = node.get("value")
     default = ranges.get(POI_KINDS.get(kind, kind), (0.0, 1.0))
     lo = value.get("minValueRange")
     hi = value.get("maxValueRange")
-    value_range = (lo.number() if lo.value is not None else default[0],
-                   hi.number() if hi.value is not None else default[1])
+    value_range = (
+        lo.number() if lo.value is not None else default[0],
+        hi.number() if hi.value is not None else default[1],
+    )
     if not value_range[1] > value_range[0]:
-        raise InputError(f"empty value range {value_range}", node.path,
-                         f"{value.where}.maxValueRange")
+        raise InputError(
+            f"empty value range {value_range}", node.path, f"{value.where}.maxValueRange"
+        )
     logarithmic = kind in ALTITUDE_KINDS and value.get("logarithmic").flag(logarithmic_default)
 
     relative = value.get("relative")
@@ -168,20 +177,28 @@ def decode_attribute(node: JsonNode, kind: str, ranges: dict[str, tuple[float, f
     for keyframe in node.get("keyframes").items():
         time = keyframe.key("time").number()
         if not -1e-9 <= time <= 1.0 + 1e-9:
-            raise InputError(f"keyframe time {time} outside [0, 1]", node.path,
-                             f"{keyframe.where}.time")
+            raise InputError(
+                f"keyframe time {time} outside [0, 1]", node.path, f"{keyframe.where}.time"
+            )
         times.append(min(max(time, 0.0), 1.0))
         rel_values.append(keyframe.key("value").number())
     order = np.argsort(times, kind="stable")
     return Attribute(
-        name=kind, json_path=node.where, value_range=value_range, logarithmic=logarithmic,
-        value=static, times=np.asarray(times, dtype=np.float64)[order],
-        values=decode_relative(np.asarray(rel_values, dtype=np.float64)[order], *value_range,
-                               logarithmic))
+        name=kind,
+        json_path=node.where,
+        value_range=value_range,
+        logarithmic=logarithmic,
+        value=static,
+        times=np.asarray(times, dtype=np.float64)[order],
+        values=decode_relative(
+            np.asarray(rel_values, dtype=np.float64)[order], *value_range, logarithmic
+        ),
+    )
 
 
-def decode_geodetic(position: JsonNode, ranges: dict[str, tuple[float, float]],
-                    logarithmic_default: bool = False) -> tuple[float, float, float]:
+def decode_geodetic(
+    position: JsonNode, ranges: dict[str, tuple[float, float]], logarithmic_default: bool = False
+) -> tuple[float, float, float]:
     """A position group's static (latitude, longitude, altitude): degrees and metres above
     sea level. Other attribute types in the group are ignored; a missing, valueless or
     out-of-range coordinate raises InputError naming its field."""
@@ -191,30 +208,41 @@ def decode_geodetic(position: JsonNode, ranges: dict[str, tuple[float, float]],
         if kind in GEODETIC_KINDS:
             attribute = decode_attribute(node, kind, ranges, logarithmic_default)
             if attribute.value is None:
-                raise InputError(f"{kind} has no value", position.path,
-                                 f"{node.where}.value.relative")
+                raise InputError(
+                    f"{kind} has no value", position.path, f"{node.where}.value.relative"
+                )
             limit = {"longitude": 180.0, "latitude": 90.0}.get(kind)
             if limit is not None and abs(attribute.value) > limit:
-                raise InputError(f"{kind} {attribute.value:g} is outside [-{limit:g}, "
-                                 f"{limit:g}]", position.path, f"{node.where}.value.relative")
+                raise InputError(
+                    f"{kind} {attribute.value:g} is outside [-{limit:g}, {limit:g}]",
+                    position.path,
+                    f"{node.where}.value.relative",
+                )
             coords[kind] = attribute.value
     missing = [k for k in GEODETIC_KINDS if k not in coords]
     if missing:
-        raise InputError(f"no {', '.join(missing)} attribute", position.path,
-                         f"{position.where}.attributes")
+        raise InputError(
+            f"no {', '.join(missing)} attribute", position.path, f"{position.where}.attributes"
+        )
     return coords["latitude"], coords["longitude"], coords["altitude"]
 
 
-def encode_geodetic(latitude_deg: float, longitude_deg: float, altitude_m: float, *,
-                    ranges: dict[str, tuple[float, float]],
-                    explicit_ranges: bool = False) -> dict[str, Any]:
+def encode_geodetic(
+    latitude_deg: float,
+    longitude_deg: float,
+    altitude_m: float,
+    *,
+    ranges: dict[str, tuple[float, float]],
+    explicit_ranges: bool = False,
+) -> dict[str, Any]:
     """The position group GES writes for a point: relative values on `ranges`, written out
     on each attribute where `explicit_ranges` (as tracking exports do), altitude linear."""
     attributes = []
     for kind, v in zip(GEODETIC_KINDS, (longitude_deg, latitude_deg, altitude_m), strict=True):
         lo, hi = ranges[kind]
-        value: dict[str, Any] = ({"minValueRange": lo, "maxValueRange": hi}
-                                 if explicit_ranges else {})
+        value: dict[str, Any] = (
+            {"minValueRange": lo, "maxValueRange": hi} if explicit_ranges else {}
+        )
         value["relative"] = float(encode_relative(v, lo, hi))
         if kind == "altitude":
             value["logarithmic"] = False

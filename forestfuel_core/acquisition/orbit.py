@@ -96,11 +96,15 @@ def c2w_rotation_from_heading_tilt_roll(heading_deg, tilt_deg, roll_deg=0.0) -> 
     north, tilt it up about its x axis, turn it clockwise about up, roll it about its view.
     Scalars give (3, 3); arrays of N give (N, 3, 3).
     """
-    h, t, r = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in
-                                    (heading_deg, tilt_deg, roll_deg)))
+    h, t, r = np.broadcast_arrays(
+        *(np.asarray(a, dtype=np.float64) for a in (heading_deg, tilt_deg, roll_deg))
+    )
     angles = np.stack([-h, 180.0 + t, r], axis=-1)
-    return Rotation.from_euler("ZXZ", angles.reshape(-1, 3), degrees=True).as_matrix().reshape(
-        (*h.shape, 3, 3))
+    return (
+        Rotation.from_euler("ZXZ", angles.reshape(-1, 3), degrees=True)
+        .as_matrix()
+        .reshape((*h.shape, 3, 3))
+    )
 
 
 def heading_tilt_roll_deg(c2w) -> np.ndarray:

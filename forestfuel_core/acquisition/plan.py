@@ -91,11 +91,14 @@ class Thresholds:
     def __post_init__(self) -> None:
         for name in ("min_overlap", "warn_overlap", "min_coverage", "warn_coverage"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise InputError(f"must be a fraction in [0, 1], got {getattr(self, name)}",
-                                 field=name)
+                raise InputError(
+                    f"must be a fraction in [0, 1], got {getattr(self, name)}", field=name
+                )
         if not 0.0 < self.max_view_step_deg <= 180.0:
-            raise InputError(f"must be in (0, 180] degrees, got {self.max_view_step_deg}",
-                             field="max_view_step_deg")
+            raise InputError(
+                f"must be in (0, 180] degrees, got {self.max_view_step_deg}",
+                field="max_view_step_deg",
+            )
         if self.min_views < 1:
             raise InputError(f"must be at least 1, got {self.min_views}", field="min_views")
 
@@ -129,25 +132,40 @@ class FlightParams:
 
     def __post_init__(self) -> None:
         if self.pattern not in PATTERNS:
-            raise InputError(f"unknown pattern {self.pattern!r}; choose one of "
-                             f"{', '.join(PATTERNS)}", field="pattern")
-        positive = {"frame_rate": self.frame_rate, "width": self.width, "height": self.height,
-                    "turns": self.turns, "radius_m": self.radius_m,
-                    "altitude_m": self.altitude_m, "inner_radius_m": self.inner_radius_m}
+            raise InputError(
+                f"unknown pattern {self.pattern!r}; choose one of {', '.join(PATTERNS)}",
+                field="pattern",
+            )
+        positive = {
+            "frame_rate": self.frame_rate,
+            "width": self.width,
+            "height": self.height,
+            "turns": self.turns,
+            "radius_m": self.radius_m,
+            "altitude_m": self.altitude_m,
+            "inner_radius_m": self.inner_radius_m,
+        }
         for name, value in positive.items():
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise InputError(f"must be a positive number, got {value}", field=name)
         if self.frames < 2:
-            raise InputError(f"a flight needs at least 2 frames, got {self.frames}",
-                             field="frames")
-        require_memory(self.frames * PLAN_BYTES_PER_FRAME, f"a flight of {self.frames:,} "
-                       "frames", field="frames", hint="plan fewer frames")
+            raise InputError(f"a flight needs at least 2 frames, got {self.frames}", field="frames")
+        require_memory(
+            self.frames * PLAN_BYTES_PER_FRAME,
+            f"a flight of {self.frames:,} frames",
+            field="frames",
+            hint="plan fewer frames",
+        )
         if not 1.0 <= self.fov_deg <= 179.0:
-            raise InputError(f"must be within GES's [1, 179] degrees, got {self.fov_deg}",
-                             field="fov_deg")
+            raise InputError(
+                f"must be within GES's [1, 179] degrees, got {self.fov_deg}", field="fov_deg"
+            )
         if self.tilt_deg is not None and not 0.0 < self.tilt_deg < 90.0:
-            raise InputError("must be between 0 (straight down) and 90 (horizon), exclusive, "
-                             f"got {self.tilt_deg}", field="tilt_deg")
+            raise InputError(
+                "must be between 0 (straight down) and 90 (horizon), exclusive, "
+                f"got {self.tilt_deg}",
+                field="tilt_deg",
+            )
 
 
 @dataclass(frozen=True)
@@ -219,8 +237,9 @@ class FlightPlan:
 
     @property
     def intrinsics(self) -> Intrinsics:
-        return Intrinsics.from_vertical_fov(self.params.width, self.params.height,
-                                            self.params.fov_deg)
+        return Intrinsics.from_vertical_fov(
+            self.params.width, self.params.height, self.params.fov_deg
+        )
 
     @property
     def time_s(self) -> np.ndarray:
@@ -234,43 +253,65 @@ class FlightPlan:
         """The GES project: one keyframe per frame, camera target on the AOI centre."""
         n = len(self)
         keyframes = CameraKeyframes(
-            time=np.linspace(0.0, 1.0, n), latitude_deg=self.geodetic[:, 0],
-            longitude_deg=self.geodetic[:, 1], altitude_m=self.geodetic[:, 2],
-            pan_deg=self.pan_deg, tilt_deg=self.tilt_deg, roll_deg=np.zeros(n),
+            time=np.linspace(0.0, 1.0, n),
+            latitude_deg=self.geodetic[:, 0],
+            longitude_deg=self.geodetic[:, 1],
+            altitude_m=self.geodetic[:, 2],
+            pan_deg=self.pan_deg,
+            tilt_deg=self.tilt_deg,
+            roll_deg=np.zeros(n),
             fov_deg=np.full(n, self.params.fov_deg),
-            target=np.tile(self.target_geodetic, (n, 1)), orientation="target")
-        return EspProject(name=name, frame_rate=self.params.frame_rate, width=self.params.width,
-                          height=self.params.height, duration_frames=n - 1, keyframes=keyframes,
-                          model_version=WRITTEN_MODEL_VERSION)
+            target=np.tile(self.target_geodetic, (n, 1)),
+            orientation="target",
+        )
+        return EspProject(
+            name=name,
+            frame_rate=self.params.frame_rate,
+            width=self.params.width,
+            height=self.params.height,
+            duration_frames=n - 1,
+            keyframes=keyframes,
+            model_version=WRITTEN_MODEL_VERSION,
+        )
 
     def camera_track(self, name: str, source: Path) -> CameraTrack:
         """The planned cameras as the `CameraTrack` a GES export of this flight would give."""
-        return CameraTrack(name=name, source=Path(source), frame=self.frame,
-                           intrinsics=(self.intrinsics,) * len(self), c2w_enu=self.c2w_enu,
-                           geodetic=self.geodetic, frame_rate=self.params.frame_rate,
-                           notes=("planned flight, not a GES export",))
+        return CameraTrack(
+            name=name,
+            source=Path(source),
+            frame=self.frame,
+            intrinsics=(self.intrinsics,) * len(self),
+            c2w_enu=self.c2w_enu,
+            geodetic=self.geodetic,
+            frame_rate=self.params.frame_rate,
+            notes=("planned flight, not a GES export",),
+        )
 
 
 # ---------------------------------------------------------------------------------------------
 # Area of interest and ground elevation
 
 
-def aoi_from_point(lat_deg: float, lon_deg: float,
-                   radius_m: float = DEFAULT_AREA_RADIUS_M) -> AreaOfInterest:
+def aoi_from_point(
+    lat_deg: float, lon_deg: float, radius_m: float = DEFAULT_AREA_RADIUS_M
+) -> AreaOfInterest:
     """A disk of `radius_m` around a point target."""
     if not (math.isfinite(lat_deg) and -89.9999 <= lat_deg <= 89.9999):
-        raise InputError(f"latitude must be within [-89.9999, 89.9999], got {lat_deg}",
-                         field="lat")
+        raise InputError(f"latitude must be within [-89.9999, 89.9999], got {lat_deg}", field="lat")
     if not (math.isfinite(lon_deg) and -180.0 <= lon_deg <= 180.0):
         raise InputError(f"longitude must be within [-180, 180], got {lon_deg}", field="lon")
     if not (math.isfinite(radius_m) and radius_m > 0):
         raise InputError(f"must be a positive number, got {radius_m}", field="area_radius_m")
     crs = utm_crs_for(lat_deg, lon_deg)
-    x, y = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True).transform(lon_deg,
-                                                                                   lat_deg)
+    x, y = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True).transform(lon_deg, lat_deg)
     disk = shapely.Point(x, y).buffer(radius_m, quad_segs=32)
-    return AreaOfInterest(lat_deg, lon_deg, disk, crs,
-                          f"point {lat_deg:.6f}, {lon_deg:.6f} with a {radius_m:g} m radius")
+    return AreaOfInterest(
+        lat_deg,
+        lon_deg,
+        disk,
+        crs,
+        f"point {lat_deg:.6f}, {lon_deg:.6f} with a {radius_m:g} m radius",
+    )
 
 
 def read_aoi(path: str | Path, layer: str | None = None) -> AreaOfInterest:
@@ -285,8 +326,9 @@ def read_aoi(path: str | Path, layer: str | None = None) -> AreaOfInterest:
         raise InputError(f"cannot read the area of interest: {exc}", path) from exc
     where = f"layer {layer}" if layer else None
     if frame.crs is None:
-        raise InputError("has no coordinate reference system; assign one (e.g. in QGIS)",
-                         path, where)
+        raise InputError(
+            "has no coordinate reference system; assign one (e.g. in QGIS)", path, where
+        )
     geometries = frame.geometry[~(frame.geometry.isna() | frame.geometry.is_empty)]
     if geometries.empty:
         raise InputError("holds no geometry", path, where)
@@ -299,7 +341,8 @@ def read_aoi(path: str | Path, layer: str | None = None) -> AreaOfInterest:
     polygon = shapely.make_valid(shapely.union_all(geometries.to_crs(crs).values))
     centroid = polygon.centroid
     lon, lat = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True).transform(
-        centroid.x, centroid.y)
+        centroid.x, centroid.y
+    )
     final_crs = utm_crs_for(lat, lon)
     if final_crs != crs:
         polygon = shapely.make_valid(shapely.union_all(geometries.to_crs(final_crs).values))
@@ -316,9 +359,13 @@ def _bbox_centre(lon_lat: np.ndarray, path: Path) -> tuple[float, float]:
     if np.isclose(lon.min(), -180.0) and np.isclose(lon.max(), 180.0):
         lon = np.mod(lon, 360.0)
     if np.ptp(lon) > 180.0:
-        raise InputError("the area of interest spans more than 180 degrees of longitude (an "
-                         "area across the antimeridian must be split there, or written with "
-                         "longitudes beyond 180)", path, "longitude")
+        raise InputError(
+            "the area of interest spans more than 180 degrees of longitude (an "
+            "area across the antimeridian must be split there, or written with "
+            "longitudes beyond 180)",
+            path,
+            "longitude",
+        )
     centre = (lon.min() + lon.max()) / 2.0
     return float((centre + 180.0) % 360.0 - 180.0), float((lat.min() + lat.max()) / 2.0)
 
@@ -353,8 +400,12 @@ def ground_from_dem(path: str | Path, lat_deg: float, lon_deg: float) -> float:
     """The DEM's height at one point; an error naming the DEM where it has none there."""
     height = float(sample_dem(path, lat_deg, lon_deg)[0])
     if not math.isfinite(height):
-        raise InputError(f"no elevation at the target ({lat_deg:.6f}, {lon_deg:.6f}): outside "
-                         "the DEM or a no-data cell", path, "band 1")
+        raise InputError(
+            f"no elevation at the target ({lat_deg:.6f}, {lon_deg:.6f}): outside "
+            "the DEM or a no-data cell",
+            path,
+            "band 1",
+        )
     return height
 
 
@@ -379,7 +430,9 @@ def resolve_geometry(params: FlightParams, aoi: AreaOfInterest) -> FlightParams:
             raise InputError(
                 f"radius {r:g} m and height {h:g} m look down at {implied:.1f} degrees, not the "
                 f"{tilt:g} asked: the camera looks at the target, so give only two of radius, "
-                "altitude and tilt", field="tilt_deg")
+                "altitude and tilt",
+                field="tilt_deg",
+            )
     else:
         if tilt is None and (r is None or h is None):
             tilt = DEFAULT_TILT_DEG
@@ -395,16 +448,23 @@ def resolve_geometry(params: FlightParams, aoi: AreaOfInterest) -> FlightParams:
         else:
             tilt = math.degrees(math.atan2(r, h))
     if not 0.0 < tilt < 89.0:
-        raise InputError(f"the camera would look {tilt:.1f} degrees from straight down; keep it "
-                         "between 0 and 89", field="tilt_deg")
+        raise InputError(
+            f"the camera would look {tilt:.1f} degrees from straight down; keep it "
+            "between 0 and 89",
+            field="tilt_deg",
+        )
     inner = None
     if params.pattern == "spiral":
         inner = params.inner_radius_m if params.inner_radius_m is not None else r / 4.0
         if inner >= r:
-            raise InputError(f"a spiral tightens toward the centre: inner radius {inner:g} m "
-                             f"must be below the radius {r:g} m", field="inner_radius_m")
-    return replace(params, radius_m=float(r), altitude_m=float(h), tilt_deg=float(tilt),
-                   inner_radius_m=inner)
+            raise InputError(
+                f"a spiral tightens toward the centre: inner radius {inner:g} m "
+                f"must be below the radius {r:g} m",
+                field="inner_radius_m",
+            )
+    return replace(
+        params, radius_m=float(r), altitude_m=float(h), tilt_deg=float(tilt), inner_radius_m=inner
+    )
 
 
 def _horizontal_fov_deg(params: FlightParams) -> float:
@@ -429,24 +489,37 @@ def plan_flight(
     """
     thresholds = thresholds or Thresholds()
     if not math.isfinite(ground_m):
-        raise InputError(f"ground elevation must be a finite number, got {ground_m}",
-                         field="ground_m")
+        raise InputError(
+            f"ground elevation must be a finite number, got {ground_m}", field="ground_m"
+        )
     params = resolve_geometry(params, aoi)
     spiral = params.pattern == "spiral"
-    frame = LocalFrame(aoi.latitude_deg, aoi.longitude_deg, ground_m,
-                       origin_source=f"area of interest centre on the ground ({ground_source})")
-    c2w = orbit_c2w(params.frames, params.radius_m, params.altitude_m,
-                    start_azimuth_deg=params.start_bearing_deg,
-                    sweep_deg=360.0 * (params.turns if spiral else 1.0),
-                    end_radius_m=params.inner_radius_m if spiral else None,
-                    clockwise=params.clockwise, endpoint=spiral)
+    frame = LocalFrame(
+        aoi.latitude_deg,
+        aoi.longitude_deg,
+        ground_m,
+        origin_source=f"area of interest centre on the ground ({ground_source})",
+    )
+    c2w = orbit_c2w(
+        params.frames,
+        params.radius_m,
+        params.altitude_m,
+        start_azimuth_deg=params.start_bearing_deg,
+        sweep_deg=360.0 * (params.turns if spiral else 1.0),
+        end_radius_m=params.inner_radius_m if spiral else None,
+        clockwise=params.clockwise,
+        endpoint=spiral,
+    )
     centres = c2w[:, :3, 3]
     lat, lon, alt = frame.enu_to_geodetic(centres)
     geodetic = np.column_stack([lat, lon, alt])
     lo, hi = DEFAULT_RANGES[WRITTEN_MODEL_VERSION]["altitude"]
     if alt.min() < lo or alt.max() > hi:
-        raise InputError(f"camera altitudes {alt.min():.1f}-{alt.max():.1f} m are outside GES's "
-                         f"range [{lo:g}, {hi:g}] m", field="altitude_m")
+        raise InputError(
+            f"camera altitudes {alt.min():.1f}-{alt.max():.1f} m are outside GES's "
+            f"range [{lo:g}, {hi:g}] m",
+            field="altitude_m",
+        )
     pan, tilt = look_angles_deg(geodetic, [aoi.latitude_deg, aoi.longitude_deg, ground_m])
 
     intrinsics = Intrinsics.from_vertical_fov(params.width, params.height, params.fov_deg)
@@ -461,7 +534,8 @@ def plan_flight(
     gsd_along = gsd / np.cos(np.radians(tilt))
     nxt = np.roll(np.arange(len(c2w)), -1)
     overlap = shapely.area(shapely.intersection(footprints, footprints[nxt])) / shapely.area(
-        footprints)
+        footprints
+    )
     views = centres / distance[:, None]
     step = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", views, views[nxt]), -1.0, 1.0)))
     if spiral:
@@ -471,19 +545,33 @@ def plan_flight(
     coverage = float(np.mean(counts >= thresholds.min_views))
 
     plan = FlightPlan(
-        aoi=aoi, ground_m=float(ground_m), ground_source=ground_source, params=params,
-        frame=frame, c2w_enu=c2w, geodetic=geodetic, pan_deg=pan, tilt_deg=tilt,
+        aoi=aoi,
+        ground_m=float(ground_m),
+        ground_source=ground_source,
+        params=params,
+        frame=frame,
+        c2w_enu=c2w,
+        geodetic=geodetic,
+        pan_deg=pan,
+        tilt_deg=tilt,
         footprints=footprints,
         footprint_surface=PLANE_SURFACE if terrain is None else DEM_SURFACE,
-        horizon_clamped=clamped, gsd_m=gsd, gsd_along_m=gsd_along,
-        overlap_next=overlap, view_step_deg=step, coverage=coverage,
-        views_min=int(counts.min()), thresholds=thresholds)
+        horizon_clamped=clamped,
+        gsd_m=gsd,
+        gsd_along_m=gsd_along,
+        overlap_next=overlap,
+        view_step_deg=step,
+        coverage=coverage,
+        views_min=int(counts.min()),
+        thresholds=thresholds,
+    )
     warnings = _assess(plan, terrain)
     return replace(plan, warnings=tuple(warnings))
 
 
-def _footprint_corners(c2w: np.ndarray, intrinsics: Intrinsics, frame: LocalFrame,
-                       terrain: Terrain | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _footprint_corners(
+    c2w: np.ndarray, intrinsics: Intrinsics, frame: LocalFrame, terrain: Terrain | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(N, 4, 3) ENU ground points of the image corners and (N,) whether any ray was clamped.
 
     The ground is the horizontal plane through the target, or `terrain` where given: each
@@ -507,8 +595,9 @@ def _footprint_corners(c2w: np.ndarray, intrinsics: Intrinsics, frame: LocalFram
     return eyes + t[..., None] * rays, clamp.any(axis=1)
 
 
-def _terrain_distance(eyes: np.ndarray, rays: np.ndarray, flat_t: np.ndarray,
-                      frame: LocalFrame, terrain: Terrain) -> np.ndarray:
+def _terrain_distance(
+    eyes: np.ndarray, rays: np.ndarray, flat_t: np.ndarray, frame: LocalFrame, terrain: Terrain
+) -> np.ndarray:
     """Distance along each ray (eyes and unit rays (..., 3), ENU) to where it first goes below
     the terrain: sampled out to TERRAIN_REACH times its distance to the flat plane, then
     interpolated between the samples either side. The flat-plane distance where the ray meets
@@ -551,7 +640,7 @@ def _assess(plan: FlightPlan, terrain) -> list[str]:
     """Refuse a plan that will not reconstruct; return warnings about one that may not."""
     t = plan.thresholds
     warnings = []
-    hint = ("use more --frames, a wider --fov-deg or a larger --radius-m/--altitude-m")
+    hint = "use more --frames, a wider --fov-deg or a larger --radius-m/--altitude-m"
     worst = int(np.nanargmin(plan.overlap_next))
     overlap = float(plan.overlap_next[worst])
     nxt = (worst + 1) % len(plan)
@@ -560,30 +649,43 @@ def _assess(plan: FlightPlan, terrain) -> list[str]:
             f"frames {worst} and {nxt} overlap only {overlap:.0%} on the ground; reconstruction "
             f"needs at least {t.min_overlap:.0%} between consecutive frames (stereo matching and "
             f"Pi-Long's sliding windows need each point in several neighbouring frames): {hint}",
-            field="overlap")
+            field="overlap",
+        )
     if overlap < t.warn_overlap:
-        warnings.append(f"lowest overlap between consecutive frames is {overlap:.0%} (frames "
-                        f"{worst}-{nxt}); {t.warn_overlap:.0%} or more reconstructs reliably")
+        warnings.append(
+            f"lowest overlap between consecutive frames is {overlap:.0%} (frames "
+            f"{worst}-{nxt}); {t.warn_overlap:.0%} or more reconstructs reliably"
+        )
     if plan.coverage < t.min_coverage:
         raise DegenerateInputError(
             f"only {plan.coverage:.0%} of the area of interest is seen by {t.min_views} or more "
             f"frames; at least {t.min_coverage:.0%} must be, or its canopy cannot be "
-            f"triangulated: {hint}, or a smaller area", field="coverage")
+            f"triangulated: {hint}, or a smaller area",
+            field="coverage",
+        )
     if plan.coverage < t.warn_coverage:
-        warnings.append(f"{1 - plan.coverage:.0%} of the area of interest is seen by fewer than "
-                        f"{t.min_views} frames and will have no reliable canopy height")
+        warnings.append(
+            f"{1 - plan.coverage:.0%} of the area of interest is seen by fewer than "
+            f"{t.min_views} frames and will have no reliable canopy height"
+        )
     step = float(np.nanmax(plan.view_step_deg))
     if step > t.max_view_step_deg:
         raise DegenerateInputError(
             f"neighbouring views differ by up to {step:.1f} degrees seen from the target; "
             f"reconstruction needs at most {t.max_view_step_deg:g} (one image every 5-10 "
-            "degrees around the target): use more --frames", field="view_step")
+            "degrees around the target): use more --frames",
+            field="view_step",
+        )
     if step > t.warn_view_step_deg:
-        warnings.append(f"neighbouring views differ by up to {step:.1f} degrees seen from the "
-                        f"target; {t.warn_view_step_deg:g} or less reconstructs reliably")
+        warnings.append(
+            f"neighbouring views differ by up to {step:.1f} degrees seen from the "
+            f"target; {t.warn_view_step_deg:g} or less reconstructs reliably"
+        )
     if plan.horizon_clamped.any():
-        warnings.append(f"{int(plan.horizon_clamped.sum())} frames see the horizon; their "
-                        f"footprints are cut {HORIZON_CLAMP_DEG:g} degrees below it")
+        warnings.append(
+            f"{int(plan.horizon_clamped.sum())} frames see the horizon; their "
+            f"footprints are cut {HORIZON_CLAMP_DEG:g} degrees below it"
+        )
     if terrain is not None:
         warnings += _check_clearance(plan.geodetic, terrain)
     return warnings
@@ -599,13 +701,18 @@ def _check_clearance(geodetic: np.ndarray, terrain: Terrain) -> list[str]:
         if clearance[low] <= 0:
             raise DegenerateInputError(
                 f"frame {low} is {-clearance[low]:.0f} m below the terrain of the DEM: raise "
-                "--altitude-m", field="altitude_m")
+                "--altitude-m",
+                field="altitude_m",
+            )
         if clearance[low] < MIN_CLEARANCE_M:
-            warnings.append(f"frame {low} passes only {clearance[low]:.0f} m above the "
-                            "terrain of the DEM")
+            warnings.append(
+                f"frame {low} passes only {clearance[low]:.0f} m above the terrain of the DEM"
+            )
     if not np.isfinite(clearance).all():
-        warnings.append(f"{int((~np.isfinite(clearance)).sum())} cameras are outside the DEM:"
-                        " their terrain clearance is unchecked")
+        warnings.append(
+            f"{int((~np.isfinite(clearance)).sum())} cameras are outside the DEM:"
+            " their terrain clearance is unchecked"
+        )
     return warnings
 
 
@@ -619,61 +726,107 @@ def preview_layers(plan: FlightPlan) -> dict[str, gpd.GeoDataFrame]:
     xy = plan.frame.enu_to_utm(plan.c2w_enu[:, :3, 3])
     frames = np.arange(len(plan))
     per_frame = {
-        "frame": frames, "time_s": plan.time_s,
-        "lat": plan.geodetic[:, 0], "lon": plan.geodetic[:, 1], "alt_m": plan.geodetic[:, 2],
+        "frame": frames,
+        "time_s": plan.time_s,
+        "lat": plan.geodetic[:, 0],
+        "lon": plan.geodetic[:, 1],
+        "alt_m": plan.geodetic[:, 2],
         "agl_m": plan.geodetic[:, 2] - plan.ground_m,
-        "pan_deg": plan.pan_deg, "tilt_deg": plan.tilt_deg, "roll_deg": np.zeros(len(plan)),
+        "pan_deg": plan.pan_deg,
+        "tilt_deg": plan.tilt_deg,
+        "roll_deg": np.zeros(len(plan)),
         "fov_deg": np.full(len(plan), plan.params.fov_deg),
         "distance_m": np.linalg.norm(plan.c2w_enu[:, :3, 3], axis=1),
-        "gsd_m": plan.gsd_m, "gsd_along_m": plan.gsd_along_m,
-        "overlap_next": plan.overlap_next, "view_step_deg": plan.view_step_deg,
+        "gsd_m": plan.gsd_m,
+        "gsd_along_m": plan.gsd_along_m,
+        "overlap_next": plan.overlap_next,
+        "view_step_deg": plan.view_step_deg,
         "horizon_clamped": plan.horizon_clamped,
     }
     cameras = gpd.GeoDataFrame(per_frame, geometry=shapely.points(xy), crs=crs)
     footprints = gpd.GeoDataFrame(
-        {"frame": frames, "area_m2": shapely.area(plan.footprints),
-         "overlap_next": plan.overlap_next, "horizon_clamped": plan.horizon_clamped},
-        geometry=plan.footprints, crs=crs)
+        {
+            "frame": frames,
+            "area_m2": shapely.area(plan.footprints),
+            "overlap_next": plan.overlap_next,
+            "horizon_clamped": plan.horizon_clamped,
+        },
+        geometry=plan.footprints,
+        crs=crs,
+    )
     p = plan.params
     path_line = shapely.linestrings(xy)
     path = gpd.GeoDataFrame(
-        {"pattern": [p.pattern], "frames": [len(plan)], "radius_m": [p.radius_m],
-         "inner_radius_m": [p.inner_radius_m], "altitude_m": [p.altitude_m],
-         "tilt_deg": [p.tilt_deg], "length_m": [shapely.length(path_line)]},
-        geometry=[path_line], crs=crs)
+        {
+            "pattern": [p.pattern],
+            "frames": [len(plan)],
+            "radius_m": [p.radius_m],
+            "inner_radius_m": [p.inner_radius_m],
+            "altitude_m": [p.altitude_m],
+            "tilt_deg": [p.tilt_deg],
+            "length_m": [shapely.length(path_line)],
+        },
+        geometry=[path_line],
+        crs=crs,
+    )
     aoi = gpd.GeoDataFrame(
-        {"source": [plan.aoi.source], "area_m2": [plan.aoi.polygon_utm.area],
-         "coverage": [plan.coverage], "min_views": [plan.thresholds.min_views],
-         "views_min": [plan.views_min]},
-        geometry=[plan.aoi.polygon_utm], crs=crs)
+        {
+            "source": [plan.aoi.source],
+            "area_m2": [plan.aoi.polygon_utm.area],
+            "coverage": [plan.coverage],
+            "min_views": [plan.thresholds.min_views],
+            "views_min": [plan.views_min],
+        },
+        geometry=[plan.aoi.polygon_utm],
+        crs=crs,
+    )
     target_xy = plan.frame.enu_to_utm(np.zeros((1, 3)))
     target = gpd.GeoDataFrame(
-        {"lat": [plan.aoi.latitude_deg], "lon": [plan.aoi.longitude_deg],
-         "ground_m": [plan.ground_m], "ground_source": [plan.ground_source],
-         "gsd_m": [float(np.median(plan.gsd_m))]},
-        geometry=shapely.points(target_xy), crs=crs)
-    return {"cameras": cameras, "footprints": footprints, "path": path, "aoi": aoi,
-            "target": target}
+        {
+            "lat": [plan.aoi.latitude_deg],
+            "lon": [plan.aoi.longitude_deg],
+            "ground_m": [plan.ground_m],
+            "ground_source": [plan.ground_source],
+            "gsd_m": [float(np.median(plan.gsd_m))],
+        },
+        geometry=shapely.points(target_xy),
+        crs=crs,
+    )
+    return {
+        "cameras": cameras,
+        "footprints": footprints,
+        "path": path,
+        "aoi": aoi,
+        "target": target,
+    }
 
 
 def preview_metadata(plan: FlightPlan) -> dict[str, str]:
     """What made the plan, for the preview's layer metadata."""
     p, t = plan.params, plan.thresholds
     return {
-        "forestfuel_plan": (f"{p.pattern}, {len(plan)} frames at {p.frame_rate:g} fps, "
-                            f"{p.width}x{p.height} px, vertical fov {p.fov_deg:g} deg, radius "
-                            f"{p.radius_m:.1f} m, {p.altitude_m:.1f} m above ground, tilt "
-                            f"{p.tilt_deg:.1f} deg"),
-        "target": (f"{plan.aoi.latitude_deg:.7f}, {plan.aoi.longitude_deg:.7f}, ground "
-                   f"{plan.ground_m:.2f} m ({plan.ground_source})"),
+        "forestfuel_plan": (
+            f"{p.pattern}, {len(plan)} frames at {p.frame_rate:g} fps, "
+            f"{p.width}x{p.height} px, vertical fov {p.fov_deg:g} deg, radius "
+            f"{p.radius_m:.1f} m, {p.altitude_m:.1f} m above ground, tilt "
+            f"{p.tilt_deg:.1f} deg"
+        ),
+        "target": (
+            f"{plan.aoi.latitude_deg:.7f}, {plan.aoi.longitude_deg:.7f}, ground "
+            f"{plan.ground_m:.2f} m ({plan.ground_source})"
+        ),
         "heights": "metres above mean sea level (GES altitudes; no geoid applied)",
-        "footprints": (f"image corners cut with {plan.footprint_surface}; rays within "
-                       f"{HORIZON_CLAMP_DEG:g} deg of the horizon are lowered to it"),
-        "thresholds": (f"refuse below {t.min_overlap:.0%} consecutive overlap or "
-                       f"{t.min_coverage:.0%} of the AOI seen by >= {t.min_views} frames or a "
-                       f"view step above {t.max_view_step_deg:g} deg; warn below "
-                       f"{t.warn_overlap:.0%} / {t.warn_coverage:.0%} / above "
-                       f"{t.warn_view_step_deg:g} deg"),
+        "footprints": (
+            f"image corners cut with {plan.footprint_surface}; rays within "
+            f"{HORIZON_CLAMP_DEG:g} deg of the horizon are lowered to it"
+        ),
+        "thresholds": (
+            f"refuse below {t.min_overlap:.0%} consecutive overlap or "
+            f"{t.min_coverage:.0%} of the AOI seen by >= {t.min_views} frames or a "
+            f"view step above {t.max_view_step_deg:g} deg; warn below "
+            f"{t.warn_overlap:.0%} / {t.warn_coverage:.0%} / above "
+            f"{t.warn_view_step_deg:g} deg"
+        ),
         "warnings": " | ".join(plan.warnings) or "none",
     }
 

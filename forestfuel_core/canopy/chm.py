@@ -41,8 +41,9 @@ from forestfuel_core.io.rasters import write_cog
 from forestfuel_core.progress import ProgressCallback, no_progress
 
 
-def fill_holes(surface: np.ndarray, max_distance_cells: float,
-               ground_below: float = -math.inf) -> np.ndarray:
+def fill_holes(
+    surface: np.ndarray, max_distance_cells: float, ground_below: float = -math.inf
+) -> np.ndarray:
     """Fill NaN cells from their neighbours; a hole that reaches the ground fills no higher.
 
     Each cell within `max_distance_cells` of data gets GDAL's inverse-distance fill. Where the
@@ -59,11 +60,19 @@ def fill_holes(surface: np.ndarray, max_distance_cells: float,
         return surface.copy()
     with ThreadPoolExecutor(max_workers=1) as pool:
         # the rim minima (scipy releases the GIL) are found beside GDAL's fill (holds it)
-        rim = pool.submit(ndimage.minimum_filter, np.where(valid, surface, np.inf), size=3,
-                          mode="constant", cval=np.inf)
-        spread = fillnodata(surface.astype(np.float32), mask=valid.astype(np.uint8),
-                            max_search_distance=float(max_distance_cells),
-                            smoothing_iterations=0)
+        rim = pool.submit(
+            ndimage.minimum_filter,
+            np.where(valid, surface, np.inf),
+            size=3,
+            mode="constant",
+            cval=np.inf,
+        )
+        spread = fillnodata(
+            surface.astype(np.float32),
+            mask=valid.astype(np.uint8),
+            max_search_distance=float(max_distance_cells),
+            smoothing_iterations=0,
+        )
         lowest_neighbour = rim.result()
     holes = ~valid & np.isfinite(spread)
     labels, count = ndimage.label(holes)
@@ -162,22 +171,30 @@ def auto_cell_size_m(points_per_m2: float) -> float:
     return min(max(round(spacing / AUTO_CELL_STEP_M) * AUTO_CELL_STEP_M, low), high)
 
 
-def resolve_cell_size(config: RasterConfig, bounds: tuple[float, float, float, float],
-                      point_count: int, first_returns: int | None = None
-                      ) -> tuple[float, dict[str, Any]]:
+def resolve_cell_size(
+    config: RasterConfig,
+    bounds: tuple[float, float, float, float],
+    point_count: int,
+    first_returns: int | None = None,
+) -> tuple[float, dict[str, Any]]:
     """`config.cell_size_m`, or for "auto" the size `auto_cell_size_m` picks from the density
     of first returns (all points when the cloud records no return numbers) over the extent
     `bounds`; and how it was chosen, for summary.json."""
     if config.cell_size_m != "auto":
-        return float(config.cell_size_m), {"rule": "explicit", "cell_size_m":
-                                            float(config.cell_size_m)}
+        return float(config.cell_size_m), {
+            "rule": "explicit",
+            "cell_size_m": float(config.cell_size_m),
+        }
     area_m2 = max((bounds[2] - bounds[0]) * (bounds[3] - bounds[1]), 1e-9)
     counted = first_returns or point_count
     density = counted / area_m2
     cell = auto_cell_size_m(density)
-    return cell, {"rule": "auto: sqrt(1 / density) rounded to 0.25 m, within 0.25-1.0 m",
-                  "density_from": "first returns" if first_returns else "all points",
-                  "density_per_m2": round(density, 3), "cell_size_m": cell}
+    return cell, {
+        "rule": "auto: sqrt(1 / density) rounded to 0.25 m, within 0.25-1.0 m",
+        "density_from": "first returns" if first_returns else "all points",
+        "density_per_m2": round(density, 3),
+        "cell_size_m": cell,
+    }
 
 
 @dataclass
@@ -199,11 +216,17 @@ class CanopyRasters:
     """Point counts, filled cells, ground cells, levelling plane: goes into summary.json."""
 
 
-def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *,
-                   bounds: tuple[float, float, float, float] | None = None,
-                   point_count: int | None = None, first_returns: int | None = None,
-                   ground_chunks: ChunkSource | None = None,
-                   on_progress: ProgressCallback | None = None) -> CanopyRasters:
+def canopy_rasters(
+    chunks: ChunkSource,
+    crs: pyproj.CRS,
+    config: RasterConfig,
+    *,
+    bounds: tuple[float, float, float, float] | None = None,
+    point_count: int | None = None,
+    first_returns: int | None = None,
+    ground_chunks: ChunkSource | None = None,
+    on_progress: ProgressCallback | None = None,
+) -> CanopyRasters:
     """DSM, DTM, CHM, density and canopy mask of a metric cloud in a projected CRS.
 
     `chunks` is called once or twice (a bounds pass is skipped when `bounds` come from a file
@@ -220,8 +243,11 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     model: TerrainModel = config.chosen("terrain")
     classified = model.uses_ground_class and not config.height_normalized
     if classified and ground_chunks is None:
-        raise InputError("terrain \"ground_class\" needs a LAS/LAZ cloud with ground-classified "
-                         "points (this cloud has no classification)", field="raster.terrain")
+        raise InputError(
+            'terrain "ground_class" needs a LAS/LAZ cloud with ground-classified '
+            "points (this cloud has no classification)",
+            field="raster.terrain",
+        )
     scan = None
     if bounds is None or pca:
         on_progress(0.0, "scanning extent")
@@ -240,9 +266,12 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
     if scan is None:
         _check_scan(_scan_from_surfaces(points))
     on_progress(0.7, "sparse cells")
-    info: dict[str, Any] = {"cell_size": cell_info, "point_count": total,
-                            "nonfinite_points_dropped": points.nonfinite_count,
-                            "empty_cells": int(np.count_nonzero(points.count == 0))}
+    info: dict[str, Any] = {
+        "cell_size": cell_info,
+        "point_count": total,
+        "nonfinite_points_dropped": points.nonfinite_count,
+        "empty_cells": int(np.count_nonzero(points.count == 0)),
+    }
     sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
     info["sparse_cells"] = int(np.count_nonzero(sparse))
     outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
@@ -272,8 +301,13 @@ def canopy_rasters(chunks: ChunkSource, crs: pyproj.CRS, config: RasterConfig, *
         x, y = grid.cell_centers(*np.indices(grid.shape))
         plane = level.height(x, y)
         surface, terrain = surface + plane, terrain + plane
-        info["level_plane"] = {"slope_x": level.slope_x, "slope_y": level.slope_y,
-                               "x0": level.x0, "y0": level.y0, "z0": level.z0}
+        info["level_plane"] = {
+            "slope_x": level.slope_x,
+            "slope_y": level.slope_y,
+            "x0": level.x0,
+            "y0": level.y0,
+            "z0": level.z0,
+        }
     footprint = np.isfinite(chm)
     dsm = np.where(filled, terrain + chm, surface)
     rasters = CanopyRasters(
@@ -309,12 +343,19 @@ CANOPY_LAYERS = {
 }
 
 
-def write_canopy_rasters(rasters: CanopyRasters, out_dir: str | Path,
-                         tags: dict[str, str] | None = None) -> dict[str, Path]:
+def write_canopy_rasters(
+    rasters: CanopyRasters, out_dir: str | Path, tags: dict[str, str] | None = None
+) -> dict[str, Path]:
     """dsm.tif, dtm.tif, chm.tif and density.tif in `out_dir`; returns stem -> path."""
     out_dir = Path(out_dir)
     written = {}
     for stem, (attribute, description, unit) in CANOPY_LAYERS.items():
-        written[stem] = write_cog(out_dir / f"{stem}.tif", getattr(rasters, attribute),
-                                  rasters.grid, description=description, unit=unit, tags=tags)
+        written[stem] = write_cog(
+            out_dir / f"{stem}.tif",
+            getattr(rasters, attribute),
+            rasters.grid,
+            description=description,
+            unit=unit,
+            tags=tags,
+        )
     return written

@@ -85,11 +85,17 @@ class CloudScan:
         if tilt_deg > 45.0:
             raise DegenerateInputError(
                 f"PCA levelling: the cloud's flattest axis is {tilt_deg:.0f} deg from vertical, "
-                "so it is not a flat scene seen from above; use leveling = \"none\"",
-                field="raster.leveling")
+                'so it is not a flat scene seen from above; use leveling = "none"',
+                field="raster.leveling",
+            )
         centroid = self.origin + mean
-        return LevelPlane(float(centroid[0]), float(centroid[1]), float(centroid[2]),
-                          float(-normal[0] / normal[2]), float(-normal[1] / normal[2]))
+        return LevelPlane(
+            float(centroid[0]),
+            float(centroid[1]),
+            float(centroid[2]),
+            float(-normal[0] / normal[2]),
+            float(-normal[1] / normal[2]),
+        )
 
 
 @dataclass(frozen=True)
@@ -150,7 +156,7 @@ class SurfaceAccumulator:
     def add(self, xyz: np.ndarray) -> None:
         xyz = _as_xyz(xyz)
         for start in range(0, len(xyz), BLOCK_POINTS):
-            block = xyz[start:start + BLOCK_POINTS]
+            block = xyz[start : start + BLOCK_POINTS]
             if not np.isfinite(block).all():
                 finite = np.isfinite(block).all(axis=1)
                 self.nonfinite_count += int(len(block) - np.count_nonzero(finite))
@@ -181,10 +187,11 @@ class SurfaceAccumulator:
         np.subtract(grid.y_max, y, out=row, casting="same_kind")
         col *= per_m
         row *= per_m
-        if (col.min() < 0 or row.min() < 0 or col.max() >= grid.width
-                or row.max() >= grid.height):
-            raise InputError("points lie outside the grid extent (the file's header bounds "
-                             "are wrong?)", field="bounds")
+        if col.min() < 0 or row.min() < 0 or col.max() >= grid.width or row.max() >= grid.height:
+            raise InputError(
+                "points lie outside the grid extent (the file's header bounds are wrong?)",
+                field="bounds",
+            )
         cell = row.astype(np.int32)  # truncation is floor here: every value is >= 0
         cell *= np.int32(grid.width)
         cell += col.astype(np.int32)
@@ -196,13 +203,18 @@ class SurfaceAccumulator:
         empty = self._count == 0
         z_max = np.where(empty, np.float32(np.nan), self._z_max).reshape(shape)
         z_min = np.where(empty, np.float32(np.nan), self._z_min).reshape(shape)
-        return PointSurfaces(self.grid, z_max, z_min, self._count.reshape(shape),
-                             self.nonfinite_count)
+        return PointSurfaces(
+            self.grid, z_max, z_min, self._count.reshape(shape), self.nonfinite_count
+        )
 
 
-def rasterize_points(chunks: ChunkSource, grid: GridSpec, level: LevelPlane | None = None,
-                     point_count: int | None = None,
-                     on_progress: ProgressCallback | None = None) -> PointSurfaces:
+def rasterize_points(
+    chunks: ChunkSource,
+    grid: GridSpec,
+    level: LevelPlane | None = None,
+    point_count: int | None = None,
+    on_progress: ProgressCallback | None = None,
+) -> PointSurfaces:
     """Second pass: per-cell highest and lowest z and point count on `grid`."""
     on_progress = on_progress or no_progress
     acc = SurfaceAccumulator(grid, level)
@@ -219,8 +231,7 @@ SPARSE_RADIUS_M = 1.0
 """Radius of the neighbourhood over which `sparse_cells` measures the point density."""
 
 
-def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: float
-                 ) -> np.ndarray:
+def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: float) -> np.ndarray:
     """bool grid: cells whose neighbourhood (SPARSE_RADIUS_M, a square window) holds fewer
     than `min_relative_density` times the median point count of such neighbourhoods over
     the cloud. Their few points are not enough to trust for a canopy height."""
@@ -237,15 +248,17 @@ def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: fl
 def _as_xyz(xyz: np.ndarray) -> np.ndarray:
     xyz = np.asarray(xyz, dtype=np.float64)
     if xyz.ndim != 2 or xyz.shape[1] != 3:
-        raise InputError(f"point chunks must be (n, 3) xyz arrays, got shape {xyz.shape}",
-                         field="points")
+        raise InputError(
+            f"point chunks must be (n, 3) xyz arrays, got shape {xyz.shape}", field="points"
+        )
     return xyz
 
 
 def _scan_from_surfaces(points: PointSurfaces) -> CloudScan:
     """The counts and extent a scan would have found, from the rasterised cells."""
-    scan = CloudScan(point_count=int(points.count.sum(dtype=np.int64)),
-                     nonfinite_count=points.nonfinite_count)
+    scan = CloudScan(
+        point_count=int(points.count.sum(dtype=np.int64)), nonfinite_count=points.nonfinite_count
+    )
     rows = np.flatnonzero(points.count.any(axis=1))
     cols = np.flatnonzero(points.count.any(axis=0))
     if rows.size:
@@ -257,13 +270,19 @@ def _scan_from_surfaces(points: PointSurfaces) -> CloudScan:
 
 def _check_scan(scan: CloudScan) -> None:
     if scan.point_count == 0:
-        what = (f"all {scan.nonfinite_count:,} points have NaN or infinite coordinates"
-                if scan.nonfinite_count else "the cloud has no points")
+        what = (
+            f"all {scan.nonfinite_count:,} points have NaN or infinite coordinates"
+            if scan.nonfinite_count
+            else "the cloud has no points"
+        )
         raise InputError(what, field="points")
     if scan.point_count < MIN_POINTS:
         raise DegenerateInputError(
             f"the cloud has {scan.point_count} point(s); a canopy model needs at least "
-            f"{MIN_POINTS}", field="points")
+            f"{MIN_POINTS}",
+            field="points",
+        )
     if scan.x_max <= scan.x_min or scan.y_max <= scan.y_min:
-        raise DegenerateInputError("all points share one x or one y coordinate; the cloud "
-                                   "covers no area", field="points")
+        raise DegenerateInputError(
+            "all points share one x or one y coordinate; the cloud covers no area", field="points"
+        )

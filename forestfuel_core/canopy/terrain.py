@@ -50,8 +50,9 @@ def _positive(model: object, table: str, *names: str) -> None:
     """InputError naming `raster.<table>.<name>` where one of those parameters is not > 0."""
     for name in names:
         if not getattr(model, name) > 0:
-            raise InputError(f"must be positive, got {getattr(model, name)}",
-                             field=f"raster.{table}.{name}")
+            raise InputError(
+                f"must be positive, got {getattr(model, name)}", field=f"raster.{table}.{name}"
+            )
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,10 @@ class GroundClass:
 
     def dtm(self, cells: SurfaceCells, cell_size_m: float) -> np.ndarray:
         if cells.ground_lowest_m is None:
-            raise InputError("terrain \"ground_class\" needs the cloud's ground-classified "
-                             "points", field="raster.terrain")
+            raise InputError(
+                'terrain "ground_class" needs the cloud\'s ground-classified points',
+                field="raster.terrain",
+            )
         return classified_terrain(cells.ground_lowest_m, cell_size_m, self.cell_size_m)
 
 
@@ -110,8 +113,9 @@ class Lowest:
         return np.full(cells.surface_m.shape, float(np.nanmin(cells.surface_m)))
 
 
-def progressive_morphological_ground(z_min: np.ndarray, cell_size_m: float,
-                                     params: GroundFilter) -> np.ndarray:
+def progressive_morphological_ground(
+    z_min: np.ndarray, cell_size_m: float, params: GroundFilter
+) -> np.ndarray:
     """Ground mask of a lowest-point grid (Zhang et al. 2003, progressive morphological filter).
 
     Openings with square windows growing from 3 cells to `max_window_m` remove objects
@@ -122,8 +126,7 @@ def progressive_morphological_ground(z_min: np.ndarray, cell_size_m: float,
     valid = np.isfinite(z_min)
     if not valid.any():
         return valid
-    nearest = ndimage.distance_transform_edt(~valid, return_distances=False,
-                                             return_indices=True)
+    nearest = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
     surface = z_min[tuple(nearest)]
     ground = valid.copy()
     max_window = max(3, int(params.max_window_m / cell_size_m))
@@ -131,9 +134,11 @@ def progressive_morphological_ground(z_min: np.ndarray, cell_size_m: float,
     while True:
         window = min(2 * 2**k + 1, max_window)
         growth_m = (window - previous) * cell_size_m
-        threshold = (params.initial_distance_m if k == 0 else
-                     min(params.initial_distance_m + params.slope * growth_m,
-                         params.max_distance_m))
+        threshold = (
+            params.initial_distance_m
+            if k == 0
+            else min(params.initial_distance_m + params.slope * growth_m, params.max_distance_m)
+        )
         surface = _opening(surface, window)
         ground &= (z_min - surface) <= threshold
         if window >= max_window:
@@ -170,12 +175,12 @@ def harmonic_fill(values: np.ndarray, known: np.ndarray) -> np.ndarray:
         return _harmonic_direct(values, known)
     coarse_values, coarse_known = _block_mean(values, known)
     coarse = harmonic_fill(coarse_values, coarse_known)
-    padded = np.pad(np.where(known, values, _upsample(coarse, 2, values.shape)), 1,
-                    mode="edge").astype(np.float64)
+    padded = np.pad(
+        np.where(known, values, _upsample(coarse, 2, values.shape)), 1, mode="edge"
+    ).astype(np.float64)
     out = padded[1:-1, 1:-1]
     rows, cols = np.indices(values.shape)
-    steps = [np.where(~known & ((rows + cols) % 2 == parity), SOR_OMEGA, 0.0)
-             for parity in (0, 1)]
+    steps = [np.where(~known & ((rows + cols) % 2 == parity), SOR_OMEGA, 0.0) for parity in (0, 1)]
     for _ in range(SOR_SWEEPS):
         for step in steps:
             mean = padded[:-2, 1:-1] + padded[2:, 1:-1]
@@ -214,8 +219,9 @@ def _upsample(coarse: np.ndarray, factor: int, shape: tuple[int, int]) -> np.nda
     """Bilinear resampling of a grid `factor` times coarser (cell centres aligned)."""
     rows = (np.arange(shape[0]) + 0.5) / factor - 0.5
     cols = (np.arange(shape[1]) + 0.5) / factor - 0.5
-    return ndimage.map_coordinates(coarse, np.meshgrid(rows, cols, indexing="ij"), order=1,
-                                   mode="nearest")
+    return ndimage.map_coordinates(
+        coarse, np.meshgrid(rows, cols, indexing="ij"), order=1, mode="nearest"
+    )
 
 
 def _harmonic_direct(values: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -245,8 +251,9 @@ def _harmonic_direct(values: np.ndarray, known: np.ndarray) -> np.ndarray:
         cols.append(other[coupled])
         np.add.at(rhs, me[~coupled], out[neighbour[~coupled]])
     data = np.concatenate([diagonal, -np.ones(sum(len(c) for c in cols[1:]))])
-    matrix = sparse.csc_matrix((data, (np.concatenate(rows), np.concatenate(cols))),
-                               shape=(unknown.size, unknown.size))
+    matrix = sparse.csc_matrix(
+        (data, (np.concatenate(rows), np.concatenate(cols))), shape=(unknown.size, unknown.size)
+    )
     out[unknown] = linalg.spsolve(matrix, rhs)
     return out.reshape(values.shape)
 
@@ -259,13 +266,13 @@ def low_outliers(z_min: np.ndarray, threshold_m: float) -> np.ndarray:
         return np.zeros(z_min.shape, dtype=bool)
     ring = np.ones((3, 3), dtype=bool)
     ring[1, 1] = False
-    neighbours = ndimage.grey_erosion(np.where(np.isfinite(z_min), z_min, np.inf),
-                                      footprint=ring, mode="constant", cval=np.inf)
+    neighbours = ndimage.grey_erosion(
+        np.where(np.isfinite(z_min), z_min, np.inf), footprint=ring, mode="constant", cval=np.inf
+    )
     return np.isfinite(neighbours) & (z_min < neighbours - threshold_m)
 
 
-def ground_filter_dtm(z_min: np.ndarray, cell_size_m: float,
-                      params: GroundFilter) -> np.ndarray:
+def ground_filter_dtm(z_min: np.ndarray, cell_size_m: float, params: GroundFilter) -> np.ndarray:
     """DTM (float64, whole grid) from the per-cell lowest points at `cell_size_m`.
 
     Lone low points are dropped, the rest pooled to `params.cell_size_m`, ground-filtered,
@@ -280,8 +287,9 @@ def ground_filter_dtm(z_min: np.ndarray, cell_size_m: float,
     return _interpolate_ground(coarse, ground, factor, z_min.shape)
 
 
-def classified_terrain(z_ground: np.ndarray, cell_size_m: float,
-                       ground_cell_size_m: float) -> np.ndarray:
+def classified_terrain(
+    z_ground: np.ndarray, cell_size_m: float, ground_cell_size_m: float
+) -> np.ndarray:
     """DTM (float64, whole grid) from the per-cell lowest *ground-classified* points (LAS
     class 2, NaN where a cell has none), as a LiDAR provider's classification gives them:
     pooled to `ground_cell_size_m`, interpolated between them and resampled to the grid."""
@@ -289,13 +297,17 @@ def classified_terrain(z_ground: np.ndarray, cell_size_m: float,
     coarse = _min_pool(z_ground, factor)
     known = np.isfinite(coarse)
     if not known.any():
-        raise InputError("the cloud has no point classified as ground (LAS class 2); use "
-                         "terrain = \"ground_filter\"", field="raster.terrain")
+        raise InputError(
+            "the cloud has no point classified as ground (LAS class 2); use "
+            'terrain = "ground_filter"',
+            field="raster.terrain",
+        )
     return _interpolate_ground(coarse, known, factor, z_ground.shape)
 
 
-def _interpolate_ground(coarse: np.ndarray, ground: np.ndarray, factor: int,
-                        shape: tuple[int, int]) -> np.ndarray:
+def _interpolate_ground(
+    coarse: np.ndarray, ground: np.ndarray, factor: int, shape: tuple[int, int]
+) -> np.ndarray:
     """Harmonic interpolation from the `ground` cells of a grid `factor` times coarser than
     `shape`, resampled to `shape`."""
     coarse_dtm = harmonic_fill(coarse, ground)

@@ -17,8 +17,25 @@ from forestfuel_core.cli.crash import one_line, write_crash_report
 from forestfuel_core.errors import ForestFuelError
 from forestfuel_core.progress import log_to, make_progress
 
-COMMANDS = ("demo", "run", "catalog", "plan", "esp", "track", "synth", "reconstruct", "align",
-            "canopy", "segment", "fuel", "evaluate", "config", "weights", "qgis", "info")
+COMMANDS = (
+    "demo",
+    "run",
+    "catalog",
+    "plan",
+    "esp",
+    "track",
+    "synth",
+    "reconstruct",
+    "align",
+    "canopy",
+    "segment",
+    "fuel",
+    "evaluate",
+    "config",
+    "weights",
+    "qgis",
+    "info",
+)
 """Subcommand modules of this package, in the order `--help` lists them."""
 
 EXIT_CRASH = 1
@@ -34,8 +51,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         description="Forest fuel-load inventory from a Google Earth Studio virtual flight.",
     )
     parser.add_argument("--version", action="version", version=f"forestfuel {__version__}")
-    parser.add_argument("--progress", choices=("bar", "jsonl", "none"), default="bar",
-                        help="progress on stderr: a bar for people, JSON lines for programs")
+    parser.add_argument(
+        "--progress",
+        choices=("bar", "jsonl", "none"),
+        default="bar",
+        help="progress on stderr: a bar for people, JSON lines for programs",
+    )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         if command is None or name == command:
@@ -76,8 +97,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         progress.close()
         report = write_crash_report(exc, argv)
         where = f"crash report: {report}" if report else "no crash report could be written"
-        print(f"forestfuel: internal error: {one_line(exc)} ({where}; please send it to the "
-              "developers)", file=sys.stderr)
+        print(
+            f"forestfuel: internal error: {one_line(exc)} ({where}; please send it to the "
+            "developers)",
+            file=sys.stderr,
+        )
         return EXIT_CRASH
     finally:
         progress.close()

@@ -20,10 +20,17 @@ log = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "canopy", help="DSM, DTM, CHM and density rasters of a georeferenced cloud",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--cloud", required=True, metavar="CLOUD",
-                        help="LAS, LAZ or PLY cloud in a projected CRS (metres)")
+        "canopy",
+        help="DSM, DTM, CHM and density rasters of a georeferenced cloud",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--cloud",
+        required=True,
+        metavar="CLOUD",
+        help="LAS, LAZ or PLY cloud in a projected CRS (metres)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     add_raster_options(parser)
     add_config_options(parser)
@@ -32,13 +39,23 @@ def register(subparsers) -> None:
 
 def add_raster_options(parser: argparse.ArgumentParser) -> None:
     """--crs, --height-normalized and --cell-size (shared with `forestfuel run`)."""
-    parser.add_argument("--crs", metavar="CRS",
-                        help="CRS of the cloud (EPSG:32633, WKT, PROJ string); overrides the "
-                             "file's")
-    parser.add_argument("--height-normalized", action="store_true", default=None,
-                        help="z is already height above ground (e.g. airborne LiDAR tiles)")
-    parser.add_argument("--cell-size", type=float, metavar="M",
-                        help="raster cell size in metres (default from the config: 0.25)")
+    parser.add_argument(
+        "--crs",
+        metavar="CRS",
+        help="CRS of the cloud (EPSG:32633, WKT, PROJ string); overrides the file's",
+    )
+    parser.add_argument(
+        "--height-normalized",
+        action="store_true",
+        default=None,
+        help="z is already height above ground (e.g. airborne LiDAR tiles)",
+    )
+    parser.add_argument(
+        "--cell-size",
+        type=float,
+        metavar="M",
+        help="raster cell size in metres (default from the config: 0.25)",
+    )
 
 
 def raster_config_from_args(args: argparse.Namespace):
@@ -53,10 +70,13 @@ def raster_config_from_args(args: argparse.Namespace):
 
 def run(args: argparse.Namespace, progress) -> int:
     check_output(args.out, "dir", inputs=(args.cloud, args.config))
-    rasters = make_canopy(args.cloud, args.out, raster_config_from_args(args), crs=args.crs,
-                          progress=progress)
+    rasters = make_canopy(
+        args.cloud, args.out, raster_config_from_args(args), crs=args.crs, progress=progress
+    )
     grid = rasters.grid
-    log.info(f"{grid.width} x {grid.height} cells of {grid.cell_size_m} m, "
-                  f"{rasters.info['point_count']:,} points, "
-                  f"{rasters.info['filled_cells']:,} cells filled -> {args.out}")
+    log.info(
+        f"{grid.width} x {grid.height} cells of {grid.cell_size_m} m, "
+        f"{rasters.info['point_count']:,} points, "
+        f"{rasters.info['filled_cells']:,} cells filled -> {args.out}"
+    )
     return 0

@@ -18,10 +18,17 @@ log = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "catalog", help="tiles of a large area -> GeoPackage of bounds, counts and problems",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("inputs", nargs="+", metavar="INPUTS",
-                        help="LAS/LAZ/PLY files, folders holding them, or glob patterns")
+        "catalog",
+        help="tiles of a large area -> GeoPackage of bounds, counts and problems",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "inputs",
+        nargs="+",
+        metavar="INPUTS",
+        help="LAS/LAZ/PLY files, folders holding them, or glob patterns",
+    )
     parser.add_argument("--out", required=True, metavar="CATALOG.gpkg", help="output layer")
     parser.set_defaults(func=run)
 

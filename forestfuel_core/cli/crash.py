@@ -30,11 +30,14 @@ def crash_folders() -> list[Path]:
 def write_crash_report(exc: BaseException, argv: Sequence[str] | None) -> Path | None:
     """Write the report of `exc` and return its path (None when no folder would take it)."""
     arguments = list(argv if argv is not None else sys.argv[1:])
-    lines = [f"forestfuel {__version__} crash report",
-             f"time: {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}",
-             f"command: forestfuel {' '.join(arguments)}",
-             f"python: {sys.version.split()[0]} ({sys.executable})",
-             f"platform: {platform.platform()}", "libraries:"]
+    lines = [
+        f"forestfuel {__version__} crash report",
+        f"time: {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}",
+        f"command: forestfuel {' '.join(arguments)}",
+        f"python: {sys.version.split()[0]} ({sys.executable})",
+        f"platform: {platform.platform()}",
+        "libraries:",
+    ]
     for name in LIBRARIES:
         try:
             lines.append(f"  {name} {importlib.metadata.version(name)}")

@@ -55,14 +55,21 @@ RECONSTRUCTION_DIR = "reconstruction"
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "demo", help="the whole job on a synthetic GES export, compared with its truth",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        "demo",
+        help="the whole job on a synthetic GES export, compared with its truth",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--cache", metavar="DIR",
-                        help="where the rendered scene is kept (default: "
-                             "$XDG_CACHE_HOME/forestfuel or ~/.cache/forestfuel)")
-    parser.add_argument("--backend", choices=BACKENDS,
-                        help="reconstruction backend (default: the config's, 'auto')")
+    parser.add_argument(
+        "--cache",
+        metavar="DIR",
+        help="where the rendered scene is kept (default: "
+        "$XDG_CACHE_HOME/forestfuel or ~/.cache/forestfuel)",
+    )
+    parser.add_argument(
+        "--backend", choices=BACKENDS, help="reconstruction backend (default: the config's, 'auto')"
+    )
     add_config_options(parser)
     parser.set_defaults(func=run)
 
@@ -88,8 +95,14 @@ def cached_scene(spec: SceneSpec, cache_dir: str | Path, progress: Progress) -> 
     return write_synthetic_export(spec, folder, progress.start("scene", "rendering"))
 
 
-def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
-             spec: SceneSpec | None = None, cache_dir: str | Path | None = None) -> dict:
+def run_demo(
+    out_dir: str | Path,
+    config: Config,
+    progress: Progress,
+    *,
+    spec: SceneSpec | None = None,
+    cache_dir: str | Path | None = None,
+) -> dict:
     """Render (or reuse) the scene, run the whole pipeline into `out_dir` and compare it
     with the truth. Returns the evaluation, with the seconds each stage took."""
     spec = spec or SceneSpec()
@@ -103,43 +116,55 @@ def run_demo(out_dir: str | Path, config: Config, progress: Progress, *,
         track = read_track(track_path, require_frames=True)
         output_crs(config.align, track.frame)  # a wrong CRS fails now, not after reconstructing
         backend = resolve_backend(config.reconstruction)
-        recon = reconstruct_track(track, config.reconstruction,
-                                  progress.start(f"reconstruct ({backend})"))
+        recon = reconstruct_track(
+            track, config.reconstruction, progress.start(f"reconstruct ({backend})")
+        )
         write_reconstruction(recon, stage / RECONSTRUCTION_DIR, track, config.reconstruction)
         seconds["reconstruct"] = time.perf_counter() - started
         started = time.perf_counter()
-        summary = run_track(track_path, stage / RECONSTRUCTION_DIR, stage, config,
-                            progress=progress).summary
+        summary = run_track(
+            track_path, stage / RECONSTRUCTION_DIR, stage, config, progress=progress
+        ).summary
         seconds["pipeline"] = time.perf_counter() - started
         on_progress = progress.start("evaluate", "comparing with the truth")
         truth = read_truth(export)
         tops = gpd.read_file(stage / "trees.gpkg", layer=TOPS_LAYER, engine="pyogrio")
         tops = tops.to_crs(truth.trees.crs)  # align.crs may have put them in another CRS
         evaluation = compare_inventory(
-            summary, np.column_stack([tops.geometry.x, tops.geometry.y]), truth,
-            summary["latitude_deg"], config.fuel)
-        evaluation.update({
-            "generator": f"forestfuel {__version__} demo",
-            "scene": str(export),
-            "backend": backend,
-            "sim3_scale": summary.get("alignment", {}).get("scale"),
-            "sim3_rmse_m": summary.get("alignment", {}).get("rmse_m"),
-            "points": int(len(recon.points)),
-            "seconds": {k: round(v, 1) for k, v in seconds.items()},
-        })
-        (stage / EVALUATION_FILE).write_text(json.dumps(evaluation, indent=2) + "\n",
-                                             encoding="utf-8")
+            summary,
+            np.column_stack([tops.geometry.x, tops.geometry.y]),
+            truth,
+            summary["latitude_deg"],
+            config.fuel,
+        )
+        evaluation.update(
+            {
+                "generator": f"forestfuel {__version__} demo",
+                "scene": str(export),
+                "backend": backend,
+                "sim3_scale": summary.get("alignment", {}).get("scale"),
+                "sim3_rmse_m": summary.get("alignment", {}).get("rmse_m"),
+                "points": int(len(recon.points)),
+                "seconds": {k: round(v, 1) for k, v in seconds.items()},
+            }
+        )
+        (stage / EVALUATION_FILE).write_text(
+            json.dumps(evaluation, indent=2) + "\n", encoding="utf-8"
+        )
         on_progress(1.0, "done")
     return evaluation
 
 
 def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
     """The demo's result for people: found versus true, and where the files are."""
+
     def row(label: str, key: str, scale: float = 1.0, digits: int = 0) -> str:
         item = evaluation[key]
         error = "" if item["error"] is None else f"{100 * item['error']:+6.1f} %"
-        return (f"  {label:<22}{item['found'] * scale:>12,.{digits}f}"
-                f"{item['truth'] * scale:>12,.{digits}f}   {error}")
+        return (
+            f"  {label:<22}{item['found'] * scale:>12,.{digits}f}"
+            f"{item['truth'] * scale:>12,.{digits}f}   {error}"
+        )
 
     detection = evaluation["detection"]
     out = Path(out_dir)

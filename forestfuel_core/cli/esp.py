@@ -21,11 +21,13 @@ log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("esp", help="map the camera keyframes of a GES project",
-                                   description=__doc__)
+    parser = subparsers.add_parser(
+        "esp", help="map the camera keyframes of a GES project", description=__doc__
+    )
     parser.add_argument("project", metavar="SCENE.esp", type=Path, help="GES project file")
-    parser.add_argument("--out", required=True, metavar="KEYFRAMES.gpkg", type=Path,
-                        help="GeoPackage to write")
+    parser.add_argument(
+        "--out", required=True, metavar="KEYFRAMES.gpkg", type=Path, help="GeoPackage to write"
+    )
     parser.set_defaults(func=run)
 
 
@@ -37,14 +39,17 @@ def run(args: argparse.Namespace, progress) -> int:
     project = read_esp(args.project)
     layers, metadata = keyframe_layers(project)
     report(0.5, "writing")
-    write_geopackage(args.out, {name: (frame, None) for name, frame in layers.items()},
-                     metadata=metadata)
+    write_geopackage(
+        args.out, {name: (frame, None) for name, frame in layers.items()}, metadata=metadata
+    )
     report(1.0, "done")
     k = project.keyframes
-    log.info(f"{project.name}: {len(k)} keyframes over {project.duration_frames:g} frames "
-                  f"({project.duration_s:.1f} s at {project.frame_rate:g} fps), "
-                  f"{project.width}x{project.height} px, altitude {k.altitude_m.min():.0f}-"
-                  f"{k.altitude_m.max():.0f} m; wrote {args.out}")
+    log.info(
+        f"{project.name}: {len(k)} keyframes over {project.duration_frames:g} frames "
+        f"({project.duration_s:.1f} s at {project.frame_rate:g} fps), "
+        f"{project.width}x{project.height} px, altitude {k.altitude_m.min():.0f}-"
+        f"{k.altitude_m.max():.0f} m; wrote {args.out}"
+    )
     for note in project.notes:
         log.info(f"note: {note}")
     return 0

@@ -31,17 +31,31 @@ log = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "evaluate", help="detected trees against reference trees: F1, count, height, area",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        "evaluate",
+        help="detected trees against reference trees: F1, count, height, area",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("detected", metavar="DETECTED", help="detected trees (trees.gpkg)")
     parser.add_argument("reference", metavar="REFERENCE", help="reference trees")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--max-distance", type=float, default=3.0, metavar="M",
-                        help="largest distance between matched treetops (default 3 m)")
-    parser.add_argument("--reference-crs", metavar="CRS",
-                        help="CRS of REFERENCE when its file has none or a wrong one (CSV)")
-    parser.add_argument("--tree-id", metavar="NAME",
-                        help="LAS dimension holding the tree ids (default: treeID, tree_id)")
+    parser.add_argument(
+        "--max-distance",
+        type=float,
+        default=3.0,
+        metavar="M",
+        help="largest distance between matched treetops (default 3 m)",
+    )
+    parser.add_argument(
+        "--reference-crs",
+        metavar="CRS",
+        help="CRS of REFERENCE when its file has none or a wrong one (CSV)",
+    )
+    parser.add_argument(
+        "--tree-id",
+        metavar="NAME",
+        help="LAS dimension holding the tree ids (default: treeID, tree_id)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -54,8 +68,9 @@ def run(args: argparse.Namespace, progress) -> int:
     reference = read_trees(args.reference, crs=args.reference_crs, tree_id=args.tree_id)
     reference = in_crs(reference, detected.crs, args.reference)
     evaluation = evaluate(detected, reference, args.max_distance)
-    record = write_evaluation(evaluation, out, {"detected": str(args.detected),
-                                                "reference": str(args.reference)})
+    record = write_evaluation(
+        evaluation, out, {"detected": str(args.detected), "reference": str(args.reference)}
+    )
     on_progress(1.0, "done")
     detection = record["detection"]
     height = record["height"]
@@ -64,5 +79,6 @@ def run(args: argparse.Namespace, progress) -> int:
         f"{detection['recall']:.3f}); {detection['detected']} detected, "
         f"{detection['reference']} reference, {detection['matched']} matched"
         + (f"; height RMSE {height['rmse_m']:.2f} m" if height["rmse_m"] is not None else "")
-        + f" -> {out}")
+        + f" -> {out}"
+    )
     return 0

@@ -22,13 +22,24 @@ log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("fuel", help="recompute LAI and fuel of edited crowns",
-                                   description=__doc__,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--crowns", required=True, metavar="trees.gpkg",
-                        help="GeoPackage with a tree_crowns layer (from `forestfuel segment`)")
-    parser.add_argument("--latitude", type=float, metavar="DEG",
-                        help="latitude for alpha_geo (default: the centre of the crowns)")
+    parser = subparsers.add_parser(
+        "fuel",
+        help="recompute LAI and fuel of edited crowns",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--crowns",
+        required=True,
+        metavar="trees.gpkg",
+        help="GeoPackage with a tree_crowns layer (from `forestfuel segment`)",
+    )
+    parser.add_argument(
+        "--latitude",
+        type=float,
+        metavar="DEG",
+        help="latitude for alpha_geo (default: the centre of the crowns)",
+    )
     add_config_options(parser)
     parser.set_defaults(func=run)
 
@@ -45,8 +56,12 @@ def run(args: argparse.Namespace, progress) -> int:
         except InputError as exc:
             log.info(f"{folder / REPORT_FILE} still shows the totals from before: {exc}")
     progress.report(1.0, "done")
-    species = ", ".join(f"{name} {s['tree_count']} trees {s['fuel_t']:.2f} t"
-                        for name, s in totals["species"].items())
-    log.info(f"{totals['tree_count']} trees, fuel load {totals['fuel_load_t']:.2f} t "
-                  f"({species}) -> {args.crowns}")
+    species = ", ".join(
+        f"{name} {s['tree_count']} trees {s['fuel_t']:.2f} t"
+        for name, s in totals["species"].items()
+    )
+    log.info(
+        f"{totals['tree_count']} trees, fuel load {totals['fuel_load_t']:.2f} t "
+        f"({species}) -> {args.crowns}"
+    )
     return 0

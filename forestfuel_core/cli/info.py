@@ -16,13 +16,26 @@ from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.errors import InputError
 from forestfuel_core.optional import require
 
-LIBRARIES = ("numpy", "scipy", "rasterio", "pyproj", "shapely", "geopandas", "pyogrio",
-             "scikit-image", "laspy", "open3d-cpu", "torch", "safetensors")
+LIBRARIES = (
+    "numpy",
+    "scipy",
+    "rasterio",
+    "pyproj",
+    "shapely",
+    "geopandas",
+    "pyogrio",
+    "scikit-image",
+    "laspy",
+    "open3d-cpu",
+    "torch",
+    "safetensors",
+)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("info", help="show versions and available backends",
-                                   description=__doc__)
+    parser = subparsers.add_parser(
+        "info", help="show versions and available backends", description=__doc__
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_config_options(parser)
     parser.set_defaults(func=run)

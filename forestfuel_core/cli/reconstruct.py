@@ -28,12 +28,19 @@ log = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "reconstruct", help="dense cloud from a GES export's frames (Pi-Long-style folder)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("export", metavar="EXPORT_DIR",
-                        help="GES export folder (tracking JSON + footage/), or the JSON")
-    parser.add_argument("--backend", choices=BACKENDS,
-                        help="reconstruction backend (default: the config's, 'auto')")
+        "reconstruct",
+        help="dense cloud from a GES export's frames (Pi-Long-style folder)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "export",
+        metavar="EXPORT_DIR",
+        help="GES export folder (tracking JSON + footage/), or the JSON",
+    )
+    parser.add_argument(
+        "--backend", choices=BACKENDS, help="reconstruction backend (default: the config's, 'auto')"
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     add_config_options(parser)
     parser.set_defaults(func=run)
@@ -50,6 +57,5 @@ def run(args: argparse.Namespace, progress) -> int:
     on_progress = progress.start("write", f"{len(recon.points):,} points")
     write_reconstruction(recon, args.out, track, config)
     on_progress(1.0, str(args.out))
-    log.info(f"{backend}: {len(recon.points):,} points from {len(track)} frames in "
-                  f"{args.out}")
+    log.info(f"{backend}: {len(recon.points):,} points from {len(track)} frames in {args.out}")
     return 0

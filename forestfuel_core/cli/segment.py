@@ -20,14 +20,25 @@ log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("segment", help="tree crowns, species and fuel from a CHM",
-                                   description=__doc__,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--chm", required=True, metavar="CHM.tif",
-                        help="canopy height model (GeoTIFF, metres above ground)")
+    parser = subparsers.add_parser(
+        "segment",
+        help="tree crowns, species and fuel from a CHM",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--chm",
+        required=True,
+        metavar="CHM.tif",
+        help="canopy height model (GeoTIFF, metres above ground)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--latitude", type=float, metavar="DEG",
-                        help="latitude for the fuel factor alpha_geo (default: the CHM's centre)")
+    parser.add_argument(
+        "--latitude",
+        type=float,
+        metavar="DEG",
+        help="latitude for the fuel factor alpha_geo (default: the CHM's centre)",
+    )
     add_config_options(parser)
     parser.set_defaults(func=run)
 
@@ -36,11 +47,14 @@ def run(args: argparse.Namespace, progress) -> int:
     check_output(args.out, "dir", inputs=(args.chm, args.config))
     config = config_from_args(args)
     chm, grid, _ = load_chm(args.chm, config.raster)
-    inventory = delineate_trees(chm, grid, latitude_deg=args.latitude, config=config,
-                                on_progress=progress.start("segment"))
+    inventory = delineate_trees(
+        chm, grid, latitude_deg=args.latitude, config=config, on_progress=progress.start("segment")
+    )
     with atomic_output_dir(args.out) as stage:
         write_tree_outputs(inventory, stage)
     totals = inventory.totals
-    log.info(f"{totals['tree_count']} trees, forest area {totals['forest_area_m2']:.1f} m2, "
-                  f"fuel load {totals['fuel_load_t']:.2f} t ({config.preset} preset) -> {args.out}")
+    log.info(
+        f"{totals['tree_count']} trees, forest area {totals['forest_area_m2']:.1f} m2, "
+        f"fuel load {totals['fuel_load_t']:.2f} t ({config.preset} preset) -> {args.out}"
+    )
     return 0

@@ -14,17 +14,25 @@ log = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "synth", help="render a synthetic forest stand as a GES export (with ground truth)",
-        description=__doc__)
+        "synth",
+        help="render a synthetic forest stand as a GES export (with ground truth)",
+        description=__doc__,
+    )
     parser.add_argument("out", metavar="OUT", help="folder to create (the GES export)")
     stand, orbit = StandSpec(), OrbitSpec()
     group = parser.add_argument_group("stand")
     group.add_argument("--latitude", type=float, default=stand.latitude_deg, metavar="DEG")
     group.add_argument("--longitude", type=float, default=stand.longitude_deg, metavar="DEG")
-    group.add_argument("--ground-altitude", type=float, default=stand.ground_altitude_m,
-                       metavar="M", help="ground above sea level at the stand centre")
-    group.add_argument("--size", type=float, default=stand.size_m, metavar="M",
-                       help="side of the square stand")
+    group.add_argument(
+        "--ground-altitude",
+        type=float,
+        default=stand.ground_altitude_m,
+        metavar="M",
+        help="ground above sea level at the stand centre",
+    )
+    group.add_argument(
+        "--size", type=float, default=stand.size_m, metavar="M", help="side of the square stand"
+    )
     group.add_argument("--slope", type=float, default=stand.slope_deg, metavar="DEG")
     group.add_argument("--trees", type=int, default=stand.n_trees, metavar="N")
     group.add_argument("--conifer-fraction", type=float, default=stand.conifer_fraction)
@@ -32,26 +40,60 @@ def register(subparsers) -> None:
     group = parser.add_argument_group("orbit")
     group.add_argument("--frames", type=int, default=orbit.frames, metavar="N")
     group.add_argument("--radius", type=float, default=orbit.radius_m, metavar="M")
-    group.add_argument("--height", type=float, default=orbit.height_m, metavar="M",
-                       help="camera height above the stand centre's ground")
-    group.add_argument("--tilt", type=float, default=orbit.tilt_deg, metavar="DEG",
-                       help="GES tilt, 0 = straight down (default: look at the stand centre)")
-    group.add_argument("--fov", type=float, default=orbit.fov_vertical_deg, metavar="DEG",
-                       help="vertical field of view")
-    group.add_argument("--size-px", type=int, nargs=2, default=(orbit.width, orbit.height),
-                       metavar=("WIDTH", "HEIGHT"))
+    group.add_argument(
+        "--height",
+        type=float,
+        default=orbit.height_m,
+        metavar="M",
+        help="camera height above the stand centre's ground",
+    )
+    group.add_argument(
+        "--tilt",
+        type=float,
+        default=orbit.tilt_deg,
+        metavar="DEG",
+        help="GES tilt, 0 = straight down (default: look at the stand centre)",
+    )
+    group.add_argument(
+        "--fov",
+        type=float,
+        default=orbit.fov_vertical_deg,
+        metavar="DEG",
+        help="vertical field of view",
+    )
+    group.add_argument(
+        "--size-px",
+        type=int,
+        nargs=2,
+        default=(orbit.width, orbit.height),
+        metavar=("WIDTH", "HEIGHT"),
+    )
     parser.add_argument("--name", default=SceneSpec.name, help="GES project name")
     parser.set_defaults(func=run)
 
 
 def spec_from_args(args: argparse.Namespace) -> SceneSpec:
-    stand = replace(StandSpec(), latitude_deg=args.latitude, longitude_deg=args.longitude,
-                    ground_altitude_m=args.ground_altitude, size_m=args.size,
-                    slope_deg=args.slope, n_trees=args.trees,
-                    conifer_fraction=args.conifer_fraction, seed=args.seed)
-    orbit = replace(OrbitSpec(), frames=args.frames, radius_m=args.radius, height_m=args.height,
-                    tilt_deg=args.tilt, fov_vertical_deg=args.fov, width=args.size_px[0],
-                    height=args.size_px[1])
+    stand = replace(
+        StandSpec(),
+        latitude_deg=args.latitude,
+        longitude_deg=args.longitude,
+        ground_altitude_m=args.ground_altitude,
+        size_m=args.size,
+        slope_deg=args.slope,
+        n_trees=args.trees,
+        conifer_fraction=args.conifer_fraction,
+        seed=args.seed,
+    )
+    orbit = replace(
+        OrbitSpec(),
+        frames=args.frames,
+        radius_m=args.radius,
+        height_m=args.height,
+        tilt_deg=args.tilt,
+        fov_vertical_deg=args.fov,
+        width=args.size_px[0],
+        height=args.size_px[1],
+    )
     return SceneSpec(stand=stand, orbit=orbit, name=args.name)
 
 

@@ -25,16 +25,30 @@ log = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "track", help="write a GES camera track as GIS layers (GeoPackage)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("track_json", metavar="TRACK.json", type=Path,
-                        help="GES 3D camera tracking export")
-    parser.add_argument("--out", required=True, type=Path, metavar="CAMERAS.gpkg",
-                        help="GeoPackage to write (layers 'cameras' and 'flight_path')")
-    parser.add_argument("--footage", type=Path, metavar="DIR",
-                        help="folder of the rendered frames (default: footage/ beside the JSON)")
-    parser.add_argument("--require-frames", action="store_true",
-                        help="fail when the frames are not on disk")
+        "track",
+        help="write a GES camera track as GIS layers (GeoPackage)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "track_json", metavar="TRACK.json", type=Path, help="GES 3D camera tracking export"
+    )
+    parser.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        metavar="CAMERAS.gpkg",
+        help="GeoPackage to write (layers 'cameras' and 'flight_path')",
+    )
+    parser.add_argument(
+        "--footage",
+        type=Path,
+        metavar="DIR",
+        help="folder of the rendered frames (default: footage/ beside the JSON)",
+    )
+    parser.add_argument(
+        "--require-frames", action="store_true", help="fail when the frames are not on disk"
+    )
     add_output_crs_option(parser)
     parser.set_defaults(func=run)
 
@@ -52,8 +66,13 @@ def run(args: argparse.Namespace, progress) -> int:
     report(0.5, "writing layers")
     write_camera_layers(track, args.out, crs)
     report(1.0, "done")
-    frames = ("frames checked on disk" if track.image_paths is not None
-              else "no frames on disk (JSON only)")
-    log.info(f"{len(track)} cameras, {frames}; anchor: {track.frame.origin_source}; "
-                  f"CRS {crs.to_string()} -> {args.out}")
+    frames = (
+        "frames checked on disk"
+        if track.image_paths is not None
+        else "no frames on disk (JSON only)"
+    )
+    log.info(
+        f"{len(track)} cameras, {frames}; anchor: {track.frame.origin_source}; "
+        f"CRS {crs.to_string()} -> {args.out}"
+    )
     return 0

@@ -17,13 +17,15 @@ log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("weights", help="download or check Pi3 weights",
-                                   description=__doc__)
+    parser = subparsers.add_parser(
+        "weights", help="download or check Pi3 weights", description=__doc__
+    )
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     download = actions.add_parser("download", help="fetch weights into the user cache")
     download.add_argument("model", choices=("pi3",), help="which network")
-    download.add_argument("--force", action="store_true",
-                          help="download again even if a cached copy exists")
+    download.add_argument(
+        "--force", action="store_true", help="download again even if a cached copy exists"
+    )
     check = actions.add_parser("check", help="verify a local Pi3 model.safetensors")
     check.add_argument("path", help="the .safetensors file")
     parser.set_defaults(func=run)

@@ -45,13 +45,16 @@ class Matching:
         return 2 * self.true_positives / total if total else 0.0
 
     def summary(self) -> str:
-        return (f"F1 {self.f1:.3f} (precision {self.precision:.3f}, recall {self.recall:.3f}; "
-                f"{self.true_positives} matched of {self.detected_count} detected, "
-                f"{self.reference_count} reference)")
+        return (
+            f"F1 {self.f1:.3f} (precision {self.precision:.3f}, recall {self.recall:.3f}; "
+            f"{self.true_positives} matched of {self.detected_count} detected, "
+            f"{self.reference_count} reference)"
+        )
 
 
-def match_treetops(detected_xy: np.ndarray, reference_xy: np.ndarray,
-                   max_distance_m: float = 3.0) -> Matching:
+def match_treetops(
+    detected_xy: np.ndarray, reference_xy: np.ndarray, max_distance_m: float = 3.0
+) -> Matching:
     """Match detected to reference treetops (both (n, 2) map coordinates in metres) one to
     one within `max_distance_m`."""
     detected_xy = np.asarray(detected_xy, dtype=np.float64).reshape(-1, 2)
@@ -62,13 +65,13 @@ def match_treetops(detected_xy: np.ndarray, reference_xy: np.ndarray,
         return Matching(empty, empty, np.zeros(0), nd, nr)
     # "ndarray" output keeps pairs at distance 0, which a sparse matrix would drop.
     pairs = cKDTree(detected_xy).sparse_distance_matrix(
-        cKDTree(reference_xy), max_distance_m, output_type="ndarray")
+        cKDTree(reference_xy), max_distance_m, output_type="ndarray"
+    )
     if len(pairs) == 0:
         return Matching(empty, empty, np.zeros(0), nd, nr)
     pair_d, pair_r, pair_dist = pairs["i"], pairs["j"], pairs["v"]
     # Solve each connected group of candidate pairs on its own: small dense problems.
-    graph = coo_matrix((np.ones(len(pairs)), (pair_d, pair_r + nd)),
-                       shape=(nd + nr, nd + nr))
+    graph = coo_matrix((np.ones(len(pairs)), (pair_d, pair_r + nd)), shape=(nd + nr, nd + nr))
     _, component = connected_components(graph, directed=False)
     group = component[pair_d]
     found_d, found_r = [], []

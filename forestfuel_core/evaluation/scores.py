@@ -37,10 +37,13 @@ class Evaluation:
 
     def scores(self) -> dict[str, Any]:
         """Detection (precision, recall, F1), count error, height and crown-area errors."""
-        return {"max_distance_m": self.max_distance_m,
-                "detection": detection_scores(self.matching),
-                "tree_count": versus(len(self.detected), len(self.reference)),
-                "height": self._height(), "crown_area": self._crown_area()}
+        return {
+            "max_distance_m": self.max_distance_m,
+            "detection": detection_scores(self.matching),
+            "tree_count": versus(len(self.detected), len(self.reference)),
+            "height": self._height(),
+            "crown_area": self._crown_area(),
+        }
 
     def _height(self) -> dict[str, Any]:
         """Over matched pairs where both heights are known: RMSE and bias (detected minus
@@ -49,9 +52,11 @@ class Evaluation:
         r = self.reference.height_m[self.matching.reference]
         both = np.isfinite(d) & np.isfinite(r)
         error = d[both] - r[both]
-        return {"pairs": int(both.sum()),
-                "rmse_m": _round(np.sqrt(np.mean(error**2))) if both.any() else None,
-                "bias_m": _round(np.mean(error)) if both.any() else None}
+        return {
+            "pairs": int(both.sum()),
+            "rmse_m": _round(np.sqrt(np.mean(error**2))) if both.any() else None,
+            "bias_m": _round(np.mean(error)) if both.any() else None,
+        }
 
     def _crown_area(self) -> dict[str, Any]:
         """Total crown area of each set (relative error), and over matched pairs where both
@@ -61,41 +66,60 @@ class Evaluation:
         r = r_all[self.matching.reference]
         both = np.isfinite(d) & np.isfinite(r) & (r > 0)
         known = np.isfinite(d_all).all() and np.isfinite(r_all).all() and len(r_all)
-        total = (versus(float(d_all.sum()), float(r_all.sum())) if known
-                 else {"found": None, "truth": None, "error": None})
-        return {"total_m2": total, "pairs": int(both.sum()),
-                "mean_abs_relative_error": (_round(np.mean(np.abs(d[both] / r[both] - 1)))
-                                            if both.any() else None)}
+        total = (
+            versus(float(d_all.sum()), float(r_all.sum()))
+            if known
+            else {"found": None, "truth": None, "error": None}
+        )
+        return {
+            "total_m2": total,
+            "pairs": int(both.sum()),
+            "mean_abs_relative_error": (
+                _round(np.mean(np.abs(d[both] / r[both] - 1))) if both.any() else None
+            ),
+        }
 
 
 def evaluate(detected: TreeSet, reference: TreeSet, max_distance_m: float = 3.0) -> Evaluation:
     """Match `detected` to `reference` treetops (one CRS) one to one within `max_distance_m`."""
-    return Evaluation(detected, reference,
-                      match_treetops(detected.xy, reference.xy, max_distance_m), max_distance_m)
+    return Evaluation(
+        detected,
+        reference,
+        match_treetops(detected.xy, reference.xy, max_distance_m),
+        max_distance_m,
+    )
 
 
 def detection_scores(matching: Matching) -> dict[str, Any]:
-    return {"f1": _round(matching.f1), "precision": _round(matching.precision),
-            "recall": _round(matching.recall), "matched": matching.true_positives,
-            "detected": matching.detected_count, "reference": matching.reference_count}
+    return {
+        "f1": _round(matching.f1),
+        "precision": _round(matching.precision),
+        "recall": _round(matching.recall),
+        "matched": matching.true_positives,
+        "detected": matching.detected_count,
+        "reference": matching.reference_count,
+    }
 
 
 def versus(found: float, true: float) -> dict[str, Any]:
     """A found and a true figure with the relative error found / true - 1."""
-    return {"found": round(found, 3), "truth": round(true, 3),
-            "error": round(found / true - 1.0, 4) if true else None}
+    return {
+        "found": round(found, 3),
+        "truth": round(true, 3),
+        "error": round(found / true - 1.0, 4) if true else None,
+    }
 
 
-def write_evaluation(evaluation: Evaluation, out_dir: str | Path,
-                     inputs: dict[str, str] | None = None) -> dict[str, Any]:
+def write_evaluation(
+    evaluation: Evaluation, out_dir: str | Path, inputs: dict[str, str] | None = None
+) -> dict[str, Any]:
     """evaluation.json and evaluation.gpkg into `out_dir` (atomically); returns the JSON."""
     from forestfuel_core.io.vectors import write_layers
 
     record = {**({"inputs": inputs} if inputs else {}), **evaluation.scores()}
     with atomic_output_dir(out_dir) as stage:
         write_layers(stage / LAYERS_FILE, _layers(evaluation))
-        (stage / EVALUATION_FILE).write_text(json.dumps(record, indent=2) + "\n",
-                                             encoding="utf-8")
+        (stage / EVALUATION_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     return record
 
 
@@ -107,24 +131,37 @@ def _layers(evaluation: Evaluation) -> dict[str, tuple[Any, str]]:
     crs = detected.crs or reference.crs
 
     def attributes(trees: TreeSet, index: np.ndarray, prefix: str = "") -> dict[str, Any]:
-        return {f"{prefix}index": index + 1, f"{prefix}height_m": trees.height_m[index],
-                f"{prefix}area_m2": trees.area_m2[index]}
+        return {
+            f"{prefix}index": index + 1,
+            f"{prefix}height_m": trees.height_m[index],
+            f"{prefix}area_m2": trees.area_m2[index],
+        }
 
-    lines = shapely.linestrings(np.stack([detected.xy[matching.detected],
-                                          reference.xy[matching.reference]], axis=1))
+    lines = shapely.linestrings(
+        np.stack([detected.xy[matching.detected], reference.xy[matching.reference]], axis=1)
+    )
     matched = gpd.GeoDataFrame(
-        {**attributes(detected, matching.detected, "detected_"),
-         **attributes(reference, matching.reference, "reference_"),
-         "distance_m": matching.distance_m}, geometry=lines, crs=crs)
+        {
+            **attributes(detected, matching.detected, "detected_"),
+            **attributes(reference, matching.reference, "reference_"),
+            "distance_m": matching.distance_m,
+        },
+        geometry=lines,
+        crs=crs,
+    )
     missed = np.setdiff1d(np.arange(len(reference)), matching.reference)
     false = np.setdiff1d(np.arange(len(detected)), matching.detected)
 
     def points(trees: TreeSet, index: np.ndarray) -> gpd.GeoDataFrame:
-        return gpd.GeoDataFrame(attributes(trees, index),
-                                geometry=shapely.points(trees.xy[index]), crs=crs)
+        return gpd.GeoDataFrame(
+            attributes(trees, index), geometry=shapely.points(trees.xy[index]), crs=crs
+        )
 
-    return {MATCHED_LAYER: (matched, "LineString"), MISSED_LAYER: (points(reference, missed),
-            "Point"), FALSE_LAYER: (points(detected, false), "Point")}
+    return {
+        MATCHED_LAYER: (matched, "LineString"),
+        MISSED_LAYER: (points(reference, missed), "Point"),
+        FALSE_LAYER: (points(detected, false), "Point"),
+    }
 
 
 def _round(value: float) -> float:

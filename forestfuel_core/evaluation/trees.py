@@ -59,14 +59,23 @@ def read_trees(path: str | Path, crs: str | None = None, tree_id: str | None = N
     else:
         trees = _vector_trees(path)
     if override is not None:
-        crowns = (None if trees.crowns is None
-                  else trees.crowns.set_crs(override, allow_override=True))
+        crowns = (
+            None if trees.crowns is None else trees.crowns.set_crs(override, allow_override=True)
+        )
         trees = TreeSet(trees.xy, trees.height_m, trees.area_m2, override, crowns)
-    elif trees.crs is not None and trees.crs.is_geographic and len(trees) and (
-            np.abs(trees.xy).max(axis=0) > (180, 90)).any():
-        raise InputError("the file's CRS is longitude/latitude but its coordinates are not "
-                         "(a GeoJSON without a standard CRS member?); pass its CRS "
-                         "(e.g. --reference-crs EPSG:32611)", path, "crs")
+    elif (
+        trees.crs is not None
+        and trees.crs.is_geographic
+        and len(trees)
+        and (np.abs(trees.xy).max(axis=0) > (180, 90)).any()
+    ):
+        raise InputError(
+            "the file's CRS is longitude/latitude but its coordinates are not "
+            "(a GeoJSON without a standard CRS member?); pass its CRS "
+            "(e.g. --reference-crs EPSG:32611)",
+            path,
+            "crs",
+        )
     return trees
 
 
@@ -75,8 +84,7 @@ def in_crs(trees: TreeSet, crs: pyproj.CRS | None, path: str | Path) -> TreeSet:
     if crs is None or trees.crs is None or trees.crs.equals(crs, ignore_axis_order=True):
         return trees
     if not crs.is_projected:
-        raise InputError(f"trees must be in a projected CRS in metres, got {crs.name}", path,
-                         "crs")
+        raise InputError(f"trees must be in a projected CRS in metres, got {crs.name}", path, "crs")
     transformer = pyproj.Transformer.from_crs(trees.crs, crs, always_xy=True)
     x, y = transformer.transform(trees.xy[:, 0], trees.xy[:, 1])
     crowns = None if trees.crowns is None else trees.crowns.to_crs(crs)
@@ -92,17 +100,24 @@ def _vector_trees(path: Path) -> TreeSet:
         raise InputError(f"cannot open as a vector file: {exc}", path) from exc
     if TOPS_LAYER in layers:
         tops = pyogrio.read_dataframe(path, layer=TOPS_LAYER)
-        crowns = (pyogrio.read_dataframe(path, layer=CROWNS_LAYER)
-                  if CROWNS_LAYER in layers else None)
+        crowns = (
+            pyogrio.read_dataframe(path, layer=CROWNS_LAYER) if CROWNS_LAYER in layers else None
+        )
         if crowns is not None and "tree_id" in tops and "tree_id" in crowns:
             crowns = crowns.set_index("tree_id").reindex(tops["tree_id"])
-            tops = tops.assign(area_m2=crowns["area_m2"].to_numpy()
-                               if "area_m2" in crowns else crowns.geometry.area.to_numpy())
+            tops = tops.assign(
+                area_m2=crowns["area_m2"].to_numpy()
+                if "area_m2" in crowns
+                else crowns.geometry.area.to_numpy()
+            )
             return _frame_trees(tops, path, crowns.geometry.reset_index(drop=True))
         return _frame_trees(tops, path)
     if len(layers) != 1:
-        raise InputError(f"expected one layer or a {TOPS_LAYER} layer, found "
-                         f"{', '.join(layers) or 'none'}", path, "layer")
+        raise InputError(
+            f"expected one layer or a {TOPS_LAYER} layer, found {', '.join(layers) or 'none'}",
+            path,
+            "layer",
+        )
     frame = pyogrio.read_dataframe(path, layer=layers[0])
     return _frame_trees(frame, path)
 
@@ -119,8 +134,9 @@ def _frame_trees(frame, path: Path, crowns=None) -> TreeSet:
         crowns = geometry
         xy = shapely.get_coordinates(shapely.centroid(geometry.to_numpy()))
     else:
-        raise InputError(f"expected points or polygons, got {', '.join(sorted(kinds))}", path,
-                         "geometry")
+        raise InputError(
+            f"expected points or polygons, got {', '.join(sorted(kinds))}", path, "geometry"
+        )
     height = _column(frame, HEIGHT_FIELDS)
     area = _column(frame, AREA_FIELDS)
     if np.isnan(area).all() and crowns is not None:
@@ -158,8 +174,9 @@ def _csv_trees(path: Path) -> TreeSet:
                 values[i] = float(row[name])
             except (TypeError, ValueError):
                 if required or row[name] not in ("", None):
-                    raise InputError(f"row {i + 2}: not a number: {row[name]!r}", path,
-                                     name) from None
+                    raise InputError(
+                        f"row {i + 2}: not a number: {row[name]!r}", path, name
+                    ) from None
                 values[i] = np.nan
         return values
 
@@ -181,8 +198,9 @@ def _cloud_trees(path: Path, tree_id: str | None) -> TreeSet:
     candidates = (tree_id,) if tree_id else TREE_ID_DIMENSIONS
     dimension = next((name for name in candidates if name in names), None)
     if dimension is None:
-        raise InputError(f"no tree-id dimension (looked for {', '.join(candidates)})", path,
-                         tree_id or "treeID")
+        raise InputError(
+            f"no tree-id dimension (looked for {', '.join(candidates)})", path, tree_id or "treeID"
+        )
     ids = np.asarray(las[dimension], dtype=np.float64)
     x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)
     # lidR marks untagged points with NaN, 0 or the largest double

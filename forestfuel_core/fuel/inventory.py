@@ -46,17 +46,21 @@ TREE_FIELDS: FieldDocs = {
         "tree_id": ("Tree id", "Crown id, as in labels.tif; 1, 2, ... by treetop order"),
         "height_max_m": ("Height (m)", "Tree height: the highest CHM cell of the crown, m"),
         "height_mean_m": ("Mean crown height (m)", "Mean CHM height over the crown, m"),
-        "height_std_m": ("Crown height std (m)", "Standard deviation of the CHM over the "
-                         "crown, m"),
+        "height_std_m": ("Crown height std (m)", "Standard deviation of the CHM over the crown, m"),
         "area_m2": ("Crown area (m2)", "Projected crown area from the CHM cells, m2"),
-        "area_corrected_m2": ("Corrected area (m2)", "Crown area scaled so that the crowns "
-                              "sum to the canopy footprint, m2 (the fuel model's area)"),
+        "area_corrected_m2": (
+            "Corrected area (m2)",
+            "Crown area scaled so that the crowns "
+            "sum to the canopy footprint, m2 (the fuel model's area)",
+        ),
         "crown_diameter_m": ("Crown diameter (m)", "Diameter of the circle of equal area, m"),
         "species": ("Species group", "conifer or broadleaf (edit, then run forestfuel fuel)"),
         "lai": ("LAI", "Leaf area index of the species group times alpha_geo, m2/m2"),
         "fuel_kg": ("Fuel load (kg)", "Canopy fuel load: corrected area x LAI x rho, kg"),
-        "at_survey_edge": ("At survey edge", "The crown touches no-data or the raster's "
-                           "border: its area and fuel are lower bounds"),
+        "at_survey_edge": (
+            "At survey edge",
+            "The crown touches no-data or the raster's border: its area and fuel are lower bounds",
+        ),
     },
     TOPS_LAYER: {
         "tree_id": ("Tree id", "Crown id, as in tree_crowns and labels.tif"),
@@ -65,9 +69,19 @@ TREE_FIELDS: FieldDocs = {
 }
 """Aliases and descriptions of the fields of trees.gpkg, written into the file."""
 
-CROWN_COLUMNS = ("tree_id", "height_max_m", "height_mean_m", "height_std_m", "area_m2",
-                 "area_corrected_m2", "crown_diameter_m", "species", "lai", "fuel_kg",
-                 "at_survey_edge")
+CROWN_COLUMNS = (
+    "tree_id",
+    "height_max_m",
+    "height_mean_m",
+    "height_std_m",
+    "area_m2",
+    "area_corrected_m2",
+    "crown_diameter_m",
+    "species",
+    "lai",
+    "fuel_kg",
+    "at_survey_edge",
+)
 
 
 @dataclass
@@ -89,9 +103,14 @@ class TreeInventory:
     """load.stand_totals: tree_count, forest_area_m2, fuel_load_t, species."""
 
 
-def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | None = None,
-                    latitude_deg: float | None = None, config: Config | None = None,
-                    on_progress: ProgressCallback | None = None) -> TreeInventory:
+def delineate_trees(
+    chm: np.ndarray,
+    grid: GridSpec,
+    canopy_mask: np.ndarray | None = None,
+    latitude_deg: float | None = None,
+    config: Config | None = None,
+    on_progress: ProgressCallback | None = None,
+) -> TreeInventory:
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
     and compute their fuel load. `chm` is used as it is: fill its holes first as
     `config.raster` says (canopy.chm.fill_chm), as `canopy_rasters` and `pipeline.load_chm` do.
@@ -103,19 +122,30 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     config = config or Config()
     report = on_progress or no_progress
     if tuple(np.shape(chm)) != grid.shape:
-        raise InputError(f"CHM shape {np.shape(chm)} differs from the grid's {grid.shape}",
-                         field="chm")
+        raise InputError(
+            f"CHM shape {np.shape(chm)} differs from the grid's {grid.shape}", field="chm"
+        )
     if canopy_mask is None:
         canopy_mask = canopy_mask_of(np.asarray(chm), config.raster)
     if latitude_deg is None:
         latitude_deg = grid_latitude(grid)
-    crowns = segment_crowns(chm, grid.cell_size_m, canopy_mask, config.segmentation,
-                            on_progress=lambda f, m: report(0.7 * f, m))
+    crowns = segment_crowns(
+        chm,
+        grid.cell_size_m,
+        canopy_mask,
+        config.segmentation,
+        on_progress=lambda f, m: report(0.7 * f, m),
+    )
     report(0.7, "crown polygons")
     footprint_m2 = float(np.count_nonzero(crowns.canopy) * grid.cell_area_m2)
     stats = crown_statistics(crowns, grid.cell_size_m)
-    species = classify_species(stats["height_max_m"], stats["height_mean_m"],
-                                    stats["height_std_m"], stats["apex_slope"], config.fuel)
+    species = classify_species(
+        stats["height_max_m"],
+        stats["height_mean_m"],
+        stats["height_std_m"],
+        stats["apex_slope"],
+        config.fuel,
+    )
     area_corrected = load.corrected_areas(stats["area_m2"], footprint_m2)
     lai, fuel_kg = load.fuel_load_kg(area_corrected, species, latitude_deg, config.fuel)
     polygons = crown_polygons(crowns.labels, grid)
@@ -137,19 +167,22 @@ def delineate_trees(chm: np.ndarray, grid: GridSpec, canopy_mask: np.ndarray | N
     x, y = grid.cell_centers(crowns.top_rows, crowns.top_cols)
     tops_gdf = gpd.GeoDataFrame(
         {"tree_id": columns["tree_id"], "height_m": stats["height_max_m"]},
-        geometry=gpd.GeoSeries(shapely.points(x, y), crs=grid.crs))
+        geometry=gpd.GeoSeries(shapely.points(x, y), crs=grid.crs),
+    )
     totals = load.stand_totals(species, area_corrected, lai, fuel_kg, footprint_m2)
     totals["trees_at_survey_edge"] = int(np.count_nonzero(columns["at_survey_edge"]))
     report(1.0, f"{crowns.count} trees, {totals['fuel_load_t']:.1f} t fuel")
-    return TreeInventory(crowns_gdf, tops_gdf, crowns.labels, grid, footprint_m2,
-                         float(latitude_deg), totals)
+    return TreeInventory(
+        crowns_gdf, tops_gdf, crowns.labels, grid, footprint_m2, float(latitude_deg), totals
+    )
 
 
 def grid_latitude(grid: GridSpec) -> float:
     """Latitude (degrees) of the grid's centre."""
     if grid.crs is None:
-        raise InputError("the grid has no CRS, so its latitude is unknown; give the latitude",
-                         field="latitude")
+        raise InputError(
+            "the grid has no CRS, so its latitude is unknown; give the latitude", field="latitude"
+        )
     x, y = grid.cell_centers(np.array([grid.height / 2 - 0.5]), np.array([grid.width / 2 - 0.5]))
     return latitude_of(grid.crs, float(x[0]), float(y[0]))
 
@@ -176,20 +209,31 @@ def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
     """`tree_crowns` and `tree_tops` layers in one GeoPackage 1.2, written atomically."""
     path = Path(path)
     with atomic_file(path) as tmp:
-        write_layers(tmp, {CROWNS_LAYER: (inventory.crowns, "Polygon"),
-                           TOPS_LAYER: (inventory.tops, "Point")}, fields=TREE_FIELDS)
+        write_layers(
+            tmp,
+            {CROWNS_LAYER: (inventory.crowns, "Polygon"), TOPS_LAYER: (inventory.tops, "Point")},
+            fields=TREE_FIELDS,
+        )
     return path
 
 
 def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
     """The crown-id raster as a Cloud-Optimised GeoTIFF (raster_io.write_cog): int32,
     0 = no tree = nodata, overviews by nearest neighbour so that they hold real ids."""
-    return write_cog(path, inventory.labels.astype(np.int32, copy=False), inventory.grid,
-                     description="tree_id", unit="", nodata=0, resampling="nearest")
+    return write_cog(
+        path,
+        inventory.labels.astype(np.int32, copy=False),
+        inventory.grid,
+        description="tree_id",
+        unit="",
+        nodata=0,
+        resampling="nearest",
+    )
 
 
-def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
-                  config: FuelConfig | None = None) -> dict[str, Any]:
+def refuel_crowns(
+    path: str | Path, latitude_deg: float | None = None, config: FuelConfig | None = None
+) -> dict[str, Any]:
     """Recompute `lai`, `fuel_kg`, `area_m2` and `area_corrected_m2` of the `tree_crowns`
     layer of `path` in place from each crown's `species` and polygon (after species were
     corrected by hand, say), and update `summary.json` beside it if there is one.
@@ -203,17 +247,17 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
     config = config or FuelConfig()
     layers = read_layers(path)
     if CROWNS_LAYER not in layers:
-        raise InputError(f"no {CROWNS_LAYER!r} layer (layers: {', '.join(layers) or 'none'})",
-                         path, "layer")
+        raise InputError(
+            f"no {CROWNS_LAYER!r} layer (layers: {', '.join(layers) or 'none'})", path, "layer"
+        )
     crowns, crowns_kind = layers[CROWNS_LAYER]
-    crowns = crowns.set_geometry(
-        valid_polygons(crowns.geometry, path, f"{CROWNS_LAYER}.geometry"))
+    crowns = crowns.set_geometry(valid_polygons(crowns.geometry, path, f"{CROWNS_LAYER}.geometry"))
     if "species" not in crowns.columns:
-        raise InputError("the crowns have no species column", path,
-                         f"{CROWNS_LAYER}.species")
+        raise InputError("the crowns have no species column", path, f"{CROWNS_LAYER}.species")
     species = load.validate_species(
         crowns["species"].map(lambda v: v.strip().lower() if isinstance(v, str) else v),
-        where=f"{path}: {CROWNS_LAYER}")
+        where=f"{path}: {CROWNS_LAYER}",
+    )
     if latitude_deg is None:
         latitude_deg = _layer_latitude(crowns, path)
     area = _polygon_areas_m2(crowns, path)
@@ -230,16 +274,19 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
     summary = _read_summary(summary_path)
     if summary is not None:
         check_rewritable(summary_path)
-    totals = load.stand_totals(species, area * factor, lai, fuel_kg,
-                               summary.get("forest_area_m2") if summary else None)
+    totals = load.stand_totals(
+        species, area * factor, lai, fuel_kg, summary.get("forest_area_m2") if summary else None
+    )
     with atomic_file(path) as tmp:
         write_layers(tmp, layers, fields=TREE_FIELDS)
     if summary is not None:
         summary.update(totals)
         if "latitude_deg" in summary:  # as the pipeline writes it
             summary["latitude_deg"] = round(float(latitude_deg), 6)
-        summary["fuel_recomputed"] = {"latitude_deg": float(latitude_deg),
-                                      "alpha_geo": load.alpha_geo(latitude_deg, config)}
+        summary["fuel_recomputed"] = {
+            "latitude_deg": float(latitude_deg),
+            "alpha_geo": load.alpha_geo(latitude_deg, config),
+        }
         if isinstance(summary.get("parameters"), dict):
             summary["parameters"]["fuel"] = config.to_dict()
         write_summary(summary_path, summary)
@@ -249,11 +296,17 @@ def refuel_crowns(path: str | Path, latitude_deg: float | None = None,
 def _layer_latitude(crowns: gpd.GeoDataFrame, path: Path) -> float:
     """Latitude of the centre of the layer's extent."""
     if crowns.crs is None:
-        raise InputError("the crowns layer has no CRS, so its latitude is unknown; give "
-                         "--latitude", path, f"{CROWNS_LAYER}.crs")
+        raise InputError(
+            "the crowns layer has no CRS, so its latitude is unknown; give --latitude",
+            path,
+            f"{CROWNS_LAYER}.crs",
+        )
     if crowns.empty:
-        raise InputError("the crowns layer is empty, so its latitude is unknown; give "
-                         "--latitude", path, CROWNS_LAYER)
+        raise InputError(
+            "the crowns layer is empty, so its latitude is unknown; give --latitude",
+            path,
+            CROWNS_LAYER,
+        )
     x0, y0, x1, y1 = crowns.total_bounds
     return latitude_of(crowns.crs, float(x0 + x1) / 2, float(y0 + y1) / 2)
 
@@ -261,8 +314,9 @@ def _layer_latitude(crowns: gpd.GeoDataFrame, path: Path) -> float:
 def _polygon_areas_m2(crowns: gpd.GeoDataFrame, path: Path) -> np.ndarray:
     """Polygon areas in square metres (in the local UTM zone for a geographic CRS)."""
     if crowns.crs is None:
-        raise InputError("the crowns layer has no CRS, so its areas are unknown", path,
-                         f"{CROWNS_LAYER}.crs")
+        raise InputError(
+            "the crowns layer has no CRS, so its areas are unknown", path, f"{CROWNS_LAYER}.crs"
+        )
     geometry = crowns.geometry
     if not crowns.crs.is_projected or not is_metre(linear_unit_m(crowns.crs)):
         geometry = geometry.to_crs(crowns.estimate_utm_crs())
@@ -274,8 +328,9 @@ def _area_correction_factor(crowns: gpd.GeoDataFrame) -> float:
     if not {"area_m2", "area_corrected_m2"} <= set(crowns.columns):
         return 1.0
     area = pd.to_numeric(crowns["area_m2"], errors="coerce").to_numpy(dtype=np.float64)
-    corrected = pd.to_numeric(crowns["area_corrected_m2"],
-                              errors="coerce").to_numpy(dtype=np.float64)
+    corrected = pd.to_numeric(crowns["area_corrected_m2"], errors="coerce").to_numpy(
+        dtype=np.float64
+    )
     usable = np.isfinite(area) & np.isfinite(corrected) & (area > 0) & (corrected > 0)
     return float(np.median(corrected[usable] / area[usable])) if usable.any() else 1.0
 

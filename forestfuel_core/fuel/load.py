@@ -25,8 +25,9 @@ def alpha_geo(latitude_deg: float, config: FuelConfig | None = None) -> float:
     else 1.0 (defaults)."""
     config = config or FuelConfig()
     if not np.isfinite(latitude_deg) or abs(latitude_deg) > 90:
-        raise InputError(f"latitude must be within -90..90 degrees, got {latitude_deg}",
-                         field="latitude")
+        raise InputError(
+            f"latitude must be within -90..90 degrees, got {latitude_deg}", field="latitude"
+        )
     lat = abs(latitude_deg)
     if lat >= config.boreal_latitude_deg:
         return config.alpha_geo_boreal
@@ -51,14 +52,18 @@ def validate_species(species: np.ndarray, where: str | None = None) -> np.ndarra
     bad = ~np.isin(species, SPECIES)
     if bad.any():
         first = int(np.nonzero(bad)[0][0])
-        raise InputError(f"unknown species {species[first]!r} in row {first + 1} "
-                         f"({int(bad.sum())} rows); expected one of {', '.join(SPECIES)}",
-                         where, "species")
+        raise InputError(
+            f"unknown species {species[first]!r} in row {first + 1} "
+            f"({int(bad.sum())} rows); expected one of {', '.join(SPECIES)}",
+            where,
+            "species",
+        )
     return species
 
 
-def assigned_lai(species: np.ndarray, latitude_deg: float,
-                 config: FuelConfig | None = None) -> np.ndarray:
+def assigned_lai(
+    species: np.ndarray, latitude_deg: float, config: FuelConfig | None = None
+) -> np.ndarray:
     """LAI per crown: the species' LAI times alpha_geo."""
     config = config or FuelConfig()
     species = validate_species(species)
@@ -66,8 +71,12 @@ def assigned_lai(species: np.ndarray, latitude_deg: float,
     return lai.astype(np.float64) * alpha_geo(latitude_deg, config)
 
 
-def fuel_load_kg(area_corrected_m2: np.ndarray, species: np.ndarray, latitude_deg: float,
-                 config: FuelConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+def fuel_load_kg(
+    area_corrected_m2: np.ndarray,
+    species: np.ndarray,
+    latitude_deg: float,
+    config: FuelConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(lai, fuel_kg) per crown: fuel_kg = A_corrected * alpha_geo * LAI_sp * rho_sp."""
     config = config or FuelConfig()
     lai = assigned_lai(species, latitude_deg, config)
@@ -75,8 +84,13 @@ def fuel_load_kg(area_corrected_m2: np.ndarray, species: np.ndarray, latitude_de
     return lai, np.asarray(area_corrected_m2, dtype=np.float64) * lai * rho
 
 
-def stand_totals(species: np.ndarray, area_corrected_m2: np.ndarray, lai: np.ndarray,
-                 fuel_kg: np.ndarray, forest_area_m2: float | None = None) -> dict[str, Any]:
+def stand_totals(
+    species: np.ndarray,
+    area_corrected_m2: np.ndarray,
+    lai: np.ndarray,
+    fuel_kg: np.ndarray,
+    forest_area_m2: float | None = None,
+) -> dict[str, Any]:
     """Stand totals as summary.json holds them: tree_count, forest_area_m2 (the canopy
     footprint; by default the sum of the corrected crown areas), fuel_load_t and per species
     tree_count, area_m2, lai (area-weighted mean), fuel_t."""
@@ -94,8 +108,7 @@ def stand_totals(species: np.ndarray, area_corrected_m2: np.ndarray, lai: np.nda
         }
     return {
         "tree_count": int(len(species)),
-        "forest_area_m2": round(float(area.sum() if forest_area_m2 is None
-                                      else forest_area_m2), 3),
+        "forest_area_m2": round(float(area.sum() if forest_area_m2 is None else forest_area_m2), 3),
         "fuel_load_t": round(float(np.sum(fuel_kg)) / 1000.0, 4),
         "species": per_species,
     }

@@ -87,8 +87,7 @@ class AlignmentResult:
 
     @property
     def rejected_frames(self) -> tuple[str, ...]:
-        return tuple(n for n, keep in zip(self.frame_names, self.inliers, strict=True)
-                     if not keep)
+        return tuple(n for n, keep in zip(self.frame_names, self.inliers, strict=True) if not keep)
 
     def to_dict(self) -> dict:
         """JSON-ready summary (what alignment.json holds about the fit)."""
@@ -105,52 +104,72 @@ class AlignmentResult:
             "rejected_frames": list(self.rejected_frames),
             "residuals_m": self.residuals_m.tolist(),
             "frames": [
-                {"name": name, "residual_m": float(r), "rejected": not bool(keep),
-                 **({} if self.track_indices is None
-                    else {"track_index": int(self.track_indices[i])})}
+                {
+                    "name": name,
+                    "residual_m": float(r),
+                    "rejected": not bool(keep),
+                    **(
+                        {}
+                        if self.track_indices is None
+                        else {"track_index": int(self.track_indices[i])}
+                    ),
+                }
                 for i, (name, r, keep) in enumerate(
-                    zip(self.frame_names, self.residuals_m, self.inliers, strict=True))
+                    zip(self.frame_names, self.residuals_m, self.inliers, strict=True)
+                )
             ],
         }
 
 
-def check_centers(centers: np.ndarray, frame_names: list[str] | tuple[str, ...] | None = None,
-                  *, path: str | Path | None = None,
-                  what: str = "camera centres") -> None:
+def check_centers(
+    centers: np.ndarray,
+    frame_names: list[str] | tuple[str, ...] | None = None,
+    *,
+    path: str | Path | None = None,
+    what: str = "camera centres",
+) -> None:
     """Raise `DegenerateInputError` unless (N, 3) `centers` can fix a similarity transform.
 
     `path` and `what` go into the message (e.g. the track file and "GES camera centres").
     """
     centers = np.asarray(centers, dtype=np.float64)
-    names = list(frame_names) if frame_names is not None else [str(i)
-                                                                for i in range(len(centers))]
+    names = list(frame_names) if frame_names is not None else [str(i) for i in range(len(centers))]
     if centers.ndim != 2 or centers.shape[1] != 3:
-        raise DegenerateInputError(f"{what} must be an (N, 3) array, got shape "
-                                   f"{centers.shape}", path)
+        raise DegenerateInputError(
+            f"{what} must be an (N, 3) array, got shape {centers.shape}", path
+        )
     if len(centers) < MIN_FRAMES:
-        raise DegenerateInputError(f"needs at least {MIN_FRAMES} {what}, got {len(centers)}",
-                                   path)
+        raise DegenerateInputError(f"needs at least {MIN_FRAMES} {what}, got {len(centers)}", path)
     bad = ~np.isfinite(centers).all(axis=1)
     if bad.any():
-        raise DegenerateInputError(f"{what} of frames {list_names(np.array(names)[bad])} are "
-                                   "NaN or infinite", path)
+        raise DegenerateInputError(
+            f"{what} of frames {list_names(np.array(names)[bad])} are NaN or infinite", path
+        )
     sv = _spread(centers)
     magnitude = float(np.abs(centers).max())
     if sv[0] <= COINCIDENT_RTOL * magnitude * math.sqrt(len(centers)):
-        raise DegenerateInputError(f"all {len(centers)} {what} coincide; the scale and "
-                                   "rotation cannot be recovered", path)
+        raise DegenerateInputError(
+            f"all {len(centers)} {what} coincide; the scale and rotation cannot be recovered", path
+        )
     if sv[1] < MIN_SPREAD_RATIO * sv[0]:
         raise DegenerateInputError(
             f"{what} are (nearly) collinear: their spread across the main axis is "
             f"{100 * sv[1] / sv[0]:.3g} % of the spread along it (needs {100 * MIN_SPREAD_RATIO:g}"
             " %); a straight flight line leaves the rotation about itself free: fly an orbit "
-            "or a curved path", path)
+            "or a curved path",
+            path,
+        )
 
 
-def estimate_sim3(source: np.ndarray, target: np.ndarray, config: AlignConfig | None = None,
-                  *, frame_names: list[str] | tuple[str, ...] | None = None,
-                  source_path: str | Path | None = None,
-                  target_path: str | Path | None = None) -> AlignmentResult:
+def estimate_sim3(
+    source: np.ndarray,
+    target: np.ndarray,
+    config: AlignConfig | None = None,
+    *,
+    frame_names: list[str] | tuple[str, ...] | None = None,
+    source_path: str | Path | None = None,
+    target_path: str | Path | None = None,
+) -> AlignmentResult:
     """Fit the Sim3 taking `source` (F, 3) reconstructed centres onto `target` (F, 3) GES
     centres in metres, frame by frame, with the estimator `config` selects (robust by default).
 
@@ -159,12 +178,15 @@ def estimate_sim3(source: np.ndarray, target: np.ndarray, config: AlignConfig | 
     config = config or AlignConfig()
     source = np.asarray(source, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
-    names = tuple(frame_names) if frame_names is not None else tuple(
-        str(i) for i in range(len(source)))
+    names = (
+        tuple(frame_names) if frame_names is not None else tuple(str(i) for i in range(len(source)))
+    )
     if len(source) != len(target) or len(names) != len(source):
-        raise DegenerateInputError(f"frame count mismatch: {len(source)} reconstructed centres, "
-                                   f"{len(target)} GES centres, {len(names)} frame names",
-                                   source_path)
+        raise DegenerateInputError(
+            f"frame count mismatch: {len(source)} reconstructed centres, "
+            f"{len(target)} GES centres, {len(names)} frame names",
+            source_path,
+        )
     check_centers(source, names, path=source_path, what="reconstructed camera centres")
     check_centers(target, names, path=target_path, what="GES camera centres")
 
@@ -175,8 +197,13 @@ def estimate_sim3(source: np.ndarray, target: np.ndarray, config: AlignConfig | 
 class Sim3Estimator(Protocol):
     """The `align.estimator` step."""
 
-    def fit(self, source: np.ndarray, target: np.ndarray, names: tuple[str, ...],
-            path: str | Path | None = None) -> AlignmentResult:
+    def fit(
+        self,
+        source: np.ndarray,
+        target: np.ndarray,
+        names: tuple[str, ...],
+        path: str | Path | None = None,
+    ) -> AlignmentResult:
         """The Sim3 taking `source` (F, 3) onto `target` (F, 3), checked centres in metres,
         one per frame of `names`; `path` names the source in error messages."""
         ...
@@ -186,12 +213,16 @@ class Sim3Estimator(Protocol):
 class Umeyama:
     """The paper's estimator: closed-form least squares over every frame."""
 
-    def fit(self, source: np.ndarray, target: np.ndarray, names: tuple[str, ...],
-            path: str | Path | None = None) -> AlignmentResult:
+    def fit(
+        self,
+        source: np.ndarray,
+        target: np.ndarray,
+        names: tuple[str, ...],
+        path: str | Path | None = None,
+    ) -> AlignmentResult:
         sim3 = umeyama(source, target)
         residuals = _residuals(sim3, source, target)
-        return AlignmentResult(sim3, names, residuals, np.ones(len(names), bool), "umeyama",
-                               None)
+        return AlignmentResult(sim3, names, residuals, np.ones(len(names), bool), "umeyama", None)
 
 
 @dataclass(frozen=True)
@@ -207,8 +238,13 @@ class RobustSim3:
     min_outlier_threshold_m: float = 0.01
     """MAD rule: never reject a frame closer than this, however small the median residual."""
 
-    def fit(self, source: np.ndarray, target: np.ndarray, names: tuple[str, ...],
-            path: str | Path | None = None) -> AlignmentResult:
+    def fit(
+        self,
+        source: np.ndarray,
+        target: np.ndarray,
+        names: tuple[str, ...],
+        path: str | Path | None = None,
+    ) -> AlignmentResult:
         sim3 = _lmeds_start(source, target)
         inliers = None
         for _ in range(MAX_REFITS):
@@ -223,13 +259,15 @@ class RobustSim3:
                     f"{len(names) - inliers.sum()} of {len(names)} frames are farther than "
                     f"{threshold:.3g} m from the aligned track: the reconstruction does not "
                     "match the GES track (or align.robust.outlier_threshold_m is too small)",
-                    path)
+                    path,
+                )
             try:
                 check_centers(source[inliers], path=path, what="inlier reconstructed centres")
                 check_centers(target[inliers], path=path, what="inlier GES centres")
             except DegenerateInputError as exc:
-                raise DegenerateInputError(f"after rejecting outlier frames: {exc.message}",
-                                           exc.path) from exc
+                raise DegenerateInputError(
+                    f"after rejecting outlier frames: {exc.message}", exc.path
+                ) from exc
             sim3 = umeyama(source[inliers], target[inliers])
         residuals = _residuals(sim3, source, target)
         return AlignmentResult(sim3, names, residuals, inliers, "robust", float(threshold))
@@ -280,18 +318,27 @@ def _residuals(sim3: Sim3, source: np.ndarray, target: np.ndarray) -> np.ndarray
 # The stage: a reconstruction and a GES track in, the Sim3 and the metric cloud out
 
 
-def align_reconstruction(track: CameraTrack, recon: Reconstruction,
-                         config: AlignConfig | None = None, *,
-                         match: str = "auto") -> AlignmentResult:
+def align_reconstruction(
+    track: CameraTrack,
+    recon: Reconstruction,
+    config: AlignConfig | None = None,
+    *,
+    match: str = "auto",
+) -> AlignmentResult:
     """Match the reconstruction's frames to the track's (by image name or index, see
     `match_frames`) and fit the Sim3 from the reconstruction frame to the track's ENU frame."""
     recon_path = recon.info.get("poses_path")
     track_names = track.frame_names()
     track_idx, recon_idx = match_frames(recon, track_names, track.frame_rate, mode=match)
     names = [track_names[i] for i in track_idx]
-    result = estimate_sim3(np.asarray(recon.centers)[recon_idx], track.centers_enu[track_idx],
-                           config, frame_names=names, source_path=recon_path,
-                           target_path=track.source)
+    result = estimate_sim3(
+        np.asarray(recon.centers)[recon_idx],
+        track.centers_enu[track_idx],
+        config,
+        frame_names=names,
+        source_path=recon_path,
+        target_path=track.source,
+    )
     return dataclasses.replace(result, track_indices=np.asarray(track_idx))
 
 
@@ -300,9 +347,14 @@ def output_crs(config: AlignConfig, frame: LocalFrame) -> pyproj.CRS:
     return projected_crs(config.crs, "align.crs") if config.crs else frame.utm_crs
 
 
-def iter_metric_chunks(recon: Reconstruction, sim3: Sim3, frame: LocalFrame,
-                       crs: pyproj.CRS | None = None, chunk_points: int = DEFAULT_CHUNK_POINTS,
-                       on_progress: ProgressCallback | None = None) -> Iterator[CloudChunk]:
+def iter_metric_chunks(
+    recon: Reconstruction,
+    sim3: Sim3,
+    frame: LocalFrame,
+    crs: pyproj.CRS | None = None,
+    chunk_points: int = DEFAULT_CHUNK_POINTS,
+    on_progress: ProgressCallback | None = None,
+) -> Iterator[CloudChunk]:
     """The reconstruction's points in `crs` (default: the scene's UTM zone), chunk by chunk.
 
     Each point goes reconstruction frame -> ENU (the Sim3) -> geodetic -> `crs` (PROJ), so
@@ -319,18 +371,25 @@ def iter_metric_chunks(recon: Reconstruction, sim3: Sim3, frame: LocalFrame,
     kept = 0
     for start in range(0, total, chunk_points):
         stop = min(start + chunk_points, total)
-        chunk = finite_points(CloudChunk(
-            np.asarray(points[start:stop], dtype=np.float64),
-            None if recon.colors is None else np.asarray(recon.colors[start:stop]),
-            None if recon.confidence is None
-            else np.asarray(recon.confidence[start:stop], dtype=np.float32)))
+        chunk = finite_points(
+            CloudChunk(
+                np.asarray(points[start:stop], dtype=np.float64),
+                None if recon.colors is None else np.asarray(recon.colors[start:stop]),
+                None
+                if recon.confidence is None
+                else np.asarray(recon.confidence[start:stop], dtype=np.float32),
+            )
+        )
         if len(chunk.xyz):
             kept += len(chunk.xyz)
             yield chunk._replace(xyz=frame.enu_to_projected(sim3.apply(chunk.xyz), crs))
         on_progress(stop / total, f"{stop:,} of {total:,} points")
     if kept == 0:
-        raise InputError(f"the reconstruction has no finite points (all {total} have NaN or "
-                         "infinite coordinates)", path)
+        raise InputError(
+            f"the reconstruction has no finite points (all {total} have NaN or "
+            "infinite coordinates)",
+            path,
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -340,14 +399,23 @@ def iter_metric_chunks(recon: Reconstruction, sim3: Sim3, frame: LocalFrame,
 CLOUD_LAZ = "cloud.laz"
 CLOUD_PLY = "cloud.ply"
 ALIGNMENT_JSON = "alignment.json"
-HEIGHT_NOTE = ("z is the GES altitude datum (above mean sea level, as GES exports it); no "
-               "geoid model is applied")
+HEIGHT_NOTE = (
+    "z is the GES altitude datum (above mean sea level, as GES exports it); no "
+    "geoid model is applied"
+)
 
 
-def write_alignment(out_dir: str | Path, track: CameraTrack, recon: Reconstruction,
-                    result: AlignmentResult, config: Config, *, write_ply: bool = False,
-                    chunk_points: int = DEFAULT_CHUNK_POINTS,
-                    on_progress: ProgressCallback | None = None) -> dict:
+def write_alignment(
+    out_dir: str | Path,
+    track: CameraTrack,
+    recon: Reconstruction,
+    result: AlignmentResult,
+    config: Config,
+    *,
+    write_ply: bool = False,
+    chunk_points: int = DEFAULT_CHUNK_POINTS,
+    on_progress: ProgressCallback | None = None,
+) -> dict:
     """Write out_dir/cloud.laz (UTM, CRS in the header), cloud.ply if asked, and
     alignment.json, all or nothing (`atomic_output_dir`); returns the alignment.json record.
 
@@ -357,25 +425,42 @@ def write_alignment(out_dir: str | Path, track: CameraTrack, recon: Reconstructi
     frame = track.frame
     crs = output_crs(config.align, frame)
     anchor = frame.enu_to_projected(np.zeros((1, 3)), crs)[0]
-    with atomic_output_dir(out_dir) as stage, \
-            LazWriter(stage / CLOUD_LAZ, crs, offsets_m=np.floor(anchor)) as laz, \
-            (PlyWriter(stage / CLOUD_PLY, xyz_dtype="float64", crs=crs) if write_ply
-             else nullcontext()) as ply:
-        for chunk in iter_metric_chunks(recon, result.sim3, frame, crs, chunk_points,
-                                        on_progress):
+    with (
+        atomic_output_dir(out_dir) as stage,
+        LazWriter(stage / CLOUD_LAZ, crs, offsets_m=np.floor(anchor)) as laz,
+        (
+            PlyWriter(stage / CLOUD_PLY, xyz_dtype="float64", crs=crs)
+            if write_ply
+            else nullcontext()
+        ) as ply,
+    ):
+        for chunk in iter_metric_chunks(recon, result.sim3, frame, crs, chunk_points, on_progress):
             laz.write(chunk)
             if ply is not None:
                 ply.write(chunk)
-        report = alignment_record(track, recon, result, config, crs, point_count=laz.count,
-                                  outputs=[CLOUD_LAZ, *([CLOUD_PLY] if write_ply else [])])
-        (stage / ALIGNMENT_JSON).write_text(json.dumps(report, indent=2) + "\n",
-                                            encoding="utf-8")
+        report = alignment_record(
+            track,
+            recon,
+            result,
+            config,
+            crs,
+            point_count=laz.count,
+            outputs=[CLOUD_LAZ, *([CLOUD_PLY] if write_ply else [])],
+        )
+        (stage / ALIGNMENT_JSON).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     return report
 
 
-def alignment_record(track: CameraTrack, recon: Reconstruction, result: AlignmentResult,
-                     config: Config, crs: pyproj.CRS, *, point_count: int,
-                     outputs: list[str]) -> dict:
+def alignment_record(
+    track: CameraTrack,
+    recon: Reconstruction,
+    result: AlignmentResult,
+    config: Config,
+    crs: pyproj.CRS,
+    *,
+    point_count: int,
+    outputs: list[str],
+) -> dict:
     """What alignment.json holds: the fit, the CRS (`crs`) and frame, inputs and
     parameters."""
     frame = track.frame
@@ -384,17 +469,23 @@ def alignment_record(track: CameraTrack, recon: Reconstruction, result: Alignmen
     return {
         **result.to_dict(),
         "transform": "x_enu = scale * rotation @ x_recon + translation; ENU -> WGS84 -> crs "
-                     "with PROJ",
+        "with PROJ",
         "crs": crs.to_string(),
         "crs_wkt": crs.to_wkt(),
         "heights": HEIGHT_NOTE,
-        "local_frame": {"lat0_deg": frame.lat0_deg, "lon0_deg": frame.lon0_deg,
-                        "h0_m": frame.h0_m, "origin": frame.origin_source},
+        "local_frame": {
+            "lat0_deg": frame.lat0_deg,
+            "lon0_deg": frame.lon0_deg,
+            "h0_m": frame.h0_m,
+            "origin": frame.origin_source,
+        },
         "track": {"path": str(track.source), "name": track.name, "frames": len(track)},
         "track_frames_without_pose": [n for i, n in enumerate(names) if i not in matched],
-        "reconstruction": {"backend": recon.backend, "metric_input": recon.metric,
-                           **{k: v for k, v in recon.info.items()
-                              if isinstance(v, str | int | float | bool)}},
+        "reconstruction": {
+            "backend": recon.backend,
+            "metric_input": recon.metric,
+            **{k: v for k, v in recon.info.items() if isinstance(v, str | int | float | bool)},
+        },
         "point_count": point_count,
         "outputs": outputs,
         "preset": config.preset,

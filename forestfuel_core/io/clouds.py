@@ -44,10 +44,22 @@ LAZ_SCALE_M = 0.001
 """LAS integer step: 1 mm, so UTM coordinates keep millimetre precision."""
 
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
 }
 _PLY_ENCODINGS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
 _MAX_PLY_HEADER_BYTES = 1 << 20
@@ -130,7 +142,7 @@ def _parse_ply_header(path: Path) -> _PlyLayout:
         if not words or words[0] in ("obj_info",):
             continue
         if words[0] == "comment":
-            comments.append(line.strip()[len("comment"):].strip())
+            comments.append(line.strip()[len("comment") :].strip())
         elif words[0] == "format":
             if len(words) < 2 or words[1] not in _PLY_ENCODINGS:
                 raise InputError(f"unknown PLY format {line.strip()!r}", path, "format")
@@ -154,10 +166,16 @@ def _parse_ply_header(path: Path) -> _PlyLayout:
     for index, (name, count, props) in enumerate(elements):
         if name != "vertex":
             if any(kind is None for _, kind in props) and encoding != "ascii":
-                raise InputError(f"binary PLY element {name!r} with list properties comes "
-                                 "before the vertices; this reader cannot skip it", path)
-            skip += count if encoding == "ascii" else count * sum(
-                np.dtype(kind).itemsize for _, kind in props)
+                raise InputError(
+                    f"binary PLY element {name!r} with list properties comes "
+                    "before the vertices; this reader cannot skip it",
+                    path,
+                )
+            skip += (
+                count
+                if encoding == "ascii"
+                else count * sum(np.dtype(kind).itemsize for _, kind in props)
+            )
             continue
         if any(kind is None for _, kind in props):
             raise InputError("PLY vertex element has list properties", path, "element vertex")
@@ -166,9 +184,11 @@ def _parse_ply_header(path: Path) -> _PlyLayout:
             if axis not in names:
                 raise InputError("PLY vertices have no such property", path, f"vertex.{axis}")
         dtype = np.dtype([(p, order + kind) for p, kind in props])
-        later = elements[index + 1:]
-        after = sum(n if encoding == "ascii" else n * sum(np.dtype(k).itemsize for _, k in ps)
-                    for _, n, ps in later)
+        later = elements[index + 1 :]
+        after = sum(
+            n if encoding == "ascii" else n * sum(np.dtype(k).itemsize for _, k in ps)
+            for _, n, ps in later
+        )
         if encoding != "ascii" and any(k is None for _, _, ps in later for _, k in ps):
             after = None
         return _PlyLayout(encoding, match.end(), count, dtype, skip, tuple(comments), after)
@@ -181,25 +201,40 @@ def _vertex_offset(path: Path, layout: _PlyLayout) -> int:
     needed = layout.vertex_count * layout.vertex_dtype.itemsize
     available = path.stat().st_size - offset
     if available < needed:
-        raise InputError(f"file is truncated: the header declares {layout.vertex_count} "
-                         f"vertices ({needed} bytes) but only {max(available, 0)} bytes follow",
-                         path, "element vertex")
+        raise InputError(
+            f"file is truncated: the header declares {layout.vertex_count} "
+            f"vertices ({needed} bytes) but only {max(available, 0)} bytes follow",
+            path,
+            "element vertex",
+        )
     if layout.after is not None and available > needed + layout.after:
         extra = available - needed - layout.after
-        raise InputError(f"the header declares {layout.vertex_count} vertices but the file "
-                         f"holds {extra} bytes more (about {extra // layout.vertex_dtype.itemsize}"
-                         " vertices): is the header's count wrong?", path, "element vertex")
+        raise InputError(
+            f"the header declares {layout.vertex_count} vertices but the file "
+            f"holds {extra} bytes more (about {extra // layout.vertex_dtype.itemsize}"
+            " vertices): is the header's count wrong?",
+            path,
+            "element vertex",
+        )
     return offset
 
 
 def _ply_memmap(path: Path, layout: _PlyLayout) -> np.memmap:
-    return np.memmap(path, dtype=layout.vertex_dtype, mode="r",
-                     offset=_vertex_offset(path, layout), shape=(layout.vertex_count,))
+    return np.memmap(
+        path,
+        dtype=layout.vertex_dtype,
+        mode="r",
+        offset=_vertex_offset(path, layout),
+        shape=(layout.vertex_count,),
+    )
 
 
 def _color_names(names: tuple[str, ...]) -> tuple[str, str, str] | None:
-    for triple in (("red", "green", "blue"), ("r", "g", "b"),
-                   ("diffuse_red", "diffuse_green", "diffuse_blue")):
+    for triple in (
+        ("red", "green", "blue"),
+        ("r", "g", "b"),
+        ("diffuse_red", "diffuse_green", "diffuse_blue"),
+    ):
         if all(n in names for n in triple):
             return triple
     return None
@@ -262,32 +297,41 @@ def _iter_ply_records(path: Path, layout: _PlyLayout, chunk_points: int) -> Iter
     with open(path, "rb") as f:
         f.seek(layout.header_bytes)
         lines = (line.decode("ascii", errors="replace") for line in f)
-        lines = itertools.islice(lines, layout.skip_before, layout.skip_before
-                                 + layout.vertex_count)
+        lines = itertools.islice(
+            lines, layout.skip_before, layout.skip_before + layout.vertex_count
+        )
         done = 0
         while done < layout.vertex_count:
             block = list(itertools.islice(lines, chunk_points))
             if not block:
-                raise InputError(f"file is truncated: the header declares "
-                                 f"{layout.vertex_count} vertices, found {done}",
-                                 path, "element vertex")
+                raise InputError(
+                    f"file is truncated: the header declares "
+                    f"{layout.vertex_count} vertices, found {done}",
+                    path,
+                    "element vertex",
+                )
             yield _parse_ascii_rows(path, block, layout, done)
             done += len(block)
         extra = sum(1 for line in itertools.islice(f, layout.after, None) if line.strip())
         if extra:
-            raise InputError(f"the header declares {layout.vertex_count} vertices but "
-                             f"{extra} more lines follow them: is the header's count wrong?",
-                             path, "element vertex")
+            raise InputError(
+                f"the header declares {layout.vertex_count} vertices but "
+                f"{extra} more lines follow them: is the header's count wrong?",
+                path,
+                "element vertex",
+            )
 
 
-def _parse_ascii_rows(path: Path, block: list[str], layout: _PlyLayout,
-                      first_row: int) -> np.ndarray:
+def _parse_ascii_rows(
+    path: Path, block: list[str], layout: _PlyLayout, first_row: int
+) -> np.ndarray:
     width = len(layout.names)
     try:
         values = np.loadtxt(block, dtype=np.float64, ndmin=2, usecols=range(width))
     except ValueError as exc:
-        raise InputError(f"bad ASCII vertex rows {first_row}-{first_row + len(block) - 1}: "
-                         f"{exc}", path, "vertex") from exc
+        raise InputError(
+            f"bad ASCII vertex rows {first_row}-{first_row + len(block) - 1}: {exc}", path, "vertex"
+        ) from exc
     rows = np.empty(len(block), dtype=layout.vertex_dtype.newbyteorder("="))
     for i, name in enumerate(layout.names):
         rows[name] = values[:, i]
@@ -300,12 +344,12 @@ def _ply_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
     color_names = _color_names(layout.names)
     conf_name = _confidence_name(layout.names)
     for records in _iter_ply_records(path, layout, chunk_points):
-        xyz = recfunctions.structured_to_unstructured(records[["x", "y", "z"]],
-                                                      dtype=np.float64)
+        xyz = recfunctions.structured_to_unstructured(records[["x", "y", "z"]], dtype=np.float64)
         colors = None
         if color_names is not None:
             colors = _to_uint8_colors(
-                recfunctions.structured_to_unstructured(records[list(color_names)]))
+                recfunctions.structured_to_unstructured(records[list(color_names)])
+            )
         confidence = None if conf_name is None else records[conf_name].astype(np.float32)
         yield CloudChunk(xyz, colors, confidence)
 
@@ -340,23 +384,34 @@ def _las_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
         try:
             for points in reader.chunk_iterator(chunk_points):
                 done += len(points)
-                xyz = np.column_stack([
-                    np.asarray(points[dim], dtype=np.float64) * header.scales[i]
-                    + header.offsets[i] for i, dim in enumerate("XYZ")])
+                xyz = np.column_stack(
+                    [
+                        np.asarray(points[dim], dtype=np.float64) * header.scales[i]
+                        + header.offsets[i]
+                        for i, dim in enumerate("XYZ")
+                    ]
+                )
                 colors = None
                 if has_rgb:
-                    colors = _to_uint8_colors(np.column_stack(
-                        [np.asarray(points[c]) for c in ("red", "green", "blue")]))
-                confidence = (None if conf_name is None
-                              else np.asarray(points[conf_name], dtype=np.float32))
+                    colors = _to_uint8_colors(
+                        np.column_stack([np.asarray(points[c]) for c in ("red", "green", "blue")])
+                    )
+                confidence = (
+                    None if conf_name is None else np.asarray(points[conf_name], dtype=np.float32)
+                )
                 classification = np.asarray(points.classification, dtype=np.uint8)
                 yield CloudChunk(xyz, colors, confidence, classification)
         except (laspy.LaspyException, *_LAZ_ERRORS) as exc:
-            raise InputError(f"cannot read LAS/LAZ points (truncated or damaged file?): {exc}",
-                             path, "points") from exc
+            raise InputError(
+                f"cannot read LAS/LAZ points (truncated or damaged file?): {exc}", path, "points"
+            ) from exc
         if done < header.point_count:
-            raise InputError(f"file is truncated: the header declares {header.point_count:,} "
-                             f"points, the file holds {done:,}", path, "point count")
+            raise InputError(
+                f"file is truncated: the header declares {header.point_count:,} "
+                f"points, the file holds {done:,}",
+                path,
+                "point count",
+            )
 
 
 class _LasCrs(NamedTuple):
@@ -386,26 +441,31 @@ def _las_crs(path: Path, header: laspy.LasHeader) -> _LasCrs:
         try:
             from_wkt = pyproj.CRS.from_wkt(text)
         except pyproj.exceptions.CRSError as exc:
-            raise InputError(f"cannot read the CRS WKT in the LAS header: {exc}", path,
-                             "crs (WKT VLR)") from exc
-    from_keys, vertical_unit_m, notes = (_geokey_crs(path, key_vlr) if key_vlr is not None
-                                         else (None, None, []))
+            raise InputError(
+                f"cannot read the CRS WKT in the LAS header: {exc}", path, "crs (WKT VLR)"
+            ) from exc
+    from_keys, vertical_unit_m, notes = (
+        _geokey_crs(path, key_vlr) if key_vlr is not None else (None, None, [])
+    )
     if from_wkt is None or from_keys is None:
         return _LasCrs(from_wkt or from_keys, vertical_unit_m, tuple(notes))
     centre = (np.asarray(header.mins) + np.asarray(header.maxs)) / 2.0
     if not _same_place(from_wkt, from_keys, centre):
         use_wkt = bool(header.global_encoding.wkt)
         used, other = ("WKT", "GeoKeys") if use_wkt else ("GeoKeys", "WKT")
-        notes.append(f"the header's WKT VLR ({from_wkt.name}) and GeoKeys ({from_keys.name}) "
-                     f"disagree; the {used} is used (the global encoding's WKT bit is "
-                     f"{'set' if use_wkt else 'not set'}), the {other} ignored")
+        notes.append(
+            f"the header's WKT VLR ({from_wkt.name}) and GeoKeys ({from_keys.name}) "
+            f"disagree; the {used} is used (the global encoding's WKT bit is "
+            f"{'set' if use_wkt else 'not set'}), the {other} ignored"
+        )
         if not use_wkt:
             return _LasCrs(from_keys, vertical_unit_m, tuple(notes))
     return _LasCrs(from_wkt, None if from_wkt.is_compound else vertical_unit_m, tuple(notes))
 
 
-def _geokey_crs(path: Path, vlr: GeoKeyDirectoryVlr
-                ) -> tuple[pyproj.CRS | None, float | None, list[str]]:
+def _geokey_crs(
+    path: Path, vlr: GeoKeyDirectoryVlr
+) -> tuple[pyproj.CRS | None, float | None, list[str]]:
     """CRS, metres per z unit and notes from the GeoKeys that ForestFuel reads."""
     keys = {key.id: key.value_offset for key in vlr.geo_keys if key.tiff_tag_location == 0}
     notes = []
@@ -413,8 +473,10 @@ def _geokey_crs(path: Path, vlr: GeoKeyDirectoryVlr
     for key_id in (_PROJECTED_KEY, _GEOGRAPHIC_KEY):
         code = keys.get(key_id)
         if code == _USER_DEFINED:
-            notes.append("the GeoKeys hold a user-defined CRS, which ForestFuel does not read; "
-                         "give the CRS with --crs")
+            notes.append(
+                "the GeoKeys hold a user-defined CRS, which ForestFuel does not read; "
+                "give the CRS with --crs"
+            )
             break
         if code is not None and 1024 <= code <= 32766:
             horizontal = _epsg(path, code, f"crs (GeoKey {key_id})")
@@ -422,17 +484,23 @@ def _geokey_crs(path: Path, vlr: GeoKeyDirectoryVlr
     vertical_code = keys.get(_VERTICAL_KEY)
     if horizontal is not None and vertical_code is not None and 1024 <= vertical_code <= 32766:
         vertical = _epsg(path, vertical_code, f"crs (GeoKey {_VERTICAL_KEY})")
-        horizontal = pyproj.crs.CompoundCRS(f"{horizontal.name} + {vertical.name}",
-                                            [horizontal, vertical])
+        horizontal = pyproj.crs.CompoundCRS(
+            f"{horizontal.name} + {vertical.name}", [horizontal, vertical]
+        )
     unit_code = keys.get(_VERTICAL_UNITS_KEY)
     vertical_unit_m = None
     if unit_code is not None and unit_code != _USER_DEFINED:
-        units = {u.code: u for u in pyproj.database.get_units_map(
-            auth_name="EPSG", category="linear").values()}
+        units = {
+            u.code: u
+            for u in pyproj.database.get_units_map(auth_name="EPSG", category="linear").values()
+        }
         unit = units.get(str(unit_code))
         if unit is None:
-            raise InputError(f"VerticalUnitsGeoKey {unit_code} is not an EPSG linear unit",
-                             path, f"crs (GeoKey {_VERTICAL_UNITS_KEY})")
+            raise InputError(
+                f"VerticalUnitsGeoKey {unit_code} is not an EPSG linear unit",
+                path,
+                f"crs (GeoKey {_VERTICAL_UNITS_KEY})",
+            )
         vertical_unit_m = float(unit.conv_factor)
     return horizontal, vertical_unit_m, notes
 
@@ -451,7 +519,8 @@ def _same_place(a: pyproj.CRS, b: pyproj.CRS, centre: np.ndarray) -> bool:
     a_h, b_h = horizontal_crs(a), horizontal_crs(b)
     a_unit, b_unit = linear_unit_m(a_h), linear_unit_m(b_h)
     if (a_unit is None) != (b_unit is None) or (
-            a_unit is not None and not math.isclose(a_unit, b_unit, rel_tol=1e-9)):
+        a_unit is not None and not math.isclose(a_unit, b_unit, rel_tol=1e-9)
+    ):
         return False
     try:
         x, y = pyproj.Transformer.from_crs(a_h, b_h, always_xy=True).transform(*centre[:2])
@@ -468,11 +537,13 @@ def _same_place(a: pyproj.CRS, b: pyproj.CRS, centre: np.ndarray) -> bool:
 def _existing(path: str | Path) -> Path:
     path = Path(path)
     if not path.is_file():
-        raise InputError("point cloud not found" if not path.exists()
-                         else "point cloud path is not a file", path)
+        raise InputError(
+            "point cloud not found" if not path.exists() else "point cloud path is not a file", path
+        )
     if path.suffix.lower() not in CLOUD_SUFFIXES:
-        raise InputError(f"unsupported point-cloud format {path.suffix!r}; "
-                         "use PLY, LAS or LAZ", path)
+        raise InputError(
+            f"unsupported point-cloud format {path.suffix!r}; use PLY, LAS or LAZ", path
+        )
     return path
 
 
@@ -486,19 +557,32 @@ def read_cloud_info(path: str | Path) -> CloudInfo:
     path = _existing(path)
     if path.suffix.lower() == ".ply":
         layout = _parse_ply_header(path)
-        return CloudInfo(path, "ply", layout.vertex_count,
-                         _color_names(layout.names) is not None,
-                         _confidence_name(layout.names) is not None, False,
-                         _ply_crs(path, layout), layout.encoding)
+        return CloudInfo(
+            path,
+            "ply",
+            layout.vertex_count,
+            _color_names(layout.names) is not None,
+            _confidence_name(layout.names) is not None,
+            False,
+            _ply_crs(path, layout),
+            layout.encoding,
+        )
     with _open_las(path) as reader:
         header = reader.header
         dims = set(header.point_format.dimension_names)
         crs = _las_crs(path, header)
-        return CloudInfo(path, path.suffix.lower()[1:], header.point_count,
-                         {"red", "green", "blue"} <= dims,
-                         any(n in dims for n in CONFIDENCE_NAMES), True, crs.crs,
-                         vertical_unit_m=crs.vertical_unit_m, crs_notes=crs.notes,
-                         first_return_count=int(header.number_of_points_by_return[0]) or None)
+        return CloudInfo(
+            path,
+            path.suffix.lower()[1:],
+            header.point_count,
+            {"red", "green", "blue"} <= dims,
+            any(n in dims for n in CONFIDENCE_NAMES),
+            True,
+            crs.crs,
+            vertical_unit_m=crs.vertical_unit_m,
+            crs_notes=crs.notes,
+            first_return_count=int(header.number_of_points_by_return[0]) or None,
+        )
 
 
 def read_cloud_crs(path: str | Path) -> pyproj.CRS | None:
@@ -514,13 +598,15 @@ def _ply_crs(path: Path, layout: _PlyLayout) -> pyproj.CRS | None:
             try:
                 return pyproj.CRS.from_user_input(text)
             except pyproj.exceptions.CRSError as exc:
-                raise InputError(f"cannot read the CRS comment {text[:60]!r}: {exc}",
-                                 path, "comment crs") from exc
+                raise InputError(
+                    f"cannot read the CRS comment {text[:60]!r}: {exc}", path, "comment crs"
+                ) from exc
     return None
 
 
-def iter_xyz_chunks(path: str | Path,
-                    chunk_points: int = DEFAULT_CHUNK_POINTS) -> Iterator[CloudChunk]:
+def iter_xyz_chunks(
+    path: str | Path, chunk_points: int = DEFAULT_CHUNK_POINTS
+) -> Iterator[CloudChunk]:
     """Stream a PLY (binary or ASCII), LAS or LAZ cloud as chunks of at most `chunk_points`.
 
     Points with a NaN or infinite coordinate are dropped. Raises `InputError` naming the file
@@ -529,8 +615,11 @@ def iter_xyz_chunks(path: str | Path,
     the writers here do not).
     """
     path = _existing(path)
-    chunks = _ply_chunks(path, chunk_points) if path.suffix.lower() == ".ply" \
+    chunks = (
+        _ply_chunks(path, chunk_points)
+        if path.suffix.lower() == ".ply"
         else _las_chunks(path, chunk_points)
+    )
     total = finite = 0
     for chunk in chunks:
         total += len(chunk.xyz)
@@ -539,8 +628,9 @@ def iter_xyz_chunks(path: str | Path,
         if len(chunk.xyz):
             yield chunk
     if finite == 0:
-        raise InputError(f"the cloud has no finite points (all {total} have NaN or infinite "
-                         "coordinates)", path)
+        raise InputError(
+            f"the cloud has no finite points (all {total} have NaN or infinite coordinates)", path
+        )
 
 
 def finite_points(chunk: CloudChunk) -> CloudChunk:
@@ -551,8 +641,9 @@ def finite_points(chunk: CloudChunk) -> CloudChunk:
     return CloudChunk(*(None if a is None else a[keep] for a in chunk))
 
 
-def cloud_bounds(path: str | Path,
-                 chunk_points: int = DEFAULT_CHUNK_POINTS) -> tuple[np.ndarray, np.ndarray]:
+def cloud_bounds(
+    path: str | Path, chunk_points: int = DEFAULT_CHUNK_POINTS
+) -> tuple[np.ndarray, np.ndarray]:
     """(mins, maxs) of the finite points: from the header for LAS/LAZ, one streaming pass for
     PLY (whose header holds no bounds)."""
     path = _existing(path)
@@ -601,13 +692,14 @@ def read_cloud(path: str | Path, chunk_points: int = DEFAULT_CHUNK_POINTS) -> Cl
         if shift is None:
             big = np.abs(chunk.xyz).max() > FLOAT32_SAFE_M
             shift = np.round(chunk.xyz.mean(axis=0)) if big else np.zeros(3)
-        parts.append(CloudChunk((chunk.xyz - shift).astype(np.float32), chunk.colors,
-                                chunk.confidence))
+        parts.append(
+            CloudChunk((chunk.xyz - shift).astype(np.float32), chunk.colors, chunk.confidence)
+        )
     points = np.concatenate([p.xyz for p in parts])
-    colors = (np.concatenate([p.colors for p in parts]) if parts[0].colors is not None
-              else None)
-    confidence = (np.concatenate([p.confidence for p in parts])
-                  if parts[0].confidence is not None else None)
+    colors = np.concatenate([p.colors for p in parts]) if parts[0].colors is not None else None
+    confidence = (
+        np.concatenate([p.confidence for p in parts]) if parts[0].confidence is not None else None
+    )
     return CloudArrays(points, colors, confidence, shift)
 
 
@@ -642,7 +734,9 @@ class _StagedWriter:
             self._start()
             self._started = True
         elif (chunk.colors is not None, chunk.confidence is not None) != (
-                self._with_colors, self._with_conf):
+            self._with_colors,
+            self._with_conf,
+        ):
             raise ValueError("every chunk must carry the attributes of the first one")
         if len(chunk.xyz):
             self._write(chunk)
@@ -679,8 +773,14 @@ class LazWriter(_StagedWriter):
     and a point beyond it is an error. The header's creation date is laspy's default (today).
     """
 
-    def __init__(self, path: str | Path, crs: pyproj.CRS | None, *, offsets_m=None,
-                 scale_m: float = LAZ_SCALE_M):
+    def __init__(
+        self,
+        path: str | Path,
+        crs: pyproj.CRS | None,
+        *,
+        offsets_m=None,
+        scale_m: float = LAZ_SCALE_M,
+    ):
         super().__init__(path)
         self.crs = crs
         self.offsets_m = None if offsets_m is None else np.asarray(offsets_m, np.float64)
@@ -695,28 +795,38 @@ class LazWriter(_StagedWriter):
     def _start(self) -> None:
         header = laspy.LasHeader(version="1.4", point_format=7 if self._with_colors else 6)
         if self._with_conf:
-            header.add_extra_dim(laspy.ExtraBytesParams(
-                "confidence", np.float32, description="reconstruction confidence"))
+            header.add_extra_dim(
+                laspy.ExtraBytesParams(
+                    "confidence", np.float32, description="reconstruction confidence"
+                )
+            )
         header.scales = np.full(3, self.scale_m)
         header.offsets = self.offsets_m if self.offsets_m is not None else np.zeros(3)
         if self.crs is not None:
-            header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(
-                self.crs.to_wkt("WKT1_GDAL")))
+            header.vlrs.append(
+                laspy.vlrs.known.WktCoordinateSystemVlr(self.crs.to_wkt("WKT1_GDAL"))
+            )
         header.global_encoding.wkt = True
         header.generating_software = f"ForestFuel {__version__}"
         header.system_identifier = "ForestFuel"
         self._header = header
-        self._out = self._stack.enter_context(laspy.open(
-            self._tmp, mode="w", header=header, do_compress=self.path.suffix.lower() == ".laz"))
+        self._out = self._stack.enter_context(
+            laspy.open(
+                self._tmp, mode="w", header=header, do_compress=self.path.suffix.lower() == ".laz"
+            )
+        )
 
     def _write(self, chunk: CloudChunk) -> None:
         header = self._header
         ints = np.round((chunk.xyz - header.offsets) / header.scales)
         if np.abs(ints).max() > np.iinfo(np.int32).max:
             far = chunk.xyz[np.argmax(np.abs(ints).max(axis=1))]
-            raise InputError(f"point {far.tolist()} is too far from the LAS offset "
-                             f"{header.offsets.tolist()} for {header.scales[0]} m steps; the "
-                             "cloud holds far outliers", self.path)
+            raise InputError(
+                f"point {far.tolist()} is too far from the LAS offset "
+                f"{header.offsets.tolist()} for {header.scales[0]} m steps; the "
+                "cloud holds far outliers",
+                self.path,
+            )
         record = laspy.ScaleAwarePointRecord.zeros(len(chunk.xyz), header=header)
         record.X, record.Y, record.Z = (ints[:, i].astype(np.int32) for i in range(3))
         if self._with_colors:
@@ -739,8 +849,9 @@ class PlyWriter(_StagedWriter):
     half a metre. `crs` is recorded as a `comment crs ...` line (read back by read_cloud_crs).
     """
 
-    def __init__(self, path: str | Path, *, xyz_dtype: str = "float32",
-                 crs: pyproj.CRS | None = None):
+    def __init__(
+        self, path: str | Path, *, xyz_dtype: str = "float32", crs: pyproj.CRS | None = None
+    ):
         super().__init__(path)
         if xyz_dtype not in ("float32", "float64"):
             raise ValueError("xyz_dtype must be 'float32' or 'float64'")
@@ -763,9 +874,11 @@ class PlyWriter(_StagedWriter):
         # padding of the first comment keeping its length fixed.
         types = {"<f4": "float", "<f8": "double", "|u1": "uchar"}
         props = [f"property {types[self._dtype[n].str]} {n}" for n in self._dtype.names]
-        lines = ["ply", "format binary_little_endian 1.0",
-                 f"comment written by ForestFuel {__version__}" + " " * (20 - len(str(
-                     self.count)))]
+        lines = [
+            "ply",
+            "format binary_little_endian 1.0",
+            f"comment written by ForestFuel {__version__}" + " " * (20 - len(str(self.count))),
+        ]
         if self.crs is not None:
             epsg = self.crs.to_epsg()
             lines.append(f"comment crs {f'EPSG:{epsg}' if epsg else self.crs.to_wkt('WKT1_GDAL')}")
@@ -788,8 +901,9 @@ class PlyWriter(_StagedWriter):
         self._file.write(self._header())
 
 
-def write_laz(path: str | Path, chunks: Iterable[CloudChunk], crs: pyproj.CRS | None,
-              **options) -> int:
+def write_laz(
+    path: str | Path, chunks: Iterable[CloudChunk], crs: pyproj.CRS | None, **options
+) -> int:
     """Write all `chunks` with a `LazWriter` (options: offsets_m, scale_m); returns the
     number of points written."""
     with LazWriter(path, crs, **options) as writer:

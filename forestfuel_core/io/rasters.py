@@ -32,9 +32,17 @@ BLOCK_SIZE = 256
 """File stem -> (CanopyRasters attribute, band description, unit)."""
 
 
-def write_cog(path: str | Path, array: np.ndarray, grid: GridSpec, *, description: str,
-              unit: str, nodata: float | int = NODATA, resampling: str = "average",
-              tags: dict[str, str] | None = None) -> Path:
+def write_cog(
+    path: str | Path,
+    array: np.ndarray,
+    grid: GridSpec,
+    *,
+    description: str,
+    unit: str,
+    nodata: float | int = NODATA,
+    resampling: str = "average",
+    tags: dict[str, str] | None = None,
+) -> Path:
     """Write one band as a Cloud-Optimised GeoTIFF, atomically.
 
     Float arrays keep their NaN cells as `nodata`; integer arrays (labels) are written as
@@ -46,9 +54,16 @@ def write_cog(path: str | Path, array: np.ndarray, grid: GridSpec, *, descriptio
         raise ValueError(f"array shape {array.shape} is not the grid's {grid.shape}")
     if np.issubdtype(array.dtype, np.floating):
         array = np.where(np.isnan(array), nodata, array).astype(np.float32)
-    profile = {"driver": "GTiff", "width": grid.width, "height": grid.height, "count": 1,
-               "dtype": array.dtype.name, "crs": grid.crs.to_wkt(),
-               "transform": grid.transform, "nodata": nodata}
+    profile = {
+        "driver": "GTiff",
+        "width": grid.width,
+        "height": grid.height,
+        "count": 1,
+        "dtype": array.dtype.name,
+        "crs": grid.crs.to_wkt(),
+        "transform": grid.transform,
+        "nodata": nodata,
+    }
     with atomic_file(path) as tmp, MemoryFile() as memory, memory.open(**profile) as dataset:
         dataset.write(array, 1)
         dataset.set_band_description(1, description)
@@ -61,9 +76,18 @@ def write_cog(path: str | Path, array: np.ndarray, grid: GridSpec, *, descriptio
 def copy_as_cog(source, path: str | Path, resampling: str = "average") -> None:
     """Copy a raster (an open dataset or a path GDAL reads, such as a mosaic VRT) to `path` as
     a COG with the options above; GDAL streams it, so the raster need not fit in memory."""
-    rasterio.shutil.copy(source, path, driver="COG", COMPRESS="DEFLATE", PREDICTOR="YES",
-                         LEVEL="1", BLOCKSIZE=str(BLOCK_SIZE), OVERVIEWS="AUTO",
-                         RESAMPLING=resampling.upper(), NUM_THREADS="ALL_CPUS")
+    rasterio.shutil.copy(
+        source,
+        path,
+        driver="COG",
+        COMPRESS="DEFLATE",
+        PREDICTOR="YES",
+        LEVEL="1",
+        BLOCKSIZE=str(BLOCK_SIZE),
+        OVERVIEWS="AUTO",
+        RESAMPLING=resampling.upper(),
+        NUM_THREADS="ALL_CPUS",
+    )
 
 
 def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
@@ -77,33 +101,47 @@ def read_chm(path: str | Path) -> tuple[np.ndarray, GridSpec]:
         raise InputError(f"cannot read raster: {exc}", path) from exc
     with dataset:
         if dataset.count != 1:
-            raise InputError(f"a CHM has one band, this raster has {dataset.count}", path,
-                             "bands")
+            raise InputError(f"a CHM has one band, this raster has {dataset.count}", path, "bands")
         if dataset.crs is None:
-            raise InputError("the CHM has no CRS; assign its projected CRS (e.g. gdal_edit.py "
-                             "-a_srs EPSG:326xx)", path, "crs")
+            raise InputError(
+                "the CHM has no CRS; assign its projected CRS (e.g. gdal_edit.py "
+                "-a_srs EPSG:326xx)",
+                path,
+                "crs",
+            )
         crs = projected_crs(dataset.crs.to_wkt(), "crs", path)
         t = dataset.transform
         if t.b != 0 or t.d != 0:
             raise InputError("the raster is rotated; warp it north-up first", path, "transform")
         if t.e >= 0:
-            raise InputError("the raster is not north-up (positive row step); warp it first",
-                             path, "transform")
+            raise InputError(
+                "the raster is not north-up (positive row step); warp it first", path, "transform"
+            )
         if not np.isclose(t.a, -t.e, rtol=1e-6):
-            raise InputError(f"cells are not square ({t.a} x {-t.e} m); resample the CHM first",
-                             path, "transform")
+            raise InputError(
+                f"cells are not square ({t.a} x {-t.e} m); resample the CHM first",
+                path,
+                "transform",
+            )
         unit = (dataset.units[0] or "").strip().lower()
         if unit not in ("", "m", "metre", "meter", "metres", "meters"):
             raise InputError(f"heights are in {unit!r}; a CHM must hold metres", path, "units")
         check_cell_size(float(t.a), path, "cell size")
-        require_memory(grid_bytes(dataset.shape, CANOPY_BYTES_PER_CELL),
-                       f"a {dataset.width:,} x {dataset.height:,} grid at {t.a:g} m", path,
-                       "size", hint="crop the CHM to the stand or resample it to larger cells")
+        require_memory(
+            grid_bytes(dataset.shape, CANOPY_BYTES_PER_CELL),
+            f"a {dataset.width:,} x {dataset.height:,} grid at {t.a:g} m",
+            path,
+            "size",
+            hint="crop the CHM to the stand or resample it to larger cells",
+        )
         try:
             heights = dataset.read(1, masked=True).astype(np.float32).filled(np.nan)
         except RasterioIOError as exc:
-            raise InputError("cannot read the cells (truncated or damaged file?): "
-                             f"{exc.__cause__ or exc}", path, "band 1") from exc
+            raise InputError(
+                f"cannot read the cells (truncated or damaged file?): {exc.__cause__ or exc}",
+                path,
+                "band 1",
+            ) from exc
         grid = GridSpec(t.c, t.f, float(t.a), dataset.width, dataset.height, crs)
     heights[~np.isfinite(heights)] = np.nan
     if np.isnan(heights).all():

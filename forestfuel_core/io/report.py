@@ -30,8 +30,14 @@ OUTLINE_PIXELS = 1600
 crown outlines are traced on a raster about this many pixels across."""
 
 
-def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray,
-                 tops, summary: dict[str, Any]) -> Path:
+def write_report(
+    path: str | Path,
+    chm_m: np.ndarray,
+    grid: GridSpec,
+    labels: np.ndarray,
+    tops,
+    summary: dict[str, Any],
+) -> Path:
     """Draw the report, atomically: the CHM (metres, on `grid`) with the crown outlines of
     `labels` (crown ids on `grid`, 0 = none) and the `tops` (a GeoDataFrame of points), and
     the stand totals of `summary` (summary.json's content)."""
@@ -41,9 +47,12 @@ def write_report(path: str | Path, chm_m: np.ndarray, grid: GridSpec, labels: np
     table_ax = figure.add_axes((0.76, 0.08, 0.23, 0.82))
     _draw_map(chm_ax, chm_m, grid, labels, tops)
     _draw_totals(table_ax, summary)
-    figure.suptitle(f"ForestFuel: {summary['tree_count']:,} trees, "
-                    f"{summary['fuel_load_t']:,.1f} t of fuel", x=0.06, ha="left",
-                    fontsize=15)
+    figure.suptitle(
+        f"ForestFuel: {summary['tree_count']:,} trees, {summary['fuel_load_t']:,.1f} t of fuel",
+        x=0.06,
+        ha="left",
+        fontsize=15,
+    )
     with atomic_file(path) as tmp:
         figure.savefig(tmp, format="png", dpi=DPI)
     return Path(path)
@@ -56,12 +65,23 @@ def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -
     # resampling, outlining and compositing the whole grid took seconds and 0.3 GB
     step = max(1, -(-max(grid.width, grid.height) // OUTLINE_PIXELS))
     chm_m, labels = chm_m[::step, ::step], labels[::step, ::step]
-    extent = (x0, x0 + chm_m.shape[1] * step * grid.cell_size_m,
-              y1 - chm_m.shape[0] * step * grid.cell_size_m, y1)
+    extent = (
+        x0,
+        x0 + chm_m.shape[1] * step * grid.cell_size_m,
+        y1 - chm_m.shape[0] * step * grid.cell_size_m,
+        y1,
+    )
     finite = chm_m[np.isfinite(chm_m)]
     top = float(np.percentile(finite, 99.5)) if finite.size else 1.0
-    image = ax.imshow(chm_m, extent=extent, origin="upper", cmap="viridis", vmin=0.0,
-                      vmax=max(top, 1.0), interpolation="antialiased")
+    image = ax.imshow(
+        chm_m,
+        extent=extent,
+        origin="upper",
+        cmap="viridis",
+        vmin=0.0,
+        vmax=max(top, 1.0),
+        interpolation="antialiased",
+    )
     bar_ax = ax.inset_axes((1.02, 0.0, 0.03, 1.0))  # follows the map's drawn height
     ax.get_figure().colorbar(image, cax=bar_ax, label="canopy height (m)")
     # outlines drawn on a finer raster, so they stay thin on small grids
@@ -73,8 +93,15 @@ def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -
     ax.imshow(overlay, extent=extent, origin="upper", interpolation="nearest")
     if len(tops):
         size = float(np.clip(3000.0 / len(tops), 1.0, 16.0))
-        ax.scatter(tops.geometry.x, tops.geometry.y, s=size, c="#e8172c", marker="o",
-                   linewidths=0, label="treetop")
+        ax.scatter(
+            tops.geometry.x,
+            tops.geometry.y,
+            s=size,
+            c="#e8172c",
+            marker="o",
+            linewidths=0,
+            label="treetop",
+        )
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
@@ -87,8 +114,12 @@ def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -
     bar = AuxTransformBox(ax.transData)
     bar.add_artist(Rectangle((0, 0), length, (y1 - y0) / 150, facecolor="black"))
     scale_bar = AnchoredOffsetbox(
-        "lower left", child=VPacker(children=[bar, TextArea(_metres(length))], align="center",
-                                    pad=0, sep=4), pad=0.5, borderpad=0.8, frameon=True)
+        "lower left",
+        child=VPacker(children=[bar, TextArea(_metres(length))], align="center", pad=0, sep=4),
+        pad=0.5,
+        borderpad=0.8,
+        frameon=True,
+    )
     ax.add_artist(scale_bar)
     _north_arrow(ax, grid)
 
@@ -119,37 +150,75 @@ def _north_arrow(ax, grid: GridSpec) -> None:
             dx, dy = (north_x - cx) / norm, (north_y - cy) / norm
     halo = [patheffects.withStroke(linewidth=3, foreground="black")]
     tip = (0.94, 0.90)
-    ax.annotate("", xy=tip, xycoords="axes fraction", xytext=(-dx * 36, -dy * 36),
-                textcoords="offset points",
-                arrowprops={"arrowstyle": "-|>,head_width=0.4,head_length=0.8",
-                            "color": "white", "lw": 2.5, "path_effects": halo})
-    ax.annotate("N", xy=tip, xycoords="axes fraction", xytext=(dx * 10, dy * 10),
-                textcoords="offset points", ha="center", va="center", fontsize=13,
-                fontweight="bold", color="white", path_effects=halo)
+    ax.annotate(
+        "",
+        xy=tip,
+        xycoords="axes fraction",
+        xytext=(-dx * 36, -dy * 36),
+        textcoords="offset points",
+        arrowprops={
+            "arrowstyle": "-|>,head_width=0.4,head_length=0.8",
+            "color": "white",
+            "lw": 2.5,
+            "path_effects": halo,
+        },
+    )
+    ax.annotate(
+        "N",
+        xy=tip,
+        xycoords="axes fraction",
+        xytext=(dx * 10, dy * 10),
+        textcoords="offset points",
+        ha="center",
+        va="center",
+        fontsize=13,
+        fontweight="bold",
+        color="white",
+        path_effects=halo,
+    )
 
 
 def _draw_totals(ax, summary: dict[str, Any]) -> None:
     ax.axis("off")
-    rows = [["trees", f"{summary['tree_count']:,}"],
-            ["canopy area", f"{summary['forest_area_m2'] / 1e4:,.2f} ha"],
-            ["fuel load", f"{summary['fuel_load_t']:,.1f} t"]]
+    rows = [
+        ["trees", f"{summary['tree_count']:,}"],
+        ["canopy area", f"{summary['forest_area_m2'] / 1e4:,.2f} ha"],
+        ["fuel load", f"{summary['fuel_load_t']:,.1f} t"],
+    ]
     for species, totals in summary.get("species", {}).items():
-        rows += [[f"{species}: trees", f"{totals['tree_count']:,}"],
-                 [f"{species}: area", f"{totals['area_m2'] / 1e4:,.2f} ha"],
-                 [f"{species}: LAI", f"{totals['lai']:.2f}"],
-                 [f"{species}: fuel", f"{totals['fuel_t']:,.1f} t"]]
-    table = ax.table(cellText=rows, colLabels=["stand totals", ""], loc="upper left",
-                     cellLoc="left", colLoc="left", colWidths=[0.6, 0.4])
+        rows += [
+            [f"{species}: trees", f"{totals['tree_count']:,}"],
+            [f"{species}: area", f"{totals['area_m2'] / 1e4:,.2f} ha"],
+            [f"{species}: LAI", f"{totals['lai']:.2f}"],
+            [f"{species}: fuel", f"{totals['fuel_t']:,.1f} t"],
+        ]
+    table = ax.table(
+        cellText=rows,
+        colLabels=["stand totals", ""],
+        loc="upper left",
+        cellLoc="left",
+        colLoc="left",
+        colWidths=[0.6, 0.4],
+    )
     table.auto_set_font_size(False)
     table.set_fontsize(10)
     table.scale(1.0, 1.5)
     grid = summary.get("grid", {})
-    lines = [f"preset: {summary.get('preset', '')}",
-             f"CRS: {grid.get('crs', '')}, cells {grid.get('cell_size_m', '')} m",
-             f"latitude: {summary.get('latitude_deg', float('nan')):.3f} deg",
-             f"forestfuel {summary.get('versions', {}).get('forestfuel', '')}"]
+    lines = [
+        f"preset: {summary.get('preset', '')}",
+        f"CRS: {grid.get('crs', '')}, cells {grid.get('cell_size_m', '')} m",
+        f"latitude: {summary.get('latitude_deg', float('nan')):.3f} deg",
+        f"forestfuel {summary.get('versions', {}).get('forestfuel', '')}",
+    ]
     alignment = summary.get("alignment")
     if alignment:
         lines.append(f"Sim3 RMSE: {alignment.get('rmse_m', float('nan')):.3f} m")
-    ax.text(0.0, 0.02, "\n".join(lines), transform=ax.transAxes, fontsize=9, va="bottom",
-            family="monospace")
+    ax.text(
+        0.0,
+        0.02,
+        "\n".join(lines),
+        transform=ax.transAxes,
+        fontsize=9,
+        va="bottom",
+        family="monospace",
+    )

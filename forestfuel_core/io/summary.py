@@ -31,9 +31,16 @@ def write_summary(path: str | Path, summary: dict[str, Any]) -> Path:
 
 def versions() -> dict[str, str]:
     """Versions of ForestFuel and of the libraries whose results it depends on."""
-    return {"forestfuel": __version__, "python": platform.python_version(),
-            "numpy": np.__version__, "scipy": scipy.__version__,
-            "scikit-image": skimage.__version__, "rasterio": rasterio.__version__,
-            "gdal": rasterio.__gdal_version__, "pyproj": pyproj.__version__,
-            "proj": pyproj.proj_version_str, "shapely": shapely.__version__,
-            "geopandas": geopandas.__version__}
+    return {
+        "forestfuel": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "scikit-image": skimage.__version__,
+        "rasterio": rasterio.__version__,
+        "gdal": rasterio.__gdal_version__,
+        "pyproj": pyproj.__version__,
+        "proj": pyproj.proj_version_str,
+        "shapely": shapely.__version__,
+        "geopandas": geopandas.__version__,
+    }

@@ -38,8 +38,9 @@ RECORD_FILE = "reconstruction.json"
 class ReconstructionBackend(Protocol):
     """The `reconstruction.backend` step (but "auto", which picks one of the others)."""
 
-    def reconstruct(self, track: CameraTrack,
-                    on_progress: ProgressCallback | None = None) -> Reconstruction:
+    def reconstruct(
+        self, track: CameraTrack, on_progress: ProgressCallback | None = None
+    ) -> Reconstruction:
         """The cloud of a track whose frames are on disk."""
         ...
 
@@ -67,8 +68,10 @@ class PiLong:
     """Frames per Pi3 run."""
     chunk_overlap: int = 30
     """Frames shared by neighbouring chunks (they tie the chunks together)."""
-    mode: str = choice(("anchored", "Anchored to the GES cameras (no drift)"),
-                      ("chain", "Chunk chain with loop closure (paper)"))
+    mode: str = choice(
+        ("anchored", "Anchored to the GES cameras (no drift)"),
+        ("chain", "Chunk chain with loop closure (paper)"),
+    )
     """"anchored" (each chunk Sim3-aligned to the GES camera centres, no drift) or "chain"
     (paper: chunk-to-chunk alignment + loop closure; metric scale comes from `align`)."""
     image_width: int = 504
@@ -84,14 +87,16 @@ class PiLong:
     """Keep points with confidence >= coef x the chunk's mean confidence."""
     sample_ratio: float = 0.015
     """Fraction of the confident points kept (random, seeded); 1.0 keeps all."""
-    precision: str = choice(("bfloat16", "bfloat16 (faster, less memory)"),
-                           ("float32", "float32 (full precision)"))
+    precision: str = choice(
+        ("bfloat16", "bfloat16 (faster, less memory)"), ("float32", "float32 (full precision)")
+    )
     """Pi3 trunk precision: "bfloat16" (autocast) or "float32"; output heads are float32."""
     device: str = "auto"
     """"auto" (CUDA when available, else CPU), or a torch device such as "cuda:1"."""
 
-    def reconstruct(self, track: CameraTrack,
-                    on_progress: ProgressCallback | None = None) -> Reconstruction:
+    def reconstruct(
+        self, track: CameraTrack, on_progress: ProgressCallback | None = None
+    ) -> Reconstruction:
         from forestfuel_core.reconstruction.pilong import reconstruct_pilong
 
         return reconstruct_pilong(track, track.image_paths, self, on_progress)
@@ -161,14 +166,14 @@ class Mvs:
     largest horizontal distance from it (the orbit radius); negative: keep all."""
     voxel_m: float = 0.05
     """Fused points are averaged on a voxel grid of this size (0: no thinning)."""
-    device: str = choice(("auto", "Automatic: CUDA when available"), ("cpu", "CPU"),
-                        ("cuda", "CUDA GPU"))
+    device: str = choice(
+        ("auto", "Automatic: CUDA when available"), ("cpu", "CPU"), ("cuda", "CUDA GPU")
+    )
     """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
 
-
-
-    def reconstruct(self, track: CameraTrack,
-                    on_progress: ProgressCallback | None = None) -> Reconstruction:
+    def reconstruct(
+        self, track: CameraTrack, on_progress: ProgressCallback | None = None
+    ) -> Reconstruction:
         from forestfuel_core.reconstruction.mvs import reconstruct_mvs
 
         return reconstruct_mvs(track, self, on_progress)
@@ -181,8 +186,9 @@ def resolve_backend(config: ReconstructionConfig) -> str:
     return chosen.pick(config) if isinstance(chosen, Auto) else config.backend
 
 
-def reconstruct_track(track: CameraTrack, config: ReconstructionConfig,
-                      on_progress: ProgressCallback | None = None) -> Reconstruction:
+def reconstruct_track(
+    track: CameraTrack, config: ReconstructionConfig, on_progress: ProgressCallback | None = None
+) -> Reconstruction:
     """Run the configured backend on a track whose frames are on disk."""
     if track.image_paths is None:
         raise InputError("the track has no frames (footage/ beside the JSON)", track.source)
@@ -190,8 +196,9 @@ def reconstruct_track(track: CameraTrack, config: ReconstructionConfig,
     return backend.reconstruct(track, on_progress)
 
 
-def write_reconstruction(recon: Reconstruction, out_dir: str | Path, track: CameraTrack,
-                         config: ReconstructionConfig) -> Path:
+def write_reconstruction(
+    recon: Reconstruction, out_dir: str | Path, track: CameraTrack, config: ReconstructionConfig
+) -> Path:
     """The Pi-Long-style folder of `recon` plus reconstruction.json, atomically."""
     from forestfuel_core.reconstruction.pilong import write_pilong_folder
 
@@ -203,14 +210,16 @@ def write_reconstruction(recon: Reconstruction, out_dir: str | Path, track: Came
             "metric": recon.metric,
             "frame": "ENU of the track's local frame" if recon.metric else "arbitrary",
             "track": str(track.source),
-            "local_frame": {"latitude": track.frame.lat0_deg,
-                            "longitude": track.frame.lon0_deg, "height_m": track.frame.h0_m,
-                            "origin": track.frame.origin_source},
+            "local_frame": {
+                "latitude": track.frame.lat0_deg,
+                "longitude": track.frame.lon0_deg,
+                "height_m": track.frame.h0_m,
+                "origin": track.frame.origin_source,
+            },
             "frames": recon.frame_names,
             "points": int(len(recon.points)),
             "parameters": config.to_dict(),
             "info": recon.info,
         }
-        (stage / RECORD_FILE).write_text(json.dumps(record, indent=1) + "\n",
-                                         encoding="utf-8")
+        (stage / RECORD_FILE).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
     return Path(out_dir)

@@ -64,16 +64,18 @@ _MAX_BATCH_ELEMENTS = 1 << 20
 # --------------------------------------------------------------------------- frames
 
 
-def read_frames(track: CameraTrack, max_width_px: int = 0, indices: list[int] | None = None
-                ) -> tuple[np.ndarray, tuple[Intrinsics, ...]]:
+def read_frames(
+    track: CameraTrack, max_width_px: int = 0, indices: list[int] | None = None
+) -> tuple[np.ndarray, tuple[Intrinsics, ...]]:
     """Frames of a track (all, or those at `indices`) as one (F, H, W, 3) uint8 array,
     downscaled (Lanczos) to at most `max_width_px` wide (0: full size), and their intrinsics.
 
     Raises `InputError` naming every frame that cannot be decoded or whose size differs.
     """
     if track.image_paths is None:
-        raise InputError("the track has no frames on disk (expected footage/ beside the JSON)",
-                         track.source)
+        raise InputError(
+            "the track has no frames on disk (expected footage/ beside the JSON)", track.source
+        )
     indices = list(range(len(track))) if indices is None else indices
     expected = (track.intrinsics[0].width, track.intrinsics[0].height)
     width, height = expected
@@ -98,18 +100,23 @@ def read_frames(track: CameraTrack, max_width_px: int = 0, indices: list[int] | 
         frames[slot] = np.asarray(rgb)
     folder = Path(track.image_paths[0]).parent
     if unreadable:
-        raise InputError(f"{len(unreadable)} frame(s) cannot be decoded: "
-                         + _first(unreadable), folder)
+        raise InputError(
+            f"{len(unreadable)} frame(s) cannot be decoded: " + _first(unreadable), folder
+        )
     if wrong_size:
-        raise InputError(f"{len(wrong_size)} frame(s) are not {expected[0]}x{expected[1]} "
-                         "like the others: " + _first(wrong_size), folder)
+        raise InputError(
+            f"{len(wrong_size)} frame(s) are not {expected[0]}x{expected[1]} "
+            "like the others: " + _first(wrong_size),
+            folder,
+        )
     intrinsics = tuple(track.intrinsics[i].scaled(width, height) for i in indices)
     return frames, intrinsics
 
 
 def _first(items: list[str], limit: int = 8) -> str:
-    return ", ".join(items[:limit]) + (f" and {len(items) - limit} more"
-                                       if len(items) > limit else "")
+    return ", ".join(items[:limit]) + (
+        f" and {len(items) - limit} more" if len(items) > limit else ""
+    )
 
 
 # --------------------------------------------------------------------------- geometry
@@ -135,8 +142,11 @@ def scene_geometry(c2w: np.ndarray, config: Mvs) -> SceneGeometry:
     if hit is not None:
         look_at = hit[0]
         horizontal = np.hypot(*(centres[:, :2] - look_at[:2]).T)
-        roi = float(horizontal.max()) if config.roi_radius_m == 0 else (
-            config.roi_radius_m if config.roi_radius_m > 0 else math.inf)
+        roi = (
+            float(horizontal.max())
+            if config.roi_radius_m == 0
+            else (config.roi_radius_m if config.roi_radius_m > 0 else math.inf)
+        )
     else:
         look_at = np.array([*centres[:, :2].mean(axis=0), centres[:, 2].min() - half])
         roi = config.roi_radius_m if config.roi_radius_m > 0 else math.inf
@@ -144,8 +154,9 @@ def scene_geometry(c2w: np.ndarray, config: Mvs) -> SceneGeometry:
     return SceneGeometry(look_at, (z - half, z + half), roi)
 
 
-def select_neighbours(c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], ground_z_m: float,
-                      config: Mvs) -> list[list[int]]:
+def select_neighbours(
+    c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], ground_z_m: float, config: Mvs
+) -> list[list[int]]:
     """For each frame, up to `neighbours` other frames to match it with.
 
     Points of the reference's footprint on the plane z = ground_z_m are scored in every other
@@ -197,8 +208,7 @@ def select_neighbours(c2w: np.ndarray, intrinsics: tuple[Intrinsics, ...], groun
     return neighbours
 
 
-def consistency_frames(c2w: np.ndarray, neighbours: list[list[int]], count: int
-                       ) -> list[list[int]]:
+def consistency_frames(c2w: np.ndarray, neighbours: list[list[int]], count: int) -> list[list[int]]:
     """For each frame, the frames whose depth maps check its points: its stereo neighbours,
     then the frames with the nearest camera centres, `count` in all. Frames close by see the
     same gaps in the canopy, so ground seen through a gap can still be confirmed."""
@@ -207,7 +217,7 @@ def consistency_frames(c2w: np.ndarray, neighbours: list[list[int]], count: int
     for r, chosen in enumerate(neighbours):
         order = np.argsort(np.linalg.norm(centres - centres[r], axis=1), kind="stable")
         extra = [int(j) for j in order if j != r and j not in chosen]
-        out.append((list(chosen) + extra)[:max(count, len(chosen))])
+        out.append((list(chosen) + extra)[: max(count, len(chosen))])
     return out
 
 
@@ -236,9 +246,15 @@ def _in_view(points: np.ndarray, c2w: np.ndarray, k: Intrinsics) -> np.ndarray:
 class _Level:
     """All frames at one resolution: grey and colour images and cameras, on the device."""
 
-    def __init__(self, grey: torch.Tensor, rgb: torch.Tensor,
-                 intrinsics: tuple[Intrinsics, ...], c2w: np.ndarray, window: int,
-                 gamma: float):
+    def __init__(
+        self,
+        grey: torch.Tensor,
+        rgb: torch.Tensor,
+        intrinsics: tuple[Intrinsics, ...],
+        c2w: np.ndarray,
+        window: int,
+        gamma: float,
+    ):
         self.grey, self.rgb = grey, rgb  # (F, H, W), (F, H, W, 3), 0..1
         self.height, self.width = grey.shape[1:]
         device = grey.device
@@ -250,9 +266,14 @@ class _Level:
         self.window, self.gamma = window, gamma
 
     @classmethod
-    def from_images(cls, images: torch.Tensor, intrinsics: tuple[Intrinsics, ...],
-                    c2w: np.ndarray, config: Mvs, downscale: int = 1
-                    ) -> _Level:
+    def from_images(
+        cls,
+        images: torch.Tensor,
+        intrinsics: tuple[Intrinsics, ...],
+        c2w: np.ndarray,
+        config: Mvs,
+        downscale: int = 1,
+    ) -> _Level:
         """(F, H, W, 3) uint8 frames, averaged over `downscale` x `downscale` blocks."""
         rgb = images.float() / 255.0
         if downscale > 1:
@@ -264,9 +285,11 @@ class _Level:
     def rays(self, i: int) -> torch.Tensor:
         """(3, H, W) world directions of frame i's pixel centres (unnormalised, z = depth)."""
         device = self.grey.device
-        v, u = torch.meshgrid(torch.arange(self.height, device=device, dtype=torch.float64) + 0.5,
-                              torch.arange(self.width, device=device, dtype=torch.float64) + 0.5,
-                              indexing="ij")
+        v, u = torch.meshgrid(
+            torch.arange(self.height, device=device, dtype=torch.float64) + 0.5,
+            torch.arange(self.width, device=device, dtype=torch.float64) + 0.5,
+            indexing="ij",
+        )
         pix = torch.stack([u, v, torch.ones_like(u)])
         return (self.ray_matrix[i] @ pix.reshape(3, -1)).reshape(3, self.height, self.width)
 
@@ -285,9 +308,11 @@ class _Support:
         inside = F.pad(torch.ones_like(grey)[None, None], (r, r, r, r))[0, 0]
         weights = []
         for dy, dx in self.offsets:
-            near = padded[:, dy:dy + height, dx:dx + width]
+            near = padded[:, dy : dy + height, dx : dx + width]
             difference = (near - colour).abs().mean(dim=0)
-            weights.append(torch.exp(-difference / gamma) * inside[dy:dy + height, dx:dx + width])
+            weights.append(
+                torch.exp(-difference / gamma) * inside[dy : dy + height, dx : dx + width]
+            )
         self.weights = torch.stack(weights)
         self.weights /= self.weights.sum(dim=0, keepdim=True)
         padded_grey = F.pad(grey, (r, r, r, r))[None]
@@ -296,9 +321,12 @@ class _Support:
         self.ref_variance = variance.clamp_min(0.0) + _VARIANCE_FLOOR
         # the weights times the reference's grey at each window pixel: the cross term of the
         # NCC is then one weighted sum of the warped image (no product image per plane)
-        self.ref_weights = torch.stack([
-            w * padded_grey[0, dy:dy + height, dx:dx + width]
-            for (dy, dx), w in zip(self.offsets, self.weights, strict=True)])
+        self.ref_weights = torch.stack(
+            [
+                w * padded_grey[0, dy : dy + height, dx : dx + width]
+                for (dy, dx), w in zip(self.offsets, self.weights, strict=True)
+            ]
+        )
 
     def sum(self, padded: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
         """Weighted window sums of (D, H, W), given zero-padded by window // 2 each side
@@ -306,9 +334,9 @@ class _Support:
         weights = self.weights if weights is None else weights
         height, width = weights.shape[1:]
         (dy, dx), *others = self.offsets
-        out = padded[..., dy:dy + height, dx:dx + width] * weights[0]
+        out = padded[..., dy : dy + height, dx : dx + width] * weights[0]
         for (dy, dx), w in zip(others, weights[1:], strict=True):
-            out.addcmul_(padded[..., dy:dy + height, dx:dx + width], w)
+            out.addcmul_(padded[..., dy : dy + height, dx : dx + width], w)
         return out
 
 
@@ -324,8 +352,11 @@ class _Sweep:
         self.camera_z = float(level.C[ref, 2])
         # Pixel q of a reference pixel at depth d in neighbour j: q = b + d * a (homogeneous),
         # pre-scaled to grid_sample's -1..1 coordinates (pixel edges at -1 and +1).
-        to_grid = torch.tensor([[2.0 / level.width, 0.0, -1.0], [0.0, 2.0 / level.height, -1.0],
-                                [0.0, 0.0, 1.0]], dtype=torch.float64, device=rays.device)
+        to_grid = torch.tensor(
+            [[2.0 / level.width, 0.0, -1.0], [0.0, 2.0 / level.height, -1.0], [0.0, 0.0, 1.0]],
+            dtype=torch.float64,
+            device=rays.device,
+        )
         self.projections = []
         for j in neighbours:
             m = to_grid @ level.K[j] @ level.R[j].T
@@ -346,13 +377,16 @@ class _Sweep:
             for axis in (0, 1):
                 out = grid[..., axis]
                 torch.mul(depth, a[axis], out=out).add_(b[axis]).div_(w)
-            warped = F.grid_sample(level.grey[j][None, None],
-                                   grid.reshape(1, -1, level.width, 2), mode="bilinear",
-                                   padding_mode="zeros", align_corners=False)
+            warped = F.grid_sample(
+                level.grey[j][None, None],
+                grid.reshape(1, -1, level.width, 2),
+                mode="bilinear",
+                padding_mode="zeros",
+                align_corners=False,
+            )
             yield warped.reshape(heights.shape)
 
-    def _aggregate(self, per_neighbour: list[torch.Tensor], heights: torch.Tensor
-                   ) -> torch.Tensor:
+    def _aggregate(self, per_neighbour: list[torch.Tensor], heights: torch.Tensor) -> torch.Tensor:
         """Mean of the better half of the neighbours' scores; -1 where the ray cannot reach
         the height."""
         best = _mean_of_largest(per_neighbour, self.keep)
@@ -384,7 +418,7 @@ class _Sweep:
         ordered by height with a per-pixel constant step."""
         d = heights.shape[0]
         batch = max(1, _MAX_BATCH_ELEMENTS // heights[0].numel())
-        scores = torch.cat([self.scores(heights[i:i + batch]) for i in range(0, d, batch)])
+        scores = torch.cat([self.scores(heights[i : i + batch]) for i in range(0, d, batch)])
         score, index = scores.max(dim=0)
         height = heights.gather(0, index[None])[0]
         if d >= 3:
@@ -393,8 +427,11 @@ class _Sweep:
             centre = scores.gather(0, inner[None])[0]
             above = scores.gather(0, (inner + 1)[None])[0]
             curvature = below - 2.0 * centre + above
-            offset = torch.where(curvature < 0, 0.5 * (below - above) / curvature.clamp_max(-1e-9),
-                                 torch.zeros_like(curvature)).clamp(-0.5, 0.5)
+            offset = torch.where(
+                curvature < 0,
+                0.5 * (below - above) / curvature.clamp_max(-1e-9),
+                torch.zeros_like(curvature),
+            ).clamp(-0.5, 0.5)
             offset = torch.where(inner == index, offset, torch.zeros_like(offset))
             step = heights[1] - heights[0]
             height = height + offset * step
@@ -416,8 +453,9 @@ def _mean_of_largest(values: list[torch.Tensor], keep: int) -> torch.Tensor:
     return torch.topk(torch.stack(values), keep, dim=0).values.mean(dim=0)
 
 
-def _map_frames(function: Callable[[int], T], items: list[int], device: torch.device
-                ) -> Iterator[tuple[int, T]]:
+def _map_frames(
+    function: Callable[[int], T], items: list[int], device: torch.device
+) -> Iterator[tuple[int, T]]:
     """(item, function(item)) in order. On a CPU the items run in a pool of one thread per
     core, each op single-threaded: per-frame work is independent, and this scales better
     than torch's intra-op threads (which stall when another process takes a core)."""
@@ -440,9 +478,13 @@ def _map_frames(function: Callable[[int], T], items: list[int], device: torch.de
         torch.set_num_threads(threads)
 
 
-def sweep_frames(level: _Level, neighbours: list[list[int]], z_range: tuple[float, float],
-                 step_px: float, on_progress: ProgressCallback = no_progress
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
+def sweep_frames(
+    level: _Level,
+    neighbours: list[list[int]],
+    z_range: tuple[float, float],
+    step_px: float,
+    on_progress: ProgressCallback = no_progress,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Plane-sweep depth for every frame that has neighbours: heights (F, H, W, ENU metres)
     and their scores (F, H, W; -1 where a frame has no estimate).
 
@@ -458,8 +500,9 @@ def sweep_frames(level: _Level, neighbours: list[list[int]], z_range: tuple[floa
 
     def one_frame(r: int) -> tuple[torch.Tensor, torch.Tensor]:
         step = _plane_step_m(level, r, neighbours[r], (z_lo + z_hi) / 2.0, step_px)
-        planes = torch.linspace(z_lo, z_hi, max(3, math.ceil((z_hi - z_lo) / step) + 1),
-                                device=device)
+        planes = torch.linspace(
+            z_lo, z_hi, max(3, math.ceil((z_hi - z_lo) / step) + 1), device=device
+        )
         hypotheses = planes[:, None, None].expand(-1, level.height, level.width)
         return _Sweep(level, r, neighbours[r]).best(hypotheses.contiguous())
 
@@ -471,8 +514,7 @@ def sweep_frames(level: _Level, neighbours: list[list[int]], z_range: tuple[floa
     return heights, scores
 
 
-def _plane_step_m(level: _Level, r: int, neighbours: list[int], z: float, pixels: float
-                  ) -> float:
+def _plane_step_m(level: _Level, r: int, neighbours: list[int], z: float, pixels: float) -> float:
     """Height step that moves frame r's central pixel by `pixels` in the neighbour where
     heights show the most parallax."""
     ray = level.rays(r)[:, level.height // 2, level.width // 2]
@@ -485,8 +527,13 @@ def _plane_step_m(level: _Level, r: int, neighbours: list[int], z: float, pixels
     return pixels / max(parallax, 1e-6)
 
 
-def height_range(level: _Level, neighbours: list[list[int]], checkers: list[list[int]],
-                 geometry: SceneGeometry, config: Mvs) -> tuple[float, float]:
+def height_range(
+    level: _Level,
+    neighbours: list[list[int]],
+    checkers: list[list[int]],
+    geometry: SceneGeometry,
+    config: Mvs,
+) -> tuple[float, float]:
     """The heights the scene occupies: a low-resolution sweep of every frame over the whole
     search range; the estimates inside the region of interest that score at least
     `range_min_ncc` and agree with two other frames give the range (0.5 and 99.5
@@ -497,17 +544,29 @@ def height_range(level: _Level, neighbours: list[list[int]], checkers: list[list
     maps = torch.stack([_points(level, i, heights[i]) for i in range(len(heights))])
     found = []
     for r in range(len(heights)):
-        _, agree, _ = _agreement(level, maps, valid, r, checkers[r][:2],
-                                 config.reprojection_px, 2.0 * config.depth_tolerance)
+        _, agree, _ = _agreement(
+            level,
+            maps,
+            valid,
+            r,
+            checkers[r][:2],
+            config.reprojection_px,
+            2.0 * config.depth_tolerance,
+        )
         keep = valid[r] & (agree >= 2) & _inside_roi(maps[r], geometry)
         found.append(heights[r][keep])
     found = torch.cat(found)
     if found.numel() < 100:
-        raise InputError("the frames do not match each other anywhere in the search range "
-                         f"{z_lo:.0f}..{z_hi:.0f} m (no texture, or poses that do not fit the "
-                         "images?)", field="reconstruction.mvs.search_range_m")
-    q = torch.quantile(found[:: max(1, found.numel() // 100_000)].float(),
-                       torch.tensor([0.005, 0.995], device=found.device))
+        raise InputError(
+            "the frames do not match each other anywhere in the search range "
+            f"{z_lo:.0f}..{z_hi:.0f} m (no texture, or poses that do not fit the "
+            "images?)",
+            field="reconstruction.mvs.search_range_m",
+        )
+    q = torch.quantile(
+        found[:: max(1, found.numel() // 100_000)].float(),
+        torch.tensor([0.005, 0.995], device=found.device),
+    )
     margin = config.range_margin_m
     return max(z_lo, float(q[0]) - margin), min(z_hi, float(q[1]) + margin)
 
@@ -534,18 +593,24 @@ def _project(level: _Level, j: int, points: torch.Tensor) -> tuple[torch.Tensor,
     return k[0][0] * cam[..., 0] / z + k[0][2], k[1][1] * cam[..., 1] / z + k[1][2], z
 
 
-def _pixel_of(level: _Level, u: torch.Tensor, v: torch.Tensor
-              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _pixel_of(
+    level: _Level, u: torch.Tensor, v: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Row, column (clamped, long) of the pixels holding image points, and whether inside."""
     col, row = torch.floor(u), torch.floor(v)
     inside = (col >= 0) & (col < level.width) & (row >= 0) & (row < level.height)
-    return (row.clamp(0, level.height - 1).long(), col.clamp(0, level.width - 1).long(),
-            inside)
+    return (row.clamp(0, level.height - 1).long(), col.clamp(0, level.width - 1).long(), inside)
 
 
-def _agreement(level: _Level, maps: torch.Tensor, valid: torch.Tensor, r: int,
-               checkers: list[int], reprojection_px: float, depth_tolerance: float
-               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _agreement(
+    level: _Level,
+    maps: torch.Tensor,
+    valid: torch.Tensor,
+    r: int,
+    checkers: list[int],
+    reprojection_px: float,
+    depth_tolerance: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Geometric consistency of frame r's points (maps[r], (H, W, 3)) with other frames.
 
     A checker agrees with a pixel when the pixel's point lands on a valid point of the
@@ -555,9 +620,11 @@ def _agreement(level: _Level, maps: torch.Tensor, valid: torch.Tensor, r: int,
     """
     points = maps[r]
     device = points.device
-    pixel_v, pixel_u = torch.meshgrid(torch.arange(level.height, device=device) + 0.5,
-                                      torch.arange(level.width, device=device) + 0.5,
-                                      indexing="ij")
+    pixel_v, pixel_u = torch.meshgrid(
+        torch.arange(level.height, device=device) + 0.5,
+        torch.arange(level.width, device=device) + 0.5,
+        indexing="ij",
+    )
     total = points.clone()
     agree = torch.zeros(points.shape[:2], device=device)
     _, _, depth = _project(level, r, points)
@@ -566,9 +633,12 @@ def _agreement(level: _Level, maps: torch.Tensor, valid: torch.Tensor, r: int,
         row, col, inside = _pixel_of(level, u, v)
         theirs = maps[j][row, col]
         u_back, v_back, depth_back = _project(level, r, theirs)
-        ok = (inside & valid[j][row, col]
-              & (torch.hypot(u_back - pixel_u, v_back - pixel_v) < reprojection_px)
-              & ((depth_back - depth).abs() < depth_tolerance * depth))
+        ok = (
+            inside
+            & valid[j][row, col]
+            & (torch.hypot(u_back - pixel_u, v_back - pixel_v) < reprojection_px)
+            & ((depth_back - depth).abs() < depth_tolerance * depth)
+        )
         total += torch.where(ok[..., None], theirs, torch.zeros_like(theirs))
         agree += ok
     return total, agree, depth
@@ -585,9 +655,16 @@ class FusedCloud:
     per_frame_points: list[int]
 
 
-def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch.Tensor,
-         checkers: list[list[int]], geometry: SceneGeometry, config: Mvs,
-         on_progress: ProgressCallback) -> FusedCloud:
+def fuse(
+    level: _Level,
+    images: np.ndarray,
+    heights: torch.Tensor,
+    scores: torch.Tensor,
+    checkers: list[list[int]],
+    geometry: SceneGeometry,
+    config: Mvs,
+    on_progress: ProgressCallback,
+) -> FusedCloud:
     """Consistency check against each frame's `checkers`, fusion and free-space check of all
     depth maps (module doc, steps 3 to 5)."""
     n = heights.shape[0]
@@ -596,8 +673,9 @@ def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch
     maps = torch.stack([_points(level, i, heights[i]) for i in range(n)])
 
     def consistent(r: int) -> tuple[torch.Tensor, ...]:
-        total, agree, depth = _agreement(level, maps, valid, r, checkers[r],
-                                         config.reprojection_px, config.depth_tolerance)
+        total, agree, depth = _agreement(
+            level, maps, valid, r, checkers[r], config.reprojection_px, config.depth_tolerance
+        )
         keep = valid[r] & (agree >= config.consistent_views)
         return total / (agree + 1.0)[..., None], keep, agree, depth
 
@@ -623,10 +701,15 @@ def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch
             u, v, depth = _project(level, j, points)
             row, col, inside = _pixel_of(level, u, v)
             behind = nearest[j][row, col]
-            seen_through += inside & (depth > 0) & torch.isfinite(behind) & (
-                behind > depth * (1.0 + config.visibility_tolerance))
-        return (kept[r] & (seen_through < config.visibility_violations)
-                & _inside_roi(points, geometry))
+            seen_through += (
+                inside
+                & (depth > 0)
+                & torch.isfinite(behind)
+                & (behind > depth * (1.0 + config.visibility_tolerance))
+            )
+        return (
+            kept[r] & (seen_through < config.visibility_violations) & _inside_roi(points, geometry)
+        )
 
     xyz, rgb, conf, per_frame = [], [], [], []
     for r, keep in _map_frames(free_space, list(range(n)), device):
@@ -640,10 +723,10 @@ def fuse(level: _Level, images: np.ndarray, heights: torch.Tensor, scores: torch
     points = np.concatenate(xyz).astype(np.float64)
     colors, confidence = np.concatenate(rgb), np.concatenate(conf).astype(np.float64)
     if config.voxel_m > 0 and len(points):
-        points, colors, confidence = voxel_average(points, colors, confidence,
-                                                   config.voxel_m)
-    return FusedCloud(points.astype(np.float32), colors.astype(np.uint8),
-                      confidence.astype(np.float32), per_frame)
+        points, colors, confidence = voxel_average(points, colors, confidence, config.voxel_m)
+    return FusedCloud(
+        points.astype(np.float32), colors.astype(np.uint8), confidence.astype(np.float32), per_frame
+    )
 
 
 def _spread(n: int, count: int) -> list[int]:
@@ -653,8 +736,9 @@ def _spread(n: int, count: int) -> list[int]:
     return sorted({int(i) for i in np.linspace(0, n, count, endpoint=False)})
 
 
-def voxel_average(xyz: np.ndarray, rgb: np.ndarray, confidence: np.ndarray, voxel_m: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def voxel_average(
+    xyz: np.ndarray, rgb: np.ndarray, confidence: np.ndarray, voxel_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Average points, colours and confidences per cubic voxel (in voxel order)."""
     keys = np.floor(xyz / voxel_m).astype(np.int64)
     keys -= keys.min(axis=0)
@@ -663,10 +747,15 @@ def voxel_average(xyz: np.ndarray, rgb: np.ndarray, confidence: np.ndarray, voxe
     _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
 
     def mean(values: np.ndarray) -> np.ndarray:
-        return np.column_stack([np.bincount(inverse, weights=values[:, i]) / counts
-                                for i in range(values.shape[1])])
-    return (mean(xyz), np.round(mean(rgb.astype(np.float64))).astype(np.uint8),
-            mean(confidence[:, None])[:, 0])
+        return np.column_stack(
+            [np.bincount(inverse, weights=values[:, i]) / counts for i in range(values.shape[1])]
+        )
+
+    return (
+        mean(xyz),
+        np.round(mean(rgb.astype(np.float64))).astype(np.uint8),
+        mean(confidence[:, None])[:, 0],
+    )
 
 
 # --------------------------------------------------------------------------- the backend
@@ -678,14 +767,18 @@ def choose_device(config: Mvs) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise InputError("CUDA was asked for but torch sees no GPU",
-                         field="reconstruction.mvs.device")
+        raise InputError(
+            "CUDA was asked for but torch sees no GPU", field="reconstruction.mvs.device"
+        )
     return torch.device(name)
 
 
-def reconstruct_mvs(track: CameraTrack, config: Mvs | None = None,
-                    on_progress: ProgressCallback | None = None,
-                    images: np.ndarray | None = None) -> Reconstruction:
+def reconstruct_mvs(
+    track: CameraTrack,
+    config: Mvs | None = None,
+    on_progress: ProgressCallback | None = None,
+    images: np.ndarray | None = None,
+) -> Reconstruction:
     """Dense metric ENU cloud of a GES track by known-pose multi-view stereo.
 
     `images` (F, H, W, 3) uint8 may be given instead of reading the track's frames; their
@@ -702,8 +795,9 @@ def reconstruct_mvs(track: CameraTrack, config: Mvs | None = None,
         images, intrinsics = read_frames(track, config.max_width_px, used)
     else:
         images = images[used]
-        intrinsics = tuple(track.intrinsics[i].scaled(images.shape[2], images.shape[1])
-                           for i in used)
+        intrinsics = tuple(
+            track.intrinsics[i].scaled(images.shape[2], images.shape[1]) for i in used
+        )
     device = choose_device(config)
     c2w = np.asarray(track.c2w_enu, dtype=np.float64)
     geometry = scene_geometry(c2w, config)
@@ -717,43 +811,65 @@ def reconstruct_mvs(track: CameraTrack, config: Mvs | None = None,
     with torch.inference_mode():
         report(0.02, "height range")
         z_range = height_range(coarse, neighbours, checkers, geometry, config)
-        heights, scores = sweep_frames(level, neighbours, z_range, config.sweep_step_px,
-                                       lambda f, m: report(0.05 + 0.8 * f, m))
-        cloud = fuse(level, images, heights, scores, checkers, geometry, config,
-                     lambda f, m: report(0.85 + 0.15 * f, m))
+        heights, scores = sweep_frames(
+            level, neighbours, z_range, config.sweep_step_px, lambda f, m: report(0.05 + 0.8 * f, m)
+        )
+        cloud = fuse(
+            level,
+            images,
+            heights,
+            scores,
+            checkers,
+            geometry,
+            config,
+            lambda f, m: report(0.85 + 0.15 * f, m),
+        )
     if len(cloud.points) == 0:
-        raise InputError("multi-view stereo found no consistent points (frames without "
-                         "texture, or poses that do not fit the images?)", track.source)
+        raise InputError(
+            "multi-view stereo found no consistent points (frames without "
+            "texture, or poses that do not fit the images?)",
+            track.source,
+        )
     report(1.0, f"{len(cloud.points):,} points")
     return Reconstruction(
-        points=cloud.points, c2w=c2w, frame_names=track.frame_names(), backend="mvs",
-        colors=cloud.colors, confidence=cloud.confidence, metric=True,
-        info={"device": str(device), "image_size": [int(images.shape[2]), int(images.shape[1])],
-              "look_at_enu": [round(float(v), 3) for v in geometry.look_at],
-              "height_range_m": [round(v, 3) for v in z_range],
-              "roi_radius_m": geometry.roi_radius_m if math.isfinite(geometry.roi_radius_m)
-              else None,
-              "frames_used": used, "neighbours": [[used[j] for j in js] for js in neighbours],
-              "points_per_frame": cloud.per_frame_points,
-              "frame_naming": "image"})
+        points=cloud.points,
+        c2w=c2w,
+        frame_names=track.frame_names(),
+        backend="mvs",
+        colors=cloud.colors,
+        confidence=cloud.confidence,
+        metric=True,
+        info={
+            "device": str(device),
+            "image_size": [int(images.shape[2]), int(images.shape[1])],
+            "look_at_enu": [round(float(v), 3) for v in geometry.look_at],
+            "height_range_m": [round(v, 3) for v in z_range],
+            "roi_radius_m": geometry.roi_radius_m if math.isfinite(geometry.roi_radius_m) else None,
+            "frames_used": used,
+            "neighbours": [[used[j] for j in js] for js in neighbours],
+            "points_per_frame": cloud.per_frame_points,
+            "frame_naming": "image",
+        },
+    )
 
 
 def _check_config(config: Mvs) -> None:
     rules = [
-        ("window_px", config.window_px >= 3 and config.window_px % 2 == 1,
-         "an odd number >= 3"),
+        ("window_px", config.window_px >= 3 and config.window_px % 2 == 1, "an odd number >= 3"),
         ("range_downscale", config.range_downscale >= 1, ">= 1"),
         ("range_planes", config.range_planes >= 3, ">= 3"),
         ("sweep_step_px", config.sweep_step_px > 0, "> 0"),
         ("neighbours", config.neighbours >= 1, ">= 1"),
         ("max_frames", config.max_frames >= 0, ">= 0"),
         ("search_range_m", config.search_range_m > 0, "> 0"),
-        ("consistent_views",
-         0 <= config.consistent_views <= max(config.neighbours,
-                                                 config.consistency_frames),
-         "between 0 and the number of frames checking each point"),
+        (
+            "consistent_views",
+            0 <= config.consistent_views <= max(config.neighbours, config.consistency_frames),
+            "between 0 and the number of frames checking each point",
+        ),
     ]
     for name, ok, rule in rules:
         if not ok:
-            raise InputError(f"must be {rule}, got {getattr(config, name)!r}",
-                             field=f"reconstruction.mvs.{name}")
+            raise InputError(
+                f"must be {rule}, got {getattr(config, name)!r}", field=f"reconstruction.mvs.{name}"
+            )

@@ -62,8 +62,12 @@ class PredictionStore:
         self.folder = folder
 
     def save(self, name: str, pred: FramePredictions, frames: np.ndarray) -> None:
-        for field, array in (("points", pred.points), ("confidence", pred.confidence),
-                             ("c2w", pred.c2w), ("rgb", frames)):
+        for field, array in (
+            ("points", pred.points),
+            ("confidence", pred.confidence),
+            ("c2w", pred.c2w),
+            ("rgb", frames),
+        ):
             np.save(self.folder / f"{name}.{field}.npy", array, allow_pickle=False)
 
     def load(self, name: str, field: str) -> np.ndarray:
@@ -84,15 +88,17 @@ class LoopRun:
         return f"loop_{self.chunk_a}_{self.chunk_b}"
 
 
-def plan_loop_runs(track: CameraTrack, chunks: list[tuple[int, int]], half_window: int
-                   ) -> list[LoopRun]:
+def plan_loop_runs(
+    track: CameraTrack, chunks: list[tuple[int, int]], half_window: int
+) -> list[LoopRun]:
     """One loop chunk per pair of chunks that a loop pair connects (the best pair wins)."""
     runs: dict[tuple[int, int], LoopRun] = {}
     for i, j in find_loop_pairs(track, chunks):
         a, b = home_chunk(i, chunks), home_chunk(j, chunks)
         if abs(a - b) >= 2 and (a, b) not in runs:
-            runs[(a, b)] = LoopRun(a, loop_window(chunks[a], i, half_window),
-                                   b, loop_window(chunks[b], j, half_window))
+            runs[(a, b)] = LoopRun(
+                a, loop_window(chunks[a], i, half_window), b, loop_window(chunks[b], j, half_window)
+            )
     return list(runs.values())
 
 
@@ -107,8 +113,9 @@ def anchor_to_track(pred_c2w: np.ndarray, gt_c2w: np.ndarray) -> Sim3:
     pred_spread = np.sqrt(((pred_c - pred_c.mean(axis=0)) ** 2).sum(axis=1).mean())
     gt_spread = np.sqrt(((gt_c - gt_c.mean(axis=0)) ** 2).sum(axis=1).mean())
     if pred_spread <= 0 or gt_spread <= 1e-6:
-        raise DegenerateInputError("the cameras of a chunk do not move: its scale cannot be "
-                                   "anchored to the GES track")
+        raise DegenerateInputError(
+            "the cameras of a chunk do not move: its scale cannot be anchored to the GES track"
+        )
     u, _, vt = np.linalg.svd(np.einsum("nij,nkj->ik", gt_c2w[:, :3, :3], pred_c2w[:, :3, :3]))
     rotation = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
     scale = gt_spread / pred_spread
@@ -118,23 +125,30 @@ def anchor_to_track(pred_c2w: np.ndarray, gt_c2w: np.ndarray) -> Sim3:
 def _check_config(config: PiLong, track: CameraTrack | None) -> None:
     check_choice(config, "mode", table="reconstruction.pilong")
     if config.mode == "anchored" and track is None:
-        raise InputError("anchored mode needs the GES camera track; use chain mode without "
-                         "one", field="reconstruction.pilong.mode")
+        raise InputError(
+            "anchored mode needs the GES camera track; use chain mode without one",
+            field="reconstruction.pilong.mode",
+        )
     check_choice(config, "precision", table="reconstruction.pilong")
     if not 0.0 < config.sample_ratio <= 1.0:
         raise InputError("must be in (0, 1]", field="reconstruction.pilong.sample_ratio")
     if config.chunk_size < 2 or not 0 < config.chunk_overlap < config.chunk_size:
-        raise InputError(f"need chunk_size >= 2 and 0 < chunk_overlap < chunk_size, got "
-                         f"{config.chunk_size} and {config.chunk_overlap}",
-                         field="reconstruction.pilong.chunk_overlap")
+        raise InputError(
+            f"need chunk_size >= 2 and 0 < chunk_overlap < chunk_size, got "
+            f"{config.chunk_size} and {config.chunk_overlap}",
+            field="reconstruction.pilong.chunk_overlap",
+        )
     if config.loop_chunk_size < 2:
         raise InputError("must be at least 2", field="reconstruction.pilong.loop_chunk_size")
 
 
-def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
-                       config: PiLong | None = None,
-                       on_progress: ProgressCallback | None = None,
-                       model: Pi3 | None = None) -> Reconstruction:
+def reconstruct_pilong(
+    track: CameraTrack | None,
+    images: Sequence[str | Path],
+    config: PiLong | None = None,
+    on_progress: ProgressCallback | None = None,
+    model: Pi3 | None = None,
+) -> Reconstruction:
     """Reconstruct a flight's frames (in flight order) with Pi3 in chunks.
 
     track: the GES camera track of the same frames (needed by "anchored" mode and by loop
@@ -146,14 +160,13 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
     images = [Path(p) for p in images]
     _check_config(config, track)
     if track is not None and len(track) != len(images):
-        raise InputError(f"{len(images)} frames but the camera track has {len(track)}",
-                         track.source)
+        raise InputError(
+            f"{len(images)} frames but the camera track has {len(track)}", track.source
+        )
     size = target_size(*frame_size(images), image_width=config.image_width)
     chunks = chunk_ranges(len(images), config.chunk_size, config.chunk_overlap)
-    use_loops = (config.mode == "chain" and config.loop_closure
-                 and track is not None)
-    loop_runs = plan_loop_runs(track, chunks, config.loop_chunk_size // 2) \
-        if use_loops else []
+    use_loops = config.mode == "chain" and config.loop_closure and track is not None
+    loop_runs = plan_loop_runs(track, chunks, config.loop_chunk_size // 2) if use_loops else []
 
     device = select_device(config.device)
     weights = "given model"
@@ -168,35 +181,47 @@ def reconstruct_pilong(track: CameraTrack | None, images: Sequence[str | Path],
     n_runs = len(runs)
     if device.type == "cpu":
         frames_processed = sum(len(frames) for _, ranges in runs for frames in ranges)
-        warnings.warn(cpu_time_warning(config.chunk_size, frames_processed, n_runs,
-                                       size[0] * size[1], config.precision),
-                      RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            cpu_time_warning(
+                config.chunk_size, frames_processed, n_runs, size[0] * size[1], config.precision
+            ),
+            RuntimeWarning,
+            stacklevel=2,
+        )
 
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="forestfuel-pilong-") as tmp:
         store = PredictionStore(Path(tmp))
         for done, (name, ranges) in enumerate(runs):
-            on_progress(0.9 * done / n_runs, f"Pi3 on {name.replace('_', ' ')} "
-                                             f"({done + 1}/{n_runs})")
+            on_progress(
+                0.9 * done / n_runs, f"Pi3 on {name.replace('_', ' ')} ({done + 1}/{n_runs})"
+            )
             paths = [images[f] for frames in ranges for f in frames]
             frames = load_frames(paths, size)
             store.save(name, predict(model, frames, device, config.precision), frames)
         inference_s = time.monotonic() - started
 
         on_progress(0.9, "aligning chunks")
-        info: dict = {"mode": config.mode, "chunks": chunks, "image_size": list(size),
-                      "device": str(device), "precision": config.precision,
-                      "weights": weights, "inference_s": round(inference_s, 1)}
+        info: dict = {
+            "mode": config.mode,
+            "chunks": chunks,
+            "image_size": list(size),
+            "device": str(device),
+            "precision": config.precision,
+            "weights": weights,
+            "inference_s": round(inference_s, 1),
+        }
         if config.mode == "anchored":
-            transforms = [anchor_to_track(store.load(f"chunk_{k}", "c2w"),
-                                          track.c2w_enu[start:end])
-                          for k, (start, end) in enumerate(chunks)]
+            transforms = [
+                anchor_to_track(store.load(f"chunk_{k}", "c2w"), track.c2w_enu[start:end])
+                for k, (start, end) in enumerate(chunks)
+            ]
             info["anchor_rmse_m"] = [
                 _centre_rmse(t, store.load(f"chunk_{k}", "c2w"), track.c2w_enu[s:e])
-                for k, (t, (s, e)) in enumerate(zip(transforms, chunks, strict=True))]
+                for k, (t, (s, e)) in enumerate(zip(transforms, chunks, strict=True))
+            ]
         else:
-            transforms = _chain_transforms(store, chunks, loop_runs,
-                                           config.outlier_refit, info)
+            transforms = _chain_transforms(store, chunks, loop_runs, config.outlier_refit, info)
         on_progress(0.95, "merging chunks")
         names = track.frame_names() if track is not None else [p.name for p in images]
         recon = _merge(store, chunks, transforms, config, names, info)
@@ -209,16 +234,23 @@ def _centre_rmse(sim: Sim3, pred_c2w: np.ndarray, gt_c2w: np.ndarray) -> float:
     return float(np.sqrt((residual**2).sum(axis=1).mean()))
 
 
-def _chain_transforms(store: PredictionStore, chunks: list[tuple[int, int]],
-                      loop_runs: list[LoopRun], outlier_refit: bool, info: dict) -> list[Sim3]:
+def _chain_transforms(
+    store: PredictionStore,
+    chunks: list[tuple[int, int]],
+    loop_runs: list[LoopRun],
+    outlier_refit: bool,
+    info: dict,
+) -> list[Sim3]:
     """Chunk k -> chunk 0 transforms from the overlaps and the loop chunks."""
 
     def align(ref: tuple[np.ndarray, np.ndarray], new: tuple[np.ndarray, np.ndarray]) -> Sim3:
         return align_overlap(*ref, *new, outlier_refit=outlier_refit)
 
     def frames_of(name: str, offset: int, count: int) -> tuple[np.ndarray, np.ndarray]:
-        return (store.load(name, "points")[offset:offset + count],
-                store.load(name, "confidence")[offset:offset + count])
+        return (
+            store.load(name, "points")[offset : offset + count],
+            store.load(name, "confidence")[offset : offset + count],
+        )
 
     relative = []
     for k in range(1, len(chunks)):
@@ -232,18 +264,28 @@ def _chain_transforms(store: PredictionStore, chunks: list[tuple[int, int]],
         len_a = run.window_a[1] - run.window_a[0]
         len_b = run.window_b[1] - run.window_b[0]
         chunk_a, chunk_b = chunks[run.chunk_a], chunks[run.chunk_b]
-        loop_to_a = align(frames_of(f"chunk_{run.chunk_a}", run.window_a[0] - chunk_a[0], len_a),
-                          frames_of(run.name, 0, len_a))
-        loop_to_b = align(frames_of(f"chunk_{run.chunk_b}", run.window_b[0] - chunk_b[0], len_b),
-                          frames_of(run.name, len_a, len_b))
+        loop_to_a = align(
+            frames_of(f"chunk_{run.chunk_a}", run.window_a[0] - chunk_a[0], len_a),
+            frames_of(run.name, 0, len_a),
+        )
+        loop_to_b = align(
+            frames_of(f"chunk_{run.chunk_b}", run.window_b[0] - chunk_b[0], len_b),
+            frames_of(run.name, len_a, len_b),
+        )
         loops.append(Sim3Edge(run.chunk_a, run.chunk_b, loop_to_a.compose(loop_to_b.inverse())))
     info["loop_chunks"] = [(r.chunk_a, r.window_a, r.chunk_b, r.window_b) for r in loop_runs]
     info["relative_scales"] = [round(s.scale, 6) for s in relative]
     return optimize_pose_graph(relative, loops)
 
 
-def _merge(store: PredictionStore, chunks: list[tuple[int, int]], transforms: list[Sim3],
-           config: PiLong, frame_names: list[str], info: dict) -> Reconstruction:
+def _merge(
+    store: PredictionStore,
+    chunks: list[tuple[int, int]],
+    transforms: list[Sim3],
+    config: PiLong,
+    frame_names: list[str],
+    info: dict,
+) -> Reconstruction:
     """Each frame's points and pose come from its home chunk (where it is furthest from the
     chunk's ends), so overlaps are not counted twice; points are kept where confidence >=
     coef x the chunk's mean confidence, then sub-sampled with a fixed seed."""
@@ -263,16 +305,26 @@ def _merge(store: PredictionStore, chunks: list[tuple[int, int]], transforms: li
             rng = np.random.default_rng([0, k])
             count = int(len(keep) * config.sample_ratio)
             keep = np.sort(rng.choice(keep, size=count, replace=False))
-        points.append(sim.apply(np.asarray(store.load(name, "points")[own]).reshape(-1, 3)[keep])
-                      .astype(np.float32))
+        points.append(
+            sim.apply(np.asarray(store.load(name, "points")[own]).reshape(-1, 3)[keep]).astype(
+                np.float32
+            )
+        )
         colors.append(np.asarray(store.load(name, "rgb")[own]).reshape(-1, 3)[keep])
         confidence.append(own_conf[keep].astype(np.float32))
     points_all = np.concatenate(points)
     if len(points_all) == 0:
         raise DegenerateInputError("Pi3 kept no confident point in any chunk")
-    return Reconstruction(points=points_all, c2w=c2w, frame_names=frame_names, backend="pilong",
-                          colors=np.concatenate(colors), confidence=np.concatenate(confidence),
-                          metric=config.mode == "anchored", info=info)
+    return Reconstruction(
+        points=points_all,
+        c2w=c2w,
+        frame_names=frame_names,
+        backend="pilong",
+        colors=np.concatenate(colors),
+        confidence=np.concatenate(confidence),
+        metric=config.mode == "anchored",
+        info=info,
+    )
 
 
 def write_pilong_folder(recon: Reconstruction, out_dir: str | Path) -> Path:
@@ -284,7 +336,8 @@ def write_pilong_folder(recon: Reconstruction, out_dir: str | Path) -> Path:
             for pose in np.asarray(recon.c2w, dtype=np.float64):
                 f.write(" ".join(repr(float(v)) for v in pose.reshape(-1)) + "\n")
         (stage / CLOUD_FILE).parent.mkdir(parents=True, exist_ok=True)
-        chunk = CloudChunk(np.asarray(recon.points, dtype=np.float64), recon.colors,
-                           recon.confidence)
+        chunk = CloudChunk(
+            np.asarray(recon.points, dtype=np.float64), recon.colors, recon.confidence
+        )
         write_ply(stage / CLOUD_FILE, [chunk])
     return Path(out_dir)

@@ -62,20 +62,29 @@ def read_reconstruction(path: str | Path, trajectory: str | Path | None = None) 
         raise InputError("reconstruction not found", path)
     if trajectory is not None:
         if not (path.is_file() and path.suffix.lower() in CLOUD_SUFFIXES):
-            raise InputError("a trajectory file goes with a PLY, LAS or LAZ cloud, not with "
-                             "a reconstruction folder", path)
+            raise InputError(
+                "a trajectory file goes with a PLY, LAS or LAZ cloud, not with "
+                "a reconstruction folder",
+                path,
+            )
         return read_cloud_with_trajectory(path, trajectory)
     if path.is_file() and path.name in (PILONG_POSES, "images.txt"):
         path = path.parent
-    elif path.is_file() and path.parts[-2:] == PILONG_CLOUD.parts \
-            and (path.parent.parent / PILONG_POSES).is_file():
+    elif (
+        path.is_file()
+        and path.parts[-2:] == PILONG_CLOUD.parts
+        and (path.parent.parent / PILONG_POSES).is_file()
+    ):
         path = path.parent.parent
     for reader in READERS:
         if reader.detect(path):
             return reader.read(path)
     if path.is_dir() and any((path / sub / "images.bin").exists() for sub in COLMAP_SUBDIRS):
-        raise InputError("this is a binary COLMAP model; convert it to text with `colmap "
-                         "model_converter --output_type TXT`", path)
+        raise InputError(
+            "this is a binary COLMAP model; convert it to text with `colmap "
+            "model_converter --output_type TXT`",
+            path,
+        )
     formats = "; ".join(f"{r.name}: {r.description}" for r in READERS)
     raise InputError(f"not a reconstruction this tool reads ({formats})", path)
 
@@ -90,11 +99,20 @@ def read_pilong(folder: str | Path) -> Reconstruction:
     poses_path, cloud_path = folder / PILONG_POSES, folder / PILONG_CLOUD
     for needed in (poses_path, cloud_path):
         if not needed.is_file():
-            raise InputError(f"missing {needed.relative_to(folder)} (a Pi-Long output folder "
-                             f"holds {PILONG_POSES} and {PILONG_CLOUD})", folder)
+            raise InputError(
+                f"missing {needed.relative_to(folder)} (a Pi-Long output folder "
+                f"holds {PILONG_POSES} and {PILONG_CLOUD})",
+                folder,
+            )
     c2w = read_c2w_lines(poses_path)
-    return _with_cloud(cloud_path, c2w, [str(i) for i in range(len(c2w))], "pilong", "order",
-                       {"poses_path": str(poses_path)})
+    return _with_cloud(
+        cloud_path,
+        c2w,
+        [str(i) for i in range(len(c2w))],
+        "pilong",
+        "order",
+        {"poses_path": str(poses_path)},
+    )
 
 
 def read_c2w_lines(path: str | Path) -> np.ndarray:
@@ -110,8 +128,11 @@ def read_c2w_lines(path: str | Path) -> np.ndarray:
     bottom = np.abs(c2w[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
     if (bottom > 1e-6).any():
         line = int(np.argmax(bottom > 1e-6)) + 1
-        raise InputError(f"pose {line} is not a 4x4 rigid transform (last row "
-                         f"{c2w[line - 1, 3].tolist()}, expected [0, 0, 0, 1])", path)
+        raise InputError(
+            f"pose {line} is not a 4x4 rigid transform (last row "
+            f"{c2w[line - 1, 3].tolist()}, expected [0, 0, 0, 1])",
+            path,
+        )
     return c2w
 
 
@@ -122,8 +143,9 @@ def read_c2w_lines(path: str | Path) -> np.ndarray:
 def _colmap_dir(path: Path) -> Path | None:
     if not path.is_dir():
         return None
-    return next((path / sub for sub in COLMAP_SUBDIRS if (path / sub / "images.txt").is_file()),
-                None)
+    return next(
+        (path / sub for sub in COLMAP_SUBDIRS if (path / sub / "images.txt").is_file()), None
+    )
 
 
 def read_colmap(folder: str | Path) -> Reconstruction:
@@ -137,24 +159,37 @@ def read_colmap(folder: str | Path) -> Reconstruction:
     if not points_path.is_file():
         raise InputError("missing points3D.txt beside images.txt", model)
     points, colors = read_colmap_points(points_path)
-    return Reconstruction(points, c2w, names, "colmap", colors=colors,
-                          info={FRAME_NAMING: "image", "poses_path": str(model / "images.txt"),
-                                "cloud_path": str(points_path)})
+    return Reconstruction(
+        points,
+        c2w,
+        names,
+        "colmap",
+        colors=colors,
+        info={
+            FRAME_NAMING: "image",
+            "poses_path": str(model / "images.txt"),
+            "cloud_path": str(points_path),
+        },
+    )
 
 
 def read_colmap_images(path: str | Path) -> tuple[list[str], np.ndarray]:
     """Image names and (F, 4, 4) camera-to-world poses from a COLMAP images.txt, by name."""
     path = Path(path)
-    lines = [line for line in path.read_text(encoding="utf-8").splitlines()
-             if not line.startswith("#")]
+    lines = [
+        line for line in path.read_text(encoding="utf-8").splitlines() if not line.startswith("#")
+    ]
     records = {}
     for i in range(0, len(lines), 2):  # an image line, then its (possibly empty) points line
         words = lines[i].split()
         if not words:
             continue
         if len(words) < 10:
-            raise InputError(f"image record {i // 2 + 1} has {len(words)} fields, expected "
-                             "IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME", path)
+            raise InputError(
+                f"image record {i // 2 + 1} has {len(words)} fields, expected "
+                "IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME",
+                path,
+            )
         q_wxyz = _floats(path, f"image {words[0]}", words[1:5], 4)
         t = _floats(path, f"image {words[0]}", words[5:8], 3)
         name = " ".join(words[9:])
@@ -189,8 +224,7 @@ def read_colmap_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             rgb.append(values[3:])
     if not xyz:
         raise InputError("the cloud has no points", path)
-    return (np.array(xyz, dtype=np.float32),
-            np.clip(np.array(rgb), 0, 255).astype(np.uint8))
+    return (np.array(xyz, dtype=np.float32), np.clip(np.array(rgb), 0, 255).astype(np.uint8))
 
 
 # --------------------------------------------------------------------------------------------
@@ -203,17 +237,23 @@ def find_trajectory(cloud_path: str | Path) -> Path:
     names = [n.format(stem=cloud_path.stem) for n in TRAJECTORY_NAMES]
     found = [cloud_path.parent / n for n in names if (cloud_path.parent / n).is_file()]
     if not found:
-        raise InputError(f"no trajectory beside the cloud (looked for {', '.join(names)}); "
-                         "give one with --trajectory", cloud_path)
+        raise InputError(
+            f"no trajectory beside the cloud (looked for {', '.join(names)}); "
+            "give one with --trajectory",
+            cloud_path,
+        )
     if len(found) > 1:
-        raise InputError(f"several trajectories beside the cloud "
-                         f"({', '.join(p.name for p in found)}); choose one with --trajectory",
-                         cloud_path)
+        raise InputError(
+            f"several trajectories beside the cloud "
+            f"({', '.join(p.name for p in found)}); choose one with --trajectory",
+            cloud_path,
+        )
     return found[0]
 
 
-def read_cloud_with_trajectory(cloud_path: str | Path,
-                               trajectory: str | Path | None = None) -> Reconstruction:
+def read_cloud_with_trajectory(
+    cloud_path: str | Path, trajectory: str | Path | None = None
+) -> Reconstruction:
     """A PLY/LAS/LAZ cloud with a TUM trajectory or COLMAP images.txt (found when not given)."""
     cloud_path = Path(cloud_path)
     trajectory = find_trajectory(cloud_path) if trajectory is None else Path(trajectory)
@@ -221,16 +261,18 @@ def read_cloud_with_trajectory(cloud_path: str | Path,
         raise InputError("trajectory file not found", trajectory)
     if trajectory.name == "images.txt":
         names, c2w = read_colmap_images(trajectory)
-        return _with_cloud(cloud_path, c2w, names, "cloud+colmap", "image",
-                           {"poses_path": str(trajectory)})
+        return _with_cloud(
+            cloud_path, c2w, names, "cloud+colmap", "image", {"poses_path": str(trajectory)}
+        )
     timestamps, c2w = read_tum(trajectory)
     if np.allclose(timestamps, np.round(timestamps), rtol=0, atol=1e-6):
         names, naming, extra = [str(int(round(t))) for t in timestamps], "number", {}
     else:
         names = [f"t={t:.6f}" for t in timestamps]
         naming, extra = "time", {"timestamps_s": timestamps.tolist()}
-    return _with_cloud(cloud_path, c2w, names, "cloud+tum", naming,
-                       {"poses_path": str(trajectory), **extra})
+    return _with_cloud(
+        cloud_path, c2w, names, "cloud+tum", naming, {"poses_path": str(trajectory), **extra}
+    )
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -249,24 +291,33 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.array(stamps), np.array(poses)
 
 
-def _with_cloud(cloud_path: Path, c2w: np.ndarray, names: list[str], backend: str,
-                naming: str, info: dict) -> Reconstruction:
+def _with_cloud(
+    cloud_path: Path, c2w: np.ndarray, names: list[str], backend: str, naming: str, info: dict
+) -> Reconstruction:
     cloud = read_cloud(cloud_path)
     c2w = c2w.copy()
     c2w[:, :3, 3] -= cloud.shift
     info = {FRAME_NAMING: naming, "cloud_path": str(cloud_path), **info}
     if cloud.shift.any():
         info["global_shift"] = cloud.shift.tolist()
-    return Reconstruction(cloud.points, c2w, names, backend, colors=cloud.colors,
-                          confidence=cloud.confidence, info=info)
+    return Reconstruction(
+        cloud.points,
+        c2w,
+        names,
+        backend,
+        colors=cloud.colors,
+        confidence=cloud.confidence,
+        info=info,
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # Frame matching
 
 
-def match_frames(recon: Reconstruction, track_names: list[str], frame_rate: float = 30.0, *,
-                 mode: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+def match_frames(
+    recon: Reconstruction, track_names: list[str], frame_rate: float = 30.0, *, mode: str = "auto"
+) -> tuple[np.ndarray, np.ndarray]:
     """Pair the reconstruction's frames with GES frames: (track indices, recon indices),
     sorted by track index.
 
@@ -277,8 +328,10 @@ def match_frames(recon: Reconstruction, track_names: list[str], frame_rate: floa
     without a pose (e.g. images COLMAP did not register) are allowed except in "index" mode.
     """
     if mode not in MATCH_MODES:
-        raise InputError(f"unknown frame matching {mode!r}; choose one of "
-                         f"{', '.join(MATCH_MODES)}", field="match")
+        raise InputError(
+            f"unknown frame matching {mode!r}; choose one of {', '.join(MATCH_MODES)}",
+            field="match",
+        )
     where = recon.info.get("poses_path")
     naming = recon.info.get(FRAME_NAMING, "image") if mode == "auto" else mode
     n_track, names = len(track_names), list(recon.frame_names)
@@ -291,8 +344,11 @@ def match_frames(recon: Reconstruction, track_names: list[str], frame_rate: floa
         frames = np.round(stamps)
         off = np.abs(stamps - frames) > 0.05
         if off.any():
-            raise InputError(f"timestamps {list_names(np.array(names)[off])} fall between GES "
-                             f"frames at {frame_rate:g} frames/s", where)
+            raise InputError(
+                f"timestamps {list_names(np.array(names)[off])} fall between GES "
+                f"frames at {frame_rate:g} frames/s",
+                where,
+            )
         indices = [int(f) for f in frames]
     elif naming == "number":
         indices = [int(n) for n in names]
@@ -300,13 +356,19 @@ def match_frames(recon: Reconstruction, track_names: list[str], frame_rate: floa
         indices = _indices_by_name(names, track_names)
     bad = [names[k] for k, i in enumerate(indices) if i is None or not 0 <= i < n_track]
     if bad:
-        raise InputError(f"reconstruction frames {list_names(bad)} match no frame of the GES track "
-                         f"({n_track} frames: {list_names(track_names, 3)})", where)
+        raise InputError(
+            f"reconstruction frames {list_names(bad)} match no frame of the GES track "
+            f"({n_track} frames: {list_names(track_names, 3)})",
+            where,
+        )
     seen: dict[int, str] = {}
     for name, i in zip(names, indices, strict=True):
         if i in seen:
-            raise InputError(f"reconstruction frames {seen[i]!r} and {name!r} both match GES "
-                             f"frame {track_names[i]!r}", where)
+            raise InputError(
+                f"reconstruction frames {seen[i]!r} and {name!r} both match GES "
+                f"frame {track_names[i]!r}",
+                where,
+            )
         seen[i] = name
     order = np.argsort(indices, kind="stable")
     return np.asarray(indices)[order], order
@@ -331,12 +393,16 @@ def _indices_by_name(names: list[str], track_names: list[str]) -> list[int | Non
 def _count_mismatch(n_recon: int, track_names: list[str]) -> str:
     n_track = len(track_names)
     if n_recon > n_track:
-        extra = f"reconstruction poses {list_names([str(i) for i in range(n_track, n_recon)])} " \
-                "have no GES frame"
+        extra = (
+            f"reconstruction poses {list_names([str(i) for i in range(n_track, n_recon)])} "
+            "have no GES frame"
+        )
     else:
         extra = f"GES frames {list_names(track_names[n_recon:])} have no pose"
-    return (f"frame count mismatch: the reconstruction has {n_recon} camera poses, the GES "
-            f"track {n_track} frames, matched by order: {extra}")
+    return (
+        f"frame count mismatch: the reconstruction has {n_recon} camera poses, the GES "
+        f"track {n_track} frames, matched by order: {extra}"
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -380,13 +446,24 @@ def list_names(names, limit: int = 10) -> str:
 
 
 READERS = (
-    ReconstructionReader("pilong", f"a folder with {PILONG_POSES} and {PILONG_CLOUD}",
-                         lambda p: p.is_dir() and (p / PILONG_POSES).is_file(), read_pilong),
-    ReconstructionReader("colmap", "a COLMAP text model folder (images.txt, points3D.txt)",
-                         lambda p: _colmap_dir(p) is not None, read_colmap),
-    ReconstructionReader("cloud", "a PLY/LAS/LAZ cloud with a TUM trajectory beside it (or "
-                         "a TUM file or COLMAP images.txt given as its trajectory)",
-                         lambda p: p.is_file() and p.suffix.lower() in CLOUD_SUFFIXES,
-                         read_cloud_with_trajectory),
+    ReconstructionReader(
+        "pilong",
+        f"a folder with {PILONG_POSES} and {PILONG_CLOUD}",
+        lambda p: p.is_dir() and (p / PILONG_POSES).is_file(),
+        read_pilong,
+    ),
+    ReconstructionReader(
+        "colmap",
+        "a COLMAP text model folder (images.txt, points3D.txt)",
+        lambda p: _colmap_dir(p) is not None,
+        read_colmap,
+    ),
+    ReconstructionReader(
+        "cloud",
+        "a PLY/LAS/LAZ cloud with a TUM trajectory beside it (or "
+        "a TUM file or COLMAP images.txt given as its trajectory)",
+        lambda p: p.is_file() and p.suffix.lower() in CLOUD_SUFFIXES,
+        read_cloud_with_trajectory,
+    ),
 )
 """The formats `read_reconstruction` recognises, tried in this order."""

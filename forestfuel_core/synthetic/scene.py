@@ -158,12 +158,14 @@ class Terrain:
     def __init__(self, spec: StandSpec, rng: np.random.Generator):
         azimuth = math.radians(spec.downslope_azimuth_deg)
         self.gradient = -math.tan(math.radians(spec.slope_deg)) * np.array(
-            [math.sin(azimuth), math.cos(azimuth)])
+            [math.sin(azimuth), math.cos(azimuth)]
+        )
         n_waves = 6
         wavelength_m = rng.uniform(25.0, 80.0, n_waves)
         direction = rng.uniform(0.0, 2.0 * math.pi, n_waves)
         self.wave_vectors = (2.0 * math.pi / wavelength_m)[:, None] * np.column_stack(
-            [np.cos(direction), np.sin(direction)])
+            [np.cos(direction), np.sin(direction)]
+        )
         self.phases = rng.uniform(0.0, 2.0 * math.pi, n_waves)
         self.amplitude_m = spec.relief_m / math.sqrt(n_waves / 2.0)
         self.offset_m = 0.0
@@ -194,20 +196,38 @@ def make_stand(spec: StandSpec, terrain: Terrain, rng: np.random.Generator) -> S
             radius = 0.22 * height + rng.uniform(0.5, 1.5)
             crown_base = height * rng.uniform(0.35, 0.5)
         px, py = rng.uniform(-half + 2.0, half - 2.0, 2)
-        if x and not _fits(px, py, height, radius, crown_base, is_conifer,
-                           *(np.array(a) for a in (x, y, h, r, base, conifer))):
+        if x and not _fits(
+            px,
+            py,
+            height,
+            radius,
+            crown_base,
+            is_conifer,
+            *(np.array(a) for a in (x, y, h, r, base, conifer)),
+        ):
             continue
-        for values, value in zip((x, y, h, r, base, conifer),
-                                 (px, py, height, radius, crown_base, is_conifer), strict=True):
+        for values, value in zip(
+            (x, y, h, r, base, conifer),
+            (px, py, height, radius, crown_base, is_conifer),
+            strict=True,
+        ):
             values.append(value)
     if len(x) < spec.n_trees:
-        raise InputError(f"only {len(x)} of {spec.n_trees} trees fit in a "
-                         f"{spec.size_m:g} m stand; ask for fewer trees or a larger stand",
-                         field="n_trees")
+        raise InputError(
+            f"only {len(x)} of {spec.n_trees} trees fit in a "
+            f"{spec.size_m:g} m stand; ask for fewer trees or a larger stand",
+            field="n_trees",
+        )
     x_m, y_m = np.array(x), np.array(y)
-    return Stand(x_m=x_m, y_m=y_m, ground_z_m=terrain.height_at(x_m, y_m),
-                 height_m=np.array(h), crown_radius_m=np.array(r), crown_base_m=np.array(base),
-                 species=np.where(np.array(conifer), CONIFER, BROADLEAF))
+    return Stand(
+        x_m=x_m,
+        y_m=y_m,
+        ground_z_m=terrain.height_at(x_m, y_m),
+        height_m=np.array(h),
+        crown_radius_m=np.array(r),
+        crown_base_m=np.array(base),
+        species=np.where(np.array(conifer), CONIFER, BROADLEAF),
+    )
 
 
 _MIN_TOP_SPACING_M = 4.0
@@ -217,23 +237,22 @@ _MIN_TOP_CLEARANCE_M = 1.5
 def _fits(px, py, height, radius, crown_base, is_conifer, x, y, h, r, base, conifer) -> bool:
     """May a tree go at (px, py) beside the trees already placed (arrays)?"""
     dist = np.hypot(x - px, y - py)
-    factor = np.where(conifer & is_conifer, 0.95,
-                      np.where(~conifer & (not is_conifer), 0.75, 0.85))
+    factor = np.where(conifer & is_conifer, 0.95, np.where(~conifer & (not is_conifer), 0.75, 0.85))
     if np.any(dist < np.maximum(factor * (r + radius), _MIN_TOP_SPACING_M)):
         return False
     # each treetop stands clear of the other crown (heights above a common flat ground)
     theirs_over_new = crown_surface_m(conifer, h, r, base, dist)
-    new_over_theirs = crown_surface_m(np.full(len(x), is_conifer), height, radius, crown_base,
-                                      dist)
-    return bool(np.all(theirs_over_new < height - _MIN_TOP_CLEARANCE_M)
-                and np.all(new_over_theirs < h - _MIN_TOP_CLEARANCE_M))
+    new_over_theirs = crown_surface_m(np.full(len(x), is_conifer), height, radius, crown_base, dist)
+    return bool(
+        np.all(theirs_over_new < height - _MIN_TOP_CLEARANCE_M)
+        and np.all(new_over_theirs < h - _MIN_TOP_CLEARANCE_M)
+    )
 
 
 def crown_surface_m(conifer, height_m, radius_m, base_m, distance_m) -> np.ndarray:
     """Height of the smooth crown envelope (m above the stem's ground) at a horizontal
     distance from the stem; -inf outside the crown. Arrays broadcast."""
-    conifer, h, r, base, d = np.broadcast_arrays(conifer, height_m, radius_m, base_m,
-                                                 distance_m)
+    conifer, h, r, base, d = np.broadcast_arrays(conifer, height_m, radius_m, base_m, distance_m)
     t = np.clip(d / r, 0.0, 1.0)
     cone = h - t ** (1.0 / 0.95) * (h - base)
     c = (h - base) / 2.0
@@ -253,9 +272,11 @@ class SolidNoise:
 
     def __init__(self, rng: np.random.Generator, dims: int, octaves: int = 3, tile: int = 64):
         self.tile = rng.random((tile,) * dims).astype(np.float32)
-        self.rotations = (Rotation.random(octaves, random_state=rng).as_matrix()
-                          if dims == 3 else
-                          [_rotation_2d(a) for a in rng.uniform(0, 2 * math.pi, octaves)])
+        self.rotations = (
+            Rotation.random(octaves, random_state=rng).as_matrix()
+            if dims == 3
+            else [_rotation_2d(a) for a in rng.uniform(0, 2 * math.pi, octaves)]
+        )
         self.offsets = rng.uniform(0.0, tile, (octaves, dims))
 
     def __call__(self, points: np.ndarray, scale_m: float) -> np.ndarray:
@@ -283,8 +304,9 @@ def _rotation_2d(angle: float) -> np.ndarray:
 # --------------------------------------------------------------------------- meshes
 
 
-def _revolution_mesh(radius: np.ndarray, z: np.ndarray, centre_xy: tuple[float, float],
-                     n_theta: int) -> tuple[np.ndarray, np.ndarray]:
+def _revolution_mesh(
+    radius: np.ndarray, z: np.ndarray, centre_xy: tuple[float, float], n_theta: int
+) -> tuple[np.ndarray, np.ndarray]:
     """A closed surface of revolution: ring j has radius[j, k] at angle k and height z[j].
 
     radius: (J, n_theta); the first and last rings are usually 0 (apex, bottom pole).
@@ -298,8 +320,9 @@ def _revolution_mesh(radius: np.ndarray, z: np.ndarray, centre_xy: tuple[float, 
     a = j * n_theta + k
     b = j * n_theta + (k + 1) % n_theta
     c, d = a + n_theta, b + n_theta
-    triangles = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3),
-                                np.stack([b, c, d], -1).reshape(-1, 3)])
+    triangles = np.concatenate(
+        [np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)]
+    )
     return vertices, triangles
 
 
@@ -324,8 +347,14 @@ def _crown_mesh(stand: Stand, i: int, noise: SolidNoise) -> tuple[np.ndarray, np
         lump_weight = np.sin(phi) ** 2
         amp = 0.14
     ring = np.broadcast_to(ring_r[:, None], (n_rings, n_theta))
-    probe = np.stack([x0 + np.cos(theta)[None, :] * ring, y0 + np.sin(theta)[None, :] * ring,
-                      np.broadcast_to(z[:, None], ring.shape)], -1).reshape(-1, 3)
+    probe = np.stack(
+        [
+            x0 + np.cos(theta)[None, :] * ring,
+            y0 + np.sin(theta)[None, :] * ring,
+            np.broadcast_to(z[:, None], ring.shape),
+        ],
+        -1,
+    ).reshape(-1, 3)
     bumps = (noise(probe, 1.3).reshape(ring.shape) - 0.5) * 4.0
     radius = ring * (1.0 + amp * lump_weight[:, None] * bumps)
     return _revolution_mesh(radius, z, (x0, y0), n_theta)
@@ -335,14 +364,16 @@ def _trunk_mesh(stand: Stand, i: int) -> tuple[np.ndarray, np.ndarray]:
     n_theta = 8
     r = 0.12 + 0.012 * stand.height_m[i]
     z0 = stand.ground_z_m[i]
-    z = np.array([z0 + stand.crown_base_m[i] + 1.0, z0 + stand.crown_base_m[i] + 1.0,
-                  z0 - 1.0, z0 - 1.0])
+    z = np.array(
+        [z0 + stand.crown_base_m[i] + 1.0, z0 + stand.crown_base_m[i] + 1.0, z0 - 1.0, z0 - 1.0]
+    )
     radius = np.broadcast_to(np.array([0.0, r, r, 0.0])[:, None], (4, n_theta))
     return _revolution_mesh(radius, z, (stand.x_m[i], stand.y_m[i]), n_theta)
 
 
-def _terrain_mesh(terrain: Terrain, half_extent_m: float, spacing_m: float
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def _terrain_mesh(
+    terrain: Terrain, half_extent_m: float, spacing_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     n = int(math.ceil(2.0 * half_extent_m / spacing_m)) + 1
     coords = np.linspace(-half_extent_m, half_extent_m, n)
     x, y = np.meshgrid(coords, coords, indexing="xy")
@@ -351,8 +382,9 @@ def _terrain_mesh(terrain: Terrain, half_extent_m: float, spacing_m: float
     a = j * n + k
     b, c = a + 1, a + n
     d = c + 1
-    triangles = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                                np.stack([b, d, c], -1).reshape(-1, 3)])
+    triangles = np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([b, d, c], -1).reshape(-1, 3)]
+    )
     return vertices, triangles
 
 
@@ -385,8 +417,14 @@ class SceneRenderer:
     vertical rays for the truth rasters.
     """
 
-    def __init__(self, stand: Stand, terrain: Terrain, terrain_half_extent_m: float,
-                 rng: np.random.Generator, lighting: Lighting | None = None):
+    def __init__(
+        self,
+        stand: Stand,
+        terrain: Terrain,
+        terrain_half_extent_m: float,
+        rng: np.random.Generator,
+        lighting: Lighting | None = None,
+    ):
         # half a second to import: only when a scene is rendered
         o3d = require("open3d", "render the synthetic scene")
 
@@ -404,8 +442,10 @@ class SceneRenderer:
         parts_v, parts_t, tree_of, part_of = [], [], [], []
         n_vertices = 0
         for i in range(len(stand)):
-            for part, (v, t) in ((_CROWN, _crown_mesh(stand, i, self.shape_noise)),
-                                 (_TRUNK, _trunk_mesh(stand, i))):
+            for part, (v, t) in (
+                (_CROWN, _crown_mesh(stand, i, self.shape_noise)),
+                (_TRUNK, _trunk_mesh(stand, i)),
+            ):
                 parts_v.append(v)
                 parts_t.append(t + n_vertices)
                 n_vertices += len(v)
@@ -419,18 +459,21 @@ class SceneRenderer:
         self.terrain_only = o3d.t.geometry.RaycastingScene()
         terrain_v, terrain_t = _terrain_mesh(terrain, terrain_half_extent_m, 2.0)
         for scene in (self.scene, self.terrain_only):
-            scene.add_triangles(o3d.core.Tensor(terrain_v.astype(np.float32)),
-                                o3d.core.Tensor(terrain_t.astype(np.uint32)))
-        self.scene.add_triangles(o3d.core.Tensor(np.concatenate(parts_v).astype(np.float32)),
-                                 o3d.core.Tensor(np.concatenate(parts_t).astype(np.uint32)))
+            scene.add_triangles(
+                o3d.core.Tensor(terrain_v.astype(np.float32)),
+                o3d.core.Tensor(terrain_t.astype(np.uint32)),
+            )
+        self.scene.add_triangles(
+            o3d.core.Tensor(np.concatenate(parts_v).astype(np.float32)),
+            o3d.core.Tensor(np.concatenate(parts_t).astype(np.uint32)),
+        )
 
     def _cast(self, scene, origins: np.ndarray, directions: np.ndarray) -> dict:
         rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
         hits = scene.cast_rays(self._o3d.core.Tensor(rays))
         return {k: v.numpy() for k, v in hits.items()}
 
-    def render(self, c2w: np.ndarray, intrinsics: Intrinsics, supersample: int = 2
-               ) -> np.ndarray:
+    def render(self, c2w: np.ndarray, intrinsics: Intrinsics, supersample: int = 2) -> np.ndarray:
         """(H, W, 3) uint8 sRGB image."""
         k = intrinsics
         ss = supersample
@@ -472,8 +515,9 @@ class SceneRenderer:
         colour[hit] = albedo * light[:, None]
         return colour
 
-    def _albedo(self, points: np.ndarray, geometry: np.ndarray, primitive: np.ndarray
-                ) -> np.ndarray:
+    def _albedo(
+        self, points: np.ndarray, geometry: np.ndarray, primitive: np.ndarray
+    ) -> np.ndarray:
         """Linear RGB reflectance at surface points: patches of grass, dry grass and bare
         soil on the ground; leaf clusters with dark gaps in the crowns, down to the pixel
         scale (about 0.3 m), as aerial imagery of forest shows."""
@@ -498,16 +542,20 @@ class SceneRenderer:
             index = self.triangle_tree[triangle]
             crown = self.triangle_part[triangle] == _CROWN
             conifer = self.stand.species[index] == CONIFER
-            base = np.where(conifer[:, None], np.array([0.07, 0.15, 0.07], dtype=np.float32),
-                            np.array([0.14, 0.25, 0.06], dtype=np.float32))
+            base = np.where(
+                conifer[:, None],
+                np.array([0.07, 0.15, 0.07], dtype=np.float32),
+                np.array([0.14, 0.25, 0.06], dtype=np.float32),
+            )
             base = base * self.tree_tint[index]
             p = points[tree]
             clumps = _stretch(self.foliage_noise(p, 1.2))
             leaves = _stretch(self.leaf_noise(p, 0.45))
             shade = 0.3 + 0.8 * clumps + 0.7 * leaves
             bark = np.array([0.25, 0.18, 0.12], dtype=np.float32)
-            albedo[tree] = np.where(crown[:, None], base * shade[:, None],
-                                    bark * (0.7 + 0.6 * leaves)[:, None])
+            albedo[tree] = np.where(
+                crown[:, None], base * shade[:, None], bark * (0.7 + 0.6 * leaves)[:, None]
+            )
         return albedo
 
     def top_view(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -519,9 +567,11 @@ class SceneRenderer:
         ground = self._cast(self.terrain_only, origins, down)
         surface_z = 10_000.0 - top["t_hit"].astype(np.float64)
         ground_z = 10_000.0 - ground["t_hit"].astype(np.float64)
-        tree = np.where(top["geometry_ids"] == _TREES,
-                        self.triangle_tree[np.minimum(top["primitive_ids"],
-                                                      len(self.triangle_tree) - 1)], -1)
+        tree = np.where(
+            top["geometry_ids"] == _TREES,
+            self.triangle_tree[np.minimum(top["primitive_ids"], len(self.triangle_tree) - 1)],
+            -1,
+        )
         return surface_z, ground_z, tree
 
 
@@ -557,8 +607,13 @@ def orbit_poses(orbit: OrbitSpec) -> np.ndarray:
         if not 0.0 < orbit.tilt_deg < 90.0:
             raise InputError("tilt must be between 0 and 90 degrees", field="orbit.tilt_deg")
         target_z = orbit.height_m - orbit.radius_m / math.tan(math.radians(orbit.tilt_deg))
-    return orbit_c2w(orbit.frames, orbit.radius_m, orbit.height_m - target_z,
-                     (0.0, 0.0, target_z), start_azimuth_deg=orbit.start_azimuth_deg)
+    return orbit_c2w(
+        orbit.frames,
+        orbit.radius_m,
+        orbit.height_m - target_z,
+        (0.0, 0.0, target_z),
+        start_azimuth_deg=orbit.start_azimuth_deg,
+    )
 
 
 RENDER_BYTES_PER_RAY = 256
@@ -571,19 +626,34 @@ def check_spec(spec: SceneSpec) -> None:
     """Refuse a spec that cannot give a scene (bad numbers) or would not fit in memory."""
     stand, orbit = spec.stand, spec.orbit
     rules = [
-        ("stand", "latitude_deg", -80.0 <= stand.latitude_deg <= 84.0,
-         "within -80..84 degrees (the UTM zones the outputs are in)"),
-        ("stand", "longitude_deg", -180.0 <= stand.longitude_deg <= 180.0,
-         "within -180..180 degrees"),
-        ("stand", "ground_altitude_m", -500.0 <= stand.ground_altitude_m <= 9000.0,
-         "between -500 and 9000 m"),
+        (
+            "stand",
+            "latitude_deg",
+            -80.0 <= stand.latitude_deg <= 84.0,
+            "within -80..84 degrees (the UTM zones the outputs are in)",
+        ),
+        (
+            "stand",
+            "longitude_deg",
+            -180.0 <= stand.longitude_deg <= 180.0,
+            "within -180..180 degrees",
+        ),
+        (
+            "stand",
+            "ground_altitude_m",
+            -500.0 <= stand.ground_altitude_m <= 9000.0,
+            "between -500 and 9000 m",
+        ),
         ("stand", "size_m", 0.0 < stand.size_m <= 2000.0, "in (0, 2000] m"),
         ("stand", "slope_deg", 0.0 <= stand.slope_deg < 60.0, "in [0, 60) degrees"),
         ("stand", "n_trees", stand.n_trees >= 0, "at least 0"),
-        ("stand", "conifer_fraction", 0.0 <= stand.conifer_fraction <= 1.0,
-         "between 0 and 1"),
-        ("orbit", "fov_vertical_deg", 1.0 <= orbit.fov_vertical_deg <= 179.0,
-         "within GES's [1, 179] degrees"),
+        ("stand", "conifer_fraction", 0.0 <= stand.conifer_fraction <= 1.0, "between 0 and 1"),
+        (
+            "orbit",
+            "fov_vertical_deg",
+            1.0 <= orbit.fov_vertical_deg <= 179.0,
+            "within GES's [1, 179] degrees",
+        ),
         ("orbit", "width", orbit.width >= 16, "at least 16 px"),
         ("orbit", "height", orbit.height >= 16, "at least 16 px"),
     ]
@@ -591,24 +661,33 @@ def check_spec(spec: SceneSpec) -> None:
         if not ok:  # NaN fails every comparison, so it is refused too
             value = getattr(stand if section == "stand" else orbit, key)
             raise InputError(f"must be {rule}, got {value!r}", field=f"{section}.{key}")
-    rays = grid_bytes((orbit.height * spec.supersample, orbit.width * spec.supersample),
-                      RENDER_BYTES_PER_RAY)
-    require_memory(rays + stand.n_trees * BYTES_PER_TREE,
-                   f"{orbit.width:,} x {orbit.height:,} px frames of {stand.n_trees:,} trees",
-                   field="orbit", hint="render smaller frames or fewer trees")
+    rays = grid_bytes(
+        (orbit.height * spec.supersample, orbit.width * spec.supersample), RENDER_BYTES_PER_RAY
+    )
+    require_memory(
+        rays + stand.n_trees * BYTES_PER_TREE,
+        f"{orbit.width:,} x {orbit.height:,} px frames of {stand.n_trees:,} trees",
+        field="orbit",
+        hint="render smaller frames or fewer trees",
+    )
 
 
 def build_scene(spec: SceneSpec) -> SyntheticScene:
     """Generate the stand, place the cameras and build the renderer (nothing is written)."""
     check_spec(spec)
     rng = np.random.default_rng(spec.stand.seed)
-    frame = LocalFrame(spec.stand.latitude_deg, spec.stand.longitude_deg,
-                       spec.stand.ground_altitude_m, "synthetic stand centre")
+    frame = LocalFrame(
+        spec.stand.latitude_deg,
+        spec.stand.longitude_deg,
+        spec.stand.ground_altitude_m,
+        "synthetic stand centre",
+    )
     terrain = Terrain(spec.stand, rng)
     stand = make_stand(spec.stand, terrain, rng)
     c2w = orbit_poses(spec.orbit)
-    intrinsics = Intrinsics.from_vertical_fov(spec.orbit.width, spec.orbit.height,
-                                              spec.orbit.fov_vertical_deg)
+    intrinsics = Intrinsics.from_vertical_fov(
+        spec.orbit.width, spec.orbit.height, spec.orbit.fov_vertical_deg
+    )
     extent = _ground_extent(c2w, intrinsics, terrain_z_min=-spec.stand.size_m)
     renderer = SceneRenderer(stand, terrain, extent, rng)
     return SyntheticScene(spec, frame, stand, terrain, c2w, intrinsics, renderer)
@@ -616,8 +695,9 @@ def build_scene(spec: SceneSpec) -> SyntheticScene:
 
 def _ground_extent(c2w: np.ndarray, k: Intrinsics, terrain_z_min: float) -> float:
     """Half side of a terrain square that every image corner ray meets (capped at 3 km)."""
-    corners = np.array([[0, 0, 1], [k.width, 0, 1], [0, k.height, 1], [k.width, k.height, 1]],
-                       dtype=np.float64)
+    corners = np.array(
+        [[0, 0, 1], [k.width, 0, 1], [0, k.height, 1], [k.width, k.height, 1]], dtype=np.float64
+    )
     cam = (corners - [k.cx, k.cy, 0]) / [k.fx, k.fy, 1]
     reach = 0.0
     for pose in c2w:
@@ -673,17 +753,26 @@ def compute_truth(scene: SyntheticScene) -> Truth:
     frame, stand = scene.frame, scene.stand
     crs = frame.utm_crs
     half = scene.spec.stand.size_m / 2.0 + 10.0
-    corners = frame.enu_to_utm(np.array([[-half, -half, 0], [half, -half, 0],
-                                         [half, half, 0], [-half, half, 0]], dtype=float))
-    grid = GridSpec.covering(corners[:, 0].min(), corners[:, 1].min(), corners[:, 0].max(),
-                             corners[:, 1].max(), scene.spec.truth_cell_size_m, crs)
+    corners = frame.enu_to_utm(
+        np.array(
+            [[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0]], dtype=float
+        )
+    )
+    grid = GridSpec.covering(
+        corners[:, 0].min(),
+        corners[:, 1].min(),
+        corners[:, 0].max(),
+        corners[:, 1].max(),
+        scene.spec.truth_cell_size_m,
+        crs,
+    )
     to_geodetic = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
 
     def enu_xy(x_utm: np.ndarray, y_utm: np.ndarray) -> np.ndarray:
         lon, lat = to_geodetic.transform(x_utm, y_utm)
         return frame.geodetic_to_enu(lat, lon, np.full(len(lat), frame.h0_m))[:, :2]
 
-    rows, cols = np.mgrid[0:grid.height, 0:grid.width]
+    rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
     x_utm, y_utm = grid.cell_centers(rows.ravel(), cols.ravel())
     centre = enu_xy(x_utm, y_utm)
     _, ground_z, _ = scene.renderer.top_view(centre[:, 0], centre[:, 1])
@@ -698,34 +787,47 @@ def compute_truth(scene: SyntheticScene) -> Truth:
     chm = (top_z - ground_z).reshape(grid.shape).astype(np.float32)
     dtm = (ground_z + frame.h0_m).reshape(grid.shape).astype(np.float32)
     top_tree = tree[np.arange(len(tree)), highest].reshape(grid.shape)
-    labels = np.where((top_tree >= 0) & (chm >= CANOPY_MIN_HEIGHT_M), top_tree + 1,
-                      0).astype(np.int32)
+    labels = np.where((top_tree >= 0) & (chm >= CANOPY_MIN_HEIGHT_M), top_tree + 1, 0).astype(
+        np.int32
+    )
     under_crown = (tree >= 0) & (surface_z - ground_z[:, None] >= CANOPY_MIN_HEIGHT_M)
     cover = under_crown.mean(axis=1).reshape(grid.shape).astype(np.float32)
 
     tree_id = np.arange(1, len(stand) + 1)
     stems = frame.enu_to_utm(np.column_stack([stand.x_m, stand.y_m, stand.ground_z_m]))
-    trees = gpd.GeoDataFrame({
-        "tree_id": tree_id, "species": stand.species.astype(str),
-        "height_m": stand.height_m.round(3), "crown_radius_m": stand.crown_radius_m.round(3),
-        "crown_base_m": stand.crown_base_m.round(3),
-        "ground_altitude_m": (stand.ground_z_m + frame.h0_m).round(3),
-    }, geometry=shapely.points(stems[:, 0], stems[:, 1]), crs=crs)
+    trees = gpd.GeoDataFrame(
+        {
+            "tree_id": tree_id,
+            "species": stand.species.astype(str),
+            "height_m": stand.height_m.round(3),
+            "crown_radius_m": stand.crown_radius_m.round(3),
+            "crown_base_m": stand.crown_base_m.round(3),
+            "ground_altitude_m": (stand.ground_z_m + frame.h0_m).round(3),
+        },
+        geometry=shapely.points(stems[:, 0], stems[:, 1]),
+        crs=crs,
+    )
 
-    shapes = rasterio.features.shapes(labels, mask=labels > 0, transform=grid.transform,
-                                      connectivity=4)
+    shapes = rasterio.features.shapes(
+        labels, mask=labels > 0, transform=grid.transform, connectivity=4
+    )
     pieces: dict[int, list] = {}
     for geometry, value in shapes:
         pieces.setdefault(int(value), []).append(shapely.geometry.shape(geometry))
     ids = sorted(pieces)
     polygons = [shapely.union_all(pieces[i]) for i in ids]
-    crowns = gpd.GeoDataFrame({
-        "tree_id": np.array(ids, dtype=np.int64),
-        "species": stand.species[np.array(ids, dtype=int) - 1].astype(str),
-        "height_m": stand.height_m[np.array(ids, dtype=int) - 1].round(3),
-        "area_m2": [round(float(np.count_nonzero(labels == i)) * grid.cell_area_m2, 4)
-                    for i in ids],
-    }, geometry=polygons, crs=crs)
+    crowns = gpd.GeoDataFrame(
+        {
+            "tree_id": np.array(ids, dtype=np.int64),
+            "species": stand.species[np.array(ids, dtype=int) - 1].astype(str),
+            "height_m": stand.height_m[np.array(ids, dtype=int) - 1].round(3),
+            "area_m2": [
+                round(float(np.count_nonzero(labels == i)) * grid.cell_area_m2, 4) for i in ids
+            ],
+        },
+        geometry=polygons,
+        crs=crs,
+    )
     return Truth(grid, chm, dtm, labels, cover, trees, crowns)
 
 
@@ -737,8 +839,9 @@ def frame_file_name(name: str, index: int, n_frames: int) -> str:
     return f"{name}_{index:0{max(3, len(str(n_frames - 1)))}d}.jpeg"
 
 
-def write_synthetic_export(spec: SceneSpec, out_dir: str | Path,
-                           on_progress: ProgressCallback | None = None) -> Path:
+def write_synthetic_export(
+    spec: SceneSpec, out_dir: str | Path, on_progress: ProgressCallback | None = None
+) -> Path:
     """Render `spec` into `out_dir` as a GES export with its ground truth (see module doc).
 
     Written atomically: on error nothing is left at `out_dir`. Returns the tracking JSON path.
@@ -754,13 +857,20 @@ def write_synthetic_export(spec: SceneSpec, out_dir: str | Path,
         footage = stage / "footage"
         footage.mkdir()
         for i, image in enumerate(scene.frames()):
-            Image.fromarray(image).save(footage / frame_file_name(spec.name, i, n),
-                                        format="JPEG", quality=spec.jpeg_quality)
+            Image.fromarray(image).save(
+                footage / frame_file_name(spec.name, i, n), format="JPEG", quality=spec.jpeg_quality
+            )
             report(0.9 * (i + 1) / n, f"rendered frame {i + 1}/{n}")
-        write_tracking_json(stage / f"{spec.name}.json", scene.c2w_enu, scene.frame,
-                            width=spec.orbit.width, height=spec.orbit.height,
-                            fov_vertical_deg=spec.orbit.fov_vertical_deg, name=spec.name,
-                            origin_name="stand centre")
+        write_tracking_json(
+            stage / f"{spec.name}.json",
+            scene.c2w_enu,
+            scene.frame,
+            width=spec.orbit.width,
+            height=spec.orbit.height,
+            fov_vertical_deg=spec.orbit.fov_vertical_deg,
+            name=spec.name,
+            origin_name="stand centre",
+        )
         report(0.92, "ground truth")
         truth = compute_truth(scene)
         _write_truth(truth, stage / TRUTH_DIR)
@@ -774,12 +884,15 @@ def write_synthetic_export(spec: SceneSpec, out_dir: str | Path,
             "canopy_area_m2": round(truth.canopy_area_m2, 3),
             "canopy_cover_area_m2": round(truth.canopy_cover_area_m2, 3),
             "canopy_min_height_m": CANOPY_MIN_HEIGHT_M,
-            "frame_origin": {"latitude": scene.frame.lat0_deg,
-                             "longitude": scene.frame.lon0_deg,
-                             "altitude_m": scene.frame.h0_m},
+            "frame_origin": {
+                "latitude": scene.frame.lat0_deg,
+                "longitude": scene.frame.lon0_deg,
+                "altitude_m": scene.frame.h0_m,
+            },
         }
-        (stage / TRUTH_DIR / "scene.json").write_text(json.dumps(summary, indent=2) + "\n",
-                                                      encoding="utf-8")
+        (stage / TRUTH_DIR / "scene.json").write_text(
+            json.dumps(summary, indent=2) + "\n", encoding="utf-8"
+        )
     report(1.0, f"{n} frames, {len(scene.stand)} trees")
     return out_dir / f"{spec.name}.json"
 
@@ -799,11 +912,19 @@ def _write_truth(truth: Truth, folder: Path) -> None:
     folder.mkdir(exist_ok=True)
     for attribute, (name, description, unit) in _TRUTH_RASTERS.items():
         array = getattr(truth, attribute)
-        write_cog(folder / name, array, truth.grid, description=description, unit=unit,
-                  nodata=0 if attribute == "labels" else NODATA,
-                  resampling="nearest" if attribute == "labels" else "average")
-    write_layers(folder / "truth.gpkg", {"trees": (truth.trees, "Point"),
-                                         "crowns": (truth.crowns, "Polygon")})
+        write_cog(
+            folder / name,
+            array,
+            truth.grid,
+            description=description,
+            unit=unit,
+            nodata=0 if attribute == "labels" else NODATA,
+            resampling="nearest" if attribute == "labels" else "average",
+        )
+    write_layers(
+        folder / "truth.gpkg",
+        {"trees": (truth.trees, "Point"), "crowns": (truth.crowns, "Polygon")},
+    )
 
 
 def read_truth(export_dir: str | Path) -> Truth:
@@ -817,8 +938,9 @@ def read_truth(export_dir: str | Path) -> Truth:
         with rasterio.open(path) as src:
             arrays[attribute] = src.read(1)
             transform, crs, shape = src.transform, src.crs, src.shape
-    grid = GridSpec(transform.c, transform.f, transform.a, shape[1], shape[0],
-                    pyproj.CRS.from_user_input(crs))
+    grid = GridSpec(
+        transform.c, transform.f, transform.a, shape[1], shape[0], pyproj.CRS.from_user_input(crs)
+    )
     trees = gpd.read_file(folder / "truth.gpkg", layer="trees", engine="pyogrio")
     crowns = gpd.read_file(folder / "truth.gpkg", layer="crowns", engine="pyogrio")
     return Truth(grid, trees=trees, crowns=crowns, **arrays)
@@ -872,7 +994,8 @@ def compare_surface(xyz_utm: np.ndarray, truth: Truth) -> SurfaceScores:
         ground_median_abs_error_m=float(np.median(np.abs(error[has & ~canopy]))),
         bias_m=float(np.median(error[has])),
         completeness=float(np.count_nonzero(has & canopy) / max(1, np.count_nonzero(canopy))),
-        cells_compared=int(np.count_nonzero(has)))
+        cells_compared=int(np.count_nonzero(has)),
+    )
 
 
 def truth_fuel_t(truth: Truth, latitude_deg: float, config: FuelConfig | None = None) -> float:
@@ -883,8 +1006,14 @@ def truth_fuel_t(truth: Truth, latitude_deg: float, config: FuelConfig | None = 
     return float(fuel_kg.sum()) / 1000.0
 
 
-def compare_inventory(summary: dict, treetops_xy: np.ndarray, truth: Truth, latitude_deg: float,
-                      config: FuelConfig | None = None, max_distance_m: float = 3.0) -> dict:
+def compare_inventory(
+    summary: dict,
+    treetops_xy: np.ndarray,
+    truth: Truth,
+    latitude_deg: float,
+    config: FuelConfig | None = None,
+    max_distance_m: float = 3.0,
+) -> dict:
     """A run's totals (its summary.json) and treetops (n, 2; the truth's CRS) against the
     truth: tree count, treetop detection (one-to-one matching within `max_distance_m`),
     forest area and fuel load, each with the relative error."""

@@ -61,8 +61,12 @@ class Catalog:
     def bounds(self) -> tuple[float, float, float, float]:
         """Extent of the readable tiles."""
         boxes = np.array([t.bounds for t in self.tiles if t.readable])
-        return (float(boxes[:, 0].min()), float(boxes[:, 1].min()),
-                float(boxes[:, 2].max()), float(boxes[:, 3].max()))
+        return (
+            float(boxes[:, 0].min()),
+            float(boxes[:, 1].min()),
+            float(boxes[:, 2].max()),
+            float(boxes[:, 3].max()),
+        )
 
     @property
     def point_count(self) -> int:
@@ -79,8 +83,9 @@ def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
         if path.is_dir():
             matches = [p for p in path.iterdir() if p.suffix.lower() in clouds.CLOUD_SUFFIXES]
         elif glob.has_magic(text):
-            matches = [Path(p) for p in glob.glob(text)
-                       if Path(p).suffix.lower() in clouds.CLOUD_SUFFIXES]
+            matches = [
+                Path(p) for p in glob.glob(text) if Path(p).suffix.lower() in clouds.CLOUD_SUFFIXES
+            ]
         elif path.is_file():
             matches = [path]
         else:
@@ -98,8 +103,14 @@ def read_tile(path: Path) -> Tile:
         info = clouds.read_cloud_info(path)
         mins, maxs = clouds.cloud_bounds(path)
     except InputError as exc:
-        return Tile(path, path.suffix.lower().lstrip("."), 0, None, None,
-                    (f"unreadable header: {exc.message}",))
+        return Tile(
+            path,
+            path.suffix.lower().lstrip("."),
+            0,
+            None,
+            None,
+            (f"unreadable header: {exc.message}",),
+        )
     bounds = (float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1]))
     problems = () if info.crs is not None else ("no CRS",)
     return Tile(path, info.format, info.point_count, bounds, info.crs, problems)
@@ -142,10 +153,13 @@ def catalog_of(tiles: Iterable[Tile]) -> Catalog:
             problems.append(f"{overlapping} tile(s) overlap others")
     gaps = _gaps(boxes)
     if gaps:
-        problems.append(f"{len(gaps)} gap(s) between tiles, "
-                        f"{sum(g.area for g in gaps) / 1e4:.2f} ha")
-    tiles = [Tile(t.path, t.format, t.point_count, t.bounds, t.crs,
-                  t.problems + tuple(extra[i])) for i, t in enumerate(tiles)]
+        problems.append(
+            f"{len(gaps)} gap(s) between tiles, {sum(g.area for g in gaps) / 1e4:.2f} ha"
+        )
+    tiles = [
+        Tile(t.path, t.format, t.point_count, t.bounds, t.crs, t.problems + tuple(extra[i]))
+        for i, t in enumerate(tiles)
+    ]
     return Catalog(tuple(tiles), crs, tuple(gaps), tuple(problems))
 
 
@@ -183,15 +197,21 @@ def require_usable(catalog: Catalog) -> pyproj.CRS:
         if not tile.readable:
             raise InputError(tile.problems[0], tile.path, "header")
         if tile.crs is None:
-            raise InputError("the tile declares no CRS; every tile of a tiled run needs one",
-                             tile.path, "crs")
+            raise InputError(
+                "the tile declares no CRS; every tile of a tiled run needs one", tile.path, "crs"
+            )
     if catalog.crs is None:
         first = catalog.tiles[0]
-        other = next(t for t in catalog.tiles
-                     if not t.crs.equals(first.crs, ignore_axis_order=True))
-        raise InputError(f"its CRS {crs_name(other.crs)} differs from other tiles' "
-                         f"({crs_name(first.crs)} in {first.path.name}); reproject the tiles "
-                         "to one CRS", other.path, "crs")
+        other = next(
+            t for t in catalog.tiles if not t.crs.equals(first.crs, ignore_axis_order=True)
+        )
+        raise InputError(
+            f"its CRS {crs_name(other.crs)} differs from other tiles' "
+            f"({crs_name(first.crs)} in {first.path.name}); reproject the tiles "
+            "to one CRS",
+            other.path,
+            "crs",
+        )
     return catalog.crs
 
 
@@ -205,15 +225,20 @@ def write_catalog(catalog: Catalog, path: str | Path) -> Path:
         "format": [t.format for t in catalog.tiles],
         "point_count": np.array([t.point_count for t in catalog.tiles], dtype=np.int64),
         "crs": [crs_name(t.crs) if t.crs is not None else "" for t in catalog.tiles],
-        **{name: [t.bounds[k] if t.readable else np.nan for t in catalog.tiles]
-           for k, name in enumerate(("x_min", "y_min", "x_max", "y_max"))},
+        **{
+            name: [t.bounds[k] if t.readable else np.nan for t in catalog.tiles]
+            for k, name in enumerate(("x_min", "y_min", "x_max", "y_max"))
+        },
         "problems": ["; ".join(t.problems) for t in catalog.tiles],
     }
     geometry = [shapely.box(*t.bounds) if t.readable else None for t in catalog.tiles]
     tiles = gpd.GeoDataFrame(rows, geometry=gpd.GeoSeries(geometry, crs=crs))
-    gaps = gpd.GeoDataFrame({"area_m2": [round(g.area, 3) for g in catalog.gaps]},
-                            geometry=gpd.GeoSeries(list(catalog.gaps), crs=crs))
-    return write_geopackage(path, {TILES_LAYER: (tiles, "Polygon"),
-                                   GAPS_LAYER: (gaps, "Polygon")},
-                            descriptions={TILES_LAYER: "; ".join(catalog.problems)
-                                          or "no problems"})
+    gaps = gpd.GeoDataFrame(
+        {"area_m2": [round(g.area, 3) for g in catalog.gaps]},
+        geometry=gpd.GeoSeries(list(catalog.gaps), crs=crs),
+    )
+    return write_geopackage(
+        path,
+        {TILES_LAYER: (tiles, "Polygon"), GAPS_LAYER: (gaps, "Polygon")},
+        descriptions={TILES_LAYER: "; ".join(catalog.problems) or "no problems"},
+    )

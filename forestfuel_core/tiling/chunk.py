@@ -67,10 +67,21 @@ def task_key(chunk: Chunk, config: Config, latitude_deg: float) -> str:
         stat = Path(name).stat()
         files.append([name, stat.st_size, stat.st_mtime_ns])
     grid = chunk.grid
-    facts = {"version": __version__, "config": config.to_dict(), "files": files,
-             "core": chunk.core, "latitude_deg": latitude_deg,
-             "grid": [grid.x_min, grid.y_max, grid.cell_size_m, grid.width, grid.height,
-                      grid.crs.to_wkt()]}
+    facts = {
+        "version": __version__,
+        "config": config.to_dict(),
+        "files": files,
+        "core": chunk.core,
+        "latitude_deg": latitude_deg,
+        "grid": [
+            grid.x_min,
+            grid.y_max,
+            grid.cell_size_m,
+            grid.width,
+            grid.height,
+            grid.crs.to_wkt(),
+        ],
+    }
     return hashlib.sha256(json.dumps(facts, sort_keys=True).encode()).hexdigest()
 
 
@@ -96,16 +107,25 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
         shutil.rmtree(task.folder, ignore_errors=True)  # a stale or half-written result
         with atomic_output_dir(task.folder) as stage:
             figures = _process(task, stage)
-            record = {**base, **figures,
-                      "seconds": round(time.perf_counter() - started, 3),
-                      "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-                                           / 1024.0, 1)}
+            record = {
+                **base,
+                **figures,
+                "seconds": round(time.perf_counter() - started, 3),
+                "peak_rss_mb": round(
+                    resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1
+                ),
+            }
             with atomic_file(stage / DONE_FILE) as tmp:
                 tmp.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     except Exception as exc:  # reported, the other chunks go on
         where = traceback.extract_tb(exc.__traceback__)[-1]
-        return {**base, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
-                "at": f"{Path(where.filename).name}:{where.lineno}", "tree_count": 0}
+        return {
+            **base,
+            "status": "failed",
+            "error": f"{type(exc).__name__}: {exc}",
+            "at": f"{Path(where.filename).name}:{where.lineno}",
+            "tree_count": 0,
+        }
     return {**record, "cached": False}
 
 
@@ -117,11 +137,15 @@ def _process(task: ChunkTask, stage: Path) -> dict[str, Any]:
     classified = config.raster.terrain == "ground_class" and not config.raster.height_normalized
     try:
         rasters = canopy_rasters(
-            window_source(chunk.files, chunk.buffered), grid.crs, config.raster,
+            window_source(chunk.files, chunk.buffered),
+            grid.crs,
+            config.raster,
             # bounds half a cell inside the window, so that the covering grid is the window
             bounds=(bx0, by0 + half, bx1 - half, by1),
-            ground_chunks=(window_source(chunk.files, chunk.buffered, ground_only=True)
-                           if classified else None))
+            ground_chunks=(
+                window_source(chunk.files, chunk.buffered, ground_only=True) if classified else None
+            ),
+        )
     except InputError as exc:
         if exc.field != "points" or exc.path is not None:  # a reader's error names its file
             raise
@@ -129,8 +153,9 @@ def _process(task: ChunkTask, stage: Path) -> dict[str, Any]:
         return {"status": "empty", "tree_count": 0, "point_count": 0, "canopy_cells": 0}
     if rasters.grid != grid:
         raise RuntimeError(f"chunk grid {rasters.grid} is not the planned {grid}")
-    inventory = delineate_trees(rasters.chm_m, grid, rasters.canopy,
-                                latitude_deg=task.latitude_deg, config=config)
+    inventory = delineate_trees(
+        rasters.chm_m, grid, rasters.canopy, latitude_deg=task.latitude_deg, config=config
+    )
     x, y = inventory.tops.geometry.x.to_numpy(), inventory.tops.geometry.y.to_numpy()
     x0, y0, x1, y1 = chunk.core
     keep = (x >= x0) & (x < x1) & (y > y0) & (y <= y1)
@@ -143,27 +168,49 @@ def _process(task: ChunkTask, stage: Path) -> dict[str, Any]:
     inventory.tops = inventory.tops[keep].reset_index(drop=True)
     inventory.tops["tree_id"] = ids
     write_trees_gpkg(inventory, stage / TREES_FILE)
-    write_cog(stage / LABELS_FILE, inventory.labels, grid, description="tree_id", unit="",
-              nodata=0, resampling="nearest")
+    write_cog(
+        stage / LABELS_FILE,
+        inventory.labels,
+        grid,
+        description="tree_id",
+        unit="",
+        nodata=0,
+        resampling="nearest",
+    )
     rows, cols = chunk.core_slices
     core = core_grid(chunk)
     for stem, (attribute, description, unit) in CANOPY_LAYERS.items():
-        write_cog(stage / f"{stem}.tif", getattr(rasters, attribute)[rows, cols], core,
-                  description=description, unit=unit)
+        write_cog(
+            stage / f"{stem}.tif",
+            getattr(rasters, attribute)[rows, cols],
+            core,
+            description=description,
+            unit=unit,
+        )
     canopy = rasters.canopy & np.isfinite(rasters.chm_m)
     density = rasters.density_per_m2[rows, cols]
-    return {"status": "done", "tree_count": int(keep.sum()),
-            "point_count": int(round(float(density.sum(dtype=np.float64)) * grid.cell_area_m2)),
-            "canopy_cells": int(np.count_nonzero(canopy[rows, cols])),
-            "filled_cells": int(np.count_nonzero(
-                np.isfinite(rasters.chm_m[rows, cols])
-                & (rasters.density_per_m2[rows, cols] == 0)))}
+    return {
+        "status": "done",
+        "tree_count": int(keep.sum()),
+        "point_count": int(round(float(density.sum(dtype=np.float64)) * grid.cell_area_m2)),
+        "canopy_cells": int(np.count_nonzero(canopy[rows, cols])),
+        "filled_cells": int(
+            np.count_nonzero(
+                np.isfinite(rasters.chm_m[rows, cols]) & (rasters.density_per_m2[rows, cols] == 0)
+            )
+        ),
+    }
 
 
 def core_grid(chunk: Chunk) -> GridSpec:
     """The grid of the chunk's clipped core (a window of the global grid)."""
     rows, cols = chunk.core_slices
     grid = chunk.grid
-    return GridSpec(grid.x_min + cols.start * grid.cell_size_m,
-                    grid.y_max - rows.start * grid.cell_size_m, grid.cell_size_m,
-                    cols.stop - cols.start, rows.stop - rows.start, grid.crs)
+    return GridSpec(
+        grid.x_min + cols.start * grid.cell_size_m,
+        grid.y_max - rows.start * grid.cell_size_m,
+        grid.cell_size_m,
+        cols.stop - cols.start,
+        rows.stop - rows.start,
+        grid.crs,
+    )

@@ -45,7 +45,8 @@ def write_vrt(path: str | Path, grid: GridSpec, pieces: Sequence[Piece]) -> Path
     root = ET.Element("VRTDataset", rasterXSize=str(grid.width), rasterYSize=str(grid.height))
     ET.SubElement(root, "SRS", dataAxisToSRSAxisMapping="1,2").text = grid.crs.to_wkt()
     ET.SubElement(root, "GeoTransform").text = ", ".join(
-        repr(float(v)) for v in grid.transform.to_gdal())
+        repr(float(v)) for v in grid.transform.to_gdal()
+    )
     metadata = ET.SubElement(root, "Metadata")
     ET.SubElement(metadata, "MDI", key="AREA_OR_POINT").text = "Area"
     band = ET.SubElement(root, "VRTRasterBand", dataType=_GDAL_TYPES[dtype], band="1")
@@ -57,21 +58,28 @@ def write_vrt(path: str | Path, grid: GridSpec, pieces: Sequence[Piece]) -> Path
         with rasterio.open(piece.path) as dataset:
             width, height = dataset.width, dataset.height
         source = ET.SubElement(band, "SimpleSource")
-        ET.SubElement(source, "SourceFilename", relativeToVRT="1").text = \
-            os.path.relpath(piece.path, path.parent)
+        ET.SubElement(source, "SourceFilename", relativeToVRT="1").text = os.path.relpath(
+            piece.path, path.parent
+        )
         ET.SubElement(source, "SourceBand").text = "1"
-        ET.SubElement(source, "SrcRect", xOff="0", yOff="0", xSize=str(width),
-                      ySize=str(height))
-        ET.SubElement(source, "DstRect", xOff=str(piece.col), yOff=str(piece.row),
-                      xSize=str(width), ySize=str(height))
+        ET.SubElement(source, "SrcRect", xOff="0", yOff="0", xSize=str(width), ySize=str(height))
+        ET.SubElement(
+            source,
+            "DstRect",
+            xOff=str(piece.col),
+            yOff=str(piece.row),
+            xSize=str(width),
+            ySize=str(height),
+        )
     ET.indent(root)
     with atomic_file(path) as tmp:
         ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=False)
     return path
 
 
-def write_mosaic(folder: Path, stem: str, grid: GridSpec, pieces: Sequence[Piece],
-                 resampling: str = "average") -> list[Path]:
+def write_mosaic(
+    folder: Path, stem: str, grid: GridSpec, pieces: Sequence[Piece], resampling: str = "average"
+) -> list[Path]:
     """`stem`.vrt over the pieces and `stem`.tif, the COG of it, in `folder`."""
     vrt = write_vrt(folder / f"{stem}.vrt", grid, pieces)
     cog = folder / f"{stem}.tif"
@@ -107,6 +115,5 @@ def compose_labels(path: str, core: GridSpec, sources: Sequence[LabelSource]) ->
         target = out[r0:r1, c0:c1]
         take = (target == 0) & (part > 0)
         target[take] = part[take] + source.offset
-    write_cog(path, out, core, description="tree_id", unit="", nodata=0,
-              resampling="nearest")
+    write_cog(path, out, core, description="tree_id", unit="", nodata=0, resampling="nearest")
     return path

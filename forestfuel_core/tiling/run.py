@@ -72,10 +72,18 @@ REPORT_CELLS = 2000
 """The report draws the mosaic decimated to at most this many cells across."""
 
 
-def run_tiles(inputs: Sequence[str | Path], out_dir: str | Path, config: Config, *,
-              tile_size_m: float, buffer_m: float,
-              max_crown_radius_m: float = MAX_CROWN_RADIUS_M, scheduler: str | None = None,
-              workers: int | None = None, progress: Progress | None = None) -> RunResult:
+def run_tiles(
+    inputs: Sequence[str | Path],
+    out_dir: str | Path,
+    config: Config,
+    *,
+    tile_size_m: float,
+    buffer_m: float,
+    max_crown_radius_m: float = MAX_CROWN_RADIUS_M,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+) -> RunResult:
     """Rasters, trees, summary and report of an area covered by cloud tiles, in chunks of
     `tile_size_m` read with `buffer_m` around them (tiling.plan), on a Dask LocalCluster of
     `workers` processes (default: one per core) or the cluster at `scheduler`.
@@ -89,32 +97,54 @@ def run_tiles(inputs: Sequence[str | Path], out_dir: str | Path, config: Config,
     crs = projected_crs(require_usable(catalog), "crs", catalog.tiles[0].path)
     # one cell size for every chunk ("auto": from the density over the whole catalogue)
     config = copy.deepcopy(config)
-    config.raster.cell_size_m, _ = resolve_cell_size(config.raster, catalog.bounds,
-                                                     catalog.point_count)
+    config.raster.cell_size_m, _ = resolve_cell_size(
+        config.raster, catalog.bounds, catalog.point_count
+    )
     check_tiling(config, tile_size_m, buffer_m, max_crown_radius_m)
     plan = plan_chunks(catalog, config, tile_size_m, buffer_m)
-    on_progress(1.0, f"{len(catalog.tiles)} tiles, {catalog.point_count:,} points, "
-                     f"{len(plan.chunks)} chunks")
+    on_progress(
+        1.0,
+        f"{len(catalog.tiles)} tiles, {catalog.point_count:,} points, {len(plan.chunks)} chunks",
+    )
     for problem in catalog.problems:
         log.info(f"catalogue: {problem}")
     out = Path(out_dir)
     latitude = grid_latitude(plan.grid)
-    tasks = [chunk_task.ChunkTask(c, config, latitude, str(out / CHUNKS_DIR / c.name),
-                                  chunk_task.task_key(c, config, latitude))
-             for c in plan.chunks]
+    tasks = [
+        chunk_task.ChunkTask(
+            c,
+            config,
+            latitude,
+            str(out / CHUNKS_DIR / c.name),
+            chunk_task.task_key(c, config, latitude),
+        )
+        for c in plan.chunks
+    ]
     with dask_client(scheduler, workers, plan) as client:
         records = run_chunks(client, tasks, progress)
         summary = _merge(client, out, plan, tasks, records, config, latitude, progress)
-    summary["inputs"] = {"tiles": len(catalog.tiles), "point_count": catalog.point_count,
-                         "crs": crs_name(crs), "catalog_problems": list(catalog.problems),
-                         "height_normalized": config.raster.height_normalized}
-    summary["tiling"] = {"tile_size_m": plan.tile_size_m, "buffer_m": plan.buffer_m,
-                         "max_crown_radius_m": max_crown_radius_m,
-                         "chunk_count": len(plan.chunks),
-                         **{status: sum(r["status"] == status for r in records)
-                            for status in ("done", "empty", "failed")}}
-    summary["failed_chunks"] = [{"name": r["name"], "core": r["core"], "error": r["error"]}
-                                for r in records if r["status"] == "failed"]
+    summary["inputs"] = {
+        "tiles": len(catalog.tiles),
+        "point_count": catalog.point_count,
+        "crs": crs_name(crs),
+        "catalog_problems": list(catalog.problems),
+        "height_normalized": config.raster.height_normalized,
+    }
+    summary["tiling"] = {
+        "tile_size_m": plan.tile_size_m,
+        "buffer_m": plan.buffer_m,
+        "max_crown_radius_m": max_crown_radius_m,
+        "chunk_count": len(plan.chunks),
+        **{
+            status: sum(r["status"] == status for r in records)
+            for status in ("done", "empty", "failed")
+        },
+    }
+    summary["failed_chunks"] = [
+        {"name": r["name"], "core": r["core"], "error": r["error"]}
+        for r in records
+        if r["status"] == "failed"
+    ]
     summary["parameters"] = config.to_dict()
     summary["versions"] = versions()
     summary["outputs"] = sorted([*summary["outputs"], SUMMARY_FILE])
@@ -142,21 +172,31 @@ def dask_client(scheduler: str | None, workers: int | None, plan: Plan) -> Itera
     if workers is None:
         fit = max(1, psutil.virtual_memory().total // limit)
         workers = int(max(1, min(os.cpu_count() or 1, fit, len(plan.chunks) or 1)))
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      memory_limit=limit, dashboard_address=None,
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            memory_limit=limit,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         yield client
 
 
-def run_chunks(client, tasks: Sequence[chunk_task.ChunkTask],
-               progress: Progress) -> list[dict[str, Any]]:
+def run_chunks(
+    client, tasks: Sequence[chunk_task.ChunkTask], progress: Progress
+) -> list[dict[str, Any]]:
     """Every chunk's record, in plan order; progress (and a log line per failure) as they
     finish."""
     from dask.distributed import as_completed
 
     on_progress = progress.start("chunks", f"{len(tasks)} chunks")
-    futures = client.map(chunk_task.run_chunk, tasks,
-                         key=[f"chunk-{t.chunk.name}-{t.key[:16]}" for t in tasks])
+    futures = client.map(
+        chunk_task.run_chunk, tasks, key=[f"chunk-{t.chunk.name}-{t.key[:16]}" for t in tasks]
+    )
     order = {future.key: i for i, future in enumerate(futures)}
     records: list[dict[str, Any] | None] = [None] * len(tasks)
     for done, future in enumerate(as_completed(futures), start=1):
@@ -164,29 +204,39 @@ def run_chunks(client, tasks: Sequence[chunk_task.ChunkTask],
         try:
             record = future.result()
         except Exception as exc:  # the worker died (memory) or the scheduler gave up
-            record = {"name": tasks[i].chunk.name, "core": list(tasks[i].chunk.core),
-                      "status": "failed", "error": f"{type(exc).__name__}: {exc}",
-                      "tree_count": 0}
+            record = {
+                "name": tasks[i].chunk.name,
+                "core": list(tasks[i].chunk.core),
+                "status": "failed",
+                "error": f"{type(exc).__name__}: {exc}",
+                "tree_count": 0,
+            }
         records[i] = record
         if record["status"] == "failed":
-            log.warning(f"chunk {record['name']} {tuple(record['core'])} failed: "
-                        f"{record['error']}")
+            log.warning(f"chunk {record['name']} {tuple(record['core'])} failed: {record['error']}")
         state = "skipped (done before)" if record.get("cached") else record["status"]
-        on_progress(done / len(tasks), f"{record['name']} {state}, "
-                                       f"{record['tree_count']} trees")
+        on_progress(done / len(tasks), f"{record['name']} {state}, {record['tree_count']} trees")
     return [r for r in records if r is not None]
 
 
-def _merge(client, out: Path, plan: Plan, tasks: Sequence[chunk_task.ChunkTask],
-           records: list[dict[str, Any]], config: Config, latitude_deg: float,
-           progress: Progress) -> dict[str, Any]:
+def _merge(
+    client,
+    out: Path,
+    plan: Plan,
+    tasks: Sequence[chunk_task.ChunkTask],
+    records: list[dict[str, Any]],
+    config: Config,
+    latitude_deg: float,
+    progress: Progress,
+) -> dict[str, Any]:
     """Tree ids, labels across seams, mosaics, trees.gpkg and report.png; the summary so far."""
     on_progress = progress.start("merge", "tree ids and labels")
     out.mkdir(parents=True, exist_ok=True)
     done = [(t, r) for t, r in zip(tasks, records, strict=True) if r["status"] == "done"]
     offsets = np.concatenate([[0], np.cumsum([r["tree_count"] for _, r in done])]).astype(int)
-    by_place = {(t.chunk.col, t.chunk.row): (t, int(o)) for (t, _), o in zip(done, offsets,
-                                                                             strict=False)}
+    by_place = {
+        (t.chunk.col, t.chunk.row): (t, int(o)) for (t, _), o in zip(done, offsets, strict=False)
+    }
     reach = math.ceil(plan.buffer_m / plan.tile_size_m)
     label_jobs = []
     for task, offset in (by_place[(t.chunk.col, t.chunk.row)] for t, _ in done):
@@ -195,10 +245,12 @@ def _merge(client, out: Path, plan: Plan, tasks: Sequence[chunk_task.ChunkTask],
             for dc in range(-reach, reach + 1):
                 other = by_place.get((task.chunk.col + dc, task.chunk.row + dr))
                 if other is not None and (dr, dc) != (0, 0):
-                    sources.append(LabelSource(str(Path(other[0].folder)
-                                                   / chunk_task.LABELS_FILE), other[1]))
-        label_jobs.append((str(Path(task.folder) / CORE_LABELS),
-                           chunk_task.core_grid(task.chunk), sources))
+                    sources.append(
+                        LabelSource(str(Path(other[0].folder) / chunk_task.LABELS_FILE), other[1])
+                    )
+        label_jobs.append(
+            (str(Path(task.folder) / CORE_LABELS), chunk_task.core_grid(task.chunk), sources)
+        )
     if label_jobs:
         client.gather(client.map(compose_labels, *zip(*label_jobs, strict=True)))
     on_progress(0.3, "mosaics")
@@ -207,46 +259,77 @@ def _merge(client, out: Path, plan: Plan, tasks: Sequence[chunk_task.ChunkTask],
         jobs = []
         for stem in [*CANOPY_LAYERS, Path(LABELS_FILE).stem]:
             name = CORE_LABELS if stem == "labels" else f"{stem}.tif"
-            pieces = [Piece(Path(t.folder) / name, t.chunk.window[0], t.chunk.window[2])
-                      for t, _ in done]
-            jobs.append(client.submit(write_mosaic, out, stem, plan.grid, pieces,
-                                      "nearest" if stem == "labels" else "average",
-                                      key=f"mosaic-{stem}", pure=False))
+            pieces = [
+                Piece(Path(t.folder) / name, t.chunk.window[0], t.chunk.window[2]) for t, _ in done
+            ]
+            jobs.append(
+                client.submit(
+                    write_mosaic,
+                    out,
+                    stem,
+                    plan.grid,
+                    pieces,
+                    "nearest" if stem == "labels" else "average",
+                    key=f"mosaic-{stem}",
+                    pure=False,
+                )
+            )
         outputs += [p for paths in client.gather(jobs) for p in paths]
     on_progress(0.6, "trees.gpkg")
     crowns, tops = _trees(done, offsets, plan.grid)
     footprint_m2 = sum(r["canopy_cells"] for _, r in done) * plan.grid.cell_area_m2
     species = crowns["species"].to_numpy(dtype=object)
-    crowns["area_corrected_m2"] = load.corrected_areas(crowns["area_m2"].to_numpy(),
-                                                       footprint_m2)
-    crowns["lai"], crowns["fuel_kg"] = load.fuel_load_kg(crowns["area_corrected_m2"].to_numpy(),
-                                                         species, latitude_deg, config.fuel)
-    totals = load.stand_totals(species, crowns["area_corrected_m2"].to_numpy(),
-                               crowns["lai"].to_numpy(), crowns["fuel_kg"].to_numpy(),
-                               footprint_m2)
+    crowns["area_corrected_m2"] = load.corrected_areas(crowns["area_m2"].to_numpy(), footprint_m2)
+    crowns["lai"], crowns["fuel_kg"] = load.fuel_load_kg(
+        crowns["area_corrected_m2"].to_numpy(), species, latitude_deg, config.fuel
+    )
+    totals = load.stand_totals(
+        species,
+        crowns["area_corrected_m2"].to_numpy(),
+        crowns["lai"].to_numpy(),
+        crowns["fuel_kg"].to_numpy(),
+        footprint_m2,
+    )
     totals["trees_at_survey_edge"] = int(crowns["at_survey_edge"].astype(bool).sum())
-    outputs.append(write_geopackage(out / TREES_FILE, {
-        CROWNS_LAYER: (crowns, "Polygon"), TOPS_LAYER: (tops, "Point"),
-        CHUNKS_LAYER: (_chunks_layer(plan, records), "Polygon")}))
+    outputs.append(
+        write_geopackage(
+            out / TREES_FILE,
+            {
+                CROWNS_LAYER: (crowns, "Polygon"),
+                TOPS_LAYER: (tops, "Point"),
+                CHUNKS_LAYER: (_chunks_layer(plan, records), "Polygon"),
+            },
+        )
+    )
     grid = plan.grid
-    summary = {**totals, "latitude_deg": round(latitude_deg, 6), "preset": config.preset,
-               "grid": {"crs": crs_name(grid.crs), "cell_size_m": grid.cell_size_m,
-                        "width": grid.width, "height": grid.height, "x_min": grid.x_min,
-                        "y_max": grid.y_max},
-               "chunks": [_figures(r) for r in records],
-               "outputs": [p.name for p in outputs] + ([REPORT_FILE] if done else [])}
+    summary = {
+        **totals,
+        "latitude_deg": round(latitude_deg, 6),
+        "preset": config.preset,
+        "grid": {
+            "crs": crs_name(grid.crs),
+            "cell_size_m": grid.cell_size_m,
+            "width": grid.width,
+            "height": grid.height,
+            "x_min": grid.x_min,
+            "y_max": grid.y_max,
+        },
+        "chunks": [_figures(r) for r in records],
+        "outputs": [p.name for p in outputs] + ([REPORT_FILE] if done else []),
+    }
     if done:
         on_progress(0.8, "report")
         _report(out, grid, tops, summary)
     on_progress(1.0, f"{totals['tree_count']:,} trees, {totals['fuel_load_t']:,.1f} t fuel")
-    log.info(f"{totals['tree_count']:,} trees on {totals['forest_area_m2'] / 1e4:,.2f} ha of "
-             f"canopy, {totals['fuel_load_t']:,.1f} t of fuel, {len(done)} of {len(records)} "
-             "chunks")
+    log.info(
+        f"{totals['tree_count']:,} trees on {totals['forest_area_m2'] / 1e4:,.2f} ha of "
+        f"canopy, {totals['fuel_load_t']:,.1f} t of fuel, {len(done)} of {len(records)} "
+        "chunks"
+    )
     return summary
 
 
-def _trees(done, offsets: np.ndarray, grid: GridSpec) -> tuple[gpd.GeoDataFrame,
-                                                              gpd.GeoDataFrame]:
+def _trees(done, offsets: np.ndarray, grid: GridSpec) -> tuple[gpd.GeoDataFrame, gpd.GeoDataFrame]:
     """The kept crowns and treetops of every finished chunk, ids offset to be unique."""
     crowns, tops = [], []
     for (task, _), offset in zip(done, offsets, strict=False):
@@ -257,11 +340,16 @@ def _trees(done, offsets: np.ndarray, grid: GridSpec) -> tuple[gpd.GeoDataFrame,
             parts.append(frame)
     if not crowns:
         empty = {name: [] for name in CROWN_COLUMNS}
-        return (gpd.GeoDataFrame(empty, geometry=gpd.GeoSeries([], crs=grid.crs)),
-                gpd.GeoDataFrame({"tree_id": [], "height_m": []},
-                                 geometry=gpd.GeoSeries([], crs=grid.crs)))
-    return (gpd.GeoDataFrame(pd.concat(crowns, ignore_index=True), crs=grid.crs),
-            gpd.GeoDataFrame(pd.concat(tops, ignore_index=True), crs=grid.crs))
+        return (
+            gpd.GeoDataFrame(empty, geometry=gpd.GeoSeries([], crs=grid.crs)),
+            gpd.GeoDataFrame(
+                {"tree_id": [], "height_m": []}, geometry=gpd.GeoSeries([], crs=grid.crs)
+            ),
+        )
+    return (
+        gpd.GeoDataFrame(pd.concat(crowns, ignore_index=True), crs=grid.crs),
+        gpd.GeoDataFrame(pd.concat(tops, ignore_index=True), crs=grid.crs),
+    )
 
 
 _FIGURES = ("name", "status", "tree_count", "point_count", "canopy_cells", "error")
@@ -273,16 +361,22 @@ def _figures(record: dict[str, Any]) -> dict[str, Any]:
 
 def _chunks_layer(plan: Plan, records: list[dict[str, Any]]) -> gpd.GeoDataFrame:
     """One polygon per chunk core (clipped to the area) with its figures."""
-    rows = {name: [r.get(name, 0 if name.endswith(("count", "cells")) else "")
-                   for r in records] for name in _FIGURES}
+    rows = {
+        name: [r.get(name, 0 if name.endswith(("count", "cells")) else "") for r in records]
+        for name in _FIGURES
+    }
     grid = plan.grid
     boxes = []
     for c in plan.chunks:
         row0, row1, col0, col1 = c.window
-        boxes.append(shapely.box(grid.x_min + col0 * grid.cell_size_m,
-                                 grid.y_max - row1 * grid.cell_size_m,
-                                 grid.x_min + col1 * grid.cell_size_m,
-                                 grid.y_max - row0 * grid.cell_size_m))
+        boxes.append(
+            shapely.box(
+                grid.x_min + col0 * grid.cell_size_m,
+                grid.y_max - row1 * grid.cell_size_m,
+                grid.x_min + col1 * grid.cell_size_m,
+                grid.y_max - row0 * grid.cell_size_m,
+            )
+        )
     return gpd.GeoDataFrame(rows, geometry=gpd.GeoSeries(boxes, crs=grid.crs))
 
 
@@ -291,16 +385,34 @@ def _report(out: Path, grid: GridSpec, tops: gpd.GeoDataFrame, summary: dict[str
     from forestfuel_core.io import report  # matplotlib: only once there is a report to draw
 
     factor = max(1, math.ceil(max(grid.width, grid.height) / REPORT_CELLS))
-    small = GridSpec(grid.x_min, grid.y_max, grid.cell_size_m * factor,
-                     math.ceil(grid.width / factor), math.ceil(grid.height / factor), grid.crs)
+    small = GridSpec(
+        grid.x_min,
+        grid.y_max,
+        grid.cell_size_m * factor,
+        math.ceil(grid.width / factor),
+        math.ceil(grid.height / factor),
+        grid.crs,
+    )
     # a window of whole blocks of `factor` cells (beyond the raster: no data), read onto
     # the small grid, so that every small cell is exactly `factor` x `factor` cells
     window = Window(0, 0, small.width * factor, small.height * factor)
     with rasterio.open(out / "chm.tif") as dataset:
-        chm = dataset.read(1, window=window, out_shape=small.shape, boundless=True,
-                           masked=True, resampling=Resampling.average)
+        chm = dataset.read(
+            1,
+            window=window,
+            out_shape=small.shape,
+            boundless=True,
+            masked=True,
+            resampling=Resampling.average,
+        )
         chm = chm.astype(np.float32).filled(np.nan)
     with rasterio.open(out / LABELS_FILE) as dataset:
-        labels = dataset.read(1, window=window, out_shape=small.shape, boundless=True,
-                              fill_value=0, resampling=Resampling.nearest)
+        labels = dataset.read(
+            1,
+            window=window,
+            out_shape=small.shape,
+            boundless=True,
+            fill_value=0,
+            resampling=Resampling.nearest,
+        )
     report.write_report(out / REPORT_FILE, chm, small, labels, tops, summary)

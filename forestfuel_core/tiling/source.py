@@ -26,8 +26,13 @@ def inside(xyz: np.ndarray, bounds: Bounds) -> np.ndarray:
     return (x >= bounds[0]) & (x < bounds[2]) & (y > bounds[1]) & (y <= bounds[3])
 
 
-def window_source(files: Sequence[str], bounds: Bounds, *, ground_only: bool = False,
-                  chunk_points: int = clouds.DEFAULT_CHUNK_POINTS) -> ChunkSource:
+def window_source(
+    files: Sequence[str],
+    bounds: Bounds,
+    *,
+    ground_only: bool = False,
+    chunk_points: int = clouds.DEFAULT_CHUNK_POINTS,
+) -> ChunkSource:
     """A re-iterable source of the points of `files` inside `bounds` (with `ground_only`,
     only those classified as ground)."""
 

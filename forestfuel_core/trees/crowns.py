@@ -85,8 +85,9 @@ class Treetops:
 class TreetopDetector(Protocol):
     """The `segmentation.treetops` step."""
 
-    def locate(self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray,
-               min_height_m: float) -> Treetops:
+    def locate(
+        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+    ) -> Treetops:
         """Treetops on `surface` (the smoothed CHM, metres, NaN = no data) inside `canopy`
         (bool); none lower than `min_height_m` where the method looks at treetop heights."""
         ...
@@ -115,13 +116,20 @@ class VariableWindow:
     max_radius_m: float = 8.0
     """The treetop search radius is capped at this (bounds the work on very tall trees)."""
 
-    def locate(self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray,
-               min_height_m: float) -> Treetops:
-        rows, cols = variable_window_maxima(surface, cell_size_m,
-                                            canopy & (surface >= min_height_m), self.slope,
-                                            self.intercept_m, self.max_radius_m)
-        return Treetops(_marker_image(surface.shape, rows, cols),
-                        np.nan_to_num(surface, nan=0.0), rows, cols)
+    def locate(
+        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+    ) -> Treetops:
+        rows, cols = variable_window_maxima(
+            surface,
+            cell_size_m,
+            canopy & (surface >= min_height_m),
+            self.slope,
+            self.intercept_m,
+            self.max_radius_m,
+        )
+        return Treetops(
+            _marker_image(surface.shape, rows, cols), np.nan_to_num(surface, nan=0.0), rows, cols
+        )
 
 
 @dataclass(frozen=True)
@@ -132,8 +140,9 @@ class TreeCores:
     alpha: float = 0.5
     """Tree cores are h > mu_h + alpha * sigma_h over the canopy cells."""
 
-    def locate(self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray,
-               min_height_m: float) -> Treetops:
+    def locate(
+        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+    ) -> Treetops:
         markers, distance = core_markers(surface, canopy, self.alpha)
         return Treetops(markers, distance, None, None)
 
@@ -151,9 +160,13 @@ class Watershed:
         return flood(-treetops.relief, treetops.markers, canopy, round(self.halo_m / cell_size_m))
 
 
-def segment_crowns(chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray,
-                   config: SegmentationConfig | None = None,
-                   on_progress: ProgressCallback | None = None) -> Crowns:
+def segment_crowns(
+    chm: np.ndarray,
+    cell_size_m: float,
+    canopy_mask: np.ndarray,
+    config: SegmentationConfig | None = None,
+    on_progress: ProgressCallback | None = None,
+) -> Crowns:
     """Delineate tree crowns in `chm` (metres) inside `canopy_mask` with the treetop
     detector and crown grower `config` names."""
     config = config or SegmentationConfig()
@@ -191,9 +204,14 @@ def smooth(chm: np.ndarray, sigma_cells: float) -> np.ndarray:
     return out
 
 
-def variable_window_maxima(surface: np.ndarray, cell_size_m: float, candidates: np.ndarray,
-                           slope: float, intercept_m: float,
-                           max_radius_m: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+def variable_window_maxima(
+    surface: np.ndarray,
+    cell_size_m: float,
+    candidates: np.ndarray,
+    slope: float,
+    intercept_m: float,
+    max_radius_m: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray]:
     """Cells (rows, cols) of `candidates` that are the highest of `surface` within a circle of
     radius slope * h + intercept_m (metres, capped at max_radius_m) around them.
 
@@ -224,7 +242,7 @@ class CircleOffsets:
     def __init__(self, shape: tuple[int, int], max_radius_cells: float):
         self.margin = int(np.ceil(max_radius_cells))
         self.stride = shape[1] + 2 * self.margin
-        dy, dx = np.mgrid[-self.margin:self.margin + 1, -self.margin:self.margin + 1]
+        dy, dx = np.mgrid[-self.margin : self.margin + 1, -self.margin : self.margin + 1]
         d2 = (dy**2 + dx**2).ravel()
         order = np.argsort(d2, kind="stable")
         self.d2 = d2[order]
@@ -248,8 +266,9 @@ class CircleOffsets:
             yield np.nonzero(r2_floor == r2)[0], self.linear[first:stop], self.d2[first:stop]
 
 
-def _highest_in_circle(flat: np.ndarray, centre: np.ndarray, h: np.ndarray,
-                       offsets: np.ndarray, chunk: int = 8192) -> np.ndarray:
+def _highest_in_circle(
+    flat: np.ndarray, centre: np.ndarray, h: np.ndarray, offsets: np.ndarray, chunk: int = 8192
+) -> np.ndarray:
     """Whether each centre is higher than every cell at `offsets` from it (ties: cells
     earlier in raster order win)."""
     keep = np.empty(len(centre), dtype=bool)
@@ -263,8 +282,9 @@ def _highest_in_circle(flat: np.ndarray, centre: np.ndarray, h: np.ndarray,
     return keep
 
 
-def core_markers(chm: np.ndarray, canopy: np.ndarray,
-                 alpha: float) -> tuple[np.ndarray, np.ndarray]:
+def core_markers(
+    chm: np.ndarray, canopy: np.ndarray, alpha: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Paper markers: tree cores h > mu_h + alpha * sigma_h (statistics over the canopy
     cells), the Euclidean distance transform of the core mask, and its regional maxima
     (a flat maximum is one marker). Returns (markers int32, distance float)."""
@@ -279,8 +299,7 @@ def core_markers(chm: np.ndarray, canopy: np.ndarray,
     return markers.astype(np.int32), distance
 
 
-def highest_cells(chm: np.ndarray, labels: np.ndarray,
-                  count: int) -> tuple[np.ndarray, np.ndarray]:
+def highest_cells(chm: np.ndarray, labels: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The (row, col) of the highest cell of each label 1..count (first in raster order on
     ties); labels with no cells get (-1, -1)."""
     flat_labels = labels.ravel()
@@ -299,8 +318,9 @@ def highest_cells(chm: np.ndarray, labels: np.ndarray,
     return rows, cols
 
 
-def _keep_trees(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, chm: np.ndarray,
-                min_height_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _keep_trees(
+    labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, chm: np.ndarray, min_height_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Drop crowns without cells or lower than `min_height_m`; renumber 1..n by treetop."""
     count = len(rows)
     present = rows >= 0
@@ -315,8 +335,13 @@ def _keep_trees(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, chm: np.
     return new_id[labels], rows[kept], cols[kept]
 
 
-def flood(image: np.ndarray, markers: np.ndarray, mask: np.ndarray, halo_cells: int,
-          tile_cells: int = TILE_CELLS) -> np.ndarray:
+def flood(
+    image: np.ndarray,
+    markers: np.ndarray,
+    mask: np.ndarray,
+    halo_cells: int,
+    tile_cells: int = TILE_CELLS,
+) -> np.ndarray:
     """Marker-controlled watershed of `image` inside `mask` (4-connected), tile by tile.
 
     Each tile of `tile_cells` square is flooded with `halo_cells` of its surroundings and
@@ -341,7 +366,7 @@ def flood(image: np.ndarray, markers: np.ndarray, mask: np.ndarray, halo_cells: 
         if not mask[r0:r1, c0:c1].any():
             return
         tile = watershed(image[window], markers[window], mask=mask[window], connectivity=1)
-        labels[r0:r1, c0:c1] = tile[r0 - a0:r1 - a0, c0 - b0:c1 - b0]
+        labels[r0:r1, c0:c1] = tile[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0]
 
     corners = [(r, c) for r in range(0, rows, tile_cells) for c in range(0, cols, tile_cells)]
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
@@ -355,12 +380,12 @@ def _marker_image(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) ->
     return markers
 
 
-def _checked(chm: np.ndarray, cell_size_m: float,
-             canopy_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _checked(
+    chm: np.ndarray, cell_size_m: float, canopy_mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     chm = np.asarray(chm)
     if chm.ndim != 2 or chm.size == 0:
-        raise InputError(f"CHM must be a non-empty 2-D array, got shape {chm.shape}",
-                         field="chm")
+        raise InputError(f"CHM must be a non-empty 2-D array, got shape {chm.shape}", field="chm")
     if not np.issubdtype(chm.dtype, np.floating):
         chm = chm.astype(np.float32)
     if not np.isfinite(chm).any():
@@ -369,8 +394,10 @@ def _checked(chm: np.ndarray, cell_size_m: float,
         raise InputError(f"cell size must be positive, got {cell_size_m}", field="cell_size_m")
     canopy_mask = np.asarray(canopy_mask, dtype=bool)
     if canopy_mask.shape != chm.shape:
-        raise InputError(f"canopy mask shape {canopy_mask.shape} differs from the CHM's "
-                         f"{chm.shape}", field="canopy_mask")
+        raise InputError(
+            f"canopy mask shape {canopy_mask.shape} differs from the CHM's {chm.shape}",
+            field="canopy_mask",
+        )
     return chm, canopy_mask
 
 
@@ -413,20 +440,23 @@ class Prominence:
     halo_m: float = 20.0
     """The basins flood in tiles with this overlap, as the crowns do (`flood`)."""
 
-    def locate(self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray,
-               min_height_m: float) -> Treetops:
+    def locate(
+        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+    ) -> Treetops:
         rows, cols = self.detect(surface, cell_size_m, canopy & (surface >= min_height_m))
-        return Treetops(_marker_image(surface.shape, rows, cols),
-                        np.nan_to_num(surface, nan=0.0), rows, cols)
+        return Treetops(
+            _marker_image(surface.shape, rows, cols), np.nan_to_num(surface, nan=0.0), rows, cols
+        )
 
-    def detect(self, surface: np.ndarray, cell_size_m: float,
-               candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def detect(
+        self, surface: np.ndarray, cell_size_m: float, candidates: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Treetop cells (rows, cols) of `surface` (metres, NaN = no data) among the cells of
         `candidates`; raster order."""
         height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
-        rows, cols = variable_window_maxima(surface, cell_size_m, candidates,
-                                            self.slope, self.intercept_m,
-                                            self.max_radius_m)
+        rows, cols = variable_window_maxima(
+            surface, cell_size_m, candidates, self.slope, self.intercept_m, self.max_radius_m
+        )
         count = len(rows)
         if count == 0:
             return rows, cols
@@ -434,27 +464,38 @@ class Prominence:
         # basins also flood the cells just outside the canopy (within GAP_M), so that a
         # fragment cut off by a gap of a cell or two still meets its neighbour (at the
         # gap's low saddle) and can be judged by its area
-        reach = ndi.binary_dilation(candidates, np.ones((3, 3), bool),
-                                    iterations=max(1, round(GAP_M / cell_size_m)))
-        basins = flood(-np.where(np.isfinite(height), height, 0.0), markers,
-                       reach & np.isfinite(height), round(self.halo_m / cell_size_m))
+        reach = ndi.binary_dilation(
+            candidates, np.ones((3, 3), bool), iterations=max(1, round(GAP_M / cell_size_m))
+        )
+        basins = flood(
+            -np.where(np.isfinite(height), height, 0.0),
+            markers,
+            reach & np.isfinite(height),
+            round(self.halo_m / cell_size_m),
+        )
         top = height[rows, cols]
-        area_m2 = (np.bincount(basins[candidates], minlength=count + 1)[1:]
-                   * cell_size_m**2)
-        keep = self._survivors(top, area_m2, roughness_m(surface, candidates),
-                               *_saddles(basins, height))
+        area_m2 = np.bincount(basins[candidates], minlength=count + 1)[1:] * cell_size_m**2
+        keep = self._survivors(
+            top, area_m2, roughness_m(surface, candidates), *_saddles(basins, height)
+        )
         return rows[keep], cols[keep]
 
-    def _survivors(self, top: np.ndarray, area_m2: np.ndarray, roughness: float,
-                   a: np.ndarray, b: np.ndarray, saddle: np.ndarray) -> np.ndarray:
+    def _survivors(
+        self,
+        top: np.ndarray,
+        area_m2: np.ndarray,
+        roughness: float,
+        a: np.ndarray,
+        b: np.ndarray,
+        saddle: np.ndarray,
+    ) -> np.ndarray:
         """Which tops stay trees, joining basins over saddles from the highest down."""
         count = len(top)
         parent = np.arange(count)
         peak = np.arange(count)  # the highest top of each component (at its root)
         own_area = area_m2.astype(np.float64).copy()  # a top's basin and those merged into it
         keep = np.ones(count, dtype=bool)
-        min_prominence = np.maximum(max(self.min_prominence_m, roughness),
-                                    self.ratio * top)
+        min_prominence = np.maximum(max(self.min_prominence_m, roughness), self.ratio * top)
         min_area = np.pi * (self.min_crown_radius_ratio * top) ** 2
 
         def root(i: int) -> int:
@@ -469,8 +510,10 @@ class Prominence:
                 continue
             high, low = (ra, rb) if _higher(top, peak[ra], peak[rb]) else (rb, ra)
             lower_top = peak[low]
-            if (top[lower_top] - saddle[k] < min_prominence[lower_top]
-                    or own_area[lower_top] < min_area[lower_top]):
+            if (
+                top[lower_top] - saddle[k] < min_prominence[lower_top]
+                or own_area[lower_top] < min_area[lower_top]
+            ):
                 keep[lower_top] = False
                 own_area[peak[high]] += own_area[lower_top]
             parent[low] = high
@@ -492,13 +535,14 @@ def _higher(top: np.ndarray, i: int, j: int) -> bool:
     return bool(top[i] > top[j] or (top[i] == top[j] and i < j))
 
 
-def _saddles(basins: np.ndarray, height: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _saddles(basins: np.ndarray, height: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs of adjacent basins (0-based ids a < b) and the height of their saddle: the
     highest of min(h1, h2) over 4-adjacent cell pairs across their boundary."""
     pairs_a, pairs_b, levels = [], [], []
-    for la, lb, ha, hb in ((basins[:, :-1], basins[:, 1:], height[:, :-1], height[:, 1:]),
-                           (basins[:-1, :], basins[1:, :], height[:-1, :], height[1:, :])):
+    for la, lb, ha, hb in (
+        (basins[:, :-1], basins[:, 1:], height[:, :-1], height[:, 1:]),
+        (basins[:-1, :], basins[1:, :], height[:-1, :], height[1:, :]),
+    ):
         across = (la != lb) & (la > 0) & (lb > 0)
         first, second = la[across], lb[across]
         pairs_a.append(np.minimum(first, second))

@@ -54,8 +54,13 @@ def crowns_at_survey_edge(crowns: Crowns) -> np.ndarray:
     return edge[1:]
 
 
-def crown_apex_slope(crowns: Crowns, area_m2: np.ndarray, cell_size_m: float,
-                     inner_fraction: float = 0.5, min_cells: float = 2.0) -> np.ndarray:
+def crown_apex_slope(
+    crowns: Crowns,
+    area_m2: np.ndarray,
+    cell_size_m: float,
+    inner_fraction: float = 0.5,
+    min_cells: float = 2.0,
+) -> np.ndarray:
     """How steeply each crown falls off from its treetop: the least-squares slope (metres
     of height lost per metre of distance from the treetop) over the crown's inner part,
     its cells within `inner_fraction` of the radius of the circle of its area (at least
@@ -96,8 +101,9 @@ def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
     pieces becomes a MultiPolygon; an id with no cells gets an empty polygon."""
     count = int(labels.max(initial=0))
     rings, ring_ends, part_ends, part_ids = [], [], [], []
-    for geometry, value in rasterio.features.shapes(labels, mask=labels > 0, connectivity=4,
-                                                    transform=grid.transform):
+    for geometry, value in rasterio.features.shapes(
+        labels, mask=labels > 0, connectivity=4, transform=grid.transform
+    ):
         for ring in geometry["coordinates"]:
             rings.append(np.asarray(ring, dtype=np.float64))
             ring_ends.append(len(rings))
@@ -111,13 +117,14 @@ def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
     ring_sizes = np.array([len(r) for r in rings])
     ring_offsets = np.concatenate([[0], np.cumsum(ring_sizes)])
     part_offsets = np.concatenate([[0], part_ends])
-    parts = shapely.from_ragged_array(shapely.GeometryType.POLYGON, np.concatenate(rings),
-                                      (ring_offsets, part_offsets))
+    parts = shapely.from_ragged_array(
+        shapely.GeometryType.POLYGON, np.concatenate(rings), (ring_offsets, part_offsets)
+    )
     part_ids = np.asarray(part_ids)
     order = np.argsort(part_ids, kind="stable")
     ids, first, pieces = np.unique(part_ids[order], return_index=True, return_counts=True)
     single = pieces == 1
     out[ids[single] - 1] = parts[order[first[single]]]
     for crown_id, start, n in zip(ids[~single], first[~single], pieces[~single], strict=True):
-        out[crown_id - 1] = shapely.MultiPolygon(list(parts[order[start:start + n]]))
+        out[crown_id - 1] = shapely.MultiPolygon(list(parts[order[start : start + n]]))
     return out

@@ -22,8 +22,13 @@ SPECIES = (BROADLEAF, CONIFER)
 class SpeciesRule(Protocol):
     """The `fuel.species_rule` step."""
 
-    def conifer(self, height_max_m: np.ndarray, height_mean_m: np.ndarray,
-                height_std_m: np.ndarray, apex_slope: np.ndarray | None) -> np.ndarray:
+    def conifer(
+        self,
+        height_max_m: np.ndarray,
+        height_mean_m: np.ndarray,
+        height_std_m: np.ndarray,
+        apex_slope: np.ndarray | None,
+    ) -> np.ndarray:
         """Whether each crown is a conifer (bool), from its height statistics (metres) and
         `apex_slope` (trees.metrics.crown_apex_slope; None where not measured)."""
         ...
@@ -39,11 +44,17 @@ class CrownShape:
     """Conifer when the crown falls off from its top by at least this many metres per metre
     (45 degrees) over the inner half of its radius (trees.crown_apex_slope)."""
 
-    def conifer(self, height_max_m: np.ndarray, height_mean_m: np.ndarray,
-                height_std_m: np.ndarray, apex_slope: np.ndarray | None) -> np.ndarray:
+    def conifer(
+        self,
+        height_max_m: np.ndarray,
+        height_mean_m: np.ndarray,
+        height_std_m: np.ndarray,
+        apex_slope: np.ndarray | None,
+    ) -> np.ndarray:
         if apex_slope is None:
-            raise InputError("the crown_shape rule needs each crown's apex slope",
-                             field="fuel.species_rule")
+            raise InputError(
+                "the crown_shape rule needs each crown's apex slope", field="fuel.species_rule"
+            )
         return np.asarray(apex_slope) >= self.min_apex_slope
 
 
@@ -58,15 +69,24 @@ class HeightStats:
     max_std_m: float = 2.0
     """The largest height standard deviation of a conifer crown (delta)."""
 
-    def conifer(self, height_max_m: np.ndarray, height_mean_m: np.ndarray,
-                height_std_m: np.ndarray, apex_slope: np.ndarray | None) -> np.ndarray:
+    def conifer(
+        self,
+        height_max_m: np.ndarray,
+        height_mean_m: np.ndarray,
+        height_std_m: np.ndarray,
+        apex_slope: np.ndarray | None,
+    ) -> np.ndarray:
         tall_mean = np.asarray(height_mean_m) > self.mean_ratio * np.asarray(height_max_m)
         return tall_mean & (np.asarray(height_std_m) < self.max_std_m)
 
 
-def classify_species(height_max_m: np.ndarray, height_mean_m: np.ndarray,
-                     height_std_m: np.ndarray, apex_slope: np.ndarray | None = None,
-                     config: FuelConfig | None = None) -> np.ndarray:
+def classify_species(
+    height_max_m: np.ndarray,
+    height_mean_m: np.ndarray,
+    height_std_m: np.ndarray,
+    apex_slope: np.ndarray | None = None,
+    config: FuelConfig | None = None,
+) -> np.ndarray:
     """Species group per crown: an array of "conifer" / "broadleaf", by the species rule
     `config` names ("crown_shape": `CrownShape`, "height_stats": `HeightStats`)."""
     rule: SpeciesRule = (config or FuelConfig()).chosen("species_rule")

@@ -33,8 +33,11 @@ def corpus(tmp_path_factory) -> Path:
     (root / "cache").mkdir()
     # matplotlib writes its font cache under XDG_CACHE_HOME when first imported: make it
     # now, so that no case is blamed for it
-    subprocess.run([sys.executable, "-c", "import matplotlib.figure"], check=True,
-                   env={**os.environ, "XDG_CACHE_HOME": str(root / "cache")})
+    subprocess.run(
+        [sys.executable, "-c", "import matplotlib.figure"],
+        check=True,
+        env={**os.environ, "XDG_CACHE_HOME": str(root / "cache")},
+    )
     return root
 
 
@@ -44,8 +47,7 @@ def snapshot(root: Path) -> dict[str, str]:
     for path in sorted(root.rglob("*")):
         mode = oct(path.lstat().st_mode)
         key = str(path.relative_to(root))
-        state[key] = mode if path.is_dir() else mode + hashlib.sha256(
-            path.read_bytes()).hexdigest()
+        state[key] = mode if path.is_dir() else mode + hashlib.sha256(path.read_bytes()).hexdigest()
     return state
 
 
@@ -55,8 +57,7 @@ def memory_budget(extra_bytes: int):
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     with open("/proc/self/status", encoding="ascii") as status:
         size = next(int(line.split()[1]) * 1024 for line in status if line.startswith("VmSize"))
-    limit = size + extra_bytes if hard == resource.RLIM_INFINITY else min(size + extra_bytes,
-                                                                          hard)
+    limit = size + extra_bytes if hard == resource.RLIM_INFINITY else min(size + extra_bytes, hard)
     resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
     try:
         yield
@@ -67,8 +68,9 @@ def memory_budget(extra_bytes: int):
 def test_corpus_is_large():
     assert len(CASES) >= 150
     assert len(CASES_BY_NAME) == len(CASES), "case names are unique"
-    commands = {next(a for a in case.argv if not a.startswith("-") and a != "jsonl")
-                for case in CASES}
+    commands = {
+        next(a for a in case.argv if not a.startswith("-") and a != "jsonl") for case in CASES
+    }
     from forestfuel_core.cli import COMMANDS
 
     assert set(COMMANDS) <= commands
@@ -99,8 +101,12 @@ def test_hostile_input(case, corpus, capsys, monkeypatch):
     assert seconds < SECONDS_BUDGET
 
 
-SUBPROCESS_SAMPLE = ("plugin_canopy_ten_points_11km", "plugin_segment_huge", "track_deep",
-                     "synth_huge_px")
+SUBPROCESS_SAMPLE = (
+    "plugin_canopy_ten_points_11km",
+    "plugin_segment_huge",
+    "track_deep",
+    "synth_huge_px",
+)
 """Cases run as the plugin runs the engine: a child process, here with 4 GiB of address
 space (each start costs seconds, so only a sample)."""
 
@@ -113,12 +119,22 @@ def _limit_child_memory() -> None:
 def test_hostile_input_in_a_subprocess(name, corpus):
     case = CASES_BY_NAME[name]
     inputs, outputs = corpus / "in", corpus / "out"
-    env = {**os.environ, "PYTHONPATH": str(REPO), "XDG_CACHE_HOME": str(corpus / "cache"),
-           **case.environment(inputs, outputs)}
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(REPO),
+        "XDG_CACHE_HOME": str(corpus / "cache"),
+        **case.environment(inputs, outputs),
+    }
     before = snapshot(corpus)
-    done = subprocess.run([sys.executable, "-m", "forestfuel_core",
-                           *case.arguments(inputs, outputs)], capture_output=True, text=True,
-                          env=env, timeout=120, preexec_fn=_limit_child_memory, check=False)
+    done = subprocess.run(
+        [sys.executable, "-m", "forestfuel_core", *case.arguments(inputs, outputs)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        preexec_fn=_limit_child_memory,
+        check=False,
+    )
     assert done.returncode == case.exit_code, done.stderr
     assert "Traceback" not in done.stderr
     assert all(name in done.stderr for name in case.names), done.stderr
@@ -129,12 +145,20 @@ def test_hostile_input_in_a_subprocess(name, corpus):
 def test_unexpected_exception_gives_a_crash_report(tmp_path):
     """A bug prints one line with the crash report's path and exits 1; the report holds the
     traceback and the versions."""
-    script = ("import sys; import forestfuel_core.cli.config as command; "
-              "command.dump_config = lambda config: 1 / 0; "
-              "from forestfuel_core.cli import main; sys.exit(main(['config', '--dump']))")
+    script = (
+        "import sys; import forestfuel_core.cli.config as command; "
+        "command.dump_config = lambda config: 1 / 0; "
+        "from forestfuel_core.cli import main; sys.exit(main(['config', '--dump']))"
+    )
     env = {**os.environ, "PYTHONPATH": str(REPO), "XDG_CACHE_HOME": str(tmp_path)}
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          env=env, timeout=120, check=False)
+    done = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
     assert done.returncode == 1
     assert "Traceback" not in done.stderr
     lines = done.stderr.strip().splitlines()

@@ -23,8 +23,9 @@ def test_a_point_1000_km_above_the_stand_is_removed_and_reported(tmp_path, capsy
     points = _stand_points()
     points[0, 2] = 1_000_000.0
     _las(tmp_path / "spike.laz", points)
-    code, err = run(["run", "--cloud", str(tmp_path / "spike.laz"), "--out",
-                     str(tmp_path / "out")], capsys)
+    code, err = run(
+        ["run", "--cloud", str(tmp_path / "spike.laz"), "--out", str(tmp_path / "out")], capsys
+    )
     assert code == 0, err
     assert "warning: removed the points of 1 cells as z outliers" in err
     crowns = gpd.read_file(tmp_path / "out" / "trees.gpkg", layer="tree_crowns")
@@ -34,8 +35,9 @@ def test_a_point_1000_km_above_the_stand_is_removed_and_reported(tmp_path, capsy
 def test_chm_cells_999_km_high_are_removed(tmp_path, capsys):
     chm = _chm()
     _tif(tmp_path / "chm.tif", np.where(chm > 15, 999_298.0, chm))
-    code, err = run(["segment", "--chm", str(tmp_path / "chm.tif"), "--out",
-                     str(tmp_path / "out")], capsys)
+    code, err = run(
+        ["segment", "--chm", str(tmp_path / "chm.tif"), "--out", str(tmp_path / "out")], capsys
+    )
     assert code == 0, err
     assert "z outliers" in err
     crowns = gpd.read_file(tmp_path / "out" / "trees.gpkg", layer="tree_crowns")
@@ -44,8 +46,9 @@ def test_chm_cells_999_km_high_are_removed(tmp_path, capsys):
 
 def test_cells_taller_than_any_tree_are_flagged(tmp_path, capsys):
     _tif(tmp_path / "chm.tif", _chm() * 9.0)  # 170 m "trees", no outlier among them
-    code, err = run(["segment", "--chm", str(tmp_path / "chm.tif"), "--out",
-                     str(tmp_path / "out")], capsys)
+    code, err = run(
+        ["segment", "--chm", str(tmp_path / "chm.tif"), "--out", str(tmp_path / "out")], capsys
+    )
     assert code == 0, err
     assert f"higher than {MAX_TREE_HEIGHT_M:g} m above ground" in err
 
@@ -65,13 +68,27 @@ def test_bow_tie_crown_is_made_valid_with_its_area(tmp_path, capsys):
 @pytest.mark.parametrize("split", [True, False], ids=["split_at_180", "beyond_180"])
 def test_plan_accepts_an_area_across_the_antimeridian(tmp_path, capsys, split):
     if split:  # RFC 7946: two parts that touch 180 and -180
-        area = shapely.MultiPolygon([shapely.box(179.998, -16.8, 180.0, -16.798),
-                                     shapely.box(-180.0, -16.8, -179.998, -16.798)])
+        area = shapely.MultiPolygon(
+            [
+                shapely.box(179.998, -16.8, 180.0, -16.798),
+                shapely.box(-180.0, -16.8, -179.998, -16.798),
+            ]
+        )
     else:
         area = shapely.box(179.998, -16.8, 180.002, -16.798)
     _aoi(tmp_path / "aoi.gpkg", area)
-    code, err = run(["plan", "--aoi", str(tmp_path / "aoi.gpkg"), "--ground-m", "10",
-                     "--out", str(tmp_path / "fiji.esp")], capsys)
+    code, err = run(
+        [
+            "plan",
+            "--aoi",
+            str(tmp_path / "aoi.gpkg"),
+            "--ground-m",
+            "10",
+            "--out",
+            str(tmp_path / "fiji.esp"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     keyframes = read_esp(tmp_path / "fiji.esp").keyframes
     assert np.allclose(np.abs(keyframes.longitude_deg), 180.0, atol=0.05)

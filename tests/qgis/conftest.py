@@ -28,8 +28,9 @@ def qgis_required() -> bool:
 def missing(what: str) -> None:
     """Skip (a developer's machine) or fail (CI, root) because `what` is not installed."""
     if qgis_required():
-        pytest.fail(f"{what}; CI and root runs must not skip the QGIS tests: {INSTALL_QGIS}",
-                    pytrace=False)
+        pytest.fail(
+            f"{what}; CI and root runs must not skip the QGIS tests: {INSTALL_QGIS}", pytrace=False
+        )
     pytest.skip(f"{what}: {INSTALL_QGIS}")
 
 
@@ -40,8 +41,10 @@ try:
 except ImportError as exc:
     QGIS_MISSING = f"QGIS is not importable ({exc})"
     if qgis_required():
-        pytest.fail(f"{QGIS_MISSING}; CI and root runs must not skip the QGIS tests: "
-                    f"{INSTALL_QGIS}", pytrace=False)
+        pytest.fail(
+            f"{QGIS_MISSING}; CI and root runs must not skip the QGIS tests: {INSTALL_QGIS}",
+            pytrace=False,
+        )
 
 
 class QgisMissing(pytest.File):
@@ -77,13 +80,16 @@ def engine_executable(tmp_path_factory) -> Path:
     (The shared virtualenv's own `forestfuel` may point at another checkout.)
     """
     path = tmp_path_factory.mktemp("engine") / "forestfuel"
-    path.write_text(textwrap.dedent(f"""\
+    path.write_text(
+        textwrap.dedent(f"""\
         #!{sys.executable}
         import sys
         sys.path.insert(0, {str(REPO_ROOT)!r})
         from forestfuel_core.cli import main
         sys.exit(main())
-        """), encoding="utf-8")
+        """),
+        encoding="utf-8",
+    )
     path.chmod(0o755)
     return path
 
@@ -92,10 +98,13 @@ def engine_executable(tmp_path_factory) -> Path:
 def fake_engine(tmp_path_factory) -> Path:
     """An executable running tests/qgis/fake_engine.py (the engine's protocol, no stages)."""
     path = tmp_path_factory.mktemp("fake-engine") / "forestfuel"
-    path.write_text(f"#!{sys.executable}\n"
-                    f"import runpy\n"
-                    f"runpy.run_path({str(Path(__file__).with_name('fake_engine.py'))!r}, "
-                    f"run_name='__main__')\n", encoding="utf-8")
+    path.write_text(
+        f"#!{sys.executable}\n"
+        f"import runpy\n"
+        f"runpy.run_path({str(Path(__file__).with_name('fake_engine.py'))!r}, "
+        f"run_name='__main__')\n",
+        encoding="utf-8",
+    )
     path.chmod(0o755)
     return path
 
@@ -140,8 +149,9 @@ def _engine_config_once():
 
 
 @pytest.fixture
-def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting,
-                  _engine_config_once):
+def loaded_plugin(
+    qgis_processing, qgis_iface, engine_executable, engine_setting, _engine_config_once
+):
     """The plugin loaded as the desktop loads it, running this checkout's engine."""
     import plugin
 
@@ -151,7 +161,6 @@ def loaded_plugin(qgis_processing, qgis_iface, engine_executable, engine_setting
     instance.provider.refreshAlgorithms()
     yield instance
     instance.unload()
-
 
 
 @pytest.fixture(scope="session")

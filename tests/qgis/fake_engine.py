@@ -44,8 +44,10 @@ def main(argv: list[str]) -> int:
         print("forestfuel: error: bad.json: cameraFrames: missing", file=sys.stderr)
         return 2
     if action == "crash":
-        print("Traceback (most recent call last):\nZeroDivisionError: division by zero",
-              file=sys.stderr)
+        print(
+            "Traceback (most recent call last):\nZeroDivisionError: division by zero",
+            file=sys.stderr,
+        )
         return 1
     if action in ("hang", "stubborn"):
         if action == "stubborn":
@@ -74,9 +76,15 @@ def main(argv: list[str]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for name in FILES.get(action, ()):
         (out / name).write_bytes(b"")
-    (out / "result.txt").write_text(json.dumps({
-        "action": action, "args": args,
-        "config": Path(config).read_text(encoding="utf-8") if config else None}))
+    (out / "result.txt").write_text(
+        json.dumps(
+            {
+                "action": action,
+                "args": args,
+                "config": Path(config).read_text(encoding="utf-8") if config else None,
+            }
+        )
+    )
     return 0
 
 

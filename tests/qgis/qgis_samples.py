@@ -4,8 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-TREES = ((12.0, 12.0, 14.0, 2.5), (28.0, 10.0, 18.0, 3.0), (20.0, 26.0, 9.0, 2.0),
-         (8.0, 32.0, 16.0, 2.8), (33.0, 31.0, 12.0, 2.2))
+TREES = (
+    (12.0, 12.0, 14.0, 2.5),
+    (28.0, 10.0, 18.0, 3.0),
+    (20.0, 26.0, 9.0, 2.0),
+    (8.0, 32.0, 16.0, 2.8),
+    (33.0, 31.0, 12.0, 2.2),
+)
 """Synthetic trees: x_m, y_m from the north-west corner, height_m, crown radius_m."""
 SMALL_CHM_CRS = "EPSG:32633"
 
@@ -24,8 +29,10 @@ def write_small_chm(path: Path) -> Path:
     x, y = np.meshgrid(centres, centres)
     height = np.zeros((size, size))
     for tree_x, tree_y, tree_h, radius in TREES:
-        height = np.maximum(height, tree_h * np.exp(-((x - tree_x) ** 2 + (y - tree_y) ** 2)
-                                                    / (2 * (radius / 1.5) ** 2)))
+        height = np.maximum(
+            height,
+            tree_h * np.exp(-((x - tree_x) ** 2 + (y - tree_y) ** 2) / (2 * (radius / 1.5) ** 2)),
+        )
     dataset = gdal.GetDriverByName("GTiff").Create(str(path), size, size, 1, gdal.GDT_Float32)
     dataset.SetGeoTransform((500000.0, cell_m, 0.0, 5400040.0, 0.0, -cell_m))
     srs = osr.SpatialReference()
@@ -111,8 +118,21 @@ write_pilong_folder(recon, {str(folder)!r})
     return folder
 
 
-SYNTH_OPTIONS = ("--size", "30", "--trees", "6", "--frames", "16", "--size-px", "240", "136",
-                 "--radius", "40", "--height", "50")
+SYNTH_OPTIONS = (
+    "--size",
+    "30",
+    "--trees",
+    "6",
+    "--frames",
+    "16",
+    "--size-px",
+    "240",
+    "136",
+    "--radius",
+    "40",
+    "--height",
+    "50",
+)
 """A small synthetic GES export: 6 trees on 30 m x 30 m, 16 frames of 240 x 136 px."""
 
 
@@ -121,7 +141,11 @@ def write_ges_export(folder: Path, engine: Path) -> Path:
     synth`; returns its tracking JSON."""
     import subprocess
 
-    subprocess.run([str(engine), "--progress", "none", "synth", str(folder), *SYNTH_OPTIONS],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [str(engine), "--progress", "none", "synth", str(folder), *SYNTH_OPTIONS],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     (track,) = folder.glob("*.json")
     return track

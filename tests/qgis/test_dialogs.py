@@ -156,8 +156,11 @@ def test_choice_lists_show_the_engines_labels(dialog, engine_executable):
     from plugin.engine import engine_config
 
     described = engine_config([str(engine_executable)])
-    by_parameter = {f"{section}_{key.replace('.', '_')}".upper(): entry
-                    for section, keys in described.items() for key, entry in keys.items()}
+    by_parameter = {
+        f"{section}_{key.replace('.', '_')}".upper(): entry
+        for section, keys in described.items()
+        for key, entry in keys.items()
+    }
     window = dialog("fuel_from_ges")
     seen = 0
     for name, wrapper in wrappers(window).items():

@@ -31,16 +31,17 @@ def inputs(tmp_path_factory) -> Path:
     return write_inputs(tmp_path_factory.mktemp("hostile") / "in")
 
 
-@pytest.mark.parametrize(("name", "parameter", "file", "field"), CASES,
-                         ids=[f"{c[0]}-{c[2]}" for c in CASES])
-def test_refusal_reaches_the_user(loaded_plugin, inputs, tmp_path, name, parameter, file,
-                                  field):
+@pytest.mark.parametrize(
+    ("name", "parameter", "file", "field"), CASES, ids=[f"{c[0]}-{c[2]}" for c in CASES]
+)
+def test_refusal_reaches_the_user(loaded_plugin, inputs, tmp_path, name, parameter, file, field):
     algorithm = QgsApplication.processingRegistry().createAlgorithmById(f"forestfuel:{name}")
     out = tmp_path / "out"
     parameters = {parameter: str(inputs / file)}
     for destination in algorithm.destinationParameterDefinitions():
         parameters[destination.name()] = str(
-            out / f"{destination.name().lower()}.{destination.defaultFileExtension()}")
+            out / f"{destination.name().lower()}.{destination.defaultFileExtension()}"
+        )
     with pytest.raises(QgsProcessingException) as error:
         algorithm.processAlgorithm(parameters, QgsProcessingContext(), QgsProcessingFeedback())
     message = str(error.value)

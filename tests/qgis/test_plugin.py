@@ -12,8 +12,19 @@ from qgis.core import (
 
 import plugin
 
-EXPECTED_ALGORITHMS = {"plan_point", "plan_area", "track", "reconstruct", "align", "canopy",
-                       "segment", "fuel", "fuel_from_ges", "fuel_from_cloud", "fuel_from_chm"}
+EXPECTED_ALGORITHMS = {
+    "plan_point",
+    "plan_area",
+    "track",
+    "reconstruct",
+    "align",
+    "canopy",
+    "segment",
+    "fuel",
+    "fuel_from_ges",
+    "fuel_from_cloud",
+    "fuel_from_chm",
+}
 
 
 def forestfuel_provider():
@@ -96,16 +107,17 @@ def test_config_parameters_come_from_the_engine(loaded_plugin):
     assert threshold.flags() & QgsProcessingParameterDefinition.FlagAdvanced
     leveling = algorithm.parameterDefinition("RASTER_LEVELING")
     leveling_labels = described["raster"]["leveling"]["labels"]
-    assert leveling.options()[leveling.defaultValue()] == leveling_labels[
-        defaults.raster.leveling]
+    assert leveling.options()[leveling.defaultValue()] == leveling_labels[defaults.raster.leveling]
     terrain = algorithm.parameterDefinition("RASTER_TERRAIN")  # the engine's labels, in order
     terrain_labels = described["raster"]["terrain"]["labels"]
-    assert terrain.options() == [terrain_labels[choice]
-                                 for choice in described["raster"]["terrain"]["choices"]]
+    assert terrain.options() == [
+        terrain_labels[choice] for choice in described["raster"]["terrain"]["choices"]
+    ]
     assert terrain.help() == described["raster"]["terrain"]["doc"] and "class 2" in terrain.help()
     segment = QgsApplication.processingRegistry().algorithmById("forestfuel:segment")
-    assert segment.parameterDefinition("FUEL_RHO_CONIFER").defaultValue() == \
-        defaults.fuel.rho_conifer
+    assert (
+        segment.parameterDefinition("FUEL_RHO_CONIFER").defaultValue() == defaults.fuel.rho_conifer
+    )
 
 
 def test_the_output_crs_is_a_crs_selector_passed_as_its_authority_code(loaded_plugin):
@@ -123,8 +135,9 @@ def test_the_output_crs_is_a_crs_selector_passed_as_its_authority_code(loaded_pl
     assert parameter.engine_value(algorithm, {}, context) == ""  # left empty: the UTM zone
 
 
-def test_without_engine_algorithms_still_listed_with_a_warning(loaded_plugin, engine_setting,
-                                                               tmp_path, monkeypatch):
+def test_without_engine_algorithms_still_listed_with_a_warning(
+    loaded_plugin, engine_setting, tmp_path, monkeypatch
+):
     monkeypatch.setenv("PATH", str(tmp_path))
     not_a_program = tmp_path / "forestfuel"
     not_a_program.write_text("not executable")

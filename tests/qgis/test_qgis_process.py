@@ -26,11 +26,29 @@ from qgis_samples import (
 
 from forestfuel_core import qgis_package
 
-ALGORITHMS = {"plan_point", "plan_area", "track", "reconstruct", "align", "canopy", "segment",
-              "fuel", "fuel_from_ges", "fuel_from_cloud", "fuel_from_chm"}
+ALGORITHMS = {
+    "plan_point",
+    "plan_area",
+    "track",
+    "reconstruct",
+    "align",
+    "canopy",
+    "segment",
+    "fuel",
+    "fuel_from_ges",
+    "fuel_from_cloud",
+    "fuel_from_chm",
+}
 REPO_ROOT = Path(__file__).resolve().parents[2]
-CROWN_FIELDS = {"tree_id", "height_max_m", "area_m2", "area_corrected_m2", "species", "lai",
-                "fuel_kg"}
+CROWN_FIELDS = {
+    "tree_id",
+    "height_max_m",
+    "area_m2",
+    "area_corrected_m2",
+    "species",
+    "lai",
+    "fuel_kg",
+}
 
 
 @dataclass
@@ -41,9 +59,14 @@ class QgisProcess:
     env: dict[str, str]
 
     def __call__(self, *arguments: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
-        return subprocess.run([str(self.executable), *arguments], env=self.env,
-                              capture_output=True, text=True, timeout=timeout_s,
-                              stdin=subprocess.DEVNULL)
+        return subprocess.run(
+            [str(self.executable), *arguments],
+            env=self.env,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            stdin=subprocess.DEVNULL,
+        )
 
     def run_algorithm(self, algorithm: str, **parameters) -> subprocess.CompletedProcess:
         arguments = [f"--{name}={value}" for name, value in parameters.items()]
@@ -52,7 +75,7 @@ class QgisProcess:
 
 def json_answer(result: subprocess.CompletedProcess) -> dict:
     """qgis_process --json prints a JSON document after possible log lines."""
-    return json.loads(result.stdout[result.stdout.index("{"):])
+    return json.loads(result.stdout[result.stdout.index("{") :])
 
 
 @pytest.fixture(scope="module")
@@ -63,10 +86,14 @@ def qgis(tmp_path_factory, qgis_process, engine_executable) -> QgisProcess:
     with zipfile.ZipFile(qgis_package.build_zip(root / "dist")) as zipped:
         zipped.extractall(root / "plugins")
     (root / "plugins" / "forestfuel" / qgis_package.ENGINE_RECORD).write_text(
-        json.dumps({"command": [str(engine_executable)]}), encoding="utf-8")
+        json.dumps({"command": [str(engine_executable)]}), encoding="utf-8"
+    )
     env = {key: value for key, value in os.environ.items() if key != "QGIS_OPTIONS_PATH"}
-    env.update(QT_QPA_PLATFORM="offscreen", QGIS_CUSTOM_CONFIG_PATH=str(root / "config"),
-               QGIS_PLUGINPATH=str(root / "plugins"))
+    env.update(
+        QT_QPA_PLATFORM="offscreen",
+        QGIS_CUSTOM_CONFIG_PATH=str(root / "config"),
+        QGIS_PLUGINPATH=str(root / "plugins"),
+    )
     runner = QgisProcess(qgis_process, env)
     enabled = runner("plugins", "enable", "forestfuel")
     assert enabled.returncode == 0, enabled.stderr
@@ -105,7 +132,8 @@ def test_pipeline_on_a_small_chm(pipeline_run):
     assert all(feature["fuel_kg"] > 0 for feature in crowns.getFeatures())
     assert results["TREE_COUNT"] == len(TREES)
     assert results["FUEL_LOAD_T"] == pytest.approx(
-        sum(feature["fuel_kg"] for feature in crowns.getFeatures()) / 1000)
+        sum(feature["fuel_kg"] for feature in crowns.getFeatures()) / 1000
+    )
     chm = QgsRasterLayer(results["CHM"], "chm")
     assert chm.isValid() and chm.crs() == QgsCoordinateReferenceSystem(SMALL_CHM_CRS)
 
@@ -138,8 +166,10 @@ def test_fuel_of_crowns_edited_by_hand(qgis, segment_run, tmp_path):
     edited = tmp_path / "edited.gpkg"
     shutil.copy(results["CROWNS"].split("|")[0], edited)
     crowns = QgsVectorLayer(f"{edited}|layername=tree_crowns", "crowns", "ogr")
-    before = {feature["tree_id"]: (feature["species"], feature["fuel_kg"])
-              for feature in crowns.getFeatures()}
+    before = {
+        feature["tree_id"]: (feature["species"], feature["fuel_kg"])
+        for feature in crowns.getFeatures()
+    }
     species = crowns.fields().indexOf("species")
     assert crowns.startEditing()
     for feature in crowns.getFeatures():
@@ -147,8 +177,9 @@ def test_fuel_of_crowns_edited_by_hand(qgis, segment_run, tmp_path):
     assert crowns.commitChanges()
     del crowns
     out = tmp_path / "refuelled.gpkg"
-    result = qgis.run_algorithm("fuel", CROWNS=f"{edited}|layername=tree_crowns",
-                                LATITUDE=55.0, OUTPUT=out)
+    result = qgis.run_algorithm(
+        "fuel", CROWNS=f"{edited}|layername=tree_crowns", LATITUDE=55.0, OUTPUT=out
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     after = QgsVectorLayer(json_answer(result)["results"]["CROWNS"], "after", "ogr")
     assert after.isValid() and after.featureCount() == len(before)
@@ -171,8 +202,9 @@ def test_import_a_ges_camera_track(qgis, tmp_path):
     assert cameras.crs() == QgsCoordinateReferenceSystem(GES_TRACK_CRS)
     assert {"frame", "alt_m", "heading_deg", "tilt_deg"} <= set(cameras.fields().names())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cameras.gpkg", "orbit.json"]
-    swiss = qgis.run_algorithm("track", TRACK=track, OUT_CRS="EPSG:2056",
-                               OUTPUT=tmp_path / "lv95.gpkg")
+    swiss = qgis.run_algorithm(
+        "track", TRACK=track, OUT_CRS="EPSG:2056", OUTPUT=tmp_path / "lv95.gpkg"
+    )
     assert swiss.returncode == 0, swiss.stdout + swiss.stderr
     lv95 = QgsVectorLayer(json_answer(swiss)["results"]["CAMERAS"], "cameras", "ogr")
     assert lv95.crs().authid() == "EPSG:2056"
@@ -192,8 +224,9 @@ def test_align_a_reconstruction_to_the_ges_cameras(qgis, tmp_path):
     assert Path(results["CLOUD"]).stat().st_size > 0
     report = json.loads(Path(results["ALIGNMENT"]).read_text())
     assert report["crs"] == GES_TRACK_CRS
-    swiss = qgis.run_algorithm("align", TRACK=track, RECON=recon, ALIGN_CRS="EPSG:2056",
-                               OUTPUT=tmp_path / "aligned_lv95")
+    swiss = qgis.run_algorithm(
+        "align", TRACK=track, RECON=recon, ALIGN_CRS="EPSG:2056", OUTPUT=tmp_path / "aligned_lv95"
+    )
     assert swiss.returncode == 0, swiss.stdout + swiss.stderr
     report = json.loads(Path(json_answer(swiss)["results"]["ALIGNMENT"]).read_text())
     assert report["crs"] == "EPSG:2056" and report["parameters"]["crs"] == "EPSG:2056"
@@ -210,8 +243,9 @@ def reconstructed(qgis, ges_export, tmp_path_factory) -> tuple[Path, dict]:
     """The reconstruct algorithm run once on the export (mvs): (its parent folder, results)."""
     parent = tmp_path_factory.mktemp("reconstructed")
     mvs = 1  # RECONSTRUCTION_BACKEND choices: auto, mvs, pilong
-    result = qgis.run_algorithm("reconstruct", EXPORT=ges_export.parent,
-                                RECONSTRUCTION_BACKEND=mvs, OUTPUT=parent / "recon")
+    result = qgis.run_algorithm(
+        "reconstruct", EXPORT=ges_export.parent, RECONSTRUCTION_BACKEND=mvs, OUTPUT=parent / "recon"
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     return parent, json_answer(result)["results"]
 
@@ -227,17 +261,21 @@ def test_reconstruct_a_ges_export(reconstructed, ges_export):
     assert sorted(path.name for path in parent.iterdir()) == ["recon"]
 
 
-def test_pipeline_from_a_ges_export_and_its_reconstruction(qgis, ges_export, reconstructed,
-                                                           tmp_path):
+def test_pipeline_from_a_ges_export_and_its_reconstruction(
+    qgis, ges_export, reconstructed, tmp_path
+):
     """Track + reconstruction -> metric cloud, rasters, crowns, cameras, all in UTM.
     (Without RECON the engine reconstructs first: the same `run`, mapped as in
     test_algorithm_base.test_pipeline_sources.)"""
-    result = qgis.run_algorithm("fuel_from_ges", TRACK=ges_export,
-                                RECON=reconstructed[1]["OUTPUT"], OUTPUT=tmp_path / "run")
+    result = qgis.run_algorithm(
+        "fuel_from_ges", TRACK=ges_export, RECON=reconstructed[1]["OUTPUT"], OUTPUT=tmp_path / "run"
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     results = json_answer(result)["results"]
-    layers = {name: QgsVectorLayer(results[name], name, "ogr")
-              for name in ("CROWNS", "TREETOPS", "CAMERAS", "FLIGHT_PATH")}
+    layers = {
+        name: QgsVectorLayer(results[name], name, "ogr")
+        for name in ("CROWNS", "TREETOPS", "CAMERAS", "FLIGHT_PATH")
+    }
     utm = layers["CAMERAS"].crs()
     assert utm.authid().startswith("EPSG:326")  # the synthetic stand is in the north
     for name, layer in layers.items():
@@ -246,10 +284,10 @@ def test_pipeline_from_a_ges_export_and_its_reconstruction(qgis, ges_export, rec
     assert QgsRasterLayer(results["CHM"], "chm").crs() == utm
     assert layers["CROWNS"].featureCount() == results["TREE_COUNT"] > 0
     assert set(layers["CROWNS"].fields().names()) >= CROWN_FIELDS
-    assert layers["CAMERAS"].featureCount() == len(
-        list((ges_export.parent / "footage").iterdir()))
+    assert layers["CAMERAS"].featureCount() == len(list((ges_export.parent / "footage").iterdir()))
     assert {"cloud.laz", "alignment.json", "summary.json", "cameras.gpkg"} <= {
-        path.name for path in (tmp_path / "run").iterdir()}
+        path.name for path in (tmp_path / "run").iterdir()
+    }
     assert sorted(path.name for path in tmp_path.iterdir()) == ["run"]
 
 
@@ -265,8 +303,14 @@ def test_bad_input_fails_with_the_engine_message(qgis, tmp_path):
 
 def test_plan_an_orbit_around_a_clicked_point(qgis, tmp_path):
     esp, preview = tmp_path / "stand 4.esp", tmp_path / "stand 4.gpkg"
-    result = qgis.run_algorithm("plan_point", TARGET="-119.5,49.2 [EPSG:4326]", GROUND_M=900,
-                                PLAN_FRAMES=72, OUTPUT=esp, PREVIEW=preview)
+    result = qgis.run_algorithm(
+        "plan_point",
+        TARGET="-119.5,49.2 [EPSG:4326]",
+        GROUND_M=900,
+        PLAN_FRAMES=72,
+        OUTPUT=esp,
+        PREVIEW=preview,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     results = json_answer(result)["results"]
     project = json.loads(esp.read_text())
@@ -282,9 +326,14 @@ def test_plan_an_orbit_around_a_clicked_point(qgis, tmp_path):
 def test_canopy_of_an_airborne_lidar_tile(qgis, tmp_path):
     """MixedConifer (lidR): heights already above ground, CRS from the LAS GeoKeys."""
     cloud = Path(__file__).parents[1] / "data" / "lidR" / "MixedConifer.laz"
-    result = qgis.run_algorithm("canopy", CLOUD=cloud, RASTER_HEIGHT_NORMALIZED="true",
-                                RASTER_CELL_SIZE_M=0.5, CHM=tmp_path / "chm.tif",
-                                DTM=tmp_path / "dtm.tif")
+    result = qgis.run_algorithm(
+        "canopy",
+        CLOUD=cloud,
+        RASTER_HEIGHT_NORMALIZED="true",
+        RASTER_CELL_SIZE_M=0.5,
+        CHM=tmp_path / "chm.tif",
+        DTM=tmp_path / "dtm.tif",
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     results = json_answer(result)["results"]
     assert sorted(path.name for path in tmp_path.iterdir()) == ["chm.tif", "dtm.tif"]

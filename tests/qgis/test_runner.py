@@ -56,8 +56,12 @@ class FakeFeedback:
 
 def test_progress_and_messages_are_relayed(fake_engine, tmp_path):
     feedback = FakeFeedback()
-    stdout = run_engine([str(fake_engine)], ["work", "--out", str(tmp_path / "out")], feedback,
-                        StageProgress(expected_stages=2))
+    stdout = run_engine(
+        [str(fake_engine)],
+        ["work", "--out", str(tmp_path / "out")],
+        feedback,
+        StageProgress(expected_stages=2),
+    )
     assert stdout == ["result on stdout"]
     assert feedback.progress == sorted(feedback.progress)  # never backwards
     assert feedback.progress[-1] == 100.0  # both stages done
@@ -104,8 +108,11 @@ def test_cancel_kills_an_engine_that_ignores_the_interrupt(fake_engine, tmp_path
     monkeypatch.setattr(runner, "CANCEL_GRACE_S", 0.5)
     started = time.monotonic()
     with pytest.raises(EngineCanceledError):
-        run_engine([str(fake_engine)], ["stubborn", "--out", str(tmp_path / "out")],
-                   FakeFeedback(cancel_after=1))
+        run_engine(
+            [str(fake_engine)],
+            ["stubborn", "--out", str(tmp_path / "out")],
+            FakeFeedback(cancel_after=1),
+        )
     assert time.monotonic() - started < 10
 
 
@@ -126,13 +133,21 @@ def test_engine_stops_and_cleans_up_when_qgis_dies(fake_engine, tmp_path):
     if shutil.which("setpriv") is None:
         pytest.skip("util-linux setpriv is not installed")
     out = tmp_path / "out"
-    host = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+    host = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            textwrap.dedent(f"""
         import sys
         sys.path.insert(0, {str(REPO_ROOT)!r})
         from plugin.runner import run_engine
         from test_runner import FakeFeedback
         run_engine([{str(fake_engine)!r}], ["hang", "--out", {str(out)!r}], FakeFeedback())
-        """)], cwd=Path(__file__).parent, env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+        """),
+        ],
+        cwd=Path(__file__).parent,
+        env={**os.environ, "PYTHONPATH": str(REPO_ROOT)},
+    )
     deadline = time.monotonic() + 60
     while not (out / "partial.txt").exists():
         assert time.monotonic() < deadline and host.poll() is None, "the engine never started"
@@ -145,8 +160,9 @@ def test_engine_stops_and_cleans_up_when_qgis_dies(fake_engine, tmp_path):
 
 
 def test_staging_left_by_a_dead_qgis_is_removed(tmp_path):
-    finished = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                              capture_output=True, text=True)
+    finished = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
     dead = tmp_path / f"{STAGING_PREFIX}{finished.stdout.strip()}-abc"
     alive = tmp_path / f"{STAGING_PREFIX}{os.getpid()}-def"
     for folder in (dead, alive):

@@ -22,16 +22,26 @@ from plugin.styles import StyleLoader, style_path
 RASTER_STYLES = ("chm", "elevation", "density")
 
 LAYERS = {
-    "crowns": ("Polygon?crs=EPSG:32633&field=tree_id:integer&field=species:string"
-               "&field=fuel_kg:double&field=at_survey_edge:boolean", "categorizedSymbol"),
-    "crowns_fuel": ("Polygon?crs=EPSG:32633&field=tree_id:integer&field=species:string"
-                    "&field=fuel_kg:double&field=at_survey_edge:boolean", "graduatedSymbol"),
-    "treetops": ("Point?crs=EPSG:32633&field=tree_id:integer&field=height_m:double",
-                 "singleSymbol"),
+    "crowns": (
+        "Polygon?crs=EPSG:32633&field=tree_id:integer&field=species:string"
+        "&field=fuel_kg:double&field=at_survey_edge:boolean",
+        "categorizedSymbol",
+    ),
+    "crowns_fuel": (
+        "Polygon?crs=EPSG:32633&field=tree_id:integer&field=species:string"
+        "&field=fuel_kg:double&field=at_survey_edge:boolean",
+        "graduatedSymbol",
+    ),
+    "treetops": (
+        "Point?crs=EPSG:32633&field=tree_id:integer&field=height_m:double",
+        "singleSymbol",
+    ),
     "cameras": ("Point?crs=EPSG:32633&field=frame:integer", "singleSymbol"),
     "flight_path": ("LineString?crs=EPSG:32633", "singleSymbol"),
-    "footprints": ("Polygon?crs=EPSG:32633&field=overlap_next:double"
-                   "&field=horizon_clamped:boolean", "RuleRenderer"),
+    "footprints": (
+        "Polygon?crs=EPSG:32633&field=overlap_next:double&field=horizon_clamped:boolean",
+        "RuleRenderer",
+    ),
     "aoi": ("Polygon?crs=EPSG:32633", "singleSymbol"),
     "target": ("Point?crs=EPSG:32633", "singleSymbol"),
 }
@@ -58,14 +68,20 @@ def test_crowns_by_species_with_fuel_labels():
     assert ok, message
     assert layer.renderer().classAttribute() == "species"
     assert {category.value() for category in layer.renderer().categories()} >= {
-        "conifer", "broadleaf"}
+        "conifer",
+        "broadleaf",
+    }
     assert layer.labelsEnabled()
     assert "fuel_kg" in layer.labeling().settings().fieldName
     context = QgsExpressionContext()
     feature = QgsFeature(layer.fields())
     for category in layer.renderer().categories():  # dashed where the survey cuts the crown
-        outline = category.symbol().symbolLayer(0).dataDefinedProperties().property(
-            QgsSymbolLayer.PropertyStrokeStyle)
+        outline = (
+            category.symbol()
+            .symbolLayer(0)
+            .dataDefinedProperties()
+            .property(QgsSymbolLayer.PropertyStrokeStyle)
+        )
         assert outline.isActive()
         expression = QgsExpression(outline.expressionString())
         for at_edge, style in ((True, "dash"), (False, "solid")):
@@ -87,7 +103,9 @@ def test_raster_ramps_span_the_layers_own_range(small_chm, style):
     ramp = renderer.shader().rasterShaderFunction().colorRampItemList()
     assert (ramp[0].value, ramp[-1].value) == (stats.minimumValue, stats.maximumValue)
     assert (renderer.classificationMin(), renderer.classificationMax()) == (
-        stats.minimumValue, stats.maximumValue)
+        stats.minimumValue,
+        stats.maximumValue,
+    )
     assert len({item.color.name() for item in ramp}) == len(ramp)
     labels = [label for label, _ in renderer.legendSymbologyItems()]
     unit = " points" if style == "density" else " m"
@@ -99,16 +117,14 @@ def crowns_with_fuel(values_kg: list[float]) -> QgsVectorLayer:
     layer = QgsVectorLayer(LAYERS["crowns"][0], "crowns", "memory")
     for tree_id, fuel_kg in enumerate(values_kg):
         feature = QgsFeature(layer.fields())
-        feature.setAttributes([tree_id, "conifer" if tree_id % 2 else "broadleaf", fuel_kg,
-                               False])
+        feature.setAttributes([tree_id, "conifer" if tree_id % 2 else "broadleaf", fuel_kg, False])
         layer.dataProvider().addFeature(feature)
     return layer
 
 
 def test_crowns_have_a_second_style_by_fuel_classed_on_their_own_values():
     layer = crowns_with_fuel([1.5, 4.0, 9.0, 20.0, 35.0, 60.0, 90.0, 140.0, 200.0, 310.0])
-    StyleLoader("crowns").postProcessLayer(layer, QgsProcessingContext(),
-                                           QgsProcessingFeedback())
+    StyleLoader("crowns").postProcessLayer(layer, QgsProcessingContext(), QgsProcessingFeedback())
     manager = layer.styleManager()
     assert sorted(manager.styles()) == ["Fuel load", "Species"]
     assert manager.currentStyle() == "Species"
@@ -139,21 +155,25 @@ def test_species_by_hue_with_contrast_to_the_chm():
     assert all(item.color.hslSaturation() < 20 for item in ramp)
 
 
-@pytest.mark.parametrize(("style", "field", "alias", "precision", "value", "shown"), [
-    ("crowns", "height_max_m", "Height, top (m)", 2, 3.2659032344818115, "3.27"),
-    ("crowns", "area_m2", "Crown area (m²)", 1, 12.3456, "12.3"),
-    ("crowns", "fuel_kg", "Fuel load (kg)", 1, 141.2871, "141.3"),
-    ("crowns", "species", "Species group", None, "conifer", "conifer"),
-    ("treetops", "height_m", "Height (m)", 2, 13.491207122802734, "13.49"),
-])
-def test_fields_have_aliases_and_display_precision(style, field, alias, precision, value,
-                                                   shown):
+@pytest.mark.parametrize(
+    ("style", "field", "alias", "precision", "value", "shown"),
+    [
+        ("crowns", "height_max_m", "Height, top (m)", 2, 3.2659032344818115, "3.27"),
+        ("crowns", "area_m2", "Crown area (m²)", 1, 12.3456, "12.3"),
+        ("crowns", "fuel_kg", "Fuel load (kg)", 1, 141.2871, "141.3"),
+        ("crowns", "species", "Species group", None, "conifer", "conifer"),
+        ("treetops", "height_m", "Height (m)", 2, 13.491207122802734, "13.49"),
+    ],
+)
+def test_fields_have_aliases_and_display_precision(style, field, alias, precision, value, shown):
     """What the attribute table shows: field names in words, values rounded."""
-    fields = {"crowns": "&field=height_max_m:double&field=area_m2:double",
-              "treetops": "&field=height_m:double"}[style]
+    fields = {
+        "crowns": "&field=height_max_m:double&field=area_m2:double",
+        "treetops": "&field=height_m:double",
+    }[style]
     uri = ("Polygon" if style == "crowns" else "Point") + (
-        "?crs=EPSG:32633&field=tree_id:integer&field=species:string&field=fuel_kg:double"
-        + fields)
+        "?crs=EPSG:32633&field=tree_id:integer&field=species:string&field=fuel_kg:double" + fields
+    )
     layer = QgsVectorLayer(uri, style, "memory")
     message, ok = layer.loadNamedStyle(str(style_path(style)))
     assert ok, message
@@ -169,8 +189,10 @@ def test_fields_have_aliases_and_display_precision(style, field, alias, precisio
 def test_labels_only_below_a_map_scale():
     """Fuel labels at 1:1000 and closer, treetop heights at 1:500 and closer: crowns a few
     metres wide are a few millimetres on screen there."""
-    for style, uri, scale in (("crowns", LAYERS["crowns"][0], 1000),
-                              ("treetops", LAYERS["treetops"][0], 500)):
+    for style, uri, scale in (
+        ("crowns", LAYERS["crowns"][0], 1000),
+        ("treetops", LAYERS["treetops"][0], 500),
+    ):
         layer = QgsVectorLayer(uri, style, "memory")
         layer.loadNamedStyle(str(style_path(style)))
         settings = layer.labeling().settings()
@@ -192,9 +214,14 @@ def test_raster_destination_loads_with_its_style(with_fake_engine, tmp_path, sma
     context.setProject(QgsProject.instance())
     chm = str(tmp_path / "chm.tif")
     results, ok = algorithm.run(
-        {"CLOUD": str(cloud), "CHM": QgsProcessingOutputLayerDefinition(
-            chm, QgsProject.instance()), "DSM": str(tmp_path / "dsm.tif")},
-        context, QgsProcessingFeedback())
+        {
+            "CLOUD": str(cloud),
+            "CHM": QgsProcessingOutputLayerDefinition(chm, QgsProject.instance()),
+            "DSM": str(tmp_path / "dsm.tif"),
+        },
+        context,
+        QgsProcessingFeedback(),
+    )
     assert ok
     assert sorted(path.name for path in tmp_path.iterdir()) == ["chm.tif", "dsm.tif"]
     assert results["CHM"] == chm and "DTM" not in results
@@ -211,8 +238,9 @@ def test_geopackage_layers_load_with_their_styles(with_fake_engine, tmp_path, sm
     context = QgsProcessingContext()
     context.setProject(QgsProject.instance())
     trees = tmp_path / "trees.gpkg"
-    results, ok = algorithm.run({"CHM": str(small_chm), "OUTPUT": str(trees)}, context,
-                                QgsProcessingFeedback())
+    results, ok = algorithm.run(
+        {"CHM": str(small_chm), "OUTPUT": str(trees)}, context, QgsProcessingFeedback()
+    )
     assert ok
     assert results["CROWNS"] == f"{trees}|layername=tree_crowns"
     assert results["TREETOPS"] == f"{trees}|layername=tree_tops"

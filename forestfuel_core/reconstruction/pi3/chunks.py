@@ -21,15 +21,15 @@ CONF_FRACTION = 0.1
 """Pixels count where confidence > CONF_FRACTION * the lower of the two median confidences."""
 
 
-def chunk_ranges(n_frames: int, chunk_size: int = 60, overlap: int = 30
-                 ) -> list[tuple[int, int]]:
+def chunk_ranges(n_frames: int, chunk_size: int = 60, overlap: int = 30) -> list[tuple[int, int]]:
     """[start, end) frame ranges: chunks of `chunk_size` starting every chunk_size - overlap
     frames; the last chunk may be shorter. One chunk when the sequence fits in one."""
     if n_frames < 1:
         raise ValueError("no frames")
     if chunk_size < 2 or not 0 < overlap < chunk_size:
-        raise ValueError(f"need chunk_size >= 2 and 0 < overlap < chunk_size, got "
-                         f"{chunk_size} and {overlap}")
+        raise ValueError(
+            f"need chunk_size >= 2 and 0 < overlap < chunk_size, got {chunk_size} and {overlap}"
+        )
     if n_frames <= chunk_size:
         return [(0, n_frames)]
     step = chunk_size - overlap
@@ -50,9 +50,14 @@ def home_chunk(frame: int, chunks: list[tuple[int, int]]) -> int:
     return best
 
 
-def robust_sim3(source: np.ndarray, target: np.ndarray, weights: np.ndarray,
-                delta: float = HUBER_DELTA, iterations: int = IRLS_ITERATIONS,
-                outlier_refit: bool = True) -> Sim3:
+def robust_sim3(
+    source: np.ndarray,
+    target: np.ndarray,
+    weights: np.ndarray,
+    delta: float = HUBER_DELTA,
+    iterations: int = IRLS_ITERATIONS,
+    outlier_refit: bool = True,
+) -> Sim3:
     """Sim3 taking source (N, 3) onto target (N, 3): weighted Umeyama, then `iterations` rounds
     of IRLS where each point's weight is its prior weight times the Huber weight
     min(1, delta / residual) of its current residual (Pi-Long).
@@ -75,9 +80,9 @@ def robust_sim3(source: np.ndarray, target: np.ndarray, weights: np.ndarray,
     return sim
 
 
-def overlap_correspondences(points_ref: np.ndarray, conf_ref: np.ndarray,
-                            points_new: np.ndarray, conf_new: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def overlap_correspondences(
+    points_ref: np.ndarray, conf_ref: np.ndarray, points_new: np.ndarray, conf_new: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The same pixels of the same frames as seen by two chunks.
 
     points_*: (F, H, W, 3); conf_*: (F, H, W). Returns (new points, reference points, weights
@@ -92,14 +97,21 @@ def overlap_correspondences(points_ref: np.ndarray, conf_ref: np.ndarray,
     return points_new[valid], points_ref[valid], weights
 
 
-def align_overlap(points_ref: np.ndarray, conf_ref: np.ndarray, points_new: np.ndarray,
-                  conf_new: np.ndarray, delta: float = HUBER_DELTA,
-                  iterations: int = IRLS_ITERATIONS, outlier_refit: bool = True) -> Sim3:
+def align_overlap(
+    points_ref: np.ndarray,
+    conf_ref: np.ndarray,
+    points_new: np.ndarray,
+    conf_new: np.ndarray,
+    delta: float = HUBER_DELTA,
+    iterations: int = IRLS_ITERATIONS,
+    outlier_refit: bool = True,
+) -> Sim3:
     """The Sim3 taking the new chunk's frame onto the reference chunk's frame, from their
     shared frames (see `overlap_correspondences`)."""
-    source, target, weights = overlap_correspondences(points_ref, conf_ref, points_new,
-                                                      conf_new)
+    source, target, weights = overlap_correspondences(points_ref, conf_ref, points_new, conf_new)
     if len(source) < 3 or weights.sum() <= 0:
-        raise DegenerateInputError(f"only {len(source)} confident pixels shared by two "
-                                   "overlapping chunks; cannot align them")
+        raise DegenerateInputError(
+            f"only {len(source)} confident pixels shared by two "
+            "overlapping chunks; cannot align them"
+        )
     return robust_sim3(source, target, weights, delta, iterations, outlier_refit)

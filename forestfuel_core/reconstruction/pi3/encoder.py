@@ -28,8 +28,15 @@ class PatchEmbed(nn.Module):
 
 
 class DinoV2Encoder(nn.Module):
-    def __init__(self, dim: int, depth: int, num_heads: int, patch_size: int,
-                 num_registers: int, pos_grid: int):
+    def __init__(
+        self,
+        dim: int,
+        depth: int,
+        num_heads: int,
+        patch_size: int,
+        num_registers: int,
+        pos_grid: int,
+    ):
         super().__init__()
         self.patch_size = patch_size
         self.pos_grid = pos_grid
@@ -48,8 +55,9 @@ class DinoV2Encoder(nn.Module):
             return pos
         dim = pos.shape[-1]
         grid = pos[:, 1:].reshape(1, self.pos_grid, self.pos_grid, dim).permute(0, 3, 1, 2)
-        grid = F.interpolate(grid, size=(grid_h, grid_w), mode="bicubic", antialias=True,
-                             align_corners=False)
+        grid = F.interpolate(
+            grid, size=(grid_h, grid_w), mode="bicubic", antialias=True, align_corners=False
+        )
         grid = grid.permute(0, 2, 3, 1).reshape(1, grid_h * grid_w, dim)
         return torch.cat([pos[:, :1], grid], dim=1)
 
@@ -63,4 +71,4 @@ class DinoV2Encoder(nn.Module):
         x = torch.cat([x[:, :1], self.register_tokens.expand(frames, -1, -1), x[:, 1:]], dim=1)
         for block in self.blocks:
             x = block(x)
-        return self.norm(x)[:, 1 + self.num_registers:]
+        return self.norm(x)[:, 1 + self.num_registers :]

@@ -12,12 +12,14 @@ from forestfuel_core.reconstruction.pi3.layers import Block, RoPE2D
 class TransformerDecoder(nn.Module):
     """Linear projection, a few RoPE transformer blocks (no LayerScale, no qk-norm), linear out."""
 
-    def __init__(self, in_dim: int, dim: int, depth: int, num_heads: int, out_dim: int,
-                 rope: RoPE2D):
+    def __init__(
+        self, in_dim: int, dim: int, depth: int, num_heads: int, out_dim: int, rope: RoPE2D
+    ):
         super().__init__()
         self.projects = nn.Linear(in_dim, dim)
-        self.blocks = nn.ModuleList(Block(dim, num_heads, layer_scale=False, rope=rope)
-                                    for _ in range(depth))
+        self.blocks = nn.ModuleList(
+            Block(dim, num_heads, layer_scale=False, rope=rope) for _ in range(depth)
+        )
         self.linear_out = nn.Linear(dim, out_dim)
 
     def forward(self, hidden: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
@@ -78,8 +80,9 @@ class CameraHead(nn.Module):
     def __init__(self, dim: int):
         super().__init__()
         self.res_conv = nn.ModuleList(ResidualMlp(dim) for _ in range(2))
-        self.more_mlps = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(), nn.Linear(dim, dim),
-                                       nn.ReLU())
+        self.more_mlps = nn.Sequential(
+            nn.Linear(dim, dim), nn.ReLU(), nn.Linear(dim, dim), nn.ReLU()
+        )
         self.fc_t = nn.Linear(dim, 3)
         self.fc_rot = nn.Linear(dim, 9)
 

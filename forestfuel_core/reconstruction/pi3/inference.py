@@ -28,35 +28,42 @@ class FramePredictions:
 
 
 def select_device(requested: str = "auto") -> torch.device:
-    """"auto": CUDA when available, else CPU; or an explicit torch device string."""
+    """ "auto": CUDA when available, else CPU; or an explicit torch device string."""
     if requested == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(requested)
 
 
-def cpu_time_warning(chunk_size: int, frames_processed: int, n_runs: int, pixels: int,
-                     precision: str) -> str:
+def cpu_time_warning(
+    chunk_size: int, frames_processed: int, n_runs: int, pixels: int, precision: str
+) -> str:
     """The warning a CPU run gets: its expected duration, scaled from the upstream CPU figure
     by frames and pixels (global attention makes long chunks somewhat dearer still)."""
     per_frame = CPU_MINUTES_PER_CHUNK[precision] / 60 * pixels / (504 * 280)
-    return (f"Pi3 is running on the CPU: expect about {per_frame * chunk_size:.0f} min per "
-            f"{chunk_size}-frame chunk in {precision}, about {per_frame * frames_processed:.0f} "
-            f"min for all {n_runs} Pi3 runs ({frames_processed} frames); a CUDA GPU takes "
-            "seconds per chunk")
+    return (
+        f"Pi3 is running on the CPU: expect about {per_frame * chunk_size:.0f} min per "
+        f"{chunk_size}-frame chunk in {precision}, about {per_frame * frames_processed:.0f} "
+        f"min for all {n_runs} Pi3 runs ({frames_processed} frames); a CUDA GPU takes "
+        "seconds per chunk"
+    )
 
 
-def predict(model: Pi3, frames: np.ndarray, device: torch.device,
-            precision: str = "bfloat16") -> FramePredictions:
+def predict(
+    model: Pi3, frames: np.ndarray, device: torch.device, precision: str = "bfloat16"
+) -> FramePredictions:
     """Run Pi3 on (F, H, W, 3) uint8 frames. The trunk runs under autocast in `precision`;
     the output heads always run in float32."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     images = torch.from_numpy(np.ascontiguousarray(frames)).to(device)
     images = images.permute(0, 3, 1, 2).float().div_(255.0)[None]
-    autocast = torch.autocast(device_type=device.type, dtype=PRECISIONS[precision],
-                              enabled=precision != "float32")
+    autocast = torch.autocast(
+        device_type=device.type, dtype=PRECISIONS[precision], enabled=precision != "float32"
+    )
     with torch.inference_mode(), autocast:
         out = model(images)
-    return FramePredictions(points=out.points[0].float().cpu().numpy(),
-                            confidence=out.confidence[0].float().cpu().numpy(),
-                            c2w=out.camera_poses[0].double().cpu().numpy())
+    return FramePredictions(
+        points=out.points[0].float().cpu().numpy(),
+        confidence=out.confidence[0].float().cpu().numpy(),
+        c2w=out.camera_poses[0].double().cpu().numpy(),
+    )

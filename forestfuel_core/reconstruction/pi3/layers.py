@@ -29,17 +29,19 @@ class RoPE2D:
     def __init__(self, base: float = 100.0):
         self.base = float(base)
 
-    def _tables(self, half_dim: int, n_positions: int, device: torch.device,
-                dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    def _tables(
+        self, half_dim: int, n_positions: int, device: torch.device, dtype: torch.dtype
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         exponents = torch.arange(0, half_dim, 2, device=device).float() / half_dim
-        inv_freq = 1.0 / (self.base ** exponents)
+        inv_freq = 1.0 / (self.base**exponents)
         angles = torch.arange(n_positions, device=device, dtype=torch.float32)[:, None] * inv_freq
         angles = torch.cat([angles, angles], dim=-1)
         return angles.cos().to(dtype), angles.sin().to(dtype)
 
     @staticmethod
-    def _rotate(x: torch.Tensor, positions: torch.Tensor, cos: torch.Tensor,
-                sin: torch.Tensor) -> torch.Tensor:
+    def _rotate(
+        x: torch.Tensor, positions: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor
+    ) -> torch.Tensor:
         cos = cos[positions][:, None]
         sin = sin[positions][:, None]
         first, second = x.chunk(2, dim=-1)
@@ -64,8 +66,7 @@ class Attention(nn.Module):
     on long sequences), never a forced MATH path that would materialise the attention matrix.
     """
 
-    def __init__(self, dim: int, num_heads: int, qk_norm: bool = False,
-                 rope: RoPE2D | None = None):
+    def __init__(self, dim: int, num_heads: int, qk_norm: bool = False, rope: RoPE2D | None = None):
         super().__init__()
         self.num_heads = num_heads
         self.qkv = nn.Linear(dim, 3 * dim)
@@ -117,8 +118,15 @@ class LayerScale(nn.Module):
 class Block(nn.Module):
     """Pre-norm transformer block: x + ls1(attn(norm1(x))), then x + ls2(mlp(norm2(x)))."""
 
-    def __init__(self, dim: int, num_heads: int, layer_scale: bool, qk_norm: bool = False,
-                 rope: RoPE2D | None = None, mlp_ratio: int = 4):
+    def __init__(
+        self,
+        dim: int,
+        num_heads: int,
+        layer_scale: bool,
+        qk_norm: bool = False,
+        rope: RoPE2D | None = None,
+        mlp_ratio: int = 4,
+    ):
         super().__init__()
         self.norm1 = layer_norm(dim)
         self.attn = Attention(dim, num_heads, qk_norm=qk_norm, rope=rope)

@@ -22,8 +22,9 @@ NMS_FRAMES = 25
 """Pairs within this many frames (at both ends) of a better pair are dropped (Pi-Long: 25)."""
 
 
-def view_footprints(track: CameraTrack, ground_z_m: float = 0.0
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def view_footprints(
+    track: CameraTrack, ground_z_m: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per frame: where the optical axis meets the plane z = ground_z_m (the local ENU frame's
     origin lies on the ground at the scene centre), the footprint radius (range x tan of half
     the diagonal field of view) and the unit optical axis. Frames looking at or above the
@@ -35,14 +36,16 @@ def view_footprints(track: CameraTrack, ground_z_m: float = 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         ranges = np.where(down > 0.05, (centres[:, 2] - ground_z_m) / down, np.nan)
     ranges = np.where(ranges > 0, ranges, np.nan)
-    half_diag = np.array([np.hypot(k.width / 2 / k.fx, k.height / 2 / k.fy)
-                          for k in track.intrinsics])
+    half_diag = np.array(
+        [np.hypot(k.width / 2 / k.fx, k.height / 2 / k.fy) for k in track.intrinsics]
+    )
     footprints = centres + ranges[:, None] * axes
     return footprints, ranges * half_diag, axes
 
 
-def find_loop_pairs(track: CameraTrack, chunks: list[tuple[int, int]],
-                    ground_z_m: float = 0.0) -> list[tuple[int, int]]:
+def find_loop_pairs(
+    track: CameraTrack, chunks: list[tuple[int, int]], ground_z_m: float = 0.0
+) -> list[tuple[int, int]]:
     """(i, j) frame pairs, i < j, closing loops between chunks at least two apart, best first
     (closest footprints, most similar directions), thinned by non-maximum suppression over
     NMS_FRAMES frames."""
@@ -52,16 +55,17 @@ def find_loop_pairs(track: CameraTrack, chunks: list[tuple[int, int]],
         return []
     first_chunk, last_chunk = _chunk_span(len(track), chunks)
     tree = cKDTree(footprints[ok, :2])
-    pairs = tree.query_pairs(float(radii[ok].max()) * MAX_FOOTPRINT_OFFSET,
-                             output_type="ndarray")
+    pairs = tree.query_pairs(float(radii[ok].max()) * MAX_FOOTPRINT_OFFSET, output_type="ndarray")
     if len(pairs) == 0:
         return []
     i, j = np.sort(ok[pairs], axis=1).T
-    offset = (np.linalg.norm(footprints[i] - footprints[j], axis=1)
-              / np.minimum(radii[i], radii[j]))
+    offset = np.linalg.norm(footprints[i] - footprints[j], axis=1) / np.minimum(radii[i], radii[j])
     angle = np.degrees(np.arccos(np.clip(np.einsum("nk,nk->n", axes[i], axes[j]), -1, 1)))
-    keep = ((first_chunk[j] - last_chunk[i] >= 2) & (offset <= MAX_FOOTPRINT_OFFSET)
-            & (angle <= MAX_VIEW_ANGLE_DEG))
+    keep = (
+        (first_chunk[j] - last_chunk[i] >= 2)
+        & (offset <= MAX_FOOTPRINT_OFFSET)
+        & (angle <= MAX_VIEW_ANGLE_DEG)
+    )
     score = offset[keep] + angle[keep] / MAX_VIEW_ANGLE_DEG
     order = np.lexsort((j[keep], i[keep], score))
     chosen: list[tuple[int, int]] = []

@@ -72,18 +72,29 @@ class Pi3(nn.Module):
         config = config or Pi3Config()
         self.config = config
         self.rope = RoPE2D(config.rope_base)
-        self.encoder = DinoV2Encoder(config.dim, config.encoder_depth, config.encoder_heads,
-                                     config.patch_size, config.encoder_registers,
-                                     config.pos_grid)
+        self.encoder = DinoV2Encoder(
+            config.dim,
+            config.encoder_depth,
+            config.encoder_heads,
+            config.patch_size,
+            config.encoder_registers,
+            config.pos_grid,
+        )
         self.decoder = nn.ModuleList(
-            Block(config.dim, config.decoder_heads, layer_scale=True, qk_norm=True,
-                  rope=self.rope)
-            for _ in range(config.decoder_depth))
+            Block(config.dim, config.decoder_heads, layer_scale=True, qk_norm=True, rope=self.rope)
+            for _ in range(config.decoder_depth)
+        )
         self.register_token = nn.Parameter(torch.zeros(1, 1, config.frame_registers, config.dim))
 
         def head_decoder(out_dim: int) -> TransformerDecoder:
-            return TransformerDecoder(2 * config.dim, config.head_dim, config.head_depth,
-                                      config.head_heads, out_dim, self.rope)
+            return TransformerDecoder(
+                2 * config.dim,
+                config.head_dim,
+                config.head_depth,
+                config.head_heads,
+                out_dim,
+                self.rope,
+            )
 
         self.point_decoder = head_decoder(config.head_dim)
         self.point_head = PixelHead(config.head_dim, config.patch_size, 3)
@@ -100,12 +111,12 @@ class Pi3(nn.Module):
         rows = torch.arange(grid_h, device=device).repeat_interleave(grid_w)
         cols = torch.arange(grid_w, device=device).repeat(grid_h)
         patches = torch.stack([rows, cols], dim=-1) + 1
-        registers = torch.zeros(self.config.frame_registers, 2, dtype=patches.dtype,
-                                device=device)
+        registers = torch.zeros(self.config.frame_registers, 2, dtype=patches.dtype, device=device)
         return torch.cat([registers, patches], dim=0)
 
-    def decode(self, tokens: torch.Tensor, batch: int, frames: int,
-               positions: torch.Tensor) -> torch.Tensor:
+    def decode(
+        self, tokens: torch.Tensor, batch: int, frames: int, positions: torch.Tensor
+    ) -> torch.Tensor:
         """Alternating frame-wise (even blocks) and global (odd blocks) attention.
 
         tokens: (B*N, patches, dim); returns (B*N, registers + patches, 2*dim), the outputs
@@ -113,7 +124,8 @@ class Pi3(nn.Module):
         """
         dim = tokens.shape[-1]
         registers = self.register_token.expand(batch, frames, -1, -1).reshape(
-            batch * frames, -1, dim)
+            batch * frames, -1, dim
+        )
         hidden = torch.cat([registers.to(tokens.dtype), tokens], dim=1)
         n_tokens = hidden.shape[1]
         frame_pos = positions.expand(batch * frames, -1, -1)
@@ -151,11 +163,17 @@ class Pi3(nn.Module):
             local_points = torch.cat([xy * z, z], dim=-1)
             conf = self.conf_head(conf_tokens.float(), grid_h, grid_w)
             poses = self.camera_head(camera_tokens.float())
-            points = (torch.einsum("fij,fhwj->fhwi", poses[:, :3, :3], local_points)
-                      + poses[:, None, None, :3, 3])
+            points = (
+                torch.einsum("fij,fhwj->fhwi", poses[:, :3, :3], local_points)
+                + poses[:, None, None, :3, 3]
+            )
 
         def frames_first(t: torch.Tensor) -> torch.Tensor:
             return t.reshape(batch, frames, *t.shape[1:])
 
-        return Pi3Output(points=frames_first(points), local_points=frames_first(local_points),
-                         conf_logits=frames_first(conf), camera_poses=frames_first(poses))
+        return Pi3Output(
+            points=frames_first(points),
+            local_points=frames_first(local_points),
+            conf_logits=frames_first(conf),
+            camera_poses=frames_first(poses),
+        )

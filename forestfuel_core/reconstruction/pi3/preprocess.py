@@ -20,8 +20,9 @@ DEFAULT_IMAGE_WIDTH = 504
 PIXEL_LIMIT = 255_000
 
 
-def target_size(width: int, height: int, image_width: int = DEFAULT_IMAGE_WIDTH,
-                patch_size: int = PATCH_SIZE) -> tuple[int, int]:
+def target_size(
+    width: int, height: int, image_width: int = DEFAULT_IMAGE_WIDTH, patch_size: int = PATCH_SIZE
+) -> tuple[int, int]:
     """(width, height) in pixels, both multiples of `patch_size`, for a width x height frame."""
     if width <= 0 or height <= 0:
         raise ValueError(f"frame size {width}x{height} is not positive")
@@ -53,8 +54,9 @@ def frame_size(paths: Sequence[str | Path]) -> tuple[int, int]:
         if size is None:
             size = this
         elif this != size:
-            raise InputError(f"frame is {this[0]}x{this[1]} pixels, the first frame is "
-                             f"{size[0]}x{size[1]}", path)
+            raise InputError(
+                f"frame is {this[0]}x{this[1]} pixels, the first frame is {size[0]}x{size[1]}", path
+            )
     return size
 
 

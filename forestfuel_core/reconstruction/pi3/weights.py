@@ -21,11 +21,13 @@ HUB_FILENAME = "model.safetensors"
 LICENCE_NOTICE = (
     "The Pi3 weights (huggingface.co/yyfz233/Pi3) are licensed CC BY-NC 4.0 by their authors: "
     "non-commercial use only, with attribution (Wang et al. 2025, pi^3). ForestFuel's own "
-    "licence does not cover them. The download is about 3.8 GB.")
+    "licence does not cover them. The download is about 3.8 GB."
+)
 HOW_TO_GET = (
     "run `forestfuel weights download pi3` (3.8 GB, CC BY-NC 4.0 licence), or point "
     "`reconstruction.weights` in the config (or --weights) at a local model.safetensors; "
-    "the mvs backend (--backend mvs) needs no weights")
+    "the mvs backend (--backend mvs) needs no weights"
+)
 
 
 def expected_shapes(config: Pi3Config | None = None) -> dict[str, tuple[int, ...]]:
@@ -43,23 +45,30 @@ def verify_weights_file(path: str | Path, config: Pi3Config | None = None) -> in
 
     path = Path(path)
     if path.suffix != ".safetensors":
-        raise InputError("Pi3 weights must be a .safetensors file (pickled checkpoints such as "
-                         ".pth/.bin are never loaded)", path)
+        raise InputError(
+            "Pi3 weights must be a .safetensors file (pickled checkpoints such as "
+            ".pth/.bin are never loaded)",
+            path,
+        )
     if not path.is_file():
         raise InputError(f"Pi3 weights not found; {HOW_TO_GET}", path)
     shapes = expected_shapes(config)
     try:
         with safe_open(str(path), framework="pt") as f:
-            found = {key: (tuple(f.get_slice(key).get_shape()), f.get_slice(key).get_dtype())
-                     for key in f.keys()}  # noqa: SIM118 (safe_open is not a mapping)
+            found = {
+                key: (tuple(f.get_slice(key).get_shape()), f.get_slice(key).get_dtype())
+                for key in f.keys()  # noqa: SIM118 (safe_open is not a mapping)
+            }
     except Exception as exc:  # safetensors raises its own error types for corrupt headers
         raise InputError(f"not a readable safetensors file ({exc})", path) from exc
     missing = sorted(set(shapes) - set(found))
     unexpected = sorted(set(found) - set(shapes))
     if missing or unexpected:
-        raise InputError(f"not a Pi3 checkpoint: {len(missing)} missing keys "
-                         f"{missing[:3]}, {len(unexpected)} unexpected keys {unexpected[:3]}",
-                         path)
+        raise InputError(
+            f"not a Pi3 checkpoint: {len(missing)} missing keys "
+            f"{missing[:3]}, {len(unexpected)} unexpected keys {unexpected[:3]}",
+            path,
+        )
     for key, (shape, dtype) in found.items():
         if shape != shapes[key]:
             raise InputError(f"shape {list(shape)}, expected {list(shapes[key])}", path, key)
@@ -68,8 +77,9 @@ def verify_weights_file(path: str | Path, config: Pi3Config | None = None) -> in
     return sum(torch.Size(shape).numel() for shape, _ in found.values())
 
 
-def load_pi3(path: str | Path, device: str | torch.device = "cpu",
-             config: Pi3Config | None = None) -> Pi3:
+def load_pi3(
+    path: str | Path, device: str | torch.device = "cpu", config: Pi3Config | None = None
+) -> Pi3:
     """The network with the weights of a checked safetensors file, in eval mode, fp32."""
     from safetensors.torch import load_file
 
@@ -87,16 +97,16 @@ def resolve_weights_path(configured: str = "") -> Path:
     if configured:
         path = Path(configured).expanduser()
         if not path.is_file():
-            raise InputError(f"Pi3 weights not found; {HOW_TO_GET}", path,
-                             "reconstruction.weights")
+            raise InputError(f"Pi3 weights not found; {HOW_TO_GET}", path, "reconstruction.weights")
         return path
     from huggingface_hub import try_to_load_from_cache
 
     cached = try_to_load_from_cache(HUB_REPO_ID, HUB_FILENAME)
     if isinstance(cached, str) and Path(cached).is_file():
         return Path(cached)
-    raise InputError(f"no Pi3 weights configured or downloaded; {HOW_TO_GET}",
-                     field="reconstruction.weights")
+    raise InputError(
+        f"no Pi3 weights configured or downloaded; {HOW_TO_GET}", field="reconstruction.weights"
+    )
 
 
 def weights_available(configured: str = "") -> bool:
@@ -123,8 +133,13 @@ def download_pi3_weights(force: bool = False, config: Pi3Config | None = None) -
 
 # --- The synthetic-weight rule of the parity fixture (tests/data/pi3/README.md) ---
 
-_LAYER_NORM_SUFFIXES = ("norm.weight", "norm1.weight", "norm2.weight", "q_norm.weight",
-                        "k_norm.weight")
+_LAYER_NORM_SUFFIXES = (
+    "norm.weight",
+    "norm1.weight",
+    "norm2.weight",
+    "q_norm.weight",
+    "k_norm.weight",
+)
 
 
 def synthetic_weight_(key: str, tensor: torch.Tensor) -> None:
@@ -150,8 +165,9 @@ def synthetic_weight_(key: str, tensor: torch.Tensor) -> None:
         tensor.mul_(0.02)
 
 
-def synthetic_pi3(config: Pi3Config | None = None,
-                  on_tensor: Callable[[str, torch.Tensor], None] | None = None) -> Pi3:
+def synthetic_pi3(
+    config: Pi3Config | None = None, on_tensor: Callable[[str, torch.Tensor], None] | None = None
+) -> Pi3:
     """A CPU fp32 model filled by the synthetic rule, written straight into its parameters
     (no second copy of the weights is ever held). `on_tensor(key, tensor)` sees each one."""
     with torch.device("meta"):
