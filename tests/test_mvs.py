@@ -13,6 +13,7 @@ from PIL import Image
 
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli import main
+from forestfuel_core.config import load_config
 from forestfuel_core.errors import InputError
 from forestfuel_core.reconstruction.backends import Mvs
 from forestfuel_core.reconstruction.mvs import (
@@ -253,10 +254,15 @@ def test_pilong_without_weights_is_a_clear_error(tiny, tmp_path, capsys):
     assert not (tmp_path / "recon").exists()
 
 
-def test_bad_settings_are_refused(tiny):
+def test_bad_settings_are_refused(tiny, tmp_path):
     track = read_track(tiny / f"{NAME}.json")
     with pytest.raises(InputError, match=r"reconstruction\.mvs\.window_px"):
-        reconstruct_mvs(track, Mvs(window_px=4))
+        Mvs(window_px=4)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[reconstruction.mvs]\nwindow_px = 4\n", encoding="utf-8")
+    with pytest.raises(InputError) as error:
+        load_config(bad)
+    assert error.value.path == bad and error.value.field == "reconstruction.mvs.window_px"
     with pytest.raises(InputError, match=r"reconstruction\.mvs\.device"):
         reconstruct_mvs(track, Mvs(device="tpu"))
 

@@ -171,6 +171,29 @@ class Mvs:
     )
     """"auto" (CUDA when available, else CPU), "cpu" or "cuda"."""
 
+    def __post_init__(self) -> None:
+        """Refuse parameters the stereo cannot run with (at load, naming the TOML file)."""
+        rules = [
+            ("window_px", self.window_px >= 3 and self.window_px % 2 == 1, "an odd number >= 3"),
+            ("range_downscale", self.range_downscale >= 1, ">= 1"),
+            ("range_planes", self.range_planes >= 3, ">= 3"),
+            ("sweep_step_px", self.sweep_step_px > 0, "> 0"),
+            ("neighbours", self.neighbours >= 1, ">= 1"),
+            ("max_frames", self.max_frames >= 0, ">= 0"),
+            ("search_range_m", self.search_range_m > 0, "> 0"),
+            (
+                "consistent_views",
+                0 <= self.consistent_views <= max(self.neighbours, self.consistency_frames),
+                "between 0 and the number of frames checking each point",
+            ),
+        ]
+        for name, ok, rule in rules:
+            if not ok:
+                raise InputError(
+                    f"must be {rule}, got {getattr(self, name)!r}",
+                    field=f"reconstruction.mvs.{name}",
+                )
+
     def reconstruct(
         self, track: CameraTrack, on_progress: ProgressCallback | None = None
     ) -> Reconstruction:

@@ -786,7 +786,6 @@ def reconstruct_mvs(
     """
     config = config or Mvs()
     report = on_progress or no_progress
-    _check_config(config)
     if len(track) < 2:
         raise InputError("multi-view stereo needs at least 2 frames", track.source)
     used = _spread(len(track), config.max_frames)
@@ -851,25 +850,3 @@ def reconstruct_mvs(
             "frame_naming": "image",
         },
     )
-
-
-def _check_config(config: Mvs) -> None:
-    rules = [
-        ("window_px", config.window_px >= 3 and config.window_px % 2 == 1, "an odd number >= 3"),
-        ("range_downscale", config.range_downscale >= 1, ">= 1"),
-        ("range_planes", config.range_planes >= 3, ">= 3"),
-        ("sweep_step_px", config.sweep_step_px > 0, "> 0"),
-        ("neighbours", config.neighbours >= 1, ">= 1"),
-        ("max_frames", config.max_frames >= 0, ">= 0"),
-        ("search_range_m", config.search_range_m > 0, "> 0"),
-        (
-            "consistent_views",
-            0 <= config.consistent_views <= max(config.neighbours, config.consistency_frames),
-            "between 0 and the number of frames checking each point",
-        ),
-    ]
-    for name, ok, rule in rules:
-        if not ok:
-            raise InputError(
-                f"must be {rule}, got {getattr(config, name)!r}", field=f"reconstruction.mvs.{name}"
-            )
