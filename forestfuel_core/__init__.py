@@ -44,6 +44,13 @@ _API = {
     "CanopyRasters": "canopy.chm",
     "fill_chm": "canopy.chm",
     # trees and fuel
+    "locate_treetops": "trees.crowns",
+    "grow_crowns": "trees.crowns",
+    "Treetops": "trees.crowns",
+    "Prominence": "trees.crowns",
+    "VariableWindow": "trees.crowns",
+    "TreeCores": "trees.crowns",
+    "Watershed": "trees.crowns",
     "segment_crowns": "trees.crowns",
     "Crowns": "trees.crowns",
     "classify_species": "trees.species",
@@ -122,6 +129,13 @@ if TYPE_CHECKING:  # what type checkers and IDEs see
         read_reconstruction as read_reconstruction,
     )
     from forestfuel_core.trees.crowns import Crowns as Crowns
+    from forestfuel_core.trees.crowns import Prominence as Prominence
+    from forestfuel_core.trees.crowns import TreeCores as TreeCores
+    from forestfuel_core.trees.crowns import Treetops as Treetops
+    from forestfuel_core.trees.crowns import VariableWindow as VariableWindow
+    from forestfuel_core.trees.crowns import Watershed as Watershed
+    from forestfuel_core.trees.crowns import grow_crowns as grow_crowns
+    from forestfuel_core.trees.crowns import locate_treetops as locate_treetops
     from forestfuel_core.trees.crowns import segment_crowns as segment_crowns
     from forestfuel_core.trees.species import (
         classify_species as classify_species,

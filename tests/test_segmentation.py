@@ -345,3 +345,26 @@ def test_kootenay_against_foresttools_treetops(data_dir, capsys):
             f"  default: {default.summary()}\n  paper:   {paper.summary()}"
         )
     assert default.f1 >= 0.93  # the same kind of window as ForestTools': agreement, not truth
+
+
+def test_the_verbs_take_method_objects_like_lidr():
+    """locate_treetops(chm, cell, detector) and grow_crowns(tops, canopy, grower) are what
+    segment_crowns composes: the same crowns from the same methods."""
+    import forestfuel_core as ff
+
+    stand = photogrammetric_chm(forest_stand("open", size_m=60.0, seed=4))
+    config = preset("default")
+    chm = fill_chm(stand.chm, stand.cell_size_m, config.raster)
+    canopy = canopy_mask(chm, config.raster)
+    tops = ff.locate_treetops(chm, stand.cell_size_m, ff.VariableWindow(), canopy)
+    labels = ff.grow_crowns(tops, canopy & np.isfinite(chm), ff.Watershed(), stand.cell_size_m)
+    assert tops.count > 10 and labels.max() == tops.count
+    segmentation = dataclasses.replace(
+        config.segmentation,
+        treetops="variable_window",
+        smoothing_sigma_m=0.0,
+        min_tree_height_m=0.0,
+    )
+    crowns = segment_crowns(chm, stand.cell_size_m, canopy, segmentation)
+    assert crowns.count == tops.count
+    np.testing.assert_array_equal(crowns.top_rows, tops.rows)

@@ -440,3 +440,21 @@ def test_trees_gpkg_documents_its_fields_and_keeps_them_after_fuel(data_dir, tmp
     assert documented() == expected
     assert main(["--progress", "none", "fuel", "--crowns", str(gpkg)]) == 0
     assert documented() == expected
+
+
+def test_run_chm_returns_a_result_to_work_with(data_dir, tmp_path):
+    import json
+
+    import forestfuel_core as ff
+
+    result = ff.run_chm(
+        data_dir / "ForestTools" / "kootenayCHM.tif", tmp_path / "r", ff.load_config()
+    )
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text(encoding="utf-8"))
+    assert result.summary == summary and result.tree_count == summary["tree_count"] > 0
+    assert result.fuel_load_t == summary["fuel_load_t"]
+    crowns, tops = result.crowns(), result.treetops()
+    assert len(crowns) == len(tops) == result.tree_count
+    assert crowns.fuel_kg.sum() / 1000 == pytest.approx(result.fuel_load_t, rel=1e-6)
+    with pytest.raises(KeyError, match="cloud.laz"):
+        result.path("cloud.laz")

@@ -160,6 +160,29 @@ class Watershed:
         return flood(-treetops.relief, treetops.markers, canopy, round(self.halo_m / cell_size_m))
 
 
+def locate_treetops(
+    surface: np.ndarray,
+    cell_size_m: float,
+    detector: TreetopDetector,
+    canopy: np.ndarray | None = None,
+    min_height_m: float = 2.0,
+) -> Treetops:
+    """Treetops on `surface` (a CHM in metres, NaN = no data, cells of `cell_size_m`) found
+    by `detector`, e.g. `locate_treetops(chm, 0.5, Prominence())` (lidR's
+    `locate_trees(las, lmf(5))`). `canopy` (bool) defaults to every cell with data; no treetop
+    is lower than `min_height_m` where the detector judges heights."""
+    canopy = np.isfinite(surface) if canopy is None else canopy & np.isfinite(surface)
+    return detector.locate(surface, cell_size_m, canopy, min_height_m)
+
+
+def grow_crowns(
+    treetops: Treetops, canopy: np.ndarray, grower: CrownGrower, cell_size_m: float
+) -> np.ndarray:
+    """Crown labels (int32, treetop ids, 0 = no tree) grown by `grower` from `treetops`
+    inside `canopy` (bool), e.g. `grow_crowns(tops, canopy, Watershed(), 0.5)`."""
+    return grower.grow(treetops, canopy, cell_size_m)
+
+
 def segment_crowns(
     chm: np.ndarray,
     cell_size_m: float,
@@ -177,9 +200,9 @@ def segment_crowns(
     canopy = canopy_mask & np.isfinite(chm)
     report(0.1, "treetops")
     surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
-    treetops = detector.locate(surface, cell_size_m, canopy, config.min_tree_height_m)
+    treetops = locate_treetops(surface, cell_size_m, detector, canopy, config.min_tree_height_m)
     report(0.4, f"{treetops.count} treetops; growing crowns")
-    labels = grower.grow(treetops, canopy, cell_size_m)
+    labels = grow_crowns(treetops, canopy, grower, cell_size_m)
     rows, cols = treetops.rows, treetops.cols
     if rows is None or cols is None:
         rows, cols = highest_cells(surface, labels, treetops.count)
