@@ -195,3 +195,39 @@ def test_pipeline_outputs_as_a_map(loaded_plugin, engine_executable, tmp_path, f
         save(image, tmp_path, f"qgis_{family}")
     finally:
         QgsProject.instance().removeAllMapLayers()
+
+
+def test_flight_plan_as_a_map(loaded_plugin, engine_executable, tmp_path):
+    """The planner's preview loads styled: cameras, path, footprints, area and target, all
+    drawn (the map in docs/images)."""
+    parameters = {
+        "TARGET": "500000.0,5400000.0 [EPSG:32633]",
+        "GROUND_M": 312.5,
+        "OUTPUT": str(tmp_path / "stand.esp"),
+        "PREVIEW": str(tmp_path / "stand_preview.gpkg"),
+    }
+    layers = run_and_load("plan_point", parameters)
+    try:
+        names = (
+            "Planned target",
+            "Planned cameras",
+            "Planned flight path",
+            "Planned footprints",
+            "Planned area",
+        )
+        assert set(names) <= set(layers)
+        stack = [layers[name] for name in names]
+        assert layers["Planned cameras"].featureCount() >= 2
+        extent = QgsRectangle(layers["Planned footprints"].extent())
+        extent.combineExtentWith(layers["Planned cameras"].extent())
+        extent.scale(1.1)
+        image, _, _ = render(stack, extent)
+        coloured = sum(
+            QColor(image.pixel(x, y)) != QColor("white")
+            for y in range(0, image.height(), 4)
+            for x in range(0, image.width(), 4)
+        )
+        assert coloured > 0.05 * (image.width() // 4) * (image.height() // 4)
+        save(image, tmp_path, "qgis_plan_point")
+    finally:
+        QgsProject.instance().removeAllMapLayers()
