@@ -453,6 +453,7 @@ def _replaced(method: Any, values: dict[str, Any], path: str | Path | None, tabl
 
 
 def _metadata(section: Any, key: str) -> Any:
+    """The dataclass field metadata of `section.key` (choices, labels, step, number_or)."""
     return {f.name: f for f in dataclasses.fields(section)}[key].metadata
 
 
@@ -483,8 +484,7 @@ def number_or_word(
 def choices_of(section: Any, key: str) -> tuple[str, ...] | None:
     """The values a text parameter takes (`choice` fields, and the method names of a `step`
     field), None for the others."""
-    known = {f.name: f for f in dataclasses.fields(section)}
-    metadata = known[key].metadata
+    metadata = _metadata(section, key)
     if "step" in metadata:
         return method_names(metadata["step"])
     return metadata.get("choices")
@@ -493,7 +493,7 @@ def choices_of(section: Any, key: str) -> tuple[str, ...] | None:
 def labels_of(section: Any, key: str) -> dict[str, str] | None:
     """{choice: label} of a text parameter (what a dialog lists for each choice), None for
     the others."""
-    metadata = {f.name: f for f in dataclasses.fields(section)}[key].metadata
+    metadata = _metadata(section, key)
     if "step" in metadata:
         return method_labels(metadata["step"])
     return metadata.get("labels")

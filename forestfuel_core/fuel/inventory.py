@@ -29,7 +29,7 @@ from forestfuel_core.geodesy import is_metre, linear_unit_m
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import write_cog
 from forestfuel_core.io.summary import SUMMARY_FILE, write_summary
-from forestfuel_core.io.vectors import FieldDocs, read_layers, write_layers
+from forestfuel_core.io.vectors import FieldDocs, read_layers, write_geopackage, write_layers
 from forestfuel_core.plausibility import valid_polygons
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.trees.crowns import segment_crowns
@@ -207,14 +207,11 @@ def write_tree_outputs(inventory: TreeInventory, out_dir: str | Path) -> list[Pa
 
 def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
     """`tree_crowns` and `tree_tops` layers in one GeoPackage 1.2, written atomically."""
-    path = Path(path)
-    with atomic_file(path) as tmp:
-        write_layers(
-            tmp,
-            {CROWNS_LAYER: (inventory.crowns, "Polygon"), TOPS_LAYER: (inventory.tops, "Point")},
-            fields=TREE_FIELDS,
-        )
-    return path
+    return write_geopackage(
+        path,
+        {CROWNS_LAYER: (inventory.crowns, "Polygon"), TOPS_LAYER: (inventory.tops, "Point")},
+        fields=TREE_FIELDS,
+    )
 
 
 def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:

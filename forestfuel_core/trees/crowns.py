@@ -82,6 +82,13 @@ class Treetops:
         return int(self.markers.max(initial=0))
 
 
+def _cell_treetops(surface: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> Treetops:
+    """Treetops that are single cells: crowns grow from them down the surface itself."""
+    return Treetops(
+        _marker_image(surface.shape, rows, cols), np.nan_to_num(surface, nan=0.0), rows, cols
+    )
+
+
 class TreetopDetector(Protocol):
     """The `segmentation.treetops` step."""
 
@@ -127,9 +134,7 @@ class VariableWindow:
             self.intercept_m,
             self.max_radius_m,
         )
-        return Treetops(
-            _marker_image(surface.shape, rows, cols), np.nan_to_num(surface, nan=0.0), rows, cols
-        )
+        return _cell_treetops(surface, rows, cols)
 
 
 @dataclass(frozen=True)
@@ -467,9 +472,7 @@ class Prominence:
         self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
     ) -> Treetops:
         rows, cols = self.detect(surface, cell_size_m, canopy & (surface >= min_height_m))
-        return Treetops(
-            _marker_image(surface.shape, rows, cols), np.nan_to_num(surface, nan=0.0), rows, cols
-        )
+        return _cell_treetops(surface, rows, cols)
 
     def detect(
         self, surface: np.ndarray, cell_size_m: float, candidates: np.ndarray
