@@ -32,6 +32,8 @@ from .parameters import (
     PRESETS,
     ConfigParameter,
     config_parameters,
+    method_parameters,
+    methods_in_use,
     preset_and_file_parameters,
     read_toml,
     toml_text,
@@ -52,6 +54,10 @@ UNITS_NOTE = (
     "metres (m²), fuel load in kilograms (kg) per tree and tonnes (t) per stand, "
     "angles in degrees (°)."
 )
+
+METHOD_CHOICE_WRAPPER = f"{__package__}.method_choice.MethodChoiceWrapper"
+"""The dialog widget of a key that chooses a method (by name: Processing imports it when a
+dialog opens, so qgis_process never loads the GUI)."""
 
 GROUPS = {
     "acquisition": "1. Virtual acquisition",
@@ -202,15 +208,27 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
 
     def add_config_parameters(self) -> None:
         """One parameter per engine key (advanced but for `main_config_keys`), then the preset
-        and a configuration file."""
+        and a configuration file. A key that chooses a method gets the combo box that shows
+        that method's parameters only."""
         if not self.config_keys:
             return
-        for config_parameter in self._config_parameters():
-            self.addParameter(
-                config_parameter.definition(
-                    advanced=config_parameter.dotted not in self.main_config_keys
-                )
+        config = self._config_parameters()
+        methods = method_parameters(config)
+        for config_parameter in config:
+            definition = config_parameter.definition(
+                advanced=config_parameter.dotted not in self.main_config_keys
             )
+            if config_parameter.dotted in methods:
+                definition.setMetadata(
+                    {
+                        "widget_wrapper": {
+                            "class": METHOD_CHOICE_WRAPPER,
+                            "step": config_parameter,
+                            "parameters": methods[config_parameter.dotted],
+                        }
+                    }
+                )
+            self.addParameter(definition)
         for definition in preset_and_file_parameters(self.uses_preset):
             self.addParameter(definition)
 
@@ -275,8 +293,24 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                     f"{config_file}: cannot read the configuration file: {exc}"
                 ) from None
         document.pop("preset", None)
-        for config_parameter in self._config_parameters():
-            value = config_parameter.engine_value(self, parameters, context)
+        preset = (
+            PRESETS[self.parameterAsEnum(parameters, PRESET, context)] if self.uses_preset else None
+        )
+        config = self._config_parameters()
+        values = {p.dotted: p.engine_value(self, parameters, context) for p in config}
+        in_use = {
+            step.dotted: methods_in_use(
+                step, self._chosen_method(step, values[step.dotted], document, preset)
+            )
+            for step in config
+            if step.chooses_method
+        }
+        for config_parameter in config:
+            value = values[config_parameter.dotted]
+            if config_parameter.method not in in_use.get(
+                config_parameter.step_dotted, {config_parameter.method}
+            ):
+                continue  # another method's parameter (hidden in the dialog): not for this run
             if value != config_parameter.default:
                 # a method's parameter is "method.key": its table in the section
                 *tables, key = config_parameter.dotted.split(".")
@@ -284,16 +318,25 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                 for name in tables:
                     table = table.setdefault(name, {})
                 table[key] = value
-        arguments = (
-            ["--preset", PRESETS[self.parameterAsEnum(parameters, PRESET, context)]]
-            if self.uses_preset
-            else []
-        )
+        arguments = ["--preset", preset] if self.uses_preset else []
         if document:
             path = stage / "parameters.toml"
             path.write_text(toml_text(document), encoding="utf-8")
             arguments += ["--config", str(path)]
         return arguments
+
+    def _chosen_method(
+        self, step: ConfigParameter, value: str, document: dict[str, Any], preset: str | None
+    ) -> str | None:
+        """The method a run with `value` for the choosing key `step` uses: a changed value,
+        else the configuration file's, else the default unless a preset other than "default"
+        applies; None where that preset decides (its choice is not known here)."""
+        if value != step.default:
+            return value
+        in_file = document.get(step.section, {})
+        if isinstance(in_file, dict) and step.key in in_file:
+            return in_file[step.key]
+        return step.default if preset in ("default", None) else None
 
     def _destinations(self, parameters: dict, context) -> dict[str, Path]:
         """Path of each requested destination parameter (optional ones may be skipped)."""

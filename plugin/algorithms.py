@@ -42,7 +42,7 @@ POINT_CLOUDS = "Point clouds (*.laz *.las *.ply)"
 CHM_RASTER_KEYS = (
     "raster.canopy_threshold",
     "raster.min_height_m",
-    "raster.relative_threshold",
+    "raster.relative.threshold",
     "raster.fill_holes",
     "raster.fill_max_distance_m",
 )

@@ -162,6 +162,11 @@ class ConfigParameter:
     """What the key does, in the engine's words (the parameter's help)."""
     labels: tuple[str, ...] | None = None
     """What the dialog lists for each of `choices` (the engine's labels)."""
+    step: str | None = None
+    """The key of this section that chooses a method: on a method's parameter, the one that
+    chooses its method; on the choosing key, the key itself (`config --describe`)."""
+    method: str | None = None
+    """The method this parameter belongs to (None: it applies whichever is chosen)."""
 
     @property
     def name(self) -> str:
@@ -170,6 +175,15 @@ class ConfigParameter:
     @property
     def dotted(self) -> str:
         return f"{self.section}.{self.key}"
+
+    @property
+    def chooses_method(self) -> bool:
+        return self.step == self.key
+
+    @property
+    def step_dotted(self) -> str | None:
+        """ "section.key" of the key that chooses this parameter's method, if it has one."""
+        return f"{self.section}.{self.step}" if self.method else None
 
     @property
     def is_crs(self) -> bool:
@@ -265,8 +279,35 @@ def config_parameters(
                 tuple(choices) if choices else None,
                 described.get("doc", ""),
                 tuple(labels.get(choice, choice) for choice in choices) if choices else None,
+                described.get("step"),
+                described.get("method"),
             )
     return list(found.values())
+
+
+DELEGATING_CHOICES = {"reconstruction.backend": "auto"}
+"""Choices that run one of their step's other methods (picked at run time), so all of those
+methods' parameters apply."""
+
+
+def methods_in_use(step: ConfigParameter, chosen: str | None) -> frozenset[str]:
+    """The methods of the choosing key `step` whose parameters apply when the run uses
+    `chosen`: that one; every method where it picks one at run time, or where `chosen` is
+    None (the preset or a configuration file decides)."""
+    if chosen is None or chosen == DELEGATING_CHOICES.get(step.dotted):
+        return frozenset(step.choices or ())
+    return frozenset({chosen})
+
+
+def method_parameters(parameters: list[ConfigParameter]) -> dict[str, dict[str, str]]:
+    """{"section.key" of a choosing key among `parameters`: {name of one of its methods'
+    parameters: that method}}, for the choosing keys whose methods have parameters here."""
+    steps = {p.dotted for p in parameters if p.chooses_method}
+    found: dict[str, dict[str, str]] = {}
+    for parameter in parameters:
+        if parameter.step_dotted in steps:
+            found.setdefault(parameter.step_dotted, {})[parameter.name] = parameter.method
+    return found
 
 
 def preset_and_file_parameters(with_preset: bool = True) -> list[QgsProcessingParameterDefinition]:
