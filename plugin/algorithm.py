@@ -103,6 +103,7 @@ class ReportValue:
     parameter: str
     file: str
     key: str
+    """Its key in the report; "table.key" for a key of a table."""
 
 
 class ForestFuelAlgorithm(QgsProcessingAlgorithm):
@@ -362,7 +363,10 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                     raise QgsProcessingException(
                         f"{path}: cannot read the engine's report: {exc}"
                     ) from None
-            values[value.output] = reports[path].get(value.key)
+            found: Any = reports[path]
+            for key in value.key.split("."):
+                found = found.get(key) if isinstance(found, dict) else None
+            values[value.output] = found
         return values
 
     def _load_layers(self, destinations: dict[str, Path], context) -> dict[str, str]:

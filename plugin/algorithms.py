@@ -467,6 +467,149 @@ class EstimateFuel(ForestFuelAlgorithm):
         return ["--crowns", str(crowns), *latitude_arguments(self, parameters, context)]
 
 
+class EvaluateTrees(ForestFuelAlgorithm):
+    algorithm_id = "evaluate"
+    display_name = "Evaluate detected trees"
+    short_description = "Detected against reference trees: precision, recall, F1, height RMSE"
+    readme_section = "the-workflow"
+    group_key = "inventory"
+    command = "evaluate"
+    summary = (
+        "Scores detected trees (the trees.gpkg of a run: treetops, with the crowns for "
+        "their areas) against reference trees: a file (GeoPackage, GeoJSON or Shapefile of "
+        "treetops or crowns, crowns placed at their centroid; CSV with x and y columns and "
+        "optional height and area; LAS/LAZ with a tree-id dimension, a tree's top its "
+        "highest point) or a layer of the project. Trees match one to one when their tops "
+        "are at most the matching radius apart (most pairs, then the shortest total "
+        "distance); the reference is reprojected to the detected trees' CRS. The folder "
+        "receives evaluation.json and evaluation.gpkg, whose layers load: matched pairs "
+        "(green lines from the detected to the reference tree), missed reference trees "
+        "(rings) and false detections (crosses). Precision, recall, F1, the tree count "
+        "error (detected / reference − 1) and the height RMSE and bias of the matched "
+        "trees (m) are returned as outputs and shown in the log."
+    )
+    TREE_FILES = "Trees (*.gpkg *.geojson *.json *.shp *.csv *.las *.laz);;All files (*.*)"
+    deliveries = (Delivery("evaluation", "OUTPUT"),)
+    layers = tuple(
+        OutputLayer(output, "OUTPUT", name, style, inside="evaluation.gpkg", sublayer=sublayer)
+        for output, name, style, sublayer in (
+            ("MATCHED", "Matched trees", "evaluation_matched", "matched"),
+            ("MISSED", "Missed reference trees", "evaluation_missed", "missed"),
+            ("FALSE_DETECTIONS", "False detections", "evaluation_false", "false_detections"),
+        )
+    )
+    report_values = tuple(
+        ReportValue(output, text, "OUTPUT", "evaluation.json", key)
+        for output, text, key in (
+            ("PRECISION", "Precision", "detection.precision"),
+            ("RECALL", "Recall", "detection.recall"),
+            ("F1", "F1 score", "detection.f1"),
+            ("MATCHED_COUNT", "Matched trees", "detection.matched"),
+            ("DETECTED_COUNT", "Detected trees", "detection.detected"),
+            ("REFERENCE_COUNT", "Reference trees", "detection.reference"),
+            ("COUNT_ERROR", "Tree count error (detected / reference − 1)", "tree_count.error"),
+            ("HEIGHT_RMSE_M", "Height RMSE of matched trees (m)", "height.rmse_m"),
+            ("HEIGHT_BIAS_M", "Height bias, detected − reference (m)", "height.bias_m"),
+        )
+    )
+
+    def initAlgorithm(self, config=None):
+        self.addParameter(
+            QgsProcessingParameterFile(
+                "DETECTED", "Detected trees (trees.gpkg of a run)", fileFilter=self.TREE_FILES
+            )
+        )
+        self.addParameter(
+            QgsProcessingParameterFile(
+                "REFERENCE",
+                "Reference trees: a file (GPKG, GeoJSON, SHP, CSV, LAS)",
+                fileFilter=self.TREE_FILES,
+                optional=True,
+            )
+        )
+        self.addParameter(
+            QgsProcessingParameterFeatureSource(
+                "REFERENCE_LAYER",
+                "… or a layer (treetops, or crowns)",
+                [QgsProcessing.TypeVectorPoint, QgsProcessing.TypeVectorPolygon],
+                optional=True,
+            )
+        )
+        radius = QgsProcessingParameterNumber(
+            "MAX_DISTANCE_M",
+            "Matching radius between treetops (m; empty: engine default)",
+            QgsProcessingParameterNumber.Double,
+            optional=True,
+            minValue=0.01,
+        )
+        radius.setHelp(
+            "Largest distance between a detected and a reference treetop that still match; "
+            "empty: the engine's default (`forestfuel evaluate --help`)."
+        )
+        self.addParameter(radius)
+        self.addParameter(
+            QgsProcessingParameterCrs(
+                "REFERENCE_CRS",
+                "CRS of the reference (empty: its own; needed for CSV)",
+                optional=True,
+            )
+        )
+        self.addParameter(
+            QgsProcessingParameterString(
+                "TREE_ID", "LAS dimension with tree ids (empty: treeID, tree_id)", optional=True
+            )
+        )
+        self.addParameter(QgsProcessingParameterFolderDestination("OUTPUT", "Evaluation folder"))
+        for layer in self.layers:
+            self.addOutput(QgsProcessingOutputVectorLayer(layer.output, layer.name))
+        self.add_report_outputs()
+
+    def checkParameterValues(self, parameters, context):
+        if (parameters.get("REFERENCE") in (None, "")) == (
+            parameters.get("REFERENCE_LAYER") in (None, "")
+        ):
+            return False, "Give the reference trees as a file or as a layer (one of them)."
+        return super().checkParameterValues(parameters, context)
+
+    def engine_arguments(self, parameters, context, feedback, stage):
+        reference = self.parameterAsFile(parameters, "REFERENCE", context)
+        if not reference:  # a layer: the engine reads files
+            reference = str(stage / "reference.gpkg")
+            save_as_geopackage(
+                self.parameterAsSource(parameters, "REFERENCE_LAYER", context),
+                Path(reference),
+                "reference",
+                context,
+                feedback,
+            )
+        crs = crs_argument(self.parameterAsCrs(parameters, "REFERENCE_CRS", context))
+        tree_id = self.parameterAsString(parameters, "TREE_ID", context)
+        return [
+            self.parameterAsFile(parameters, "DETECTED", context),
+            reference,
+            "--out",
+            str(stage / "evaluation"),
+            *(
+                []
+                if parameters.get("MAX_DISTANCE_M") in (None, "")
+                else [
+                    "--max-distance",
+                    repr(self.parameterAsDouble(parameters, "MAX_DISTANCE_M", context)),
+                ]
+            ),
+            *(["--reference-crs", crs] if crs else []),
+            *(["--tree-id", tree_id] if tree_id else []),
+        ]
+
+    def processAlgorithm(self, parameters, context, feedback):
+        results = super().processAlgorithm(parameters, context, feedback)
+        shown = {output: "–" if v is None else v for output, v in results.items()}
+        feedback.pushInfo(
+            "; ".join(f"{v.description}: {shown[v.output]}" for v in self.report_values)
+        )
+        return results
+
+
 class FuelLoadPipeline(ForestFuelAlgorithm):
     """The whole method (`forestfuel run`) from one kind of input; a subclass declares it."""
 
@@ -790,6 +933,7 @@ ALGORITHMS = (
     CanopyHeightModel,
     SegmentCrowns,
     EstimateFuel,
+    EvaluateTrees,
     FuelFromGes,
     FuelFromCloud,
     FuelFromChm,

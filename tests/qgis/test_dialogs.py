@@ -29,6 +29,7 @@ REQUIRED_INPUTS = {
     "canopy": "CLOUD",
     "segment": "CHM",
     "fuel": "CROWNS",
+    "evaluate": "DETECTED",
 }
 MAX_LABEL_CHARACTERS = 60
 """Longer labels (a check box's text does not wrap) widen the dialog past its default size."""
@@ -45,6 +46,11 @@ OPTIONAL_WITHOUT_DEFAULT = {
     "DEM",
     "NAME",
     "RECONSTRUCTION_PILONG_WEIGHTS",
+    "REFERENCE",
+    "REFERENCE_LAYER",
+    "REFERENCE_CRS",
+    "MAX_DISTANCE_M",
+    "TREE_ID",
 }
 """Optional parameters whose empty field means something, which their label says."""
 

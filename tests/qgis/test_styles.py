@@ -44,6 +44,9 @@ LAYERS = {
     ),
     "aoi": ("Polygon?crs=EPSG:32633", "singleSymbol"),
     "target": ("Point?crs=EPSG:32633", "singleSymbol"),
+    "evaluation_matched": ("LineString?crs=EPSG:32633&field=distance_m:double", "singleSymbol"),
+    "evaluation_missed": ("Point?crs=EPSG:32633&field=height_m:double", "singleSymbol"),
+    "evaluation_false": ("Point?crs=EPSG:32633&field=height_m:double", "singleSymbol"),
 }
 
 
