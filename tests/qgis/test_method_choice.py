@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 from qgis.core import QgsApplication, QgsProcessingContext, QgsProcessingFeedback
-from qgis.PyQt.QtCore import Qt
+from qgis.PyQt.QtCore import QPoint, QRect, Qt
 from qgis.PyQt.QtWidgets import QComboBox
 
 from plugin.method_choice import MethodChoiceWrapper
@@ -302,14 +302,20 @@ def test_dialog_images(dialog, tmp_path):
     for section in advanced_sections(window):
         section.setCollapsed(False)
     panel = window.mainWidget().findChild(QScrollArea).widget()
+    wrappers = window.mainWidget().wrappers
     heights = {}
     for method in ("prominence", "tree_cores"):
         choose(method_choices(window)["SEGMENTATION_TREETOPS"], method)
         QgsApplication.processEvents()
         heights[method] = panel.sizeHint().height()
         panel.resize(panel.width(), heights[method])
+        # from the detector to the crown grower's last parameter
+        top = wrappers["SEGMENTATION_TREETOPS"].wrappedLabel().mapTo(panel, QPoint(0, 0)).y()
+        last = wrappers["SEGMENTATION_WATERSHED_HALO_M"].wrappedWidget()
+        bottom = last.mapTo(panel, QPoint(0, last.height())).y()
         path = tmp_path / f"qgis_dialog_{method}.png"
-        assert panel.grab().toImage().save(str(path))
+        image = panel.grab(QRect(0, top - 4, panel.width(), bottom - top + 8)).toImage()
+        assert image.save(str(path))
         folder = os.environ.get("FORESTFUEL_DOCS_IMAGES")
         if folder:
             shutil.copyfile(path, Path(folder) / path.name)
