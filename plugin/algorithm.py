@@ -31,6 +31,7 @@ from .parameters import (
     PRESET,
     PRESETS,
     ConfigParameter,
+    chosen_method,
     config_parameters,
     method_parameters,
     methods_in_use,
@@ -301,7 +302,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
         values = {p.dotted: p.engine_value(self, parameters, context) for p in config}
         in_use = {
             step.dotted: methods_in_use(
-                step, self._chosen_method(step, values[step.dotted], document, preset)
+                step, chosen_method(step, values[step.dotted], document, preset)
             )
             for step in config
             if step.chooses_method
@@ -325,19 +326,6 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
             path.write_text(toml_text(document), encoding="utf-8")
             arguments += ["--config", str(path)]
         return arguments
-
-    def _chosen_method(
-        self, step: ConfigParameter, value: str, document: dict[str, Any], preset: str | None
-    ) -> str | None:
-        """The method a run with `value` for the choosing key `step` uses: a changed value,
-        else the configuration file's, else the default unless a preset other than "default"
-        applies; None where that preset decides (its choice is not known here)."""
-        if value != step.default:
-            return value
-        in_file = document.get(step.section, {})
-        if isinstance(in_file, dict) and step.key in in_file:
-            return in_file[step.key]
-        return step.default if preset in ("default", None) else None
 
     def _destinations(self, parameters: dict, context) -> dict[str, Path]:
         """Path of each requested destination parameter (optional ones may be skipped)."""

@@ -3,20 +3,32 @@
 Processing dialogs are static in QGIS 3.22, so a method-choosing parameter gets this Python
 widget wrapper (through its metadata, see `algorithm.ForestFuelAlgorithm`). Once every
 wrapper of the dialog exists, it hides the parameters of the methods not chosen (widget and
-label) and shows them again when the choice changes. Where the preset or a configuration
-file decides the method (the choice left at its default), every method's parameters show.
+label) and shows them again when the choice changes. A choice left at its default follows
+the configuration file, if one is given and sets it, else the preset: where a preset other
+than "default" decides, every method's parameters show.
 In the batch dialog (one column per parameter) it is a plain combo box; in the modeler,
 Processing's own widget (static value, model input or another algorithm's output).
 """
 
 from __future__ import annotations
 
+import contextlib
+from pathlib import Path
+
 from processing.gui.wrappers import WidgetWrapper, dialogTypes
 from qgis.gui import QgsCollapsibleGroupBoxBasic, QgsGui, QgsProcessingGui
 from qgis.PyQt import sip
 from qgis.PyQt.QtWidgets import QComboBox, QWidget
 
-from .parameters import CONFIG_FILE, PRESET, PRESETS, ConfigParameter, methods_in_use
+from .parameters import (
+    CONFIG_FILE,
+    PRESET,
+    PRESETS,
+    ConfigParameter,
+    chosen_method,
+    methods_in_use,
+    read_toml,
+)
 
 
 class MethodChoiceWrapper(WidgetWrapper):
@@ -83,14 +95,19 @@ class MethodChoiceWrapper(WidgetWrapper):
         return [part for part in found if part is not None]
 
     def chosen(self) -> str | None:
-        """The method the run will use, None when the preset or a configuration file decides
-        (the choice left at its default, so it follows them)."""
-        choice = self.step.choices[self.widget.currentIndex()]
+        """The method the run will use (`parameters.chosen_method`, as the engine's
+        configuration is built); None where the preset decides."""
         preset, config_file = self.deciders.get(PRESET), self.deciders.get(CONFIG_FILE)
-        decided_elsewhere = bool(config_file and config_file.parameterValue()) or bool(
-            preset and PRESETS[preset.parameterValue()] != "default"
+        document = {}
+        if config_file is not None and config_file.parameterValue():
+            with contextlib.suppress(OSError, ValueError):  # the run says what is wrong
+                document = read_toml(Path(config_file.parameterValue()))
+        return chosen_method(
+            self.step,
+            self.step.choices[self.widget.currentIndex()],
+            document,
+            None if preset is None else PRESETS[preset.parameterValue()],
         )
-        return None if choice == self.step.default and decided_elsewhere else choice
 
     def show_chosen(self, *_) -> None:
         """Show the chosen methods' parameters, hide the others'. A collapsed section (the
@@ -98,13 +115,12 @@ class MethodChoiceWrapper(WidgetWrapper):
         expanded: its widgets are left alone until then, when this runs again."""
         in_use = methods_in_use(self.step, self.chosen())
         for name, wrapper in self.method_wrappers.items():
-            visible = self.parameters[name] in in_use
             for part in (wrapper.wrappedWidget(), wrapper.wrappedLabel()):
-                section = section_of(part) if part is not None else None
-                if part is not None and not (
-                    section and section.isCollapsed() and section.isVisible()
-                ):
-                    part.setVisible(visible)
+                if part is None:
+                    continue
+                section = section_of(part)
+                if section is None or not (section.isCollapsed() and section.isVisible()):
+                    part.setVisible(self.parameters[name] in in_use)
 
 
 def section_of(widget: QWidget) -> QgsCollapsibleGroupBoxBasic | None:

@@ -299,6 +299,21 @@ def methods_in_use(step: ConfigParameter, chosen: str | None) -> frozenset[str]:
     return frozenset({chosen})
 
 
+def chosen_method(
+    step: ConfigParameter, value: str, document: dict[str, Any], preset: str | None
+) -> str | None:
+    """The method a run uses when the choosing key `step` is set to `value`: a changed value,
+    else the configuration file's (`document`), else the default unless a `preset` other
+    than "default" applies (None: the step has no preset); None where that preset decides
+    (its choice is not known here)."""
+    if value != step.default:
+        return value
+    in_file = document.get(step.section, {})
+    if isinstance(in_file, dict) and step.key in in_file:
+        return in_file[step.key]
+    return step.default if preset in ("default", None) else None
+
+
 def method_parameters(parameters: list[ConfigParameter]) -> dict[str, dict[str, str]]:
     """{"section.key" of a choosing key among `parameters`: {name of one of its methods'
     parameters: that method}}, for the choosing keys whose methods have parameters here."""

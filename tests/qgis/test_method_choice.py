@@ -1,7 +1,8 @@
 """A method's parameters show only while it is chosen: each method-choosing combo box in
 Processing's own AlgorithmDialog (offscreen) hides the other methods' parameters, label and
-field, and shows them again when the choice changes; where the preset or a configuration file
-decides, all show. What the dialog hides never reaches the engine. The batch dialog keeps a
+field, and shows them again when the choice changes; a choice left at its default follows the
+configuration file, else the preset (the paper's: all show). What the dialog hides never
+reaches the engine. The batch dialog keeps a
 plain combo box per row, the modeler Processing's own widget.
 
 With FORESTFUEL_DOCS_IMAGES=docs/images the dialog is also saved there, with the default
@@ -149,8 +150,9 @@ def test_auto_backend_shows_both_backends(dialog):
     assert shown(window, "RECONSTRUCTION_MVS_MAX_FRAMES")
 
 
-def test_where_the_preset_or_a_file_decides_every_method_shows(dialog, tmp_path):
-    """The paper preset picks its own methods for the choices left at their defaults."""
+def test_a_choice_left_at_its_default_follows_the_file_else_the_preset(dialog, tmp_path):
+    """The paper preset picks its own methods for the choices left at their defaults (not
+    known to the plugin: every method shows); a configuration file's choice is read."""
     window = dialog("fuel_from_chm")
     wrappers = window.mainWidget().wrappers
     context = QgsProcessingContext()
@@ -161,12 +163,21 @@ def test_where_the_preset_or_a_file_decides_every_method_shows(dialog, tmp_path)
     choose(method_choices(window)["SEGMENTATION_TREETOPS"], "variable_window")  # the user's
     assert not shown(window, "SEGMENTATION_TREE_CORES_ALPHA")
     assert shown(window, "SEGMENTATION_VARIABLE_WINDOW_SLOPE")
+    assert shown(window, "FUEL_HEIGHT_STATS_MAX_STD_M") and shown(
+        window, "FUEL_CROWN_SHAPE_MIN_APEX_SLOPE"
+    )
     wrappers["PRESET"].setParameterValue(0, context)
     assert not shown(window, "FUEL_HEIGHT_STATS_MAX_STD_M")
+    # a configuration file that chooses: its method, whatever the preset
     config = tmp_path / "mine.toml"
     config.write_text('[fuel]\nspecies_rule = "height_stats"\n')
     wrappers["CONFIG_FILE"].setParameterValue(str(config), context)
+    wrappers["PRESET"].setParameterValue(1, context)
     assert shown(window, "FUEL_HEIGHT_STATS_MAX_STD_M")
+    assert not shown(window, "FUEL_CROWN_SHAPE_MIN_APEX_SLOPE")
+    choose(method_choices(window)["SEGMENTATION_TREETOPS"], "prominence")  # the default
+    assert shown(window, "SEGMENTATION_PROMINENCE_RATIO")  # the file leaves it to the preset
+    assert shown(window, "SEGMENTATION_TREE_CORES_ALPHA")
 
 
 def engine_config_of(window, tmp_path: Path) -> dict:
@@ -216,6 +227,18 @@ def test_processing_run_drops_another_methods_values_too(loaded_plugin, tmp_path
     config = tomllib.loads((tmp_path / "parameters.toml").read_text())
     assert arguments[-2:] == ["--config", str(tmp_path / "parameters.toml")]
     assert config == {"segmentation": {"treetops": "tree_cores", "tree_cores": {"alpha": 0.7}}}
+    # the configuration file's choice, the detector left at its default
+    mine = tmp_path / "mine.toml"
+    mine.write_text('[segmentation]\ntreetops = "variable_window"\n')
+    parameters = {
+        "CONFIG_FILE": str(mine),
+        "SEGMENTATION_PROMINENCE_HALO_M": 30.0,
+        "SEGMENTATION_VARIABLE_WINDOW_MAX_RADIUS_M": 6.0,
+    }
+    algorithm._config_arguments(parameters, QgsProcessingContext(), tmp_path)
+    assert tomllib.loads((tmp_path / "parameters.toml").read_text()) == {
+        "segmentation": {"treetops": "variable_window", "variable_window": {"max_radius_m": 6.0}}
+    }
 
 
 def test_batch_dialog_keeps_a_plain_combo_per_row(loaded_plugin, qgis_iface, monkeypatch):
