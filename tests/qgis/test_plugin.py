@@ -21,6 +21,7 @@ EXPECTED_ALGORITHMS = {
     "canopy",
     "segment",
     "fuel",
+    "evaluate",
     "fuel_from_ges",
     "fuel_from_cloud",
     "fuel_from_chm",

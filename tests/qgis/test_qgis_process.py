@@ -35,6 +35,7 @@ ALGORITHMS = {
     "canopy",
     "segment",
     "fuel",
+    "evaluate",
     "fuel_from_ges",
     "fuel_from_cloud",
     "fuel_from_chm",
