@@ -471,7 +471,6 @@ class EvaluateTrees(ForestFuelAlgorithm):
     algorithm_id = "evaluate"
     display_name = "Evaluate detected trees"
     short_description = "Detected against reference trees: precision, recall, F1, height RMSE"
-    readme_section = "the-workflow"
     group_key = "inventory"
     command = "evaluate"
     summary = (

@@ -191,6 +191,33 @@ def test_fuel_of_crowns_edited_by_hand(qgis, segment_run, tmp_path):
         assert feature["fuel_kg"] == pytest.approx(old_fuel * ratio, rel=1e-6)
 
 
+def test_evaluate_the_trees_against_a_reference(qgis, segment_run, tmp_path):
+    """The segmented trees against the CHM's own five trees, one moved 10 m away (a miss
+    and a false detection): the scores as numeric outputs."""
+    reference = tmp_path / "reference.csv"
+    rows = [(500000.0 + x, 5400040.0 - y, h) for x, y, h, _ in TREES]
+    rows[0] = (rows[0][0] + 10.0, rows[0][1], rows[0][2])
+    reference.write_text(
+        "x,y,height_m\n" + "".join(f"{x},{y},{h}\n" for x, y, h in rows), encoding="utf-8"
+    )
+    result = qgis.run_algorithm(
+        "evaluate",
+        DETECTED=segment_run["OUTPUT"],
+        REFERENCE=reference,
+        REFERENCE_CRS=SMALL_CHM_CRS,
+        OUTPUT=tmp_path / "evaluation",
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    results = json_answer(result)["results"]
+    n = len(TREES)
+    assert (results["MATCHED_COUNT"], results["DETECTED_COUNT"]) == (n - 1, n)
+    assert results["PRECISION"] == results["RECALL"] == pytest.approx((n - 1) / n, abs=1e-4)
+    assert results["COUNT_ERROR"] == 0.0
+    assert 0 <= results["HEIGHT_RMSE_M"] < 1.0
+    missed = QgsVectorLayer(results["MISSED"], "missed", "ogr")
+    assert missed.isValid() and missed.featureCount() == 1
+
+
 def test_import_a_ges_camera_track(qgis, tmp_path):
     track = write_ges_track(tmp_path / "orbit.json", REPO_ROOT)
     result = qgis.run_algorithm("track", TRACK=track, OUTPUT=tmp_path / "cameras.gpkg")
