@@ -163,6 +163,27 @@ def loaded_plugin(
     instance.unload()
 
 
+@pytest.fixture
+def dialog(loaded_plugin, qgis_iface, monkeypatch):
+    """Opens an algorithm's dialog as Processing does (the mock iface gets a browser model)."""
+    from processing.gui.AlgorithmDialog import AlgorithmDialog
+    from qgis.core import QgsApplication
+    from qgis.gui import QgsBrowserGuiModel
+
+    model = QgsBrowserGuiModel()
+    monkeypatch.setattr(qgis_iface, "browserModel", lambda: model, raising=False)
+    opened = []
+
+    def open_dialog(name: str):
+        algorithm = QgsApplication.processingRegistry().createAlgorithmById(f"forestfuel:{name}")
+        opened.append(AlgorithmDialog(algorithm, False, None))
+        return opened[-1]
+
+    yield open_dialog
+    for window in opened:
+        window.close()
+
+
 @pytest.fixture(scope="session")
 def small_chm(tmp_path_factory) -> Path:
     """A small synthetic canopy height model with five trees (see qgis_samples.py)."""

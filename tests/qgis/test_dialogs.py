@@ -55,26 +55,6 @@ OPTIONAL_WITHOUT_DEFAULT = {
 """Optional parameters whose empty field means something, which their label says."""
 
 
-@pytest.fixture
-def dialog(loaded_plugin, qgis_iface, monkeypatch):
-    """Opens an algorithm's dialog as Processing does (the mock iface gets a browser model)."""
-    from processing.gui.AlgorithmDialog import AlgorithmDialog
-    from qgis.gui import QgsBrowserGuiModel
-
-    model = QgsBrowserGuiModel()
-    monkeypatch.setattr(qgis_iface, "browserModel", lambda: model, raising=False)
-    opened = []
-
-    def open_dialog(name: str):
-        algorithm = QgsApplication.processingRegistry().createAlgorithmById(f"forestfuel:{name}")
-        opened.append(AlgorithmDialog(algorithm, False, None))
-        return opened[-1]
-
-    yield open_dialog
-    for window in opened:
-        window.close()
-
-
 def wrappers(window) -> dict:
     return window.mainWidget().wrappers
 

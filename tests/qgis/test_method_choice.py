@@ -27,26 +27,6 @@ from plugin.parameters import DELEGATING_CHOICES
 ALGORITHMS = ("fuel_from_ges", "fuel_from_cloud", "fuel_from_chm", "canopy", "align", "fuel")
 
 
-@pytest.fixture
-def dialog(loaded_plugin, qgis_iface, monkeypatch):
-    """Opens an algorithm's dialog as Processing does (the mock iface gets a browser model)."""
-    from processing.gui.AlgorithmDialog import AlgorithmDialog
-    from qgis.gui import QgsBrowserGuiModel
-
-    model = QgsBrowserGuiModel()
-    monkeypatch.setattr(qgis_iface, "browserModel", lambda: model, raising=False)
-    opened = []
-
-    def open_dialog(name: str):
-        algorithm = QgsApplication.processingRegistry().createAlgorithmById(f"forestfuel:{name}")
-        opened.append(AlgorithmDialog(algorithm, False, None))
-        return opened[-1]
-
-    yield open_dialog
-    for window in opened:
-        window.close()
-
-
 def method_choices(window) -> dict[str, MethodChoiceWrapper]:
     wrappers = window.mainWidget().wrappers
     return {n: w for n, w in wrappers.items() if isinstance(w, MethodChoiceWrapper)}
