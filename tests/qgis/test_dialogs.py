@@ -29,6 +29,7 @@ REQUIRED_INPUTS = {
     "canopy": "CLOUD",
     "segment": "CHM",
     "fuel": "CROWNS",
+    "evaluate": "DETECTED",
 }
 MAX_LABEL_CHARACTERS = 60
 """Longer labels (a check box's text does not wrap) widen the dialog past its default size."""
@@ -45,28 +46,13 @@ OPTIONAL_WITHOUT_DEFAULT = {
     "DEM",
     "NAME",
     "RECONSTRUCTION_PILONG_WEIGHTS",
+    "REFERENCE",
+    "REFERENCE_LAYER",
+    "REFERENCE_CRS",
+    "MAX_DISTANCE_M",
+    "TREE_ID",
 }
 """Optional parameters whose empty field means something, which their label says."""
-
-
-@pytest.fixture
-def dialog(loaded_plugin, qgis_iface, monkeypatch):
-    """Opens an algorithm's dialog as Processing does (the mock iface gets a browser model)."""
-    from processing.gui.AlgorithmDialog import AlgorithmDialog
-    from qgis.gui import QgsBrowserGuiModel
-
-    model = QgsBrowserGuiModel()
-    monkeypatch.setattr(qgis_iface, "browserModel", lambda: model, raising=False)
-    opened = []
-
-    def open_dialog(name: str):
-        algorithm = QgsApplication.processingRegistry().createAlgorithmById(f"forestfuel:{name}")
-        opened.append(AlgorithmDialog(algorithm, False, None))
-        return opened[-1]
-
-    yield open_dialog
-    for window in opened:
-        window.close()
 
 
 def wrappers(window) -> dict:
