@@ -370,9 +370,10 @@ class SegmentCrowns(ForestFuelAlgorithm):
     summary = (
         "Finds one crown polygon per tree in a canopy height model (from Canopy height "
         "model or another tool: metres above ground on a projected CRS), with its "
-        "treetop. 'variable_window' (default) takes treetops as height maxima in a "
-        "window that grows with tree height and grows crowns by watershed on the "
-        "smoothed, hole-filled CHM; 'tree_cores' is the paper's two-stage "
+        "treetop. 'prominence' (default) takes treetops as height maxima in a window "
+        "that grows with tree height and merges a top into a taller one when the saddle "
+        "between them is shallow; 'variable_window' keeps every windowed maximum; crowns "
+        "grow by watershed on the smoothed, hole-filled CHM; 'tree_cores' is the paper's two-stage "
         "watershed (after Chen et al. 2006). Each crown gets its heights, area, species "
         "group, leaf area index and fuel load in kg; the log shows the stand totals."
     )
