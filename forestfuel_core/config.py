@@ -234,6 +234,15 @@ class SegmentationConfig(Section):
     """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
     smoothing_sigma_m: float = 0.1
     """Gaussian smoothing of the CHM before the treetop search and the watershed; 0 is none."""
+    treetop_at: str = choice(
+        ("elevation", "Highest point of the crown (terrain known)"),
+        ("height", "Highest CHM cell of the crown"),
+    )
+    """Where a crown's treetop is: "elevation": its highest point above the datum (CHM +
+    DTM) when the run knows the terrain (a cloud that is not height-normalised), as a tree's
+    apex is; on a slope a flat crown's highest CHM cell slides to its downhill edge
+    (synthetic broadleaf stand: F1 0.80 against 0.70). "height": its highest CHM cell, or
+    the detector's cell (paper)."""
 
 
 @dataclass
@@ -368,7 +377,10 @@ def preset(name: str) -> Config:
                 fill_holes=False,
             ),
             segmentation=SegmentationConfig(
-                treetops="tree_cores", min_tree_height_m=0.0, smoothing_sigma_m=0.0
+                treetops="tree_cores",
+                min_tree_height_m=0.0,
+                smoothing_sigma_m=0.0,
+                treetop_at="height",
             ),
             fuel=FuelConfig(species_rule="height_stats"),
         )

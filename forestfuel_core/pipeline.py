@@ -326,11 +326,13 @@ def _cloud_to_outputs(
         cloud_inputs["cloud"] = cloud.name
     inputs = {**(inputs or {}), **cloud_inputs}
     # The four COGs are written on a second thread while the crowns are segmented (GDAL
-    # releases the GIL); the summary waits for them, and the DSM, DTM and density arrays
-    # are freed once written.
+    # releases the GIL); the summary waits for them, and the DSM and density arrays are
+    # freed once written. The DTM places treetops at the crowns' highest elevation (a
+    # height-normalised cloud's DTM is 0: nothing to add).
     with ThreadPoolExecutor(max_workers=1) as pool:
         writing = pool.submit(write_canopy_rasters, rasters, stage, tags=_tags(config))
         chm_m, grid, canopy, info = rasters.chm_m, rasters.grid, rasters.canopy, rasters.info
+        terrain_m = None if config.raster.height_normalized else rasters.dtm_m
         del rasters
         return _trees_and_summary(
             stage,
@@ -343,6 +345,7 @@ def _cloud_to_outputs(
             raster_info=info,
             alignment=alignment,
             writing=writing,
+            terrain_m=terrain_m,
         )
 
 
@@ -358,11 +361,15 @@ def _trees_and_summary(
     raster_info: dict[str, Any],
     alignment: dict[str, Any] | None = None,
     writing: Future | None = None,
+    terrain_m: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Trees, trees.gpkg, labels.tif, report.png and summary.json into `stage`; `writing`
-    is a write still under way into `stage` that the summary's list of outputs waits for."""
+    is a write still under way into `stage` that the summary's list of outputs waits for;
+    `terrain_m` is the DTM where the run knows it (`delineate_trees`)."""
     on_progress = progress.start("trees", "segmenting crowns")
-    inventory = delineate_trees(chm_m, grid, canopy, config=config, on_progress=on_progress)
+    inventory = delineate_trees(
+        chm_m, grid, canopy, config=config, on_progress=on_progress, terrain_m=terrain_m
+    )
     on_progress = progress.start("outputs", "writing trees.gpkg")
     write_tree_outputs(inventory, stage)
     on_progress(0.5, "summary and report")

@@ -110,6 +110,7 @@ def delineate_trees(
     latitude_deg: float | None = None,
     config: Config | None = None,
     on_progress: ProgressCallback | None = None,
+    terrain_m: np.ndarray | None = None,
 ) -> TreeInventory:
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
     and compute their fuel load. `chm` is used as it is: fill its holes first as
@@ -117,7 +118,8 @@ def delineate_trees(
 
     `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`
     (canopy.chm.canopy_mask); `latitude_deg` defaults to the latitude of the grid's centre
-    (from its CRS).
+    (from its CRS). `terrain_m` (the DTM on `grid`, None where unknown) lets treetops sit at
+    the crowns' highest elevation (`segmentation.treetop_at`).
     """
     config = config or Config()
     report = on_progress or no_progress
@@ -135,6 +137,7 @@ def delineate_trees(
         canopy_mask,
         config.segmentation,
         on_progress=lambda f, m: report(0.7 * f, m),
+        terrain_m=terrain_m,
     )
     report(0.7, "crown polygons")
     footprint_m2 = float(np.count_nonzero(crowns.canopy) * grid.cell_area_m2)

@@ -154,7 +154,12 @@ def _process(task: ChunkTask, stage: Path) -> dict[str, Any]:
     if rasters.grid != grid:
         raise RuntimeError(f"chunk grid {rasters.grid} is not the planned {grid}")
     inventory = delineate_trees(
-        rasters.chm_m, grid, rasters.canopy, latitude_deg=task.latitude_deg, config=config
+        rasters.chm_m,
+        grid,
+        rasters.canopy,
+        latitude_deg=task.latitude_deg,
+        config=config,
+        terrain_m=None if config.raster.height_normalized else rasters.dtm_m,
     )
     x, y = inventory.tops.geometry.x.to_numpy(), inventory.tops.geometry.y.to_numpy()
     x0, y0, x1, y1 = chunk.core

@@ -42,6 +42,10 @@ TILE_CELLS = 512
 """Side of the tiles the watershed floods one at a time (see `flood`)."""
 GAP_M = 0.5
 """Prominence: crown fragments separated by a gap up to this wide still meet."""
+BUMP_REACH = 1.25
+"""Prominence: a bump lies within this many radii of the disc as large as its basin and the
+crown's (bumps sit 0.2-0.75 crown radii from the stem, so two may be 1.5 radii apart;
+measured on the synthetic broadleaf stands: 1.0 and 1.5 both do worse)."""
 PLATEAU_RING_M = 1.0
 """Prominence: a plateau top is judged against the ring this far around it (`plateau_tops`)."""
 
@@ -197,9 +201,12 @@ def segment_crowns(
     canopy_mask: np.ndarray,
     config: SegmentationConfig | None = None,
     on_progress: ProgressCallback | None = None,
+    terrain_m: np.ndarray | None = None,
 ) -> Crowns:
     """Delineate tree crowns in `chm` (metres) inside `canopy_mask` with the treetop
-    detector and crown grower `config` names."""
+    detector and crown grower `config` names. `terrain_m` (the DTM on the CHM's grid, when
+    known) places each crown's treetop at its highest elevation where `config.treetop_at`
+    is "elevation"."""
     config = config or SegmentationConfig()
     report = on_progress or no_progress
     detector: TreetopDetector = config.chosen("treetops")
@@ -212,7 +219,9 @@ def segment_crowns(
     report(0.4, f"{treetops.count} treetops; growing crowns")
     labels = grow_crowns(treetops, canopy, grower, cell_size_m)
     rows, cols = treetops.rows, treetops.cols
-    if rows is None or cols is None:
+    if terrain_m is not None and config.treetop_at == "elevation":
+        rows, cols = highest_cells(chm + np.asarray(terrain_m), labels, treetops.count)
+    elif rows is None or cols is None:
         rows, cols = highest_cells(surface, labels, treetops.count)
     report(0.9, "crown heights")
     labels, rows, cols = _keep_trees(labels, rows, cols, chm, config.min_tree_height_m)
@@ -481,13 +490,13 @@ class Prominence:
     saddle is the highest 4-adjacent cell pair across the boundary, each pair at its lower
     cell). When a top's component meets one holding a taller top, the top's prominence is
     its height minus that saddle: how far the CHM dips between it and any taller tree. A top
-    joins the taller one instead of being a tree when its prominence is under the largest of
-    `ratio` x its height, `min_prominence_m` and the CHM's roughness (`roughness_m`); when
-    its basin (with the basins merged into it) is smaller than a disc of radius
-    `min_crown_radius_ratio` x its height; or, for a plateau top, when it is a bump on the
-    taller top's crown: both its prominence and its height below the taller top under
-    `bump_ratio` x the taller top's height, and it lies within the radius of the disc as
-    large as their two basins. The limits grow with the tree's height: no absolute minimum
+    joins the crown across that saddle instead of being a tree when its prominence is under
+    the largest of `ratio` x its height, `min_prominence_m` and the CHM's roughness
+    (`roughness_m`); when its basin (with the basins joined to it) is smaller than a disc of
+    radius `min_crown_radius_ratio` x its height; or, for a plateau top, when it is a bump
+    on that crown: that crown's top is higher, but by less than `bump_ratio` x its height,
+    the prominence is under that too, and the top lies within BUMP_REACH radii of the disc
+    as large as their two basins. The limits grow with the tree's height: no absolute minimum
     area removes young trees, while bumps of a broad broadleaf crown and specks on a
     crown's flank merge. A top that never meets a taller one (a lone tree) stays.
     """
@@ -518,8 +527,8 @@ class Prominence:
     plateau_intercept_m: float = 0.5
     """The intercept of a plateau top's search radius."""
     bump_ratio: float = 0.08
-    """A plateau top that dips less than this share of the taller top's height on the way to
-    it, is less than that much lower and lies within its crown is a bump on that crown (a
+    """A plateau top that dips less than this share of the neighbouring crown's top height on
+    the way to it, is less than that much lower and lies within that crown is a bump on it (a
     broadleaf's sub-crowns rise 0.3-1.5 m) and joins it."""
     halo_m: float = 20.0
     """The basins flood in tiles with this overlap, as the crowns do (`flood`)."""
@@ -577,7 +586,8 @@ class Prominence:
         count = len(top)
         parent = np.arange(count)
         peak = np.arange(count)  # the highest top of each component (at its root)
-        own_area = tops.area_m2.astype(np.float64).copy()  # a top's basin and those merged in
+        joined = np.arange(count)  # the top whose crown each top joined (itself: a tree)
+        own_area = tops.area_m2.astype(np.float64).copy()  # a top's basin and those joined
         keep = np.ones(count, dtype=bool)
         min_prominence = np.maximum(max(self.min_prominence_m, roughness), self.ratio * top)
         min_area = np.pi * (self.min_crown_radius_ratio * top) ** 2
@@ -589,30 +599,38 @@ class Prominence:
                 i = parent[i]
             return i
 
+        def crown_of(i: int) -> int:
+            while joined[i] != i:
+                i = joined[i]
+            return i
+
         def is_bump(lower: int, higher: int, prominence: float) -> bool:
             if not (
                 tops.plateau[lower]
                 and prominence < bump_m[higher]
-                and top[higher] - top[lower] < bump_m[higher]
+                and 0 <= top[higher] - top[lower] < bump_m[higher]
             ):
                 return False
             apart_m = np.hypot(*(tops.xy_m[lower] - tops.xy_m[higher]))
-            return bool(apart_m**2 * np.pi < own_area[lower] + own_area[higher])
+            return bool(np.pi * (apart_m / BUMP_REACH) ** 2 < own_area[lower] + own_area[higher])
 
         for k in np.argsort(-saddle, kind="stable"):
             ra, rb = root(int(a[k])), root(int(b[k]))
             if ra == rb:
                 continue
             high, low = (ra, rb) if _higher(top, peak[ra], peak[rb]) else (rb, ra)
-            lower_top, higher_top = peak[low], peak[high]
+            lower_top = peak[low]
+            # the crown across the saddle, which the lower top would join
+            neighbour = crown_of(int(a[k]) if ra == high else int(b[k]))
             prominence = top[lower_top] - saddle[k]
             if (
                 prominence < min_prominence[lower_top]
                 or own_area[lower_top] < min_area[lower_top]
-                or is_bump(lower_top, higher_top, prominence)
+                or is_bump(lower_top, neighbour, prominence)
             ):
                 keep[lower_top] = False
-                own_area[higher_top] += own_area[lower_top]
+                joined[lower_top] = neighbour
+                own_area[neighbour] += own_area[lower_top]
             parent[low] = high
         return keep
 
