@@ -587,3 +587,17 @@ def test_report_draws_a_large_grid_decimated(monkeypatch):
     x0, x1, y0, y1 = heights.get_extent()
     assert (x0, y1) == (500000.0, 5000040.0) and x1 == 500052.0 and y0 == 5000000.0
     assert ax.get_xlim() == (500000.0, 500050.0) and ax.get_ylim() == (5000000.0, 5000040.0)
+
+
+def test_the_broadleaf_stand_through_run_at_the_defaults(tmp_path):
+    """The README's broadleaf row (bench/accuracy.py): broad flat-topped crowns with bumps on
+    a slope, a photogrammetric cloud through `forestfuel run --cloud`, scored by `forestfuel
+    evaluate`. Before plateau tops, bump merging, treetops at the highest elevation and the
+    median apex fall: F1 0.685, species 0.816."""
+    from bench.accuracy import synthetic
+
+    result = synthetic("broadleaf")(tmp_path / "broadleaf", [])
+    evaluation = result["evaluation"]
+    assert evaluation["detection"]["f1"] >= 0.78
+    assert abs(evaluation["tree_count"]["error"]) <= 0.1
+    assert result["species"] >= 0.9

@@ -36,7 +36,7 @@ class SpeciesRule(Protocol):
 
 @dataclass(frozen=True)
 class CrownShape:
-    """Conifer when the crown's top is pointed: its apex slope (mean drop per metre from
+    """Conifer when the crown's top is pointed: its apex slope (median fall per metre from
     the treetop over the inner half of the crown) is steep. A cone's sides are steep (3-4
     for spruce-like crowns), a broadleaf crown is rounded, nearly flat on top."""
 
