@@ -337,12 +337,12 @@ def test_synthetic_stand_detection(trees, chm, capsys):
 
 
 def test_broadleaf_bumps_split_fewer_crowns_than_the_window_alone(capsys):
-    # broad flat-topped crowns with 0.3-1.5 m bumps in a closed canopy on a slope, with the
+    # broad flat-topped crowns with 0.3-1.5 m bumps in a closed canopy on a slope, the
     # terrain known as for a cloud: the window alone makes trees of bumps; prominence and its
-    # fragment and bump rules merge many of them. (With 0.15 m of CHM noise per cell the
-    # plateau tops' smaller window costs precision: 4 of 5 such stands score below the
-    # window alone, see the README's accuracy notes.)
-    stand = photogrammetric_chm(forest_stand("broadleaf", size_m=80.0, seed=3), noise_m=0.05)
+    # fragment and bump rules merge many of them. (Without the terrain, as from `run --chm`,
+    # the treetops of this stand sit at its crowns' downhill edges, and prominence scores
+    # 0.60 here against the window's 0.66: the README's accuracy notes.)
+    stand = photogrammetric_chm(forest_stand("broadleaf", size_m=80.0, seed=3))
     config = preset("default")
     chm = fill_chm(stand.chm, stand.cell_size_m, config.raster)
     canopy = canopy_mask(chm, config.raster)
