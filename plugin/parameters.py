@@ -71,6 +71,8 @@ WORDING = {
     "segmentation.prominence.min_crown_radius_ratio": "Prominence: merge a crown smaller than "
     "this radius share",
     "segmentation.prominence.slope": "Prominence: treetop window growth (m per m)",
+    "segmentation.prominence.smooth_slope": "Prominence: treetop window growth on a smooth CHM",
+    "segmentation.prominence.rough_noise_m": "Prominence: CHM noise for the full window growth",
     "segmentation.prominence.intercept_m": "Prominence: treetop window at zero height",
     "segmentation.prominence.max_radius_m": "Prominence: largest treetop window radius",
     "segmentation.prominence.halo_m": "Prominence: basin tile overlap",

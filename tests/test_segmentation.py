@@ -243,19 +243,20 @@ def test_a_broad_crown_with_bumps_of_up_to_1_5_m_is_one_tree():
 
 
 def test_a_broadleaf_beside_a_taller_crown_wall_stays_a_tree():
-    # a 14 m rounded crown of radius 4 m whose top is 1.5 m from the 8 m edge of a 24 m
+    # a 14 m rounded crown of radius 4 m whose top is 1.25 m from the 8 m edge of a 24 m
     # crown, whose flat top (0.65 x 24 = 15.6 m at its edge) is higher than the small tree
-    # (which dips 0.36 m to that edge): the conifers' window (0.07 h + 0.8 = 1.8 m) reaches
-    # the wall and drops the small tree; a plateau top's window (0.03 h + 0.5 = 0.9 m) does not
+    # (which dips 0.24 m to that edge): the conifers' window (0.05 h + 0.8 = 1.5 m on a CHM
+    # without noise) reaches the wall and drops the small tree; a plateau top's window
+    # (0.03 h + 0.5 = 0.9 m) does not
     shape = (100, 130)
-    small = flat_cap(shape, 50, 22, 14.0, 16, flatness=2.0)
+    small = flat_cap(shape, 50, 23, 14.0, 16, flatness=2.0)
     tall = flat_cap(shape, 50, 60, 24.0, 32)
     chm = np.maximum(small, tall)
     candidates = chm >= 2
     old = Prominence(plateau_slope=0.0)
     assert old.detect(chm, 0.25, candidates)[1].tolist() == [60]
     rows, cols = Prominence().detect(chm, 0.25, candidates)
-    assert sorted(cols.tolist()) == [22, 60]
+    assert sorted(cols.tolist()) == [23, 60]
 
 
 def test_treetops_sit_at_the_highest_elevation_of_a_crown_on_a_slope():
@@ -276,6 +277,18 @@ def test_treetops_sit_at_the_highest_elevation_of_a_crown_on_a_slope():
     assert paper.treetop_at == "height"
     unknown = segment_crowns(chm, cell_m, canopy, preset("default").segmentation)
     assert unknown.top_cols[0] - 30 >= 3.0 / cell_m
+
+
+def test_on_a_smooth_chm_a_conifer_beside_a_taller_ones_flank_stays_a_tree():
+    # a 20 m cone 3.25 m from a 30 m one (both 6.7 m per m), whose flank is above 20 m up to
+    # 2.0 m from the small apex: the window of a noisy LiDAR CHM (0.07 h + 0.8 = 2.2 m)
+    # reaches it, the window of a CHM without noise (0.05 h + 0.8 = 1.8 m) does not
+    shape = (60, 80)
+    chm = np.maximum(cone(shape, 30, 27, 20.0, 12), cone(shape, 30, 40, 30.0, 18))
+    candidates = chm >= 2
+    assert roughness_m(chm, candidates) < 0.05
+    assert Prominence(smooth_slope=0.07).detect(chm, 0.25, candidates)[1].tolist() == [40]
+    assert sorted(Prominence().detect(chm, 0.25, candidates)[1].tolist()) == [27, 40]
 
 
 # --- detection scores -----------------------------------------------------------------

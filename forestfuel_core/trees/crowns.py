@@ -479,7 +479,8 @@ class Prominence:
     little above their neighbours merged.
 
     Candidate tops are the highest cell within slope * h + intercept_m (capped at
-    max_radius_m, as for ``VariableWindow``); a plateau top (`plateau_tops`: the flat top of
+    max_radius_m, as for ``VariableWindow``; the slope shrinks to smooth_slope on a CHM
+    smoother than rough_noise_m); a plateau top (`plateau_tops`: the flat top of
     a broad crown, not a conifer's apex) gets the smaller window plateau_window_ratio * h +
     plateau_intercept_m, so that a broadleaf whose top is a metre or two from a taller
     neighbour's crown wall is not swallowed by it.
@@ -512,7 +513,18 @@ class Prominence:
     """A treetop whose crown would be smaller than a disc of this radius (share of its
     height) joins its taller neighbour; a lone young tree stays whatever its size."""
     slope: float = 0.07
-    """Candidate treetops: variable-window search radius = slope * h + intercept_m."""
+    """Candidate treetops: variable-window search radius = slope * h + intercept_m on a CHM
+    as rough as `rough_noise_m` or rougher (ForestTools' window for its Kootenay example)."""
+    smooth_slope: float = 0.05
+    """The search radius's slope on a CHM without cell-to-cell noise; it grows linearly
+    with the noise to `slope` at `rough_noise_m`. A noisy CHM (LiDAR pits between branches)
+    has spurious maxima on one crown that a wider window must swallow; on a smooth one the
+    wide window hides trees beside a taller crown's flank (synthetic closed stand: F1 0.90
+    against 0.85 with 0.07 h)."""
+    rough_noise_m: float = 0.3
+    """The CHM noise (`roughness_m`: 0.47 m on MixedConifer's LiDAR CHM, 0.14 m on
+    Kootenay's, 0.02 m on the synthetic photogrammetric stands) from which the search radius
+    has the full `slope`."""
     intercept_m: float = 0.8
     """The intercept of that search radius."""
     max_radius_m: float = 8.0
@@ -546,10 +558,13 @@ class Prominence:
         `candidates`; raster order."""
         height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
         plateau = plateau_tops(surface, cell_size_m, self.plateau_slope)
+        roughness = roughness_m(surface, candidates)
+        rough_share = min(1.0, roughness / self.rough_noise_m) if self.rough_noise_m > 0 else 1.0
+        slope = self.smooth_slope + (self.slope - self.smooth_slope) * rough_share
 
         def radius_m(rows: np.ndarray, cols: np.ndarray, h: np.ndarray) -> np.ndarray:
             broad = self.plateau_window_ratio * h + self.plateau_intercept_m
-            radius = np.where(plateau[rows, cols], broad, self.slope * h + self.intercept_m)
+            radius = np.where(plateau[rows, cols], broad, slope * h + self.intercept_m)
             return np.minimum(radius, self.max_radius_m)
 
         rows, cols = window_maxima(surface, cell_size_m, candidates, radius_m)
@@ -575,7 +590,7 @@ class Prominence:
             np.c_[rows, cols] * cell_size_m,
             plateau[rows, cols],
         )
-        keep = self._survivors(tops, roughness_m(surface, candidates), *_saddles(basins, height))
+        keep = self._survivors(tops, roughness, *_saddles(basins, height))
         return rows[keep], cols[keep]
 
     def _survivors(
