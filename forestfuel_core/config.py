@@ -241,9 +241,8 @@ class SegmentationConfig(Section):
     """Where a crown's treetop is: "elevation": its highest point above the datum (CHM +
     DTM) when the run knows the terrain (a cloud that is not height-normalised), as a tree's
     apex is; on a slope a flat crown's highest CHM cell slides to its downhill edge
-    (synthetic broadleaf stand: F1 0.80 against 0.70; open and closed stands 0.933 and 0.845
-    against 0.938 and 0.848). "height": its highest CHM cell, or the detector's cell
-    (paper)."""
+    (synthetic broadleaf stand: F1 0.81 against 0.71; open stand 0.960 against 0.964, closed
+    0.900 both). "height": its highest CHM cell, or the detector's cell (paper)."""
 
 
 @dataclass

@@ -354,7 +354,7 @@ def test_broadleaf_bumps_split_fewer_crowns_than_the_window_alone(capsys):
     # terrain known as for a cloud: the window alone makes trees of bumps; prominence and its
     # fragment and bump rules merge many of them. (Without the terrain, as from `run --chm`,
     # the treetops of this stand sit at its crowns' downhill edges, and prominence scores
-    # 0.60 here against the window's 0.66: the README's accuracy notes.)
+    # 0.62 here against the window's 0.66; see the README's accuracy notes.)
     stand = photogrammetric_chm(forest_stand("broadleaf", size_m=80.0, seed=3))
     config = preset("default")
     chm = fill_chm(stand.chm, stand.cell_size_m, config.raster)
