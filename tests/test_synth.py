@@ -90,11 +90,11 @@ def test_truth_matches_the_stand(small_export):
     assert (truth.trees["species"] == CONIFER).sum() == np.count_nonzero(
         scene.stand.species == CONIFER
     )
-    # the surface peaks at each tree's apex, over its stem (the nearest cell centre lies up to
-    # 0.18 m from a steep apex)
+    # the surface peaks at each tree's top (over the stem, or on a bump of a broad crown; the
+    # nearest cell centre lies up to 0.18 m from a steep apex)
     surface = truth.chm_m.astype(np.float64) + truth.dtm_m
     rows, cols = truth.grid.cell_of(
-        truth.trees.geometry.x.to_numpy(), truth.trees.geometry.y.to_numpy()
+        truth.trees["top_x"].to_numpy(), truth.trees["top_y"].to_numpy()
     )
     apex = (truth.trees["ground_altitude_m"] + truth.trees["height_m"]).to_numpy()
     for r, c, z in zip(rows, cols, apex, strict=True):
@@ -124,7 +124,7 @@ def test_other_seed_other_stand():
     b = build_scene(
         SceneSpec(stand=StandSpec(size_m=40.0, n_trees=20, seed=4), orbit=SMALL.orbit)
     ).stand
-    assert not np.allclose(a.x_m, b.x_m)
+    assert not np.allclose(a.x, b.x)
 
 
 def test_refuses_an_overcrowded_stand():

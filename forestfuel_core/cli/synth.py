@@ -1,4 +1,13 @@
-"""`forestfuel synth OUT/`: render a synthetic forest stand as a GES export, truth beside it."""
+"""`forestfuel synth OUT/`: render a synthetic forest stand as a GES export, truth beside it.
+
+--forest picks the kind of stand (the default, "paper", is the demo's):
+  open       mixed conifers and broadleaf trees whose crowns touch at their edges
+  closed     a closed mixed canopy of overlapping crowns
+  broadleaf  a closed canopy of broad (8-20 m) flat-topped broadleaf crowns with 0.3-1.5 m
+             bumps, a few narrow conifers (about 98 % of the crown area broadleaf)
+  paper      the same broadleaf crowns with narrow conifers in spiky branch whorls among
+             them, about 80 % of the crown area broadleaf, like the paper's stands
+"""
 
 from __future__ import annotations
 
@@ -7,6 +16,7 @@ import logging
 from dataclasses import replace
 
 from forestfuel_core.atomic import check_output
+from forestfuel_core.synthetic.forest import FORESTS
 from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec, write_synthetic_export
 
 log = logging.getLogger(__name__)
@@ -17,10 +27,17 @@ def register(subparsers) -> None:
         "synth",
         help="render a synthetic forest stand as a GES export (with ground truth)",
         description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("out", metavar="OUT", help="folder to create (the GES export)")
     stand, orbit = StandSpec(), OrbitSpec()
     group = parser.add_argument_group("stand")
+    group.add_argument(
+        "--forest",
+        default=stand.forest,
+        metavar="KIND",
+        help=f"kind of stand: {', '.join(FORESTS)} (default {stand.forest}; see above)",
+    )
     group.add_argument("--latitude", type=float, default=stand.latitude_deg, metavar="DEG")
     group.add_argument("--longitude", type=float, default=stand.longitude_deg, metavar="DEG")
     group.add_argument(
@@ -34,8 +51,20 @@ def register(subparsers) -> None:
         "--size", type=float, default=stand.size_m, metavar="M", help="side of the square stand"
     )
     group.add_argument("--slope", type=float, default=stand.slope_deg, metavar="DEG")
-    group.add_argument("--trees", type=int, default=stand.n_trees, metavar="N")
-    group.add_argument("--conifer-fraction", type=float, default=stand.conifer_fraction)
+    group.add_argument(
+        "--trees",
+        type=int,
+        default=stand.n_trees,
+        metavar="N",
+        help="how many trees (default: as many as the forest's density gives)",
+    )
+    group.add_argument(
+        "--conifer-fraction",
+        type=float,
+        default=stand.conifer_fraction,
+        metavar="SHARE",
+        help="share of conifers among the trees tried (default: the forest's)",
+    )
     group.add_argument("--seed", type=int, default=stand.seed)
     group = parser.add_argument_group("orbit")
     group.add_argument("--frames", type=int, default=orbit.frames, metavar="N")
@@ -75,6 +104,7 @@ def register(subparsers) -> None:
 def spec_from_args(args: argparse.Namespace) -> SceneSpec:
     stand = replace(
         StandSpec(),
+        forest=args.forest,
         latitude_deg=args.latitude,
         longitude_deg=args.longitude,
         ground_altitude_m=args.ground_altitude,

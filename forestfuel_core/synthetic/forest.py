@@ -35,6 +35,8 @@ CONIFER_CROWN_LENGTH = 0.6
 BROADLEAF_CROWN_DEPTH = 0.35
 """A broadleaf cap is this share of the tree's height deep."""
 VISIBLE_WITHIN_M = 1.0
+DENSITY_PER_HA = 250.0
+"""Trees per hectare make_stand aims at unless told."""
 WHORL_SPACING_M = 1.2
 """Height of one tier of branch whorls on a conifer (`Stand.whorls`), about."""
 WHORL_BRANCHES = 7
@@ -277,7 +279,7 @@ class _CrownLookup:
 
 def make_stand(
     size_m: float = 100.0,
-    density_per_ha: float = 250.0,
+    density_per_ha: float = DENSITY_PER_HA,
     height_range_m: tuple[float, float] = (8.0, 30.0),
     conifer_fraction: float = 0.5,
     slope: tuple[float, float] = (0.15, -0.08),
@@ -393,7 +395,7 @@ FORESTS = {
     "paper": {
         "density_per_ha": 140.0,
         "height_range_m": (12.0, 28.0),
-        "conifer_fraction": 0.55,
+        "conifer_fraction": 0.35,
         "crown_spacing": 0.55,
         "broadleaf_radius_m": (4.0, 10.0),
         "bumps": 4,
@@ -408,6 +410,12 @@ flat-topped crowns carrying 0.3-1.5 m bumps, with a few narrow conifers (about 9
 crown area broadleaf); "paper", the same broadleaf crowns with more, narrow conifers in tiers
 of branch whorls with spiky outlines among them, about 80 % of the crown area broadleaf as
 in the paper's stands (Table 1)."""
+
+
+def forest_tree_count(kind: str, size_m: float) -> int:
+    """How many trees make_stand aims at in a stand of `kind` and side `size_m`."""
+    density = FORESTS[kind].get("density_per_ha", DENSITY_PER_HA)
+    return int(density * size_m**2 / 10_000)
 
 
 def forest_stand(kind: str, size_m: float = 100.0, seed: int = 0, **overrides) -> Stand:

@@ -1,12 +1,14 @@
 """A synthetic GES export of a forest stand whose every tree is known.
 
-A procedural stand (conifers with conical crowns, broadleaf trees with rounded, overlapping
-crowns) on sloped, gently rolling terrain is ray-cast with open3d from a GES-like orbit into a
-folder laid out like a GES export, with the ground truth beside it:
+A stand of one of the synthetic forests (synthetic/forest.py FORESTS; by default "paper": a
+closed canopy of broad, flat-topped, bumpy broadleaf crowns with narrow conifers in spiky
+branch whorls among them) on sloped, gently rolling terrain is ray-cast with open3d from a
+GES-like orbit into a folder laid out like a GES export, with the ground truth beside it:
 
     OUT/<name>.json               GES 3D camera tracking JSON (`ges.write_tracking_json`)
     OUT/footage/<name>_<i>.jpeg   the rendered frames
-    OUT/truth/truth.gpkg          layers "trees" (one point per stem) and "crowns" (the
+    OUT/truth/truth.gpkg          layers "trees" (one point per stem; its top, off the stem
+                                  on a bumpy crown, in top_x, top_y) and "crowns" (the
                                   visible part of each crown, as seen from straight above)
     OUT/truth/chm.tif             canopy height model (m, highest surface per cell), UTM grid;
                                   dtm.tif (m above sea level), labels.tif (tree_id of the
@@ -20,6 +22,7 @@ imagery. Everything is deterministic from the seed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Iterator
@@ -53,8 +56,9 @@ from forestfuel_core.io.vectors import write_layers
 from forestfuel_core.memory import grid_bytes, require_memory
 from forestfuel_core.optional import require
 from forestfuel_core.progress import ProgressCallback, no_progress
+from forestfuel_core.synthetic.forest import FORESTS, Stand, forest_stand, forest_tree_count
 
-SYNTH_VERSION = 2
+SYNTH_VERSION = 3
 """Bumped whenever the same spec would render differently (caches key on it)."""
 CONIFER, BROADLEAF = "conifer", "broadleaf"
 CANOPY_MIN_HEIGHT_M = 2.0
@@ -68,6 +72,9 @@ CANOPY_MIN_HEIGHT_M = 2.0
 class StandSpec:
     """The forest: where it is, its terrain and its trees."""
 
+    forest: str = "paper"
+    """The kind of forest (synthetic/forest.py FORESTS: open, closed, broadleaf, paper): how
+    dense, how tall, which crowns, how many conifers."""
     latitude_deg: float = 44.2167
     longitude_deg: float = -122.2500
     """Default: H.J. Andrews Experimental Forest, Oregon (temperate: alpha_geo = 1)."""
@@ -80,10 +87,10 @@ class StandSpec:
     """Compass direction the slope falls towards."""
     relief_m: float = 1.5
     """Amplitude of the rolling terrain on top of the plane slope."""
-    n_trees: int = 100
-    conifer_fraction: float = 0.5
-    conifer_height_m: tuple[float, float] = (12.0, 28.0)
-    broadleaf_height_m: tuple[float, float] = (8.0, 22.0)
+    n_trees: int | None = None
+    """Trees to place; None: as many as the forest's density gives."""
+    conifer_fraction: float | None = None
+    """Share of conifers among the candidate trees; None: the forest's."""
     seed: int = 0
 
 
@@ -121,9 +128,6 @@ class SceneSpec:
     @classmethod
     def from_dict(cls, values: dict) -> SceneSpec:
         stand = dict(values.get("stand", {}))
-        for key in ("conifer_height_m", "broadleaf_height_m"):
-            if key in stand:
-                stand[key] = tuple(stand[key])
         rest = {k: v for k, v in values.items() if k not in ("stand", "orbit")}
         return cls(StandSpec(**stand), OrbitSpec(**values.get("orbit", {})), **rest)
 
@@ -131,133 +135,29 @@ class SceneSpec:
 # --------------------------------------------------------------------------- the stand
 
 
-@dataclass(frozen=True)
-class Stand:
-    """The trees of a stand, in the scene's ENU frame (metres), one entry per tree.
-
-    x_m, y_m: stem position; ground_z_m: terrain height there; height_m: apex above that
-    ground; crown_radius_m: widest horizontal crown radius; crown_base_m: height of the crown's
-    lowest point above the ground; species: "conifer" or "broadleaf".
-    """
-
-    x_m: np.ndarray
-    y_m: np.ndarray
-    ground_z_m: np.ndarray
-    height_m: np.ndarray
-    crown_radius_m: np.ndarray
-    crown_base_m: np.ndarray
-    species: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.x_m)
-
-
-class Terrain:
-    """Ground height z(x, y) in ENU metres: a plane slope plus smooth rolling relief."""
-
-    def __init__(self, spec: StandSpec, rng: np.random.Generator):
-        azimuth = math.radians(spec.downslope_azimuth_deg)
-        self.gradient = -math.tan(math.radians(spec.slope_deg)) * np.array(
-            [math.sin(azimuth), math.cos(azimuth)]
-        )
-        n_waves = 6
-        wavelength_m = rng.uniform(25.0, 80.0, n_waves)
-        direction = rng.uniform(0.0, 2.0 * math.pi, n_waves)
-        self.wave_vectors = (2.0 * math.pi / wavelength_m)[:, None] * np.column_stack(
-            [np.cos(direction), np.sin(direction)]
-        )
-        self.phases = rng.uniform(0.0, 2.0 * math.pi, n_waves)
-        self.amplitude_m = spec.relief_m / math.sqrt(n_waves / 2.0)
-        self.offset_m = 0.0
-        self.offset_m = -float(self.height_at(np.zeros(1), np.zeros(1))[0])  # z(0, 0) = 0
-
-    def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        xy = np.stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)], -1)
-        waves = np.sin(xy @ self.wave_vectors.T + self.phases).sum(axis=-1)
-        return xy @ self.gradient + self.amplitude_m * waves + self.offset_m
-
-
-def make_stand(spec: StandSpec, terrain: Terrain, rng: np.random.Generator) -> Stand:
-    """Place trees by dart throwing: crowns may touch (conifers) or overlap (broadleaf), but
-    treetops stay far enough apart, and clear enough of their neighbours' crowns, to be told
-    apart on a canopy height model."""
+def make_scene_stand(spec: StandSpec) -> Stand:
+    """The stand of `spec`: its FORESTS kind on the square of side size_m centred on the ENU
+    origin, with the spec's slope and relief, ground height 0 at the origin."""
     half = spec.size_m / 2.0
-    x, y, h, r, base, conifer = ([] for _ in range(6))
-    attempts = 0
-    while len(x) < spec.n_trees and attempts < 200 * spec.n_trees:
-        attempts += 1
-        is_conifer = bool(rng.random() < spec.conifer_fraction)
-        if is_conifer:
-            height = rng.uniform(*spec.conifer_height_m)
-            radius = 0.13 * height + rng.uniform(0.5, 1.0)
-            crown_base = height * rng.uniform(0.3, 0.45)
-        else:
-            height = rng.uniform(*spec.broadleaf_height_m)
-            radius = 0.22 * height + rng.uniform(0.5, 1.5)
-            crown_base = height * rng.uniform(0.35, 0.5)
-        px, py = rng.uniform(-half + 2.0, half - 2.0, 2)
-        if x and not _fits(
-            px,
-            py,
-            height,
-            radius,
-            crown_base,
-            is_conifer,
-            *(np.array(a) for a in (x, y, h, r, base, conifer)),
-        ):
-            continue
-        for values, value in zip(
-            (x, y, h, r, base, conifer),
-            (px, py, height, radius, crown_base, is_conifer),
-            strict=True,
-        ):
-            values.append(value)
-    if len(x) < spec.n_trees:
+    azimuth = math.radians(spec.downslope_azimuth_deg)
+    rise = -math.tan(math.radians(spec.slope_deg))
+    overrides = {
+        "slope": (rise * math.sin(azimuth), rise * math.cos(azimuth)),
+        "undulation_m": spec.relief_m,
+        "n_trees": spec.n_trees,
+        "origin": (-half, -half),
+        "ground_m": 0.0,
+    }
+    if spec.conifer_fraction is not None:
+        overrides["conifer_fraction"] = spec.conifer_fraction
+    stand = forest_stand(spec.forest, spec.size_m, spec.seed, **overrides)
+    if spec.n_trees is not None and len(stand.x) < spec.n_trees:
         raise InputError(
-            f"only {len(x)} of {spec.n_trees} trees fit in a "
+            f"only {len(stand.x)} of {spec.n_trees} trees fit in a "
             f"{spec.size_m:g} m stand; ask for fewer trees or a larger stand",
             field="n_trees",
         )
-    x_m, y_m = np.array(x), np.array(y)
-    return Stand(
-        x_m=x_m,
-        y_m=y_m,
-        ground_z_m=terrain.height_at(x_m, y_m),
-        height_m=np.array(h),
-        crown_radius_m=np.array(r),
-        crown_base_m=np.array(base),
-        species=np.where(np.array(conifer), CONIFER, BROADLEAF),
-    )
-
-
-_MIN_TOP_SPACING_M = 4.0
-_MIN_TOP_CLEARANCE_M = 1.5
-
-
-def _fits(px, py, height, radius, crown_base, is_conifer, x, y, h, r, base, conifer) -> bool:
-    """May a tree go at (px, py) beside the trees already placed (arrays)?"""
-    dist = np.hypot(x - px, y - py)
-    factor = np.where(conifer & is_conifer, 0.95, np.where(~conifer & (not is_conifer), 0.75, 0.85))
-    if np.any(dist < np.maximum(factor * (r + radius), _MIN_TOP_SPACING_M)):
-        return False
-    # each treetop stands clear of the other crown (heights above a common flat ground)
-    theirs_over_new = crown_surface_m(conifer, h, r, base, dist)
-    new_over_theirs = crown_surface_m(np.full(len(x), is_conifer), height, radius, crown_base, dist)
-    return bool(
-        np.all(theirs_over_new < height - _MIN_TOP_CLEARANCE_M)
-        and np.all(new_over_theirs < h - _MIN_TOP_CLEARANCE_M)
-    )
-
-
-def crown_surface_m(conifer, height_m, radius_m, base_m, distance_m) -> np.ndarray:
-    """Height of the smooth crown envelope (m above the stem's ground) at a horizontal
-    distance from the stem; -inf outside the crown. Arrays broadcast."""
-    conifer, h, r, base, d = np.broadcast_arrays(conifer, height_m, radius_m, base_m, distance_m)
-    t = np.clip(d / r, 0.0, 1.0)
-    cone = h - t ** (1.0 / 0.95) * (h - base)
-    c = (h - base) / 2.0
-    dome = h - c + c * np.sqrt(1.0 - t**2)
-    return np.where(d < r, np.where(conifer, cone, dome), -np.inf)
+    return dataclasses.replace(stand, ground_m=-float(stand.terrain(0.0, 0.0)))
 
 
 # --------------------------------------------------------------------------- textures
@@ -307,7 +207,8 @@ def _rotation_2d(angle: float) -> np.ndarray:
 def _revolution_mesh(
     radius: np.ndarray, z: np.ndarray, centre_xy: tuple[float, float], n_theta: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """A closed surface of revolution: ring j has radius[j, k] at angle k and height z[j].
+    """A closed surface around a vertical axis: ring j has radius[j, k] and height z[j, k] at
+    angle k (z may also be one height per ring, (J,)).
 
     radius: (J, n_theta); the first and last rings are usually 0 (apex, bottom pole).
     Returns vertices (J * n_theta, 3) and triangles (2 * (J - 1) * n_theta, 3).
@@ -315,7 +216,8 @@ def _revolution_mesh(
     theta = np.linspace(0.0, 2.0 * math.pi, n_theta, endpoint=False)
     x = centre_xy[0] + radius * np.cos(theta)
     y = centre_xy[1] + radius * np.sin(theta)
-    vertices = np.stack([x, y, np.broadcast_to(z[:, None], radius.shape)], -1).reshape(-1, 3)
+    z = np.broadcast_to(z if np.ndim(z) == 2 else np.asarray(z)[:, None], radius.shape)
+    vertices = np.stack([x, y, z], -1).reshape(-1, 3)
     j, k = np.meshgrid(np.arange(len(z) - 1), np.arange(n_theta), indexing="ij")
     a = j * n_theta + k
     b = j * n_theta + (k + 1) % n_theta
@@ -326,58 +228,53 @@ def _revolution_mesh(
     return vertices, triangles
 
 
-def _crown_mesh(stand: Stand, i: int, noise: SolidNoise) -> tuple[np.ndarray, np.ndarray]:
-    """Crown of tree i: a cone with whorls (conifer) or a lumpy ellipsoid (broadleaf)."""
-    n_rings, n_theta = 28, 36
-    x0, y0, z0 = stand.x_m[i], stand.y_m[i], stand.ground_z_m[i]
-    h, r, base = stand.height_m[i], stand.crown_radius_m[i], stand.crown_base_m[i]
-    theta = np.linspace(0.0, 2.0 * math.pi, n_theta, endpoint=False)
-    if stand.species[i] == CONIFER:
-        s = np.linspace(0.0, 1.0, n_rings - 1)  # 0 at the apex, 1 at the crown base
-        whorl = 1.0 + 0.12 * ((s * (h - base) / 1.6) % 1.0 - 0.5)
-        ring_r = np.append(r * s**0.95 * whorl, 0.0)  # closed underneath, at the stem
-        z = np.append(z0 + h - s * (h - base), z0 + base + 0.5)
-        lump_weight = np.append(np.minimum(s * 4.0, 1.0), 0.0)
-        amp = 0.10
-    else:
-        phi = np.linspace(0.0, math.pi, n_rings)  # polar angle from the top
-        c = (h - base) / 2.0
-        ring_r = r * np.sin(phi)
-        z = z0 + h - c + c * np.cos(phi)
-        lump_weight = np.sin(phi) ** 2
-        amp = 0.14
-    ring = np.broadcast_to(ring_r[:, None], (n_rings, n_theta))
-    probe = np.stack(
-        [
-            x0 + np.cos(theta)[None, :] * ring,
-            y0 + np.sin(theta)[None, :] * ring,
-            np.broadcast_to(z[:, None], ring.shape),
-        ],
-        -1,
-    ).reshape(-1, 3)
-    bumps = (noise(probe, 1.3).reshape(ring.shape) - 0.5) * 4.0
-    radius = ring * (1.0 + amp * lump_weight[:, None] * bumps)
-    return _revolution_mesh(radius, z, (x0, y0), n_theta)
+CROWN_RINGS, CROWN_ANGLES = 40, 84
+"""Rings from the stem to the rim and directions around it of a crown's mesh: 12 samples
+per branch of a whorled conifer, rings 0.1-0.25 m apart on the broad crowns."""
+
+
+def _crown_mesh(stand: Stand, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Crown of tree i: the forest's crown surface (Stand.crown_elevation: whorled or smooth
+    cones, bumpy flat-topped caps) sampled on rings out to its outline, closed underneath
+    by a shallow cone to the stem (below the rim of a broad crown, above that of a conifer,
+    as branches hang)."""
+    theta = np.linspace(0.0, 2.0 * math.pi, CROWN_ANGLES, endpoint=False)
+    outline = stand.crown_outline_m(i, theta) * (1.0 - 1e-6)  # just inside the rim
+    t = np.linspace(0.0, 1.0, CROWN_RINGS)
+    if not stand.conifer[i]:
+        t = np.sin(0.5 * math.pi * t)  # denser near the rim, where a flat cap falls off
+    ring = t[:, None] * outline[None, :]
+    top = stand.crown_elevation(i, ring * np.cos(theta), ring * np.sin(theta))
+    pole = stand.crown_base_m[i] + 0.5 if stand.conifer[i] else crown_bottom_m(stand)[i]
+    radius = np.vstack([ring, np.zeros((1, CROWN_ANGLES))])
+    z = np.vstack([top, np.full((1, CROWN_ANGLES), pole)])
+    return _revolution_mesh(radius, z, (stand.x[i], stand.y[i]), CROWN_ANGLES)
+
+
+def crown_bottom_m(stand: Stand) -> np.ndarray:
+    """Height of each crown mesh's lowest point above its stem's ground: the bottom pole of
+    a broad crown, the rim of a conifer (bumps and whorls aside)."""
+    depth = stand.height_m - stand.crown_base_m
+    return np.where(stand.conifer, stand.crown_base_m, stand.crown_base_m - 0.3 * depth)
 
 
 def _trunk_mesh(stand: Stand, i: int) -> tuple[np.ndarray, np.ndarray]:
     n_theta = 8
     r = 0.12 + 0.012 * stand.height_m[i]
-    z0 = stand.ground_z_m[i]
-    z = np.array(
-        [z0 + stand.crown_base_m[i] + 1.0, z0 + stand.crown_base_m[i] + 1.0, z0 - 1.0, z0 - 1.0]
-    )
+    z0 = stand.stem_ground_m[i]
+    top = z0 + crown_bottom_m(stand)[i] + 1.0
+    z = np.array([top, top, z0 - 1.0, z0 - 1.0])
     radius = np.broadcast_to(np.array([0.0, r, r, 0.0])[:, None], (4, n_theta))
-    return _revolution_mesh(radius, z, (stand.x_m[i], stand.y_m[i]), n_theta)
+    return _revolution_mesh(radius, z, (stand.x[i], stand.y[i]), n_theta)
 
 
 def _terrain_mesh(
-    terrain: Terrain, half_extent_m: float, spacing_m: float
+    stand: Stand, half_extent_m: float, spacing_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
     n = int(math.ceil(2.0 * half_extent_m / spacing_m)) + 1
     coords = np.linspace(-half_extent_m, half_extent_m, n)
     x, y = np.meshgrid(coords, coords, indexing="xy")
-    vertices = np.column_stack([x.ravel(), y.ravel(), terrain.height_at(x, y).ravel()])
+    vertices = np.column_stack([x.ravel(), y.ravel(), stand.terrain(x, y).ravel()])
     j, k = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
     a = j * n + k
     b, c = a + 1, a + n
@@ -420,7 +317,6 @@ class SceneRenderer:
     def __init__(
         self,
         stand: Stand,
-        terrain: Terrain,
         terrain_half_extent_m: float,
         rng: np.random.Generator,
         lighting: Lighting | None = None,
@@ -430,20 +326,19 @@ class SceneRenderer:
 
         self.stand = stand
         self.lighting = lighting or Lighting()
-        self.shape_noise = SolidNoise(rng, 3)
         self.foliage_noise = SolidNoise(rng, 3)
         self.ground_noise = SolidNoise(rng, 2, octaves=4)
         self.ground_patch_noise = SolidNoise(rng, 2, octaves=2)
         self.ground_fine_noise = SolidNoise(rng, 2, octaves=2)
         self.leaf_noise = SolidNoise(rng, 3, octaves=2)
-        self.tree_tint = rng.uniform(0.8, 1.2, (len(stand), 3)).astype(np.float32)
-        self.tree_tint[:, :] *= rng.uniform(0.85, 1.15, (len(stand), 1)).astype(np.float32)
+        self.tree_tint = rng.uniform(0.8, 1.2, (len(stand.x), 3)).astype(np.float32)
+        self.tree_tint[:, :] *= rng.uniform(0.85, 1.15, (len(stand.x), 1)).astype(np.float32)
 
         parts_v, parts_t, tree_of, part_of = [], [], [], []
         n_vertices = 0
-        for i in range(len(stand)):
+        for i in range(len(stand.x)):
             for part, (v, t) in (
-                (_CROWN, _crown_mesh(stand, i, self.shape_noise)),
+                (_CROWN, _crown_mesh(stand, i)),
                 (_TRUNK, _trunk_mesh(stand, i)),
             ):
                 parts_v.append(v)
@@ -457,7 +352,7 @@ class SceneRenderer:
         self._o3d = o3d
         self.scene = o3d.t.geometry.RaycastingScene()
         self.terrain_only = o3d.t.geometry.RaycastingScene()
-        terrain_v, terrain_t = _terrain_mesh(terrain, terrain_half_extent_m, 2.0)
+        terrain_v, terrain_t = _terrain_mesh(stand, terrain_half_extent_m, 2.0)
         for scene in (self.scene, self.terrain_only):
             scene.add_triangles(
                 o3d.core.Tensor(terrain_v.astype(np.float32)),
@@ -585,7 +480,6 @@ class SyntheticScene:
     spec: SceneSpec
     frame: LocalFrame
     stand: Stand
-    terrain: Terrain
     c2w_enu: np.ndarray
     intrinsics: Intrinsics
     renderer: SceneRenderer
@@ -618,8 +512,9 @@ def orbit_poses(orbit: OrbitSpec) -> np.ndarray:
 
 RENDER_BYTES_PER_RAY = 256
 """Peak bytes per ray (pixel x supersample^2) of the renderer: directions, hits, shading."""
-BYTES_PER_TREE = 1024
-"""Bytes per tree of the generated stand and its crown geometry."""
+BYTES_PER_TREE = 512 * 1024
+"""Bytes per tree of the generated stand and its crown mesh (CROWN_RINGS x CROWN_ANGLES
+vertices and twice as many triangles, with their copies in the ray-casting scene)."""
 
 
 def check_spec(spec: SceneSpec) -> None:
@@ -646,8 +541,14 @@ def check_spec(spec: SceneSpec) -> None:
         ),
         ("stand", "size_m", 0.0 < stand.size_m <= 2000.0, "in (0, 2000] m"),
         ("stand", "slope_deg", 0.0 <= stand.slope_deg < 60.0, "in [0, 60) degrees"),
-        ("stand", "n_trees", stand.n_trees >= 0, "at least 0"),
-        ("stand", "conifer_fraction", 0.0 <= stand.conifer_fraction <= 1.0, "between 0 and 1"),
+        ("stand", "forest", stand.forest in FORESTS, f"one of {', '.join(FORESTS)}"),
+        ("stand", "n_trees", stand.n_trees is None or stand.n_trees >= 0, "at least 0"),
+        (
+            "stand",
+            "conifer_fraction",
+            stand.conifer_fraction is None or 0.0 <= stand.conifer_fraction <= 1.0,
+            "between 0 and 1",
+        ),
         (
             "orbit",
             "fov_vertical_deg",
@@ -664,9 +565,12 @@ def check_spec(spec: SceneSpec) -> None:
     rays = grid_bytes(
         (orbit.height * spec.supersample, orbit.width * spec.supersample), RENDER_BYTES_PER_RAY
     )
+    n_trees = stand.n_trees
+    if n_trees is None:
+        n_trees = forest_tree_count(stand.forest, stand.size_m)
     require_memory(
-        rays + stand.n_trees * BYTES_PER_TREE,
-        f"{orbit.width:,} x {orbit.height:,} px frames of {stand.n_trees:,} trees",
+        rays + n_trees * BYTES_PER_TREE,
+        f"{orbit.width:,} x {orbit.height:,} px frames of {n_trees:,} trees",
         field="orbit",
         hint="render smaller frames or fewer trees",
     )
@@ -675,22 +579,20 @@ def check_spec(spec: SceneSpec) -> None:
 def build_scene(spec: SceneSpec) -> SyntheticScene:
     """Generate the stand, place the cameras and build the renderer (nothing is written)."""
     check_spec(spec)
-    rng = np.random.default_rng(spec.stand.seed)
     frame = LocalFrame(
         spec.stand.latitude_deg,
         spec.stand.longitude_deg,
         spec.stand.ground_altitude_m,
         "synthetic stand centre",
     )
-    terrain = Terrain(spec.stand, rng)
-    stand = make_stand(spec.stand, terrain, rng)
+    stand = make_scene_stand(spec.stand)
     c2w = orbit_poses(spec.orbit)
     intrinsics = Intrinsics.from_vertical_fov(
         spec.orbit.width, spec.orbit.height, spec.orbit.fov_vertical_deg
     )
     extent = _ground_extent(c2w, intrinsics, terrain_z_min=-spec.stand.size_m)
-    renderer = SceneRenderer(stand, terrain, extent, rng)
-    return SyntheticScene(spec, frame, stand, terrain, c2w, intrinsics, renderer)
+    renderer = SceneRenderer(stand, extent, np.random.default_rng([spec.stand.seed, 3]))
+    return SyntheticScene(spec, frame, stand, c2w, intrinsics, renderer)
 
 
 def _ground_extent(c2w: np.ndarray, k: Intrinsics, terrain_z_min: float) -> float:
@@ -793,16 +695,19 @@ def compute_truth(scene: SyntheticScene) -> Truth:
     under_crown = (tree >= 0) & (surface_z - ground_z[:, None] >= CANOPY_MIN_HEIGHT_M)
     cover = under_crown.mean(axis=1).reshape(grid.shape).astype(np.float32)
 
-    tree_id = np.arange(1, len(stand) + 1)
-    stems = frame.enu_to_utm(np.column_stack([stand.x_m, stand.y_m, stand.ground_z_m]))
+    tree_id = np.arange(1, len(stand.x) + 1)
+    stems = frame.enu_to_utm(np.column_stack([stand.x, stand.y, stand.stem_ground_m]))
+    tops = frame.enu_to_utm(stand.tops)
     trees = gpd.GeoDataFrame(
         {
             "tree_id": tree_id,
             "species": stand.species.astype(str),
-            "height_m": stand.height_m.round(3),
+            "height_m": (stand.tops[:, 2] - stand.stem_ground_m).round(3),
             "crown_radius_m": stand.crown_radius_m.round(3),
-            "crown_base_m": stand.crown_base_m.round(3),
-            "ground_altitude_m": (stand.ground_z_m + frame.h0_m).round(3),
+            "crown_base_m": crown_bottom_m(stand).round(3),
+            "ground_altitude_m": (stand.stem_ground_m + frame.h0_m).round(3),
+            "top_x": tops[:, 0].round(3),
+            "top_y": tops[:, 1].round(3),
         },
         geometry=shapely.points(stems[:, 0], stems[:, 1]),
         crs=crs,
@@ -878,7 +783,8 @@ def write_synthetic_export(
             "generator": f"forestfuel {__version__} synth",
             "spec": spec.to_dict(),
             "crs": truth.grid.crs.to_string(),
-            "trees": len(scene.stand),
+            "forest": spec.stand.forest,
+            "trees": len(scene.stand.x),
             "conifers": int(np.count_nonzero(scene.stand.species == CONIFER)),
             "broadleaf": int(np.count_nonzero(scene.stand.species == BROADLEAF)),
             "canopy_area_m2": round(truth.canopy_area_m2, 3),
@@ -893,7 +799,7 @@ def write_synthetic_export(
         (stage / TRUTH_DIR / "scene.json").write_text(
             json.dumps(summary, indent=2) + "\n", encoding="utf-8"
         )
-    report(1.0, f"{n} frames, {len(scene.stand)} trees")
+    report(1.0, f"{n} frames, {len(scene.stand.x)} trees")
     return out_dir / f"{spec.name}.json"
 
 
@@ -1017,7 +923,7 @@ def compare_inventory(
     """A run's totals (its summary.json) and treetops (n, 2; the truth's CRS) against the
     truth: tree count, treetop detection (one-to-one matching within `max_distance_m`),
     forest area and fuel load, each with the relative error."""
-    reference = np.column_stack([truth.trees.geometry.x, truth.trees.geometry.y])
+    reference = truth.trees[["top_x", "top_y"]].to_numpy()  # the tops, off the stem on bumps
     matching = match_treetops(treetops_xy, reference, max_distance_m)
     true_fuel = truth_fuel_t(truth, latitude_deg, config)
     return {

@@ -906,6 +906,7 @@ def _cases() -> list[Case]:
         ("conifer_2", ("--conifer-fraction", "2"), "stand.conifer_fraction"),
         ("radius_negative", ("--radius", "-90"), "orbit"),
         ("tilt_95", ("--tilt", "95"), "orbit.tilt_deg"),
+        ("forest_unknown", ("--forest", "jungle"), "stand.forest"),
     ):
         add(f"synth_{key}", "synth", "{o}/synth", *extra, names=(field,))
 
