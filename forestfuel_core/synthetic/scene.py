@@ -228,7 +228,7 @@ def _revolution_mesh(
     return vertices, triangles
 
 
-CROWN_RINGS, CROWN_ANGLES = 40, 84
+CROWN_RINGS, CROWN_ANGLES = 32, 56
 """Rings from the stem to the rim and directions around it of a crown's mesh: 12 samples
 per branch of a whorled conifer, rings 0.1-0.25 m apart on the broad crowns."""
 
