@@ -163,3 +163,32 @@ def test_cli_writes_an_export_and_refuses_a_used_folder(tmp_path, capsys):
     ]
     assert main(argv) == 2
     assert "not an empty folder" in capsys.readouterr().err
+
+
+def test_cli_forest_picks_the_kind_of_stand(tmp_path):
+    shares = {}
+    for forest in ("open", "broadleaf"):
+        out = tmp_path / forest
+        argv = ["--progress", "none", "synth", str(out), "--forest", forest, "--size", "40"]
+        argv += ["--frames", "3", "--size-px", "96", "54", "--radius", "50", "--height", "80"]
+        assert main(argv) == 0
+        summary = json.loads((out / "truth" / "scene.json").read_text(encoding="utf-8"))
+        assert summary["forest"] == forest and summary["spec"]["stand"]["forest"] == forest
+        crowns = read_truth(out).crowns
+        shares[forest] = crowns.loc[crowns["species"] == "broadleaf", "area_m2"].sum() / (
+            crowns["area_m2"].sum()
+        )
+    assert shares["broadleaf"] > 0.85 > shares["open"]
+
+
+def test_bumpy_broadleaf_crowns_peak_off_their_stems(small_export):
+    # the default forest's broad crowns carry bumps: the rendered surface (the truth is ray
+    # cast from the meshes the frames show) rises highest on a bump, not over the stem
+    truth = read_truth(small_export)
+    trees = truth.trees[truth.trees["species"] == "broadleaf"]
+    off = np.hypot(trees["top_x"] - trees.geometry.x, trees["top_y"] - trees.geometry.y)
+    assert len(trees) >= 3 and np.median(off) > 1.0
+    surface = truth.chm_m.astype(np.float64) + truth.dtm_m
+    rows, cols = truth.grid.cell_of(trees["top_x"].to_numpy(), trees["top_y"].to_numpy())
+    at_top = [surface[r - 1 : r + 2, c - 1 : c + 2].max() for r, c in zip(rows, cols, strict=True)]
+    np.testing.assert_allclose(at_top, trees["ground_altitude_m"] + trees["height_m"], atol=0.2)
