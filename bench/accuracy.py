@@ -4,10 +4,10 @@
 Run from the repository root: python bench/accuracy.py [--preset default paper]
   [--config FILE.toml] [--demo DEMO_OUT] [--only mixedconifer kootenay ...]
 Stands: MixedConifer (`run --cloud --height-normalized`, against lidR's treeID), Kootenay
-(`run --chm`, against ForestTools' treetops), and the synthetic stands of
-tests/synthetic_stand.py (FORESTS: open, closed, broadleaf; a photogrammetric cloud of their
-top surface through `run --cloud`, against the trees visible from above, with species
-accuracy over the matched trees and the canopy area against the true CHM >= 2 m).
+(`run --chm`, against ForestTools' treetops), and the synthetic stands (FORESTS of
+forestfuel_core/synthetic/forest.py: open, closed, broadleaf, paper; a photogrammetric cloud
+of their top surface through `run --cloud`, against the trees visible from above, with
+species accuracy over the matched trees and the canopy area against the true CHM >= 2 m).
 --demo reads the evaluation.json of a finished `forestfuel demo --out DEMO_OUT` (it takes
 minutes, so it is not run here). Prints one Markdown row per stand and preset.
 """

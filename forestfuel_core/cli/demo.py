@@ -1,9 +1,11 @@
 """`forestfuel demo --out DIR`: the whole job on a synthetic GES export whose trees are known.
 
-The default synthetic stand (`forestfuel synth`'s defaults: 100 trees on a 10 degree slope,
-a 40-frame orbit at 640 x 360) is rendered once and cached; then it is reconstructed,
-aligned, rasterised and segmented exactly as a real export would be, and the results are
-compared with the truth.
+The default synthetic stand (`forestfuel synth`'s defaults: the "paper" forest, a closed
+canopy of 113 trees on 90 m x 90 m, about 80 % of the crown area broadleaf (broad, flat-topped,
+bumpy crowns) among narrow conifers in spiky whorls, on a 10 degree slope; a 40-frame orbit at
+640 x 360) is rendered once and cached; then it is reconstructed, aligned, rasterised and
+segmented exactly as a real export would be, and the results are compared with the truth
+(every tree, matched at its top).
 
   DIR/                    everything `forestfuel run` writes (rasters, trees.gpkg,
                           summary.json, report.png, cloud.laz, alignment.json)
