@@ -228,9 +228,10 @@ def _revolution_mesh(
     return vertices, triangles
 
 
-CROWN_RINGS, CROWN_ANGLES = 32, 56
-"""Rings from the stem to the rim and directions around it of a crown's mesh: 12 samples
-per branch of a whorled conifer, rings 0.1-0.25 m apart on the broad crowns."""
+CROWN_MESH = {"conifer": (32, 56), "broadleaf": (24, 48)}
+"""Rings from the stem to the rim and directions around it of a crown's mesh: 8 directions
+per branch of a whorled conifer, rings 0.1-0.2 m apart on it; on the broad crowns, whose
+bumps are at least 0.6 m wide, rings 0.1-0.65 m apart (denser towards the rim)."""
 
 
 def _crown_mesh(stand: Stand, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -238,17 +239,18 @@ def _crown_mesh(stand: Stand, i: int) -> tuple[np.ndarray, np.ndarray]:
     cones, bumpy flat-topped caps) sampled on rings out to its outline, closed underneath
     by a shallow cone to the stem (below the rim of a broad crown, above that of a conifer,
     as branches hang)."""
-    theta = np.linspace(0.0, 2.0 * math.pi, CROWN_ANGLES, endpoint=False)
+    n_rings, n_angles = CROWN_MESH[stand.species[i]]
+    theta = np.linspace(0.0, 2.0 * math.pi, n_angles, endpoint=False)
     outline = stand.crown_outline_m(i, theta) * (1.0 - 1e-6)  # just inside the rim
-    t = np.linspace(0.0, 1.0, CROWN_RINGS)
+    t = np.linspace(0.0, 1.0, n_rings)
     if not stand.conifer[i]:
         t = np.sin(0.5 * math.pi * t)  # denser near the rim, where a flat cap falls off
     ring = t[:, None] * outline[None, :]
     top = stand.crown_elevation(i, ring * np.cos(theta), ring * np.sin(theta))
     pole = stand.crown_base_m[i] + 0.5 if stand.conifer[i] else crown_bottom_m(stand)[i]
-    radius = np.vstack([ring, np.zeros((1, CROWN_ANGLES))])
-    z = np.vstack([top, np.full((1, CROWN_ANGLES), pole)])
-    return _revolution_mesh(radius, z, (stand.x[i], stand.y[i]), CROWN_ANGLES)
+    radius = np.vstack([ring, np.zeros((1, n_angles))])
+    z = np.vstack([top, np.full((1, n_angles), pole)])
+    return _revolution_mesh(radius, z, (stand.x[i], stand.y[i]), n_angles)
 
 
 def crown_bottom_m(stand: Stand) -> np.ndarray:
@@ -351,13 +353,11 @@ class SceneRenderer:
 
         self._o3d = o3d
         self.scene = o3d.t.geometry.RaycastingScene()
-        self.terrain_only = o3d.t.geometry.RaycastingScene()
         terrain_v, terrain_t = _terrain_mesh(stand, terrain_half_extent_m, 2.0)
-        for scene in (self.scene, self.terrain_only):
-            scene.add_triangles(
-                o3d.core.Tensor(terrain_v.astype(np.float32)),
-                o3d.core.Tensor(terrain_t.astype(np.uint32)),
-            )
+        self.scene.add_triangles(
+            o3d.core.Tensor(terrain_v.astype(np.float32)),
+            o3d.core.Tensor(terrain_t.astype(np.uint32)),
+        )
         self.scene.add_triangles(
             o3d.core.Tensor(np.concatenate(parts_v).astype(np.float32)),
             o3d.core.Tensor(np.concatenate(parts_t).astype(np.uint32)),
@@ -453,21 +453,19 @@ class SceneRenderer:
             )
         return albedo
 
-    def top_view(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Vertical rays at ENU (x, y): surface height, ground height (m) and the tree index
-        of the topmost surface (-1 where it is ground)."""
+    def top_view(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Vertical rays at ENU (x, y): surface height (m) and the tree index of the topmost
+        surface (-1 where it is ground)."""
         origins = np.column_stack([x, y, np.full(len(x), 10_000.0)])
         down = np.broadcast_to(np.array([0.0, 0.0, -1.0]), origins.shape)
         top = self._cast(self.scene, origins, down)
-        ground = self._cast(self.terrain_only, origins, down)
         surface_z = 10_000.0 - top["t_hit"].astype(np.float64)
-        ground_z = 10_000.0 - ground["t_hit"].astype(np.float64)
         tree = np.where(
             top["geometry_ids"] == _TREES,
             self.triangle_tree[np.minimum(top["primitive_ids"], len(self.triangle_tree) - 1)],
             -1,
         )
-        return surface_z, ground_z, tree
+        return surface_z, tree
 
 
 # --------------------------------------------------------------------------- the scene
@@ -513,7 +511,7 @@ def orbit_poses(orbit: OrbitSpec) -> np.ndarray:
 RENDER_BYTES_PER_RAY = 256
 """Peak bytes per ray (pixel x supersample^2) of the renderer: directions, hits, shading."""
 BYTES_PER_TREE = 512 * 1024
-"""Bytes per tree of the generated stand and its crown mesh (CROWN_RINGS x CROWN_ANGLES
+"""Bytes per tree of the generated stand and its crown mesh (CROWN_MESH: rings x directions
 vertices and twice as many triangles, with their copies in the ray-casting scene)."""
 
 
@@ -677,12 +675,12 @@ def compute_truth(scene: SyntheticScene) -> Truth:
     rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
     x_utm, y_utm = grid.cell_centers(rows.ravel(), cols.ravel())
     centre = enu_xy(x_utm, y_utm)
-    _, ground_z, _ = scene.renderer.top_view(centre[:, 0], centre[:, 1])
+    ground_z = stand.terrain(centre[:, 0], centre[:, 1])  # the mesh's, to 1 mm (2 m facets)
     n = TRUTH_SUBSAMPLES
     offsets = ((np.arange(n) + 0.5) / n - 0.5) * grid.cell_size_m
     dx, dy = (a.ravel() for a in np.meshgrid(offsets, offsets))
     sub = enu_xy((x_utm[:, None] + dx).ravel(), (y_utm[:, None] + dy).ravel())
-    surface_z, _, tree = scene.renderer.top_view(sub[:, 0], sub[:, 1])
+    surface_z, tree = scene.renderer.top_view(sub[:, 0], sub[:, 1])
     surface_z, tree = surface_z.reshape(-1, n * n), tree.reshape(-1, n * n)
     highest = np.argmax(surface_z, axis=1)
     top_z = surface_z[np.arange(len(surface_z)), highest]
