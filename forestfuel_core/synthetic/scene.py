@@ -228,10 +228,11 @@ def _revolution_mesh(
     return vertices, triangles
 
 
-CROWN_MESH = {"conifer": (32, 56), "broadleaf": (24, 48)}
-"""Rings from the stem to the rim and directions around it of a crown's mesh: 8 directions
-per branch of a whorled conifer, rings 0.1-0.2 m apart on it; on the broad crowns, whose
-bumps are at least 0.6 m wide, rings 0.1-0.65 m apart (denser towards the rim)."""
+CROWN_MESH = {"conifer": (24, 42), "broadleaf": (20, 40)}
+"""Rings from the stem to the rim and directions around it of a crown's mesh: 6 directions
+per branch of a whorled conifer, rings 0.05-0.25 m apart on it; on the broad crowns, whose
+bumps are at least 0.6 m wide, rings 0.04-0.85 m apart (denser towards the rim). Fewer
+triangles than the earlier scene's, so that a closed canopy renders no slower."""
 
 
 def _crown_mesh(stand: Stand, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -303,6 +304,9 @@ class Lighting:
         return np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
 
 
+TERRAIN_FACET_M = 4.0
+"""Spacing of the terrain mesh's vertices: its waves are hundreds of metres long, so the mesh
+stays within 1 mm of the terrain (the truth's ground)."""
 _TERRAIN, _TREES = 0, 1
 _CROWN, _TRUNK = 0, 1
 _SKY = np.array([0.62, 0.72, 0.86], dtype=np.float32)
@@ -353,7 +357,7 @@ class SceneRenderer:
 
         self._o3d = o3d
         self.scene = o3d.t.geometry.RaycastingScene()
-        terrain_v, terrain_t = _terrain_mesh(stand, terrain_half_extent_m, 2.0)
+        terrain_v, terrain_t = _terrain_mesh(stand, terrain_half_extent_m, TERRAIN_FACET_M)
         self.scene.add_triangles(
             o3d.core.Tensor(terrain_v.astype(np.float32)),
             o3d.core.Tensor(terrain_t.astype(np.uint32)),
@@ -675,7 +679,7 @@ def compute_truth(scene: SyntheticScene) -> Truth:
     rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
     x_utm, y_utm = grid.cell_centers(rows.ravel(), cols.ravel())
     centre = enu_xy(x_utm, y_utm)
-    ground_z = stand.terrain(centre[:, 0], centre[:, 1])  # the mesh's, to 1 mm (2 m facets)
+    ground_z = stand.terrain(centre[:, 0], centre[:, 1])  # the mesh's, to 1 mm
     n = TRUTH_SUBSAMPLES
     offsets = ((np.arange(n) + 0.5) / n - 0.5) * grid.cell_size_m
     dx, dy = (a.ravel() for a in np.meshgrid(offsets, offsets))
