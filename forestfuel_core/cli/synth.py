@@ -4,7 +4,7 @@
   open       mixed conifers and broadleaf trees whose crowns touch at their edges
   closed     a closed mixed canopy of overlapping crowns
   broadleaf  a closed canopy of broad (8-20 m) flat-topped broadleaf crowns with 0.3-1.5 m
-             bumps, a few narrow conifers (about 98 % of the crown area broadleaf)
+             bumps, a few narrow conifers (over 90 % of the crown area broadleaf)
   paper      the same broadleaf crowns with narrow conifers in spiky branch whorls among
              them, about 80 % of the crown area broadleaf, like the paper's stands
 """

@@ -406,7 +406,7 @@ FORESTS = {
 }
 """Stand kinds: "open", a mixed stand whose crowns touch at their edges; "closed", a mixed
 canopy whose crowns overlap; "broadleaf", a closed stand on a slope of broad (8-20 m)
-flat-topped crowns carrying 0.3-1.5 m bumps, with a few narrow conifers (about 98 % of the
+flat-topped crowns carrying 0.3-1.5 m bumps, with a few narrow conifers (over 90 % of the
 crown area broadleaf); "paper", the same broadleaf crowns with more, narrow conifers in tiers
 of branch whorls with spiky outlines among them, about 80 % of the crown area broadleaf as
 in the paper's stands (Table 1)."""
