@@ -90,11 +90,11 @@ def test_truth_matches_the_stand(small_export):
     assert (truth.trees["species"] == CONIFER).sum() == np.count_nonzero(
         scene.stand.species == CONIFER
     )
-    # the surface peaks at each tree's apex, over its stem (the nearest cell centre lies up to
-    # 0.18 m from a steep apex)
+    # the surface peaks at each tree's top (over the stem, or on a bump of a broad crown; the
+    # nearest cell centre lies up to 0.18 m from a steep apex)
     surface = truth.chm_m.astype(np.float64) + truth.dtm_m
     rows, cols = truth.grid.cell_of(
-        truth.trees.geometry.x.to_numpy(), truth.trees.geometry.y.to_numpy()
+        truth.trees["top_x"].to_numpy(), truth.trees["top_y"].to_numpy()
     )
     apex = (truth.trees["ground_altitude_m"] + truth.trees["height_m"]).to_numpy()
     for r, c, z in zip(rows, cols, apex, strict=True):
@@ -124,7 +124,7 @@ def test_other_seed_other_stand():
     b = build_scene(
         SceneSpec(stand=StandSpec(size_m=40.0, n_trees=20, seed=4), orbit=SMALL.orbit)
     ).stand
-    assert not np.allclose(a.x_m, b.x_m)
+    assert not np.allclose(a.x, b.x)
 
 
 def test_refuses_an_overcrowded_stand():
@@ -163,3 +163,32 @@ def test_cli_writes_an_export_and_refuses_a_used_folder(tmp_path, capsys):
     ]
     assert main(argv) == 2
     assert "not an empty folder" in capsys.readouterr().err
+
+
+def test_cli_forest_picks_the_kind_of_stand(tmp_path):
+    shares = {}
+    for forest in ("open", "broadleaf"):
+        out = tmp_path / forest
+        argv = ["--progress", "none", "synth", str(out), "--forest", forest, "--size", "40"]
+        argv += ["--frames", "3", "--size-px", "96", "54", "--radius", "50", "--height", "80"]
+        assert main(argv) == 0
+        summary = json.loads((out / "truth" / "scene.json").read_text(encoding="utf-8"))
+        assert summary["forest"] == forest and summary["spec"]["stand"]["forest"] == forest
+        crowns = read_truth(out).crowns
+        shares[forest] = crowns.loc[crowns["species"] == "broadleaf", "area_m2"].sum() / (
+            crowns["area_m2"].sum()
+        )
+    assert shares["broadleaf"] > 0.85 > shares["open"]
+
+
+def test_bumpy_broadleaf_crowns_peak_off_their_stems(small_export):
+    # the default forest's broad crowns carry bumps: the rendered surface (the truth is ray
+    # cast from the meshes the frames show) rises highest on a bump, not over the stem
+    truth = read_truth(small_export)
+    trees = truth.trees[truth.trees["species"] == "broadleaf"]
+    off = np.hypot(trees["top_x"] - trees.geometry.x, trees["top_y"] - trees.geometry.y)
+    assert len(trees) >= 3 and np.median(off) > 1.0
+    surface = truth.chm_m.astype(np.float64) + truth.dtm_m
+    rows, cols = truth.grid.cell_of(trees["top_x"].to_numpy(), trees["top_y"].to_numpy())
+    at_top = [surface[r - 1 : r + 2, c - 1 : c + 2].max() for r, c in zip(rows, cols, strict=True)]
+    np.testing.assert_allclose(at_top, trees["ground_altitude_m"] + trees["height_m"], atol=0.2)
