@@ -12,6 +12,11 @@ compare on a loaded machine: wall time there depends on what else runs.
     python bench/bench_demo.py --profile-stereo N
 
 also prints the N functions where the stereo (second run, scene cached) spends most time.
+
+    python bench/bench_demo.py --cache DIR
+
+times one run with the scene from DIR (rendered there first if missing), to measure the
+stereo and the pipeline without paying for the render.
 """
 
 from __future__ import annotations
@@ -96,6 +101,11 @@ def main() -> None:
         default=0,
         help="profile the second run (scene cached) and print the top N",
     )
+    parser.add_argument(
+        "--cache",
+        metavar="DIR",
+        help="take the scene from this cache and time that run only (e.g. ~/.cache/forestfuel)",
+    )
     args = parser.parse_args()
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -105,6 +115,11 @@ def main() -> None:
     )
     with tempfile.TemporaryDirectory(prefix="bench-demo-") as tmp:
         root = Path(args.keep) if args.keep else Path(tmp)
+        if args.cache:
+            timed_run(
+                root / "cached", Path(args.cache), "run (scene from --cache)", args.profile_stereo
+            )
+            return
         timed_run(root / "first", root / "cache", "first run (renders the scene)")
         timed_run(
             root / "second",
