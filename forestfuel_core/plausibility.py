@@ -185,6 +185,8 @@ CONFIG_RANGES: dict[str, tuple[float, float]] = {
     "reconstruction.pilong.conf_threshold_coef": _AT_LEAST_0,
     "reconstruction.pilong.sample_ratio": (math.ulp(0.0), 1.0),
     "reconstruction.mvs.max_width_px": (1, math.inf),
+    "reconstruction.mvs.sweep_downscale": (1, 16),
+    "reconstruction.mvs.refine_planes": (2, 32),
     "reconstruction.mvs.voxel_m": _AT_LEAST_0,
 }
 """Inclusive [low, high] of the config keys with a physical range; every other number only

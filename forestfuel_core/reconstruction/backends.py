@@ -140,7 +140,14 @@ class Mvs:
     """The 0.5 and 99.5 percentiles of the coarse estimates, widened by this, bound the
     full-resolution sweep."""
     sweep_step_px: float = 1.0
-    """Plane spacing of the full-resolution sweep, as the parallax it causes (pixels)."""
+    """Plane spacing of the sweep, as the parallax it causes (pixels of the level swept)."""
+    sweep_downscale: int = 2
+    """The sweep over the scene's heights runs at 1 / this resolution (a power of 2); each
+    level twice as fine then searches only near the coarser heights (1: sweep at full
+    resolution, the slowest)."""
+    refine_planes: int = 4
+    """Heights each pixel tries, `sweep_step_px` apart, around each of the two coarser
+    surfaces near it (the lowest and the highest) when refining."""
     min_ncc: float = 0.3
     """Pixels whose best matching score (NCC, -1..1) is lower are dropped."""
     consistency_frames: int = 8
@@ -178,6 +185,13 @@ class Mvs:
             ("range_downscale", self.range_downscale >= 1, ">= 1"),
             ("range_planes", self.range_planes >= 3, ">= 3"),
             ("sweep_step_px", self.sweep_step_px > 0, "> 0"),
+            (
+                "sweep_downscale",
+                self.sweep_downscale >= 1
+                and self.sweep_downscale & (self.sweep_downscale - 1) == 0,
+                "a power of 2 (1, 2, 4, ...)",
+            ),
+            ("refine_planes", self.refine_planes >= 2, ">= 2"),
             ("neighbours", self.neighbours >= 1, ">= 1"),
             ("max_frames", self.max_frames >= 0, ">= 0"),
             ("search_range_m", self.search_range_m > 0, "> 0"),

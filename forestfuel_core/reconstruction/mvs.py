@@ -10,14 +10,16 @@ bound the search. Then, for each frame:
 1. Neighbours: the frames that see its footprint at a useful triangulation angle (a Gaussian
    preference around `triangulation_deg`, as in MVSNet's view selection), preferring
    neighbours on different sides.
-2. Plane sweep over *heights* at full resolution: horizontal ENU planes suit aerial views,
-   spaced to move pixels by about one pixel. The cost is zero-mean normalised
-   cross-correlation (NCC, robust to the lighting differences between views) over a window
-   whose pixels are weighted by their colour likeness to the centre (so crown edges do not
-   spread onto the ground), with each neighbour, averaged over the better half of the
-   neighbours (a surface hidden in some views still matches in the others). A parabola
-   through the best score and its two neighbours places the height between planes; the
-   score is the pixel's confidence.
+2. Plane sweep over *heights* at half resolution (`sweep_downscale`): horizontal ENU planes
+   suit aerial views, spaced to move pixels by about one pixel. Then, at full resolution,
+   each pixel tries only a few heights around the smoothed lowest and highest coarse heights
+   near it (`refine_frames`), a quarter of the cost of sweeping every plane there. The
+   cost is zero-mean normalised cross-correlation (NCC, robust to the lighting differences
+   between views) over a window whose pixels are weighted by their colour likeness to the
+   centre (so crown edges do not spread onto the ground), with each neighbour, averaged over
+   the better half of the neighbours (a surface hidden in some views still matches in the
+   others). A parabola through the best score and its two neighbours places the height
+   between planes; the score is the pixel's confidence.
 Across frames:
 3. Geometric consistency: a pixel's point survives when at least `consistent_views` of
    the nearby frames' depth maps hold a point it lands on, which projects back within
@@ -414,8 +416,9 @@ class _Sweep:
         return self._aggregate(per_neighbour, heights)
 
     def best(self, heights: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Best height (sub-step, parabola) and its score per pixel for hypotheses (D, H, W)
-        ordered by height with a per-pixel constant step."""
+        """Best height and its score per pixel for hypotheses (D, H, W); a parabola through
+        the best score and those of the hypotheses before and after it places the height
+        between them where the three lie one equal step apart."""
         d = heights.shape[0]
         batch = max(1, _MAX_BATCH_ELEMENTS // heights[0].numel())
         scores = torch.cat([self.scores(heights[i : i + batch]) for i in range(0, d, batch)])
@@ -423,17 +426,21 @@ class _Sweep:
         height = heights.gather(0, index[None])[0]
         if d >= 3:
             inner = index.clamp(1, d - 2)
-            below = scores.gather(0, (inner - 1)[None])[0]
-            centre = scores.gather(0, inner[None])[0]
-            above = scores.gather(0, (inner + 1)[None])[0]
+
+            def at(values: torch.Tensor, shift: int) -> torch.Tensor:
+                return values.gather(0, (inner + shift)[None])[0]
+
+            below, centre, above = at(scores, -1), at(scores, 0), at(scores, 1)
             curvature = below - 2.0 * centre + above
             offset = torch.where(
                 curvature < 0,
                 0.5 * (below - above) / curvature.clamp_max(-1e-9),
                 torch.zeros_like(curvature),
             ).clamp(-0.5, 0.5)
-            offset = torch.where(inner == index, offset, torch.zeros_like(offset))
-            step = heights[1] - heights[0]
+            step = at(heights, 0) - at(heights, -1)
+            # the parabola needs three equally spaced heights (not so between two bands)
+            regular = (at(heights, 1) - at(heights, 0) - step).abs() <= 1e-3 * step.abs()
+            offset = torch.where((inner == index) & regular, offset, torch.zeros_like(offset))
             height = height + offset * step
         return height, score
 
@@ -492,10 +499,7 @@ def sweep_frames(
     central pixel by `step_px` in the neighbour with the most parallax; the parabola
     through the best score and its two neighbours places the height between planes.
     """
-    n = level.grey.shape[0]
     device = level.grey.device
-    heights = torch.zeros((n, level.height, level.width), device=device)
-    scores = torch.full_like(heights, -1.0)
     z_lo, z_hi = z_range
 
     def one_frame(r: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -506,12 +510,108 @@ def sweep_frames(
         hypotheses = planes[:, None, None].expand(-1, level.height, level.width)
         return _Sweep(level, r, neighbours[r]).best(hypotheses.contiguous())
 
+    return _depth_maps(level, neighbours, one_frame, on_progress)
+
+
+def refine_frames(
+    level: _Level,
+    neighbours: list[list[int]],
+    coarse: torch.Tensor,
+    step_px: float,
+    planes: int,
+    on_progress: ProgressCallback = no_progress,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Depth for every frame that has neighbours, searched per pixel only near the heights of
+    a coarser level (`coarse`, (F, h, w)): heights and scores as `sweep_frames` gives them,
+    at a fraction of the cost.
+
+    The coarse heights are median filtered (3 x 3), and their lowest and highest over 3 x 3
+    coarse pixels are interpolated (bilinear) to this level: each pixel tries `planes`
+    heights, `step_px` apart, around each of the two, so a pixel near a crown edge or a gap
+    tries both surfaces. Both are smooth, so the pixels of a matching window are tried on a
+    smooth surface (as a plane sweep tries them on a plane) rather than on each pixel's own
+    noisy estimate, which would spoil the window's correlation.
+    """
+    size = (level.height, level.width)
+    offsets = torch.arange(planes, device=coarse.device, dtype=coarse.dtype) - (planes - 1) / 2.0
+
+    def one_frame(r: int) -> tuple[torch.Tensor, torch.Tensor]:
+        step = _plane_step_m(level, r, neighbours[r], float(coarse[r].mean()), step_px)
+        smooth = _median3(coarse[r])[None, None]
+        surfaces = [
+            F.interpolate(pooled, size=size, mode="bilinear", align_corners=False)[0, 0]
+            for pooled in (
+                -F.max_pool2d(-smooth, 3, stride=1, padding=1),
+                F.max_pool2d(smooth, 3, stride=1, padding=1),
+            )
+        ]
+        bands = [surface[None] + (offsets * step)[:, None, None] for surface in surfaces]
+        return _Sweep(level, r, neighbours[r]).best(torch.cat(bands).contiguous())
+
+    return _depth_maps(level, neighbours, one_frame, on_progress)
+
+
+def _median3(image: torch.Tensor) -> torch.Tensor:
+    """3 x 3 median of an (H, W) image (edges replicated)."""
+    padded = F.pad(image[None, None], (1, 1, 1, 1), mode="replicate")
+    return F.unfold(padded, 3).reshape(9, *image.shape).median(dim=0).values
+
+
+def _depth_maps(
+    level: _Level,
+    neighbours: list[list[int]],
+    one_frame: Callable[[int], tuple[torch.Tensor, torch.Tensor]],
+    on_progress: ProgressCallback,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Heights and scores (F, H, W) of `one_frame` for every frame that has neighbours (-1
+    scores for the others)."""
+    n = level.grey.shape[0]
+    heights = torch.zeros((n, level.height, level.width), device=level.grey.device)
+    scores = torch.full_like(heights, -1.0)
     references = [r for r in range(n) if neighbours[r]]
     on_progress(0.0, f"depth map 0/{len(references)}")  # timings: the sweep begins here
-    for done, (r, (height, score)) in enumerate(_map_frames(one_frame, references, device), 1):
+    for done, (r, (height, score)) in enumerate(
+        _map_frames(one_frame, references, level.grey.device), 1
+    ):
         heights[r], scores[r] = height, score
         on_progress(done / len(references), f"depth map {done}/{len(references)}")
     return heights, scores
+
+
+def depth_maps(
+    frames: torch.Tensor,
+    intrinsics: tuple[Intrinsics, ...],
+    c2w: np.ndarray,
+    z_range: tuple[float, float],
+    neighbours: list[list[int]],
+    config: Mvs,
+    on_progress: ProgressCallback = no_progress,
+) -> tuple[_Level, torch.Tensor, torch.Tensor]:
+    """The full-resolution level of (F, H, W, 3) uint8 `frames` and its heights and scores
+    (F, H, W): a sweep over `z_range` at 1 / `sweep_downscale` resolution, then at each level
+    twice as fine a search in narrow bands around the coarser heights (`refine_frames`)."""
+    factor = config.sweep_downscale
+    levels = factor.bit_length()
+    level = _Level.from_images(frames, intrinsics, c2w, config, factor)
+    heights, scores = sweep_frames(
+        level,
+        neighbours,
+        z_range,
+        config.sweep_step_px,
+        lambda f, m: on_progress(f / levels, m if factor == 1 else f"coarse {m}"),
+    )
+    for done in range(1, levels):
+        factor //= 2
+        level = _Level.from_images(frames, intrinsics, c2w, config, factor)
+        heights, scores = refine_frames(
+            level,
+            neighbours,
+            heights,
+            config.sweep_step_px,
+            config.refine_planes,
+            lambda f, m, done=done: on_progress((done + f) / levels, f"refined {m}"),
+        )
+    return level, heights, scores
 
 
 def _plane_step_m(level: _Level, r: int, neighbours: list[int], z: float, pixels: float) -> float:
@@ -803,15 +903,20 @@ def reconstruct_mvs(
     neighbours = select_neighbours(c2w[used], intrinsics, float(geometry.look_at[2]), config)
 
     frames = torch.from_numpy(images).to(device)
-    level = _Level.from_images(frames, intrinsics, c2w[used], config)
     downscale = max(1, min(config.range_downscale, images.shape[2] // _RANGE_MIN_WIDTH_PX))
     coarse = _Level.from_images(frames, intrinsics, c2w[used], config, downscale)
     checkers = consistency_frames(c2w[used], neighbours, config.consistency_frames)
     with torch.inference_mode():
         report(0.02, "height range")
         z_range = height_range(coarse, neighbours, checkers, geometry, config)
-        heights, scores = sweep_frames(
-            level, neighbours, z_range, config.sweep_step_px, lambda f, m: report(0.05 + 0.8 * f, m)
+        level, heights, scores = depth_maps(
+            frames,
+            intrinsics,
+            c2w[used],
+            z_range,
+            neighbours,
+            config,
+            lambda f, m: report(0.05 + 0.8 * f, m),
         )
         cloud = fuse(
             level,
