@@ -10,12 +10,16 @@ DSM/DTM/CHM, hole filling, the four COGs, treetops, crowns, crown polygons and m
 species and fuel, trees.gpkg, labels.tif, summary.json and report.png. Each step (a progress
 message) is printed with its wall time, its CPU time (all threads) and the peak resident
 memory of the process while it ran, beside lidR's figures for the same work at the same
-cell size. `--points 100000000` is the memory bench (the target: under 3 GB).
+cell size. `--points 100000000` is the memory bench (the target: under 3 GB): its LAZ is the
+10 M-point stand written again as shifted copies (a few centimetres apart, chunk by chunk),
+the same stand ten times as dense, in minutes rather than the hour that sampling 100 M
+points takes.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import resource
@@ -31,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from forestfuel_core.config import Config  # noqa: E402
 from forestfuel_core.pipeline import run_cloud  # noqa: E402
 from forestfuel_core.progress import Progress  # noqa: E402
-from tests.synthetic_stand import make_stand, write_stand_laz  # noqa: E402
+from tests.synthetic_stand import Stand, make_stand, write_stand_laz  # noqa: E402
 
 LIDR = (
     "lidR 4.3.2 on this machine, same 10 M-point stand, 0.25 m: 66-72 s for readLAS, "
@@ -47,6 +51,55 @@ NOTES = """why the dearer steps cost what they do:
     written on a second thread meanwhile (their wall time hides behind segmentation)
   writing trees.gpkg: includes labels.tif, written on a second thread meanwhile
   crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes)"""
+
+
+BASE_POINTS = 10_000_000
+COPY_SHIFT_MM = (23, 17)
+"""Each copy of the base stand is shifted by this much more (x, y), off the cell lattice."""
+
+
+def write_shifted_copies(source: Path, path: Path, copies: int) -> int:
+    """`copies` copies of the LAS/LAZ `source` in one file, copy k shifted by k x
+    COPY_SHIFT_MM, streamed chunk by chunk. Returns the number of points."""
+    import laspy
+
+    count = 0
+    with laspy.open(source) as reader:
+        header = reader.header
+        if header.scales[0] != 0.001 or header.scales[1] != 0.001:
+            raise ValueError(f"{source}: the shift assumes 1 mm scales")
+        with laspy.open(path, mode="w", header=header) as writer:
+            for k in range(copies):
+                with laspy.open(source) as copy:
+                    for points in copy.chunk_iterator(2_000_000):
+                        points.X += k * COPY_SHIFT_MM[0]
+                        points.Y += k * COPY_SHIFT_MM[1]
+                        writer.write_points(points)
+                        count += len(points)
+    return count
+
+
+def make_laz(laz: Path, points: int) -> None:
+    """The bench's stand LAZ at `laz`: sampled for up to BASE_POINTS points, above that
+    copies of the BASE_POINTS one (made first when missing)."""
+    if points <= BASE_POINTS:
+        written = write_stand_laz(
+            laz, bench_stand(), points / 1e6, ground_fraction=0.1, height_normalized=True
+        )
+    else:
+        base = laz_path(BASE_POINTS)
+        if not base.exists():
+            make_laz(base, BASE_POINTS)
+        written = write_shifted_copies(base, laz, math.ceil(points / BASE_POINTS))
+    print(f"generated {laz}: {written / 1e6:.1f} M points")
+
+
+def bench_stand() -> Stand:
+    return make_stand(size_m=1000.0, density_per_ha=300.0, height_range_m=(5.0, 30.0), seed=21)
+
+
+def laz_path(points: int) -> Path:
+    return Path(f"/tmp/forestfuel_bench_stand_{points / 1e6:g}M_hn.laz")
 
 
 class MemorySampler:
@@ -128,13 +181,9 @@ def main() -> None:
     parser.add_argument("--laz", type=Path, help="default /tmp/forestfuel_bench_stand_<M>M_hn.laz")
     parser.add_argument("--keep", type=Path, help="write the outputs here and keep them")
     args = parser.parse_args()
-    laz = args.laz or Path(f"/tmp/forestfuel_bench_stand_{args.points / 1e6:g}M_hn.laz")
-    stand = make_stand(size_m=1000.0, density_per_ha=300.0, height_range_m=(5.0, 30.0), seed=21)
+    laz = args.laz or laz_path(args.points)
     if not laz.exists():
-        written = write_stand_laz(
-            laz, stand, args.points / 1e6, ground_fraction=0.1, height_normalized=True
-        )
-        print(f"generated {laz}: {written / 1e6:.1f} M points")
+        make_laz(laz, args.points)
     out = args.keep or laz.with_suffix(".run")
     shutil.rmtree(out, ignore_errors=True)
     config = Config()
@@ -150,7 +199,7 @@ def main() -> None:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(
         f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
-        f"{stand.x.size} true trees, cells {args.cell_size} m, "
+        f"{bench_stand().x.size} true trees, cells {args.cell_size} m, "
         f"{'ground filter' if args.terrain else 'height-normalised'}, "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end"
     )
