@@ -687,19 +687,22 @@ def _points(level: _Level, i: int, height: torch.Tensor) -> torch.Tensor:
 
 def _project(level: _Level, j: int, points: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """Pixel coordinates (u, v) and depth of float32 ENU points (..., 3) in frame j."""
-    cam = (points - level.C[j].float()) @ level.R[j].float()
-    z = cam[..., 2]
+    # the rotation as three weighted sums: a matrix product with an inner size of 3 is
+    # several times slower on a CPU
+    x, y, z = (points - level.C[j].float()).unbind(-1)
+    rotation = level.R[j].float().tolist()
+    cam = [x * rotation[0][i] + y * rotation[1][i] + z * rotation[2][i] for i in range(3)]
     k = level.K[j].tolist()
-    return k[0][0] * cam[..., 0] / z + k[0][2], k[1][1] * cam[..., 1] / z + k[1][2], z
+    return k[0][0] * cam[0] / cam[2] + k[0][2], k[1][1] * cam[1] / cam[2] + k[1][2], cam[2]
 
 
-def _pixel_of(
-    level: _Level, u: torch.Tensor, v: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Row, column (clamped, long) of the pixels holding image points, and whether inside."""
+def _pixel_of(level: _Level, u: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flat index (row * width + column, clamped, long) of the pixels holding image points,
+    and whether inside: gathers by one flat index are far cheaper than by row and column."""
     col, row = torch.floor(u), torch.floor(v)
     inside = (col >= 0) & (col < level.width) & (row >= 0) & (row < level.height)
-    return (row.clamp(0, level.height - 1).long(), col.clamp(0, level.width - 1).long(), inside)
+    row = row.clamp(0, level.height - 1).long()
+    return row * level.width + col.clamp(0, level.width - 1).long(), inside
 
 
 def _agreement(
@@ -730,16 +733,16 @@ def _agreement(
     _, _, depth = _project(level, r, points)
     for j in checkers:
         u, v, _ = _project(level, j, points)
-        row, col, inside = _pixel_of(level, u, v)
-        theirs = maps[j][row, col]
+        index, inside = _pixel_of(level, u, v)
+        theirs = maps[j].reshape(-1, 3).index_select(0, index.reshape(-1)).reshape(points.shape)
         u_back, v_back, depth_back = _project(level, r, theirs)
         ok = (
             inside
-            & valid[j][row, col]
+            & valid[j].take(index)
             & (torch.hypot(u_back - pixel_u, v_back - pixel_v) < reprojection_px)
             & ((depth_back - depth).abs() < depth_tolerance * depth)
         )
-        total += torch.where(ok[..., None], theirs, torch.zeros_like(theirs))
+        total += torch.where(ok[..., None], theirs, 0.0)
         agree += ok
     return total, agree, depth
 
@@ -799,8 +802,8 @@ def fuse(
             if j == r:
                 continue
             u, v, depth = _project(level, j, points)
-            row, col, inside = _pixel_of(level, u, v)
-            behind = nearest[j][row, col]
+            index, inside = _pixel_of(level, u, v)
+            behind = nearest[j].take(index)
             seen_through += (
                 inside
                 & (depth > 0)
