@@ -172,7 +172,9 @@ class StepClock(Progress):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=10_000_000)
-    parser.add_argument("--cell-size", type=float, default=Config().raster.cell_size_m)
+    parser.add_argument(
+        "--cell-size", type=float, default=0.25, help="metres (default 0.25, the issue's figures)"
+    )
     parser.add_argument(
         "--terrain",
         action="store_true",
