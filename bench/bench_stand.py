@@ -33,7 +33,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from forestfuel_core.config import Config  # noqa: E402
-from forestfuel_core.parallel import allow_processes  # noqa: E402
 from forestfuel_core.pipeline import run_cloud  # noqa: E402
 from forestfuel_core.progress import Progress  # noqa: E402
 from tests.synthetic_stand import Stand, make_stand, write_stand_laz  # noqa: E402
@@ -192,7 +191,6 @@ def main() -> None:
     config = Config()
     config.raster.cell_size_m = args.cell_size
     config.raster.height_normalized = not args.terrain
-    allow_processes()  # as the command line does
     memory = MemorySampler()
     clock = StepClock(memory)
     start, cpu_start = time.perf_counter(), time.process_time()

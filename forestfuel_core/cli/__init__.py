@@ -15,7 +15,6 @@ from collections.abc import Sequence
 from forestfuel_core import __version__
 from forestfuel_core.cli.crash import one_line, write_crash_report
 from forestfuel_core.errors import ForestFuelError
-from forestfuel_core.parallel import allow_processes
 from forestfuel_core.progress import log_to, make_progress
 
 COMMANDS = (
@@ -80,7 +79,6 @@ def _command_in(argv: Sequence[str]) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    allow_processes()
     parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
     progress = make_progress(args.progress)

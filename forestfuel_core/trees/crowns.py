@@ -23,6 +23,8 @@ lightly smoothed CHM, a `CrownGrower` grows them into crowns inside the canopy m
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -33,7 +35,6 @@ from skimage.segmentation import watershed
 
 from forestfuel_core.config import SegmentationConfig
 from forestfuel_core.errors import InputError
-from forestfuel_core.parallel import map_in_processes
 from forestfuel_core.progress import ProgressCallback, no_progress
 
 TILE_CELLS = 512
@@ -372,12 +373,10 @@ def flood(
     """Marker-controlled watershed of `image` inside `mask` (4-connected), tile by tile.
 
     Each tile of `tile_cells` square is flooded with `halo_cells` of its surroundings and
-    keeps its own cells; tiles are shared between the cores' processes (the watershed holds
-    the GIL, so threads would take turns; `parallel.map_in_processes`). A crown's flooding
-    stays within a few crown radii, so with a halo of some 20 m the result equals flooding
-    the whole raster at once (measured: no cell differs on the synthetic and real test
-    stands), while small tiles are several times faster (the flooding queue fits in the CPU
-    cache). The tiling
+    keeps its own cells; tiles run in parallel threads. A crown's flooding stays within a
+    few crown radii, so with a halo of some 20 m the result equals flooding the whole raster
+    at once (measured: no cell differs on the synthetic and real test stands), while small
+    tiles are several times faster (the flooding queue fits in the CPU cache). The tiling
     is fixed by the raster, so the result does not depend on the number of CPUs.
     halo_cells <= 0 floods the whole raster at once.
     """
@@ -385,28 +384,22 @@ def flood(
     if halo_cells <= 0 or (rows <= tile_cells and cols <= tile_cells):
         return watershed(image, markers, mask=mask, connectivity=1)
     labels = np.zeros(image.shape, dtype=np.int32)
-    cores, jobs = [], []
-    for r0 in range(0, rows, tile_cells):
-        for c0 in range(0, cols, tile_cells):
-            r1, c1 = min(r0 + tile_cells, rows), min(c0 + tile_cells, cols)
-            if not mask[r0:r1, c0:c1].any():
-                continue
-            a0, b0 = max(r0 - halo_cells, 0), max(c0 - halo_cells, 0)
-            a1, b1 = min(r1 + halo_cells, rows), min(c1 + halo_cells, cols)
-            window = (slice(a0, a1), slice(b0, b1))
-            core = (slice(r0 - a0, r1 - a0), slice(c0 - b0, c1 - b0))
-            cores.append((slice(r0, r1), slice(c0, c1)))
-            jobs.append((image[window], markers[window], mask[window], core))
-    for core, tile in zip(cores, map_in_processes(_flood_window, jobs), strict=True):
-        labels[core] = tile
+
+    def flood_tile(corner: tuple[int, int]) -> None:
+        r0, c0 = corner
+        r1, c1 = min(r0 + tile_cells, rows), min(c0 + tile_cells, cols)
+        a0, b0 = max(r0 - halo_cells, 0), max(c0 - halo_cells, 0)
+        a1, b1 = min(r1 + halo_cells, rows), min(c1 + halo_cells, cols)
+        window = (slice(a0, a1), slice(b0, b1))
+        if not mask[r0:r1, c0:c1].any():
+            return
+        tile = watershed(image[window], markers[window], mask=mask[window], connectivity=1)
+        labels[r0:r1, c0:c1] = tile[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0]
+
+    corners = [(r, c) for r in range(0, rows, tile_cells) for c in range(0, cols, tile_cells)]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        list(pool.map(flood_tile, corners))
     return labels
-
-
-def _flood_window(
-    image: np.ndarray, markers: np.ndarray, mask: np.ndarray, core: tuple[slice, slice]
-) -> np.ndarray:
-    """One tile of `flood`: the watershed of its window, cut to the tile's own cells."""
-    return watershed(image, markers, mask=mask, connectivity=1)[core]
 
 
 def _marker_image(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
