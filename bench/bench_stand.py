@@ -44,6 +44,10 @@ LIDR = (
 )
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 NOTES = """why the dearer steps cost what they do:
+  treetops: the prominence detector (the default) floods its own watershed over the canopy
+    dilated by 0.5 m (12.8 M of the 16 M cells here, 2.7 x the canopy): 7-10 s, on one core
+    as skimage's watershed holds the GIL (the tile threads take turns); the CHM roughness
+    (a 3 x 3 median filter of the whole grid) 2.8 s; the variable-window maxima 2.5 s
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
   filling holes: GDAL's inverse-distance fill (holds the GIL) over every empty cell; at
     0.25 m half the cells of a 10 points/m2 cloud are empty, so the holes are the grid
