@@ -258,6 +258,10 @@ def test_bad_settings_are_refused(tiny, tmp_path):
     track = read_track(tiny / f"{NAME}.json")
     with pytest.raises(InputError, match=r"reconstruction\.mvs\.window_px"):
         Mvs(window_px=4)
+    with pytest.raises(InputError, match=r"reconstruction\.mvs\.sweep_downscale.*power of 2"):
+        Mvs(sweep_downscale=3)
+    with pytest.raises(InputError, match=r"reconstruction\.mvs\.refine_planes"):
+        Mvs(refine_planes=1)
     bad = tmp_path / "bad.toml"
     bad.write_text("[reconstruction.mvs]\nwindow_px = 4\n", encoding="utf-8")
     with pytest.raises(InputError) as error:
