@@ -77,7 +77,8 @@ MOVED = {
     "reconstruction.mvs_support_gamma": "reconstruction.mvs.support_gamma",
     "reconstruction.mvs_search_range_m": "reconstruction.mvs.search_range_m",
     "reconstruction.mvs_range_downscale": "reconstruction.mvs.range_downscale",
-    "reconstruction.mvs_range_planes": "reconstruction.mvs.range_planes",
+    "reconstruction.mvs_range_planes": "gone: the coarse sweep's planes follow "
+    "reconstruction.mvs.sweep_step_px",
     "reconstruction.mvs_range_min_ncc": "reconstruction.mvs.range_min_ncc",
     "reconstruction.mvs_range_margin_m": "reconstruction.mvs.range_margin_m",
     "reconstruction.mvs_sweep_step_px": "reconstruction.mvs.sweep_step_px",

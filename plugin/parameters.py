@@ -119,7 +119,6 @@ WORDING = {
     "reconstruction.mvs.support_gamma": "MVS: colour difference for weight 1/e (0..1)",
     "reconstruction.mvs.search_range_m": "MVS: height range searched",
     "reconstruction.mvs.range_downscale": "MVS: coarse sweep resolution divisor",
-    "reconstruction.mvs.range_planes": "MVS: coarse sweep planes",
     "reconstruction.mvs.range_min_ncc": "MVS: coarse sweep score kept",
     "reconstruction.mvs.range_margin_m": "MVS: margin on the coarse height range",
     "reconstruction.mvs.sweep_step_px": "MVS: plane spacing of the sweep (pixels)",

@@ -132,8 +132,6 @@ class Mvs:
     range_downscale: int = 8
     """The coarse sweep that finds the scene's heights runs at 1 / this resolution (frames
     stay at least 80 px wide)."""
-    range_planes: int = 80
-    """Planes of that coarse sweep."""
     range_min_ncc: float = 0.6
     """The coarse sweep keeps estimates scoring at least this NCC."""
     range_margin_m: float = 8.0
@@ -183,7 +181,6 @@ class Mvs:
         rules = [
             ("window_px", self.window_px >= 3 and self.window_px % 2 == 1, "an odd number >= 3"),
             ("range_downscale", self.range_downscale >= 1, ">= 1"),
-            ("range_planes", self.range_planes >= 3, ">= 3"),
             ("sweep_step_px", self.sweep_step_px > 0, "> 0"),
             (
                 "sweep_downscale",
