@@ -5,7 +5,8 @@ In: per-cell surface, lowest and lowest ground-classified heights (metres, NaN =
 grid (`SurfaceCells`). Out: a gap-free terrain grid. Models:
 - ``GroundFilter`` (default): a progressive morphological ground filter (Zhang et al. 2003)
   on a coarse grid of the lowest points, interpolated under the canopy by harmonic
-  inpainting (exact on planes, smooth elsewhere);
+  inpainting (exact on planes, smooth elsewhere) of the ground's departure from a plane
+  fitted to it, so that terrain keeps its slope out to where canopy covers the survey's edge;
 - ``GroundClass``: the ground-classified points of a LAS file, interpolated between them;
 - ``Lowest`` (paper): a flat ground at the lowest surface cell.
 """
@@ -19,7 +20,14 @@ import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse import linalg
 
+from forestfuel_core.config import choice
 from forestfuel_core.errors import DegenerateInputError, InputError
+
+TRENDS = (
+    ("plane", "Plane fitted to the ground: the slope runs on under edge canopy"),
+    ("none", "None: terrain levels off where canopy covers the edge"),
+)
+"""The `trend` choices of the interpolating terrain models (`_interpolate_ground`)."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +82,11 @@ class GroundFilter:
     low_outlier_m: float = 1.0
     """A cell whose lowest point is this far below the lowest point of each neighbouring
     cell holds a stray point, not terrain (0 keeps every cell)."""
+    trend: str = choice(*TRENDS)
+    """"plane": interpolate under the canopy the ground's departure from a least-squares
+    plane through the ground cells, so that where canopy covers the survey's edge the terrain
+    goes on along the slope; "none": interpolate the heights themselves, which levels the
+    terrain off towards such an edge (too low uphill, too high downhill)."""
 
     def __post_init__(self) -> None:
         _positive(self, "ground_filter", "cell_size_m", "max_window_m")
@@ -90,6 +103,10 @@ class GroundClass:
     uses_ground_class: ClassVar[bool] = True
     cell_size_m: float = 1.0
     """Cell size of the grid of lowest ground points the terrain is interpolated on."""
+    trend: str = choice(*TRENDS)
+    """"plane": interpolate the ground points' departure from a least-squares plane through
+    them, so that terrain goes on along the slope where no ground point reaches the survey's
+    edge; "none": interpolate the heights themselves (levels off towards such an edge)."""
 
     def __post_init__(self) -> None:
         _positive(self, "ground_class", "cell_size_m")
@@ -100,7 +117,7 @@ class GroundClass:
                 'terrain "ground_class" needs the cloud\'s ground-classified points',
                 field="raster.terrain",
             )
-        return classified_terrain(cells.ground_lowest_m, cell_size_m, self.cell_size_m)
+        return classified_terrain(cells.ground_lowest_m, cell_size_m, self)
 
 
 @dataclass(frozen=True)
@@ -284,16 +301,14 @@ def ground_filter_dtm(z_min: np.ndarray, cell_size_m: float, params: GroundFilte
     ground = progressive_morphological_ground(coarse, cell_size_m * factor, params)
     if not ground.any():
         raise DegenerateInputError("the ground filter found no ground cells", field="terrain")
-    return _interpolate_ground(coarse, ground, factor, z_min.shape)
+    return _interpolate_ground(coarse, ground, factor, z_min.shape, params.trend)
 
 
-def classified_terrain(
-    z_ground: np.ndarray, cell_size_m: float, ground_cell_size_m: float
-) -> np.ndarray:
+def classified_terrain(z_ground: np.ndarray, cell_size_m: float, params: GroundClass) -> np.ndarray:
     """DTM (float64, whole grid) from the per-cell lowest *ground-classified* points (LAS
     class 2, NaN where a cell has none), as a LiDAR provider's classification gives them:
-    pooled to `ground_cell_size_m`, interpolated between them and resampled to the grid."""
-    factor = max(1, round(ground_cell_size_m / cell_size_m))
+    pooled to `params.cell_size_m`, interpolated between them and resampled to the grid."""
+    factor = max(1, round(params.cell_size_m / cell_size_m))
     coarse = _min_pool(z_ground, factor)
     known = np.isfinite(coarse)
     if not known.any():
@@ -302,16 +317,33 @@ def classified_terrain(
             'terrain = "ground_filter"',
             field="raster.terrain",
         )
-    return _interpolate_ground(coarse, known, factor, z_ground.shape)
+    return _interpolate_ground(coarse, known, factor, z_ground.shape, params.trend)
 
 
 def _interpolate_ground(
-    coarse: np.ndarray, ground: np.ndarray, factor: int, shape: tuple[int, int]
+    coarse: np.ndarray, ground: np.ndarray, factor: int, shape: tuple[int, int], trend: str
 ) -> np.ndarray:
     """Harmonic interpolation from the `ground` cells of a grid `factor` times coarser than
-    `shape`, resampled to `shape`."""
-    coarse_dtm = harmonic_fill(coarse, ground)
+    `shape`, resampled to `shape`; with `trend` "plane", of their departure from the plane
+    fitted to them (`ground_plane`). The harmonic fill levels off towards the grid's edge
+    (zero gradient there): under canopy that reaches the edge of a slope it would sink uphill
+    and rise downhill by the slope times the canopy's width; the plane carries the slope."""
+    plane = ground_plane(coarse, ground) if trend == "plane" else np.zeros(coarse.shape)
+    coarse_dtm = harmonic_fill(coarse - plane, ground) + plane
     return coarse_dtm if factor == 1 else _upsample(coarse_dtm, factor, shape)
+
+
+def ground_plane(values: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The least-squares plane through the `known` cells of `values`, on the whole grid (a
+    level plane at their mean where they do not span a plane: fewer than three cells, or all
+    on one line)."""
+    rows, cols = np.nonzero(known)
+    design = np.c_[np.ones(rows.size), rows, cols]
+    coefficients, _, rank, _ = np.linalg.lstsq(design, values[known], rcond=None)
+    if rank < 3:
+        coefficients = np.array([values[known].mean(), 0.0, 0.0])
+    grid_rows, grid_cols = np.indices(values.shape)
+    return coefficients[0] + coefficients[1] * grid_rows + coefficients[2] * grid_cols
 
 
 def _min_pool(values: np.ndarray, factor: int) -> np.ndarray:
