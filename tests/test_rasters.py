@@ -33,7 +33,7 @@ from forestfuel_core.canopy.terrain import (
 from forestfuel_core.config import RasterConfig, load_config, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.grid import GridSpec
-from tests.synthetic_stand import chunked, make_stand, sample_points
+from tests.synthetic_stand import chunked, forest_stand, make_stand, sample_points
 
 UTM33 = pyproj.CRS.from_epsg(32633)
 CLOSED_CANOPY = {"density_per_ha": 300, "crown_spacing": 0.6}
@@ -120,6 +120,23 @@ def test_default_preset_recovers_sloped_terrain_and_canopy(closed_photogrammetri
     density = rasters.density_per_m2[inner].mean()
     assert 15.0 < density < 30.0  # 25 points per m2 less the holes
     assert rasters.chm_m.dtype == np.float32 and rasters.info["point_count"] == len(xyz)
+
+
+def test_terrain_keeps_its_slope_under_broad_crowns_at_the_edge():
+    """The broadleaf stand (20 % / 10 % slope, crowns 8-20 m wide) has crowns over its
+    edges and no ground under them: levelled off there, the DTM sank 6 m uphill and the
+    ground filter kept crowns on a corner as ground (14 m too high)."""
+    stand = forest_stand("broadleaf", seed=7)
+    xyz = np.round(sample_points(stand, 20.0, holes=8, seed=7), 3)
+    level = RasterConfig()
+    level.tune("ground_filter", trend="none")
+    errors = []
+    for config in (RasterConfig(), level):
+        rasters = canopy_rasters(chunked(xyz), UTM33, config)
+        terrain, _ = truth_on_grid(stand, rasters.grid)
+        errors.append(np.abs(rasters.dtm_m - terrain)[8:-8, 8:-8])
+    assert errors[0].max() < 0.5 and np.percentile(errors[0], 95) < 0.2
+    assert errors[1].max() > 5.0  # the stand does have canopy over its sloping edges
 
 
 def test_low_outliers_do_not_pull_the_terrain_down(photogrammetric_stand):
