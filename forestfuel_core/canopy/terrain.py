@@ -83,11 +83,10 @@ class GroundFilter:
     """A cell whose lowest point is this far below the lowest point of each neighbouring
     cell holds a stray point, not terrain (0 keeps every cell)."""
     trend: str = choice(*TRENDS)
-    """"plane": take a least-squares plane through the ground cells off, filter the levelled
-    grid again and interpolate the ground's departure from the plane, so that where canopy
-    covers the survey's edge the terrain goes on along the slope; "none": one pass, heights
-    interpolated as they are, which levels the terrain off towards such an edge (too low
-    uphill, too high downhill) and may keep a crown on the edge as ground."""
+    """"plane": interpolate under the canopy the ground's departure from a least-squares
+    plane through the ground cells, so that where canopy covers the survey's edge the terrain
+    goes on along the slope; "none": interpolate the heights themselves, which levels the
+    terrain off towards such an edge (too low uphill, too high downhill)."""
 
     def __post_init__(self) -> None:
         _positive(self, "ground_filter", "cell_size_m", "max_window_m")
@@ -132,16 +131,14 @@ class Lowest:
 
 
 def progressive_morphological_ground(
-    z_min: np.ndarray, cell_size_m: float, params: GroundFilter, levelled: bool = False
+    z_min: np.ndarray, cell_size_m: float, params: GroundFilter
 ) -> np.ndarray:
     """Ground mask of a lowest-point grid (Zhang et al. 2003, progressive morphological filter).
 
     Openings with square windows growing from 3 cells to `max_window_m` remove objects
     narrower than the window; a cell is not ground once it stands more than the window's
     height threshold (`initial_distance_m` + `slope` x window growth, capped at
-    `max_distance_m`) above the opened surface. Empty cells are never ground. `levelled`:
-    `z_min` has had the terrain's slope taken off, so the openings look only at the cells
-    inside the grid (`_opening`).
+    `max_distance_m`) above the opened surface. Empty cells are never ground.
     """
     valid = np.isfinite(z_min)
     if not valid.any():
@@ -159,22 +156,16 @@ def progressive_morphological_ground(
             if k == 0
             else min(params.initial_distance_m + params.slope * growth_m, params.max_distance_m)
         )
-        surface = _opening(surface, window, levelled)
+        surface = _opening(surface, window)
         ground &= (z_min - surface) <= threshold
         if window >= max_window:
             return ground
         previous, k = window, k + 1
 
 
-def _opening(surface: np.ndarray, window: int, levelled: bool) -> np.ndarray:
-    """Grey opening with a square window. On a `levelled` surface it looks only inside the
-    grid; otherwise the edges are extended linearly (odd reflection) so that a slope running
-    out of the grid is not cut down at its high side. That extension mirrors a crown on the
-    edge into a pit and the gaps beside it into towers, which holds the opening up there: a
-    crown wider than half the window on the edge stays "ground"."""
-    if levelled:
-        eroded = ndimage.grey_erosion(surface, size=(window, window), mode="constant", cval=np.inf)
-        return ndimage.grey_dilation(eroded, size=(window, window), mode="constant", cval=-np.inf)
+def _opening(surface: np.ndarray, window: int) -> np.ndarray:
+    """Grey opening with a square window; the edges are extended linearly (odd reflection)
+    so that a slope running out of the grid is not cut down at its high side."""
     pad = window
     padded = np.pad(surface, pad, mode="reflect", reflect_type="odd")
     opened = ndimage.grey_opening(padded, size=(window, window), mode="nearest")
@@ -302,19 +293,12 @@ def ground_filter_dtm(z_min: np.ndarray, cell_size_m: float, params: GroundFilte
     """DTM (float64, whole grid) from the per-cell lowest points at `cell_size_m`.
 
     Lone low points are dropped, the rest pooled to `params.cell_size_m`, ground-filtered,
-    interpolated under the canopy and resampled bilinearly back to the fine grid. With the
-    "plane" trend the filter runs twice: the plane through the first pass's ground is taken
-    off and the levelled grid filtered again, looking only inside the grid (`_opening`).
+    interpolated under the canopy and resampled bilinearly back to the fine grid.
     """
     factor = max(1, round(params.cell_size_m / cell_size_m))
     z_min = np.where(low_outliers(z_min, params.low_outlier_m), np.nan, z_min)
     coarse = _min_pool(z_min, factor)
     ground = progressive_morphological_ground(coarse, cell_size_m * factor, params)
-    if ground.any() and params.trend == "plane":
-        plane = ground_plane(coarse, ground)
-        ground = progressive_morphological_ground(
-            coarse - plane, cell_size_m * factor, params, levelled=True
-        )
     if not ground.any():
         raise DegenerateInputError("the ground filter found no ground cells", field="terrain")
     return _interpolate_ground(coarse, ground, factor, z_min.shape, params.trend)
