@@ -271,40 +271,93 @@ def window_maxima(
     """Cells (rows, cols) of `candidates` that are the highest of `surface` within a circle of
     radius `radius_m(rows, cols, heights)` metres around them.
 
-    Only 3x3 local maxima can pass, so they are tested first; each is then compared with every
-    cell of its own circle. Of equal heights inside one circle the first in raster order wins,
-    so a flat top gives one treetop.
+    Only 3x3 local maxima can pass (`local_peaks`), so they are tested first; each is then
+    compared with every cell of its own circle (`highest_in_circles`).
     """
     height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float32)
-    peaks = candidates & (height == ndi.maximum_filter(height, size=3, mode="nearest"))
-    rows, cols = np.nonzero(peaks)
+    rows, cols = local_peaks(height, candidates)
     if len(rows) == 0:
         return rows, cols
-    h = height[rows, cols]
-    radius_cells = np.asarray(radius_m(rows, cols, h), dtype=np.float64) / cell_size_m
-    circles = CircleOffsets(height.shape, radius_cells.max())
-    flat = circles.pad(height, -np.inf).ravel()
-    centre = circles.centres(rows, cols)
-    keep = np.zeros(len(rows), dtype=bool)
-    for members, offsets, _ in circles.groups(radius_cells, include_centre=False):
-        keep[members] = _highest_in_circle(flat, centre[members], h[members], offsets)
+    radius_cells = np.asarray(radius_m(rows, cols, height[rows, cols]), np.float64) / cell_size_m
+    keep = highest_in_circles(height, rows, cols, radius_cells)
     return rows[keep], cols[keep]
 
 
-def plateau_tops(surface: np.ndarray, cell_size_m: float, max_slope: float) -> np.ndarray:
-    """(rows, cols) bool: cells that are the highest of the ring PLATEAU_RING_M around them
-    and stand less than `max_slope` x that radius above the ring's mean height: the top of a
+def local_peaks(height: np.ndarray, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cells (rows, cols) of `candidates` no lower than any of their 8 neighbours in `height`
+    (NaN-free; the raster's edge cells repeat outwards): the 3x3 maxima."""
+    rows, cols = height.shape
+    padded = np.pad(height, 1, mode="edge")
+    peaks = candidates.copy()
+    for dy, dx in np.ndindex(3, 3):
+        if (dy, dx) != (1, 1):
+            peaks &= height >= padded[dy : dy + rows, dx : dx + cols]
+    return np.nonzero(peaks)
+
+
+def highest_in_circles(
+    height: np.ndarray, rows: np.ndarray, cols: np.ndarray, radius_cells: np.ndarray
+) -> np.ndarray:
+    """bool per cell (rows, cols): higher than every other cell of `height` (NaN-free) within
+    `radius_cells` of it. Of equal heights inside one circle the first in raster order wins,
+    so a flat top gives one treetop."""
+    circles = CircleOffsets(height.shape, radius_cells.max())
+    flat = circles.pad(height, -np.inf).ravel()
+    centre = circles.centres(rows, cols)
+    h = height[rows, cols]
+    keep = np.zeros(len(rows), dtype=bool)
+    for members, offsets, _ in circles.groups(radius_cells, include_centre=False):
+        keep[members] = _highest_in_circle(flat, centre[members], h[members], offsets)
+    return keep
+
+
+def plateau_tops(
+    surface: np.ndarray, cell_size_m: float, max_slope: float, rows: np.ndarray, cols: np.ndarray
+) -> np.ndarray:
+    """bool per cell (rows, cols): the cell is the highest of the ring PLATEAU_RING_M around it
+    and stands less than `max_slope` x that radius above the ring's mean height: the top of a
     broad, flat crown rather than a conifer's apex (which falls steeply all round) or a cell
-    on a crown's flank (which has higher cells on one side). No-data cells count as 0 m."""
+    on a crown's flank (which has higher cells on one side). No-data cells count as 0 m, the
+    raster's edge cells repeat outwards.
+
+    Judged only at the cells asked for; the ring's mean adds its cells in the order, and with
+    the weights, of `scipy.ndimage.convolve(surface, ring / ring.sum(), mode="nearest")`, so
+    it equals that filter's value bit for bit."""
     radius = max(PLATEAU_RING_M / cell_size_m, 1.5)
     reach = int(np.ceil(radius))
     dy, dx = np.mgrid[-reach : reach + 1, -reach : reach + 1]
     distance = np.hypot(dy, dx)
     ring = (distance > radius - 0.75) & (distance <= radius + 0.25)
+    weights = (ring / ring.sum())[ring]
     filled = np.where(np.isfinite(surface), surface, 0.0).astype(np.float64)
-    ring_mean = ndi.convolve(filled, ring / ring.sum(), mode="nearest")
-    ring_top = ndi.maximum_filter(filled, footprint=ring, mode="nearest")
-    return (ring_top <= filled) & (filled - ring_mean < max_slope * radius * cell_size_m)
+    plateau = np.empty(len(rows), dtype=bool)
+    for part, values in _neighbourhoods(filled, rows, cols, dy[ring], dx[ring]):
+        ring_mean = np.zeros(len(values))
+        for k, weight in enumerate(weights):
+            ring_mean += values[:, k] * weight
+        centre = filled[rows[part], cols[part]]
+        plateau[part] = (values.max(axis=1) <= centre) & (
+            centre - ring_mean < max_slope * radius * cell_size_m
+        )
+    return plateau
+
+
+def _neighbourhoods(
+    array: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    dy: np.ndarray,
+    dx: np.ndarray,
+    chunk: int = 1 << 16,
+):
+    """Yield (slice of the cells, values (cells, offsets)) of `array` at offsets (dy, dx) from
+    the cells (rows, cols), a chunk of cells at a time; offsets past the raster's edge take
+    the edge cell (scipy.ndimage's mode "nearest")."""
+    for start in range(0, len(rows), chunk):
+        part = slice(start, start + chunk)
+        r = np.clip(rows[part, None] + dy[None, :], 0, array.shape[0] - 1)
+        c = np.clip(cols[part, None] + dx[None, :], 0, array.shape[1] - 1)
+        yield part, array[r, c]
 
 
 class CircleOffsets:
@@ -557,14 +610,14 @@ class Prominence:
         """Treetop cells (rows, cols) of `surface` (metres, NaN = no data) among the cells of
         `candidates`; raster order."""
         height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
-        plateau = plateau_tops(surface, cell_size_m, self.plateau_slope)
         roughness = roughness_m(surface, candidates)
         rough_share = min(1.0, roughness / self.rough_noise_m) if self.rough_noise_m > 0 else 1.0
         slope = self.smooth_slope + (self.slope - self.smooth_slope) * rough_share
 
         def radius_m(rows: np.ndarray, cols: np.ndarray, h: np.ndarray) -> np.ndarray:
+            plateau = plateau_tops(surface, cell_size_m, self.plateau_slope, rows, cols)
             broad = self.plateau_window_ratio * h + self.plateau_intercept_m
-            radius = np.where(plateau[rows, cols], broad, slope * h + self.intercept_m)
+            radius = np.where(plateau, broad, slope * h + self.intercept_m)
             return np.minimum(radius, self.max_radius_m)
 
         rows, cols = window_maxima(surface, cell_size_m, candidates, radius_m)
@@ -588,7 +641,7 @@ class Prominence:
             height[rows, cols],
             np.bincount(basins[candidates], minlength=count + 1)[1:] * cell_size_m**2,
             np.c_[rows, cols] * cell_size_m,
-            plateau[rows, cols],
+            plateau_tops(surface, cell_size_m, self.plateau_slope, rows, cols),
         )
         keep = self._survivors(tops, roughness, *_saddles(basins, height))
         return rows[keep], cols[keep]
@@ -666,11 +719,20 @@ class _Tops:
 def roughness_m(surface: np.ndarray, cells: np.ndarray) -> float:
     """The CHM's cell-to-cell noise: the median absolute difference between `surface` and its
     3 x 3 median over `cells` (0 when there are none). A dip no deeper than this says
-    nothing about where one crown ends (LiDAR pits between branches, stereo noise)."""
+    nothing about where one crown ends (LiDAR pits between branches, stereo noise).
+
+    The 3 x 3 medians are taken only at `cells` (equal to scipy.ndimage.median_filter's:
+    the middle of the nine values, the raster's edge cells repeated outwards)."""
     if not cells.any():
         return 0.0
     filled = np.where(np.isfinite(surface), surface, 0.0)
-    return float(np.median(np.abs(filled - ndi.median_filter(filled, size=3))[cells]))
+    rows, cols = np.nonzero(cells)
+    dy, dx = (offset.ravel() for offset in np.mgrid[-1:2, -1:2])
+    noise = np.empty(len(rows), dtype=filled.dtype)
+    for part, values in _neighbourhoods(filled, rows, cols, dy, dx):
+        median = np.partition(values, 4, axis=1)[:, 4]
+        noise[part] = np.abs(filled[rows[part], cols[part]] - median)
+    return float(np.median(noise))
 
 
 def _higher(top: np.ndarray, i: int, j: int) -> bool:
