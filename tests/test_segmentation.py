@@ -13,16 +13,20 @@ import laspy
 import numpy as np
 import pytest
 import rasterio
+from scipy import ndimage as ndi
 
 from forestfuel_core.canopy.chm import canopy_mask, canopy_rasters, fill_chm
 from forestfuel_core.config import RasterConfig, SegmentationConfig, preset
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation.matching import match_treetops
 from forestfuel_core.trees.crowns import (
+    PLATEAU_RING_M,
     Prominence,
     core_markers,
     flood,
     highest_cells,
+    local_peaks,
+    plateau_tops,
     roughness_m,
     segment_crowns,
     smooth,
@@ -60,6 +64,45 @@ def test_variable_window_ignores_cells_outside_the_candidates_and_nan():
     assert variable_window_maxima(chm, 1.0, chm >= 20, 0.06, 0.5)[0].size == 0
     rows, _ = variable_window_maxima(chm, 1.0, chm >= 2, 0.06, 0.5)
     assert rows.tolist() == [10]
+
+
+def _rough_chm_with_gaps(shape=(61, 67), seed=3):
+    """Broad bumps of -12 to 34 m with a little noise, in steps of 0.05 m (so that ties
+    occur), a fiftieth of the cells NaN."""
+    rng = np.random.default_rng(seed)
+    bumps = ndi.gaussian_filter(rng.random(shape), 8)
+    bumps = (bumps - bumps.mean()) / bumps.std() * 8 + 10 + rng.random(shape) * 0.2
+    chm = (np.round(bumps / 0.05) * 0.05).astype(np.float32)
+    chm[rng.random(shape) < 0.02] = np.nan
+    return chm
+
+
+def test_detector_filters_at_cells_equal_the_whole_grid_filters():
+    # roughness, 3x3 peaks and plateau tops are judged only at the cells they need; each must
+    # equal scipy's whole-grid filter at those cells (edges included), bit for bit
+    chm = _rough_chm_with_gaps()
+    cells = np.isfinite(chm) & (chm >= 2)
+    filled = np.where(np.isfinite(chm), chm, 0.0)
+    noise = np.abs(filled - ndi.median_filter(filled, size=3))[cells]
+    assert roughness_m(chm, cells) == float(np.median(noise))
+
+    height = np.where(np.isfinite(chm), chm, -np.inf).astype(np.float32)
+    peaks = cells & (height == ndi.maximum_filter(height, size=3, mode="nearest"))
+    rows, cols = local_peaks(height, cells)
+    assert np.array_equal(rows, np.nonzero(peaks)[0]) and np.array_equal(cols, np.nonzero(peaks)[1])
+
+    cell_size_m = 0.25
+    radius = PLATEAU_RING_M / cell_size_m
+    dy, dx = np.mgrid[-4:5, -4:5]
+    ring = (np.hypot(dy, dx) > radius - 0.75) & (np.hypot(dy, dx) <= radius + 0.25)
+    grid = filled.astype(np.float64)
+    ring_mean = ndi.convolve(grid, ring / ring.sum(), mode="nearest")
+    ring_top = ndi.maximum_filter(grid, footprint=ring, mode="nearest")
+    every = np.nonzero(np.ones(chm.shape, bool))
+    for max_slope, flat_tops in ((1.0, 3), (3.0, 17)):
+        whole = (ring_top <= grid) & (grid - ring_mean < max_slope * radius * cell_size_m)
+        assert whole.sum() == flat_tops
+        assert np.array_equal(plateau_tops(chm, cell_size_m, max_slope, *every), whole.ravel())
 
 
 def test_smooth_keeps_nan_cells_empty_and_does_not_spread_them():
