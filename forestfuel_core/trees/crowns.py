@@ -353,11 +353,15 @@ def _neighbourhoods(
     """Yield (slice of the cells, values (cells, offsets)) of `array` at offsets (dy, dx) from
     the cells (rows, cols), a chunk of cells at a time; offsets past the raster's edge take
     the edge cell (scipy.ndimage's mode "nearest")."""
+    margin = int(max(np.abs(dy).max(), np.abs(dx).max()))
+    padded = np.pad(array, margin, mode="edge")
+    stride = padded.shape[1]
+    flat = padded.ravel()
+    offsets = dy * stride + dx
+    centres = (rows + margin) * stride + (cols + margin)
     for start in range(0, len(rows), chunk):
         part = slice(start, start + chunk)
-        r = np.clip(rows[part, None] + dy[None, :], 0, array.shape[0] - 1)
-        c = np.clip(cols[part, None] + dx[None, :], 0, array.shape[1] - 1)
-        yield part, array[r, c]
+        yield part, flat[centres[part, None] + offsets[None, :]]
 
 
 class CircleOffsets:
@@ -628,9 +632,8 @@ class Prominence:
         # basins also flood the cells just outside the canopy (within GAP_M), so that a
         # fragment cut off by a gap of a cell or two still meets its neighbour (at the
         # gap's low saddle) and can be judged by its area
-        reach = ndi.binary_dilation(
-            candidates, np.ones((3, 3), bool), iterations=max(1, round(GAP_M / cell_size_m))
-        )
+        gap_cells = max(1, round(GAP_M / cell_size_m))
+        reach = ndi.maximum_filter(candidates, size=2 * gap_cells + 1, mode="constant")
         basins = flood(
             -np.where(np.isfinite(height), height, 0.0),
             markers,
