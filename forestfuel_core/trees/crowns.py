@@ -24,7 +24,7 @@ lightly smoothed CHM, a `CrownGrower` grows them into crowns inside the canopy m
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
@@ -349,7 +349,7 @@ def _neighbourhoods(
     dy: np.ndarray,
     dx: np.ndarray,
     chunk: int = 1 << 16,
-):
+) -> Iterator[tuple[slice, np.ndarray]]:
     """Yield (slice of the cells, values (cells, offsets)) of `array` at offsets (dy, dx) from
     the cells (rows, cols), a chunk of cells at a time; offsets past the raster's edge take
     the edge cell (scipy.ndimage's mode "nearest")."""
