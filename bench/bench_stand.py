@@ -44,13 +44,14 @@ LIDR = (
 )
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 NOTES = """why the dearer steps cost what they do:
-  treetops: the prominence detector (the default), about 14 CPU s alone: its basins, a
-    watershed over the canopy dilated by 0.5 m (12.8 M of the 16 M cells), 8 s on one core
+  treetops: the prominence detector (the default), 12-15 CPU s alone: its basins, a
+    watershed over the canopy dilated by 0.5 m (12.8 M of the 16 M cells), 8-10 s on one core
     (skimage holds the GIL; the same flood over the 4.8 M candidate cells alone takes 0.8 s,
     likely as the 8 M cells of the 0.5 m band, lower than the canopy, wait in the flooding
     queue while the crowns flood; flooding less would change the treetops); the variable-window
-    maxima 1.7 s (3 x 3 peaks, plateau tops at the 0.63 M peaks only, each peak's circle);
-    the CHM roughness (3 x 3 medians at the 4.8 M candidate cells only) 1.3 s; saddles 0.6 s;
+    maxima 1.7-2 s (3 x 3 peaks, plateau tops at the 0.63 M peaks only, each peak's circle);
+    the CHM roughness (3 x 3 medians at the 4.8 M candidate cells only) 1.1-1.3 s; saddles
+    0.6-0.8 s (the whole-grid median and ring filters they replace cost 5-6 s);
     the step's CPU also includes dsm/dtm/chm/density.tif, written meanwhile (see below)
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
   filling holes: GDAL's inverse-distance fill (holds the GIL) over every empty cell; at
