@@ -7,6 +7,7 @@ The verbs and types of every stage, for scripts and notebooks::
     result = ff.run_cloud("stand.laz", "results", ff.load_config())
     print(result.tree_count, result.fuel_load_t)
     crowns = result.crowns()                    # a GeoDataFrame, one polygon per crown
+    area = ff.run_tiles(["tiles/"], "county", ff.load_config(), tile_size_m=500, buffer_m=30)
 
 Names are imported on first use (so that `import forestfuel_core` stays fast); the stages and
 what flows between them are drawn in docs/architecture.md.
@@ -63,6 +64,7 @@ _API = {
     "run_chm": "pipeline",
     "run_track": "pipeline",
     "RunResult": "pipeline",
+    "run_tiles": "tiling.run",
 }
 
 __all__ = ["__version__", *_API]
@@ -128,6 +130,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see
     from forestfuel_core.reconstruction.readers import (
         read_reconstruction as read_reconstruction,
     )
+    from forestfuel_core.tiling.run import run_tiles as run_tiles
     from forestfuel_core.trees.crowns import Crowns as Crowns
     from forestfuel_core.trees.crowns import Prominence as Prominence
     from forestfuel_core.trees.crowns import TreeCores as TreeCores

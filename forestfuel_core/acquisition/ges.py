@@ -592,6 +592,28 @@ def _sphere_geodetic(xyz) -> np.ndarray:
 _FRAME_NAME = re.compile(r"^(?P<prefix>.+)_(?P<index>\d+)$")
 
 
+def track_json(path: str | Path) -> Path:
+    """The tracking JSON itself, or the one JSON at the top of a GES export folder."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    candidates = sorted(p for p in path.glob("*.json") if not p.name.startswith("."))
+    if len(candidates) != 1:
+        found = ", ".join(p.name for p in candidates) or "none"
+        raise InputError(f"a GES export folder holds one tracking JSON; found {found}", path)
+    return candidates[0]
+
+
+def is_export(path: str | Path) -> bool:
+    """A folder laid out as a GES export: a footage/ folder beside one tracking JSON."""
+    path = Path(path)
+    return (
+        path.is_dir()
+        and (path / "footage").is_dir()
+        and len([p for p in path.glob("*.json") if not p.name.startswith(".")]) == 1
+    )
+
+
 def find_frames(footage_dir: str | Path, name: str, n_frames: int) -> list[Path]:
     """The rendered frames `<name>_<i>.jpeg|jpg|png` in `footage_dir`, sorted by index.
 

@@ -12,10 +12,9 @@ from __future__ import annotations
 import argparse
 import logging
 
-from forestfuel_core.acquisition.ges import read_track
+from forestfuel_core.acquisition.ges import read_track, track_json
 from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
-from forestfuel_core.cli.run import track_json
 from forestfuel_core.reconstruction.backends import (
     BACKENDS,
     reconstruct_track,

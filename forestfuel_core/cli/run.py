@@ -8,7 +8,10 @@
   forestfuel run --chm CHM.tif --out DIR                   a CHM made by another tool
   forestfuel run TILES... --out DIR --tile-size 500 --buffer 30
                                                            LAS/LAZ/PLY tiles of a large area,
-                                                           in buffered chunks on Dask
+                                                           in buffered chunks on Dask; also
+                                                           folders of earlier runs from GES
+                                                           tracks (their cloud.laz) and GES
+                                                           exports (each reconstructed first)
 
 DIR receives the canopy rasters (COG), trees.gpkg (tree_crowns, tree_tops), labels.tif,
 summary.json and report.png; from a track also cloud.laz and alignment.json. Nothing is
@@ -22,7 +25,7 @@ import glob
 import tempfile
 from pathlib import Path
 
-from forestfuel_core.acquisition.ges import read_track
+from forestfuel_core.acquisition.ges import read_track, track_json
 from forestfuel_core.atomic import check_output
 from forestfuel_core.cli.canopy import add_raster_options, raster_config_from_args
 from forestfuel_core.cli.options import add_config_options, add_output_crs_option
@@ -48,8 +51,9 @@ def register(subparsers) -> None:
         "track",
         nargs="*",
         metavar="TRACK_OR_EXPORT",
-        help="GES 3D tracking JSON, or the GES export folder holding it; or "
-        "several cloud tiles (files, folders, globs) for a tiled run",
+        help="GES 3D tracking JSON, or the GES export folder holding it; or, for a "
+        "tiled run, several cloud tiles (files, folders, globs), folders of earlier "
+        "runs from GES tracks and GES exports",
     )
     parser.add_argument(
         "--recon",
@@ -197,26 +201,40 @@ def _names_tiles(item: str) -> bool:
 
 
 def _run_tiles(args: argparse.Namespace, progress) -> int:
-    """Exit status 1 when a chunk failed (the others' results are written)."""
+    """Exit status 1 when a chunk or an export failed (the others' results are written)."""
+    from forestfuel_core.tiling.catalog import split_inputs
     from forestfuel_core.tiling.run import run_tiles
 
     _refuse(
         args,
         "--recon",
         "--trajectory",
-        "--backend",
         "--cloud",
         "--chm",
         "--crs",
-        "--out-crs",
-        reason="a tiled run takes georeferenced tiles that declare their CRS",
+        reason="a tiled run takes georeferenced tiles that declare their CRS, or GES exports",
     )
     if not args.track:
         raise InputError("a tiled run needs the tiles (files, folders or globs)", field="run")
+    if not split_inputs(args.track)[1]:
+        _refuse(
+            args,
+            "--backend",
+            "--out-crs",
+            reason="they apply to GES exports, and these tiles are already georeferenced",
+        )
+    check_output(
+        args.out,
+        "dir",
+        inputs=(*(t for t in args.track if not glob.has_magic(t)), args.config),
+    )
+    config = raster_config_from_args(args)
+    if args.backend:
+        config.reconstruction.backend = args.backend
     result = run_tiles(
         args.track,
         args.out,
-        raster_config_from_args(args),
+        config,
         tile_size_m=args.tile_size or 500.0,
         buffer_m=args.buffer,
         max_crown_radius_m=args.max_crown_radius,
@@ -224,19 +242,7 @@ def _run_tiles(args: argparse.Namespace, progress) -> int:
         workers=args.workers,
         progress=progress,
     )
-    return 1 if result.summary["failed_chunks"] else 0
-
-
-def track_json(path: str | Path) -> Path:
-    """The tracking JSON itself, or the one JSON at the top of a GES export folder."""
-    path = Path(path)
-    if not path.is_dir():
-        return path
-    candidates = sorted(p for p in path.glob("*.json") if not p.name.startswith("."))
-    if len(candidates) != 1:
-        found = ", ".join(p.name for p in candidates) or "none"
-        raise InputError(f"a GES export folder holds one tracking JSON; found {found}", path)
-    return candidates[0]
+    return 1 if result.summary["failed_chunks"] or result.summary["failed_exports"] else 0
 
 
 def _refuse(args: argparse.Namespace, *options: str, reason: str) -> None:

@@ -1,6 +1,7 @@
 """A catalogue of cloud tiles: what each file holds, read from its header, and its problems.
 
-In: a folder, a glob or a list of LAS/LAZ/PLY files. Out: a `Catalog` of `Tile`s (bounds,
+In: a folder, a glob or a list of LAS/LAZ/PLY files (or folders of earlier runs from GES
+tracks: their cloud.laz). Out: a `Catalog` of `Tile`s (bounds,
 point count, CRS) read without decoding points (LAS/LAZ headers; a PLY header holds no
 bounds, so a PLY costs one streaming pass), the problems a tiled run would stumble on
 (unreadable headers, mixed or missing CRSs, overlaps, gaps), and `write_catalog`, the
@@ -19,12 +20,17 @@ import numpy as np
 import pyproj
 import shapely
 
+from forestfuel_core.acquisition.ges import is_export, track_json
 from forestfuel_core.errors import InputError
+from forestfuel_core.georef.alignment import CLOUD_LAZ
 from forestfuel_core.io import clouds
+from forestfuel_core.io.summary import SUMMARY_FILE
 from forestfuel_core.io.vectors import write_geopackage
 
 TILES_LAYER = "tiles"
 GAPS_LAYER = "gaps"
+EXPORT_FORMAT = "ges"
+EXPORT_PROBLEM = "GES export: its bounds are known once a tiled run has reconstructed it"
 OVERLAP_TOLERANCE_M = 0.01
 """Tiles that share an edge touch within this; more than that is an overlap."""
 
@@ -74,13 +80,22 @@ class Catalog:
 
 
 def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
-    """Cloud files named by `inputs`: files, folders (their LAS/LAZ/PLY files, not recursive)
-    and glob patterns; sorted, without duplicates. An input that names nothing is an error."""
+    """Cloud files named by `inputs`: files, folders (their LAS/LAZ/PLY files, not recursive;
+    the folder of an earlier run from a GES track: its georeferenced cloud.laz) and glob
+    patterns; sorted, without duplicates. An input that names nothing is an error."""
     found: set[Path] = set()
     for item in inputs:
         text = str(item)
         path = Path(text)
-        if path.is_dir():
+        if path.is_dir() and (path / SUMMARY_FILE).is_file():
+            matches = [path / CLOUD_LAZ] if (path / CLOUD_LAZ).is_file() else []
+            if not matches:
+                raise InputError(
+                    f"is the folder of a run without {CLOUD_LAZ} (only a run from a GES "
+                    "track writes one)",
+                    path,
+                )
+        elif path.is_dir():
             matches = [p for p in path.iterdir() if p.suffix.lower() in clouds.CLOUD_SUFFIXES]
         elif glob.has_magic(text):
             matches = [
@@ -94,6 +109,21 @@ def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
             raise InputError("holds no LAS/LAZ/PLY file", path)
         found.update(p.resolve() for p in matches if p.is_file())
     return sorted(found)
+
+
+def split_inputs(inputs: Sequence[str | Path]) -> tuple[list[str | Path], list[Path]]:
+    """(the cloud inputs, the tracking JSONs of the GES exports) among `inputs`: a .json file
+    or a folder holding one tracking JSON and footage/ is an export, anything else goes to
+    the catalogue."""
+    clouds: list[str | Path] = []
+    exports: list[Path] = []
+    for item in inputs:
+        path = Path(str(item))
+        if (path.is_file() and path.suffix.lower() == ".json") or is_export(path):
+            exports.append(track_json(path).resolve())
+        else:
+            clouds.append(item)
+    return clouds, sorted(set(exports))
 
 
 def read_tile(path: Path) -> Tile:
@@ -117,8 +147,13 @@ def read_tile(path: Path) -> Tile:
 
 
 def read_catalog(inputs: Sequence[str | Path]) -> Catalog:
-    """The catalogue of the tiles named by `inputs` (see `expand_inputs`), with problems."""
-    return catalog_of([read_tile(p) for p in expand_inputs(inputs)])
+    """The catalogue of the tiles named by `inputs` (see `expand_inputs`), with problems. A
+    GES export among them is listed without bounds: they are known once it is
+    reconstructed (tiling.exports)."""
+    cloud_inputs, exports = split_inputs(inputs)
+    tiles = [read_tile(p) for p in expand_inputs(cloud_inputs)] if cloud_inputs else []
+    tiles += [Tile(p, EXPORT_FORMAT, 0, None, None, (EXPORT_PROBLEM,)) for p in exports]
+    return catalog_of(tiles)
 
 
 def catalog_of(tiles: Iterable[Tile]) -> Catalog:
@@ -134,7 +169,10 @@ def catalog_of(tiles: Iterable[Tile]) -> Catalog:
         for i, tile in enumerate(tiles):
             if tile.crs is not None:
                 extra[i].append(f"CRS {crs_name(tile.crs)} differs from other tiles")
-    unreadable = [t for t in tiles if not t.readable]
+    unreadable = [t for t in tiles if not t.readable and t.format != EXPORT_FORMAT]
+    if len(unreadable) < len(tiles) - len(readable):
+        exports = len(tiles) - len(readable) - len(unreadable)
+        problems.append(f"{exports} GES export(s), not reconstructed yet")
     if unreadable:
         problems.append(f"{len(unreadable)} tile(s) with an unreadable header")
     if any(t.readable and t.crs is None for t in tiles):

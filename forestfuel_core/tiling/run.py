@@ -36,6 +36,7 @@ from rasterio.windows import Window
 
 from forestfuel_core.canopy.chm import CANOPY_LAYERS, resolve_cell_size
 from forestfuel_core.config import Config
+from forestfuel_core.errors import InputError
 from forestfuel_core.fuel import load
 from forestfuel_core.fuel.inventory import (
     CROWN_COLUMNS,
@@ -52,7 +53,8 @@ from forestfuel_core.io.vectors import write_geopackage
 from forestfuel_core.pipeline import RunResult
 from forestfuel_core.progress import Progress
 from forestfuel_core.tiling import chunk as chunk_task
-from forestfuel_core.tiling.catalog import crs_name, read_catalog, require_usable
+from forestfuel_core.tiling.catalog import crs_name, read_catalog, require_usable, split_inputs
+from forestfuel_core.tiling.exports import export_tasks, run_export
 from forestfuel_core.tiling.mosaic import LabelSource, Piece, compose_labels, write_mosaic
 from forestfuel_core.tiling.plan import MAX_CROWN_RADIUS_M, Plan, check_tiling, plan_chunks
 
@@ -84,16 +86,60 @@ def run_tiles(
     workers: int | None = None,
     progress: Progress | None = None,
 ) -> RunResult:
-    """Rasters, trees, summary and report of an area covered by cloud tiles, in chunks of
-    `tile_size_m` read with `buffer_m` around them (tiling.plan), on a Dask LocalCluster of
-    `workers` processes (default: one per core) or the cluster at `scheduler`.
+    """Rasters, trees, summary and report of a large area, in buffered chunks on Dask.
 
-    Bad input (unreadable headers, mixed CRSs, a buffer too small) raises InputError before
-    anything is written. A chunk that fails does not stop the others: it is logged with its
-    bounds and listed under `failed_chunks` in the summary."""
+    Parameters
+    ----------
+    inputs
+        LAS/LAZ/PLY tiles (files, folders, glob patterns), folders of earlier runs from a
+        GES track (their georeferenced cloud.laz) and GES exports (folder or tracking JSON;
+        each is reconstructed and georeferenced first, as its own task, into
+        ``out_dir/.sources``). Every cloud must declare the same projected CRS in metres.
+    out_dir
+        Output folder: mosaics (COG and VRT), trees.gpkg, summary.json, report.png; the
+        chunks' own files and the exports' clouds in hidden folders, which a rerun reuses.
+    config
+        Parameters of every stage; ``raster.cell_size_m`` "auto" is resolved once from the
+        density over the whole catalogue.
+    tile_size_m
+        Side of a chunk's core, metres, a multiple of the cell size.
+    buffer_m
+        Points read around each core, metres: at least `max_crown_radius_m` plus the
+        treetop window (checked).
+    max_crown_radius_m
+        Largest crown radius the buffer must hold, metres.
+    scheduler
+        Address of a running Dask scheduler; None starts a LocalCluster.
+    workers
+        Worker processes of the LocalCluster (default: one per core, fewer when their
+        memory limits, from the size of a buffered chunk, would not fit).
+    progress
+        Where stage and per-chunk progress go (default: nowhere).
+
+    Returns
+    -------
+    RunResult
+        The folder and its summary: ``tree_count``, ``forest_area_m2`` (m2),
+        ``fuel_load_t`` (tonnes), per-chunk figures under "chunks" and the chunks or exports
+        that failed under "failed_chunks" and "failed_exports".
+
+    Raises
+    ------
+    InputError
+        Before anything is written, for bad input: unreadable headers, missing or mixed
+        CRSs (naming the file), a buffer too small. A chunk or an export that fails does not
+        stop the others: it is logged with its bounds (or its track) and listed in the
+        summary.
+    """
     progress = progress or Progress()
+    out = Path(out_dir)
+    cloud_inputs, exports = split_inputs(inputs)
+    export_records = reconstruct_exports(exports, out, config, scheduler, workers, progress)
+    clouds = [r["cloud"] for r in export_records if r["status"] == "done"]
+    if not cloud_inputs and not clouds:
+        raise InputError("no GES export could be reconstructed", exports[0], "reconstruction")
     on_progress = progress.start("catalog", "reading tile headers")
-    catalog = read_catalog(inputs)
+    catalog = read_catalog([*cloud_inputs, *clouds])
     crs = projected_crs(require_usable(catalog), "crs", catalog.tiles[0].path)
     # one cell size for every chunk ("auto": from the density over the whole catalogue)
     config = copy.deepcopy(config)
@@ -108,7 +154,6 @@ def run_tiles(
     )
     for problem in catalog.problems:
         log.info(f"catalogue: {problem}")
-    out = Path(out_dir)
     latitude = grid_latitude(plan.grid)
     tasks = [
         chunk_task.ChunkTask(
@@ -120,7 +165,8 @@ def run_tiles(
         )
         for c in plan.chunks
     ]
-    with dask_client(scheduler, workers, plan) as client:
+    limit = worker_memory_bytes(plan)
+    with dask_client(scheduler, workers, limit, len(plan.chunks)) as client:
         records = run_chunks(client, tasks, progress)
         summary = _merge(client, out, plan, tasks, records, config, latitude, progress)
     summary["inputs"] = {
@@ -145,11 +191,53 @@ def run_tiles(
         for r in records
         if r["status"] == "failed"
     ]
+    summary["exports"] = [_export_figures(r) for r in export_records]
+    summary["failed_exports"] = [
+        {"track": r["track"], "error": r["error"]}
+        for r in export_records
+        if r["status"] == "failed"
+    ]
     summary["parameters"] = config.to_dict()
     summary["versions"] = versions()
     summary["outputs"] = sorted([*summary["outputs"], SUMMARY_FILE])
     write_summary(out / SUMMARY_FILE, summary)
     return RunResult(out, summary)
+
+
+def reconstruct_exports(
+    exports: Sequence[Path],
+    out: Path,
+    config: Config,
+    scheduler: str | None,
+    workers: int | None,
+    progress: Progress,
+) -> list[dict[str, Any]]:
+    """Each GES export's record (tiling.exports), reconstructed on the cluster, one task per
+    export; a failure is logged and the others go on."""
+    if not exports:
+        return []
+    from dask.distributed import as_completed
+
+    on_progress = progress.start("reconstruct", f"{len(exports)} GES exports")
+    tasks = export_tasks(exports, out, config)
+    records: dict[str, dict[str, Any]] = {}
+    with dask_client(scheduler, workers, None, len(tasks)) as client:
+        futures = client.map(
+            run_export, tasks, key=[f"export-{Path(t.folder).name}-{t.key[:16]}" for t in tasks]
+        )
+        for done, future in enumerate(as_completed(futures), start=1):
+            record = future.result()
+            records[record["track"]] = record
+            if record["status"] == "failed":
+                log.warning(f"GES export {record['track']} failed: {record['error']}")
+            state = "skipped (done before)" if record.get("cached") else record["status"]
+            on_progress(done / len(tasks), f"{Path(record['track']).parent.name} {state}")
+    return [records[t.track] for t in tasks]
+
+
+def _export_figures(record: dict[str, Any]) -> dict[str, Any]:
+    keys = ("track", "status", "point_count", "rmse_m", "crs", "backend", "error")
+    return {k: record[k] for k in keys if k in record}
 
 
 def worker_memory_bytes(plan: Plan) -> int:
@@ -159,25 +247,27 @@ def worker_memory_bytes(plan: Plan) -> int:
 
 
 @contextmanager
-def dask_client(scheduler: str | None, workers: int | None, plan: Plan) -> Iterator[Any]:
+def dask_client(
+    scheduler: str | None, workers: int | None, memory_limit: int | None, task_count: int
+) -> Iterator[Any]:
     """A client of the cluster at `scheduler`, or of a LocalCluster of single-threaded worker
-    processes (as many as the cores, fewer when their memory limits would not fit)."""
+    processes (as many as the cores and the tasks, fewer when `memory_limit` bytes each
+    would not fit; None: Dask shares the memory out)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         with Client(scheduler) as client:
             yield client
         return
-    limit = worker_memory_bytes(plan)
     if workers is None:
-        fit = max(1, psutil.virtual_memory().total // limit)
-        workers = int(max(1, min(os.cpu_count() or 1, fit, len(plan.chunks) or 1)))
+        fit = psutil.virtual_memory().total // memory_limit if memory_limit else os.cpu_count()
+        workers = int(max(1, min(os.cpu_count() or 1, fit or 1, task_count or 1)))
     with (
         LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
-            memory_limit=limit,
+            memory_limit=memory_limit or "auto",
             dashboard_address=None,
             silence_logs=logging.ERROR,
         ) as cluster,
