@@ -3,7 +3,9 @@ crowns across chunk seams, a real LocalCluster of worker processes, resuming, an
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import geopandas as gpd
@@ -14,7 +16,9 @@ import rasterio
 from dask.distributed import LocalCluster
 
 from forestfuel_core.cli import main
+from forestfuel_core.synthetic.scene import write_synthetic_export
 from forestfuel_core.tiling.chunk import DONE_FILE
+from tests.ges_scenes import TINY
 from tests.synthetic_stand import ORIGIN_E, ORIGIN_N, Stand, make_stand, sample_points
 from tests.tiles import cut_into_tiles, write_points
 
@@ -342,5 +346,84 @@ def test_bad_tilings_are_refused_before_anything_is_written(tmp_path, capsys):
     las.header.add_crs(pyproj.CRS.from_epsg(32632))
     las.write(tiles[0])
     assert main([*base, "--tile-size", "50"]) == 2
-    assert "differs from other tiles" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "tile_0_1.las: crs: its CRS EPSG:32633 differs from EPSG:32632 of" in err
+    assert err.count("tile_0_0.las") == 1
     assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def ges_exports(tmp_path_factory):
+    """Tiny GES exports: two side by side (24 m stands, 24 m apart) in UTM zone 10, one in
+    zone 11."""
+    root = tmp_path_factory.mktemp("ges")
+    for name, longitude_deg, seed in (("west", -122.25, 2), ("east", -122.2497, 3)):
+        stand = dataclasses.replace(TINY.stand, longitude_deg=longitude_deg, seed=seed)
+        write_synthetic_export(dataclasses.replace(TINY, stand=stand), root / name)
+    stand = dataclasses.replace(TINY.stand, longitude_deg=-119.0)
+    write_synthetic_export(dataclasses.replace(TINY, stand=stand), root / "zone11")
+    return root
+
+
+GES_TILED = ["--backend", "mvs", "--tile-size", "20", "--buffer", "20", "--max-crown-radius", "5"]
+
+
+@pytest.mark.slow
+def test_ges_exports_and_run_folders_as_tiles(ges_exports, scheduler, tmp_path, capsys):
+    """Each export reconstructed once, as its own task, into the output's cache; a rerun
+    skips it; the folder of a run from a GES track stands for its cloud.laz."""
+    out = tmp_path / "area"
+    args = ["--progress", "jsonl", "run", "--out", str(out), *GES_TILED, "--scheduler", scheduler]
+    exports = [str(ges_exports / "west"), str(ges_exports / "east" / f"{TINY.name}.json")]
+    assert main([*args, *exports]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
+    messages = {line["message"] for line in lines if line["stage"] == "reconstruct"}
+    assert messages == {"2 GES exports", "west done", "east done"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert [e["status"] for e in summary["exports"]] == ["done", "done"]
+    assert all(e["crs"] == "EPSG:32610" for e in summary["exports"])
+    assert summary["inputs"]["tiles"] == 2 and summary["tree_count"] > 0
+    clouds = sorted((out / ".sources").glob("*/cloud.laz"))
+    assert len(clouds) == 2
+    first = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+
+    run_folder = tmp_path / "west_run"  # what `forestfuel run EXPORT --out west_run` leaves
+    run_folder.mkdir()
+    west_cloud = next(c for c in clouds if c.parent.name.startswith("west-"))
+    shutil.copy(west_cloud, run_folder / "cloud.laz")
+    (run_folder / "summary.json").write_text("{}")
+    (run_folder / "chm.tif").write_bytes(b"")  # other outputs of the run are not tiles
+    assert main([*args, str(run_folder), exports[1]]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
+    assert "east skipped (done before)" in {line["message"] for line in lines}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["tree_count"] == json.loads(first["summary.json"])["tree_count"]
+    assert (out / "chm.tif").read_bytes() == first["chm.tif"]
+
+
+def test_ges_exports_in_two_utm_zones_are_refused(ges_exports, tmp_path, capsys):
+    out = tmp_path / "area"
+    args = ["--progress", "none", "run", "--out", str(out), *GES_TILED]
+    assert main([*args, str(ges_exports / "west"), str(ges_exports / "zone11")]) == 2
+    err = capsys.readouterr().err
+    assert str(ges_exports / "zone11" / f"{TINY.name}.json") in err
+    assert "EPSG:32611 differs from EPSG:32610" in err and "--out-crs" in err
+    assert not out.exists()
+
+
+def test_catalog_lists_ges_exports_and_run_folders(ges_exports, tmp_path):
+    run_folder = tmp_path / "run"
+    run_folder.mkdir()
+    write_points(run_folder / "cloud.laz", np.array([[ORIGIN_E, ORIGIN_N, 1.0]]))
+    (run_folder / "summary.json").write_text("{}")
+    out = tmp_path / "catalog.gpkg"
+    inputs = [str(run_folder), str(ges_exports / "west")]
+    assert main(["--progress", "none", "catalog", *inputs, "--out", str(out)]) == 0
+    tiles = gpd.read_file(out, layer="tiles")
+    assert tiles["path"].tolist() == [
+        str(run_folder / "cloud.laz"),
+        str(ges_exports / "west" / f"{TINY.name}.json"),
+    ]
+    assert tiles["format"].tolist() == ["laz", "ges"]
+    assert tiles.geometry.isna().tolist() == [False, True]
+    assert "reconstructed" in tiles["problems"][1]

@@ -227,8 +227,8 @@ def crs_name(crs: pyproj.CRS) -> str:
     return ":".join(authority) if authority else crs.name
 
 
-def require_usable(catalog: Catalog) -> pyproj.CRS:
-    """The catalogue's one CRS, or an InputError naming the first problem that would make a
+def require_usable(catalog: Catalog) -> tuple[Tile, ...]:
+    """The catalogue's tiles, or an InputError naming the first problem that would make a
     tiled run wrong (unreadable header, missing or mixed CRS). Overlaps and gaps are fine:
     a chunk reads every tile that touches it, and a gap is simply an area without data."""
     for tile in catalog.tiles:
@@ -238,19 +238,22 @@ def require_usable(catalog: Catalog) -> pyproj.CRS:
             raise InputError(
                 "the tile declares no CRS; every tile of a tiled run needs one", tile.path, "crs"
             )
-    if catalog.crs is None:
-        first = catalog.tiles[0]
-        other = next(
-            t for t in catalog.tiles if not t.crs.equals(first.crs, ignore_axis_order=True)
-        )
-        raise InputError(
-            f"its CRS {crs_name(other.crs)} differs from other tiles' "
-            f"({crs_name(first.crs)} in {first.path.name}); reproject the tiles "
-            "to one CRS",
-            other.path,
-            "crs",
-        )
-    return catalog.crs
+    require_one_crs([(t.path, t.crs) for t in catalog.tiles])
+    return catalog.tiles
+
+
+def require_one_crs(named: Sequence[tuple[Path, pyproj.CRS]]) -> None:
+    """InputError naming the first file whose CRS differs from the first file's."""
+    first_path, first = named[0] if named else (None, None)
+    for path, crs in named[1:]:
+        if not crs.equals(first, ignore_axis_order=True):
+            raise InputError(
+                f"its CRS {crs_name(crs)} differs from {crs_name(first)} of {first_path}; "
+                "reproject the tiles to one CRS (GES exports: give them --out-crs, "
+                "align.crs)",
+                path,
+                "crs",
+            )
 
 
 def write_catalog(catalog: Catalog, path: str | Path) -> Path:

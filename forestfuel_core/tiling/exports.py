@@ -25,11 +25,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pyproj
+
 from forestfuel_core import __version__
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.atomic import atomic_file, atomic_output_dir
 from forestfuel_core.config import Config
-from forestfuel_core.georef.alignment import CLOUD_LAZ, align_reconstruction, write_alignment
+from forestfuel_core.georef.alignment import (
+    CLOUD_LAZ,
+    align_reconstruction,
+    output_crs,
+    write_alignment,
+)
 from forestfuel_core.reconstruction.backends import reconstruct_track, write_reconstruction
 from forestfuel_core.reconstruction.readers import read_reconstruction
 from forestfuel_core.tiling.chunk import DONE_FILE, finished
@@ -71,6 +78,11 @@ def export_key(track: Path, config: Config) -> str:
         "files": [[str(p), p.stat().st_size, p.stat().st_mtime_ns] for p in files],
     }
     return hashlib.sha256(json.dumps(facts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def export_crs(track: Path, config: Config) -> pyproj.CRS:
+    """The CRS the export's cloud will be written in (known before reconstructing it)."""
+    return output_crs(config.align, read_track(track).frame)
 
 
 def run_export(task: ExportTask) -> dict[str, Any]:

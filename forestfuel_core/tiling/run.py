@@ -53,8 +53,14 @@ from forestfuel_core.io.vectors import write_geopackage
 from forestfuel_core.pipeline import RunResult
 from forestfuel_core.progress import Progress
 from forestfuel_core.tiling import chunk as chunk_task
-from forestfuel_core.tiling.catalog import crs_name, read_catalog, require_usable, split_inputs
-from forestfuel_core.tiling.exports import export_tasks, run_export
+from forestfuel_core.tiling.catalog import (
+    crs_name,
+    read_catalog,
+    require_one_crs,
+    require_usable,
+    split_inputs,
+)
+from forestfuel_core.tiling.exports import export_crs, export_tasks, run_export
 from forestfuel_core.tiling.mosaic import LabelSource, Piece, compose_labels, write_mosaic
 from forestfuel_core.tiling.plan import MAX_CROWN_RADIUS_M, Plan, check_tiling, plan_chunks
 
@@ -134,13 +140,19 @@ def run_tiles(
     progress = progress or Progress()
     out = Path(out_dir)
     cloud_inputs, exports = split_inputs(inputs)
+    # bad tiles and mixed CRSs fail before any export is reconstructed
+    tiles = require_usable(read_catalog(cloud_inputs)) if cloud_inputs else ()
+    require_one_crs(
+        [*((t.path, t.crs) for t in tiles), *((e, export_crs(e, config)) for e in exports)]
+    )
     export_records = reconstruct_exports(exports, out, config, scheduler, workers, progress)
     clouds = [r["cloud"] for r in export_records if r["status"] == "done"]
     if not cloud_inputs and not clouds:
         raise InputError("no GES export could be reconstructed", exports[0], "reconstruction")
     on_progress = progress.start("catalog", "reading tile headers")
     catalog = read_catalog([*cloud_inputs, *clouds])
-    crs = projected_crs(require_usable(catalog), "crs", catalog.tiles[0].path)
+    require_usable(catalog)
+    crs = projected_crs(catalog.crs, "crs", catalog.tiles[0].path)
     # one cell size for every chunk ("auto": from the density over the whole catalogue)
     config = copy.deepcopy(config)
     config.raster.cell_size_m, _ = resolve_cell_size(
