@@ -68,6 +68,9 @@ class Delivery:
 
     staged: str
     parameter: str
+    in_place: bool = False
+    """The engine writes into the destination itself (a tiled run keeps its finished
+    chunks there, so that running it again resumes); nothing is moved."""
 
 
 @dataclass(frozen=True)
@@ -243,7 +246,7 @@ class ForestFuelAlgorithm(QgsProcessingAlgorithm):
                 raise QgsProcessingException(str(exc)) from None
             feedback.setProgress(100.0)
             for delivery in self.deliveries:
-                if delivery.parameter not in destinations:
+                if delivery.parameter not in destinations or delivery.in_place:
                     continue
                 staged = stage / delivery.staged
                 if not staged.exists():

@@ -10,6 +10,7 @@ from .algorithms import ALGORITHMS
 from .engine import EngineError, engine_config
 from .settings import ENGINE_SETTING, engine_command
 from .styles import icon_path
+from .tiled import TILED_ALGORITHMS
 
 LOG_TAG = "ForestFuel"
 
@@ -68,7 +69,7 @@ class ForestFuelProvider(QgsProcessingProvider):
         except Exception as exc:  # noqa: BLE001 (raising here from C++ would abort QGIS)
             self._warning = f"Asking the ForestFuel engine for its parameters failed: {exc!r}"
             QgsMessageLog.logMessage(self._warning, LOG_TAG, Qgis.Critical)
-        for algorithm in ALGORITHMS:
+        for algorithm in (*ALGORITHMS, *TILED_ALGORITHMS):
             self.addAlgorithm(algorithm(config))
 
     def warningMessage(self) -> str:

@@ -44,6 +44,8 @@ LAYERS = {
     ),
     "aoi": ("Polygon?crs=EPSG:32633", "singleSymbol"),
     "target": ("Point?crs=EPSG:32633", "singleSymbol"),
+    "tiles": ("Polygon?crs=EPSG:32633&field=problems:string", "RuleRenderer"),
+    "chunks": ("Polygon?crs=EPSG:32633&field=status:string", "RuleRenderer"),
 }
 
 
@@ -60,6 +62,32 @@ def test_vector_styles_load(style):
     layer = QgsVectorLayer(uri, style, "memory")
     StyleLoader(style).postProcessLayer(layer, QgsProcessingContext(), QgsProcessingFeedback())
     assert layer.renderer().type() == renderer
+
+
+@pytest.mark.parametrize(
+    ("style", "field", "values"),
+    [("tiles", "problems", ["", "overlaps b.las"]), ("chunks", "status", ["done", "failed"])],
+)
+def test_problem_tiles_and_failed_chunks_stand_out(style, field, values):
+    from qgis.core import QgsFeature, QgsGeometry, QgsRenderContext
+
+    layer = QgsVectorLayer(LAYERS[style][0], style, "memory")
+    message, ok = layer.loadNamedStyle(str(style_path(style)))
+    assert ok, message
+    renderer = layer.renderer().clone()
+    context = QgsRenderContext()
+    renderer.startRender(context, layer.fields())
+    labels = []
+    for value in values:
+        feature = QgsFeature(layer.fields())
+        feature.setAttribute(field, value)
+        feature.setGeometry(QgsGeometry.fromWkt("POLYGON((0 0, 1 0, 1 1, 0 1, 0 0))"))
+        labels.append(
+            [rule.label() for rule in renderer.rootRule().rulesForFeature(feature, context)]
+        )
+    renderer.stopRender(context)
+    assert labels == [["No problem" if style == "tiles" else "Done"], [labels[1][0]]]
+    assert labels[1][0].startswith(("Problem", "Failed"))
 
 
 def test_crowns_by_species_with_fuel_labels():
