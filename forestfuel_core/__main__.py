@@ -4,4 +4,5 @@ import sys
 
 from forestfuel_core.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # worker processes of a tiled run import the main module again
+    sys.exit(main())

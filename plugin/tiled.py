@@ -43,7 +43,7 @@ def add_tile_inputs(algorithm: ForestFuelAlgorithm) -> None:
 def tile_arguments(algorithm: ForestFuelAlgorithm, parameters, context) -> list[str]:
     files = algorithm.parameterAsFileList(parameters, "INPUTS", context)
     text = algorithm.parameterAsString(parameters, "PATHS", context)
-    return [*files, *(line.strip() for line in text.splitlines() if line.strip())]
+    return [p.strip() for p in (*files, *text.splitlines()) if p.strip()]
 
 
 def check_tile_inputs(algorithm: ForestFuelAlgorithm, parameters, context):

@@ -86,7 +86,8 @@ def engine_executable(tmp_path_factory) -> Path:
         import sys
         sys.path.insert(0, {str(REPO_ROOT)!r})
         from forestfuel_core.cli import main
-        sys.exit(main())
+        if __name__ == "__main__":  # a tiled run's worker processes import this file
+            sys.exit(main())
         """),
         encoding="utf-8",
     )

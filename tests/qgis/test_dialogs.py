@@ -30,6 +30,8 @@ REQUIRED_INPUTS = {
     "segment": "CHM",
     "fuel": "CROWNS",
 }
+TILED = ("catalog", "fuel_from_tiles")
+"""Their input is files or folders (INPUTS or PATHS), checked when the dialog runs."""
 MAX_LABEL_CHARACTERS = 60
 """Longer labels (a check box's text does not wrap) widen the dialog past its default size."""
 OPTIONAL_WITHOUT_DEFAULT = {
@@ -45,6 +47,9 @@ OPTIONAL_WITHOUT_DEFAULT = {
     "DEM",
     "NAME",
     "RECONSTRUCTION_PILONG_WEIGHTS",
+    "INPUTS",
+    "PATHS",
+    "SCHEDULER",
 }
 """Optional parameters whose empty field means something, which their label says."""
 
@@ -178,7 +183,7 @@ def test_choice_lists_show_the_engines_labels(dialog, engine_executable):
     assert seen >= 6
 
 
-@pytest.mark.parametrize("name", sorted(REQUIRED_INPUTS))
+@pytest.mark.parametrize("name", sorted({*REQUIRED_INPUTS, *TILED}))
 def test_every_field_shows_its_default(dialog, name):
     """Numbers, switches and choices show the value the engine will use, never "Not set";
     only parameters whose emptiness means something (said in the label) are empty."""
@@ -214,7 +219,7 @@ def test_the_plans_defaults_are_the_engines(dialog, engine_executable):
     assert "PRESET" not in shown  # the presets do not change a plan
 
 
-@pytest.mark.parametrize("name", sorted(REQUIRED_INPUTS))
+@pytest.mark.parametrize("name", sorted({*REQUIRED_INPUTS, *TILED}))
 def test_labels_are_short_and_help_says_units_and_where_to_read_more(dialog, name):
     window = dialog(name)
     for parameter, wrapper in wrappers(window).items():

@@ -24,6 +24,8 @@ EXPECTED_ALGORITHMS = {
     "fuel_from_ges",
     "fuel_from_cloud",
     "fuel_from_chm",
+    "fuel_from_tiles",
+    "catalog",
 }
 
 
@@ -176,8 +178,9 @@ def test_every_engine_parameter_is_worded(loaded_plugin, engine_executable):
     assert not keys - set(WORDING), "add these keys to plugin/parameters.py WORDING"
     assert not set(WORDING) - keys, "these WORDING keys are no longer the engine's"
     from plugin.algorithms import ALGORITHMS
+    from plugin.tiled import TILED_ALGORITHMS
 
-    for algorithm in ALGORITHMS:
+    for algorithm in (*ALGORITHMS, *TILED_ALGORITHMS):
         assert set(algorithm.main_config_keys) <= keys, algorithm.algorithm_id
     for section, table in described.items():
         for key, parameter in table.items():

@@ -38,6 +38,8 @@ ALGORITHMS = {
     "fuel_from_ges",
     "fuel_from_cloud",
     "fuel_from_chm",
+    "fuel_from_tiles",
+    "catalog",
 }
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CROWN_FIELDS = {
