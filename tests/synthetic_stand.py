@@ -461,11 +461,13 @@ def write_stand_laz(
     strip_m: float = 50.0,
     seed: int = 1,
     height_normalized: bool = False,
+    shift_m: tuple[float, float] = (0.0, 0.0),
     **options,
 ) -> int:
     """Stream the stand into a LAZ file strip by strip (scan order, memory bounded by one
-    strip) in the stand's CRS; `height_normalized`: z is height above the stand's terrain.
-    Returns the number of points."""
+    strip) in the stand's CRS; `height_normalized`: z is height above the stand's terrain;
+    `shift_m` moves the stand east and north (one tile of a larger area). Returns the
+    number of points."""
     import laspy
 
     header = laspy.LasHeader(point_format=6, version="1.4")
@@ -487,6 +489,7 @@ def write_stand_laz(
             )
             if height_normalized:
                 xyz[:, 2] -= stand.terrain(xyz[:, 0], xyz[:, 1])
+            xyz[:, :2] += shift_m
             points = laspy.ScaleAwarePointRecord.zeros(len(xyz), header=header)
             points.x, points.y, points.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
             writer.write_points(points)
