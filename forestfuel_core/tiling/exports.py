@@ -81,8 +81,9 @@ def export_key(track: Path, config: Config) -> str:
 
 
 def export_crs(track: Path, config: Config) -> pyproj.CRS:
-    """The CRS the export's cloud will be written in (known before reconstructing it)."""
-    return output_crs(config.align, read_track(track).frame)
+    """The CRS the export's cloud will be written in, known before reconstructing it (and
+    an InputError now for an export whose frames are missing)."""
+    return output_crs(config.align, read_track(track, require_frames=True).frame)
 
 
 def run_export(task: ExportTask) -> dict[str, Any]:

@@ -1026,6 +1026,17 @@ def _cases() -> list[Case]:
         names=("--buffer",),
     )
     add(
+        "run_tiles_ges_export_without_frames",
+        "run",
+        "{i}/good.laz",
+        "{i}/track.json",
+        "--tile-size",
+        "50",
+        "--out",
+        "{o}/tiled",
+        names=("footage", "rendered frames"),
+    )
+    add(
         "run_tiles_tile_size_off_grid",
         "run",
         "{i}/good.laz",
