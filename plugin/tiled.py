@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from qgis.core import (
     QgsProcessing,
+    QgsProcessingException,
     QgsProcessingOutputVectorLayer,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterMultipleLayers,
@@ -158,6 +159,17 @@ class FuelFromTiles(FuelLoadPipeline):
     def checkParameterValues(self, parameters, context):
         ok, message = check_tile_inputs(self, parameters, context)
         return (ok, message) if not ok else super().checkParameterValues(parameters, context)
+
+    def processAlgorithm(self, parameters, context, feedback):
+        try:
+            return super().processAlgorithm(parameters, context, feedback)
+        except QgsProcessingException:
+            if not feedback.isCanceled():
+                raise
+            raise QgsProcessingException(
+                "Canceled: the engine was stopped. The chunks it finished are kept in the "
+                "output folder; run again with the same folder to go on from there."
+            ) from None
 
     def engine_arguments(self, parameters, context, feedback, stage):
         workers = self.parameterAsInt(parameters, "WORKERS", context)

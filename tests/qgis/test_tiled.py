@@ -66,7 +66,7 @@ def test_tiled_run_reports_each_chunk_and_resumes_after_cancel(loaded_plugin, ti
     out = tmp_path / "area"
     parameters = tiled_parameters(tiles, out)
     canceled = Recording(cancel_on="done, ")  # the first chunk that has finished
-    with pytest.raises(QgsProcessingException, match="Canceled"):
+    with pytest.raises(QgsProcessingException, match="run again with the same folder"):
         run_tiled(parameters, canceled)
     finished = sorted(p.parent.name for p in (out / ".chunks").glob("*/done.json"))
     assert 1 <= len(finished) < CHUNKS
