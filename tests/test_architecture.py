@@ -36,3 +36,4 @@ def test_public_api_names_resolve_and_match_the_typing_imports():
     for name in ff.__all__:
         assert getattr(ff, name) is not None, name
     assert ff.run_cloud.__doc__ and ff.RunResult.__doc__ and ff.locate_treetops.__doc__
+    assert "tile_size_m\n        Side of a chunk" in ff.run_tiles.__doc__  # numpydoc, with units

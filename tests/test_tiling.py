@@ -427,3 +427,22 @@ def test_catalog_lists_ges_exports_and_run_folders(ges_exports, tmp_path):
     assert tiles["format"].tolist() == ["laz", "ges"]
     assert tiles.geometry.isna().tolist() == [False, True]
     assert "reconstructed" in tiles["problems"][1]
+
+
+def test_run_tiles_in_the_public_api(stand_area, scheduler, tmp_path):
+    import forestfuel_core as ff
+
+    config = ff.load_config()
+    config.raster.height_normalized = True
+    config.raster.cell_size_m = 0.5
+    result = ff.run_tiles(
+        [stand_area / "tiles4"],
+        tmp_path / "area",
+        config,
+        tile_size_m=50,
+        buffer_m=30,
+        scheduler=scheduler,
+    )
+    assert isinstance(result, ff.RunResult)
+    assert result.tree_count == len(result.crowns()) == len(result.treetops()) > 0
+    assert result.path("chm.tif").is_file() and result.summary["failed_chunks"] == []
