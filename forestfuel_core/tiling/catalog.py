@@ -1,9 +1,10 @@
 """A catalogue of cloud tiles: what each file holds, read from its header, and its problems.
 
 In: a folder, a glob or a list of LAS/LAZ/PLY files (or folders of earlier runs from GES
-tracks: their cloud.laz). Out: a `Catalog` of `Tile`s (bounds,
-point count, CRS) read without decoding points (LAS/LAZ headers; a PLY header holds no
-bounds, so a PLY costs one streaming pass), the problems a tiled run would stumble on
+tracks: their cloud.laz; GES exports are listed without bounds until tiling.exports has
+reconstructed them). Out: a `Catalog` of `Tile`s (bounds, point count, CRS) read without
+decoding points (LAS/LAZ headers; a PLY header holds no bounds, so a PLY costs one
+streaming pass), the problems a tiled run would stumble on
 (unreadable headers, mixed or missing CRSs, overlaps, gaps), and `write_catalog`, the
 polygon layer `forestfuel catalog` writes.
 """
@@ -169,10 +170,10 @@ def catalog_of(tiles: Iterable[Tile]) -> Catalog:
         for i, tile in enumerate(tiles):
             if tile.crs is not None:
                 extra[i].append(f"CRS {crs_name(tile.crs)} differs from other tiles")
-    unreadable = [t for t in tiles if not t.readable and t.format != EXPORT_FORMAT]
-    if len(unreadable) < len(tiles) - len(readable):
-        exports = len(tiles) - len(readable) - len(unreadable)
+    exports = sum(t.format == EXPORT_FORMAT for t in tiles)
+    if exports:
         problems.append(f"{exports} GES export(s), not reconstructed yet")
+    unreadable = [t for t in tiles if not t.readable and t.format != EXPORT_FORMAT]
     if unreadable:
         problems.append(f"{len(unreadable)} tile(s) with an unreadable header")
     if any(t.readable and t.crs is None for t in tiles):
@@ -244,7 +245,9 @@ def require_usable(catalog: Catalog) -> tuple[Tile, ...]:
 
 def require_one_crs(named: Sequence[tuple[Path, pyproj.CRS]]) -> None:
     """InputError naming the first file whose CRS differs from the first file's."""
-    first_path, first = named[0] if named else (None, None)
+    if not named:
+        return
+    first_path, first = named[0]
     for path, crs in named[1:]:
         if not crs.equals(first, ignore_axis_order=True):
             raise InputError(

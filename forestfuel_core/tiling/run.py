@@ -237,8 +237,13 @@ def reconstruct_exports(
         futures = client.map(
             run_export, tasks, key=[f"export-{Path(t.folder).name}-{t.key[:16]}" for t in tasks]
         )
+        track_of = {future.key: task.track for future, task in zip(futures, tasks, strict=True)}
         for done, future in enumerate(as_completed(futures), start=1):
-            record = future.result()
+            try:
+                record = future.result()
+            except Exception as exc:  # the worker died (memory) or the scheduler gave up
+                error = f"{type(exc).__name__}: {exc}"
+                record = {"track": track_of[future.key], "status": "failed", "error": error}
             records[record["track"]] = record
             if record["status"] == "failed":
                 log.warning(f"GES export {record['track']} failed: {record['error']}")
