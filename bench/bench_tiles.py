@@ -68,6 +68,11 @@ def make_tiles(folder: Path, side: int, tile_m: float, points: int) -> list[Path
     return paths
 
 
+def load() -> str:
+    """The machine's load average (the cores are shared), for every figure's context."""
+    return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def rss_mib() -> float:
     with open(f"/proc/{os.getpid()}/statm") as statm:
         return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
@@ -156,6 +161,7 @@ def main() -> None:
     config = Config()
     config.raster.cell_size_m = args.cell_size
     config.raster.height_normalized = True
+    print(f"{os.cpu_count()} cores, {load()}", flush=True)
     dry_run(args.dry_tiles, config)
     folder = args.folder / f"{args.side}x{args.tile_m:g}m_{args.points}"
     started = time.perf_counter()
@@ -163,7 +169,7 @@ def main() -> None:
     print(
         f"tiles: {len(tiles)} of {args.tile_m:g} m x {args.tile_m:g} m, "
         f"{args.points / 1e6:g} M points each ({time.perf_counter() - started:.0f} s to "
-        f"make or find)",
+        f"make or find; {load()})",
         flush=True,
     )
     out = folder / "tiled"
@@ -178,7 +184,7 @@ def main() -> None:
     peaks = [r["peak_rss_mb"] for r in done]
     print(
         f"tiled run, {args.workers} workers: {tiled:.1f} s wall, {result.tree_count} trees, "
-        f"{len(records)} chunks ({result.summary['tiling']['failed']} failed)",
+        f"{len(records)} chunks ({result.summary['tiling']['failed']} failed); {load()}",
         flush=True,
     )
     print(
@@ -198,7 +204,7 @@ def main() -> None:
         single += time.perf_counter() - t0
         print(f"  single run {path.stem}: {time.perf_counter() - t0:.1f} s", flush=True)
     print(f"single runs, one tile at a time: {single:.1f} s in all, {trees} trees")
-    print(f"ratio tiled / sum of singles: {tiled / single:.2f}")
+    print(f"ratio tiled / sum of singles: {tiled / single:.2f}; {load()}")
 
 
 def plan_chunks_for(result):
