@@ -130,7 +130,8 @@ def scheduled(tasks: list[ChunkTask]) -> None:
 
     with (
         LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster,
-        Client(cluster) as client,
+        # releasing 40,000 futures at the end outlasts the default 60 s close timeout
+        Client(cluster, timeout=600) as client,
     ):
         before = rss_mib()
         started = time.perf_counter()
@@ -145,7 +146,7 @@ def scheduled(tasks: list[ChunkTask]) -> None:
             "a task)",
             flush=True,
         )
-        client.cancel(futures)
+        del futures
 
 
 def main() -> None:
@@ -155,14 +156,15 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=10_000_000, help="points per tile")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--cell-size", type=float, default=0.5)
-    parser.add_argument("--dry-tiles", type=int, default=10_000)
+    parser.add_argument("--dry-tiles", type=int, default=10_000, help="0: no dry run")
     parser.add_argument("--folder", type=Path, default=Path("/tmp/ff_bench_tiles"))
     args = parser.parse_args()
     config = Config()
     config.raster.cell_size_m = args.cell_size
     config.raster.height_normalized = True
     print(f"{os.cpu_count()} cores, {load()}", flush=True)
-    dry_run(args.dry_tiles, config)
+    if args.dry_tiles:
+        dry_run(args.dry_tiles, config)
     folder = args.folder / f"{args.side}x{args.tile_m:g}m_{args.points}"
     started = time.perf_counter()
     tiles = make_tiles(folder / "tiles", args.side, args.tile_m, args.points)
