@@ -31,6 +31,8 @@ REQUIRED_INPUTS = {
     "fuel": "CROWNS",
     "evaluate": "DETECTED",
 }
+TILED = ("catalog", "fuel_from_tiles")
+"""Their input is files or folders (INPUTS or PATHS), checked when the dialog runs."""
 MAX_LABEL_CHARACTERS = 60
 """Longer labels (a check box's text does not wrap) widen the dialog past its default size."""
 OPTIONAL_WITHOUT_DEFAULT = {
@@ -51,6 +53,9 @@ OPTIONAL_WITHOUT_DEFAULT = {
     "REFERENCE_CRS",
     "MAX_DISTANCE_M",
     "TREE_ID",
+    "INPUTS",
+    "PATHS",
+    "SCHEDULER",
 }
 """Optional parameters whose empty field means something, which their label says."""
 
@@ -164,7 +169,7 @@ def test_choice_lists_show_the_engines_labels(dialog, engine_executable):
     assert seen >= 6
 
 
-@pytest.mark.parametrize("name", sorted(REQUIRED_INPUTS))
+@pytest.mark.parametrize("name", sorted({*REQUIRED_INPUTS, *TILED}))
 def test_every_field_shows_its_default(dialog, name):
     """Numbers, switches and choices show the value the engine will use, never "Not set";
     only parameters whose emptiness means something (said in the label) are empty."""
@@ -200,7 +205,7 @@ def test_the_plans_defaults_are_the_engines(dialog, engine_executable):
     assert "PRESET" not in shown  # the presets do not change a plan
 
 
-@pytest.mark.parametrize("name", sorted(REQUIRED_INPUTS))
+@pytest.mark.parametrize("name", sorted({*REQUIRED_INPUTS, *TILED}))
 def test_labels_are_short_and_help_says_units_and_where_to_read_more(dialog, name):
     window = dialog(name)
     for parameter, wrapper in wrappers(window).items():
