@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from forestfuel_core import __version__
@@ -77,10 +79,23 @@ def _command_in(argv: Sequence[str]) -> str | None:
     return None
 
 
+def interruptible(progress_mode: str) -> None:
+    """Let SIGINT interrupt a run driven by a program. The program reading jsonl progress (the
+    QGIS plugin) cancels with SIGINT, but a shell starts background jobs with SIGINT ignored,
+    and an ignored SIGINT would leave the staged files of a cancelled run behind."""
+    if (
+        progress_mode == "jsonl"
+        and threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    ):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
+    interruptible(args.progress)
     progress = make_progress(args.progress)
     try:
         with log_to(progress):

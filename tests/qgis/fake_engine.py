@@ -37,6 +37,8 @@ def option(args: list[str], name: str) -> str | None:
 
 def main(argv: list[str]) -> int:
     assert argv[:2] == ["--progress", "jsonl"], argv
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # as the engine's cli.interruptible
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     action, args = argv[2], argv[3:]
     out = Path(option(args, "--out") or "")
     if action == "fail":
