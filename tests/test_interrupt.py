@@ -16,12 +16,12 @@ pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
 def test_a_run_started_with_sigint_ignored_still_stops_and_cleans_up(tmp_path: Path):
     out = tmp_path / "scene"
-    child = subprocess.Popen(
-        [sys.executable, "-m", "forestfuel_core", "--progress", "jsonl", "synth", str(out)],
+    engine = [sys.executable, "-m", "forestfuel_core", "--progress", "jsonl", "synth", str(out)]
+    child = subprocess.Popen(  # the shell ignores SIGINT and its exec passes that on
+        ["bash", "-c", 'trap "" INT; exec "$@"', "bash", *engine],
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])},
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     assert child.stderr is not None
     for line in child.stderr:  # interrupt once the rendering is under way
