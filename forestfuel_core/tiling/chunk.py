@@ -85,6 +85,12 @@ def task_key(chunk: Chunk, config: Config, latitude_deg: float) -> str:
     return hashlib.sha256(json.dumps(facts, sort_keys=True).encode()).hexdigest()
 
 
+def write_done(stage: Path, record: dict[str, Any]) -> None:
+    """The record that marks a chunk (or an export) finished; `finished` reads it back."""
+    with atomic_file(stage / DONE_FILE) as tmp:
+        tmp.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+
+
 def finished(folder: str | Path, key: str) -> dict[str, Any] | None:
     """The record of a chunk finished with the same key, or None."""
     marker = Path(folder) / DONE_FILE
@@ -115,8 +121,7 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
                     resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1
                 ),
             }
-            with atomic_file(stage / DONE_FILE) as tmp:
-                tmp.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+            write_done(stage, record)
     except Exception as exc:  # reported, the other chunks go on
         where = traceback.extract_tb(exc.__traceback__)[-1]
         return {

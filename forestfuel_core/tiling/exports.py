@@ -29,7 +29,7 @@ import pyproj
 
 from forestfuel_core import __version__
 from forestfuel_core.acquisition.ges import read_track
-from forestfuel_core.atomic import atomic_file, atomic_output_dir
+from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.config import Config
 from forestfuel_core.georef.alignment import (
     CLOUD_LAZ,
@@ -39,7 +39,7 @@ from forestfuel_core.georef.alignment import (
 )
 from forestfuel_core.reconstruction.backends import reconstruct_track, write_reconstruction
 from forestfuel_core.reconstruction.readers import read_reconstruction
-from forestfuel_core.tiling.chunk import DONE_FILE, finished
+from forestfuel_core.tiling.chunk import finished, write_done
 
 SOURCES_DIR = ".sources"
 
@@ -115,8 +115,7 @@ def run_export(task: ExportTask) -> dict[str, Any]:
                 "crs": alignment["crs"],
                 "seconds": round(time.perf_counter() - started, 3),
             }
-            with atomic_file(stage / DONE_FILE) as tmp:
-                tmp.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+            write_done(stage, record)
     except Exception as exc:  # reported; the other exports go on
         return {**base, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
     return {**record, "cached": False}
