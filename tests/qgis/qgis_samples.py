@@ -149,3 +149,21 @@ def write_ges_export(folder: Path, engine: Path) -> Path:
     )
     (track,) = folder.glob("*.json")
     return track
+
+
+EXPECTED_ALGORITHMS = {  # every algorithm the provider offers, by name
+    "plan_point",
+    "plan_area",
+    "track",
+    "reconstruct",
+    "align",
+    "canopy",
+    "segment",
+    "fuel",
+    "evaluate",
+    "fuel_from_ges",
+    "fuel_from_cloud",
+    "fuel_from_chm",
+    "fuel_from_tiles",
+    "catalog",
+}

@@ -9,25 +9,9 @@ from qgis.core import (
     QgsProcessingContext,
     QgsProcessingParameterDefinition,
 )
+from qgis_samples import EXPECTED_ALGORITHMS
 
 import plugin
-
-EXPECTED_ALGORITHMS = {
-    "plan_point",
-    "plan_area",
-    "track",
-    "reconstruct",
-    "align",
-    "canopy",
-    "segment",
-    "fuel",
-    "evaluate",
-    "fuel_from_ges",
-    "fuel_from_cloud",
-    "fuel_from_chm",
-    "fuel_from_tiles",
-    "catalog",
-}
 
 
 def forestfuel_provider():

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from qgis.core import QgsCoordinateReferenceSystem, QgsRasterLayer, QgsVectorLayer
 from qgis_samples import (
+    EXPECTED_ALGORITHMS,
     GES_TRACK_CRS,
     GES_TRACK_FRAMES,
     PILONG_SCALE,
@@ -26,22 +27,6 @@ from qgis_samples import (
 
 from forestfuel_core import qgis_package
 
-ALGORITHMS = {
-    "plan_point",
-    "plan_area",
-    "track",
-    "reconstruct",
-    "align",
-    "canopy",
-    "segment",
-    "fuel",
-    "evaluate",
-    "fuel_from_ges",
-    "fuel_from_cloud",
-    "fuel_from_chm",
-    "fuel_from_tiles",
-    "catalog",
-}
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CROWN_FIELDS = {
     "tree_id",
@@ -108,7 +93,9 @@ def test_all_algorithms_listed(qgis):
     assert listed.returncode == 0, listed.stderr
     providers = json_answer(listed)["providers"]
     assert providers["forestfuel"]["name"] == "ForestFuel"
-    assert {name.split(":")[1] for name in providers["forestfuel"]["algorithms"]} == ALGORITHMS
+    assert {
+        name.split(":")[1] for name in providers["forestfuel"]["algorithms"]
+    } == EXPECTED_ALGORITHMS
 
 
 @pytest.fixture(scope="module")
