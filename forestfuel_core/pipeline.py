@@ -213,7 +213,12 @@ def make_canopy(
     cloud = Path(cloud)
     rasters, _ = _rasterize(cloud, config, crs, progress)
     with atomic_output_dir(out_dir) as stage:
-        write_canopy_rasters(rasters, stage, tags=_tags(config))
+        write_canopy_rasters(
+            rasters,
+            stage,
+            tags=_tags(config),
+            height_normalized=config.raster.height_normalized,
+        )
     return rasters
 
 
@@ -330,7 +335,13 @@ def _cloud_to_outputs(
     # freed once written. The DTM places treetops at the crowns' highest elevation (a
     # height-normalised cloud's DTM is 0: nothing to add).
     with ThreadPoolExecutor(max_workers=1) as pool:
-        writing = pool.submit(write_canopy_rasters, rasters, stage, tags=_tags(config))
+        writing = pool.submit(
+            write_canopy_rasters,
+            rasters,
+            stage,
+            tags=_tags(config),
+            height_normalized=config.raster.height_normalized,
+        )
         chm_m, grid, canopy, info = rasters.chm_m, rasters.grid, rasters.canopy, rasters.info
         terrain_m = None if config.raster.height_normalized else rasters.dtm_m
         del rasters

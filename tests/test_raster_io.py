@@ -51,10 +51,44 @@ def test_canopy_rasters_are_cloud_optimised_geotiffs(written, stem):
         assert pyproj.CRS.from_wkt(dataset.crs.to_wkt()).equals(UTM33)
         assert dataset.transform == GRID.transform
         assert dataset.tags()["FORESTFUEL_PRESET"] == "default"
+        predictor = dataset.tags(ns="IMAGE_STRUCTURE").get("PREDICTOR")
+        assert predictor == ("3" if stem in ("dsm", "dtm") else None)  # elevations only
         band = dataset.read(1, masked=True)
     expected = getattr(rasters, attribute)
     np.testing.assert_array_equal(band.mask, np.isnan(expected))
     np.testing.assert_array_equal(band.filled(np.nan), expected)
+
+
+def test_height_normalised_elevations_skip_the_predictor(tmp_path):
+    paths = write_canopy_rasters(synthetic_rasters(), tmp_path, height_normalized=True)
+    for path in paths.values():
+        with rasterio.open(path) as dataset:
+            assert "PREDICTOR" not in dataset.tags(ns="IMAGE_STRUCTURE")
+
+
+@pytest.mark.parametrize("shape", [(520, 600), (1024, 768), (513, 513), (1025, 700)])
+def test_overviews_are_the_cog_drivers(tmp_path, shape):
+    """write_cog builds the overviews itself: the levels the COG driver makes, and where the
+    sides halve evenly the same values (the driver rounds odd sides down, GDAL's overviews
+    up: a 513-cell side has a 257-cell overview, not 256)."""
+    rows, cols = np.indices(shape)
+    heights = (rows % 37 + cols % 11 * 0.37).astype(np.float32)
+    heights[: shape[0] // 3, : shape[1] // 4] = np.nan
+    grid = GridSpec(500_000.0, 5_000_000.0 + shape[0], 1.0, shape[1], shape[0], UTM33)
+    ours = write_cog(tmp_path / "ours.tif", heights, grid, description="x", unit="m")
+    plain = write_plain(tmp_path / "plain.tif", np.where(np.isnan(heights), NODATA, heights))
+    raster_io.copy_as_cog(plain, tmp_path / "driver.tif")
+    with rasterio.open(ours) as a, rasterio.open(tmp_path / "driver.tif") as b:
+        assert a.overviews(1) == b.overviews(1) == raster_io.overview_factors(shape)
+        for level, factor in enumerate(a.overviews(1)):
+            with (
+                rasterio.open(ours, overview_level=level) as x,
+                rasterio.open(tmp_path / "driver.tif", overview_level=level) as y,
+            ):
+                if shape[0] % factor == 0 and shape[1] % factor == 0:
+                    np.testing.assert_array_equal(x.read(1), y.read(1))
+                else:
+                    assert x.shape == (-(-shape[0] // factor), -(-shape[1] // factor))
 
 
 def test_gdal_validator_accepts_the_cogs(written):

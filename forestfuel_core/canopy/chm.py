@@ -341,12 +341,26 @@ CANOPY_LAYERS = {
     "chm": ("chm_m", "canopy height above terrain", "m"),
     "density": ("density_per_m2", "point density", "points/m2"),
 }
+ELEVATION_LAYERS = ("dsm", "dtm")
+"""The layers that hold heights above the cloud's datum."""
+
+
+def uses_predictor(stem: str, height_normalized: bool) -> bool:
+    """Whether layer `stem` is written with the floating-point predictor (io.rasters): the
+    elevations of a cloud in a datum, smooth surfaces of large values that it shrinks; not a
+    height-normalised cloud's, heights above ground like the CHM (and a DTM of zeros)."""
+    return stem in ELEVATION_LAYERS and not height_normalized
 
 
 def write_canopy_rasters(
-    rasters: CanopyRasters, out_dir: str | Path, tags: dict[str, str] | None = None
+    rasters: CanopyRasters,
+    out_dir: str | Path,
+    tags: dict[str, str] | None = None,
+    *,
+    height_normalized: bool = False,
 ) -> dict[str, Path]:
-    """dsm.tif, dtm.tif, chm.tif and density.tif in `out_dir`; returns stem -> path."""
+    """dsm.tif, dtm.tif, chm.tif and density.tif in `out_dir`; returns stem -> path.
+    `height_normalized`: the cloud's z was height above ground (`uses_predictor`)."""
     out_dir = Path(out_dir)
     written = {}
     for stem, (attribute, description, unit) in CANOPY_LAYERS.items():
@@ -356,6 +370,7 @@ def write_canopy_rasters(
             rasters.grid,
             description=description,
             unit=unit,
+            predictor=uses_predictor(stem, height_normalized),
             tags=tags,
         )
     return written

@@ -1,8 +1,11 @@
 """Cloud-Optimised GeoTIFF output and CHM input.
 
-Every raster ForestFuel writes is a COG (GDAL's COG driver): tiled 256 x 256, DEFLATE with a
-predictor (level 1: measured 2 % larger than level 6 on canopy rasters, 30 % faster),
-internal overviews, nodata set, a band description and a unit, the grid's CRS.
+Every raster ForestFuel writes is a COG (GDAL's COG driver): tiled 256 x 256, DEFLATE level 1
+(measured 2 % larger than level 6 on canopy rasters, 30 % faster; read by every GDAL, QGIS and
+TIFF reader, unlike ZSTD, which saved only 15 % of the CPU), internal overviews, nodata set, a
+band description and a unit, the grid's CRS. The floating-point predictor only where asked
+(`predictor`): on a 0.25 m CHM it made the file larger (60 MB against 45 MB) and cost 40 % more
+CPU; on smooth elevations above a datum it makes them smaller (a terrain: 10 MB against 58 MB).
 Files are written atomically and contain no timestamps, so equal arrays give equal bytes.
 Tiles are compressed on every core (NUM_THREADS=ALL_CPUS: the same bytes as one thread).
 """
@@ -14,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import rasterio
 import rasterio.shutil
+from rasterio.enums import Resampling
 from rasterio.errors import RasterioIOError
 from rasterio.io import MemoryFile
 
@@ -29,7 +33,15 @@ NODATA = -9999.0
 
 BLOCK_SIZE = 256
 
-"""File stem -> (CanopyRasters attribute, band description, unit)."""
+
+def overview_factors(shape: tuple[int, int], block_size: int = BLOCK_SIZE) -> list[int]:
+    """The overview levels GDAL's COG driver makes for a raster of `shape` (rows, cols):
+    halving (rounded down) until the larger side fits in one block."""
+    factors, size = [], max(shape)
+    while size > block_size:
+        size //= 2
+        factors.append(2 ** (len(factors) + 1))
+    return factors
 
 
 def write_cog(
@@ -41,13 +53,16 @@ def write_cog(
     unit: str,
     nodata: float | int = NODATA,
     resampling: str = "average",
+    predictor: bool = False,
     tags: dict[str, str] | None = None,
 ) -> Path:
     """Write one band as a Cloud-Optimised GeoTIFF, atomically.
 
     Float arrays keep their NaN cells as `nodata`; integer arrays (labels) are written as
     they are, with `nodata` marking the background. `resampling` builds the overviews
-    ("average" for heights, "nearest" for labels).
+    ("average" for heights, "nearest" for labels), once, uncompressed in memory: left to the
+    COG driver, they are compressed into a temporary file and again into the COG (on a
+    0.25 m CHM of 16 M cells, 3.0 CPU s against 1.1). `predictor`: see the module.
     """
     path = Path(path)
     if array.shape != grid.shape:
@@ -69,19 +84,23 @@ def write_cog(
         dataset.set_band_description(1, description)
         dataset.set_band_unit(1, unit)
         dataset.update_tags(AREA_OR_POINT="Area", **(tags or {}))
-        copy_as_cog(dataset, tmp, resampling)
+        dataset.build_overviews(overview_factors(array.shape), Resampling[resampling])
+        copy_as_cog(dataset, tmp, resampling, predictor)
     return path
 
 
-def copy_as_cog(source, path: str | Path, resampling: str = "average") -> None:
+def copy_as_cog(
+    source, path: str | Path, resampling: str = "average", predictor: bool = False
+) -> None:
     """Copy a raster (an open dataset or a path GDAL reads, such as a mosaic VRT) to `path` as
-    a COG with the options above; GDAL streams it, so the raster need not fit in memory."""
+    a COG with the options above, its overviews taken from `source` where it has them;
+    GDAL streams it, so the raster need not fit in memory."""
     rasterio.shutil.copy(
         source,
         path,
         driver="COG",
         COMPRESS="DEFLATE",
-        PREDICTOR="YES",
+        PREDICTOR="YES" if predictor else "NO",
         LEVEL="1",
         BLOCKSIZE=str(BLOCK_SIZE),
         OVERVIEWS="AUTO",

@@ -31,7 +31,7 @@ import numpy as np
 
 from forestfuel_core import __version__
 from forestfuel_core.atomic import atomic_file, atomic_output_dir
-from forestfuel_core.canopy.chm import CANOPY_LAYERS, canopy_rasters
+from forestfuel_core.canopy.chm import CANOPY_LAYERS, canopy_rasters, uses_predictor
 from forestfuel_core.config import Config
 from forestfuel_core.errors import InputError
 from forestfuel_core.fuel.inventory import delineate_trees, write_trees_gpkg
@@ -196,6 +196,7 @@ def _process(task: ChunkTask, stage: Path) -> dict[str, Any]:
             core,
             description=description,
             unit=unit,
+            predictor=uses_predictor(stem, config.raster.height_normalized),
         )
     canopy = rasters.canopy & np.isfinite(rasters.chm_m)
     density = rasters.density_per_m2[rows, cols]

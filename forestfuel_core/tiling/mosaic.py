@@ -78,13 +78,19 @@ def write_vrt(path: str | Path, grid: GridSpec, pieces: Sequence[Piece]) -> Path
 
 
 def write_mosaic(
-    folder: Path, stem: str, grid: GridSpec, pieces: Sequence[Piece], resampling: str = "average"
+    folder: Path,
+    stem: str,
+    grid: GridSpec,
+    pieces: Sequence[Piece],
+    resampling: str = "average",
+    predictor: bool = False,
 ) -> list[Path]:
-    """`stem`.vrt over the pieces and `stem`.tif, the COG of it, in `folder`."""
+    """`stem`.vrt over the pieces and `stem`.tif, the COG of it, in `folder` (`predictor`:
+    io.rasters)."""
     vrt = write_vrt(folder / f"{stem}.vrt", grid, pieces)
     cog = folder / f"{stem}.tif"
     with atomic_file(cog) as tmp:
-        copy_as_cog(str(vrt), tmp, resampling)
+        copy_as_cog(str(vrt), tmp, resampling, predictor)
     return [vrt, cog]
 
 

@@ -34,7 +34,7 @@ import shapely
 from rasterio.enums import Resampling
 from rasterio.windows import Window
 
-from forestfuel_core.canopy.chm import CANOPY_LAYERS, resolve_cell_size
+from forestfuel_core.canopy.chm import CANOPY_LAYERS, resolve_cell_size, uses_predictor
 from forestfuel_core.config import Config
 from forestfuel_core.errors import InputError
 from forestfuel_core.fuel import load
@@ -377,6 +377,7 @@ def _merge(
                     plan.grid,
                     pieces,
                     "nearest" if stem == "labels" else "average",
+                    uses_predictor(stem, config.raster.height_normalized),
                     key=f"mosaic-{stem}",
                     pure=False,
                 )
