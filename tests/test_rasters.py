@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pyproj
 import pytest
+from scipy import ndimage
 
 from forestfuel_core.canopy.chm import (
     auto_cell_size_m,
@@ -14,6 +15,7 @@ from forestfuel_core.canopy.chm import (
     canopy_rasters,
     fill_chm,
     fill_holes,
+    minimum_3x3,
     normalized_height,
     resolve_cell_size,
 )
@@ -204,6 +206,14 @@ def test_inverse_distance_fill_without_a_ground_level_spreads_the_crown():
     chm = crown_beside_ground(slice(8, 14))
     spread = fill_holes(chm, 6.0)
     assert (spread[4:12, 10:14] > 2.0).any()  # what the ground cap prevents
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (9, 1), (2, 2), (31, 17)])
+def test_minimum_3x3_is_scipys_minimum_filter(shape):
+    values = np.random.default_rng(3).random(shape, dtype=np.float32)
+    values[values > 0.8] = np.inf
+    expected = ndimage.minimum_filter(values, size=3, mode="constant", cval=np.inf)
+    np.testing.assert_array_equal(minimum_3x3(values), expected)
 
 
 def test_sparse_cells_are_those_with_a_fraction_of_the_typical_density():

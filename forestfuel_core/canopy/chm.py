@@ -13,7 +13,6 @@ a crown does not become crown. Arrays are north-up, float32, NaN where there is 
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -58,31 +57,37 @@ def fill_holes(
     valid = np.isfinite(surface)
     if valid.all() or not valid.any() or max_distance_cells <= 0:
         return surface.copy()
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        # the rim minima (scipy releases the GIL) are found beside GDAL's fill (holds it)
-        rim = pool.submit(
-            ndimage.minimum_filter,
-            np.where(valid, surface, np.inf),
-            size=3,
-            mode="constant",
-            cval=np.inf,
-        )
-        spread = fillnodata(
-            surface.astype(np.float32),
-            mask=valid.astype(np.uint8),
-            max_search_distance=float(max_distance_cells),
-            smoothing_iterations=0,
-        )
-        lowest_neighbour = rim.result()
+    spread = fillnodata(  # fills in place: a copy
+        surface.astype(np.float32),
+        mask=valid.view(np.uint8),
+        max_search_distance=float(max_distance_cells),
+        smoothing_iterations=0,
+    )
+    if ground_below == -math.inf:
+        return spread.astype(surface.dtype, copy=False)
+    # only rim cells below ground_below cap a hole: the lowest of those around each cell
+    low_rim = minimum_3x3(np.where(valid & (surface < ground_below), surface, np.inf))
     holes = ~valid & np.isfinite(spread)
     labels, count = ndimage.label(holes)
+    touching = holes & (low_rim < np.inf)
     # per-hole minimum over the hole cells only: ndimage.minimum sorts the whole grid
-    hole_ids = labels[holes]
-    rim_low = np.full(count + 1, np.inf, dtype=lowest_neighbour.dtype)
-    np.minimum.at(rim_low, hole_ids, lowest_neighbour[holes])
-    cap = np.where(rim_low < ground_below, rim_low, np.inf)
-    spread[holes] = np.minimum(spread[holes], cap[hole_ids])
+    cap = np.full(count + 1, np.inf, dtype=np.float32)
+    np.minimum.at(cap, labels[touching], low_rim[touching])
+    np.minimum(spread, cap[labels], out=spread)  # label 0 (not a hole): no cap
     return spread.astype(surface.dtype, copy=False)
+
+
+def minimum_3x3(values: np.ndarray) -> np.ndarray:
+    """The minimum of each cell's 3 x 3 neighbourhood, cells beyond the edge left out:
+    ndimage.minimum_filter(values, 3, mode="constant", cval=inf), in slices of whole rows and
+    columns (on 16 M cells 0.13 s against scipy's 0.71 s)."""
+    rows = values.copy()
+    np.minimum(rows[:, 1:], values[:, :-1], out=rows[:, 1:])
+    np.minimum(rows[:, :-1], values[:, 1:], out=rows[:, :-1])
+    both = rows.copy()
+    np.minimum(both[1:], rows[:-1], out=both[1:])
+    np.minimum(both[:-1], rows[1:], out=both[:-1])
+    return both
 
 
 def fill_chm(chm_m: np.ndarray, cell_size_m: float, config: RasterConfig) -> np.ndarray:
