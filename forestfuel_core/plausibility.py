@@ -66,11 +66,11 @@ def z_outlier_cells(z_max: np.ndarray, z_min: np.ndarray) -> np.ndarray:
         finite = values[np.isfinite(values)]
         if finite.size == 0:
             continue
-        median = float(np.median(finite))
-        sigma = 1.4826 * float(np.median(np.abs(finite - median)))
+        median = float(np.median(finite, overwrite_input=True))
+        np.abs(np.subtract(finite, median, out=finite), out=finite)  # finite is a copy
+        sigma = 1.4826 * float(np.median(finite, overwrite_input=True))
         limit = median + sign * max(OUTLIER_ROBUST_SIGMAS * sigma, OUTLIER_MIN_DISTANCE_M)
-        with np.errstate(invalid="ignore"):
-            found = sign * (values - limit) > 0
+        found = values > limit if sign > 0 else values < limit  # NaN is neither
         if found.any():
             extreme = float(np.nanmax(values[found]) if sign > 0 else np.nanmin(values[found]))
             reports.append(

@@ -13,6 +13,7 @@ a crown does not become crown. Arrays are north-up, float32, NaN where there is 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -277,12 +278,18 @@ def canopy_rasters(
         "nonfinite_points_dropped": points.nonfinite_count,
         "empty_cells": int(np.count_nonzero(points.count == 0)),
     }
-    sparse = sparse_cells(points.count, grid.cell_size_m, config.min_relative_density)
+    with ThreadPoolExecutor(max_workers=1) as pool:  # both release the GIL
+        sparse = pool.submit(
+            sparse_cells, points.count, grid.cell_size_m, config.min_relative_density
+        )
+        outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
+        sparse = sparse.result()
     info["sparse_cells"] = int(np.count_nonzero(sparse))
-    outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
     info["z_outlier_cells"] = int(np.count_nonzero(outliers))
-    surface = np.where(sparse | outliers, np.float32(np.nan), points.z_max)
-    z_min = np.where(outliers, np.float32(np.nan), points.z_min)
+    surface, z_min = points.z_max, points.z_min  # edited in place: nothing else reads them
+    surface[sparse | outliers] = np.nan
+    z_min[outliers] = np.nan
+    del sparse
     on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64
         plausibility.check_normalized_ground(z_min)
@@ -295,7 +302,8 @@ def canopy_rasters(
             info["ground_class_points"] = int(ground.count.sum(dtype=np.int64))
             ground_lowest = ground.z_min
         terrain = model.dtm(SurfaceCells(surface, z_min, ground_lowest), grid.cell_size_m)
-    chm = np.clip(surface - terrain, 0.0, None).astype(np.float32)
+    chm = surface - terrain
+    chm = np.clip(chm, 0.0, None, out=chm).astype(np.float32, copy=False)
     info["cells_above_max_tree_height"] = plausibility.warn_tall_cells(chm)
     if config.fill_holes:
         on_progress(0.9, "filling holes")
@@ -313,14 +321,20 @@ def canopy_rasters(
             "y0": level.y0,
             "z0": level.z0,
         }
+    # in place where they can be: each copy of a 16 M-cell grid costs 0.1-0.3 s
     footprint = np.isfinite(chm)
-    dsm = np.where(filled, terrain + chm, surface)
+    dsm = terrain + chm  # the filled cells' (NaN outside the footprint)
+    np.copyto(dsm, surface, where=footprint & ~filled)
+    del surface, filled
+    terrain[~footprint] = np.nan  # this function's own array
+    density = np.empty(grid.shape, dtype=np.float32)
+    np.divide(points.count, grid.cell_area_m2, out=density, casting="unsafe")  # in float64
     rasters = CanopyRasters(
         grid=grid,
-        dsm_m=np.where(footprint, dsm, np.nan).astype(np.float32),
-        dtm_m=np.where(footprint, terrain, np.nan).astype(np.float32),
+        dsm_m=dsm.astype(np.float32, copy=False),
+        dtm_m=terrain.astype(np.float32, copy=False),
         chm_m=chm,
-        density_per_m2=(points.count / grid.cell_area_m2).astype(np.float32),
+        density_per_m2=density,
         canopy=canopy_mask(chm, config),
         info=info,
     )

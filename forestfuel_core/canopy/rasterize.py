@@ -199,13 +199,21 @@ class SurfaceAccumulator:
         return cell, z.astype(np.float32)
 
     def result(self) -> PointSurfaces:
+        """The cells so far; ends the accumulation (its arrays become the result's, with NaN
+        where empty: no copies of three grids)."""
         shape = self.grid.shape
         empty = self._count == 0
-        z_max = np.where(empty, np.float32(np.nan), self._z_max).reshape(shape)
-        z_min = np.where(empty, np.float32(np.nan), self._z_min).reshape(shape)
-        return PointSurfaces(
-            self.grid, z_max, z_min, self._count.reshape(shape), self.nonfinite_count
+        np.copyto(self._z_max, np.float32(np.nan), where=empty)
+        np.copyto(self._z_min, np.float32(np.nan), where=empty)
+        surfaces = PointSurfaces(
+            self.grid,
+            self._z_max.reshape(shape),
+            self._z_min.reshape(shape),
+            self._count.reshape(shape),
+            self.nonfinite_count,
         )
+        del self._z_max, self._z_min, self._count
+        return surfaces
 
 
 def rasterize_points(
@@ -238,11 +246,14 @@ def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: fl
     if min_relative_density <= 0:
         return np.zeros(count.shape, dtype=bool)
     size = 2 * max(1, round(SPARSE_RADIUS_M / cell_size_m)) + 1
+    # float means, not exact integer sums (3x faster): their rounding decides the many cells
+    # at the threshold, and integer sums would move them
     local = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="constant")
     occupied = local > 0
     if not occupied.any():
         return np.zeros(count.shape, dtype=bool)
-    return occupied & (local < min_relative_density * float(np.median(local[occupied])))
+    typical = float(np.median(local[occupied], overwrite_input=True))
+    return occupied & (local < min_relative_density * typical)
 
 
 def _as_xyz(xyz: np.ndarray) -> np.ndarray:
