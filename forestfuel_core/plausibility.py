@@ -91,7 +91,7 @@ def check_normalized_ground(z_min: np.ndarray) -> None:
     finite = z_min[np.isfinite(z_min)]
     if finite.size == 0:
         return
-    ground_m = float(np.percentile(finite, 2))
+    ground_m = float(np.percentile(finite, 2, overwrite_input=True))  # finite is a copy
     if abs(ground_m) > NORMALIZED_GROUND_TOLERANCE_M:
         raise InputError(
             f"--height-normalized (raster.height_normalized) says z is height above ground, "
