@@ -10,8 +10,8 @@ import numpy as np
 import rasterio
 import rasterio.features
 import shapely
-from scipy import ndimage
 
+from forestfuel_core.canopy.chm import minimum_3x3
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.trees.crowns import CircleOffsets, Crowns
 
@@ -47,8 +47,8 @@ def crowns_at_survey_edge(crowns: Crowns) -> np.ndarray:
     """(n,) True for the crowns that touch the edge of the data: a cell 8-adjacent to a
     no-data cell of the CHM or to the raster's border. The survey cuts such crowns, so their
     area and fuel are lower bounds."""
-    outside = np.pad(~np.isfinite(crowns.surface), 1, constant_values=True)
-    near_edge = ndimage.binary_dilation(outside, structure=np.ones((3, 3), bool))[1:-1, 1:-1]
+    near_edge = ~minimum_3x3(np.isfinite(crowns.surface))  # a 3 x 3 dilation of the no-data
+    near_edge[[0, -1], :] = near_edge[:, [0, -1]] = True
     edge = np.zeros(crowns.count + 1, dtype=bool)
     edge[np.unique(crowns.labels[near_edge])] = True
     return edge[1:]
