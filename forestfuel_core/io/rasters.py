@@ -68,7 +68,7 @@ def write_cog(
     if array.shape != grid.shape:
         raise ValueError(f"array shape {array.shape} is not the grid's {grid.shape}")
     if np.issubdtype(array.dtype, np.floating):
-        array = np.where(np.isnan(array), nodata, array).astype(np.float32)
+        array = np.where(np.isnan(array), nodata, array).astype(np.float32, copy=False)
     profile = {
         "driver": "GTiff",
         "width": grid.width,
