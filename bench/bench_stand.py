@@ -54,16 +54,17 @@ NOTES = """why the dearer steps cost what they do:
     0.6-0.8 s (the whole-grid median and ring filters they replace cost 5-6 s);
     the step's CPU also includes dsm/dtm/chm/density.tif, written meanwhile (see below)
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
-  sparse cells: the 9 x 9 point-count sums (0.5 s) and their median (0.3 s) on a second
+  sparse cells: the 9 x 9 mean point counts (0.5 s) and their median (0.3 s) on a second
     thread beside the z-outlier medians (0.6 s)
   filling holes: GDAL's inverse-distance fill (holds the GIL), 1.1-1.4 s, over every empty
     cell; at 0.25 m half the cells of a 10 points/m2 cloud are empty (8.6 M of 16 M, in
-    0.8 M holes), so the holes are the grid; the ground cap (labelling the holes, their
-    lowest rim below 2 m) 0.6 s more
+    0.8 M holes), so the holes are the grid (leaving out the 0.9 M cells of holes of up to 4
+    cells saves GDAL 13 %); the ground cap (labelling the holes, their lowest rim below 2 m)
+    0.6 s more
   trees steps (treetops to crown polygons): their CPU includes dsm/dtm/chm/density.tif,
     written on a second thread meanwhile (their wall time hides behind segmentation):
     3.9 CPU s for the four, each 0.7-1.1 s (overviews built once, 0.3 s, then DEFLATE on
-    both cores; the COG driver's own overviews made it 8.2 s with labels.tif)
+    both cores; the COG driver's own overviews, compressed twice, cost 7.2 s for the four)
   writing trees.gpkg: 0.7 s, and labels.tif (0.5 s) on a second thread meanwhile
   crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes, 1.1 s,
     holds the GIL) and the GeoJSON it yields (0.3 s)"""
