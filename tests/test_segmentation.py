@@ -25,6 +25,7 @@ from forestfuel_core.trees.crowns import (
     core_markers,
     flood,
     highest_cells,
+    highest_in_circles,
     local_peaks,
     plateau_tops,
     roughness_m,
@@ -103,6 +104,28 @@ def test_detector_filters_at_cells_equal_the_whole_grid_filters():
         whole = (ring_top <= grid) & (grid - ring_mean < max_slope * radius * cell_size_m)
         assert whole.sum() == flat_tops
         assert np.array_equal(plateau_tops(chm, cell_size_m, max_slope, *every), whole.ravel())
+
+
+def test_highest_in_circles_equals_comparing_every_cell_of_each_circle():
+    # the circles are read a ring at a time, stopping at the first higher cell; the answer
+    # must be that of comparing each centre with its whole circle (ties: the earlier cell in
+    # raster order wins), on a rough CHM with ties and radii from 1 to 9 cells
+    chm = _rough_chm_with_gaps()
+    height = np.where(np.isfinite(chm), chm, -np.inf).astype(np.float32)
+    rows, cols = np.nonzero(np.ones(chm.shape, bool))
+    radius = 1 + 8 * np.random.default_rng(5).random(len(rows)) ** 2
+    kept = highest_in_circles(height, rows, cols, radius)
+    rr, cc = np.indices(chm.shape)
+    expected = []
+    for row, col, r in zip(rows, cols, radius, strict=True):
+        inside = (rr - row) ** 2 + (cc - col) ** 2 <= r**2 + 1e-9
+        inside[row, col] = False
+        earlier = (rr < row) | ((rr == row) & (cc < col))
+        h = height[row, col]
+        beaten = inside & ((height > h) | ((height == h) & earlier))
+        expected.append(not beaten.any())
+    assert 5 < kept.sum() < len(rows) / 10
+    assert kept.tolist() == expected
 
 
 def test_smooth_keeps_nan_cells_empty_and_does_not_spread_them():

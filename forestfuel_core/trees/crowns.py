@@ -329,14 +329,15 @@ def plateau_tops(
     distance = np.hypot(dy, dx)
     ring = (distance > radius - 0.75) & (distance <= radius + 0.25)
     weights = (ring / ring.sum())[ring]
-    filled = np.where(np.isfinite(surface), surface, 0.0).astype(np.float64)
+    filled = _filled(surface)
     plateau = np.empty(len(rows), dtype=bool)
     for part, values in _neighbourhoods(filled, rows, cols, dy[ring], dx[ring]):
-        ring_mean = np.zeros(len(values))
-        for k, weight in enumerate(weights):
-            ring_mean += values[:, k] * weight
-        centre = filled[rows[part], cols[part]]
-        plateau[part] = (values.max(axis=1) <= centre) & (
+        values = [value.astype(np.float64) for value in values]
+        ring_mean = np.zeros(len(values[0]))
+        for value, weight in zip(values, weights, strict=True):
+            ring_mean += value * weight
+        centre = filled[rows[part], cols[part]].astype(np.float64)
+        plateau[part] = (np.maximum.reduce(values) <= centre) & (
             centre - ring_mean < max_slope * radius * cell_size_m
         )
     return plateau
@@ -349,19 +350,24 @@ def _neighbourhoods(
     dy: np.ndarray,
     dx: np.ndarray,
     chunk: int = 1 << 16,
-) -> Iterator[tuple[slice, np.ndarray]]:
-    """Yield (slice of the cells, values (cells, offsets)) of `array` at offsets (dy, dx) from
-    the cells (rows, cols), a chunk of cells at a time; offsets past the raster's edge take
-    the edge cell (scipy.ndimage's mode "nearest")."""
+) -> Iterator[tuple[slice, list[np.ndarray]]]:
+    """Yield (slice of the cells, one array of values per offset) of `array` at offsets
+    (dy, dx) from the cells (rows, cols), a chunk of cells at a time; offsets past the
+    raster's edge take the edge cell (scipy.ndimage's mode "nearest")."""
     margin = int(max(np.abs(dy).max(), np.abs(dx).max()))
     padded = np.pad(array, margin, mode="edge")
     stride = padded.shape[1]
     flat = padded.ravel()
-    offsets = dy * stride + dx
+    offsets = (dy * stride + dx).tolist()
     centres = (rows + margin) * stride + (cols + margin)
     for start in range(0, len(rows), chunk):
         part = slice(start, start + chunk)
-        yield part, flat[centres[part, None] + offsets[None, :]]
+        yield part, [flat[centres[part] + offset] for offset in offsets]
+
+
+def _filled(values: np.ndarray) -> np.ndarray:
+    """`values` with no-data (non-finite) cells as 0 m."""
+    return np.where(np.isfinite(values), values, values.dtype.type(0))
 
 
 class CircleOffsets:
@@ -396,18 +402,39 @@ class CircleOffsets:
 
 
 def _highest_in_circle(
-    flat: np.ndarray, centre: np.ndarray, h: np.ndarray, offsets: np.ndarray, chunk: int = 8192
+    flat: np.ndarray,
+    centre: np.ndarray,
+    h: np.ndarray,
+    offsets: np.ndarray,
+    first_ring: int = 24,
+    chunk_values: int = 1 << 20,
 ) -> np.ndarray:
-    """Whether each centre is higher than every cell at `offsets` from it (ties: cells
-    earlier in raster order win)."""
-    keep = np.empty(len(centre), dtype=bool)
-    before = offsets < 0
-    for start in range(0, len(centre), chunk):
-        stop = start + chunk
-        neighbours = flat[centre[start:stop, None] + offsets[None, :]]
-        top = h[start:stop, None]
-        beaten = (neighbours > top) | ((neighbours == top) & before[None, :])
-        keep[start:stop] = ~beaten.any(axis=1)
+    """Whether each centre is higher than every cell at `offsets` (sorted outwards) from it
+    (ties: cells earlier in raster order win).
+
+    The offsets are tried a ring at a time, the first `first_ring` of them, then three times
+    as many, and so on, each ring only at the centres no cell has beaten yet: most 3 x 3
+    peaks of a rough CHM are beaten two or three cells away (10 M-point bench stand at
+    0.25 m: 630,887 peaks, 26,755 window maxima; 73 % beaten within 24 offsets), so few
+    centres read their whole circle."""
+    alive = np.arange(len(centre))
+    start, stop = 0, first_ring
+    while start < len(offsets) and len(alive):
+        ring = offsets[start:stop]
+        before = ring < 0
+        chunk = max(1, chunk_values // len(ring))
+        beaten = np.empty(len(alive), dtype=bool)
+        for first in range(0, len(alive), chunk):
+            cells = alive[first : first + chunk]
+            neighbours = flat[centre[cells, None] + ring[None, :]]
+            top = h[cells, None]
+            beaten[first : first + chunk] = (
+                (neighbours > top) | ((neighbours == top) & before[None, :])
+            ).any(axis=1)
+        alive = alive[~beaten]
+        start, stop = stop, stop * 3
+    keep = np.zeros(len(centre), dtype=bool)
+    keep[alive] = True
     return keep
 
 
@@ -728,14 +755,31 @@ def roughness_m(surface: np.ndarray, cells: np.ndarray) -> float:
     the middle of the nine values, the raster's edge cells repeated outwards)."""
     if not cells.any():
         return 0.0
-    filled = np.where(np.isfinite(surface), surface, 0.0)
+    filled = _filled(surface)
     rows, cols = np.nonzero(cells)
     dy, dx = (offset.ravel() for offset in np.mgrid[-1:2, -1:2])
     noise = np.empty(len(rows), dtype=filled.dtype)
     for part, values in _neighbourhoods(filled, rows, cols, dy, dx):
-        median = np.partition(values, 4, axis=1)[:, 4]
-        noise[part] = np.abs(filled[rows[part], cols[part]] - median)
+        noise[part] = np.abs(values[4] - _median_of_9(values))
     return float(np.median(noise))
+
+
+MEDIAN_OF_9_EXCHANGES = (
+    (1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8),
+    (0, 3), (5, 8), (4, 7), (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2),
+)  # fmt: skip
+"""The 19 compare-exchanges (i, j: put the smaller at i) after which slot 4 of nine values
+holds their median (Paeth's median-of-9 network)."""
+
+
+def _median_of_9(values: list[np.ndarray]) -> np.ndarray:
+    """The element-wise median of nine arrays: the middle of the nine values, as
+    `np.partition(..., 4)` gives it, from 38 element-wise minima and maxima instead of a
+    partition per cell (4 times faster over millions of cells)."""
+    slot = list(values)
+    for i, j in MEDIAN_OF_9_EXCHANGES:
+        slot[i], slot[j] = np.minimum(slot[i], slot[j]), np.maximum(slot[i], slot[j])
+    return slot[4]
 
 
 def _higher(top: np.ndarray, i: int, j: int) -> bool:
