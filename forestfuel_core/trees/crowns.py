@@ -790,21 +790,24 @@ def _higher(top: np.ndarray, i: int, j: int) -> bool:
 def _saddles(basins: np.ndarray, height: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs of adjacent basins (0-based ids a < b) and the height of their saddle: the
     highest of min(h1, h2) over 4-adjacent cell pairs across their boundary."""
+    labels, heights = basins.ravel(), height.ravel()
+    width = basins.shape[1]
     pairs_a, pairs_b, levels = [], [], []
-    for la, lb, ha, hb in (
-        (basins[:, :-1], basins[:, 1:], height[:, :-1], height[:, 1:]),
-        (basins[:-1, :], basins[1:, :], height[:-1, :], height[1:, :]),
-    ):
-        across = (la != lb) & (la > 0) & (lb > 0)
-        first, second = la[across], lb[across]
-        pairs_a.append(np.minimum(first, second))
-        pairs_b.append(np.maximum(first, second))
-        levels.append(np.minimum(ha[across], hb[across]))
+    for step in (1, width):  # a cell and the next in its row, then in its column
+        first, second = labels[:-step], labels[step:]
+        across = (first != second) & (first > 0) & (second > 0)
+        if step == 1:
+            across[width - 1 :: width] = False  # a row's last cell and the next row's first
+        at = np.flatnonzero(across)
+        pairs_a.append(np.minimum(labels[at], labels[at + step]))
+        pairs_b.append(np.maximum(labels[at], labels[at + step]))
+        levels.append(np.minimum(heights[at], heights[at + step]))
     a, b, level = np.concatenate(pairs_a), np.concatenate(pairs_b), np.concatenate(levels)
     if len(a) == 0:
         return a, b, level
     key = a.astype(np.int64) * (int(basins.max()) + 1) + b
-    order = np.lexsort((-level, key))
-    first = np.r_[True, key[order][1:] != key[order][:-1]]
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     pick = order[first]
-    return a[pick] - 1, b[pick] - 1, level[pick]
+    return a[pick] - 1, b[pick] - 1, np.maximum.reduceat(level[order], first)
