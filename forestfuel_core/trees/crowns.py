@@ -640,7 +640,7 @@ class Prominence:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Treetop cells (rows, cols) of `surface` (metres, NaN = no data) among the cells of
         `candidates`; raster order."""
-        height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
+        height = np.where(np.isfinite(surface), surface, -np.inf)
         roughness = roughness_m(surface, candidates)
         rough_share = min(1.0, roughness / self.rough_noise_m) if self.rough_noise_m > 0 else 1.0
         slope = self.smooth_slope + (self.slope - self.smooth_slope) * rough_share
@@ -662,13 +662,13 @@ class Prominence:
         gap_cells = max(1, round(GAP_M / cell_size_m))
         reach = ndi.maximum_filter(candidates, size=2 * gap_cells + 1, mode="constant")
         basins = flood(
-            -np.where(np.isfinite(height), height, 0.0),
+            -_filled(surface),
             markers,
-            reach & np.isfinite(height),
+            reach & np.isfinite(surface),
             round(self.halo_m / cell_size_m),
         )
         tops = _Tops(
-            height[rows, cols],
+            height[rows, cols].astype(np.float64),
             np.bincount(basins[candidates], minlength=count + 1)[1:] * cell_size_m**2,
             np.c_[rows, cols] * cell_size_m,
             plateau_tops(surface, cell_size_m, self.plateau_slope, rows, cols),
