@@ -31,6 +31,7 @@ from forestfuel_core.trees.crowns import (
     roughness_m,
     segment_crowns,
     smooth,
+    square_dilation,
     variable_window_maxima,
 )
 from tests.synthetic_stand import chunked, forest_stand, make_stand, photogrammetric_chm
@@ -126,6 +127,15 @@ def test_highest_in_circles_equals_comparing_every_cell_of_each_circle():
         expected.append(not beaten.any())
     assert 5 < kept.sum() < len(rows) / 10
     assert kept.tolist() == expected
+
+
+def test_square_dilation_equals_scipys_maximum_filter():
+    mask = np.random.default_rng(2).random((23, 31)) < 0.05
+    mask[0, 0] = mask[-1, 5] = mask[7, -1] = True  # edges: nothing beyond them counts
+    for radius in (1, 2, 3):
+        expected = ndi.maximum_filter(mask, size=2 * radius + 1, mode="constant")
+        assert np.array_equal(square_dilation(mask, radius), expected)
+    assert np.array_equal(square_dilation(mask, 0), mask)
 
 
 def test_smooth_keeps_nan_cells_empty_and_does_not_spread_them():

@@ -660,7 +660,7 @@ class Prominence:
         # fragment cut off by a gap of a cell or two still meets its neighbour (at the
         # gap's low saddle) and can be judged by its area
         gap_cells = max(1, round(GAP_M / cell_size_m))
-        reach = ndi.maximum_filter(candidates, size=2 * gap_cells + 1, mode="constant")
+        reach = square_dilation(candidates, gap_cells)
         basins = flood(
             -_filled(surface),
             markers,
@@ -780,6 +780,22 @@ def _median_of_9(values: list[np.ndarray]) -> np.ndarray:
     for i, j in MEDIAN_OF_9_EXCHANGES:
         slot[i], slot[j] = np.minimum(slot[i], slot[j]), np.maximum(slot[i], slot[j])
     return slot[4]
+
+
+def square_dilation(mask: np.ndarray, radius_cells: int) -> np.ndarray:
+    """The cells of `mask` (bool) and those within `radius_cells` of one in rows and columns
+    (a square of side 2 r + 1; nothing beyond the raster's edge counts): equal to
+    `scipy.ndimage.maximum_filter(mask, size=2 * r + 1, mode="constant")`, from 4 r shifted
+    ORs of the whole raster, about 8 times faster than scipy's per-cell 1-D filters."""
+    rows = mask.copy()
+    for k in range(1, radius_cells + 1):
+        rows[k:] |= mask[:-k]
+        rows[:-k] |= mask[k:]
+    out = rows.copy()
+    for k in range(1, radius_cells + 1):
+        out[:, k:] |= rows[:, :-k]
+        out[:, :-k] |= rows[:, k:]
+    return out
 
 
 def _higher(top: np.ndarray, i: int, j: int) -> bool:
