@@ -44,14 +44,19 @@ LIDR = (
 )
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 NOTES = """why the dearer steps cost what they do:
-  treetops: the prominence detector (the default), 12-15 CPU s alone: its basins, a
-    watershed over the canopy dilated by 0.5 m (12.8 M of the 16 M cells), 8-10 s on one core
-    (skimage holds the GIL; the same flood over the 4.8 M candidate cells alone takes 0.8 s,
-    likely as the 8 M cells of the 0.5 m band, lower than the canopy, wait in the flooding
-    queue while the crowns flood; flooding less would change the treetops); the variable-window
-    maxima 1.7-2 s (3 x 3 peaks, plateau tops at the 0.63 M peaks only, each peak's circle);
-    the CHM roughness (3 x 3 medians at the 4.8 M candidate cells only) 1.1-1.3 s; saddles
-    0.6-0.8 s (the whole-grid median and ring filters they replace cost 5-6 s);
+  treetops: the prominence detector (the default), 5-6 CPU s alone (8.7 s before the second
+    pass of issue 15), most of it its basins: a watershed over the canopy dilated by 0.5 m
+    (12.8 M of the 16 M cells), 3.5-4 s on one core (skimage holds the GIL). At 0.25 m and
+    10 points/m2 the crowns are riddled with pits (7.7 M band cells lower than 2 m): the
+    flood over the 5.1 M higher cells alone takes 0.4 s and gives exactly their basins, but
+    2.8 M crown cells lie in fragments reached only through the pits, which wait in the
+    flooding queue meanwhile; each cheaper flood measured changed the treetops (a band
+    without the pits below 0.3-1 m or only a cell wide, pit-filled heights, the nearest
+    basin), and two stages (the higher cells, then the rest from their basins) cost as much;
+    the variable-window maxima 1 s (3 x 3 peaks, plateau tops at the 0.63 M peaks only, each
+    peak's circle read a ring at a time up to its first higher cell: 73 % stop within 24
+    cells); the CHM roughness 0.4-0.5 s (3 x 3 medians at the 4.8 M candidate cells only,
+    from a median-of-9 network); saddles 0.2-0.3 s (one sort of the basin pairs);
     the step's CPU also includes dsm/dtm/chm/density.tif, written meanwhile (see below)
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
   filling holes: GDAL's inverse-distance fill (holds the GIL) over every empty cell; at
