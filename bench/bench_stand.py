@@ -44,7 +44,7 @@ LIDR = (
 )
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 NOTES = """why the dearer steps cost what they do:
-  treetops: the prominence detector (the default), 5-6 CPU s alone (8.7 s before the second
+  treetops: the prominence detector (the default), about 6 CPU s alone (8.7 s before the second
     pass of issue 15), most of it its basins: a watershed over the canopy dilated by 0.5 m
     (12.8 M of the 16 M cells), 3.5-4 s on one core (skimage holds the GIL). At 0.25 m and
     10 points/m2 the crowns are riddled with pits (7.7 M band cells lower than 2 m): the
