@@ -173,6 +173,7 @@ CONFIG_RANGES: dict[str, tuple[float, float]] = {
     "segmentation.prominence.plateau_window_ratio": _AT_LEAST_0,
     "segmentation.prominence.plateau_intercept_m": _AT_LEAST_0,
     "segmentation.prominence.bump_ratio": _FRACTION,
+    "segmentation.prominence.bump_crease": _AT_LEAST_0,
     "fuel.crown_shape.min_apex_slope": _AT_LEAST_0,
     "fuel.height_stats.mean_ratio": _FRACTION,
     "fuel.height_stats.max_std_m": _AT_LEAST_0,

@@ -82,6 +82,7 @@ WORDING = {
     "segmentation.prominence.plateau_window_ratio": "Prominence: flat-top window growth (m per m)",
     "segmentation.prominence.plateau_intercept_m": "Prominence: flat-top window at zero height",
     "segmentation.prominence.bump_ratio": "Prominence: merge a flat-top bump below this share",
+    "segmentation.prominence.bump_crease": "Prominence: a bump's trough rises less than (m per m)",
     "segmentation.treetop_at": "Treetop position",
     "segmentation.smoothing_sigma_m": "CHM smoothing before finding trees, σ",
     "segmentation.watershed.halo_m": "Watershed tile overlap (0: one flood)",

@@ -48,6 +48,13 @@ crown's (bumps sit 0.2-0.75 crown radii from the stem, so two may be 1.5 radii a
 measured on the synthetic broadleaf stands: 1.0 and 1.5 both do worse)."""
 PLATEAU_RING_M = 1.0
 """Prominence: a plateau top is judged against the ring this far around it (`plateau_tops`)."""
+TROUGH_REACH_M = 0.75
+"""Prominence: the rise out of the dip between a bump and its crown's top is measured over
+this far on either side of the dip's lowest point (`trough_rise`)."""
+TROUGH_NOISE = 6.0
+"""Prominence: the CHM's noise adds about this many times roughness_m / TROUGH_REACH_M to
+that rise (two slopes, each between cells whose noise is about twice roughness_m; found at the
+profile's lowest point, which the noise deepens)."""
 
 
 @dataclass(frozen=True)
@@ -100,10 +107,17 @@ class TreetopDetector(Protocol):
     """The `segmentation.treetops` step."""
 
     def locate(
-        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+        self,
+        surface: np.ndarray,
+        cell_size_m: float,
+        canopy: np.ndarray,
+        min_height_m: float,
+        terrain_m: np.ndarray | None = None,
     ) -> Treetops:
         """Treetops on `surface` (the smoothed CHM, metres, NaN = no data) inside `canopy`
-        (bool); none lower than `min_height_m` where the method looks at treetop heights."""
+        (bool); none lower than `min_height_m` where the method looks at treetop heights.
+        `terrain_m` is the DTM on the same grid where it is known (None elsewhere), for a
+        method that judges the canopy surface itself (CHM + DTM)."""
         ...
 
 
@@ -131,7 +145,12 @@ class VariableWindow:
     """The treetop search radius is capped at this (bounds the work on very tall trees)."""
 
     def locate(
-        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+        self,
+        surface: np.ndarray,
+        cell_size_m: float,
+        canopy: np.ndarray,
+        min_height_m: float,
+        terrain_m: np.ndarray | None = None,
     ) -> Treetops:
         rows, cols = variable_window_maxima(
             surface,
@@ -153,7 +172,12 @@ class TreeCores:
     """Tree cores are h > mu_h + alpha * sigma_h over the canopy cells."""
 
     def locate(
-        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+        self,
+        surface: np.ndarray,
+        cell_size_m: float,
+        canopy: np.ndarray,
+        min_height_m: float,
+        terrain_m: np.ndarray | None = None,
     ) -> Treetops:
         markers, distance = core_markers(surface, canopy, self.alpha)
         return Treetops(markers, distance, None, None)
@@ -178,13 +202,15 @@ def locate_treetops(
     detector: TreetopDetector,
     canopy: np.ndarray | None = None,
     min_height_m: float = 2.0,
+    terrain_m: np.ndarray | None = None,
 ) -> Treetops:
     """Treetops on `surface` (a CHM in metres, NaN = no data, cells of `cell_size_m`) found
     by `detector`, e.g. `locate_treetops(chm, 0.5, Prominence())` (lidR's
     `locate_trees(las, lmf(5))`). `canopy` (bool) defaults to every cell with data; no treetop
-    is lower than `min_height_m` where the detector judges heights."""
+    is lower than `min_height_m` where the detector judges heights. `terrain_m` (the DTM on
+    the same grid, when known) lets `Prominence` judge dips on the canopy surface itself."""
     canopy = np.isfinite(surface) if canopy is None else canopy & np.isfinite(surface)
-    return detector.locate(surface, cell_size_m, canopy, min_height_m)
+    return detector.locate(surface, cell_size_m, canopy, min_height_m, terrain_m)
 
 
 def grow_crowns(
@@ -206,7 +232,7 @@ def segment_crowns(
     """Delineate tree crowns in `chm` (metres) inside `canopy_mask` with the treetop
     detector and crown grower `config` names. `terrain_m` (the DTM on the CHM's grid, when
     known) places each crown's treetop at its highest elevation where `config.treetop_at`
-    is "elevation"."""
+    is "elevation", and lets the detector judge dips on the canopy surface (CHM + DTM)."""
     config = config or SegmentationConfig()
     report = on_progress or no_progress
     detector: TreetopDetector = config.chosen("treetops")
@@ -215,7 +241,9 @@ def segment_crowns(
     canopy = canopy_mask & np.isfinite(chm)
     report(0.1, "treetops")
     surface = smooth(chm, config.smoothing_sigma_m / cell_size_m)
-    treetops = locate_treetops(surface, cell_size_m, detector, canopy, config.min_tree_height_m)
+    treetops = locate_treetops(
+        surface, cell_size_m, detector, canopy, config.min_tree_height_m, terrain_m
+    )
     report(0.4, f"{treetops.count} treetops; growing crowns")
     labels = grow_crowns(treetops, canopy, grower, cell_size_m)
     rows, cols = treetops.rows, treetops.cols
@@ -547,16 +575,23 @@ class Prominence:
     order of their dividing saddle, highest first (union-find over the basin adjacency; a
     saddle is the highest 4-adjacent cell pair across the boundary, each pair at its lower
     cell). When a top's component meets one holding a taller top, the top's prominence is
-    its height minus that saddle: how far the CHM dips between it and any taller tree. A top
-    joins the crown across that saddle instead of being a tree when its prominence is under
-    the largest of `ratio` x its height, `min_prominence_m` and the CHM's roughness
-    (`roughness_m`); when its basin (with the basins joined to it) is smaller than a disc of
-    radius `min_crown_radius_ratio` x its height; or, for a plateau top, when it is a bump
-    on that crown: that crown's top is higher, but by less than `bump_ratio` x its height,
-    the prominence is under that too, and the top lies within BUMP_REACH radii of the disc
-    as large as their two basins. The limits grow with the tree's height: no absolute minimum
-    area removes young trees, while bumps of a broad broadleaf crown and specks on a
-    crown's flank merge. A top that never meets a taller one (a lone tree) stays.
+    its height minus that saddle: how far the CHM dips between it and any taller tree. Where
+    the terrain is known the dip must be there in the canopy surface itself (CHM + DTM) as
+    well: the prominence is the smaller of the CHM's dip and the surface's, from the highest
+    point of the top's basin (on a slope the CHM tilts every crown by the ground's slope, so
+    the flank of a flat crown half under a taller one becomes a CHM maximum that is no peak
+    of the canopy). A top joins the crown across that saddle instead of being a tree when its
+    prominence is under the largest of `ratio` x its height, `min_prominence_m` and the CHM's
+    roughness (`roughness_m`); when its basin (with the basins joined to it) is smaller than
+    a disc of radius `min_crown_radius_ratio` x its height; or, for a plateau top, when it
+    is a bump on that crown: that crown's top is higher, but by less than `bump_ratio` x its
+    height, the prominence is under that too, the top lies within BUMP_REACH radii of the
+    disc as large as their two basins, and the CHM rises out of the dip between the two tops
+    less steeply than `bump_crease` (`trough_rise`: two crowns meet in a crease their flanks
+    fall into, while the bumps of one crown are parted by a gentle trough in its cap). The
+    limits grow with the tree's height: no absolute minimum area removes young trees, while
+    bumps of a broad broadleaf crown and specks on a crown's flank merge. A top that never
+    meets a taller one (a lone tree) stays.
     """
 
     ratio: float = 0.01
@@ -572,16 +607,18 @@ class Prominence:
     slope: float = 0.07
     """Candidate treetops: variable-window search radius = slope * h + intercept_m on a CHM
     as rough as `rough_noise_m` or rougher (ForestTools' window for its Kootenay example)."""
-    smooth_slope: float = 0.05
+    smooth_slope: float = 0.0
     """The search radius's slope on a CHM without cell-to-cell noise; it grows linearly
     with the noise to `slope` at `rough_noise_m`. A noisy CHM (LiDAR pits between branches)
-    has spurious maxima on one crown that a wider window must swallow; on a smooth one the
-    wide window hides trees beside a taller crown's flank (synthetic closed stand: F1 0.90
-    against 0.85 with 0.07 h)."""
-    rough_noise_m: float = 0.3
+    has spurious maxima on one crown that a wider window must swallow; on a smooth one no
+    window is needed beyond the intercept (the prominence test rejects what does not stand
+    on its own), and a wide one hides trees beside a taller crown's flank (synthetic stands
+    at the defaults: broadleaf F1 0.90 against 0.88 with 0.05 h, closed 0.96 against 0.91)."""
+    rough_noise_m: float = 0.165
     """The CHM noise (`roughness_m`: 0.47 m on MixedConifer's LiDAR CHM, 0.14 m on
-    Kootenay's, 0.02 m on the synthetic photogrammetric stands) from which the search radius
-    has the full `slope`."""
+    Kootenay's, 0.01-0.02 m on the synthetic photogrammetric stands) from which the search
+    radius has the full `slope` (so Kootenay's window is 0.059 h + 0.8 m, as it was with a
+    smooth slope of 0.05 from 0.3 m)."""
     intercept_m: float = 0.8
     """The intercept of that search radius."""
     max_radius_m: float = 8.0
@@ -599,20 +636,36 @@ class Prominence:
     """A plateau top that dips less than this share of the neighbouring crown's top height on
     the way to it, is less than that much lower and lies within that crown is a bump on it (a
     broadleaf's sub-crowns rise 0.3-1.5 m) and joins it."""
+    bump_crease: float = 1.0
+    """A plateau top is a bump only where the CHM rises out of the dip between it and the
+    crown's top by less than this (m per m: the two slopes over 0.75 m either side of the
+    lowest point of the line between the tops, summed; plus what the CHM's noise adds, 6 x
+    roughness_m / 0.75 m). Two crowns meet in a crease (synthetic broadleaf stands: median
+    0.9-1.2), one crown's bumps are parted by a gentle trough (median 0.4-0.6)."""
     halo_m: float = 20.0
     """The basins flood in tiles with this overlap, as the crowns do (`flood`)."""
 
     def locate(
-        self, surface: np.ndarray, cell_size_m: float, canopy: np.ndarray, min_height_m: float
+        self,
+        surface: np.ndarray,
+        cell_size_m: float,
+        canopy: np.ndarray,
+        min_height_m: float,
+        terrain_m: np.ndarray | None = None,
     ) -> Treetops:
-        rows, cols = self.detect(surface, cell_size_m, canopy & (surface >= min_height_m))
+        candidates = canopy & (surface >= min_height_m)
+        rows, cols = self.detect(surface, cell_size_m, candidates, terrain_m)
         return _cell_treetops(surface, rows, cols)
 
     def detect(
-        self, surface: np.ndarray, cell_size_m: float, candidates: np.ndarray
+        self,
+        surface: np.ndarray,
+        cell_size_m: float,
+        candidates: np.ndarray,
+        terrain_m: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Treetop cells (rows, cols) of `surface` (metres, NaN = no data) among the cells of
-        `candidates`; raster order."""
+        `candidates`; raster order. `terrain_m`: the DTM on the same grid, when known."""
         height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
         roughness = roughness_m(surface, candidates)
         rough_share = min(1.0, roughness / self.rough_noise_m) if self.rough_noise_m > 0 else 1.0
@@ -646,13 +699,35 @@ class Prominence:
             np.c_[rows, cols] * cell_size_m,
             plateau_tops(surface, cell_size_m, self.plateau_slope, rows, cols),
         )
-        keep = self._survivors(tops, roughness, *_saddles(basins, height))
+        a, b, saddle = _saddles(basins, height)
+        dips = None
+        if terrain_m is not None:
+            dips = surface_dips(basins, count, surface, terrain_m, candidates)
+        keep = self._survivors(
+            tops,
+            roughness,
+            a,
+            b,
+            saddle,
+            dips,
+            lambda i, j: trough_rise(surface, cell_size_m, tops.xy_m[i], tops.xy_m[j]),
+        )
         return rows[keep], cols[keep]
 
     def _survivors(
-        self, tops: _Tops, roughness: float, a: np.ndarray, b: np.ndarray, saddle: np.ndarray
+        self,
+        tops: _Tops,
+        roughness: float,
+        a: np.ndarray,
+        b: np.ndarray,
+        saddle: np.ndarray,
+        surface_dip: tuple[np.ndarray, np.ndarray] | None = None,
+        rise: Callable[[int, int], float] | None = None,
     ) -> np.ndarray:
-        """Which tops stay trees, joining basins over saddles from the highest down."""
+        """Which tops stay trees, joining basins over saddles from the highest down.
+        `surface_dip`: each basin's highest point and the pairs' saddles on the canopy
+        surface (`surface_dips`), where the terrain is known; `rise(lower, higher)`: how
+        steeply the CHM rises out of the dip between two tops (`trough_rise`)."""
         top = tops.height_m
         count = len(top)
         parent = np.arange(count)
@@ -663,6 +738,7 @@ class Prominence:
         min_prominence = np.maximum(max(self.min_prominence_m, roughness), self.ratio * top)
         min_area = np.pi * (self.min_crown_radius_ratio * top) ** 2
         bump_m = self.bump_ratio * top
+        max_rise = self.bump_crease + TROUGH_NOISE * roughness / TROUGH_REACH_M
 
         def root(i: int) -> int:
             while parent[i] != i:
@@ -683,7 +759,9 @@ class Prominence:
             ):
                 return False
             apart_m = np.hypot(*(tops.xy_m[lower] - tops.xy_m[higher]))
-            return bool(np.pi * (apart_m / BUMP_REACH) ** 2 < own_area[lower] + own_area[higher])
+            if np.pi * (apart_m / BUMP_REACH) ** 2 >= own_area[lower] + own_area[higher]:
+                return False
+            return rise is None or rise(lower, higher) < max_rise
 
         for k in np.argsort(-saddle, kind="stable"):
             ra, rb = root(int(a[k])), root(int(b[k]))
@@ -694,6 +772,9 @@ class Prominence:
             # the crown across the saddle, which the lower top would join
             neighbour = crown_of(int(a[k]) if ra == high else int(b[k]))
             prominence = top[lower_top] - saddle[k]
+            if surface_dip is not None:
+                highest, surface_saddle = surface_dip
+                prominence = min(prominence, highest[lower_top] - surface_saddle[k])
             if (
                 prominence < min_prominence[lower_top]
                 or own_area[lower_top] < min_area[lower_top]
@@ -736,6 +817,53 @@ def roughness_m(surface: np.ndarray, cells: np.ndarray) -> float:
         median = np.partition(values, 4, axis=1)[:, 4]
         noise[part] = np.abs(filled[rows[part], cols[part]] - median)
     return float(np.median(noise))
+
+
+def surface_dips(
+    basins: np.ndarray,
+    count: int,
+    surface: np.ndarray,
+    terrain_m: np.ndarray,
+    cells: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The canopy surface's own relief (CHM `surface` + `terrain_m`, metres) over `basins`
+    (int, 1..count, 0 = none): the highest point of each basin among `cells` (bool), and the
+    saddle of each pair of adjacent basins as `_saddles` gives them (same pairs, same order).
+    On a slope the CHM's highest cell of a flat crown lies at its downhill edge, and its
+    dips are tilted by the ground; the canopy surface has neither."""
+    elevation = np.asarray(surface, dtype=np.float64) + np.asarray(terrain_m, dtype=np.float64)
+    elevation = np.where(np.isfinite(elevation), elevation, -np.inf)
+    _, _, saddle = _saddles(basins, elevation)
+    highest = ndi.maximum(elevation, np.where(cells, basins, 0), np.arange(1, count + 1))
+    return np.asarray(highest, dtype=np.float64), saddle
+
+
+def trough_rise(
+    surface: np.ndarray,
+    cell_size_m: float,
+    a_m: np.ndarray,
+    b_m: np.ndarray,
+    reach_m: float = TROUGH_REACH_M,
+) -> float:
+    """How steeply `surface` (metres, NaN = 0) rises out of its lowest point on the straight
+    line between two cells (`a_m`, `b_m`: row and column offsets in metres): the mean slopes
+    (m per m) over `reach_m` on either side of that point, summed (a side shorter than
+    `reach_m` ends at the line's end; none counts 0). Where two crowns meet their flanks fall
+    into a crease; between two bumps of one crown the cap is a gentle trough."""
+    length_m = float(np.hypot(*(np.asarray(b_m) - np.asarray(a_m))))
+    steps = max(int(np.ceil(4 * length_m / cell_size_m)), 2)
+    t = np.linspace(0.0, 1.0, steps + 1)
+    path = (
+        np.asarray(a_m)[:, None] + (np.asarray(b_m) - np.asarray(a_m))[:, None] * t
+    ) / cell_size_m
+    profile = ndi.map_coordinates(np.nan_to_num(surface), path, order=1, mode="nearest")
+    low = int(np.argmin(profile))
+    span = max(1, round(reach_m / (length_m / steps))) if length_m > 0 else 1
+    rise = 0.0
+    for end in (max(low - span, 0), min(low + span, steps)):
+        if end != low:
+            rise += (profile[end] - profile[low]) / (abs(end - low) * length_m / steps)
+    return float(rise)
 
 
 def _higher(top: np.ndarray, i: int, j: int) -> bool:
