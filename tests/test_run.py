@@ -593,11 +593,12 @@ def test_the_broadleaf_stand_through_run_at_the_defaults(tmp_path):
     """The README's broadleaf row (bench/accuracy.py): broad flat-topped crowns with bumps on
     a slope, a photogrammetric cloud through `forestfuel run --cloud`, scored by `forestfuel
     evaluate`. Before plateau tops, bump merging, treetops at the highest elevation and the
-    median apex fall: F1 0.685, species 0.816."""
+    median apex fall: F1 0.685, species 0.816; before the window of a noise-free CHM, dips on
+    the canopy surface and bumps in gentle troughs only: F1 0.821."""
     from bench.accuracy import synthetic
 
     result = synthetic("broadleaf")(tmp_path / "broadleaf", [])
     evaluation = result["evaluation"]
-    assert evaluation["detection"]["f1"] >= 0.78
+    assert evaluation["detection"]["f1"] >= 0.90
     assert abs(evaluation["tree_count"]["error"]) <= 0.1
     assert result["species"] >= 0.9

@@ -30,6 +30,7 @@ from forestfuel_core.trees.crowns import (
     roughness_m,
     segment_crowns,
     smooth,
+    trough_rise,
     variable_window_maxima,
 )
 from tests.synthetic_stand import chunked, forest_stand, make_stand, photogrammetric_chm
@@ -288,18 +289,51 @@ def test_a_broad_crown_with_bumps_of_up_to_1_5_m_is_one_tree():
 def test_a_broadleaf_beside_a_taller_crown_wall_stays_a_tree():
     # a 14 m rounded crown of radius 4 m whose top is 1.25 m from the 8 m edge of a 24 m
     # crown, whose flat top (0.65 x 24 = 15.6 m at its edge) is higher than the small tree
-    # (which dips 0.24 m to that edge): the conifers' window (0.05 h + 0.8 = 1.5 m on a CHM
-    # without noise) reaches the wall and drops the small tree; a plateau top's window
+    # (which dips 0.24 m to that edge): a conifers' window that grows with height (0.05 h +
+    # 0.8 = 1.5 m) reaches the wall and drops the small tree; a plateau top's window
     # (0.03 h + 0.5 = 0.9 m) does not
     shape = (100, 130)
     small = flat_cap(shape, 50, 23, 14.0, 16, flatness=2.0)
     tall = flat_cap(shape, 50, 60, 24.0, 32)
     chm = np.maximum(small, tall)
     candidates = chm >= 2
-    old = Prominence(plateau_slope=0.0)
+    old = Prominence(plateau_slope=0.0, smooth_slope=0.05)
     assert old.detect(chm, 0.25, candidates)[1].tolist() == [60]
     rows, cols = Prominence().detect(chm, 0.25, candidates)
     assert sorted(cols.tolist()) == [23, 60]
+
+
+def test_two_crowns_meeting_in_a_crease_are_not_one_crowns_bumps():
+    # two rounded crowns of radius 6 m (24 cells at 0.25 m), 20 m and 19 m high, 8 m apart:
+    # the lower one's top is flat, dips less than 0.08 h to the taller one and lies within
+    # their crowns, so the bump rule alone makes one tree of them; but their flanks fall into
+    # a crease between them (the CHM rises out of it at 1.6 m per m), which a crown's own
+    # bumps never do (their trough in the cap is gentle: the three bumps above still merge)
+    shape = (80, 140)
+    chm = np.maximum(flat_cap(shape, 40, 40, 20.0, 24, 2.0), flat_cap(shape, 40, 72, 19.0, 24, 2.0))
+    candidates = chm >= 2
+    assert Prominence(bump_crease=1e9).detect(chm, 0.25, candidates)[1].tolist() == [40]
+    assert trough_rise(chm, 0.25, np.array([10.0, 10.0]), np.array([10.0, 18.0])) > 1.5
+    assert Prominence().detect(chm, 0.25, candidates)[1].tolist() == [40, 72]
+
+
+def test_on_a_slope_the_flank_of_a_crown_under_a_taller_one_is_no_tree():
+    # ground falling 0.3 m per m to the east; a 16 m crown of radius 6 m whose stem (and top)
+    # is 6 m east of a 24 m crown of radius 8 m, under it. Its uncovered flank falls less
+    # than the ground, so the CHM (height above ground) has a maximum there, 4 m east of its
+    # stem, with a dip to the taller crown; the canopy surface itself only falls away from
+    # the taller crown, so with the terrain known the flank is no tree
+    cell_m = 0.25
+    shape = (80, 140)
+    ground = -0.3 * cell_m * (np.indices(shape)[1] - 40.0)
+    crowns = [
+        (flat_cap(shape, 40, col, h, r), col) for col, h, r in ((40, 24.0, 32), (64, 16.0, 24))
+    ]
+    surface = np.max([np.where(c > 0, c + ground[40, col], -np.inf) for c, col in crowns], axis=0)
+    chm = np.where(np.isfinite(surface), np.maximum(surface - ground, 0.0), 0.0)
+    candidates = chm >= 2
+    assert Prominence().detect(chm, cell_m, candidates)[1].tolist() == [60, 80]
+    assert Prominence().detect(chm, cell_m, candidates, ground)[1].tolist() == [60]
 
 
 def test_treetops_sit_at_the_highest_elevation_of_a_crown_on_a_slope():
@@ -325,7 +359,7 @@ def test_treetops_sit_at_the_highest_elevation_of_a_crown_on_a_slope():
 def test_on_a_smooth_chm_a_conifer_beside_a_taller_ones_flank_stays_a_tree():
     # a 20 m cone 3.25 m from a 30 m one (both 6.7 m per m), whose flank is above 20 m up to
     # 2.0 m from the small apex: the window of a noisy LiDAR CHM (0.07 h + 0.8 = 2.2 m)
-    # reaches it, the window of a CHM without noise (0.05 h + 0.8 = 1.8 m) does not
+    # reaches it, the window of a CHM without noise (its intercept, 0.8 m) does not
     shape = (60, 80)
     chm = np.maximum(cone(shape, 30, 27, 20.0, 12), cone(shape, 30, 40, 30.0, 18))
     candidates = chm >= 2
