@@ -613,7 +613,7 @@ class Prominence:
     has spurious maxima on one crown that a wider window must swallow; on a smooth one no
     window is needed beyond the intercept (the prominence test rejects what does not stand
     on its own), and a wide one hides trees beside a taller crown's flank (synthetic stands
-    at the defaults: broadleaf F1 0.90 against 0.88 with 0.05 h, closed 0.96 against 0.91)."""
+    at the defaults: broadleaf F1 0.90 against 0.86 with 0.05 h, closed 0.96 against 0.91)."""
     rough_noise_m: float = 0.165
     """The CHM noise (`roughness_m`: 0.47 m on MixedConifer's LiDAR CHM, 0.14 m on
     Kootenay's, 0.01-0.02 m on the synthetic photogrammetric stands) from which the search
@@ -641,7 +641,8 @@ class Prominence:
     crown's top by less than this (m per m: the two slopes over 0.75 m either side of the
     lowest point of the line between the tops, summed; plus what the CHM's noise adds, 6 x
     roughness_m / 0.75 m). Two crowns meet in a crease (synthetic broadleaf stands: median
-    0.9-1.2), one crown's bumps are parted by a gentle trough (median 0.4-0.6)."""
+    0.9-1.2), one crown's bumps are parted by a gentle trough (median 0.4-0.6); broadleaf
+    stand F1 0.90 against 0.88 without this test."""
     halo_m: float = 20.0
     """The basins flood in tiles with this overlap, as the crowns do (`flood`)."""
 
