@@ -704,6 +704,7 @@ class Prominence:
         dips = None
         if terrain_m is not None:
             dips = surface_dips(basins, count, surface, terrain_m, candidates)
+        filled = np.where(np.isfinite(surface), surface, 0.0)
         keep = self._survivors(
             tops,
             roughness,
@@ -711,7 +712,7 @@ class Prominence:
             b,
             saddle,
             dips,
-            lambda i, j: trough_rise(surface, cell_size_m, tops.xy_m[i], tops.xy_m[j]),
+            lambda i, j: trough_rise(filled, cell_size_m, tops.xy_m[i], tops.xy_m[j]),
         )
         return rows[keep], cols[keep]
 
@@ -835,8 +836,10 @@ def surface_dips(
     elevation = np.asarray(surface, dtype=np.float64) + np.asarray(terrain_m, dtype=np.float64)
     elevation = np.where(np.isfinite(elevation), elevation, -np.inf)
     _, _, saddle = _saddles(basins, elevation)
-    highest = ndi.maximum(elevation, np.where(cells, basins, 0), np.arange(1, count + 1))
-    return np.asarray(highest, dtype=np.float64), saddle
+    inside = cells & (basins > 0)
+    highest = np.full(count + 1, -np.inf)
+    np.maximum.at(highest, basins[inside], elevation[inside])
+    return highest[1:], saddle
 
 
 def trough_rise(
@@ -846,7 +849,7 @@ def trough_rise(
     b_m: np.ndarray,
     reach_m: float = TROUGH_REACH_M,
 ) -> float:
-    """How steeply `surface` (metres, NaN = 0) rises out of its lowest point on the straight
+    """How steeply `surface` (metres, finite) rises out of its lowest point on the straight
     line between two cells (`a_m`, `b_m`: row and column offsets in metres): the mean slopes
     (m per m) over `reach_m` on either side of that point, summed (a side shorter than
     `reach_m` ends at the line's end; none counts 0). Where two crowns meet their flanks fall
@@ -857,7 +860,7 @@ def trough_rise(
     path = (
         np.asarray(a_m)[:, None] + (np.asarray(b_m) - np.asarray(a_m))[:, None] * t
     ) / cell_size_m
-    profile = ndi.map_coordinates(np.nan_to_num(surface), path, order=1, mode="nearest")
+    profile = ndi.map_coordinates(surface, path, order=1, mode="nearest")
     low = int(np.argmin(profile))
     span = max(1, round(reach_m / (length_m / steps))) if length_m > 0 else 1
     rise = 0.0
