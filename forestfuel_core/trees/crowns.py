@@ -640,9 +640,9 @@ class Prominence:
     """A plateau top is a bump only where the CHM rises out of the dip between it and the
     crown's top by less than this (m per m: the two slopes over 0.75 m either side of the
     lowest point of the line between the tops, summed; plus what the CHM's noise adds, 6 x
-    roughness_m / 0.75 m). Two crowns meet in a crease (synthetic broadleaf stands: median
-    0.9-1.2), one crown's bumps are parted by a gentle trough (median 0.4-0.6); broadleaf
-    stand F1 0.90 against 0.88 without this test."""
+    roughness_m / 0.75 m). Two crowns meet in a crease (synthetic broadleaf stands, at dips
+    of 0.25-1.5 m: median 0.9-1.2), one crown's bumps are parted by a gentle trough (median
+    0.4-0.6); broadleaf stand F1 0.90 against 0.88 without this test."""
     halo_m: float = 20.0
     """The basins flood in tiles with this overlap, as the crowns do (`flood`)."""
 
