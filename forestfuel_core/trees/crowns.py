@@ -703,7 +703,7 @@ class Prominence:
         a, b, saddle = _saddles(basins, height)
         dips = None
         if terrain_m is not None:
-            dips = surface_dips(basins, count, surface, terrain_m, candidates)
+            dips = surface_dips(basins, count, surface, terrain_m, candidates, a, b)
         filled = np.where(np.isfinite(surface), surface, 0.0)
         keep = self._survivors(
             tops,
@@ -827,19 +827,24 @@ def surface_dips(
     surface: np.ndarray,
     terrain_m: np.ndarray,
     cells: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The canopy surface's own relief (CHM `surface` + `terrain_m`, metres) over `basins`
     (int, 1..count, 0 = none): the highest point of each basin among `cells` (bool), and the
-    saddle of each pair of adjacent basins as `_saddles` gives them (same pairs, same order).
-    On a slope the CHM's highest cell of a flat crown lies at its downhill edge, and its
-    dips are tilted by the ground; the canopy surface has neither."""
+    saddle between basins a[k] + 1 and b[k] + 1 for each pair that `_saddles` gave (0-based
+    ids). On a slope the CHM's highest cell of a flat crown lies at its downhill edge, and
+    its dips are tilted by the ground; the canopy surface has neither."""
     elevation = np.asarray(surface, dtype=np.float64) + np.asarray(terrain_m, dtype=np.float64)
     elevation = np.where(np.isfinite(elevation), elevation, -np.inf)
-    _, _, saddle = _saddles(basins, elevation)
+    pair_a, pair_b, level = _saddles(basins, elevation)
+    keys = pair_a.astype(np.int64) * (count + 1) + pair_b
+    order = np.argsort(keys)
+    found = order[np.searchsorted(keys[order], a.astype(np.int64) * (count + 1) + b)]
     inside = cells & (basins > 0)
     highest = np.full(count + 1, -np.inf)
     np.maximum.at(highest, basins[inside], elevation[inside])
-    return highest[1:], saddle
+    return highest[1:], level[found]
 
 
 def trough_rise(
