@@ -165,6 +165,7 @@ CONFIG_RANGES: dict[str, tuple[float, float]] = {
     "segmentation.prominence.min_crown_radius_ratio": _AT_LEAST_0,
     "segmentation.prominence.slope": _AT_LEAST_0,
     "segmentation.prominence.smooth_slope": _AT_LEAST_0,
+    "segmentation.prominence.smooth_noise_m": _AT_LEAST_0,
     "segmentation.prominence.rough_noise_m": _AT_LEAST_0,
     "segmentation.prominence.intercept_m": _AT_LEAST_0,
     "segmentation.prominence.max_radius_m": _POSITIVE,

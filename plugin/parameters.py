@@ -74,6 +74,7 @@ WORDING = {
     "this radius share",
     "segmentation.prominence.slope": "Prominence: treetop window growth (m per m)",
     "segmentation.prominence.smooth_slope": "Prominence: treetop window growth on a smooth CHM",
+    "segmentation.prominence.smooth_noise_m": "Prominence: CHM noise up to the smooth growth",
     "segmentation.prominence.rough_noise_m": "Prominence: CHM noise for the full window growth",
     "segmentation.prominence.intercept_m": "Prominence: treetop window at zero height",
     "segmentation.prominence.max_radius_m": "Prominence: largest treetop window radius",

@@ -565,10 +565,10 @@ class Prominence:
 
     Candidate tops are the highest cell within slope * h + intercept_m (capped at
     max_radius_m, as for ``VariableWindow``; the slope shrinks to smooth_slope on a CHM
-    smoother than rough_noise_m); a plateau top (`plateau_tops`: the flat top of
-    a broad crown, not a conifer's apex) gets the smaller window plateau_window_ratio * h +
-    plateau_intercept_m, so that a broadleaf whose top is a metre or two from a taller
-    neighbour's crown wall is not swallowed by it.
+    smoother than rough_noise_m, which it is below smooth_noise_m); a plateau top
+    (`plateau_tops`: the flat top of a broad crown, not a conifer's apex) gets the smaller
+    window plateau_window_ratio * h + plateau_intercept_m, so that a broadleaf whose top is
+    a metre or two from a taller neighbour's crown wall is not swallowed by it.
 
     Each top floods a basin (watershed of the inverted CHM, reaching GAP_M past the canopy
     so that a fragment cut off by a narrow gap still meets its neighbour). Basins join in
@@ -608,17 +608,22 @@ class Prominence:
     """Candidate treetops: variable-window search radius = slope * h + intercept_m on a CHM
     as rough as `rough_noise_m` or rougher (ForestTools' window for its Kootenay example)."""
     smooth_slope: float = 0.0
-    """The search radius's slope on a CHM without cell-to-cell noise; it grows linearly
-    with the noise to `slope` at `rough_noise_m`. A noisy CHM (LiDAR pits between branches)
-    has spurious maxima on one crown that a wider window must swallow; on a smooth one no
-    window is needed beyond the intercept (the prominence test rejects what does not stand
-    on its own), and a wide one hides trees beside a taller crown's flank (synthetic stands
-    at the defaults: broadleaf F1 0.90 against 0.86 with 0.05 h, closed 0.96 against 0.91)."""
-    rough_noise_m: float = 0.165
+    """The search radius's slope on a CHM without cell-to-cell noise (up to `smooth_noise_m`);
+    it grows linearly with the noise to `slope` at `rough_noise_m`. A noisy CHM (LiDAR pits
+    between branches) has spurious maxima on one crown that a wider window must swallow; on a
+    smooth one no window is needed beyond the intercept (the prominence test rejects what
+    does not stand on its own), and a wide one hides trees beside a taller crown's flank
+    (synthetic stands at the defaults: broadleaf F1 0.90 against 0.86 with 0.05 h, closed
+    0.96 against 0.91)."""
+    smooth_noise_m: float = 0.02
+    """The CHM noise (`roughness_m`) up to which the search radius has `smooth_slope` (the
+    synthetic photogrammetric stands: 0.005-0.013 m; with 0.15 m of height noise, 0.05 m)."""
+    rough_noise_m: float = 0.1
     """The CHM noise (`roughness_m`: 0.47 m on MixedConifer's LiDAR CHM, 0.14 m on
-    Kootenay's, 0.01-0.02 m on the synthetic photogrammetric stands) from which the search
-    radius has the full `slope` (so Kootenay's window is 0.059 h + 0.8 m, as it was with a
-    smooth slope of 0.05 from 0.3 m)."""
+    Kootenay's) from which the search radius has the full `slope`. The slope is flat below
+    `smooth_noise_m` and above this, so that tiles of one survey, each judging its own
+    noise, give one window (a slope that changes with the noise throughout made a 100 m
+    LiDAR stand of 0.16 m noise lose a tree when cut into tiles)."""
     intercept_m: float = 0.8
     """The intercept of that search radius."""
     max_radius_m: float = 8.0
@@ -669,7 +674,12 @@ class Prominence:
         `candidates`; raster order. `terrain_m`: the DTM on the same grid, when known."""
         height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
         roughness = roughness_m(surface, candidates)
-        rough_share = min(1.0, roughness / self.rough_noise_m) if self.rough_noise_m > 0 else 1.0
+        ramp_m = self.rough_noise_m - self.smooth_noise_m
+        rough_share = (
+            float(np.clip((roughness - self.smooth_noise_m) / ramp_m, 0.0, 1.0))
+            if ramp_m > 0
+            else float(roughness >= self.rough_noise_m)
+        )
         slope = self.smooth_slope + (self.slope - self.smooth_slope) * rough_share
 
         def radius_m(rows: np.ndarray, cols: np.ndarray, h: np.ndarray) -> np.ndarray:
