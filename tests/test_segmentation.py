@@ -429,29 +429,42 @@ def test_synthetic_stand_detection(trees, chm, capsys):
 def test_broadleaf_bumps_split_fewer_crowns_than_the_window_alone(capsys):
     # broad flat-topped crowns with 0.3-1.5 m bumps in a closed canopy on a slope, the
     # terrain known as for a cloud: the window alone makes trees of bumps; prominence and its
-    # fragment and bump rules merge many of them. (Without the terrain, as from `run --chm`,
-    # the treetops of this stand sit at its crowns' downhill edges, and prominence scores
-    # 0.62 here against the window's 0.66; see the README's accuracy notes.)
+    # fragment and bump rules merge many of them. Prominence starts from a window that fits
+    # the CHM's noise (here 0.05 m: 0.024 h + 0.8 m), so it is judged against that window
+    # alone, and against the fixed window of 0.07 h + 0.8 m. (Without the terrain, as from
+    # `run --chm`, the treetops of this stand sit at its crowns' downhill edges; see the
+    # README's accuracy notes.)
     stand = photogrammetric_chm(forest_stand("broadleaf", size_m=80.0, seed=3))
     config = preset("default")
     chm = fill_chm(stand.chm, stand.cell_size_m, config.raster)
     canopy = canopy_mask(chm, config.raster)
     terrain_m = stand.stand.terrain(*stand.grid.cell_centers(*np.indices(stand.grid.shape)))
+    surface = smooth(chm, config.segmentation.smoothing_sigma_m / stand.cell_size_m)
+    roughness = roughness_m(surface, canopy & (surface >= config.segmentation.min_tree_height_m))
+    own_slope = config.segmentation.methods["prominence"].window_slope(roughness)
+    assert 0.0 < own_slope < 0.07
     found = {}
-    for method in ("prominence", "variable_window"):
+    for name, method, slope in (
+        ("prominence", "prominence", None),
+        ("window", "variable_window", None),
+        ("prominence's window", "variable_window", own_slope),
+    ):
         segmentation = dataclasses.replace(config.segmentation, treetops=method)
+        if slope is not None:
+            segmentation.tune("variable_window", slope=slope)
         crowns = segment_crowns(chm, stand.cell_size_m, canopy, segmentation, terrain_m=terrain_m)
         xy = np.c_[
             stand.grid.x_min + (crowns.top_cols + 0.5) * stand.cell_size_m,
             stand.grid.y_max - (crowns.top_rows + 0.5) * stand.cell_size_m,
         ]
-        found[method] = match_treetops(xy, stand.visible_xy, 3.0)
+        found[name] = match_treetops(xy, stand.visible_xy, 3.0)
     with capsys.disabled():
         print(
             "\nsynthetic broadleaf: " + "; ".join(f"{k}: {m.summary()}" for k, m in found.items())
         )
-    assert found["prominence"].precision > found["variable_window"].precision
-    assert found["prominence"].f1 >= found["variable_window"].f1
+    assert found["prominence"].precision > found["prominence's window"].precision + 0.1
+    assert found["prominence"].f1 > found["window"].f1
+    assert found["prominence"].recall > found["window"].recall
 
 
 def mixed_conifer_chm(data_dir, cell_size_m=0.5):

@@ -663,6 +663,18 @@ class Prominence:
         rows, cols = self.detect(surface, cell_size_m, candidates, terrain_m)
         return _cell_treetops(surface, rows, cols)
 
+    def window_slope(self, roughness: float) -> float:
+        """The candidate window's slope on a CHM of cell-to-cell noise `roughness` (metres,
+        `roughness_m`): smooth_slope up to smooth_noise_m, slope from rough_noise_m, linear
+        between."""
+        ramp_m = self.rough_noise_m - self.smooth_noise_m
+        rough_share = (
+            float(np.clip((roughness - self.smooth_noise_m) / ramp_m, 0.0, 1.0))
+            if ramp_m > 0
+            else float(roughness >= self.rough_noise_m)
+        )
+        return self.smooth_slope + (self.slope - self.smooth_slope) * rough_share
+
     def detect(
         self,
         surface: np.ndarray,
@@ -674,13 +686,7 @@ class Prominence:
         `candidates`; raster order. `terrain_m`: the DTM on the same grid, when known."""
         height = np.where(np.isfinite(surface), surface, -np.inf).astype(np.float64)
         roughness = roughness_m(surface, candidates)
-        ramp_m = self.rough_noise_m - self.smooth_noise_m
-        rough_share = (
-            float(np.clip((roughness - self.smooth_noise_m) / ramp_m, 0.0, 1.0))
-            if ramp_m > 0
-            else float(roughness >= self.rough_noise_m)
-        )
-        slope = self.smooth_slope + (self.slope - self.smooth_slope) * rough_share
+        slope = self.window_slope(roughness)
 
         def radius_m(rows: np.ndarray, cols: np.ndarray, h: np.ndarray) -> np.ndarray:
             plateau = plateau_tops(surface, cell_size_m, self.plateau_slope, rows, cols)
