@@ -491,8 +491,9 @@ def test_outputs_in_another_projected_crs(ges_scene, tmp_path):
     assert tops["EPSG:2056"].crs.to_epsg() == 2056
     swiss = tops["EPSG:2056"].to_crs("EPSG:32632")
     nearest = swiss.sindex.nearest(tops["EPSG:32632"].geometry, return_distance=True)[1]
-    # the two grids sample the crowns differently: 52 and 49 trees (the window alone: 52, 50)
-    assert len(swiss) == pytest.approx(len(tops["EPSG:32632"]), rel=0.06)
+    # the two grids sample the crowns differently: 61 and 57 trees of the stand's 58 visible
+    # ones (with the wider window of a noise-free CHM before issue 13: 52 and 49)
+    assert len(swiss) == pytest.approx(len(tops["EPSG:32632"]), rel=0.08)
     assert np.median(nearest) < 0.5  # the same trees (cells of 0.25 m, grids not aligned)
 
 
