@@ -22,6 +22,7 @@ from forestfuel_core.canopy.rasterize import (
     rasterize_points,
     scan_cloud,
     sparse_cells,
+    spread_sparse_points,
 )
 from forestfuel_core.canopy.terrain import (
     DIRECT_UNKNOWNS,
@@ -156,8 +157,9 @@ def test_holes_are_filled_only_when_asked(photogrammetric_stand):
     _, xyz = photogrammetric_stand
     filled = canopy_rasters(chunked(xyz), UTM33, RasterConfig())
     raw = canopy_rasters(chunked(xyz), UTM33, RasterConfig(fill_holes=False))
-    holes = raw.density_per_m2 == 0
-    assert holes.sum() > 100 and np.isnan(raw.chm_m[holes]).all()
+    empty = raw.density_per_m2 == 0
+    holes = empty & np.isnan(raw.chm_m)  # not given a sparse neighbour's point
+    assert holes.sum() > 100 and raw.info["spread_cells"] == (empty & ~holes).sum()
     assert np.isfinite(filled.chm_m).all() and filled.info["filled_cells"] == holes.sum()
     assert np.isfinite(filled.dsm_m[holes]).all()
 
@@ -207,12 +209,55 @@ def test_inverse_distance_fill_without_a_ground_level_spreads_the_crown():
 
 
 def test_sparse_cells_are_those_with_a_fraction_of_the_typical_density():
-    count = np.full((60, 60), 20, dtype=np.uint32)
-    count[:, 45:] = 1  # a rim with a twentieth of the points
+    count = np.full((160, 160), 20, dtype=np.uint32)
+    count[:, 100:] = 1  # a 15 m rim with a twentieth of the points
     sparse = sparse_cells(count, 0.25, 0.2)
-    assert not sparse[:, :40].any() and sparse[:, 50:].all()
+    assert not sparse[:, :80].any() and sparse[:, 120:].all()
     assert not sparse_cells(np.full((30, 30), 3, dtype=np.uint32), 0.25, 0.2).any()
     assert not sparse_cells(count, 0.25, 0.0).any()  # 0 keeps every cell
+
+
+def test_a_thinly_matched_crown_inside_the_survey_is_not_sparse():
+    """A 4 m conifer crown that stereo matched at a twentieth of the density around it is
+    a crown, not the survey's rim: its cells keep their data."""
+    count = np.full((160, 160), 20, dtype=np.uint32)
+    count[72:88, 72:88] = 1
+    assert not sparse_cells(count, 0.25, 0.2).any()
+
+
+def test_sparse_points_spread_within_their_spacing_and_dense_ones_do_not():
+    """Empty cells among points one every 2 x 2 cells take the highest point near them;
+    an empty strip beside densely sampled cells (ground that no camera saw beside a crown)
+    stays empty for the hole fill to judge."""
+    surface = np.full((40, 40), np.nan, dtype=np.float32)
+    count = np.zeros((40, 40), dtype=np.uint32)
+    surface[:, :20], count[:, :20] = 12.0, 20  # dense
+    surface[::2, 24::2], count[::2, 24::2] = 8.0, 1  # a point every 0.5 m
+    spread, given = spread_sparse_points(surface, count, 0.25)
+    assert not given[:, :22].any()  # the strip beside the dense cells
+    inner = np.s_[4:-4, 28:-4]
+    assert given[inner].sum() == np.isnan(surface[inner]).sum()
+    np.testing.assert_array_equal(spread[inner], 8.0)
+    np.testing.assert_array_equal(spread[~given], surface[~given])
+
+
+def test_a_thinly_matched_conifer_stays_a_crown():
+    """A conifer (10 m cone, 2 m radius) with a point per 1.3 m2 among dense ground, as MVS
+    matches one beside broad crowns: before, the density rule emptied it and the hole fill,
+    reaching the ground, made it ground; now its apex region keeps the crown."""
+    rng = np.random.default_rng(3)
+    ground = np.column_stack([rng.uniform(0, 40, 64_000), rng.uniform(0, 40, 64_000)])
+    ground = ground[np.hypot(ground[:, 0] - 20, ground[:, 1] - 20) > 2.0]
+    xy = rng.uniform(18, 22, (40, 2))
+    rho = np.hypot(xy[:, 0] - 20, xy[:, 1] - 20)
+    cone = np.column_stack([xy, 10.0 * (1 - rho / 2.0)])[rho < 2.0]
+    xyz = np.vstack([np.column_stack([ground, np.zeros(len(ground))]), cone])
+    xyz += [500_000.0, 5_000_000.0, 0.0]
+    rasters = canopy_rasters(chunked(xyz), UTM33, RasterConfig(height_normalized=True))
+    rows, cols = rasters.grid.cell_of(np.array([500_020.0]), np.array([5_000_020.0]))
+    apex = rasters.chm_m[rows[0] - 2 : rows[0] + 3, cols[0] - 2 : cols[0] + 3]
+    assert rasters.info["spread_cells"] > 0
+    assert np.nanmax(apex) > 7.0 and np.mean(apex > 2.0) > 0.6
 
 
 def test_noise_in_a_sparse_rim_does_not_become_canopy():
@@ -229,7 +274,7 @@ def test_noise_in_a_sparse_rim_does_not_become_canopy():
         chunked(xyz), UTM33, RasterConfig(height_normalized=True, min_relative_density=0.0)
     )
     ruled = canopy_rasters(chunked(xyz), UTM33, RasterConfig(height_normalized=True))
-    assert kept.canopy.sum() == 1 and not ruled.canopy.any()
+    assert kept.canopy.any() and not ruled.canopy.any()
     assert ruled.info["sparse_cells"] > 0 and kept.info["sparse_cells"] == 0
 
 

@@ -31,6 +31,7 @@ from forestfuel_core.canopy.rasterize import (
     rasterize_points,
     scan_cloud,
     sparse_cells,
+    spread_sparse_points,
 )
 from forestfuel_core.canopy.terrain import SurfaceCells, TerrainModel
 from forestfuel_core.config import RasterConfig, check_choice, number_or_word
@@ -277,6 +278,8 @@ def canopy_rasters(
     outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
     info["z_outlier_cells"] = int(np.count_nonzero(outliers))
     surface = np.where(sparse | outliers, np.float32(np.nan), points.z_max)
+    surface, spread = spread_sparse_points(surface, points.count, grid.cell_size_m)
+    info["spread_cells"] = int(np.count_nonzero(spread))
     z_min = np.where(outliers, np.float32(np.nan), points.z_min)
     on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64

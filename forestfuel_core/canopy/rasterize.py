@@ -227,8 +227,11 @@ def rasterize_points(
     return acc.result()
 
 
-SPARSE_RADIUS_M = 1.0
-"""Radius of the neighbourhood over which `sparse_cells` measures the point density."""
+SPARSE_RADIUS_M = 5.0
+"""Radius of the neighbourhood over which `sparse_cells` measures the point density: the
+scale of an orbit's grazing-angle rim (a band tens of metres wide), wider than any crown.
+At 1 m the rule also emptied the thinly matched crowns of conifers inside the survey (the
+demo: 10,253 cells inside the stand, none of the rim's 47,245 spared by 5 m)."""
 
 
 def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: float) -> np.ndarray:
@@ -243,6 +246,66 @@ def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: fl
     if not occupied.any():
         return np.zeros(count.shape, dtype=bool)
     return occupied & (local < min_relative_density * float(np.median(local[occupied])))
+
+
+SPREAD_SPACING_RADIUS_M = 1.0
+"""Radius of the neighbourhood whose point count gives a cell's local point spacing
+(`spread_sparse_points`): a crown's scale."""
+SPREAD_RELATIVE_DENSITY = 0.5
+"""Points spread only where they are under this share of the cloud's typical density (the
+median over the occupied neighbourhoods): where the density is typical, "auto" fitted the
+cell to it, and a LiDAR cloud's chance gaps are left to the hole fill (spreading into them
+cost MixedConifer 0.01 of F1)."""
+SPREAD_MAX_M = 0.5
+"""The farthest a point spreads (`spread_sparse_points`): on a conifer's flank, falling
+several metres per metre, a point stands for the surface no farther than this."""
+
+
+def spread_sparse_points(
+    surface: np.ndarray, count: np.ndarray, cell_size_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The highest-point `surface` with each empty cell given the highest point within the
+    local point spacing (up to SPREAD_MAX_M), and the cells so given (bool).
+
+    "auto" sizes cells to the cloud's mean spacing, but an image reconstruction's density
+    varies twentyfold: stereo matches a conifer's dark, spiky crown at a fraction of the
+    density of a broadleaf's (the demo: 7 points per cell on conifers, 22 on the canopy),
+    so most of a conifer's cells are empty, and the ground seen between its whorls, or the
+    hole fill capped at that ground, made it ground. Where the points are sparser than the
+    cells, each stands for the surface within its spacing (as LiDAR tools' point-to-raster
+    with a sub-circle does). Nothing spreads where the points are dense (a crown's edge
+    beside unseen ground: the spacing is under a cell) or near the cloud's typical density
+    (SPREAD_RELATIVE_DENSITY: the cell fits them). `surface` (NaN = no data, which cells
+    holding points may be: the sparse rim, outliers; they neither spread nor are spread
+    into) and `count` are per cell; empty cells hold no point; the spacing is
+    sqrt(1 / mean count per cell) cells over SPREAD_SPACING_RADIUS_M.
+    """
+    size = 2 * max(1, round(SPREAD_SPACING_RADIUS_M / cell_size_m)) + 1
+    mean_count = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="constant")
+    mean_count[mean_count * size**2 < 0.5] = 0.0  # the running sums' rounding: no point near
+    with np.errstate(divide="ignore"):
+        spacing_cells = np.sqrt(1.0 / mean_count)
+    max_cells = int(SPREAD_MAX_M / cell_size_m + 1e-9)
+    reach = np.minimum(np.floor(spacing_cells), max_cells)  # inf where no point is near
+    occupied = mean_count > 0
+    if occupied.any():
+        typical = float(np.median(mean_count[occupied]))
+        reach[mean_count >= SPREAD_RELATIVE_DENSITY * typical] = 0
+    empty = count == 0
+    source = np.where(np.isfinite(surface), surface, -np.inf)
+    out = surface.copy()
+    spread = np.zeros(surface.shape, dtype=bool)
+    for radius in range(1, max_cells + 1):
+        targets = empty & (reach == radius)
+        if not targets.any():
+            continue
+        offsets = np.mgrid[-radius : radius + 1, -radius : radius + 1]
+        disc = np.hypot(*offsets) <= radius
+        highest = ndimage.maximum_filter(source, footprint=disc, mode="constant", cval=-np.inf)
+        given = targets & np.isfinite(highest)
+        out[given] = highest[given]
+        spread |= given
+    return out, spread
 
 
 def _as_xyz(xyz: np.ndarray) -> np.ndarray:
