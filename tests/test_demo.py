@@ -140,12 +140,18 @@ def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
         "forest area (ha)",
         "fuel load (t)",
         "detection F1",
+        "against every tree",
+        "trees seen from above",
         "Sim(3) scale",
         str(out),
     ):
         assert words in err
     evaluation = json.loads((out / "evaluation.json").read_text(encoding="utf-8"))
     assert evaluation["tree_count"]["truth"] == 6
+    # detection is scored against the tops seen from above, and against every tree
+    visible = int(evaluation["visible_tree_count"]["truth"])
+    assert evaluation["detection"]["reference"] == visible <= 6
+    assert evaluation["detection_all_trees"]["reference"] == 6
     assert format_evaluation(evaluation, out).splitlines()[1].split()[0] == "trees"
 
 

@@ -99,6 +99,8 @@ def test_truth_matches_the_stand(small_export):
     apex = (truth.trees["ground_altitude_m"] + truth.trees["height_m"]).to_numpy()
     for r, c, z in zip(rows, cols, apex, strict=True):
         assert z - 0.8 < surface[r - 2 : r + 3, c - 2 : c + 3].max() <= z + 0.01
+    # the tops seen from above: the demo's detection reference
+    np.testing.assert_array_equal(truth.trees["visible"].to_numpy(), scene.stand.visible())
     # visible crowns partition the canopy
     canopy = np.count_nonzero(truth.chm_m >= 2.0) * truth.grid.cell_area_m2
     assert truth.crowns["area_m2"].sum() == pytest.approx(canopy)

@@ -4,8 +4,10 @@ The default synthetic stand (`forestfuel synth`'s defaults: the "paper" forest, 
 canopy of 113 trees on 90 m x 90 m, about 80 % of the crown area broadleaf (broad, flat-topped,
 bumpy crowns) among narrow conifers in spiky whorls, on a 10 degree slope; a 40-frame orbit at
 640 x 360) is rendered once and cached; then it is reconstructed, aligned, rasterised and
-segmented exactly as a real export would be, and the results are compared with the truth
-(every tree, matched at its top).
+segmented exactly as a real export would be, and the results are compared with the truth:
+treetop detection against the trees whose top is seen from above (as for the synthetic
+stands of bench/accuracy.py; 98 of the 113, the others' tops lie under a taller neighbour's
+crown) and against every tree, and the tree count against every tree.
 
   DIR/                    everything `forestfuel run` writes (rasters, trees.gpkg,
                           summary.json, report.png, cloud.laz, alignment.json)
@@ -168,16 +170,28 @@ def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
             f"{item['truth'] * scale:>12,.{digits}f}   {error}"
         )
 
-    detection = evaluation["detection"]
+    def detection(label: str, key: str, reference: str) -> str:
+        item = evaluation[key]
+        return (
+            f"  {label:<22}{item['f1']:>12.3f}   (precision {item['precision']:.3f}, "
+            f"recall {item['recall']:.3f}; {reference})"
+        )
+
     out = Path(out_dir)
+    visible = evaluation["visible_tree_count"]
     lines = [
         f"  {'':<22}{'found':>12}{'truth':>12}",
         row("trees", "tree_count"),
+        row("trees seen from above", "visible_tree_count"),
         row("forest area (ha)", "forest_area_m2", 1e-4, 3),
         row("fuel load (t)", "fuel_load_t", 1.0, 1),
-        f"  {'detection F1':<22}{detection['f1']:>12.3f}   "
-        f"(precision {detection['precision']:.3f}, recall {detection['recall']:.3f}, "
-        f"treetops matched within {detection['max_distance_m']:g} m)",
+        detection(
+            "detection F1",
+            "detection",
+            f"the {visible['truth']:.0f} tops seen from above, matched within "
+            f"{evaluation['detection']['max_distance_m']:g} m",
+        ),
+        detection("  against every tree", "detection_all_trees", "hidden tops included"),
         f"  {'Sim(3) scale':<22}{evaluation['sim3_scale']:>12.6f}   "
         f"(RMSE {evaluation['sim3_rmse_m']:.3f} m, backend {evaluation['backend']})",
         "  seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in evaluation["seconds"].items()),

@@ -58,7 +58,7 @@ from forestfuel_core.optional import require
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.synthetic.forest import FORESTS, Stand, forest_stand, forest_tree_count
 
-SYNTH_VERSION = 3
+SYNTH_VERSION = 4
 """Bumped whenever the same spec would render differently (caches key on it)."""
 CONIFER, BROADLEAF = "conifer", "broadleaf"
 CANOPY_MIN_HEIGHT_M = 2.0
@@ -710,6 +710,7 @@ def compute_truth(scene: SyntheticScene) -> Truth:
             "ground_altitude_m": (stand.stem_ground_m + frame.h0_m).round(3),
             "top_x": tops[:, 0].round(3),
             "top_y": tops[:, 1].round(3),
+            "visible": stand.visible(),
         },
         geometry=shapely.points(stems[:, 0], stems[:, 1]),
         crs=crs,
@@ -923,15 +924,31 @@ def compare_inventory(
     max_distance_m: float = 3.0,
 ) -> dict:
     """A run's totals (its summary.json) and treetops (n, 2; the truth's CRS) against the
-    truth: tree count, treetop detection (one-to-one matching within `max_distance_m`),
-    forest area and fuel load, each with the relative error."""
-    reference = truth.trees[["top_x", "top_y"]].to_numpy()  # the tops, off the stem on bumps
-    matching = match_treetops(treetops_xy, reference, max_distance_m)
+    truth: tree count (against every tree, and against those visible from above), treetop
+    detection (one-to-one matching within `max_distance_m`) against the trees whose top is
+    visible from above (`Stand.visible`, the reference of the synthetic stands in
+    bench/accuracy.py: a top under a taller neighbour's crown is in no canopy surface) and
+    against every tree, forest area and fuel load, each with the relative error."""
+    trees = truth.trees
+    # exports older than SYNTH_VERSION 4 do not say: every tree counts as visible
+    visible = (
+        trees["visible"].to_numpy(dtype=bool)
+        if "visible" in trees
+        else np.ones(len(trees), dtype=bool)
+    )
+    reference = trees[["top_x", "top_y"]].to_numpy()  # the tops, off the stem on bumps
     true_fuel = truth_fuel_t(truth, latitude_deg, config)
+
+    def detection(tops: np.ndarray) -> dict:
+        matching = match_treetops(treetops_xy, tops, max_distance_m)
+        return {"max_distance_m": max_distance_m, **detection_scores(matching)}
+
     return {
-        "tree_count": versus(summary["tree_count"], len(truth.trees)),
+        "tree_count": versus(summary["tree_count"], len(trees)),
+        "visible_tree_count": versus(summary["tree_count"], int(np.count_nonzero(visible))),
         "forest_area_m2": versus(summary["forest_area_m2"], truth.canopy_area_m2),
         "fuel_load_t": versus(summary["fuel_load_t"], true_fuel),
-        "detection": {"max_distance_m": max_distance_m, **detection_scores(matching)},
+        "detection": detection(reference[visible]),
+        "detection_all_trees": detection(reference),
         "truth_canopy_cover_area_m2": round(truth.canopy_cover_area_m2, 3),
     }
