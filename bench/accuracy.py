@@ -144,12 +144,15 @@ def row(name: str, preset: str, result: dict, seconds: float) -> str:
 
 def demo_row(folder: Path) -> str:
     evaluation = json.loads((folder / "evaluation.json").read_text(encoding="utf-8"))
-    detection = evaluation["detection"]
+    detection, every = evaluation["detection"], evaluation["detection_all_trees"]
+    visible = evaluation["visible_tree_count"]
     return (
         f"| forestfuel demo | default | {detection['f1']:.3f} | "
         f"{detection['precision']:.3f} | {detection['recall']:.3f} | "
-        f"{evaluation['tree_count']['found']:.0f} / {evaluation['tree_count']['truth']:.0f} "
-        f"({evaluation['tree_count']['error']:+.1%}) | area "
+        f"{evaluation['tree_count']['found']:.0f} / {visible['truth']:.0f} seen from above "
+        f"({visible['error']:+.1%}), {evaluation['tree_count']['truth']:.0f} in all "
+        f"({evaluation['tree_count']['error']:+.1%}) | every tree: F1 {every['f1']:.3f} "
+        f"({every['precision']:.3f} / {every['recall']:.3f}), area "
         f"{evaluation['forest_area_m2']['error']:+.1%}, fuel "
         f"{evaluation['fuel_load_t']['error']:+.1%} | - |"
     )

@@ -209,7 +209,7 @@ class RasterConfig(Section):
     """The lowest canopy height (the absolute rule; the forestry convention of lidR and
     ForestTools); holes that reach lower cells fill no higher than their rim."""
     min_relative_density: float = 0.2
-    """Cells whose surroundings (1 m radius) hold fewer points than this share of the
+    """Cells whose surroundings (5 m radius) hold fewer points than this share of the
     cloud's median are left without data: the sparse rim of an image reconstruction, seen
     only at grazing angles, holds noise rather than canopy (0 keeps every cell)."""
     fill_holes: bool = True

@@ -231,7 +231,8 @@ SPARSE_RADIUS_M = 5.0
 """Radius of the neighbourhood over which `sparse_cells` measures the point density: the
 scale of an orbit's grazing-angle rim (a band tens of metres wide), wider than any crown.
 At 1 m the rule also emptied the thinly matched crowns of conifers inside the survey (the
-demo: 10,253 cells inside the stand, none of the rim's 47,245 spared by 5 m)."""
+demo: 10,253 cells inside the stand; at 5 m none, and 64,570 in the rim's outer tenth, 47,245
+at 1 m)."""
 
 
 def sparse_cells(count: np.ndarray, cell_size_m: float, min_relative_density: float) -> np.ndarray:

@@ -8,7 +8,8 @@ GES-like orbit into a folder laid out like a GES export, with the ground truth b
     OUT/<name>.json               GES 3D camera tracking JSON (`ges.write_tracking_json`)
     OUT/footage/<name>_<i>.jpeg   the rendered frames
     OUT/truth/truth.gpkg          layers "trees" (one point per stem; its top, off the stem
-                                  on a bumpy crown, in top_x, top_y) and "crowns" (the
+                                  on a bumpy crown, in top_x, top_y; visible: whether that
+                                  top is seen from above, `Stand.visible`) and "crowns" (the
                                   visible part of each crown, as seen from straight above)
     OUT/truth/chm.tif             canopy height model (m, highest surface per cell), UTM grid;
                                   dtm.tif (m above sea level), labels.tif (tree_id of the
