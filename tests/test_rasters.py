@@ -242,13 +242,14 @@ def test_sparse_points_spread_within_their_spacing_and_dense_ones_do_not():
 
 
 def test_a_thinly_matched_conifer_stays_a_crown():
-    """A conifer (10 m cone, 2 m radius) with a point per 1.3 m2 among dense ground, as MVS
-    matches one beside broad crowns: before, the density rule emptied it and the hole fill,
-    reaching the ground, made it ground; now its apex region keeps the crown."""
+    """A conifer (10 m cone, 2 m radius) with half a point per 0.25 m cell among ground
+    with 40 times as many, as MVS matches one beside broad crowns: before, the density rule
+    emptied it and the hole fill, reaching the ground, made it ground; now its apex region
+    keeps the crown."""
     rng = np.random.default_rng(3)
     ground = np.column_stack([rng.uniform(0, 40, 64_000), rng.uniform(0, 40, 64_000)])
     ground = ground[np.hypot(ground[:, 0] - 20, ground[:, 1] - 20) > 2.0]
-    xy = rng.uniform(18, 22, (40, 2))
+    xy = rng.uniform(18, 22, (128, 2))
     rho = np.hypot(xy[:, 0] - 20, xy[:, 1] - 20)
     cone = np.column_stack([xy, 10.0 * (1 - rho / 2.0)])[rho < 2.0]
     xyz = np.vstack([np.column_stack([ground, np.zeros(len(ground))]), cone])

@@ -265,8 +265,8 @@ several metres per metre, a point stands for the surface no farther than this.""
 def spread_sparse_points(
     surface: np.ndarray, count: np.ndarray, cell_size_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The highest-point `surface` with each empty cell given the highest point within the
-    local point spacing (up to SPREAD_MAX_M), and the cells so given (bool).
+    """The highest-point `surface` with each empty cell between points given the highest
+    point within the local point spacing (up to SPREAD_MAX_M), and the cells so given (bool).
 
     "auto" sizes cells to the cloud's mean spacing, but an image reconstruction's density
     varies twentyfold: stereo matches a conifer's dark, spiky crown at a fraction of the
@@ -274,7 +274,9 @@ def spread_sparse_points(
     so most of a conifer's cells are empty, and the ground seen between its whorls, or the
     hole fill capped at that ground, made it ground. Where the points are sparser than the
     cells, each stands for the surface within its spacing (as LiDAR tools' point-to-raster
-    with a sub-circle does). Nothing spreads where the points are dense (a crown's edge
+    with a sub-circle does), between points only (in the closing of the cells with data by
+    a disc of that spacing: a survey's or a crown's outline does not grow, and tiles give
+    the single run). Nothing spreads where the points are dense (a crown's edge
     beside unseen ground: the spacing is under a cell) or near the cloud's typical density
     (SPREAD_RELATIVE_DENSITY: the cell fits them). `surface` (NaN = no data, which cells
     holding points may be: the sparse rim, outliers; they neither spread nor are spread
@@ -293,7 +295,8 @@ def spread_sparse_points(
         typical = float(np.median(mean_count[occupied]))
         reach[mean_count >= SPREAD_RELATIVE_DENSITY * typical] = 0
     empty = count == 0
-    source = np.where(np.isfinite(surface), surface, -np.inf)
+    data = np.isfinite(surface)
+    source = np.where(data, surface, -np.inf)
     out = surface.copy()
     spread = np.zeros(surface.shape, dtype=bool)
     for radius in range(1, max_cells + 1):
@@ -302,6 +305,9 @@ def spread_sparse_points(
             continue
         offsets = np.mgrid[-radius : radius + 1, -radius : radius + 1]
         disc = np.hypot(*offsets) <= radius
+        # only between points (their closing by the disc), never out beyond the last ones
+        between = ndimage.binary_erosion(ndimage.binary_dilation(data, disc), disc, border_value=1)
+        targets &= between
         highest = ndimage.maximum_filter(source, footprint=disc, mode="constant", cval=-np.inf)
         given = targets & np.isfinite(highest)
         out[given] = highest[given]
