@@ -31,6 +31,7 @@ from forestfuel_core.canopy.rasterize import (
     rasterize_points,
     scan_cloud,
     sparse_cells,
+    spread_sparse_points,
 )
 from forestfuel_core.canopy.terrain import SurfaceCells, TerrainModel
 from forestfuel_core.config import RasterConfig, check_choice, number_or_word
@@ -290,6 +291,8 @@ def canopy_rasters(
     surface[sparse | outliers] = np.nan
     z_min[outliers] = np.nan
     del sparse
+    surface, spread = spread_sparse_points(surface, points.count, grid.cell_size_m)
+    info["spread_cells"] = int(np.count_nonzero(spread))
     on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64
         plausibility.check_normalized_ground(z_min)
