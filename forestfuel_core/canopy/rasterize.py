@@ -295,35 +295,64 @@ def spread_sparse_points(
     sqrt(1 / mean count per cell) cells over SPREAD_SPACING_RADIUS_M.
     """
     size = 2 * max(1, round(SPREAD_SPACING_RADIUS_M / cell_size_m)) + 1
-    mean_count = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="constant")
+    # mirrored at the raster's edge: cells there have as many points about them as the
+    # points say (zeros beyond the edge would make every edge cell sparse, and spread there)
+    mean_count = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="reflect")
     mean_count[mean_count * size**2 < 0.5] = 0.0  # the running sums' rounding: no point near
-    with np.errstate(divide="ignore"):
-        spacing_cells = np.sqrt(1.0 / mean_count)
-    max_cells = int(SPREAD_MAX_M / cell_size_m + 1e-9)
-    reach = np.minimum(np.floor(spacing_cells), max_cells)  # inf where no point is near
     occupied = mean_count > 0
-    if occupied.any():
-        typical = float(np.median(mean_count[occupied]))
-        reach[mean_count >= SPREAD_RELATIVE_DENSITY * typical] = 0
-    empty = count == 0
-    data = np.isfinite(surface)
-    source = np.where(data, surface, -np.inf)
+    if not occupied.any():
+        return surface.copy(), np.zeros(surface.shape, dtype=bool)
+    typical = float(np.median(mean_count[occupied], overwrite_input=True))
+    max_cells = int(SPREAD_MAX_M / cell_size_m + 1e-9)
+    # a spacing of a cell or more (mean count <= 1) below the typical density, at empty cells
+    rows, cols = np.nonzero(
+        (count == 0) & (mean_count <= 1.0) & (mean_count < SPREAD_RELATIVE_DENSITY * typical)
+    )
+    near = mean_count[rows, cols]
+    with np.errstate(divide="ignore"):  # inf where no point is near
+        reach = np.minimum(np.floor(np.sqrt(1.0 / near)), max_cells)
     out = surface.copy()
     spread = np.zeros(surface.shape, dtype=bool)
+    data = np.isfinite(surface)
     for radius in range(1, max_cells + 1):
-        targets = empty & (reach == radius)
-        if not targets.any():
+        at = reach == radius
+        if not at.any():
             continue
+        r, c = rows[at], cols[at]
         offsets = np.mgrid[-radius : radius + 1, -radius : radius + 1]
-        disc = np.hypot(*offsets) <= radius
-        # only between points (their closing by the disc), never out beyond the last ones
-        between = ndimage.binary_erosion(ndimage.binary_dilation(data, disc), disc, border_value=1)
-        targets &= between
-        highest = ndimage.maximum_filter(source, footprint=disc, mode="constant", cval=-np.inf)
-        given = targets & np.isfinite(highest)
-        out[given] = highest[given]
-        spread |= given
+        dy, dx = offsets[:, np.hypot(*offsets) <= radius]
+        # only between points (in their closing by the disc), never out beyond the last ones:
+        # the dilation over the grid, the erosion and the highest point at the targets only
+        near_data = _disc_any(data, dy, dx)
+        between = _at_offsets(near_data, r, c, dy, dx, pad=True).all(axis=1)
+        highest = _at_offsets(surface, r, c, dy, dx, pad=np.nan)
+        highest = np.where(np.isnan(highest), -np.inf, highest).max(axis=1)
+        given = between & np.isfinite(highest)
+        out[r[given], c[given]] = highest[given]
+        spread[r[given], c[given]] = True
     return out, spread
+
+
+def _disc_any(mask: np.ndarray, dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    """bool grid: some cell of `mask` at one of the offsets (dy, dx) from each cell (nothing
+    beyond the edge): scipy's binary_dilation by that footprint, as shifted ORs."""
+    r = int(max(np.abs(dy).max(), np.abs(dx).max()))
+    padded = np.pad(mask, r)
+    height, width = mask.shape
+    out = np.zeros(mask.shape, dtype=bool)
+    for i, j in zip(dy, dx, strict=True):
+        out |= padded[r + i : r + i + height, r + j : r + j + width]
+    return out
+
+
+def _at_offsets(
+    values: np.ndarray, rows: np.ndarray, cols: np.ndarray, dy: np.ndarray, dx: np.ndarray, pad
+) -> np.ndarray:
+    """(n, len(dy)): `values` at the offsets (dy, dx) from each cell (rows, cols), `pad`
+    beyond the raster's edge."""
+    r = int(max(np.abs(dy).max(), np.abs(dx).max()))
+    padded = np.pad(values, r, constant_values=pad)
+    return padded[rows[:, None] + r + dy, cols[:, None] + r + dx]
 
 
 def _as_xyz(xyz: np.ndarray) -> np.ndarray:
