@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -30,10 +30,12 @@ from forestfuel_core import __version__, plausibility
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.atomic import atomic_output_dir
 from forestfuel_core.canopy.chm import (
+    CANOPY_LAYERS,
     CanopyRasters,
     canopy_mask,
     canopy_rasters,
     fill_chm,
+    write_canopy_layer,
     write_canopy_rasters,
 )
 from forestfuel_core.canopy.rasterize import ChunkSource
@@ -253,7 +255,11 @@ def ground_class_source(path: Path, reprojection: Reprojection | None = None) ->
 
 
 def _rasterize(
-    cloud: Path, config: Config, crs: pyproj.CRS | str | None, progress: Progress
+    cloud: Path,
+    config: Config,
+    crs: pyproj.CRS | str | None,
+    progress: Progress,
+    on_density: Callable[[np.ndarray, GridSpec], None] | None = None,
 ) -> tuple[CanopyRasters, dict[str, Any]]:
     on_progress = progress.start("rasters", f"reading {cloud.name}")
     with _naming(cloud):
@@ -281,6 +287,7 @@ def _rasterize(
             first_returns=info.first_return_count,
             ground_chunks=ground,
             on_progress=on_progress,
+            on_density=on_density,
         )
     cell = rasters.info["cell_size"]
     if cell["rule"] != "explicit":
@@ -326,24 +333,45 @@ def _cloud_to_outputs(
 ) -> dict[str, Any]:
     """Rasters, trees, summary and report of `cloud` into `stage`; `inputs` (the track and
     reconstruction a staged cloud came from) replace the cloud's path in the summary."""
-    rasters, cloud_inputs = _rasterize(cloud, config, crs, progress)
-    if inputs is not None:
-        cloud_inputs["cloud"] = cloud.name
-    inputs = {**(inputs or {}), **cloud_inputs}
-    # The four COGs are written on a second thread while the crowns are segmented (GDAL
-    # releases the GIL); the summary waits for them, and the DSM and density arrays are
-    # freed once written. The DTM places treetops at the crowns' highest elevation (a
-    # height-normalised cloud's DTM is 0: nothing to add).
+    tags = _tags(config)
+    normalized = config.raster.height_normalized
+    # The COGs are written on a second thread (GDAL releases the GIL): density.tif as soon as
+    # the points are counted, while the sparse cells, terrain and hole fill are computed; the
+    # other three while the crowns are segmented. The summary waits for them, and the DSM and
+    # density arrays are freed once written. The DTM places treetops at the crowns' highest
+    # elevation (a height-normalised cloud's DTM is 0: nothing to add).
     with ThreadPoolExecutor(max_workers=1) as pool:
-        writing = pool.submit(
-            write_canopy_rasters,
-            rasters,
-            stage,
-            tags=_tags(config),
-            height_normalized=config.raster.height_normalized,
+        writing: list[Future] = []
+
+        def write_density(density: np.ndarray, grid: GridSpec) -> None:
+            writing.append(
+                pool.submit(
+                    write_canopy_layer,
+                    "density",
+                    density,
+                    grid,
+                    stage,
+                    tags,
+                    height_normalized=normalized,
+                )
+            )
+
+        rasters, cloud_inputs = _rasterize(cloud, config, crs, progress, write_density)
+        if inputs is not None:
+            cloud_inputs["cloud"] = cloud.name
+        inputs = {**(inputs or {}), **cloud_inputs}
+        writing.append(
+            pool.submit(
+                write_canopy_rasters,
+                rasters,
+                stage,
+                tags=tags,
+                height_normalized=normalized,
+                layers=[stem for stem in CANOPY_LAYERS if stem != "density"],
+            )
         )
         chm_m, grid, canopy, info = rasters.chm_m, rasters.grid, rasters.canopy, rasters.info
-        terrain_m = None if config.raster.height_normalized else rasters.dtm_m
+        terrain_m = None if normalized else rasters.dtm_m
         del rasters
         return _trees_and_summary(
             stage,
@@ -371,11 +399,11 @@ def _trees_and_summary(
     *,
     raster_info: dict[str, Any],
     alignment: dict[str, Any] | None = None,
-    writing: Future | None = None,
+    writing: Sequence[Future] = (),
     terrain_m: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Trees, trees.gpkg, labels.tif, report.png and summary.json into `stage`; `writing`
-    is a write still under way into `stage` that the summary's list of outputs waits for;
+    are writes still under way into `stage` that the summary's list of outputs waits for;
     `terrain_m` is the DTM where the run knows it (`delineate_trees`)."""
     on_progress = progress.start("trees", "segmenting crowns")
     inventory = delineate_trees(
@@ -384,8 +412,8 @@ def _trees_and_summary(
     on_progress = progress.start("outputs", "writing trees.gpkg")
     write_tree_outputs(inventory, stage)
     on_progress(0.5, "summary and report")
-    if writing is not None:
-        writing.result()
+    for write in writing:
+        write.result()
     summary = {
         **inventory.totals,
         "latitude_deg": round(inventory.latitude_deg, 6),

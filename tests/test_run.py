@@ -16,9 +16,11 @@ import rasterio
 import shapely
 from scipy.spatial.transform import Rotation
 
+from forestfuel_core import pipeline
 from forestfuel_core.acquisition.ges import write_tracking_json
 from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.cli import main
+from forestfuel_core.config import Config
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.io import clouds as cloud_io
 from forestfuel_core.io.clouds import CloudChunk
@@ -547,6 +549,18 @@ def test_failed_run_leaves_an_existing_folder_untouched(tmp_path, capsys):
     cloud = write_las(tmp_path / "one.laz", np.array([[500_000.0, 5_000_000.0, 1.0]]))
     assert main(["--progress", "none", "run", "--cloud", str(cloud), "--out", str(out)]) == 2
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+
+def test_a_failed_write_on_the_second_thread_fails_the_run(stand_laz, tmp_path, monkeypatch):
+    """density.tif is written beside the hole fill: its error surfaces, nothing is left."""
+
+    def fail(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pipeline, "write_canopy_layer", fail)
+    with pytest.raises(OSError, match="disk full"):
+        pipeline.run_cloud(stand_laz, tmp_path / "out", Config())
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,7 @@ a crown does not become crown. Arrays are north-up, float32, NaN where there is 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -233,6 +234,7 @@ def canopy_rasters(
     first_returns: int | None = None,
     ground_chunks: ChunkSource | None = None,
     on_progress: ProgressCallback | None = None,
+    on_density: Callable[[np.ndarray, GridSpec], None] | None = None,
 ) -> CanopyRasters:
     """DSM, DTM, CHM, density and canopy mask of a metric cloud in a projected CRS.
 
@@ -241,7 +243,9 @@ def canopy_rasters(
     `ground_chunks` yields the points classified as ground (LAS class 2): needed, and read
     once, when the terrain model `uses_ground_class` ("ground_class"). `first_returns` (a
     LAS header's count) sets the density a cell size of "auto" is chosen from
-    (`resolve_cell_size`).
+    (`resolve_cell_size`). `on_density` is given the density raster (points/m2, final) and
+    its grid as soon as the points are counted, so that a caller can write it while the rest
+    is computed (the hole fill holds the GIL for seconds).
     """
     on_progress = on_progress or no_progress
     _check_config(config)
@@ -272,6 +276,10 @@ def canopy_rasters(
     total = int(points.count.sum(dtype=np.int64))
     if scan is None:
         _check_scan(_scan_from_surfaces(points))
+    density = np.empty(grid.shape, dtype=np.float32)
+    np.divide(points.count, grid.cell_area_m2, out=density, casting="unsafe")  # in float64
+    if on_density is not None:
+        on_density(density, grid)
     on_progress(0.7, "sparse cells")
     info: dict[str, Any] = {
         "cell_size": cell_info,
@@ -330,8 +338,6 @@ def canopy_rasters(
     np.copyto(dsm, surface, where=footprint & ~filled)
     del surface, filled
     terrain[~footprint] = np.nan  # this function's own array
-    density = np.empty(grid.shape, dtype=np.float32)
-    np.divide(points.count, grid.cell_area_m2, out=density, casting="unsafe")  # in float64
     rasters = CanopyRasters(
         grid=grid,
         dsm_m=dsm.astype(np.float32, copy=False),
@@ -380,19 +386,42 @@ def write_canopy_rasters(
     tags: dict[str, str] | None = None,
     *,
     height_normalized: bool = False,
+    layers: Iterable[str] = tuple(CANOPY_LAYERS),
 ) -> dict[str, Path]:
-    """dsm.tif, dtm.tif, chm.tif and density.tif in `out_dir`; returns stem -> path.
-    `height_normalized`: the cloud's z was height above ground (`uses_predictor`)."""
-    out_dir = Path(out_dir)
-    written = {}
-    for stem, (attribute, description, unit) in CANOPY_LAYERS.items():
-        written[stem] = write_cog(
-            out_dir / f"{stem}.tif",
-            getattr(rasters, attribute),
+    """dsm.tif, dtm.tif, chm.tif and density.tif (the `layers` of CANOPY_LAYERS) in
+    `out_dir`; returns stem -> path. `height_normalized`: the cloud's z was height above
+    ground (`uses_predictor`)."""
+    return {
+        stem: write_canopy_layer(
+            stem,
+            getattr(rasters, CANOPY_LAYERS[stem][0]),
             rasters.grid,
-            description=description,
-            unit=unit,
-            predictor=uses_predictor(stem, height_normalized),
-            tags=tags,
+            out_dir,
+            tags,
+            height_normalized=height_normalized,
         )
-    return written
+        for stem in layers
+    }
+
+
+def write_canopy_layer(
+    stem: str,
+    values: np.ndarray,
+    grid: GridSpec,
+    out_dir: str | Path,
+    tags: dict[str, str] | None = None,
+    *,
+    height_normalized: bool = False,
+) -> Path:
+    """`stem`.tif (a layer of CANOPY_LAYERS) of `values` on `grid` in `out_dir`, as
+    `write_canopy_rasters` writes it."""
+    _, description, unit = CANOPY_LAYERS[stem]
+    return write_cog(
+        Path(out_dir) / f"{stem}.tif",
+        values,
+        grid,
+        description=description,
+        unit=unit,
+        predictor=uses_predictor(stem, height_normalized),
+        tags=tags,
+    )
