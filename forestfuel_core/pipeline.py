@@ -47,7 +47,8 @@ from forestfuel_core.fuel.inventory import (
     TOPS_LAYER,
     TREES_FILE,
     delineate_trees,
-    write_tree_outputs,
+    write_labels_tif,
+    write_trees_gpkg,
 )
 from forestfuel_core.geodesy import Reprojection, metric_reprojection, projected_crs
 from forestfuel_core.georef.alignment import align_reconstruction, write_alignment
@@ -405,15 +406,29 @@ def _trees_and_summary(
     """Trees, trees.gpkg, labels.tif, report.png and summary.json into `stage`; `writing`
     are writes still under way into `stage` that the summary's list of outputs waits for;
     `terrain_m` is the DTM where the run knows it (`delineate_trees`)."""
-    on_progress = progress.start("trees", "segmenting crowns")
-    inventory = delineate_trees(
-        chm_m, grid, canopy, config=config, on_progress=on_progress, terrain_m=terrain_m
-    )
-    on_progress = progress.start("outputs", "writing trees.gpkg")
-    write_tree_outputs(inventory, stage)
-    on_progress(0.5, "summary and report")
-    for write in writing:
-        write.result()
+    # labels.tif on a second thread from the moment the crowns are grown, while the polygons
+    # are traced and trees.gpkg written (both hold the GIL most of the time)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        labels_written: list[Future] = []
+
+        def write_labels(labels: np.ndarray) -> None:
+            labels_written.append(pool.submit(write_labels_tif, labels, grid, stage / LABELS_FILE))
+
+        on_progress = progress.start("trees", "segmenting crowns")
+        inventory = delineate_trees(
+            chm_m,
+            grid,
+            canopy,
+            config=config,
+            on_progress=on_progress,
+            terrain_m=terrain_m,
+            on_labels=write_labels,
+        )
+        on_progress = progress.start("outputs", "writing trees.gpkg")
+        write_trees_gpkg(inventory, stage / TREES_FILE)
+        on_progress(0.5, "summary and report")
+        for write in [*writing, *labels_written]:
+            write.result()
     summary = {
         **inventory.totals,
         "latitude_deg": round(inventory.latitude_deg, 6),

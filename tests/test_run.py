@@ -551,13 +551,15 @@ def test_failed_run_leaves_an_existing_folder_untouched(tmp_path, capsys):
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
 
 
-def test_a_failed_write_on_the_second_thread_fails_the_run(stand_laz, tmp_path, monkeypatch):
-    """density.tif is written beside the hole fill: its error surfaces, nothing is left."""
+@pytest.mark.parametrize("writer", ["write_canopy_layer", "write_labels_tif"])
+def test_a_failed_write_on_a_second_thread_fails_the_run(stand_laz, tmp_path, monkeypatch, writer):
+    """density.tif (beside the hole fill) and labels.tif (beside the crown polygons) are
+    written on second threads: their errors surface, and nothing is left."""
 
     def fail(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(pipeline, "write_canopy_layer", fail)
+    monkeypatch.setattr(pipeline, writer, fail)
     with pytest.raises(OSError, match="disk full"):
         pipeline.run_cloud(stand_laz, tmp_path / "out", Config())
     assert list(tmp_path.iterdir()) == []

@@ -402,8 +402,7 @@ def test_labels_overviews_hold_real_ids(tmp_path):
     labels = np.arange(1100)[:, None] // 7 * 200 + np.arange(1100)[None, :] // 7 + 1
     labels = labels.astype(np.int32)
     grid = GridSpec(0.0, 1100.0, 1.0, 1100, 1100, UTM32)
-    inventory = TreeInventory(gpd.GeoDataFrame(), gpd.GeoDataFrame(), labels, grid, 0.0, 45.0)
-    with rasterio.open(write_labels_tif(inventory, tmp_path / "labels.tif")) as src:
+    with rasterio.open(write_labels_tif(labels, grid, tmp_path / "labels.tif")) as src:
         assert src.overviews(1) == [2, 4, 8]  # 256-cell tiles, as every COG ForestFuel writes
         assert src.tags(ns="IMAGE_STRUCTURE")["LAYOUT"] == "COG"
         for factor in src.overviews(1):

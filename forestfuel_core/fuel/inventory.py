@@ -9,6 +9,7 @@ metrics, species) and the fuel model; `refuel_crowns` recomputes fuel after spec
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,6 +112,7 @@ def delineate_trees(
     config: Config | None = None,
     on_progress: ProgressCallback | None = None,
     terrain_m: np.ndarray | None = None,
+    on_labels: Callable[[np.ndarray], None] | None = None,
 ) -> TreeInventory:
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
     and compute their fuel load. `chm` is used as it is: fill its holes first as
@@ -119,7 +121,10 @@ def delineate_trees(
     `canopy_mask` defaults to the canopy rule of `config.raster` applied to `chm`
     (canopy.chm.canopy_mask); `latitude_deg` defaults to the latitude of the grid's centre
     (from its CRS). `terrain_m` (the DTM on `grid`, None where unknown) lets treetops sit at
-    the crowns' highest elevation (`segmentation.treetop_at`).
+    the crowns' highest elevation (`segmentation.treetop_at`). `on_labels` is given the
+    crown-id raster (final, not to be changed) as soon as the crowns are grown, so that a
+    caller can write labels.tif while the polygons are traced (GDAL's polygonize holds the
+    GIL).
     """
     config = config or Config()
     report = on_progress or no_progress
@@ -139,6 +144,8 @@ def delineate_trees(
         on_progress=lambda f, m: report(0.7 * f, m),
         terrain_m=terrain_m,
     )
+    if on_labels is not None:
+        on_labels(crowns.labels)
     report(0.7, "crown polygons")
     footprint_m2 = float(np.count_nonzero(crowns.canopy) * grid.cell_area_m2)
     stats = crown_statistics(crowns, grid.cell_size_m)
@@ -204,7 +211,9 @@ def write_tree_outputs(inventory: TreeInventory, out_dir: str | Path) -> list[Pa
     second thread (GDAL releases the GIL while it compresses)."""
     out_dir = Path(out_dir)
     with ThreadPoolExecutor(max_workers=1) as pool:
-        labels = pool.submit(write_labels_tif, inventory, out_dir / LABELS_FILE)
+        labels = pool.submit(
+            write_labels_tif, inventory.labels, inventory.grid, out_dir / LABELS_FILE
+        )
         return [write_trees_gpkg(inventory, out_dir / TREES_FILE), labels.result()]
 
 
@@ -217,13 +226,14 @@ def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
     )
 
 
-def write_labels_tif(inventory: TreeInventory, path: str | Path) -> Path:
-    """The crown-id raster as a Cloud-Optimised GeoTIFF (raster_io.write_cog): int32,
-    0 = no tree = nodata, overviews by nearest neighbour so that they hold real ids."""
+def write_labels_tif(labels: np.ndarray, grid: GridSpec, path: str | Path) -> Path:
+    """The crown-id raster `labels` on `grid` as a Cloud-Optimised GeoTIFF
+    (raster_io.write_cog): int32, 0 = no tree = nodata, overviews by nearest neighbour so
+    that they hold real ids."""
     return write_cog(
         path,
-        inventory.labels.astype(np.int32, copy=False),
-        inventory.grid,
+        labels.astype(np.int32, copy=False),
+        grid,
         description="tree_id",
         unit="",
         nodata=0,
