@@ -336,9 +336,9 @@ def _cloud_to_outputs(
     reconstruction a staged cloud came from) replace the cloud's path in the summary."""
     tags = _tags(config)
     normalized = config.raster.height_normalized
-    # The COGs are written on a second thread (GDAL releases the GIL): density.tif as soon as
-    # the points are counted, while the sparse cells, terrain and hole fill are computed; the
-    # other three while the crowns are segmented. The summary waits for them, and the DSM and
+    # The COGs are written on a second thread (GDAL releases the GIL): density.tif while the
+    # holes are filled (GDAL's fill holds the GIL), the other three while the crowns are
+    # segmented. The summary waits for them, and the DSM and
     # density arrays are freed once written. The DTM places treetops at the crowns' highest
     # elevation (a height-normalised cloud's DTM is 0: nothing to add).
     with ThreadPoolExecutor(max_workers=1) as pool:

@@ -244,8 +244,9 @@ def canopy_rasters(
     once, when the terrain model `uses_ground_class` ("ground_class"). `first_returns` (a
     LAS header's count) sets the density a cell size of "auto" is chosen from
     (`resolve_cell_size`). `on_density` is given the density raster (points/m2, final) and
-    its grid as soon as the points are counted, so that a caller can write it while the rest
-    is computed (the hole fill holds the GIL for seconds).
+    its grid before the holes are filled, so that a caller can write it meanwhile (GDAL's
+    fill holds the GIL for seconds; earlier, the write would compete with the sparse-cell
+    filters, which already use both cores).
     """
     on_progress = on_progress or no_progress
     _check_config(config)
@@ -276,10 +277,6 @@ def canopy_rasters(
     total = int(points.count.sum(dtype=np.int64))
     if scan is None:
         _check_scan(_scan_from_surfaces(points))
-    density = np.empty(grid.shape, dtype=np.float32)
-    np.divide(points.count, grid.cell_area_m2, out=density, casting="unsafe")  # in float64
-    if on_density is not None:
-        on_density(density, grid)
     on_progress(0.7, "sparse cells")
     info: dict[str, Any] = {
         "cell_size": cell_info,
@@ -316,6 +313,10 @@ def canopy_rasters(
     chm = surface - terrain
     chm = np.clip(chm, 0.0, None, out=chm).astype(np.float32, copy=False)
     info["cells_above_max_tree_height"] = plausibility.warn_tall_cells(chm)
+    density = np.empty(grid.shape, dtype=np.float32)
+    np.divide(points.count, grid.cell_area_m2, out=density, casting="unsafe")  # in float64
+    if on_density is not None:
+        on_density(density, grid)
     if config.fill_holes:
         on_progress(0.9, "filling holes")
     chm = fill_chm(chm, grid.cell_size_m, config)
