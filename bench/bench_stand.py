@@ -58,24 +58,27 @@ NOTES = """why the dearer steps cost what they do:
     cells); the CHM roughness 0.4-0.5 s (3 x 3 medians at the 4.8 M candidate cells only,
     from a median-of-9 network); saddles 0.2-0.3 s (one sort of the basin pairs);
     the step's CPU also includes dsm/dtm/chm.tif, written meanwhile (see below)
-  rasters, the point counts: mostly LAZ decoding (lazrs, on every core; decoding the next
-    chunk on a second thread while the one before was binned cost 0.5 CPU s, no wall time)
+  rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
   sparse cells: the 9 x 9 mean point counts (0.5 s) and their median (0.3 s) on a second
     thread beside the z-outlier medians (0.6 s)
   filling holes: GDAL's inverse-distance fill (holds the GIL), 1.1-1.4 s, over every empty
     cell; at 0.25 m half the cells of a 10 points/m2 cloud are empty (8.6 M of 16 M, in
     0.8 M holes), so the holes are the grid (leaving out the 0.9 M cells of holes of up to 4
     cells saves GDAL 13 %); the ground cap (labelling the holes, their lowest rim below 2 m)
-    0.6 s more; the second core meanwhile writes density.tif (0.9-1 CPU s; it needs only the
-    counts, but written from the counts on it slowed the sparse cells, on both cores, 0.3 s)
+    0.6 s more; the second core meanwhile writes density.tif (0.9-1.5 CPU s, the step's wall
+    time +0.3-0.6 s: the GIL; it needs only the counts, but written from the counts on it
+    slowed the sparse cells, on both cores, 0.3 s)
   trees steps (treetops to crown polygons): their CPU includes dsm/dtm/chm.tif, written on a
-    second thread meanwhile (their wall time hides behind segmentation): 2.9-3.2 CPU s for
-    the three, each 0.7-1.1 s (overviews built once, 0.3 s, then DEFLATE on both cores; the
-    COG driver's own overviews, compressed twice, cost 7.2 s for the four)
+    second thread meanwhile (their wall time hides behind segmentation): about 3 CPU s for
+    the three, each 0.7-1.1 s (overviews built once, 0.3 s, then DEFLATE on one core, the one
+    segmentation leaves idle: on both cores they took it 0.6-1 s of the detector's time and
+    1-1.5 CPU s more; the COG driver's own overviews, compressed twice, cost 7.2 s for four)
   crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes, 1.1 s,
-    holds the GIL) and the GeoJSON it yields (0.3 s); labels.tif (0.5 s) is written on a
-    second thread from the moment the crowns are grown, meanwhile
-  writing trees.gpkg: 0.5-0.7 s (labels.tif, if not written yet, still beside it)"""
+    holds the GIL) and the GeoJSON it yields (0.3 s); labels.tif (0.5 s, one core) is
+    written on a second thread from the moment the crowns are grown, meanwhile
+  writing trees.gpkg: 0.5-0.7 s (0.8-1.1 with labels.tif beside it, as before)
+  decoding the next LAZ chunk on a second thread while the one before was binned: measured,
+    +0.5 CPU s and no wall time (lazrs already decodes on both cores), left out"""
 
 
 BASE_POINTS = 10_000_000

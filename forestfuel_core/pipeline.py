@@ -338,9 +338,10 @@ def _cloud_to_outputs(
     normalized = config.raster.height_normalized
     # The COGs are written on a second thread (GDAL releases the GIL): density.tif while the
     # holes are filled (GDAL's fill holds the GIL), the other three while the crowns are
-    # segmented. The summary waits for them, and the DSM and
-    # density arrays are freed once written. The DTM places treetops at the crowns' highest
-    # elevation (a height-normalised cloud's DTM is 0: nothing to add).
+    # segmented; each compressed on one thread, the core the other work leaves idle (on every
+    # core, they slowed that work more than they gained). The summary waits for them, and the
+    # DSM and density arrays are freed once written. The DTM places treetops at the crowns'
+    # highest elevation (a height-normalised cloud's DTM is 0: nothing to add).
     with ThreadPoolExecutor(max_workers=1) as pool:
         writing: list[Future] = []
 
@@ -354,6 +355,7 @@ def _cloud_to_outputs(
                     stage,
                     tags,
                     height_normalized=normalized,
+                    threads=1,
                 )
             )
 
@@ -369,6 +371,7 @@ def _cloud_to_outputs(
                 tags=tags,
                 height_normalized=normalized,
                 layers=[stem for stem in CANOPY_LAYERS if stem != "density"],
+                threads=1,
             )
         )
         chm_m, grid, canopy, info = rasters.chm_m, rasters.grid, rasters.canopy, rasters.info
@@ -407,12 +410,14 @@ def _trees_and_summary(
     are writes still under way into `stage` that the summary's list of outputs waits for;
     `terrain_m` is the DTM where the run knows it (`delineate_trees`)."""
     # labels.tif on a second thread from the moment the crowns are grown, while the polygons
-    # are traced and trees.gpkg written (both hold the GIL most of the time)
+    # are traced and trees.gpkg written (both hold the GIL most of the time), on one core
     with ThreadPoolExecutor(max_workers=1) as pool:
         labels_written: list[Future] = []
 
         def write_labels(labels: np.ndarray) -> None:
-            labels_written.append(pool.submit(write_labels_tif, labels, grid, stage / LABELS_FILE))
+            labels_written.append(
+                pool.submit(write_labels_tif, labels, grid, stage / LABELS_FILE, 1)
+            )
 
         on_progress = progress.start("trees", "segmenting crowns")
         inventory = delineate_trees(

@@ -106,6 +106,14 @@ def test_same_array_gives_the_same_bytes(tmp_path):
     assert a.read_bytes() == b.read_bytes()
 
 
+def test_one_compression_thread_gives_the_same_bytes_as_every_core(tmp_path):
+    grid = GridSpec(500_000.0, 5_000_600.0, 1.0, 600, 600, pyproj.CRS.from_epsg(32633))
+    heights = np.random.default_rng(3).uniform(0, 30, grid.shape).astype(np.float32)
+    every = write_cog(tmp_path / "every.tif", heights, grid, description="x", unit="m")
+    one = write_cog(tmp_path / "one.tif", heights, grid, description="x", unit="m", threads=1)
+    assert one.read_bytes() == every.read_bytes()
+
+
 def test_integer_rasters_keep_their_type(tmp_path):
     labels = np.zeros(GRID.shape, dtype=np.int32)
     labels[100:200, 100:300] = 7

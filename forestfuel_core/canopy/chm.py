@@ -388,10 +388,11 @@ def write_canopy_rasters(
     *,
     height_normalized: bool = False,
     layers: Iterable[str] = tuple(CANOPY_LAYERS),
+    threads: int | None = None,
 ) -> dict[str, Path]:
     """dsm.tif, dtm.tif, chm.tif and density.tif (the `layers` of CANOPY_LAYERS) in
     `out_dir`; returns stem -> path. `height_normalized`: the cloud's z was height above
-    ground (`uses_predictor`)."""
+    ground (`uses_predictor`); `threads`: compression threads (io.rasters.write_cog)."""
     return {
         stem: write_canopy_layer(
             stem,
@@ -400,6 +401,7 @@ def write_canopy_rasters(
             out_dir,
             tags,
             height_normalized=height_normalized,
+            threads=threads,
         )
         for stem in layers
     }
@@ -413,6 +415,7 @@ def write_canopy_layer(
     tags: dict[str, str] | None = None,
     *,
     height_normalized: bool = False,
+    threads: int | None = None,
 ) -> Path:
     """`stem`.tif (a layer of CANOPY_LAYERS) of `values` on `grid` in `out_dir`, as
     `write_canopy_rasters` writes it."""
@@ -425,4 +428,5 @@ def write_canopy_layer(
         unit=unit,
         predictor=uses_predictor(stem, height_normalized),
         tags=tags,
+        threads=threads,
     )

@@ -208,11 +208,11 @@ def latitude_of(crs: pyproj.CRS, x: float, y: float) -> float:
 
 def write_tree_outputs(inventory: TreeInventory, out_dir: str | Path) -> list[Path]:
     """Write `trees.gpkg` and `labels.tif` into `out_dir`, each atomically; labels.tif on a
-    second thread (GDAL releases the GIL while it compresses)."""
+    second thread (GDAL releases the GIL while it compresses), on one core."""
     out_dir = Path(out_dir)
     with ThreadPoolExecutor(max_workers=1) as pool:
         labels = pool.submit(
-            write_labels_tif, inventory.labels, inventory.grid, out_dir / LABELS_FILE
+            write_labels_tif, inventory.labels, inventory.grid, out_dir / LABELS_FILE, 1
         )
         return [write_trees_gpkg(inventory, out_dir / TREES_FILE), labels.result()]
 
@@ -226,10 +226,12 @@ def write_trees_gpkg(inventory: TreeInventory, path: str | Path) -> Path:
     )
 
 
-def write_labels_tif(labels: np.ndarray, grid: GridSpec, path: str | Path) -> Path:
+def write_labels_tif(
+    labels: np.ndarray, grid: GridSpec, path: str | Path, threads: int | None = None
+) -> Path:
     """The crown-id raster `labels` on `grid` as a Cloud-Optimised GeoTIFF
     (raster_io.write_cog): int32, 0 = no tree = nodata, overviews by nearest neighbour so
-    that they hold real ids."""
+    that they hold real ids; `threads`: compression threads (None = every core)."""
     return write_cog(
         path,
         labels.astype(np.int32, copy=False),
@@ -238,6 +240,7 @@ def write_labels_tif(labels: np.ndarray, grid: GridSpec, path: str | Path) -> Pa
         unit="",
         nodata=0,
         resampling="nearest",
+        threads=threads,
     )
 
 

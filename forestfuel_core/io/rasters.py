@@ -7,7 +7,9 @@ band description and a unit, the grid's CRS. The floating-point predictor only w
 (`predictor`): on a 0.25 m CHM it made the file larger (60 MB against 45 MB) and cost 40 % more
 CPU; on smooth elevations above a datum it makes them smaller (a terrain: 10 MB against 58 MB).
 Files are written atomically and contain no timestamps, so equal arrays give equal bytes.
-Tiles are compressed on every core (NUM_THREADS=ALL_CPUS: the same bytes as one thread).
+Tiles are compressed on every core (NUM_THREADS=ALL_CPUS: the same bytes as one thread), or on
+`threads` of them: a write on a second thread beside work that holds the GIL takes 1, the
+idle core, instead of slowing that work.
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ def write_cog(
     resampling: str = "average",
     predictor: bool = False,
     tags: dict[str, str] | None = None,
+    threads: int | None = None,
 ) -> Path:
     """Write one band as a Cloud-Optimised GeoTIFF, atomically.
 
@@ -62,7 +65,8 @@ def write_cog(
     they are, with `nodata` marking the background. `resampling` builds the overviews
     ("average" for heights, "nearest" for labels), once, uncompressed in memory: left to the
     COG driver, they are compressed into a temporary file and again into the COG (on a
-    0.25 m CHM of 16 M cells, 3.0 CPU s against 1.1). `predictor`: see the module.
+    0.25 m CHM of 16 M cells, 3.0 CPU s against 1.1). `predictor`, `threads` (compression
+    threads, None = every core): see the module.
     """
     path = Path(path)
     if array.shape != grid.shape:
@@ -85,12 +89,16 @@ def write_cog(
         dataset.set_band_unit(1, unit)
         dataset.update_tags(AREA_OR_POINT="Area", **(tags or {}))
         dataset.build_overviews(overview_factors(array.shape), Resampling[resampling])
-        copy_as_cog(dataset, tmp, resampling, predictor)
+        copy_as_cog(dataset, tmp, resampling, predictor, threads)
     return path
 
 
 def copy_as_cog(
-    source, path: str | Path, resampling: str = "average", predictor: bool = False
+    source,
+    path: str | Path,
+    resampling: str = "average",
+    predictor: bool = False,
+    threads: int | None = None,
 ) -> None:
     """Copy a raster (an open dataset or a path GDAL reads, such as a mosaic VRT) to `path` as
     a COG with the options above, its overviews taken from `source` where it has them;
@@ -105,7 +113,7 @@ def copy_as_cog(
         BLOCKSIZE=str(BLOCK_SIZE),
         OVERVIEWS="AUTO",
         RESAMPLING=resampling.upper(),
-        NUM_THREADS="ALL_CPUS",
+        NUM_THREADS="ALL_CPUS" if threads is None else str(threads),
     )
 
 
