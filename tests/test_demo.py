@@ -10,11 +10,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import geopandas as gpd
 import pytest
 
 from forestfuel_core.cli import main
 from forestfuel_core.cli.demo import cached_scene, format_evaluation, run_demo
 from forestfuel_core.config import Config
+from forestfuel_core.evaluation.scores import FALSE_LAYER, MATCHED_LAYER, MISSED_LAYER
 from forestfuel_core.pipeline import run_track
 from forestfuel_core.progress import Progress
 from forestfuel_core.synthetic.scene import OrbitSpec, SceneSpec, StandSpec, read_scene_summary
@@ -70,6 +72,25 @@ def test_end_to_end_trees_and_scale(medium):
         "reconstruction/pcd/combined_pcd.ply",
     ):
         assert (medium["out"] / name).is_file(), name
+
+
+@pytest.mark.slow
+def test_demo_writes_the_evaluate_layers_against_the_tops_seen_from_above(medium):
+    """DIR/evaluation/ is `forestfuel evaluate`'s output against the visible tops: its
+    scores are the demo's, and its layers hold every matched, missed and false tree."""
+    layers = medium["out"] / "evaluation"
+    scores = json.loads((layers / "evaluation.json").read_text(encoding="utf-8"))
+    demo = medium["evaluation"]["detection"]
+    assert {"max_distance_m": scores["max_distance_m"], **scores["detection"]} == demo
+    detection = scores["detection"]
+    count = {
+        name: len(gpd.read_file(layers / "evaluation.gpkg", layer=name, engine="pyogrio"))
+        for name in (MATCHED_LAYER, MISSED_LAYER, FALSE_LAYER)
+    }
+    assert count[MATCHED_LAYER] == detection["matched"]
+    assert count[MATCHED_LAYER] + count[MISSED_LAYER] == detection["reference"]
+    assert count[MATCHED_LAYER] + count[FALSE_LAYER] == detection["detected"]
+    assert scores["height"]["pairs"] == detection["matched"]
 
 
 @pytest.mark.slow

@@ -13,6 +13,8 @@ crown) and against every tree, and the tree count against every tree.
                           summary.json, report.png, cloud.laz, alignment.json)
   DIR/reconstruction/     the reconstruction (Pi-Long layout, see `forestfuel reconstruct`)
   DIR/evaluation.json     found versus true: trees, detection F1, forest area, fuel load
+  DIR/evaluation/         `forestfuel evaluate`'s scores and layers (matched, missed,
+                          false_detections) against the tops seen from above
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.atomic import atomic_output_dir, check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.config import Config
+from forestfuel_core.evaluation.scores import evaluate, write_evaluation
+from forestfuel_core.evaluation.trees import TreeSet, in_crs, read_trees
 from forestfuel_core.fuel.inventory import TOPS_LAYER
 from forestfuel_core.georef.alignment import output_crs
 from forestfuel_core.pipeline import run_track
@@ -46,6 +50,7 @@ from forestfuel_core.reconstruction.backends import (
 from forestfuel_core.synthetic.scene import (
     SYNTH_VERSION,
     SceneSpec,
+    Truth,
     compare_inventory,
     read_truth,
     write_synthetic_export,
@@ -54,6 +59,7 @@ from forestfuel_core.synthetic.scene import (
 log = logging.getLogger(__name__)
 
 EVALUATION_FILE = "evaluation.json"
+EVALUATION_DIR = "evaluation"
 RECONSTRUCTION_DIR = "reconstruction"
 
 
@@ -155,8 +161,32 @@ def run_demo(
         (stage / EVALUATION_FILE).write_text(
             json.dumps(evaluation, indent=2) + "\n", encoding="utf-8"
         )
+        detected = read_trees(stage / "trees.gpkg")
+        write_evaluation(
+            evaluate(
+                in_crs(detected, truth.trees.crs, stage / "trees.gpkg"),
+                visible_tops(truth),
+                evaluation["detection"]["max_distance_m"],
+            ),
+            stage / EVALUATION_DIR,
+        )
         on_progress(1.0, "done")
     return evaluation
+
+
+def visible_tops(truth: Truth) -> TreeSet:
+    """The truth's trees whose top is seen from above, at their tops (on a bumpy crown off
+    the stem), with their heights and crown areas: the demo's reference."""
+    trees = truth.trees
+    if "visible" in trees:
+        trees = trees[trees["visible"].to_numpy(dtype=bool)]
+    area_m2 = truth.crowns.set_index("tree_id")["area_m2"]
+    return TreeSet(
+        trees[["top_x", "top_y"]].to_numpy(dtype=np.float64),
+        trees["height_m"].to_numpy(dtype=np.float64),
+        area_m2.reindex(trees["tree_id"]).to_numpy(dtype=np.float64),
+        truth.trees.crs,
+    )
 
 
 def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
@@ -196,7 +226,8 @@ def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
         f"(RMSE {evaluation['sim3_rmse_m']:.3f} m, backend {evaluation['backend']})",
         "  seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in evaluation["seconds"].items()),
         f"outputs in {out}: summary.json, trees.gpkg, chm.tif, report.png, "
-        f"{EVALUATION_FILE}; reconstruction in {out / RECONSTRUCTION_DIR}",
+        f"{EVALUATION_FILE} (layers in {EVALUATION_DIR}/); reconstruction in "
+        f"{out / RECONSTRUCTION_DIR}",
     ]
     return "\n".join(lines)
 
