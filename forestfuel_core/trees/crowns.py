@@ -24,7 +24,7 @@ lightly smoothed CHM, a `CrownGrower` grows them into crowns inside the canopy m
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
@@ -711,7 +711,6 @@ class Prominence:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Treetop cells (rows, cols) of `surface` (metres, NaN = no data) among the cells of
         `candidates`; raster order. `terrain_m`: the DTM on the same grid, when known."""
-        height = np.where(np.isfinite(surface), surface, -np.inf)
         roughness = roughness_m(surface, candidates)
         slope = self.window_slope(roughness)
 
@@ -739,15 +738,19 @@ class Prominence:
             round(self.halo_m / cell_size_m),
         )
         tops = _Tops(
-            height[rows, cols].astype(np.float64),
+            surface[rows, cols].astype(np.float64),
             np.bincount(basins[candidates], minlength=count + 1)[1:] * cell_size_m**2,
             np.c_[rows, cols] * cell_size_m,
             plateau_tops(surface, cell_size_m, self.plateau_slope, rows, cols),
         )
-        a, b, saddle = _saddles(basins, height)
-        dips = None
-        if terrain_m is not None:
-            dips = surface_dips(basins, count, surface, terrain_m, candidates, a, b)
+        # basins hold finite cells only, so their saddles need no no-data value
+        if terrain_m is None:
+            a, b, (saddle,) = _saddles(basins, [filled])
+            dips = None
+        else:
+            elevation = canopy_elevation(surface, terrain_m)
+            a, b, (saddle, surface_saddle) = _saddles(basins, [filled, elevation])
+            dips = (basin_highest(basins, count, elevation, candidates), surface_saddle)
         keep = self._survivors(
             tops,
             roughness,
@@ -771,7 +774,7 @@ class Prominence:
     ) -> np.ndarray:
         """Which tops stay trees, joining basins over saddles from the highest down.
         `surface_dip`: each basin's highest point and the pairs' saddles on the canopy
-        surface (`surface_dips`), where the terrain is known; `rise(lower, higher)`: how
+        surface (`canopy_elevation`), where the terrain is known; `rise(lower, higher)`: how
         steeply the CHM rises out of the dip between two tops (`trough_rise`)."""
         top = tops.height_m
         count = len(top)
@@ -897,30 +900,23 @@ def square_dilation(mask: np.ndarray, radius_cells: int) -> np.ndarray:
     return out
 
 
-def surface_dips(
-    basins: np.ndarray,
-    count: int,
-    surface: np.ndarray,
-    terrain_m: np.ndarray,
-    cells: np.ndarray,
-    a: np.ndarray,
-    b: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The canopy surface's own relief (CHM `surface` + `terrain_m`, metres) over `basins`
-    (int, 1..count, 0 = none): the highest point of each basin among `cells` (bool), and the
-    saddle between basins a[k] + 1 and b[k] + 1 for each pair that `_saddles` gave (0-based
-    ids). On a slope the CHM's highest cell of a flat crown lies at its downhill edge, and
-    its dips are tilted by the ground; the canopy surface has neither."""
+def canopy_elevation(surface: np.ndarray, terrain_m: np.ndarray) -> np.ndarray:
+    """The canopy surface's own relief, CHM `surface` + `terrain_m` (metres, -inf = no data):
+    on a slope the CHM's highest cell of a flat crown lies at its downhill edge, and its dips
+    are tilted by the ground; the canopy surface has neither."""
     elevation = np.asarray(surface, dtype=np.float64) + np.asarray(terrain_m, dtype=np.float64)
-    elevation = np.where(np.isfinite(elevation), elevation, -np.inf)
-    pair_a, pair_b, level = _saddles(basins, elevation)
-    keys = pair_a.astype(np.int64) * (count + 1) + pair_b
-    order = np.argsort(keys)
-    found = order[np.searchsorted(keys[order], a.astype(np.int64) * (count + 1) + b)]
+    return np.where(np.isfinite(elevation), elevation, -np.inf)
+
+
+def basin_highest(
+    basins: np.ndarray, count: int, height: np.ndarray, cells: np.ndarray
+) -> np.ndarray:
+    """The highest `height` of each basin (`basins`: int, 1..count, 0 = none) among `cells`
+    (bool); -inf for a basin without such a cell."""
     inside = cells & (basins > 0)
     highest = np.full(count + 1, -np.inf)
-    np.maximum.at(highest, basins[inside], elevation[inside])
-    return highest[1:], level[found]
+    np.maximum.at(highest, basins[inside], height[inside])
+    return highest[1:]
 
 
 def trough_rise(
@@ -956,12 +952,18 @@ def _higher(top: np.ndarray, i: int, j: int) -> bool:
     return bool(top[i] > top[j] or (top[i] == top[j] and i < j))
 
 
-def _saddles(basins: np.ndarray, height: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pairs of adjacent basins (0-based ids a < b) and the height of their saddle: the
-    highest of min(h1, h2) over 4-adjacent cell pairs across their boundary."""
-    labels, heights = basins.ravel(), height.ravel()
+def _saddles(
+    basins: np.ndarray, heights: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Pairs of adjacent basins (0-based ids a < b) and, for each grid of `heights`, the
+    height of their saddle: the highest of min(h1, h2) over 4-adjacent cell pairs across
+    their boundary."""
+    labels = basins.ravel()
+    grids = [height.ravel() for height in heights]
     width = basins.shape[1]
-    pairs_a, pairs_b, levels = [], [], []
+    pairs_a: list[np.ndarray] = []
+    pairs_b: list[np.ndarray] = []
+    levels: list[list[np.ndarray]] = [[] for _ in grids]
     for step in (1, width):  # a cell and the next in its row, then in its column
         first, second = labels[:-step], labels[step:]
         across = (first != second) & (first > 0) & (second > 0)
@@ -970,13 +972,15 @@ def _saddles(basins: np.ndarray, height: np.ndarray) -> tuple[np.ndarray, np.nda
         at = np.flatnonzero(across)
         pairs_a.append(np.minimum(labels[at], labels[at + step]))
         pairs_b.append(np.maximum(labels[at], labels[at + step]))
-        levels.append(np.minimum(heights[at], heights[at + step]))
-    a, b, level = np.concatenate(pairs_a), np.concatenate(pairs_b), np.concatenate(levels)
+        for grid, level in zip(grids, levels, strict=True):
+            level.append(np.minimum(grid[at], grid[at + step]))
+    a, b = np.concatenate(pairs_a), np.concatenate(pairs_b)
+    joined = [np.concatenate(level) for level in levels]
     if len(a) == 0:
-        return a, b, level
+        return a, b, joined
     key = a.astype(np.int64) * (int(basins.max()) + 1) + b
     order = np.argsort(key, kind="stable")
     key = key[order]
     first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     pick = order[first]
-    return a[pick] - 1, b[pick] - 1, np.maximum.reduceat(level[order], first)
+    return a[pick] - 1, b[pick] - 1, [np.maximum.reduceat(lv[order], first) for lv in joined]
