@@ -27,7 +27,6 @@ import os
 import time
 from pathlib import Path
 
-import geopandas as gpd
 import numpy as np
 
 from forestfuel_core import __version__
@@ -37,7 +36,6 @@ from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.config import Config
 from forestfuel_core.evaluation.scores import evaluate, write_evaluation
 from forestfuel_core.evaluation.trees import TreeSet, in_crs, read_trees
-from forestfuel_core.fuel.inventory import TOPS_LAYER
 from forestfuel_core.georef.alignment import output_crs
 from forestfuel_core.pipeline import run_track
 from forestfuel_core.progress import Progress
@@ -138,11 +136,12 @@ def run_demo(
         seconds["pipeline"] = time.perf_counter() - started
         on_progress = progress.start("evaluate", "comparing with the truth")
         truth = read_truth(export)
-        tops = gpd.read_file(stage / "trees.gpkg", layer=TOPS_LAYER, engine="pyogrio")
-        tops = tops.to_crs(truth.trees.crs)  # align.crs may have put them in another CRS
+        trees_path = stage / "trees.gpkg"
+        # in the truth's CRS: align.crs may have put the trees in another
+        detected = in_crs(read_trees(trees_path), truth.trees.crs, trees_path)
         evaluation = compare_inventory(
             summary,
-            np.column_stack([tops.geometry.x, tops.geometry.y]),
+            detected.xy,
             truth,
             summary["latitude_deg"],
             config.fuel,
@@ -161,10 +160,9 @@ def run_demo(
         (stage / EVALUATION_FILE).write_text(
             json.dumps(evaluation, indent=2) + "\n", encoding="utf-8"
         )
-        detected = read_trees(stage / "trees.gpkg")
         write_evaluation(
             evaluate(
-                in_crs(detected, truth.trees.crs, stage / "trees.gpkg"),
+                detected,
                 visible_tops(truth),
                 evaluation["detection"]["max_distance_m"],
             ),
