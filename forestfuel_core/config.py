@@ -185,10 +185,11 @@ class RasterConfig(Section):
     """Rasterisation, terrain and canopy definition (docs/method.md#canopy-rasters)."""
 
     cell_size_m: float | str = field(default="auto", metadata={"number_or": "auto"})
-    """Raster cell size in metres, or "auto": the mean spacing of the cloud's first returns
-    (sqrt(1 / density), density from the header's point count and extent), rounded to a
-    multiple of 0.25 m and kept within 0.25-1.0 m (canopy.chm.auto_cell_size_m). Dense
-    photogrammetric clouds get 0.25 m, airborne LiDAR of 2-8 points/m2 0.5 m."""
+    """Raster cell size in metres, or "auto": the finest multiple of 0.25 m within 0.25-1.0 m
+    no finer than the mean spacing of the cloud's first returns (sqrt(1 / density), density
+    from the header's point count and extent), so that a cell holds a point on average
+    (canopy.chm.auto_cell_size_m). Dense photogrammetric clouds get 0.25 m, airborne LiDAR of
+    4-16 points/m2 0.5 m."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
     leveling: str = choice(

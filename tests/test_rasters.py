@@ -423,15 +423,18 @@ def test_accumulator_refuses_wrong_shapes():
     [
         (200.0, 0.25),
         (16.0, 0.25),
+        (10.0, 0.5),
         (4.65, 0.5),
-        (1.5, 0.75),
+        (4.0, 0.5),
+        (2.0, 0.75),
+        (1.5, 1.0),
         (1.0, 1.0),
         (0.1, 1.0),
         (0.01, 0.25),
         (0.0, 0.25),
     ],
 )
-def test_auto_cell_size_is_the_point_spacing_in_quarter_metres(density, cell):
+def test_auto_cell_size_holds_a_point_per_cell_in_quarter_metres(density, cell):
     assert auto_cell_size_m(density) == cell
 
 
@@ -442,7 +445,9 @@ def test_an_explicit_cell_size_wins_and_auto_counts_first_returns():
     # 10 points/m2 in all, 1 first return/m2
     auto, info = resolve_cell_size(RasterConfig(), bounds, 100_000, first_returns=10_000)
     assert auto == 1.0 and info["density_from"] == "first returns"
-    assert resolve_cell_size(RasterConfig(), bounds, 100_000)[0] == 0.25
+    # 10 points/m2: 0.25 m cells would hold 0.63 points each
+    assert resolve_cell_size(RasterConfig(), bounds, 100_000)[0] == 0.5
+    assert resolve_cell_size(RasterConfig(), bounds, 200_000)[0] == 0.25
 
 
 @pytest.mark.parametrize("value", ["big", 0, -0.5, True])

@@ -81,9 +81,10 @@ def test_run_cloud_writes_every_output(stand_run):
         sum(s["fuel_t"] for s in summary["species"].values()), abs=1e-3
     )
     assert summary["preset"] == "default" and "alignment" not in summary
-    # 12 points/m2 without return numbers: "auto" picks 0.25 m from all points
+    # 12 points/m2 without return numbers: "auto" picks 0.5 m from all points (a point per
+    # cell; 0.25 m cells would hold 0.75)
     assert summary["parameters"]["raster"]["cell_size_m"] == "auto"
-    assert summary["rasters"]["cell_size"]["cell_size_m"] == summary["grid"]["cell_size_m"] == 0.25
+    assert summary["rasters"]["cell_size"]["cell_size_m"] == summary["grid"]["cell_size_m"] == 0.5
     assert summary["rasters"]["cell_size"]["density_from"] == "all points"
     assert {"forestfuel", "gdal", "proj", "numpy"} <= set(summary["versions"])
     assert summary["inputs"]["crs"] == "EPSG:32633"
@@ -92,7 +93,7 @@ def test_run_cloud_writes_every_output(stand_run):
         rasterio.open(stand_run / "labels.tif") as labels,
     ):
         assert chm.crs == labels.crs and chm.transform == labels.transform
-        forest_m2 = np.count_nonzero(chm.read(1) >= 2.0) * 0.25**2
+        forest_m2 = np.count_nonzero(chm.read(1) >= 2.0) * chm.res[0] ** 2
     assert summary["forest_area_m2"] == pytest.approx(forest_m2, rel=1e-6)
 
 
@@ -128,6 +129,36 @@ def test_canopy_cli_writes_the_four_rasters(stand_laz, tmp_path, capsys):
     records = [json.loads(line) for line in capsys.readouterr().err.splitlines()]
     assert records[0]["stage"] == "rasters" and records[-1]["level"] == "info"
     assert all(set(r) >= {"stage", "message"} for r in records)
+
+
+def test_airborne_lidar_of_10_points_per_m2_keeps_its_forest_area(tmp_path, capsys):
+    """10 points/m2 with ground returns through the crowns (a common airborne survey): at
+    0.25 m cells (0.63 points per cell) the empty cells join into one network that meets the
+    ground, the hole fill takes half of every crown for ground and the forest area halves;
+    "auto" takes 0.5 m, and an explicit 0.25 m is kept with a warning."""
+    stand = make_stand(size_m=60.0, seed=31)
+    xyz = sample_points(stand, points_per_m2=10.0, ground_fraction=0.1, seed=32)
+    cloud = write_las(tmp_path / "als.laz", xyz)
+    centres = np.arange(0.25, 60.0, 0.5)
+    east, north = np.meshgrid(ORIGIN_E + centres, ORIGIN_N + centres)
+    height = stand.surface(east.ravel(), north.ravel()) - stand.terrain(east.ravel(), north.ravel())
+    true_area_m2 = np.count_nonzero(height >= 2.0) * 0.25
+    areas = {}
+    for cell in ("auto", "0.25"):
+        out = tmp_path / cell
+        args = ["--progress", "none", "run", "--cloud", str(cloud), "--out", str(out)]
+        assert main([*args, "--cell-size", cell] if cell != "auto" else args) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        areas[cell] = summary["forest_area_m2"] / true_area_m2 - 1
+        err = capsys.readouterr().err
+        if cell == "auto":
+            assert summary["grid"]["cell_size_m"] == 0.5 and "points each" not in err
+        else:
+            assert summary["rasters"]["cell_size"]["points_per_cell"] == pytest.approx(0.63, 0.05)
+            assert "warning: cells of 0.25 m hold 0.6" in err
+            assert '"auto" would take 0.5 m' in err
+    assert abs(areas["auto"]) < 0.05
+    assert areas["0.25"] < -0.3  # what the warning warns of
 
 
 def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):
@@ -282,7 +313,8 @@ def test_run_height_normalized_lidar(data_dir, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     # 37,657 first returns on 0.81 ha: 4.65 per m2, mean spacing 0.46 m -> 0.5 m cells
     assert summary["rasters"]["cell_size"] == {
-        "rule": "auto: sqrt(1 / density) rounded to 0.25 m, within 0.25-1.0 m",
+        "rule": "auto: the finest multiple of 0.25 m within 0.25-1.0 m no finer than "
+        "the point spacing sqrt(1 / density)",
         "density_from": "first returns",
         "density_per_m2": 4.655,
         "cell_size_m": 0.5,

@@ -12,6 +12,7 @@ a crown does not become crown. Arrays are north-up, float32, NaN where there is 
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
@@ -41,6 +42,8 @@ from forestfuel_core.geodesy import projected_crs
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import write_cog
 from forestfuel_core.progress import ProgressCallback, no_progress
+
+log = logging.getLogger(__name__)
 
 
 def fill_holes(
@@ -162,21 +165,24 @@ size limit names the problem instead of a coarse grid hiding it."""
 
 
 def auto_cell_size_m(points_per_m2: float) -> float:
-    """The cell size "auto" picks: the mean spacing of the points, sqrt(1 / density), rounded
-    to a multiple of 0.25 m within 0.25-1.0 m.
+    """The cell size "auto" picks: the finest multiple of 0.25 m within 0.25-1.0 m that is no
+    finer than the mean spacing of the points, sqrt(1 / density): at least one point per
+    cell on average, so that under 37 % of the cells are empty.
 
-    About one point per cell: finer leaves most cells empty and the treetops on interpolated
-    heights, coarser merges neighbouring tops (measured on MixedConifer, 4.7 first
-    returns/m2, variable-window treetops, F1 against lidR: 0.815 at 0.25 m, 0.888 at 0.4 m,
-    0.889 at 0.5 m, 0.875 at 0.75 m, 0.870 at 1 m). Photogrammetric clouds are denser than
-    16 points/m2 and get 0.25 m, about their ground sampling distance. Clouds sparser than
-    AUTO_MIN_DENSITY_PER_M2 get 0.25 m too.
+    Finer cells leave most cells empty: their holes join into one network that meets the
+    ground between the crowns, and the hole fill, capped at that ground, takes half of each
+    crown (the 10 points/m2 stand of bench/bench_stand.py, 0.63 points per cell at 0.25 m:
+    forest area -53 %, treetop F1 0.90; at 0.5 m: -2 %, 0.93). Coarser cells merge
+    neighbouring tops (MixedConifer, 4.7 first returns/m2, variable-window treetops, F1
+    against lidR: 0.815 at 0.25 m, 0.888 at 0.4 m, 0.889 at 0.5 m, 0.875 at 0.75 m, 0.870 at
+    1 m). Photogrammetric clouds are denser than 16 points/m2 and get 0.25 m, about their
+    ground sampling distance. Clouds sparser than AUTO_MIN_DENSITY_PER_M2 get 0.25 m too.
     """
     low, high = AUTO_CELL_RANGE_M
     if not points_per_m2 >= AUTO_MIN_DENSITY_PER_M2:
         return low
-    spacing = math.sqrt(1.0 / points_per_m2)
-    return min(max(round(spacing / AUTO_CELL_STEP_M) * AUTO_CELL_STEP_M, low), high)
+    steps = math.ceil(math.sqrt(1.0 / points_per_m2) / AUTO_CELL_STEP_M - 1e-9)
+    return min(max(steps * AUTO_CELL_STEP_M, low), high)
 
 
 def resolve_cell_size(
@@ -187,22 +193,36 @@ def resolve_cell_size(
 ) -> tuple[float, dict[str, Any]]:
     """`config.cell_size_m`, or for "auto" the size `auto_cell_size_m` picks from the density
     of first returns (all points when the cloud records no return numbers) over the extent
-    `bounds`; and how it was chosen, for summary.json."""
-    if config.cell_size_m != "auto":
-        return float(config.cell_size_m), {
-            "rule": "explicit",
-            "cell_size_m": float(config.cell_size_m),
-        }
+    `bounds`; and how it was chosen, for summary.json. An explicit size finer than "auto"
+    would pick, with under one point per cell, is kept with a warning (the forest area and
+    fuel come out low, `auto_cell_size_m`)."""
     area_m2 = max((bounds[2] - bounds[0]) * (bounds[3] - bounds[1]), 1e-9)
     counted = first_returns or point_count
     density = counted / area_m2
-    cell = auto_cell_size_m(density)
-    return cell, {
-        "rule": "auto: sqrt(1 / density) rounded to 0.25 m, within 0.25-1.0 m",
+    density_info = {
         "density_from": "first returns" if first_returns else "all points",
         "density_per_m2": round(density, 3),
-        "cell_size_m": cell,
     }
+    if config.cell_size_m == "auto":
+        cell = auto_cell_size_m(density)
+        return cell, {
+            "rule": "auto: the finest multiple of 0.25 m within 0.25-1.0 m no finer than "
+            "the point spacing sqrt(1 / density)",
+            **density_info,
+            "cell_size_m": cell,
+        }
+    cell = float(config.cell_size_m)
+    points_per_cell = density * cell**2
+    info = {"rule": "explicit", **density_info, "cell_size_m": cell}
+    if counted and points_per_cell < 1.0 and auto_cell_size_m(density) > cell:
+        info["points_per_cell"] = round(points_per_cell, 3)
+        log.warning(
+            f"cells of {cell:g} m hold {points_per_cell:.2f} points each on average (the "
+            f"cloud has {density:.1f} per m2): about {math.exp(-points_per_cell):.0%} of them "
+            f"are empty and the hole fill takes crowns for ground, so the forest area and "
+            f'fuel come out low; "auto" would take {auto_cell_size_m(density):g} m'
+        )
+    return cell, info
 
 
 @dataclass
