@@ -60,9 +60,9 @@ NOTES = """why the dearer steps cost what they do:
     the step's CPU also includes dsm/dtm/chm.tif, written meanwhile (see below)
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
   sparse cells: the mean point counts over 5 m (41 x 41 cells, 0.5 s) and their median
-    (0.3 s) on a second thread beside the z-outlier medians (0.6 s); then the spread of
-    sparse points (1.1 s: the mean counts over 1 m and their median; nothing spreads on this
-    evenly sampled stand)
+    (0.3 s) on a second thread, the targets of the spread of sparse points (the mean counts
+    over 1 m and their median, 0.7 s) on a third, beside the z-outlier medians (0.6 s); then
+    the spread (nothing spreads on this evenly sampled stand): 2.4 -> 1.5 s wall
   filling holes: GDAL's inverse-distance fill (holds the GIL), 1.1-1.4 s, over every empty
     cell; at 0.25 m half the cells of a 10 points/m2 cloud are empty (8.6 M of 16 M, in
     0.8 M holes), so the holes are the grid (leaving out the 0.9 M cells of holes of up to 4

@@ -34,6 +34,7 @@ from forestfuel_core.canopy.rasterize import (
     scan_cloud,
     sparse_cells,
     spread_sparse_points,
+    spread_targets,
 )
 from forestfuel_core.canopy.terrain import SurfaceCells, TerrainModel
 from forestfuel_core.config import RasterConfig, check_choice, number_or_word
@@ -304,19 +305,21 @@ def canopy_rasters(
         "nonfinite_points_dropped": points.nonfinite_count,
         "empty_cells": int(np.count_nonzero(points.count == 0)),
     }
-    with ThreadPoolExecutor(max_workers=1) as pool:  # both release the GIL
+    with ThreadPoolExecutor(max_workers=2) as pool:  # all three release the GIL
         sparse = pool.submit(
             sparse_cells, points.count, grid.cell_size_m, config.min_relative_density
         )
+        targets = pool.submit(spread_targets, points.count, grid.cell_size_m)
         outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
-        sparse = sparse.result()
+        sparse, targets = sparse.result(), targets.result()
     info["sparse_cells"] = int(np.count_nonzero(sparse))
     info["z_outlier_cells"] = int(np.count_nonzero(outliers))
     surface, z_min = points.z_max, points.z_min  # edited in place: nothing else reads them
     surface[sparse | outliers] = np.nan
     z_min[outliers] = np.nan
     del sparse
-    surface, spread = spread_sparse_points(surface, points.count, grid.cell_size_m)
+    surface, spread = spread_sparse_points(surface, targets)
+    del targets
     info["spread_cells"] = int(np.count_nonzero(spread))
     on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64

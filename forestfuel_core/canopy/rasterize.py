@@ -273,8 +273,43 @@ SPREAD_MAX_M = 0.5
 several metres per metre, a point stands for the surface no farther than this."""
 
 
+@dataclass(frozen=True)
+class SpreadTargets:
+    """The empty cells where points are sparser than the cells (`spread_targets`)."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    reach_cells: np.ndarray
+    """How far (whole cells, up to SPREAD_MAX_M) the points about each one stand for."""
+
+
+def spread_targets(count: np.ndarray, cell_size_m: float) -> SpreadTargets:
+    """The empty cells that `spread_sparse_points` may give a point's height: a spacing of a
+    cell or more (mean count <= 1 over SPREAD_SPACING_RADIUS_M) and under
+    SPREAD_RELATIVE_DENSITY of the cloud's typical density. From the point counts alone, so
+    that it runs beside the outlier checks."""
+    size = 2 * max(1, round(SPREAD_SPACING_RADIUS_M / cell_size_m)) + 1
+    # mirrored at the raster's edge: cells there have as many points about them as the
+    # points say (zeros beyond the edge would make every edge cell sparse, and spread there)
+    mean_count = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="reflect")
+    mean_count[mean_count * size**2 < 0.5] = 0.0  # the running sums' rounding: no point near
+    occupied = mean_count > 0
+    if not occupied.any():
+        empty = np.zeros(0, dtype=np.intp)
+        return SpreadTargets(empty, empty, np.zeros(0))
+    typical = float(np.median(mean_count[occupied], overwrite_input=True))
+    max_cells = int(SPREAD_MAX_M / cell_size_m + 1e-9)
+    rows, cols = np.nonzero(
+        (count == 0) & (mean_count <= 1.0) & (mean_count < SPREAD_RELATIVE_DENSITY * typical)
+    )
+    near = mean_count[rows, cols]
+    with np.errstate(divide="ignore"):  # inf where no point is near
+        reach = np.minimum(np.floor(np.sqrt(1.0 / near)), max_cells)
+    return SpreadTargets(rows, cols, reach)
+
+
 def spread_sparse_points(
-    surface: np.ndarray, count: np.ndarray, cell_size_m: float
+    surface: np.ndarray, targets: SpreadTargets
 ) -> tuple[np.ndarray, np.ndarray]:
     """The highest-point `surface` with each empty cell between points given the highest
     point within the local point spacing (up to SPREAD_MAX_M), and the cells so given (bool).
@@ -291,30 +326,14 @@ def spread_sparse_points(
     beside unseen ground: the spacing is under a cell) or near the cloud's typical density
     (SPREAD_RELATIVE_DENSITY: the cell fits them). `surface` (NaN = no data, which cells
     holding points may be: the sparse rim, outliers; they neither spread nor are spread
-    into) and `count` are per cell; empty cells hold no point; the spacing is
-    sqrt(1 / mean count per cell) cells over SPREAD_SPACING_RADIUS_M.
+    into) is per cell; `targets` (`spread_targets`) are the empty cells where the points
+    are sparse, each with the local spacing sqrt(1 / mean count per cell) in cells.
     """
-    size = 2 * max(1, round(SPREAD_SPACING_RADIUS_M / cell_size_m)) + 1
-    # mirrored at the raster's edge: cells there have as many points about them as the
-    # points say (zeros beyond the edge would make every edge cell sparse, and spread there)
-    mean_count = ndimage.uniform_filter(count.astype(np.float64), size=size, mode="reflect")
-    mean_count[mean_count * size**2 < 0.5] = 0.0  # the running sums' rounding: no point near
-    occupied = mean_count > 0
-    if not occupied.any():
-        return surface.copy(), np.zeros(surface.shape, dtype=bool)
-    typical = float(np.median(mean_count[occupied], overwrite_input=True))
-    max_cells = int(SPREAD_MAX_M / cell_size_m + 1e-9)
-    # a spacing of a cell or more (mean count <= 1) below the typical density, at empty cells
-    rows, cols = np.nonzero(
-        (count == 0) & (mean_count <= 1.0) & (mean_count < SPREAD_RELATIVE_DENSITY * typical)
-    )
-    near = mean_count[rows, cols]
-    with np.errstate(divide="ignore"):  # inf where no point is near
-        reach = np.minimum(np.floor(np.sqrt(1.0 / near)), max_cells)
+    rows, cols, reach = targets.rows, targets.cols, targets.reach_cells
     out = surface.copy()
     spread = np.zeros(surface.shape, dtype=bool)
     data = np.isfinite(surface)
-    for radius in range(1, max_cells + 1):
+    for radius in range(1, int(reach.max(initial=0)) + 1):
         at = reach == radius
         if not at.any():
             continue
@@ -352,7 +371,10 @@ def _at_offsets(
     beyond the raster's edge."""
     r = int(max(np.abs(dy).max(), np.abs(dx).max()))
     padded = np.pad(values, r, constant_values=pad)
-    return padded[rows[:, None] + r + dy, cols[:, None] + r + dx]
+    width = padded.shape[1]
+    # flat indices into the padded raster: one gather, faster than indexing by rows and cols
+    flat = (rows.astype(np.intp) + r) * width + (cols + r)
+    return padded.ravel()[flat[:, None] + (dy * width + dx)]
 
 
 def _as_xyz(xyz: np.ndarray) -> np.ndarray:
