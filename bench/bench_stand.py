@@ -30,9 +30,13 @@ import time
 from itertools import pairwise
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from forestfuel_core.config import Config  # noqa: E402
+from forestfuel_core.evaluation.scores import evaluate  # noqa: E402
+from forestfuel_core.evaluation.trees import TreeSet, read_trees  # noqa: E402
 from forestfuel_core.pipeline import run_cloud  # noqa: E402
 from forestfuel_core.progress import Progress  # noqa: E402
 from tests.synthetic_stand import Stand, make_stand, write_stand_laz  # noqa: E402
@@ -44,15 +48,16 @@ LIDR = (
 )
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 NOTES = """why the dearer steps cost what they do:
-  treetops: the prominence detector (the default), about 6 CPU s alone (8.7 s before the second
-    pass of issue 15), most of it its basins: a watershed over the canopy dilated by 0.5 m
-    (12.8 M of the 16 M cells), 3.5-4 s on one core (skimage holds the GIL). At 0.25 m and
-    10 points/m2 the crowns are riddled with pits (7.7 M band cells lower than 2 m): the
-    flood over the 5.1 M higher cells alone takes 0.4 s and gives exactly their basins, but
-    2.8 M crown cells lie in fragments reached only through the pits, which wait in the
-    flooding queue meanwhile; each cheaper flood measured changed the treetops (a band
-    without the pits below 0.3-1 m or only a cell wide, pit-filled heights, the nearest
-    basin), and two stages (the higher cells, then the rest from their basins) cost as much;
+  treetops: the prominence detector (the default), 5-6 s wall alone, most of it its basins:
+    a watershed over the canopy dilated by 0.5 m (12.8 M of the 16 M cells) in 512-cell tiles
+    on both cores (skimage floods without the GIL): 6-9 CPU s, 3-4.5 s wall. At 0.25 m and 10
+    points/m2 the crowns are riddled with pits (7.7 M band cells lower than 2 m, see "cells"
+    below): a tile's flood over its cells of 2 m or more alone is 7 times cheaper, but 2.8 M
+    crown cells lie in fragments reached only through the pits, which wait in the flooding
+    queue meanwhile; each cheaper flood measured changed the treetops (a band without the
+    pits below 0.3-1 m or only a cell wide: 5.3 CPU s, pit-filled heights, the nearest
+    basin, a 10 m halo: 6.6 CPU s), and two stages (the higher cells, then the rest from
+    their basins) cost as much, since 10.5 M cells are left for the second;
     the variable-window maxima 1 s (3 x 3 peaks, plateau tops at the 0.63 M peaks only, each
     peak's circle read a ring at a time up to its first higher cell: 73 % stop within 24
     cells); the CHM roughness 0.4-0.5 s (3 x 3 medians at the 4.8 M candidate cells only,
@@ -80,7 +85,12 @@ NOTES = """why the dearer steps cost what they do:
     written on a second thread from the moment the crowns are grown, meanwhile
   writing trees.gpkg: 0.5-0.7 s (0.8-1.1 with labels.tif beside it, as before)
   decoding the next LAZ chunk on a second thread while the one before was binned: measured,
-    +0.5 CPU s and no wall time (lazrs already decodes on both cores), left out"""
+    +0.5 CPU s and no wall time (lazrs already decodes on both cores), left out
+  cells: at 0.25 m this stand's cells hold 0.63 points each (the run warns): 54 % are empty,
+    their holes join into one network that meets the ground between the crowns, and the
+    hole fill, capped at that ground, takes most of each crown (forest area and the trees
+    found against the stand's truth: printed below). "auto" takes 0.5 m for it (2.5 points
+    per cell; --cell-size 0.5): the speed figures here stay at 0.25 m, as lidR's were"""
 
 
 BASE_POINTS = 10_000_000
@@ -122,6 +132,32 @@ def make_laz(laz: Path, points: int) -> None:
             make_laz(base, BASE_POINTS)
         written = write_shifted_copies(base, laz, math.ceil(points / BASE_POINTS))
     print(f"generated {laz}: {written / 1e6:.1f} M points")
+
+
+def quality(out: Path, stand: Stand, forest_area_m2: float) -> str:
+    """What the run found against the stand's truth: treetop F1 against the tops seen from
+    above (3 m, one to one, `forestfuel evaluate`'s matching) and the forest area against
+    the true canopy of 2 m or more (on a 0.5 m lattice)."""
+    visible = stand.visible()
+    reference = TreeSet(
+        stand.tops[visible, :2], stand.tops[visible, 2], np.full(visible.sum(), np.nan), None
+    )
+    found = read_trees(out / "trees.gpkg")
+    scores = evaluate(TreeSet(found.xy, found.height_m, found.area_m2, None), reference)
+    detection = scores.scores()["detection"]
+    centres = np.arange(0.25, stand.size_m, 0.5)
+    true_m2 = 0.0
+    for north in centres:  # a row at a time: 2000 x 2000 samples
+        east = stand.origin[0] + centres
+        y = np.full(east.size, stand.origin[1] + north)
+        true_m2 += np.count_nonzero(stand.surface(east, y) - stand.terrain(east, y) >= 2.0)
+    true_m2 *= 0.25
+    return (
+        f"found against the stand's truth: treetop F1 {detection['f1']:.3f} (precision "
+        f"{detection['precision']:.3f}, recall {detection['recall']:.3f}) against the "
+        f"{visible.sum()} tops seen from above; forest area {forest_area_m2:,.0f} m2 against "
+        f"{true_m2:,.0f} m2 ({forest_area_m2 / true_m2 - 1:+.1%})"
+    )
 
 
 def bench_stand() -> Stand:
@@ -240,6 +276,7 @@ def main() -> None:
         f"cloud -> every output: {end - start:.2f} s wall, {cpu:.2f} s CPU (all threads), "
         f"peak {peak / 2**30:.2f} GB, {summary['tree_count']} trees found"
     )
+    print(quality(out, bench_stand(), summary["forest_area_m2"]))
     print(NOTES)
     print(TARGET)
     print(LIDR)
