@@ -154,7 +154,7 @@ def run_track(
         alignment["file"] = "alignment.json"
         inputs = {"track": str(track), "reconstruction": str(recon)}
         summary = _cloud_to_outputs(
-            stage / "cloud.laz", stage, config, None, progress, alignment, inputs
+            stage / "cloud.laz", stage, config, None, progress, alignment, inputs, True
         )
     return RunResult(Path(out_dir), summary)
 
@@ -261,6 +261,7 @@ def _rasterize(
     crs: pyproj.CRS | str | None,
     progress: Progress,
     on_density: Callable[[np.ndarray, GridSpec], None] | None = None,
+    reconstructed: bool = False,
 ) -> tuple[CanopyRasters, dict[str, Any]]:
     on_progress = progress.start("rasters", f"reading {cloud.name}")
     with _naming(cloud):
@@ -289,6 +290,7 @@ def _rasterize(
             ground_chunks=ground,
             on_progress=on_progress,
             on_density=on_density,
+            reconstructed=reconstructed,
         )
     cell = rasters.info["cell_size"]
     if cell["rule"] != "explicit":
@@ -331,9 +333,11 @@ def _cloud_to_outputs(
     progress: Progress,
     alignment: dict[str, Any] | None,
     inputs: dict[str, Any] | None = None,
+    reconstructed: bool = False,
 ) -> dict[str, Any]:
     """Rasters, trees, summary and report of `cloud` into `stage`; `inputs` (the track and
-    reconstruction a staged cloud came from) replace the cloud's path in the summary."""
+    reconstruction a staged cloud came from) replace the cloud's path in the summary;
+    `reconstructed`: the cloud was matched from images (`canopy_rasters`)."""
     tags = _tags(config)
     normalized = config.raster.height_normalized
     # The COGs are written on a second thread (GDAL releases the GIL): density.tif while the
@@ -359,7 +363,9 @@ def _cloud_to_outputs(
                 )
             )
 
-        rasters, cloud_inputs = _rasterize(cloud, config, crs, progress, write_density)
+        rasters, cloud_inputs = _rasterize(
+            cloud, config, crs, progress, write_density, reconstructed
+        )
         if inputs is not None:
             cloud_inputs["cloud"] = cloud.name
         inputs = {**(inputs or {}), **cloud_inputs}

@@ -235,6 +235,7 @@ def canopy_rasters(
     ground_chunks: ChunkSource | None = None,
     on_progress: ProgressCallback | None = None,
     on_density: Callable[[np.ndarray, GridSpec], None] | None = None,
+    reconstructed: bool = False,
 ) -> CanopyRasters:
     """DSM, DTM, CHM, density and canopy mask of a metric cloud in a projected CRS.
 
@@ -246,7 +247,8 @@ def canopy_rasters(
     (`resolve_cell_size`). `on_density` is given the density raster (points/m2, final) and
     its grid before the holes are filled, so that a caller can write it meanwhile (GDAL's
     fill holds the GIL for seconds; earlier, the write would compete with the sparse-cell
-    filters, which already use both cores).
+    filters, which already use both cores). `reconstructed`: the cloud was matched from
+    images, so a `cell_top` of "auto" is "quarter_mean".
     """
     on_progress = on_progress or no_progress
     _check_config(config)
@@ -273,13 +275,19 @@ def canopy_rasters(
     def rasterize_progress(fraction: float, message: str) -> None:
         on_progress(0.1 + 0.6 * fraction, message)
 
-    points = rasterize_points(chunks, grid, level, point_count, rasterize_progress)
+    cell_top = config.cell_top
+    if cell_top == "auto":
+        cell_top = "quarter_mean" if reconstructed else "highest"
+    points = rasterize_points(
+        chunks, grid, level, point_count, rasterize_progress, cell_top == "quarter_mean"
+    )
     total = int(points.count.sum(dtype=np.int64))
     if scan is None:
         _check_scan(_scan_from_surfaces(points))
     on_progress(0.7, "sparse cells")
     info: dict[str, Any] = {
         "cell_size": cell_info,
+        "cell_top": cell_top,
         "point_count": total,
         "nonfinite_points_dropped": points.nonfinite_count,
         "empty_cells": int(np.count_nonzero(points.count == 0)),
@@ -359,7 +367,7 @@ def _check_projected(crs: pyproj.CRS | None) -> None:
 
 
 def _check_config(config: RasterConfig) -> None:
-    for name in ("leveling", "terrain", "canopy_threshold"):
+    for name in ("leveling", "cell_top", "terrain", "canopy_threshold"):
         check_choice(config, name)
     number_or_word(config.cell_size_m, "auto", name="raster.cell_size_m")
 

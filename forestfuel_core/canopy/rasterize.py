@@ -130,6 +130,7 @@ class PointSurfaces:
 
     grid: GridSpec
     z_max: np.ndarray
+    """The cell's top: its highest point, or its quarters' mean highest (`quarter_mean`)."""
     z_min: np.ndarray
     count: np.ndarray
     nonfinite_count: int = 0
@@ -140,14 +141,18 @@ class SurfaceAccumulator:
     """Streams points into per-cell maximum, minimum and count on a fixed grid.
 
     `add` may be called with any number of chunks; memory is three grid-sized arrays plus
-    block-sized temporaries. Points outside the grid are an error (stale header bounds).
+    block-sized temporaries (and four more with `quarter_tops`, where a cell's top is the
+    mean of its quarters' highest points: `quarter_mean`). Points outside the grid are an
+    error (stale header bounds).
     """
 
-    def __init__(self, grid: GridSpec, level: LevelPlane | None = None):
+    def __init__(self, grid: GridSpec, level: LevelPlane | None = None, quarter_tops: bool = False):
         self.grid = grid
         self.level = level
         cells = grid.width * grid.height
         self._z_max = np.full(cells, -np.inf, dtype=np.float32)
+        # the highest point of each quarter of each cell (rows and columns halved)
+        self._z_quarter = np.full(4 * cells, -np.inf, dtype=np.float32) if quarter_tops else None
         self._z_min = np.full(cells, np.inf, dtype=np.float32)
         self._count = np.zeros(cells, dtype=np.uint32)
         self._one = np.uint32(1)
@@ -165,7 +170,12 @@ class SurfaceAccumulator:
                 self._add_block(block)
 
     def _add_block(self, xyz: np.ndarray) -> None:
-        cell, z = self.cells_and_heights(xyz)
+        row, col = self._grid_offsets(xyz)
+        cell = _flat_cells(row, col, self.grid.width)
+        z = self._heights(xyz)
+        if self._z_quarter is not None:
+            # doubling a float32 is exact, so each quarter lies in its point's cell
+            np.maximum.at(self._z_quarter, _flat_cells(2 * row, 2 * col, 2 * self.grid.width), z)
         np.maximum.at(self._z_max, cell, z)
         np.minimum.at(self._z_min, cell, z)
         np.add.at(self._count, cell, self._one)
@@ -178,13 +188,17 @@ class SurfaceAccumulator:
         edge goes to the cell east / south of it; points within float32 rounding of an edge
         (never the case for millimetre LAS or float32 PLY coordinates) may go to either.
         """
+        row, col = self._grid_offsets(xyz)
+        return _flat_cells(row, col, self.grid.width), self._heights(xyz)
+
+    def _grid_offsets(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """float32 row and column of each point from the grid's corner, in cells (>= 0)."""
         grid = self.grid
-        x, y = xyz[:, 0], xyz[:, 1]
         per_m = np.float32(1.0 / grid.cell_size_m)
         col = np.empty(len(xyz), dtype=np.float32)
         row = np.empty(len(xyz), dtype=np.float32)
-        np.subtract(x, grid.x_min, out=col, casting="same_kind")
-        np.subtract(grid.y_max, y, out=row, casting="same_kind")
+        np.subtract(xyz[:, 0], grid.x_min, out=col, casting="same_kind")
+        np.subtract(grid.y_max, xyz[:, 1], out=row, casting="same_kind")
         col *= per_m
         row *= per_m
         if col.min() < 0 or row.min() < 0 or col.max() >= grid.width or row.max() >= grid.height:
@@ -192,17 +206,23 @@ class SurfaceAccumulator:
                 "points lie outside the grid extent (the file's header bounds are wrong?)",
                 field="bounds",
             )
-        cell = row.astype(np.int32)  # truncation is floor here: every value is >= 0
-        cell *= np.int32(grid.width)
-        cell += col.astype(np.int32)
-        z = xyz[:, 2] if self.level is None else xyz[:, 2] - self.level.height(x, y)
-        return cell, z.astype(np.float32)
+        return row, col
+
+    def _heights(self, xyz: np.ndarray) -> np.ndarray:
+        """float32 (levelled) z of each point."""
+        z = xyz[:, 2]
+        if self.level is not None:
+            z = z - self.level.height(xyz[:, 0], xyz[:, 1])
+        return z.astype(np.float32)
 
     def result(self) -> PointSurfaces:
         """The cells so far; ends the accumulation (its arrays become the result's, with NaN
         where empty: no copies of three grids)."""
         shape = self.grid.shape
         empty = self._count == 0
+        if self._z_quarter is not None:
+            self._z_max = quarter_mean(self._z_quarter, shape).ravel()
+            del self._z_quarter
         np.copyto(self._z_max, np.float32(np.nan), where=empty)
         np.copyto(self._z_min, np.float32(np.nan), where=empty)
         surfaces = PointSurfaces(
@@ -222,10 +242,13 @@ def rasterize_points(
     level: LevelPlane | None = None,
     point_count: int | None = None,
     on_progress: ProgressCallback | None = None,
+    quarter_tops: bool = False,
 ) -> PointSurfaces:
-    """Second pass: per-cell highest and lowest z and point count on `grid`."""
+    """Second pass: per-cell highest and lowest z and point count on `grid`; with
+    `quarter_tops` the cell's top (`PointSurfaces.z_max`) is `quarter_mean`'s instead of its
+    highest point."""
     on_progress = on_progress or no_progress
-    acc = SurfaceAccumulator(grid, level)
+    acc = SurfaceAccumulator(grid, level, quarter_tops)
     done = 0
     for xyz in chunks():
         acc.add(xyz)
@@ -233,6 +256,30 @@ def rasterize_points(
         if point_count:
             on_progress(min(done / point_count, 1.0), f"{done:,} points")
     return acc.result()
+
+
+def quarter_mean(quarter_tops: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """float32 (rows, cols): the mean of the highest points of each cell's four quarters
+    (`quarter_tops`: flat, on the grid of `shape` with rows and columns halved; -inf where a
+    quarter holds no point), over the quarters that hold one (NaN for none). A cloud matched
+    from images holds some ten noisy estimates of one surface per cell: their highest is
+    biased by the upper tail of the matching noise, the more the more points a patch has;
+    the highest of each quarter's few, averaged, is not."""
+    rows, cols = shape
+    quarters = quarter_tops.reshape(rows, 2, cols, 2)
+    held = np.isfinite(quarters)
+    total = np.where(held, quarters, np.float32(0)).sum(axis=(1, 3), dtype=np.float64)
+    count = held.sum(axis=(1, 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (total / count).astype(np.float32)
+
+
+def _flat_cells(row: np.ndarray, col: np.ndarray, width: int) -> np.ndarray:
+    """int32 row * width + col of float offsets (>= 0; truncation is floor here)."""
+    cell = row.astype(np.int32)
+    cell *= np.int32(width)
+    cell += col.astype(np.int32)
+    return cell
 
 
 SPARSE_RADIUS_M = 5.0
