@@ -198,11 +198,11 @@ class RasterConfig(Section):
     )
     """The height of a cell's top surface (DSM, CHM): "highest": its highest point (LiDAR's
     first returns); "quarter_mean": the mean of the highest points of its four quarters
-    (a cloud matched from images holds some ten noisy estimates of one surface per cell, and
-    their highest rides on the noise's upper tail, the higher the more points a patch holds:
-    bumps on broad crowns that split them; synthetic GES scenes reconstructed by MVS,
-    detection F1 0.82-0.95 against 0.68-0.89); "auto": "quarter_mean" for the cloud a run
-    reconstructs from a GES track (`run --track`, `demo`), "highest" for a given cloud."""
+    (a cloud matched from images holds some ten noisy estimates of one surface per cell;
+    their highest rides on the noise's upper tail and on stray points, bumps on broad crowns
+    that split them: four synthetic GES scenes reconstructed by MVS, detection F1 0.79-0.95
+    against 0.68-0.89); "auto": "quarter_mean" for the cloud a run reconstructs from a GES
+    track (`run --track`, `demo`), "highest" for a given cloud."""
     leveling: str = choice(
         ("none", "None: trust the georeferenced up axis"),
         ("pca", "Plane of the least principal axis (paper)"),
@@ -383,6 +383,7 @@ def preset(name: str) -> Config:
             align=AlignConfig(estimator="umeyama"),
             raster=RasterConfig(
                 cell_size_m=0.25,
+                cell_top="highest",
                 leveling="pca",
                 terrain="lowest",
                 canopy_threshold="relative",

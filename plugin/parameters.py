@@ -44,6 +44,7 @@ WORDING = {
     "align.crs": "Output CRS (empty: the UTM zone or a metric cloud's own)",
     "raster.cell_size_m": "Raster cell size",
     "raster.height_normalized": "Cloud heights are already above ground",
+    "raster.cell_top": "Height of a cell's top surface",
     "raster.leveling": "Levelling of the cloud",
     "raster.terrain": "Terrain model",
     "raster.ground_filter.cell_size_m": "Ground filter: cell size",

@@ -176,6 +176,10 @@ def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
     assert evaluation["detection"]["reference"] == visible <= 6
     assert evaluation["detection_all_trees"]["reference"] == 6
     assert format_evaluation(evaluation, out).splitlines()[1].split()[0] == "trees"
+    # the cloud was matched from the frames: each cell's top is its quarters' mean highest
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["parameters"]["raster"]["cell_top"] == "auto"
+    assert summary["rasters"]["cell_top"] == "quarter_mean"
 
 
 def test_demo_refuses_an_unknown_backend(tmp_path, capsys):

@@ -412,6 +412,54 @@ def test_crs_must_be_projected_metres():
         canopy_rasters(chunked(xyz), pyproj.CRS.from_epsg(2227), RasterConfig())  # US feet
 
 
+def test_quarter_mean_tops_average_the_highest_point_of_each_quarter():
+    """raster.cell_top "quarter_mean" (a cloud matched from images): a cell's top is the mean
+    of its quarters' highest points, over the quarters that hold one, so a stray point above
+    the surface moves it by a share of its rise; "highest" takes that point."""
+    grid = GridSpec(0.0, 2.0, 1.0, 2, 2, UTM33)
+    xyz = np.array(
+        [
+            [0.2, 1.8, 10.0],  # cell (0, 0), north-west quarter
+            [0.3, 1.7, 10.2],
+            [0.8, 1.8, 10.1],  # north-east
+            [0.2, 1.2, 10.0],  # south-west, with a stray point above the crown
+            [0.3, 1.3, 14.0],
+            [1.5, 1.5, 5.0],  # cell (0, 1): one point
+        ]
+    )
+    quarters = rasterize_points(chunked(xyz), grid, quarter_tops=True)
+    highest = rasterize_points(chunked(xyz), grid)
+    assert quarters.z_max[0, 0] == pytest.approx((10.2 + 10.1 + 14.0) / 3, abs=1e-5)
+    assert highest.z_max[0, 0] == 14.0
+    assert quarters.z_max[0, 1] == highest.z_max[0, 1] == 5.0
+    assert np.isnan(quarters.z_max[1]).all() and np.isnan(highest.z_max[1]).all()
+    np.testing.assert_array_equal(quarters.z_min, highest.z_min)
+    np.testing.assert_array_equal(quarters.count, highest.count)
+
+
+@pytest.mark.parametrize(
+    "cell_top, reconstructed, used",
+    [
+        ("auto", True, "quarter_mean"),
+        ("auto", False, "highest"),
+        ("highest", True, "highest"),
+        ("quarter_mean", False, "quarter_mean"),
+    ],
+)
+def test_auto_cell_top_is_the_quarter_mean_for_a_reconstruction_only(cell_top, reconstructed, used):
+    xyz = sample_points(make_stand(size_m=30.0, seed=1), 20.0, seed=3)
+    rasters = canopy_rasters(
+        chunked(xyz), UTM33, RasterConfig(cell_top=cell_top), reconstructed=reconstructed
+    )
+    assert rasters.info["cell_top"] == used
+
+
+def test_an_unknown_cell_top_is_refused():
+    xyz = np.array([[0.5, 0.5, 1.0], [3.5, 3.5, 2.0], [2.0, 1.0, 1.5]])
+    with pytest.raises(InputError, match="raster.cell_top"):
+        canopy_rasters(chunked(xyz), UTM33, RasterConfig(cell_top="lowest"))
+
+
 def test_accumulator_refuses_wrong_shapes():
     acc = SurfaceAccumulator(GridSpec(0.0, 1.0, 1.0, 1, 1, UTM33))
     with pytest.raises(InputError, match="shape"):

@@ -85,6 +85,8 @@ def test_run_cloud_writes_every_output(stand_run):
     assert summary["parameters"]["raster"]["cell_size_m"] == "auto"
     assert summary["rasters"]["cell_size"]["cell_size_m"] == summary["grid"]["cell_size_m"] == 0.25
     assert summary["rasters"]["cell_size"]["density_from"] == "all points"
+    # a given cloud (LiDAR's first returns reach the crowns' tops): the highest point per cell
+    assert summary["rasters"]["cell_top"] == "highest"
     assert {"forestfuel", "gdal", "proj", "numpy"} <= set(summary["versions"])
     assert summary["inputs"]["crs"] == "EPSG:32633"
     with (

@@ -262,9 +262,10 @@ def quarter_mean(quarter_tops: np.ndarray, shape: tuple[int, int]) -> np.ndarray
     """float32 (rows, cols): the mean of the highest points of each cell's four quarters
     (`quarter_tops`: flat, on the grid of `shape` with rows and columns halved; -inf where a
     quarter holds no point), over the quarters that hold one (NaN for none). A cloud matched
-    from images holds some ten noisy estimates of one surface per cell: their highest is
-    biased by the upper tail of the matching noise, the more the more points a patch has;
-    the highest of each quarter's few, averaged, is not."""
+    from images holds some ten noisy estimates of one surface per cell: their highest rides
+    on the upper tail of the matching noise and on any stray point, while a quarter's
+    highest of two or three, averaged over four, does much less (the demo: +0.11 m against
+    the true canopy instead of +0.20 m, cell-to-cell noise 0.023 m instead of 0.032 m)."""
     rows, cols = shape
     quarters = quarter_tops.reshape(rows, 2, cols, 2)
     held = np.isfinite(quarters)
