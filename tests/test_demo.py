@@ -53,11 +53,12 @@ def test_end_to_end_trees_and_scale(medium):
     evaluation = medium["evaluation"]
     assert abs(evaluation["tree_count"]["error"]) <= 0.10
     # the default forest ("paper": closed, broad bumpy crowns, whorled conifers; 5 of the 45
-    # tops hidden under a neighbour) measured F1 0.864 against the 40 tops seen from above and
-    # 0.837 against every tree once thinly matched conifers stayed crowns (issue 13; about
-    # 0.76 against every tree before); issue 13 asks 0.92
-    assert evaluation["detection"]["f1"] >= 0.82
-    assert evaluation["detection_all_trees"]["f1"] >= 0.79
+    # tops hidden under a neighbour) measured F1 0.927 against the 40 tops seen from above and
+    # 0.874 against every tree with each cell's top its quarters' mean highest point
+    # (raster.cell_top "auto"; 0.864 and 0.860 with the highest point, whose matching noise
+    # makes false bumps on the broad crowns: 48 trees for 45 against 42); issue 13 asks 0.92
+    assert evaluation["detection"]["f1"] >= 0.90
+    assert evaluation["detection_all_trees"]["f1"] >= 0.85
     assert evaluation["sim3_scale"] == pytest.approx(1.0, rel=0.005)
     assert evaluation["backend"] == "mvs"
     written = json.loads((medium["out"] / "evaluation.json").read_text(encoding="utf-8"))
