@@ -268,9 +268,13 @@ def quarter_mean(quarter_tops: np.ndarray, shape: tuple[int, int]) -> np.ndarray
     the true canopy instead of +0.20 m, cell-to-cell noise 0.023 m instead of 0.032 m)."""
     rows, cols = shape
     quarters = quarter_tops.reshape(rows, 2, cols, 2)
-    held = np.isfinite(quarters)
-    total = np.where(held, quarters, np.float32(0)).sum(axis=(1, 3), dtype=np.float64)
-    count = held.sum(axis=(1, 3))
+    total = np.zeros(shape, dtype=np.float64)
+    count = np.zeros(shape, dtype=np.uint8)
+    for dy, dx in np.ndindex(2, 2):  # a quarter at a time: temporaries of one grid
+        top = quarters[:, dy, :, dx]
+        held = np.isfinite(top)
+        np.add(total, top, out=total, where=held)
+        count += held
     with np.errstate(invalid="ignore", divide="ignore"):
         return (total / count).astype(np.float32)
 
