@@ -373,7 +373,7 @@ def _check_config(config: RasterConfig) -> None:
 
 
 CANOPY_LAYERS = {
-    "dsm": ("dsm_m", "surface height (highest point per cell)", "m"),
+    "dsm": ("dsm_m", "surface height (each cell's top: raster.cell_top)", "m"),
     "dtm": ("dtm_m", "terrain height (ground filter, interpolated under canopy)", "m"),
     "chm": ("chm_m", "canopy height above terrain", "m"),
     "density": ("density_per_m2", "point density", "points/m2"),
