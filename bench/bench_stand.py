@@ -5,7 +5,8 @@
 The LAZ is generated once into /tmp (not the repository), its z height above the stand's
 terrain (the stand slopes 150 m over the kilometre: the issue's first figures ran
 --height-normalized on absolute heights and found 3517 "trees"). The run is `forestfuel run
---cloud STAND.laz --height-normalized` in-process at the default 0.25 m cells: LAZ decoding,
+--cloud STAND.laz --height-normalized` in-process at 0.25 m cells (lidR's; "auto" takes 0.5 m
+for this cloud, see NOTES "cells"): LAZ decoding,
 DSM/DTM/CHM, hole filling, the four COGs, treetops, crowns, crown polygons and metrics,
 species and fuel, trees.gpkg, labels.tif, summary.json and report.png. Each step (a progress
 message) is printed with its wall time, its CPU time (all threads) and the peak resident

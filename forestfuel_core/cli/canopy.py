@@ -54,7 +54,8 @@ def add_raster_options(parser: argparse.ArgumentParser) -> None:
         "--cell-size",
         type=float,
         metavar="M",
-        help="raster cell size in metres (default from the config: 0.25)",
+        help='raster cell size in metres (default from the config: "auto", the finest '
+        "multiple of 0.25 m holding a point per cell on average)",
     )
 
 
