@@ -175,7 +175,8 @@ class SurfaceAccumulator:
         z = self._heights(xyz)
         if self._z_quarter is not None:
             # doubling a float32 is exact, so each quarter lies in its point's cell
-            np.maximum.at(self._z_quarter, _flat_cells(2 * row, 2 * col, 2 * self.grid.width), z)
+            quarter = _flat_cells(2 * row, 2 * col, 2 * self.grid.width, np.int64)
+            np.maximum.at(self._z_quarter, quarter, z)
         np.maximum.at(self._z_max, cell, z)
         np.minimum.at(self._z_min, cell, z)
         np.add.at(self._count, cell, self._one)
@@ -279,11 +280,14 @@ def quarter_mean(quarter_tops: np.ndarray, shape: tuple[int, int]) -> np.ndarray
         return (total / count).astype(np.float32)
 
 
-def _flat_cells(row: np.ndarray, col: np.ndarray, width: int) -> np.ndarray:
-    """int32 row * width + col of float offsets (>= 0; truncation is floor here)."""
-    cell = row.astype(np.int32)
-    cell *= np.int32(width)
-    cell += col.astype(np.int32)
+def _flat_cells(
+    row: np.ndarray, col: np.ndarray, width: int, dtype: type[np.integer] = np.int32
+) -> np.ndarray:
+    """row * width + col of float offsets (>= 0; truncation is floor here), as `dtype`: int32
+    holds any grid's cells (grid.MAX_CELLS), not four times as many quarters."""
+    cell = row.astype(dtype)
+    cell *= dtype(width)
+    cell += col.astype(dtype)
     return cell
 
 
