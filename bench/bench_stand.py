@@ -66,9 +66,9 @@ NOTES = """why the dearer steps cost what they do:
     the step's CPU also includes dsm/dtm/chm.tif, written meanwhile (see below)
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
   sparse cells: the mean point counts over 5 m (41 x 41 cells, 0.5 s) and their median
-    (0.3 s) on a second thread, the targets of the spread of sparse points (the mean counts
+    (0.3 s) on a second thread, the reach of the spread of sparse points (the mean counts
     over 1 m and their median, 0.7 s) on a third, beside the z-outlier medians (0.6 s); then
-    the spread (nothing spreads on this evenly sampled stand): 2.4 -> 1.5 s wall
+    the spread over the grid (shifted maxima and ORs, 0.7 s; see "cells")
   filling holes: GDAL's inverse-distance fill (holds the GIL), 1.1-1.4 s, over every empty
     cell; at 0.25 m half the cells of a 10 points/m2 cloud are empty (8.6 M of 16 M, in
     0.8 M holes), so the holes are the grid (leaving out the 0.9 M cells of holes of up to 4
@@ -87,11 +87,12 @@ NOTES = """why the dearer steps cost what they do:
   writing trees.gpkg: 0.5-0.7 s (0.8-1.1 with labels.tif beside it, as before)
   decoding the next LAZ chunk on a second thread while the one before was binned: measured,
     +0.5 CPU s and no wall time (lazrs already decodes on both cores), left out
-  cells: at 0.25 m this stand's cells hold 0.63 points each (the run warns): 54 % are empty,
-    their holes join into one network that meets the ground between the crowns, and the
-    hole fill, capped at that ground, takes most of each crown (forest area and the trees
-    found against the stand's truth: printed below). "auto" takes 0.5 m for it (2.5 points
-    per cell; --cell-size 0.5): the speed figures here stay at 0.25 m, as lidR's were"""
+  cells: at 0.25 m this stand's cells hold 0.63 points each, most empty or holding one
+    ground return through a crown; each point stands for the cells within its spacing
+    (spread_sparse_points: 0.9 s more; before, the capped hole fill took half of each crown
+    for ground, forest -53 %, and the run was 4-5 s quicker on the fragments). "auto" takes
+    0.5 m for it (2.5 points per cell; --cell-size 0.5): the speed figures here stay at
+    0.25 m, as lidR's were"""
 
 
 BASE_POINTS = 10_000_000

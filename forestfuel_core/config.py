@@ -189,7 +189,8 @@ class RasterConfig(Section):
     no finer than the mean spacing of the cloud's first returns (sqrt(1 / density), density
     from the header's point count and extent), so that a cell holds a point on average
     (canopy.chm.auto_cell_size_m). Dense photogrammetric clouds get 0.25 m, airborne LiDAR of
-    4-16 points/m2 0.5 m."""
+    4 to 16 points/m2 0.5 m. A finer number is taken: each point then stands for the cells
+    within its spacing (canopy.rasterize.spread_sparse_points)."""
     height_normalized: bool = False
     """The cloud's z is already height above ground (airborne LiDAR tiles): DTM = 0."""
     cell_top: str = choice(

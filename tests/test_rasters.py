@@ -24,8 +24,8 @@ from forestfuel_core.canopy.rasterize import (
     rasterize_points,
     scan_cloud,
     sparse_cells,
+    spread_reach,
     spread_sparse_points,
-    spread_targets,
 )
 from forestfuel_core.canopy.terrain import (
     DIRECT_UNKNOWNS,
@@ -244,7 +244,7 @@ def test_sparse_points_spread_within_their_spacing_and_dense_ones_do_not():
     count = np.zeros((40, 40), dtype=np.uint32)
     surface[:, :20], count[:, :20] = 12.0, 20  # dense
     surface[::2, 24::2], count[::2, 24::2] = 8.0, 1  # a point every 0.5 m
-    spread, given = spread_sparse_points(surface, spread_targets(count, 0.25))
+    spread, given = spread_sparse_points(surface, count, spread_reach(count, 0.25))
     assert not given[:, :22].any()  # the strip beside the dense cells
     inner = np.s_[4:-4, 28:-4]
     assert given[inner].sum() == np.isnan(surface[inner]).sum()

@@ -133,11 +133,12 @@ def test_canopy_cli_writes_the_four_rasters(stand_laz, tmp_path, capsys):
     assert all(set(r) >= {"stage", "message"} for r in records)
 
 
-def test_airborne_lidar_of_10_points_per_m2_keeps_its_forest_area(tmp_path, capsys):
-    """10 points/m2 with ground returns through the crowns (a common airborne survey): at
-    0.25 m cells (0.63 points per cell) the empty cells join into one network that meets the
-    ground, the hole fill takes half of every crown for ground and the forest area halves;
-    "auto" takes 0.5 m, and an explicit 0.25 m is kept with a warning."""
+def test_airborne_lidar_of_10_points_per_m2_keeps_its_forest_area(tmp_path):
+    """10 points/m2 with ground returns through the crowns (a common airborne survey): 0.25 m
+    cells hold 0.63 points each, most empty or holding one ground return; before, the empty
+    cells joined into one network that met the ground, the capped hole fill took half of
+    every crown for ground and the forest area halved. "auto" takes 0.5 m; at an explicit
+    0.25 m each point stands for the cells within its spacing."""
     stand = make_stand(size_m=60.0, seed=31)
     xyz = sample_points(stand, points_per_m2=10.0, ground_fraction=0.1, seed=32)
     cloud = write_las(tmp_path / "als.laz", xyz)
@@ -145,22 +146,18 @@ def test_airborne_lidar_of_10_points_per_m2_keeps_its_forest_area(tmp_path, caps
     east, north = np.meshgrid(ORIGIN_E + centres, ORIGIN_N + centres)
     height = stand.surface(east.ravel(), north.ravel()) - stand.terrain(east.ravel(), north.ravel())
     true_area_m2 = np.count_nonzero(height >= 2.0) * 0.25
-    areas = {}
-    for cell in ("auto", "0.25"):
+    for cell, within in (("auto", 0.05), ("0.25", 0.10)):
         out = tmp_path / cell
         args = ["--progress", "none", "run", "--cloud", str(cloud), "--out", str(out)]
         assert main([*args, "--cell-size", cell] if cell != "auto" else args) == 0
         summary = json.loads((out / "summary.json").read_text())
-        areas[cell] = summary["forest_area_m2"] / true_area_m2 - 1
-        err = capsys.readouterr().err
+        assert abs(summary["forest_area_m2"] / true_area_m2 - 1) < within, cell
         if cell == "auto":
-            assert summary["grid"]["cell_size_m"] == 0.5 and "points each" not in err
+            assert summary["grid"]["cell_size_m"] == 0.5
+            assert "points_per_cell" not in summary["rasters"]["cell_size"]
         else:
             assert summary["rasters"]["cell_size"]["points_per_cell"] == pytest.approx(0.63, 0.05)
-            assert "warning: cells of 0.25 m hold 0.6" in err
-            assert '"auto" would take 0.5 m' in err
-    assert abs(areas["auto"]) < 0.05
-    assert areas["0.25"] < -0.3  # what the warning warns of
+            assert summary["rasters"]["spread_cells"] > 0.3 * (60 / 0.25) ** 2
 
 
 def test_crs_option_places_a_cloud_without_one(tmp_path, capsys):

@@ -33,8 +33,8 @@ from forestfuel_core.canopy.rasterize import (
     rasterize_points,
     scan_cloud,
     sparse_cells,
+    spread_reach,
     spread_sparse_points,
-    spread_targets,
 )
 from forestfuel_core.canopy.terrain import SurfaceCells, TerrainModel
 from forestfuel_core.config import RasterConfig, check_choice, number_or_word
@@ -170,14 +170,15 @@ def auto_cell_size_m(points_per_m2: float) -> float:
     finer than the mean spacing of the points, sqrt(1 / density): at least one point per
     cell on average, so that under 37 % of the cells are empty.
 
-    Finer cells leave most cells empty: their holes join into one network that meets the
-    ground between the crowns, and the hole fill, capped at that ground, takes half of each
-    crown (the 10 points/m2 stand of bench/bench_stand.py, 0.63 points per cell at 0.25 m:
-    forest area -53 %, treetop F1 0.90; at 0.5 m: -2 %, 0.93). Coarser cells merge
-    neighbouring tops (MixedConifer, 4.7 first returns/m2, variable-window treetops, F1
-    against lidR: 0.815 at 0.25 m, 0.888 at 0.4 m, 0.889 at 0.5 m, 0.875 at 0.75 m, 0.870 at
-    1 m). Photogrammetric clouds are denser than 16 points/m2 and get 0.25 m, about their
-    ground sampling distance. Clouds sparser than AUTO_MIN_DENSITY_PER_M2 get 0.25 m too.
+    Finer cells leave most cells empty or holding a single ground return through a crown;
+    each point must then stand for the cells about it (`spread_sparse_points`), which costs
+    time and finds no more forest (the 10 points/m2 stand of bench/bench_stand.py: at
+    0.25 m, 0.63 points per cell, treetop F1 0.948 and forest area -4.7 % in 20 s; at 0.5 m
+    0.934 and -1.8 % in 6.9 s). Coarser cells merge neighbouring tops (MixedConifer, 4.7
+    first returns/m2, variable-window treetops, F1 against lidR: 0.815 at 0.25 m, 0.888 at
+    0.4 m, 0.889 at 0.5 m, 0.875 at 0.75 m, 0.870 at 1 m). Photogrammetric clouds are denser
+    than 16 points/m2 and get 0.25 m, about their ground sampling distance. Clouds sparser
+    than AUTO_MIN_DENSITY_PER_M2 get 0.25 m too.
     """
     low, high = AUTO_CELL_RANGE_M
     if not points_per_m2 >= AUTO_MIN_DENSITY_PER_M2:
@@ -194,9 +195,8 @@ def resolve_cell_size(
 ) -> tuple[float, dict[str, Any]]:
     """`config.cell_size_m`, or for "auto" the size `auto_cell_size_m` picks from the density
     of first returns (all points when the cloud records no return numbers) over the extent
-    `bounds`; and how it was chosen, for summary.json. An explicit size finer than "auto"
-    would pick, with under one point per cell, is kept with a warning (the forest area and
-    fuel come out low, `auto_cell_size_m`)."""
+    `bounds`; and how it was chosen, for summary.json (with `points_per_cell` where an
+    explicit size holds under one point per cell: `spread_sparse_points` spreads them)."""
     area_m2 = max((bounds[2] - bounds[0]) * (bounds[3] - bounds[1]), 1e-9)
     counted = first_returns or point_count
     density = counted / area_m2
@@ -215,13 +215,12 @@ def resolve_cell_size(
     cell = float(config.cell_size_m)
     points_per_cell = density * cell**2
     info = {"rule": "explicit", **density_info, "cell_size_m": cell}
-    if counted and points_per_cell < 1.0 and auto_cell_size_m(density) > cell:
+    if counted and points_per_cell < 1.0:
         info["points_per_cell"] = round(points_per_cell, 3)
-        log.warning(
-            f"cells of {cell:g} m hold {points_per_cell:.2f} points each on average (the "
-            f"cloud has {density:.1f} per m2): about {math.exp(-points_per_cell):.0%} of them "
-            f"are empty and the hole fill takes crowns for ground, so the forest area and "
-            f'fuel come out low; "auto" would take {auto_cell_size_m(density):g} m'
+        log.info(
+            f"cells of {cell:g} m hold {points_per_cell:.2f} points each on average (the cloud "
+            f"has {density:.1f} per m2): each point stands for the cells within its spacing; "
+            f'"auto" would take {auto_cell_size_m(density):g} m'
         )
     return cell, info
 
@@ -317,17 +316,17 @@ def canopy_rasters(
         sparse = pool.submit(
             sparse_cells, points.count, grid.cell_size_m, config.min_relative_density
         )
-        targets = pool.submit(spread_targets, points.count, grid.cell_size_m)
+        reach = pool.submit(spread_reach, points.count, grid.cell_size_m)
         outliers = plausibility.z_outlier_cells(points.z_max, points.z_min)
-        sparse, targets = sparse.result(), targets.result()
+        sparse, reach = sparse.result(), reach.result()
     info["sparse_cells"] = int(np.count_nonzero(sparse))
     info["z_outlier_cells"] = int(np.count_nonzero(outliers))
     surface, z_min = points.z_max, points.z_min  # edited in place: nothing else reads them
     surface[sparse | outliers] = np.nan
     z_min[outliers] = np.nan
     del sparse
-    surface, spread = spread_sparse_points(surface, targets)
-    del targets
+    surface, spread = spread_sparse_points(surface, points.count, reach)
+    del reach
     info["spread_cells"] = int(np.count_nonzero(spread))
     on_progress(0.72, "terrain")
     if config.height_normalized:  # float32 zeros: exact, and half the memory of float64

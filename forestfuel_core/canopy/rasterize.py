@@ -329,21 +329,14 @@ SPREAD_MAX_M = 0.5
 several metres per metre, a point stands for the surface no farther than this."""
 
 
-@dataclass(frozen=True)
-class SpreadTargets:
-    """The empty cells where points are sparser than the cells (`spread_targets`)."""
-
-    rows: np.ndarray
-    cols: np.ndarray
-    reach_cells: np.ndarray
-    """How far (whole cells, up to SPREAD_MAX_M) the points about each one stand for."""
-
-
-def spread_targets(count: np.ndarray, cell_size_m: float) -> SpreadTargets:
-    """The empty cells that `spread_sparse_points` may give a point's height: a spacing of a
-    cell or more (mean count <= 1 over SPREAD_SPACING_RADIUS_M) and under
-    SPREAD_RELATIVE_DENSITY of the cloud's typical density. From the point counts alone, so
-    that it runs beside the outlier checks."""
+def spread_reach(count: np.ndarray, cell_size_m: float) -> np.ndarray:
+    """uint8 per cell: how many cells (up to SPREAD_MAX_M) the points about it stand for, where
+    `spread_sparse_points` may give it a point's height (0 elsewhere): the local spacing,
+    sqrt(1 / mean count per cell) over SPREAD_SPACING_RADIUS_M, where it is a cell or more.
+    Where the cloud's typical density is too (its median over the occupied neighbourhoods:
+    cells finer than the points), every such cell; elsewhere the empty ones under
+    SPREAD_RELATIVE_DENSITY of the typical density. From the point counts alone, so that it
+    runs beside the outlier checks."""
     size = 2 * max(1, round(SPREAD_SPACING_RADIUS_M / cell_size_m)) + 1
     # mirrored at the raster's edge: cells there have as many points about them as the
     # points say (zeros beyond the edge would make every edge cell sparse, and spread there)
@@ -351,61 +344,70 @@ def spread_targets(count: np.ndarray, cell_size_m: float) -> SpreadTargets:
     mean_count[mean_count * size**2 < 0.5] = 0.0  # the running sums' rounding: no point near
     occupied = mean_count > 0
     if not occupied.any():
-        empty = np.zeros(0, dtype=np.intp)
-        return SpreadTargets(empty, empty, np.zeros(0))
+        return np.zeros(count.shape, dtype=np.uint8)
     typical = float(np.median(mean_count[occupied], overwrite_input=True))
+    sparse = mean_count <= 1.0
+    if typical > 1.0:
+        sparse &= (count == 0) & (mean_count < SPREAD_RELATIVE_DENSITY * typical)
     max_cells = int(SPREAD_MAX_M / cell_size_m + 1e-9)
-    rows, cols = np.nonzero(
-        (count == 0) & (mean_count <= 1.0) & (mean_count < SPREAD_RELATIVE_DENSITY * typical)
-    )
-    near = mean_count[rows, cols]
     with np.errstate(divide="ignore"):  # inf where no point is near
-        reach = np.minimum(np.floor(np.sqrt(1.0 / near)), max_cells)
-    return SpreadTargets(rows, cols, reach)
+        reach = np.minimum(np.floor(np.sqrt(1.0 / mean_count)), max_cells)
+    return np.where(sparse, reach, 0).astype(np.uint8)
 
 
 def spread_sparse_points(
-    surface: np.ndarray, targets: SpreadTargets
+    surface: np.ndarray, count: np.ndarray, reach_cells: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The highest-point `surface` with each empty cell between points given the highest
-    point within the local point spacing (up to SPREAD_MAX_M), and the cells so given (bool).
+    """The highest-point `surface` with each cell of `reach_cells` (`spread_reach`) between
+    points given the highest point within that many cells, and the cells so raised (bool).
 
     "auto" sizes cells to the cloud's mean spacing, but an image reconstruction's density
     varies twentyfold: stereo matches a conifer's dark, spiky crown at a fraction of the
     density of a broadleaf's (the demo: 7 points per cell on conifers, 22 on the canopy),
     so most of a conifer's cells are empty, and the ground seen between its whorls, or the
-    hole fill capped at that ground, made it ground. Where the points are sparser than the
-    cells, each stands for the surface within its spacing (as LiDAR tools' point-to-raster
-    with a sub-circle does), between points only (in the closing of the cells with data by
-    a disc of that spacing: a survey's or a crown's outline does not grow, and tiles give
-    the single run). Nothing spreads where the points are dense (a crown's edge
-    beside unseen ground: the spacing is under a cell) or near the cloud's typical density
-    (SPREAD_RELATIVE_DENSITY: the cell fits them). `surface` (NaN = no data, which cells
-    holding points may be: the sparse rim, outliers; they neither spread nor are spread
-    into) is per cell; `targets` (`spread_targets`) are the empty cells where the points
-    are sparse, each with the local spacing sqrt(1 / mean count per cell) in cells.
+    hole fill capped at that ground, made it ground; and cells finer than a LiDAR survey's
+    points (10 points/m2 at 0.25 m: 0.63 a cell) leave most cells empty and many holding
+    only a ground return through the crown, so the capped hole fill took half the forest for
+    ground. Where the points are sparser than the cells, each stands for the surface within
+    its spacing (as LiDAR tools' point-to-raster with a sub-circle does), between points
+    only (in the closing of the cells with data by a disc of that spacing: a survey's or a
+    crown's outline does not grow, and tiles give the single run). Nothing spreads where
+    the points are dense (a crown's edge beside unseen ground: the spacing is under a cell)
+    or, in a cloud whose cells fit its points, near its typical density
+    (SPREAD_RELATIVE_DENSITY). `surface` (NaN = no data, which cells holding points may be:
+    the sparse rim, outliers; they neither spread nor are spread into) and `count` are per
+    cell.
     """
-    rows, cols, reach = targets.rows, targets.cols, targets.reach_cells
     out = surface.copy()
-    spread = np.zeros(surface.shape, dtype=bool)
+    raised = np.zeros(surface.shape, dtype=bool)
     data = np.isfinite(surface)
-    for radius in range(1, int(reach.max(initial=0)) + 1):
-        at = reach == radius
+    open_cells = data | (count == 0)  # not cells whose points were refused
+    for radius in range(1, int(reach_cells.max(initial=0)) + 1):
+        at = (reach_cells == radius) & open_cells
         if not at.any():
             continue
-        r, c = rows[at], cols[at]
         offsets = np.mgrid[-radius : radius + 1, -radius : radius + 1]
         dy, dx = offsets[:, np.hypot(*offsets) <= radius]
-        # only between points (in their closing by the disc), never out beyond the last ones:
-        # the dilation over the grid, the erosion and the highest point at the targets only
-        near_data = _disc_any(data, dy, dx)
-        between = _at_offsets(near_data, r, c, dy, dx, pad=True).all(axis=1)
-        highest = _at_offsets(surface, r, c, dy, dx, pad=np.nan)
-        highest = np.where(np.isnan(highest), -np.inf, highest).max(axis=1)
-        given = between & np.isfinite(highest)
-        out[r[given], c[given]] = highest[given]
-        spread[r[given], c[given]] = True
-    return out, spread
+        # only between points (in the closing of the data cells by the disc; beyond the
+        # raster's edge counts as closed), never out beyond the last ones
+        at &= ~_disc_any(~_disc_any(data, dy, dx), dy, dx)
+        highest = _disc_max(surface, dy, dx)
+        at &= highest > np.where(data, surface, -np.inf)
+        out[at] = highest[at]
+        raised |= at
+    return out, raised
+
+
+def _disc_max(values: np.ndarray, dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    """float grid: the highest finite value at the offsets (dy, dx) from each cell (NaN
+    where none, nothing beyond the edge): a NaN-ignoring grey dilation as shifted maxima."""
+    r = int(max(np.abs(dy).max(), np.abs(dx).max()))
+    padded = np.pad(values, r, constant_values=np.nan)
+    height, width = values.shape
+    out = np.full(values.shape, np.nan, dtype=values.dtype)
+    for i, j in zip(dy, dx, strict=True):
+        np.fmax(out, padded[r + i : r + i + height, r + j : r + j + width], out=out)
+    return out
 
 
 def _disc_any(mask: np.ndarray, dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
@@ -418,19 +420,6 @@ def _disc_any(mask: np.ndarray, dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
     for i, j in zip(dy, dx, strict=True):
         out |= padded[r + i : r + i + height, r + j : r + j + width]
     return out
-
-
-def _at_offsets(
-    values: np.ndarray, rows: np.ndarray, cols: np.ndarray, dy: np.ndarray, dx: np.ndarray, pad
-) -> np.ndarray:
-    """(n, len(dy)): `values` at the offsets (dy, dx) from each cell (rows, cols), `pad`
-    beyond the raster's edge."""
-    r = int(max(np.abs(dy).max(), np.abs(dx).max()))
-    padded = np.pad(values, r, constant_values=pad)
-    width = padded.shape[1]
-    # flat indices into the padded raster: one gather, faster than indexing by rows and cols
-    flat = (rows.astype(np.intp) + r) * width + (cols + r)
-    return padded.ravel()[flat[:, None] + (dy * width + dx)]
 
 
 def _as_xyz(xyz: np.ndarray) -> np.ndarray:
