@@ -128,9 +128,12 @@ def run_track(
     trajectory: str | Path | None = None,
     match: str = "auto",
     progress: Progress | None = None,
+    recon_name: str | None = None,
 ) -> RunResult:
     """GES track + reconstruction -> Sim3 into metres and UTM (cloud.laz, alignment.json),
-    then everything `run_cloud` writes, in one atomic folder."""
+    then everything `run_cloud` writes, in one atomic folder. `recon_name`: how summary.json
+    names the reconstruction (default its path; a reconstruction made in a scratch or
+    staging folder has none worth keeping, and a random one would differ on every rerun)."""
     progress = progress or Progress()
     with atomic_output_dir(out_dir) as stage:
         on_progress = progress.start("align", "fitting the Sim3")
@@ -152,7 +155,7 @@ def run_track(
             if key in record
         }
         alignment["file"] = "alignment.json"
-        inputs = {"track": str(track), "reconstruction": str(recon)}
+        inputs = {"track": str(track), "reconstruction": recon_name or str(recon)}
         summary = _cloud_to_outputs(
             stage / "cloud.laz", stage, config, None, progress, alignment, inputs, True
         )

@@ -181,6 +181,10 @@ def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["parameters"]["raster"]["cell_top"] == "auto"
     assert summary["rasters"]["cell_top"] == "quarter_mean"
+    # the reconstruction kept beside the outputs, named as it is there (not the staging
+    # folder it was written in, which a rerun would name differently)
+    assert summary["inputs"]["reconstruction"] == "reconstruction"
+    assert (out / "reconstruction").is_dir()
 
 
 def test_demo_refuses_an_unknown_backend(tmp_path, capsys):

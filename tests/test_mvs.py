@@ -283,6 +283,8 @@ def test_run_reconstructs_an_export_without_recon(tiny, tmp_path):
     assert summary["alignment"]["scale"] == pytest.approx(1.0, abs=0.005)
     assert (out / "cloud.laz").is_file() and (out / "trees.gpkg").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no scratch folder left
+    # the scratch folder is not named in the summary (gone, and random on every rerun)
+    assert summary["inputs"]["reconstruction"] == "mvs, from the export's frames (not kept)"
 
 
 def test_run_refuses_a_wrong_output_crs_before_reconstructing(tiny, tmp_path, capsys, monkeypatch):

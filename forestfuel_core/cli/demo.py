@@ -131,7 +131,12 @@ def run_demo(
         seconds["reconstruct"] = time.perf_counter() - started
         started = time.perf_counter()
         summary = run_track(
-            track_path, stage / RECONSTRUCTION_DIR, stage, config, progress=progress
+            track_path,
+            stage / RECONSTRUCTION_DIR,
+            stage,
+            config,
+            progress=progress,
+            recon_name=RECONSTRUCTION_DIR,  # kept beside the outputs
         ).summary
         seconds["pipeline"] = time.perf_counter() - started
         on_progress = progress.start("evaluate", "comparing with the truth")

@@ -267,4 +267,11 @@ def _reconstruct_and_run(track_path: Path, args: argparse.Namespace, config, pro
         recon_dir = write_reconstruction(
             recon, Path(scratch) / "reconstruction", track, config.reconstruction
         )
-        run_track(track_path, recon_dir, out, config, progress=progress)
+        run_track(
+            track_path,
+            recon_dir,
+            out,
+            config,
+            progress=progress,
+            recon_name=f"{backend}, from the export's frames (not kept)",
+        )
