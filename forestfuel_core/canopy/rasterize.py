@@ -350,9 +350,13 @@ def spread_reach(count: np.ndarray, cell_size_m: float) -> np.ndarray:
     if typical > 1.0:
         sparse &= (count == 0) & (mean_count < SPREAD_RELATIVE_DENSITY * typical)
     max_cells = int(SPREAD_MAX_M / cell_size_m + 1e-9)
-    with np.errstate(divide="ignore"):  # inf where no point is near
-        reach = np.minimum(np.floor(np.sqrt(1.0 / mean_count)), max_cells)
-    return np.where(sparse, reach, 0).astype(np.uint8)
+    spacing = mean_count  # in place: no more grids of float64 than the one
+    with np.errstate(divide="ignore"):  # inf where no point is near, then max_cells
+        np.sqrt(np.reciprocal(spacing, out=spacing), out=spacing)
+    np.minimum(np.floor(spacing, out=spacing), max_cells, out=spacing)
+    reach = spacing.astype(np.uint8)
+    reach[~sparse] = 0
+    return reach
 
 
 def spread_sparse_points(
