@@ -50,15 +50,13 @@ LIDR = (
 TARGET = "target: <= 12 s wall on 2 cores, <= 1.5 GB peak (100 M points: <= 3 GB)"
 NOTES = """why the dearer steps cost what they do:
   treetops: the prominence detector (the default), 5-6 s wall alone, most of it its basins:
-    a watershed over the canopy dilated by 0.5 m (12.8 M of the 16 M cells) in 512-cell tiles
-    on both cores (skimage floods without the GIL): 6-9 CPU s, 3-4.5 s wall. At 0.25 m and 10
-    points/m2 the crowns are riddled with pits (7.7 M band cells lower than 2 m, see "cells"
-    below): a tile's flood over its cells of 2 m or more alone is 7 times cheaper, but 2.8 M
-    crown cells lie in fragments reached only through the pits, which wait in the flooding
-    queue meanwhile; each cheaper flood measured changed the treetops (a band without the
-    pits below 0.3-1 m or only a cell wide: 5.3 CPU s, pit-filled heights, the nearest
-    basin, a 10 m halo: 6.6 CPU s), and two stages (the higher cells, then the rest from
-    their basins) cost as much, since 10.5 M cells are left for the second;
+    a watershed over the canopy dilated by 0.5 m (13.7 M of the 16 M cells, 3.9 M of them
+    lower than 2 m) in 512-cell tiles on both cores (skimage floods without the GIL): 5.9 CPU
+    s on one thread, 3.5 s wall on two. Before the points spread at these cells (see
+    "cells") the crowns were riddled with pits and the flood took 8.9 CPU s: a tile's flood
+    over its cells of 2 m or more alone was 7 times cheaper, and each cheaper flood measured
+    changed the treetops (a band without the pits below 0.3-1 m or only a cell wide, pit-
+    filled heights, the nearest basin, a 10 m halo), two stages cost as much;
     the variable-window maxima 1 s (3 x 3 peaks, plateau tops at the 0.63 M peaks only, each
     peak's circle read a ring at a time up to its first higher cell: 73 % stop within 24
     cells); the CHM roughness 0.4-0.5 s (3 x 3 medians at the 4.8 M candidate cells only,
@@ -69,22 +67,23 @@ NOTES = """why the dearer steps cost what they do:
     (0.3 s) on a second thread, the reach of the spread of sparse points (the mean counts
     over 1 m and their median, 0.7 s) on a third, beside the z-outlier medians (0.6 s); then
     the spread over the grid (shifted maxima and ORs, 0.7 s; see "cells")
-  filling holes: GDAL's inverse-distance fill (holds the GIL), 1.1-1.4 s, over every empty
-    cell; at 0.25 m half the cells of a 10 points/m2 cloud are empty (8.6 M of 16 M, in
-    0.8 M holes), so the holes are the grid (leaving out the 0.9 M cells of holes of up to 4
-    cells saves GDAL 13 %); the ground cap (labelling the holes, their lowest rim below 2 m)
-    0.6 s more; the second core meanwhile writes density.tif (0.9-1.5 CPU s, the step's wall
-    time +0.3-0.6 s: the GIL; it needs only the counts, but written from the counts on it
-    slowed the sparse cells, on both cores, 0.3 s)
+  filling holes: 1.2 s wall; GDAL's inverse-distance fill (holds the GIL) over the cells the
+    spread left empty, and the ground cap (labelling the holes, their lowest rim below 2 m);
+    the second core meanwhile writes density.tif. Before the spread half the cells were
+    empty (8.6 M of 16 M), the holes were the grid and the step took 2.1-3.2 s
+  growing crowns: the crowns' watershed over the 9.6 M canopy cells, 3.9 CPU s, 2 s wall on
+    both cores (0.8 CPU s over the 4.8 M cells the pitted CHM left)
   trees steps (treetops to crown polygons): their CPU includes dsm/dtm/chm.tif, written on a
     second thread meanwhile (their wall time hides behind segmentation): about 3 CPU s for
     the three, each 0.7-1.1 s (overviews built once, 0.3 s, then DEFLATE on one core, the one
     segmentation leaves idle: on both cores they took it 0.6-1 s of the detector's time and
     1-1.5 CPU s more; the COG driver's own overviews, compressed twice, cost 7.2 s for four)
-  crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes, 1.1 s,
-    holds the GIL) and the GeoJSON it yields (0.3 s); labels.tif (0.5 s, one core) is
-    written on a second thread from the moment the crowns are grown, meanwhile
-  writing trees.gpkg: 0.5-0.7 s (0.8-1.1 with labels.tif beside it, as before)
+  crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes, holds the
+    GIL: 3 s for the 26,085 crowns' 104,097 rings and 3.3 M vertices; filling the pinholes of
+    up to 4 cells halves the rings and saves 0.2 s, finding them costs 1.2 s) and the GeoJSON
+    it yields; labels.tif (0.5 s, one core) is written on a second thread from the moment the
+    crowns are grown, meanwhile
+  writing trees.gpkg: 1.0-1.1 s (0.5-0.7 s for the fragments the pitted CHM gave)
   decoding the next LAZ chunk on a second thread while the one before was binned: measured,
     +0.5 CPU s and no wall time (lazrs already decodes on both cores), left out
   cells: at 0.25 m this stand's cells hold 0.63 points each, most empty or holding one
