@@ -333,10 +333,10 @@ def spread_reach(count: np.ndarray, cell_size_m: float) -> np.ndarray:
     """uint8 per cell: how many cells (up to SPREAD_MAX_M) the points about it stand for, where
     `spread_sparse_points` may give it a point's height (0 elsewhere): the local spacing,
     sqrt(1 / mean count per cell) over SPREAD_SPACING_RADIUS_M, where it is a cell or more.
-    Where the cloud's typical density is too (its median over the occupied neighbourhoods:
-    cells finer than the points), every such cell; elsewhere the empty ones under
-    SPREAD_RELATIVE_DENSITY of the typical density. From the point counts alone, so that it
-    runs beside the outlier checks."""
+    In a cloud whose typical mean count (the median over the occupied neighbourhoods) is 1 or
+    less, cells finer than its points, that is every such cell, empty or holding points;
+    in any other, the empty ones under SPREAD_RELATIVE_DENSITY of the typical density. From
+    the point counts alone, so that it runs beside the outlier checks."""
     size = 2 * max(1, round(SPREAD_SPACING_RADIUS_M / cell_size_m)) + 1
     # mirrored at the raster's edge: cells there have as many points about them as the
     # points say (zeros beyond the edge would make every edge cell sparse, and spread there)
