@@ -11,7 +11,7 @@ without data.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -386,6 +386,7 @@ def spread_sparse_points(
     raised = np.zeros(surface.shape, dtype=bool)
     data = np.isfinite(surface)
     open_cells = data | (count == 0)  # not cells whose points were refused
+    own = np.where(data, surface, -np.inf)  # a cell is raised only above its own point
     for radius in range(1, int(reach_cells.max(initial=0)) + 1):
         at = (reach_cells == radius) & open_cells
         if not at.any():
@@ -396,7 +397,7 @@ def spread_sparse_points(
         # raster's edge counts as closed), never out beyond the last ones
         at &= ~_disc_any(~_disc_any(data, dy, dx), dy, dx)
         highest = _disc_max(surface, dy, dx)
-        at &= highest > np.where(data, surface, -np.inf)
+        at &= highest > own
         out[at] = highest[at]
         raised |= at
     return out, raised
@@ -405,25 +406,28 @@ def spread_sparse_points(
 def _disc_max(values: np.ndarray, dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """float grid: the highest finite value at the offsets (dy, dx) from each cell (NaN
     where none, nothing beyond the edge): a NaN-ignoring grey dilation as shifted maxima."""
-    r = int(max(np.abs(dy).max(), np.abs(dx).max()))
-    padded = np.pad(values, r, constant_values=np.nan)
-    height, width = values.shape
     out = np.full(values.shape, np.nan, dtype=values.dtype)
-    for i, j in zip(dy, dx, strict=True):
-        np.fmax(out, padded[r + i : r + i + height, r + j : r + j + width], out=out)
+    for shifted in _shifted(values, dy, dx, np.nan):
+        np.fmax(out, shifted, out=out)
     return out
 
 
 def _disc_any(mask: np.ndarray, dy: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """bool grid: some cell of `mask` at one of the offsets (dy, dx) from each cell (nothing
     beyond the edge): scipy's binary_dilation by that footprint, as shifted ORs."""
-    r = int(max(np.abs(dy).max(), np.abs(dx).max()))
-    padded = np.pad(mask, r)
-    height, width = mask.shape
     out = np.zeros(mask.shape, dtype=bool)
-    for i, j in zip(dy, dx, strict=True):
-        out |= padded[r + i : r + i + height, r + j : r + j + width]
+    for shifted in _shifted(mask, dy, dx, False):
+        out |= shifted
     return out
+
+
+def _shifted(values: np.ndarray, dy: np.ndarray, dx: np.ndarray, pad) -> Iterator[np.ndarray]:
+    """Views of `values` at each offset (dy, dx) from every cell, `pad` beyond the edge."""
+    r = int(max(np.abs(dy).max(), np.abs(dx).max()))
+    padded = np.pad(values, r, constant_values=pad)
+    height, width = values.shape
+    for i, j in zip(dy, dx, strict=True):
+        yield padded[r + i : r + i + height, r + j : r + j + width]
 
 
 def _as_xyz(xyz: np.ndarray) -> np.ndarray:
