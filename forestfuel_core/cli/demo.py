@@ -180,9 +180,7 @@ def run_demo(
 def visible_tops(truth: Truth) -> TreeSet:
     """The truth's trees whose top is seen from above, at their tops (on a bumpy crown off
     the stem), with their heights and crown areas: the demo's reference."""
-    trees = truth.trees
-    if "visible" in trees:
-        trees = trees[trees["visible"].to_numpy(dtype=bool)]
+    trees = truth.trees[truth.visible]
     area_m2 = truth.crowns.set_index("tree_id")["area_m2"]
     return TreeSet(
         trees[["top_x", "top_y"]].to_numpy(dtype=np.float64),

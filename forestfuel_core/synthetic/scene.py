@@ -639,6 +639,14 @@ class Truth:
     crowns: gpd.GeoDataFrame
 
     @property
+    def visible(self) -> np.ndarray:
+        """bool per tree: its top is seen from above (`Stand.visible`); exports older than
+        SYNTH_VERSION 4 do not say, and every tree counts as visible."""
+        if "visible" in self.trees:
+            return self.trees["visible"].to_numpy(dtype=bool)
+        return np.ones(len(self.trees), dtype=bool)
+
+    @property
     def canopy_area_m2(self) -> float:
         """Area of the cells with CHM >= 2 m (what a canopy raster reports)."""
         return float(np.count_nonzero(self.chm_m >= CANOPY_MIN_HEIGHT_M) * self.grid.cell_area_m2)
@@ -931,12 +939,7 @@ def compare_inventory(
     bench/accuracy.py: a top under a taller neighbour's crown is in no canopy surface) and
     against every tree, forest area and fuel load, each with the relative error."""
     trees = truth.trees
-    # exports older than SYNTH_VERSION 4 do not say: every tree counts as visible
-    visible = (
-        trees["visible"].to_numpy(dtype=bool)
-        if "visible" in trees
-        else np.ones(len(trees), dtype=bool)
-    )
+    visible = truth.visible
     reference = trees[["top_x", "top_y"]].to_numpy()  # the tops, off the stem on bumps
     true_fuel = truth_fuel_t(truth, latitude_deg, config)
 
