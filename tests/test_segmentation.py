@@ -22,11 +22,14 @@ from forestfuel_core.evaluation.matching import match_treetops
 from forestfuel_core.trees.crowns import (
     PLATEAU_RING_M,
     Prominence,
+    Watershed,
     core_markers,
     flood,
+    grow_crowns,
     highest_cells,
     highest_in_circles,
     local_peaks,
+    locate_treetops,
     plateau_tops,
     roughness_m,
     segment_crowns,
@@ -167,14 +170,33 @@ def test_highest_cells_per_label():
 def test_tiled_flood_equals_one_flood_of_the_whole_raster():
     stand = photogrammetric_chm(make_stand(size_m=60, seed=4), cell_size_m=0.25)
     config = preset("default").segmentation
-    config.tune("watershed", halo_m=0.0)
     canopy = canopy_mask(stand.chm, RasterConfig())
-    whole = segment_crowns(stand.chm, 0.25, canopy, config)
-    surface = -np.nan_to_num(smooth(whole.surface, config.smoothing_sigma_m / 0.25))
-    markers = np.zeros(whole.labels.shape, np.int32)
-    markers[whole.top_rows, whole.top_cols] = np.arange(1, whole.count + 1)
-    tiled = flood(surface, markers, whole.canopy, halo_cells=80, tile_cells=64)
-    assert (tiled == whole.labels).all()
+    crowns = segment_crowns(stand.chm, 0.25, canopy, config)
+    surface = -np.nan_to_num(smooth(crowns.surface, config.smoothing_sigma_m / 0.25))
+    markers = np.zeros(crowns.labels.shape, np.int32)
+    markers[crowns.top_rows, crowns.top_cols] = np.arange(1, crowns.count + 1)
+    whole = flood(surface, markers, crowns.canopy, halo_cells=0)
+    tiled = flood(surface, markers, crowns.canopy, halo_cells=80, tile_cells=64)
+    assert (tiled == whole).all()
+    # Prominence's crowns, its basins joined as their tops were, are that same flood from
+    # the treetops it kept, without flooding again
+    assert np.count_nonzero(crowns.labels != whole) <= 1e-3 * np.count_nonzero(whole)
+
+
+def test_prominence_crowns_leave_out_a_fragment_beyond_a_gap():
+    # the speck's basin joins the cone's across the gap, but the speck is no part of the
+    # cone's crown: every crown is one 4-connected piece with its treetop
+    shape = (40, 60)
+    chm = cone(shape, 20, 15, 20.0, 10).astype(np.float32)
+    chm[20, 50] = 3.0
+    chm[20, 27:29] = 9.0
+    tops = locate_treetops(chm, 0.5, Prominence(), chm >= 2)
+    labels = grow_crowns(tops, chm >= 2, Watershed(), 0.5)
+    assert tops.count == 2 and tops.crowns is labels
+    assert not labels[20, 27:29].any()
+    for crown_id in (1, 2):
+        assert ndi.label(labels == crown_id)[1] == 1
+    assert (labels > 0).sum() == (chm >= 2).sum() - 2
 
 
 def test_segment_crowns_labels_cover_the_canopy_with_one_treetop_each():

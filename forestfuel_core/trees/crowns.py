@@ -10,7 +10,8 @@ registry is forestfuel_core.methods): a `TreetopDetector` finds where crowns sta
 lightly smoothed CHM, a `CrownGrower` grows them into crowns inside the canopy mask.
 - ``Prominence`` (default preset): the variable-window treetops, less those that stand too
   little above the saddle to a taller top or whose crown would be a fragment, both relative
-  to the tree's height; crowns grow down the CHM.
+  to the tree's height; its basins, joined as their tops were, are the crowns (the flood down
+  the CHM that ``Watershed`` would repeat).
 - ``VariableWindow``: treetops are cells that are the highest within a radius that grows
   with their height (variable window filter, Popescu and Wynne 2004); crowns grow down the
   CHM.
@@ -26,11 +27,12 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
 from scipy import ndimage as ndi
+from skimage.measure import label as label_regions
 from skimage.morphology import local_maxima
 from skimage.segmentation import watershed
 
@@ -90,6 +92,9 @@ class Treetops:
     rows: np.ndarray | None
     """(n,) treetop row of each marker; None: the highest cell of each grown crown."""
     cols: np.ndarray | None
+    crowns: np.ndarray | None = None
+    """(rows, cols) int32 crown labels (marker ids, 0 = none) the detector's own flood gave
+    (``Prominence``: its basins, joined as their tops were); None: the grower floods them."""
 
     @property
     def count(self) -> int:
@@ -185,7 +190,11 @@ class TreeCores:
 
 @dataclass(frozen=True)
 class Watershed:
-    """Crowns flood from the treetops down their relief, tile by tile (`flood`)."""
+    """Crowns flood from the treetops down their relief, tile by tile (`flood`). Where the
+    detector flooded that relief already (``Prominence``'s basins, from every candidate top)
+    its crowns are taken as they are: flooding again from the surviving tops gives the same
+    crowns (measured: 54 of the 9.6 M crown cells of bench/bench_stand.py's stand differ, 12
+    of Kootenay's 28,000) for 4.5 CPU s more on that stand."""
 
     halo_m: float = 20.0
     """The watershed floods 512-cell tiles with this much overlap (fast, and equal to one
@@ -193,6 +202,8 @@ class Watershed:
     (paper: its flood crosses flat ground between the cores, so it is not local)."""
 
     def grow(self, treetops: Treetops, canopy: np.ndarray, cell_size_m: float) -> np.ndarray:
+        if treetops.crowns is not None:
+            return treetops.crowns
         return flood(-treetops.relief, treetops.markers, canopy, round(self.halo_m / cell_size_m))
 
 
@@ -687,8 +698,11 @@ class Prominence:
         terrain_m: np.ndarray | None = None,
     ) -> Treetops:
         candidates = canopy & (surface >= min_height_m)
-        rows, cols = self.detect(surface, cell_size_m, candidates, terrain_m)
-        return _cell_treetops(surface, rows, cols)
+        rows, cols, basins = self._tops(surface, cell_size_m, candidates, terrain_m)
+        tops = _cell_treetops(surface, rows, cols)
+        if basins is None:
+            return tops
+        return replace(tops, crowns=crowns_from_basins(basins, canopy, rows, cols))
 
     def window_slope(self, roughness: float) -> float:
         """The candidate window's slope on a CHM of cell-to-cell noise `roughness` (metres,
@@ -711,6 +725,18 @@ class Prominence:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Treetop cells (rows, cols) of `surface` (metres, NaN = no data) among the cells of
         `candidates`; raster order. `terrain_m`: the DTM on the same grid, when known."""
+        rows, cols, _ = self._tops(surface, cell_size_m, candidates, terrain_m)
+        return rows, cols
+
+    def _tops(
+        self,
+        surface: np.ndarray,
+        cell_size_m: float,
+        candidates: np.ndarray,
+        terrain_m: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """`detect`'s treetops and their basins joined as the tops were (int32, treetop
+        i + 1, 0 = none; None without treetops)."""
         roughness = roughness_m(surface, candidates)
         slope = self.window_slope(roughness)
 
@@ -723,7 +749,7 @@ class Prominence:
         rows, cols = window_maxima(surface, cell_size_m, candidates, radius_m)
         count = len(rows)
         if count == 0:
-            return rows, cols
+            return rows, cols, None
         markers = _marker_image(surface.shape, rows, cols)
         # basins also flood the cells just outside the canopy (within GAP_M), so that a
         # fragment cut off by a gap of a cell or two still meets its neighbour (at the
@@ -751,7 +777,7 @@ class Prominence:
             elevation = canopy_elevation(surface, terrain_m)
             a, b, (saddle, surface_saddle) = _saddles(basins, [filled, elevation])
             dips = (basin_highest(basins, count, elevation, candidates), surface_saddle)
-        keep = self._survivors(
+        crown = self._survivors(
             tops,
             roughness,
             a,
@@ -760,7 +786,10 @@ class Prominence:
             dips,
             lambda i, j: trough_rise(filled, cell_size_m, tops.xy_m[i], tops.xy_m[j]),
         )
-        return rows[keep], cols[keep]
+        keep = crown == np.arange(count)
+        joined = np.zeros(count + 1, dtype=np.int32)
+        joined[1:] = np.cumsum(keep, dtype=np.int32)[crown]
+        return rows[keep], cols[keep], joined[basins]
 
     def _survivors(
         self,
@@ -772,7 +801,8 @@ class Prominence:
         surface_dip: tuple[np.ndarray, np.ndarray] | None = None,
         rise: Callable[[int, int], float] | None = None,
     ) -> np.ndarray:
-        """Which tops stay trees, joining basins over saddles from the highest down.
+        """The top whose crown each top is (itself: it stays a tree), joining basins over
+        saddles from the highest down.
         `surface_dip`: each basin's highest point and the pairs' saddles on the canopy
         surface (`canopy_elevation`), where the terrain is known; `rise(lower, higher)`: how
         steeply the CHM rises out of the dip between two tops (`trough_rise`)."""
@@ -782,7 +812,6 @@ class Prominence:
         peak = np.arange(count)  # the highest top of each component (at its root)
         joined = np.arange(count)  # the top whose crown each top joined (itself: a tree)
         own_area = tops.area_m2.astype(np.float64).copy()  # a top's basin and those joined
-        keep = np.ones(count, dtype=bool)
         min_prominence = np.maximum(max(self.min_prominence_m, roughness), self.ratio * top)
         min_area = np.pi * (self.min_crown_radius_ratio * top) ** 2
         bump_m = self.bump_ratio * top
@@ -828,11 +857,12 @@ class Prominence:
                 or own_area[lower_top] < min_area[lower_top]
                 or is_bump(lower_top, neighbour, prominence)
             ):
-                keep[lower_top] = False
                 joined[lower_top] = neighbour
                 own_area[neighbour] += own_area[lower_top]
             parent[low] = high
-        return keep
+        while not np.array_equal(joined[joined], joined):  # to the top each chain ends at
+            joined = joined[joined]
+        return joined
 
 
 @dataclass(frozen=True)
@@ -898,6 +928,22 @@ def square_dilation(mask: np.ndarray, radius_cells: int) -> np.ndarray:
         out[:, k:] |= rows[:, :-k]
         out[:, :-k] |= rows[:, k:]
     return out
+
+
+def crowns_from_basins(
+    basins: np.ndarray, canopy: np.ndarray, rows: np.ndarray, cols: np.ndarray
+) -> np.ndarray:
+    """Crown labels (int32, 0 = none) from `basins` (int, crown i + 1 with its treetop at
+    `rows[i]`, `cols[i]`): each crown's cells inside `canopy` (bool) that are one 4-connected
+    piece with its treetop. Basins reach across the narrow gaps just outside the canopy
+    (`Prominence`); a piece beyond such a gap is no part of the crown, as it would not be
+    for a watershed inside the canopy."""
+    labels = np.where(canopy, basins, 0).astype(np.int32, copy=False)
+    pieces = label_regions(labels, background=0, connectivity=1)
+    own = np.zeros(int(pieces.max()) + 1, dtype=bool)
+    own[pieces[rows, cols]] = True
+    own[0] = False
+    return np.where(own[pieces], labels, 0).astype(np.int32, copy=False)
 
 
 def canopy_elevation(surface: np.ndarray, terrain_m: np.ndarray) -> np.ndarray:
