@@ -6,6 +6,8 @@ one polygon per crown, traced from the label raster.
 
 from __future__ import annotations
 
+from itertools import chain
+
 import numpy as np
 import rasterio
 import rasterio.features
@@ -99,31 +101,35 @@ def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
     area is its cell count times the cell area; crowns never overlap). A crown in several
     pieces becomes a MultiPolygon; an id with no cells gets an empty polygon."""
     count = int(labels.max(initial=0))
-    rings, ring_ends, part_ends, part_ids = [], [], [], []
+    out = np.array([shapely.Polygon()] * count, dtype=object)
+    # the rings' coordinates are gathered into one flat list as GDAL yields them, and every
+    # polygon is built from it at once: converting each GeoJSON-like ring on its own, or
+    # keeping them all until the end (millions of tuples for the garbage collector to
+    # scan), took longer than GDAL's tracing
+    corners: list[float] = []
+    ring_sizes: list[int] = []
+    rings_per_part: list[int] = []
+    part_ids: list[int] = []
     for geometry, value in rasterio.features.shapes(
         labels, mask=labels > 0, connectivity=4, transform=grid.transform
     ):
         for ring in geometry["coordinates"]:
-            rings.append(np.asarray(ring, dtype=np.float64))
-            ring_ends.append(len(rings))
-        part_ends.append(len(rings))
+            ring_sizes.append(len(ring))
+            corners.extend(chain.from_iterable(ring))
+        rings_per_part.append(len(geometry["coordinates"]))
         part_ids.append(int(value))
-    out = np.array([shapely.Polygon()] * count, dtype=object)
-    if not rings:
+    if not part_ids:
         return out
-    # Building all polygons at once from flat coordinate arrays is several times faster
-    # than converting GeoJSON-like dicts one by one.
-    ring_sizes = np.array([len(r) for r in rings])
-    ring_offsets = np.concatenate([[0], np.cumsum(ring_sizes)])
-    part_offsets = np.concatenate([[0], part_ends])
-    parts = shapely.from_ragged_array(
-        shapely.GeometryType.POLYGON, np.concatenate(rings), (ring_offsets, part_offsets)
+    polygons = shapely.from_ragged_array(
+        shapely.GeometryType.POLYGON,
+        np.array(corners).reshape(-1, 2),
+        (np.r_[0, np.cumsum(ring_sizes)], np.r_[0, np.cumsum(rings_per_part)]),
     )
     part_ids = np.asarray(part_ids)
     order = np.argsort(part_ids, kind="stable")
     ids, first, pieces = np.unique(part_ids[order], return_index=True, return_counts=True)
     single = pieces == 1
-    out[ids[single] - 1] = parts[order[first[single]]]
+    out[ids[single] - 1] = polygons[order[first[single]]]
     for crown_id, start, n in zip(ids[~single], first[~single], pieces[~single], strict=True):
-        out[crown_id - 1] = shapely.MultiPolygon(list(parts[order[start : start + n]]))
+        out[crown_id - 1] = shapely.MultiPolygon(list(polygons[order[start : start + n]]))
     return out
