@@ -71,18 +71,21 @@ NOTES = """why the dearer steps cost what they do:
     spread left empty, and the ground cap (labelling the holes, their lowest rim below 2 m);
     the second core meanwhile writes density.tif. Before the spread half the cells were
     empty (8.6 M of 16 M), the holes were the grid and the step took 2.1-3.2 s
-  growing crowns: the crowns' watershed over the 9.6 M canopy cells, 3.9 CPU s, 2 s wall on
-    both cores (0.8 CPU s over the 4.8 M cells the pitted CHM left)
+  growing crowns: nothing to flood; the crowns are the treetops' basins joined as their tops
+    were (trees.crowns.Watershed); the watershed from the surviving tops over the 9.6 M
+    canopy cells that gave the same crowns (54 cells differ) cost 3.9-4.5 CPU s, 2-2.3 s wall
   trees steps (treetops to crown polygons): their CPU includes dsm/dtm/chm.tif, written on a
     second thread meanwhile (their wall time hides behind segmentation): about 3 CPU s for
     the three, each 0.7-1.1 s (overviews built once, 0.3 s, then DEFLATE on one core, the one
     segmentation leaves idle: on both cores they took it 0.6-1 s of the detector's time and
     1-1.5 CPU s more; the COG driver's own overviews, compressed twice, cost 7.2 s for four)
   crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes, holds the
-    GIL: 3 s for the 26,085 crowns' 104,097 rings and 3.3 M vertices; filling the pinholes of
-    up to 4 cells halves the rings and saves 0.2 s, finding them costs 1.2 s) and the GeoJSON
-    it yields; labels.tif (0.5 s, one core) is written on a second thread from the moment the
-    crowns are grown, meanwhile
+    GIL: 1.7-2 s for the 26,085 crowns' 104,097 rings and 3.3 M vertices, in two threads
+    over two halves 2.4-2.6 s), then the GeoJSON it yields gathered into one flat list of
+    coordinates (0.9 s; an array per ring, or the rings kept until the end, 0.4-1.5 s more)
+    and the polygons built from it at once (0.3 s); filling the pinholes of up to 4 cells
+    halves the rings and saves 0.2 s, finding them costs 1.2 s; labels.tif (0.5 s, one
+    core) is written on a second thread from the moment the crowns are grown, meanwhile
   writing trees.gpkg: 1.0-1.1 s (0.5-0.7 s for the fragments the pitted CHM gave)
   decoding the next LAZ chunk on a second thread while the one before was binned: measured,
     +0.5 CPU s and no wall time (lazrs already decodes on both cores), left out
