@@ -17,6 +17,9 @@ from forestfuel_core.canopy.chm import minimum_3x3
 from forestfuel_core.grid import GridSpec
 from forestfuel_core.trees.crowns import CircleOffsets, Crowns
 
+CORNER_BLOCK = 1 << 20
+"""`crown_polygons` turns its list of coordinates into an array every this many."""
+
 
 def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
     """Per crown (index i is tree_id i + 1): height_max_m, height_mean_m, height_std_m
@@ -107,6 +110,7 @@ def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
     # keeping them all until the end (millions of tuples for the garbage collector to
     # scan), took longer than GDAL's tracing
     corners: list[float] = []
+    blocks: list[np.ndarray] = []  # the list in arrays of CORNER_BLOCK: 4 times less memory
     ring_sizes: list[int] = []
     rings_per_part: list[int] = []
     part_ids: list[int] = []
@@ -118,11 +122,14 @@ def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
             corners.extend(chain.from_iterable(ring))
         rings_per_part.append(len(geometry["coordinates"]))
         part_ids.append(int(value))
+        if len(corners) >= CORNER_BLOCK:
+            blocks.append(np.array(corners))
+            corners.clear()
     if not part_ids:
         return out
     polygons = shapely.from_ragged_array(
         shapely.GeometryType.POLYGON,
-        np.array(corners).reshape(-1, 2),
+        np.concatenate([*blocks, np.array(corners)]).reshape(-1, 2),
         (np.r_[0, np.cumsum(ring_sizes)], np.r_[0, np.cumsum(rings_per_part)]),
     )
     part_ids = np.asarray(part_ids)
