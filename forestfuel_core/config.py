@@ -244,7 +244,8 @@ class SegmentationConfig(Section):
     tree's height), "variable_window" (those treetops as they are) or "tree_cores" (paper,
     after Chen et al. 2006: the centres of the tallest canopy)."""
     crowns: str = step("crowns", "watershed")
-    """Crown grower: "watershed" (the crowns flood down from the treetops)."""
+    """Crown grower: "watershed" (the crowns flood down from the treetops; with "prominence"
+    treetops, the detector's basins joined as their tops were, the same flood)."""
     min_tree_height_m: float = 2.0
     """Treetops (and crowns) lower than this are not trees; 0 keeps every crown (paper)."""
     smoothing_sigma_m: float = 0.1
