@@ -787,9 +787,9 @@ class Prominence:
             lambda i, j: trough_rise(filled, cell_size_m, tops.xy_m[i], tops.xy_m[j]),
         )
         keep = crown == np.arange(count)
-        joined = np.zeros(count + 1, dtype=np.int32)
-        joined[1:] = np.cumsum(keep, dtype=np.int32)[crown]
-        return rows[keep], cols[keep], joined[basins]
+        crown_id = np.zeros(count + 1, dtype=np.int32)  # by basin: its crown's id, 1..kept
+        crown_id[1:] = np.cumsum(keep, dtype=np.int32)[crown]
+        return rows[keep], cols[keep], crown_id[basins]
 
     def _survivors(
         self,

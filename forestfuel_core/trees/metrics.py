@@ -132,9 +132,9 @@ def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
         np.concatenate([*blocks, np.array(corners)]).reshape(-1, 2),
         (np.r_[0, np.cumsum(ring_sizes)], np.r_[0, np.cumsum(rings_per_part)]),
     )
-    part_ids = np.asarray(part_ids)
-    order = np.argsort(part_ids, kind="stable")
-    ids, first, pieces = np.unique(part_ids[order], return_index=True, return_counts=True)
+    part_id = np.asarray(part_ids)
+    order = np.argsort(part_id, kind="stable")
+    ids, first, pieces = np.unique(part_id[order], return_index=True, return_counts=True)
     single = pieces == 1
     out[ids[single] - 1] = polygons[order[first[single]]]
     for crown_id, start, n in zip(ids[~single], first[~single], pieces[~single], strict=True):
