@@ -20,6 +20,7 @@ points takes.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import re
@@ -32,6 +33,7 @@ from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
+import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -168,36 +170,50 @@ def bench_stand() -> Stand:
     return make_stand(size_m=1000.0, density_per_ha=300.0, height_range_m=(5.0, 30.0), seed=21)
 
 
+def children_cpu_s() -> float:
+    """CPU seconds of the finished child processes (the helper, once the run has ended)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def laz_path(points: int) -> Path:
     return Path(f"/tmp/forestfuel_bench_stand_{points / 1e6:g}M_hn.laz")
 
 
 class MemorySampler:
-    """Samples the resident memory of this process every few milliseconds; `take_peak`
-    returns the highest value since the last call, so each step gets its own peak."""
+    """Samples the resident memory of this process and its children (the helper process
+    that traces half the crowns and draws the report) every few milliseconds; `take_peak`
+    returns the highest sum since the last call, so each step gets its own peak, and
+    `overall` the highest of the run."""
 
     def __init__(self, interval_s: float = 0.01):
-        self._page = os.sysconf("SC_PAGE_SIZE")
+        self._process = psutil.Process()
         self._peak = 0
+        self.overall = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, args=(interval_s,), daemon=True)
         self._thread.start()
 
     def _rss(self) -> int:
-        with open("/proc/self/statm", encoding="ascii") as statm:
-            return int(statm.read().split()[1]) * self._page
+        total = self._process.memory_info().rss
+        for child in self._process.children(recursive=True):
+            with contextlib.suppress(psutil.NoSuchProcess):  # it ended meanwhile
+                total += child.memory_info().rss
+        return total
 
     def _run(self, interval_s: float) -> None:
         while not self._stop.wait(interval_s):
             rss = self._rss()
             with self._lock:
                 self._peak = max(self._peak, rss)
+                self.overall = max(self.overall, rss)
 
     def take_peak(self) -> int:
         rss = self._rss()
         with self._lock:
             peak, self._peak = max(self._peak, rss), rss
+            self.overall = max(self.overall, peak)
         return peak
 
     def stop(self) -> None:
@@ -264,11 +280,13 @@ def main() -> None:
     memory = MemorySampler()
     clock = StepClock(memory)
     start, cpu_start = time.perf_counter(), time.process_time()
+    helper_start = children_cpu_s()
     summary = run_cloud(laz, out, config, progress=clock).summary
     end, cpu = time.perf_counter(), time.process_time() - cpu_start
+    helper_cpu = children_cpu_s() - helper_start
     table = clock.table()
     memory.stop()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = memory.overall
     print(
         f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
         f"{bench_stand().x.size} true trees, cells {args.cell_size} m, "
@@ -277,8 +295,9 @@ def main() -> None:
     )
     print(table)
     print(
-        f"cloud -> every output: {end - start:.2f} s wall, {cpu:.2f} s CPU (all threads), "
-        f"peak {peak / 2**30:.2f} GB, {summary['tree_count']} trees found"
+        f"cloud -> every output: {end - start:.2f} s wall, {cpu:.2f} s CPU (all threads) "
+        f"+ {helper_cpu:.2f} s in the helper process, peak {peak / 2**30:.2f} GB (with the "
+        f"helper), {summary['tree_count']} trees found"
     )
     print(quality(out, bench_stand(), summary["forest_area_m2"]))
     print(NOTES)

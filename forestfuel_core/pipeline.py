@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
@@ -56,10 +57,15 @@ from forestfuel_core.grid import GridSpec
 from forestfuel_core.io import clouds, report
 from forestfuel_core.io.rasters import read_chm, write_cog
 from forestfuel_core.io.summary import REPORT_FILE, SUMMARY_FILE, versions, write_summary
+from forestfuel_core.offload import Offload
 from forestfuel_core.progress import Progress
 from forestfuel_core.reconstruction.readers import read_reconstruction
+from forestfuel_core.trees.metrics import MIN_BAND_CELLS
 
 log = logging.getLogger(__name__)
+
+HELPER_MODULES = ("forestfuel_core.io.outlines", "forestfuel_core.io.report")
+"""What the helper process (`Offload`) imports while the crowns are segmented."""
 
 GROUND_CLASS = 2
 """The ASPRS LAS class of ground points."""
@@ -419,8 +425,14 @@ def _trees_and_summary(
     are writes still under way into `stage` that the summary's list of outputs waits for;
     `terrain_m` is the DTM where the run knows it (`delineate_trees`)."""
     # labels.tif on a second thread from the moment the crowns are grown, while the polygons
-    # are traced and trees.gpkg written (both hold the GIL most of the time), on one core
-    with ThreadPoolExecutor(max_workers=1) as pool:
+    # are traced and trees.gpkg written (both hold the GIL most of the time), on one core;
+    # on a large grid a child process (started now, so it is ready when needed) traces half
+    # the crowns and then draws the report while trees.gpkg is written
+    processes = (os.cpu_count() or 1) if chm_m.size >= MIN_BAND_CELLS else 1
+    with (
+        ThreadPoolExecutor(max_workers=1) as pool,
+        Offload(processes, preload=HELPER_MODULES) as offload,
+    ):
         labels_written: list[Future] = []
 
         def write_labels(labels: np.ndarray) -> None:
@@ -437,33 +449,43 @@ def _trees_and_summary(
             on_progress=on_progress,
             terrain_m=terrain_m,
             on_labels=write_labels,
+            offload=offload,
         )
+        summary = {
+            **inventory.totals,
+            "latitude_deg": round(inventory.latitude_deg, 6),
+            "preset": config.preset,
+            "inputs": inputs,
+            "grid": {
+                "crs": _crs_name(grid.crs),
+                "cell_size_m": grid.cell_size_m,
+                "width": grid.width,
+                "height": grid.height,
+                "x_min": grid.x_min,
+                "y_max": grid.y_max,
+            },
+            "rasters": raster_info,
+            **({"alignment": alignment} if alignment is not None else {}),
+            "parameters": config.to_dict(),
+            "versions": versions(),
+        }
         on_progress = progress.start("outputs", "writing trees.gpkg")
+        drawn = offload.submit(
+            report.draw_report,
+            stage / REPORT_FILE,
+            report.map_rasters(chm_m, inventory.labels, grid),
+            grid,
+            np.c_[inventory.tops.geometry.x.to_numpy(), inventory.tops.geometry.y.to_numpy()],
+            summary,
+        )
         write_trees_gpkg(inventory, stage / TREES_FILE)
         on_progress(0.5, "summary and report")
-        for write in [*writing, *labels_written]:
+        for write in [*writing, *labels_written, drawn]:
             write.result()
-    summary = {
-        **inventory.totals,
-        "latitude_deg": round(inventory.latitude_deg, 6),
-        "preset": config.preset,
-        "inputs": inputs,
-        "grid": {
-            "crs": _crs_name(grid.crs),
-            "cell_size_m": grid.cell_size_m,
-            "width": grid.width,
-            "height": grid.height,
-            "x_min": grid.x_min,
-            "y_max": grid.y_max,
-        },
-        "rasters": raster_info,
-        **({"alignment": alignment} if alignment is not None else {}),
-        "parameters": config.to_dict(),
-        "versions": versions(),
-        "outputs": sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
-        + [REPORT_FILE, SUMMARY_FILE],
-    }
-    report.write_report(stage / REPORT_FILE, chm_m, grid, inventory.labels, inventory.tops, summary)
+    written = sorted(
+        p.name for p in stage.iterdir() if not p.name.startswith(".") and p.name != REPORT_FILE
+    )
+    summary["outputs"] = [*written, REPORT_FILE, SUMMARY_FILE]
     write_summary(stage / SUMMARY_FILE, summary)
     on_progress(1.0, f"{summary['tree_count']} trees, {summary['fuel_load_t']:.1f} t fuel")
     log.info(

@@ -31,6 +31,7 @@ from forestfuel_core.grid import GridSpec
 from forestfuel_core.io.rasters import write_cog
 from forestfuel_core.io.summary import SUMMARY_FILE, write_summary
 from forestfuel_core.io.vectors import FieldDocs, read_layers, write_geopackage, write_layers
+from forestfuel_core.offload import Offload
 from forestfuel_core.plausibility import valid_polygons
 from forestfuel_core.progress import ProgressCallback, no_progress
 from forestfuel_core.trees.crowns import segment_crowns
@@ -113,6 +114,7 @@ def delineate_trees(
     on_progress: ProgressCallback | None = None,
     terrain_m: np.ndarray | None = None,
     on_labels: Callable[[np.ndarray], None] | None = None,
+    offload: Offload | None = None,
 ) -> TreeInventory:
     """Segment the crowns of `chm` (metres, NaN = no data, on `grid`), classify their species
     and compute their fuel load. `chm` is used as it is: fill its holes first as
@@ -124,7 +126,8 @@ def delineate_trees(
     the crowns' highest elevation (`segmentation.treetop_at`). `on_labels` is given the
     crown-id raster (final, not to be changed) as soon as the crowns are grown, so that a
     caller can write labels.tif while the polygons are traced (GDAL's polygonize holds the
-    GIL).
+    GIL). With a child process in `offload`, half the crowns are traced there
+    (`crown_polygons`).
     """
     config = config or Config()
     report = on_progress or no_progress
@@ -158,7 +161,7 @@ def delineate_trees(
     )
     area_corrected = load.corrected_areas(stats["area_m2"], footprint_m2)
     lai, fuel_kg = load.fuel_load_kg(area_corrected, species, latitude_deg, config.fuel)
-    polygons = crown_polygons(crowns.labels, grid)
+    polygons = crown_polygons(crowns.labels, grid, offload)
     report(0.95, "tables")
     columns = {
         "tree_id": np.arange(1, crowns.count + 1, dtype=np.int32),

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pyproj
@@ -30,6 +30,26 @@ OUTLINE_PIXELS = 1600
 crown outlines are traced on a raster about this many pixels across."""
 
 
+class MapRasters(NamedTuple):
+    """The CHM and crown labels as the map draws them: every `step`-th cell of each."""
+
+    chm_m: np.ndarray
+    labels: np.ndarray
+    step: int
+
+
+def map_rasters(chm_m: np.ndarray, labels: np.ndarray, grid: GridSpec) -> MapRasters:
+    """`chm_m` and `labels` (on `grid`) decimated for the map: it is under 800 pixels wide,
+    and resampling, outlining and compositing a large grid whole took seconds and 0.3 GB.
+    Contiguous copies, small enough to hand to another process."""
+    step = max(1, -(-max(grid.width, grid.height) // OUTLINE_PIXELS))
+    return MapRasters(
+        np.ascontiguousarray(chm_m[::step, ::step]),
+        np.ascontiguousarray(labels[::step, ::step]),
+        step,
+    )
+
+
 def write_report(
     path: str | Path,
     chm_m: np.ndarray,
@@ -41,11 +61,23 @@ def write_report(
     """Draw the report, atomically: the CHM (metres, on `grid`) with the crown outlines of
     `labels` (crown ids on `grid`, 0 = none) and the `tops` (a GeoDataFrame of points), and
     the stand totals of `summary` (summary.json's content)."""
+    tops_xy = np.c_[tops.geometry.x.to_numpy(), tops.geometry.y.to_numpy()]
+    return draw_report(path, map_rasters(chm_m, labels, grid), grid, tops_xy, summary)
+
+
+def draw_report(
+    path: str | Path,
+    rasters: MapRasters,
+    grid: GridSpec,
+    tops_xy: np.ndarray,
+    summary: dict[str, Any],
+) -> Path:
+    """`write_report` from its `map_rasters` and the treetops' (n, 2) coordinates."""
     figure = Figure(figsize=(12.0, 8.0), dpi=DPI)
     FigureCanvasAgg(figure)
     chm_ax = figure.add_axes((0.09, 0.08, 0.60, 0.82))
     table_ax = figure.add_axes((0.76, 0.08, 0.23, 0.82))
-    _draw_map(chm_ax, chm_m, grid, labels, tops)
+    _draw_map(chm_ax, rasters, grid, tops_xy)
     _draw_totals(table_ax, summary)
     figure.suptitle(
         f"ForestFuel: {summary['tree_count']:,} trees, {summary['fuel_load_t']:,.1f} t of fuel",
@@ -58,13 +90,10 @@ def write_report(
     return Path(path)
 
 
-def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -> None:
+def _draw_map(ax, rasters: MapRasters, grid: GridSpec, tops_xy: np.ndarray) -> None:
     x0, y1 = grid.x_min, grid.y_max
     x1, y0 = x0 + grid.width * grid.cell_size_m, y1 - grid.height * grid.cell_size_m
-    # a large grid is drawn from every `step`-th cell: the map is under 800 pixels wide, and
-    # resampling, outlining and compositing the whole grid took seconds and 0.3 GB
-    step = max(1, -(-max(grid.width, grid.height) // OUTLINE_PIXELS))
-    chm_m, labels = chm_m[::step, ::step], labels[::step, ::step]
+    chm_m, labels, step = rasters
     extent = (
         x0,
         x0 + chm_m.shape[1] * step * grid.cell_size_m,
@@ -91,11 +120,11 @@ def _draw_map(ax, chm_m: np.ndarray, grid: GridSpec, labels: np.ndarray, tops) -
     overlay = np.zeros((*outlines.shape, 4), dtype=np.float32)
     overlay[outlines] = (1.0, 1.0, 1.0, 0.8)
     ax.imshow(overlay, extent=extent, origin="upper", interpolation="nearest")
-    if len(tops):
-        size = float(np.clip(3000.0 / len(tops), 1.0, 16.0))
+    if len(tops_xy):
+        size = float(np.clip(3000.0 / len(tops_xy), 1.0, 16.0))
         ax.scatter(
-            tops.geometry.x,
-            tops.geometry.y,
+            tops_xy[:, 0],
+            tops_xy[:, 1],
             s=size,
             c="#e8172c",
             marker="o",

@@ -6,19 +6,18 @@ one polygon per crown, traced from the label raster.
 
 from __future__ import annotations
 
-from itertools import chain
-
 import numpy as np
-import rasterio
-import rasterio.features
 import shapely
 
 from forestfuel_core.canopy.chm import minimum_3x3
 from forestfuel_core.grid import GridSpec
+from forestfuel_core.io.outlines import trace_pieces
+from forestfuel_core.offload import Offload
 from forestfuel_core.trees.crowns import CircleOffsets, Crowns
 
-CORNER_BLOCK = 1 << 20
-"""`crown_polygons` turns its list of coordinates into an array every this many."""
+MIN_BAND_CELLS = 1 << 20
+"""`crown_polygons` traces a smaller raster in one band: a child process costs more than
+it saves there (about 0.3 s to start and import)."""
 
 
 def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
@@ -99,44 +98,61 @@ def crown_apex_slope(
     return slope
 
 
-def crown_polygons(labels: np.ndarray, grid: GridSpec) -> np.ndarray:
+def crown_polygons(
+    labels: np.ndarray, grid: GridSpec, offload: Offload | None = None
+) -> np.ndarray:
     """One shapely polygon per crown id 1..labels.max() (cell outlines, so each polygon's
     area is its cell count times the cell area; crowns never overlap). A crown in several
-    pieces becomes a MultiPolygon; an id with no cells gets an empty polygon."""
+    pieces becomes a MultiPolygon; an id with no cells gets an empty polygon.
+
+    With a child process in `offload`, the crowns are traced in two bands at once: the
+    crowns of the first half of the cells (ids are in treetop raster order) here, the rest
+    in the child, each band over the rows its crowns span (GDAL's polygonize holds the GIL,
+    so threads would take turns). Every piece is traced whole in one band, so the polygons
+    are the same either way."""
     count = int(labels.max(initial=0))
     out = np.array([shapely.Polygon()] * count, dtype=object)
-    # the rings' coordinates are gathered into one flat list as GDAL yields them, and every
-    # polygon is built from it at once: converting each GeoJSON-like ring on its own, or
-    # keeping them all until the end (millions of tuples for the garbage collector to
-    # scan), took longer than GDAL's tracing
-    corners: list[float] = []
-    blocks: list[np.ndarray] = []  # the list in arrays of CORNER_BLOCK: 4 times less memory
-    ring_sizes: list[int] = []
-    rings_per_part: list[int] = []
-    part_ids: list[int] = []
-    for geometry, value in rasterio.features.shapes(
-        labels, mask=labels > 0, connectivity=4, transform=grid.transform
-    ):
-        for ring in geometry["coordinates"]:
-            ring_sizes.append(len(ring))
-            corners.extend(chain.from_iterable(ring))
-        rings_per_part.append(len(geometry["coordinates"]))
-        part_ids.append(int(value))
-        if len(corners) >= CORNER_BLOCK:
-            blocks.append(np.array(corners))
-            corners.clear()
-    if not part_ids:
+    if count == 0:
         return out
+    if offload is not None and offload.children and labels.size >= MIN_BAND_CELLS:
+        first, second = _bands(labels)
+        pending = offload.submit(trace_pieces, *second)
+        pieces = [trace_pieces(*first), pending.result()]
+    else:
+        pieces = [trace_pieces(labels)]
+    part_id = np.concatenate([p.part_ids for p in pieces])
+    if len(part_id) == 0:
+        return out
+    t = grid.transform
+    cols, rows = np.concatenate([p.corners for p in pieces]).T.astype(np.float64)
+    # the same sums in the same order as GDAL's geotransform, so the coordinates do not
+    # depend on where the bands begin
+    xy = np.c_[t.c + cols * t.a + rows * t.b, t.f + cols * t.d + rows * t.e]
+    ring_sizes = np.concatenate([p.ring_sizes for p in pieces])
+    rings_per_part = np.concatenate([p.rings_per_part for p in pieces])
     polygons = shapely.from_ragged_array(
         shapely.GeometryType.POLYGON,
-        np.concatenate([*blocks, np.array(corners)]).reshape(-1, 2),
+        xy,
         (np.r_[0, np.cumsum(ring_sizes)], np.r_[0, np.cumsum(rings_per_part)]),
     )
-    part_id = np.asarray(part_ids)
     order = np.argsort(part_id, kind="stable")
-    ids, first, pieces = np.unique(part_id[order], return_index=True, return_counts=True)
-    single = pieces == 1
-    out[ids[single] - 1] = polygons[order[first[single]]]
-    for crown_id, start, n in zip(ids[~single], first[~single], pieces[~single], strict=True):
+    ids, first_part, counts = np.unique(part_id[order], return_index=True, return_counts=True)
+    single = counts == 1
+    out[ids[single] - 1] = polygons[order[first_part[single]]]
+    for crown_id, start, n in zip(ids[~single], first_part[~single], counts[~single], strict=True):
         out[crown_id - 1] = shapely.MultiPolygon(list(polygons[order[start : start + n]]))
     return out
+
+
+def _bands(labels: np.ndarray) -> tuple[tuple[np.ndarray, int], tuple[np.ndarray, int]]:
+    """(labels, first row) of two bands: the crowns up to the id that splits the crown cells
+    in half, and the others, each over the rows its crowns span, other crowns set to 0."""
+    cells = np.cumsum(np.bincount(labels.ravel())[1:])
+    split = int(np.searchsorted(cells, cells[-1] / 2)) + 1  # ids <= split: the first band
+    lowest = (labels - 1).view(np.uint32).min(axis=1)  # 0 (no crown) wraps to the largest
+    end = int(np.flatnonzero(lowest < split)[-1]) + 1
+    beyond = np.flatnonzero(labels.max(axis=1) > split)
+    begin = int(beyond[0]) if len(beyond) else labels.shape[0]
+    first = np.where(labels[:end] <= split, labels[:end], 0)
+    second = np.where(labels[begin:] > split, labels[begin:], 0)
+    return (first, 0), (second, begin)
