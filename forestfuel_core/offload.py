@@ -16,6 +16,7 @@ caller writes one code path for both; so does an interpreter that cannot start i
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import subprocess
@@ -112,7 +113,8 @@ class Offload:
             return
         self._pool.shutdown(wait=True)
         if self._child.stdin is not None:
-            self._child.stdin.close()  # the child's end of tasks
+            with contextlib.suppress(OSError):  # a child that died has no stdin to flush
+                self._child.stdin.close()  # the child's end of tasks
         self._child.wait()
         self._stderr.close()
 

@@ -106,6 +106,23 @@ def test_rerun_gives_byte_identical_outputs(stand_laz, stand_run, tmp_path):
         assert (again / name).read_bytes() == (stand_run / name).read_bytes(), name
 
 
+def test_the_helper_process_changes_no_output(stand_laz, stand_run, tmp_path, monkeypatch):
+    """On a large grid half the crowns are traced and the report drawn in a second process;
+    forced here on the small stand, every output is byte for byte the one-process run's."""
+    from forestfuel_core.trees import metrics
+
+    monkeypatch.setattr(pipeline, "MIN_BAND_CELLS", 0)
+    monkeypatch.setattr(metrics, "MIN_BAND_CELLS", 0)
+    monkeypatch.setattr(pipeline.os, "cpu_count", lambda: 2)  # whatever machine runs it
+    started = []
+    monkeypatch.setattr(pipeline.Offload, "__enter__", lambda self: started.append(self) or self)
+    out = tmp_path / "helped"
+    assert main(["--progress", "none", "run", "--cloud", str(stand_laz), "--out", str(out)]) == 0
+    assert [helper.children for helper in started] == [1]
+    for name in RUN_OUTPUTS:
+        assert (out / name).read_bytes() == (stand_run / name).read_bytes(), name
+
+
 def test_canopy_cli_writes_the_four_rasters(stand_laz, tmp_path, capsys):
     out = tmp_path / "canopy"
     assert (
@@ -627,7 +644,8 @@ def test_report_draws_a_large_grid_decimated(monkeypatch):
     labels[8:24, 8:24], labels[20:36, 30:46] = 1, 2
     tops = gpd.GeoDataFrame(geometry=gpd.points_from_xy([500016.0], [5000024.0]), crs=UTM33)
     ax = Figure().add_subplot()
-    report._draw_map(ax, chm, grid, labels, tops)
+    tops_xy = np.c_[tops.geometry.x, tops.geometry.y]
+    report._draw_map(ax, report.map_rasters(chm, labels, grid), grid, tops_xy)
     heights, outlines = ax.images[0], ax.images[1]
     assert heights.get_array().shape == (10, 13)
     assert outlines.get_array().shape[:2] == (10, 13)  # 16 // 13 = 1: not refined

@@ -26,6 +26,7 @@ from forestfuel_core.fuel.inventory import (
     write_tree_outputs,
 )
 from forestfuel_core.grid import GridSpec
+from forestfuel_core.trees.metrics import crown_polygons
 from tests.synthetic_stand import make_stand, photogrammetric_chm
 from tests.test_raster_io import write_plain
 
@@ -381,7 +382,6 @@ def test_fuel_keeps_other_layers_such_as_qgis_styles(segmented):
 
 def test_a_crown_in_pieces_is_one_multipolygon(tmp_path):
     from forestfuel_core.io.vectors import write_layers
-    from forestfuel_core.trees.metrics import crown_polygons
 
     labels = np.zeros((6, 6), np.int32)
     labels[0:2, 0:2] = 1
@@ -394,6 +394,38 @@ def test_a_crown_in_pieces_is_one_multipolygon(tmp_path):
     frame = gpd.GeoDataFrame({"tree_id": [1, 2]}, geometry=list(polygons), crs=UTM32)
     write_layers(tmp_path / "t.gpkg", {"tree_crowns": (frame, "Polygon")})
     assert dict(pyogrio.list_layers(tmp_path / "t.gpkg")) == {"tree_crowns": "MultiPolygon"}
+
+
+def test_crowns_traced_in_two_bands_are_those_traced_whole(monkeypatch):
+    """Half the crowns are traced in the helper process, each over the rows it spans: the
+    polygons (pieces, holes, crowns across the split) are byte for byte the whole raster's."""
+    from scipy import ndimage
+
+    from forestfuel_core.offload import Offload
+    from forestfuel_core.trees import metrics
+
+    rng = np.random.default_rng(5)
+    seeds = rng.uniform(0, 80, size=(40, 2))
+    seeds = seeds[np.lexsort((seeds[:, 1], seeds[:, 0]))]  # ids in raster order, as crowns'
+    rows, cols = np.mgrid[0:80, 0:90]
+    distance = np.hypot(rows[..., None] - seeds[:, 0], cols[..., None] - seeds[:, 1])
+    labels = (distance.argmin(axis=2) + 1).astype(np.int32)
+    labels[distance.min(axis=2) > 9.0] = 0  # gaps
+    labels[rng.random(labels.shape) < 0.04] = 0  # holes inside crowns
+    labels[70:72, 5:7] = 3  # a second piece of a crown of the first band, far below it
+    grid = GridSpec(500000.0, 5000080.0, 0.5, 90, 80, UTM32)
+    (first, _), (second, begin) = metrics._bands(labels)
+    split = first.max()
+    assert 0 < begin < len(first) <= len(labels)  # the windows overlap: crowns cross the split
+    assert second[second > 0].min() == split + 1 and 3 in first[70:72, 5:7]
+    assert ndimage.label(labels == 3)[1] == 2
+    monkeypatch.setattr(metrics, "MIN_BAND_CELLS", 0)
+    whole = crown_polygons(labels, grid)
+    with Offload(2) as helper:
+        banded = crown_polygons(labels, grid, helper)
+    assert helper.children == 1
+    assert whole[2].geom_type == "MultiPolygon" and any(len(p.interiors) for p in whole[3:])
+    assert (shapely.to_wkb(banded) == shapely.to_wkb(whole)).all()
 
 
 def test_labels_overviews_hold_real_ids(tmp_path):
