@@ -62,15 +62,18 @@ def test_what_the_child_prints_does_not_corrupt_its_answers():
 
 
 def test_a_child_that_dies_fails_its_task_naming_its_exit_status():
-    with Offload(2) as helper:
-        with pytest.raises(RuntimeError, match=r"helper process for _exit failed \(exit status 3\)"):
-            helper.submit(os._exit, 3).result()
+    died = r"helper process for _exit failed \(exit status 3\)"
+    with Offload(2) as helper, pytest.raises(RuntimeError, match=died):
+        helper.submit(os._exit, 3).result()
 
 
 def test_a_module_the_child_cannot_import_fails_the_first_task_with_its_error():
-    with Offload(2, preload=["no_such_module_of_forestfuel"]) as helper:
-        with pytest.raises(RuntimeError, match="No module named 'no_such_module_of_forestfuel'"):
-            helper.submit(os.getpid).result()
+    missing = "No module named 'no_such_module_of_forestfuel'"
+    with (
+        Offload(2, preload=["no_such_module_of_forestfuel"]) as helper,
+        pytest.raises(RuntimeError, match=missing),
+    ):
+        helper.submit(os.getpid).result()
 
 
 def test_the_current_folder_does_not_shadow_the_childs_libraries(tmp_path, monkeypatch):
