@@ -252,6 +252,28 @@ def test_sparse_points_spread_within_their_spacing_and_dense_ones_do_not():
     np.testing.assert_array_equal(spread[~given], surface[~given])
 
 
+def test_sparse_points_spread_in_two_bands_as_in_one(monkeypatch):
+    """A large grid is spread in two bands of rows on two threads: the same cells, raised
+    the same, as the whole grid at once (points every 4-5 cells, gaps, data beside empty
+    rows at the bands' seam)."""
+    from forestfuel_core.canopy import rasterize
+
+    rng = np.random.default_rng(2)  # a seed where a band with one reach about it differs
+    count = (rng.random((90, 70)) < 0.05).astype(np.uint32)
+    count[40:50, 10:60] = 0  # an empty strip across the seam
+    count[:, 60:] *= 9  # dense columns
+    surface = np.where(count > 0, rng.uniform(2.0, 30.0, count.shape), np.nan).astype(np.float32)
+    reach = spread_reach(count, 0.1)  # 0.1 m cells: points stand for up to 5 cells
+    assert reach.max() >= 4
+    whole = rasterize._spread(surface, count, reach)
+    monkeypatch.setattr(rasterize, "SPREAD_BAND_CELLS", 0)
+    monkeypatch.setattr(rasterize.os, "cpu_count", lambda: 2)
+    banded = spread_sparse_points(surface, count, reach)
+    assert whole[1].sum() > 100
+    np.testing.assert_array_equal(banded[0], whole[0])
+    np.testing.assert_array_equal(banded[1], whole[1])
+
+
 def test_a_thinly_matched_conifer_stays_a_crown():
     """A conifer (10 m cone, 2 m radius) with half a point per 0.25 m cell among ground
     with 40 times as many, as MVS matches one beside broad crowns: before, the density rule

@@ -11,7 +11,9 @@ without data.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -324,6 +326,8 @@ SPREAD_RELATIVE_DENSITY = 0.5
 median over the occupied neighbourhoods): where the density is typical, "auto" fitted the
 cell to it, and a LiDAR cloud's chance gaps are left to the hole fill (spreading into them
 cost MixedConifer 0.01 of F1)."""
+SPREAD_BAND_CELLS = 1 << 20
+"""`spread_sparse_points` does a grid of this many cells or more in two bands at once."""
 SPREAD_MAX_M = 0.5
 """The farthest a point spreads (`spread_sparse_points`): on a conifer's flank, falling
 several metres per metre, a point stands for the surface no farther than this."""
@@ -380,8 +384,30 @@ def spread_sparse_points(
     or, in a cloud whose cells fit its points, near its typical density
     (SPREAD_RELATIVE_DENSITY). `surface` (NaN = no data, which cells holding points may be:
     the sparse rim, outliers; they neither spread nor are spread into) and `count` are per
-    cell.
+    cell. A large grid is done in two bands of rows on two threads (numpy releases the GIL),
+    each with the rows within twice the farthest reach about it: the same cells as whole.
     """
+    rows = surface.shape[0]
+    halo = 2 * int(reach_cells.max(initial=0))
+    if surface.size < SPREAD_BAND_CELLS or rows < 4 * halo or (os.cpu_count() or 1) < 2:
+        return _spread(surface, count, reach_cells)
+    middle = rows // 2
+    windows = [(0, min(middle + halo, rows)), (max(middle - halo, 0), rows)]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        (top, top_raised), (bottom, bottom_raised) = pool.map(
+            lambda w: _spread(surface[w[0] : w[1]], count[w[0] : w[1]], reach_cells[w[0] : w[1]]),
+            windows,
+        )
+    keep = middle - windows[1][0]  # the second band's first own row
+    return (
+        np.concatenate([top[:middle], bottom[keep:]]),
+        np.concatenate([top_raised[:middle], bottom_raised[keep:]]),
+    )
+
+
+def _spread(
+    surface: np.ndarray, count: np.ndarray, reach_cells: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     out = surface.copy()
     raised = np.zeros(surface.shape, dtype=bool)
     data = np.isfinite(surface)
