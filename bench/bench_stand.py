@@ -68,7 +68,8 @@ NOTES = """why the dearer steps cost what they do:
   sparse cells: the mean point counts over 5 m (41 x 41 cells, 0.5 s) and their median
     (0.3 s) on a second thread, the reach of the spread of sparse points (the mean counts
     over 1 m and their median, 0.7 s) on a third, beside the z-outlier medians (0.6 s); then
-    the spread over the grid (shifted maxima and ORs, 0.7 s; see "cells")
+    the spread over the grid (shifted maxima and ORs, 1 CPU s; see "cells") in two bands of
+    rows on two threads: 0.3 s wall instead of 0.7-1 s
   filling holes: 1.2 s wall; GDAL's inverse-distance fill (holds the GIL) over the cells the
     spread left empty, and the ground cap (labelling the holes, their lowest rim below 2 m);
     the second core meanwhile writes density.tif. Before the spread half the cells were
@@ -81,14 +82,19 @@ NOTES = """why the dearer steps cost what they do:
     the three, each 0.7-1.1 s (overviews built once, 0.3 s, then DEFLATE on one core, the one
     segmentation leaves idle: on both cores they took it 0.6-1 s of the detector's time and
     1-1.5 CPU s more; the COG driver's own overviews, compressed twice, cost 7.2 s for four)
-  crown polygons: one GDAL polygonize pass over the label raster (rasterio shapes, holds the
-    GIL: 1.7-2 s for the 26,085 crowns' 104,097 rings and 3.3 M vertices, in two threads
-    over two halves 2.4-2.6 s), then the GeoJSON it yields gathered into one flat list of
-    coordinates (0.9 s; an array per ring, or the rings kept until the end, 0.4-1.5 s more)
-    and the polygons built from it at once (0.3 s); filling the pinholes of up to 4 cells
-    halves the rings and saves 0.2 s, finding them costs 1.2 s; labels.tif (0.5 s, one
-    core) is written on a second thread from the moment the crowns are grown, meanwhile
-  writing trees.gpkg: 1.0-1.1 s (0.5-0.7 s for the fragments the pitted CHM gave)
+  crown polygons: GDAL's polygonize over the label raster (rasterio shapes, holds the GIL:
+    1.7-2 s for the 26,085 crowns' 104,097 rings and 3.3 M vertices; in two threads over
+    two halves 2.4-2.6 s), the GeoJSON it yields gathered into flat lists of corners (0.9 s;
+    an array per ring, or the rings kept until the end, 0.4-1.5 s more) and the polygons
+    built at once (0.3 s); so the crowns are traced in two bands at once, the second in the
+    helper process (started with the trees step, its imports done by then; arguments and
+    answers pickled through pipes, 0.1 s): the step 2.9-3.3 s -> 2.2-2.3 s, the same
+    polygons byte for byte; filling the pinholes of up to 4 cells halves the rings and saves
+    0.2 s, finding them costs 1.2 s; labels.tif (0.5 s, one core) is written on a second
+    thread from the moment the crowns are grown, meanwhile
+  writing trees.gpkg: 0.9-1.0 s, pyogrio (holds the GIL); the helper draws report.png
+    meanwhile (matplotlib, holds the GIL too: 0.6 s in this process before), so "summary
+    and report" is the wait for it, 0.2 s
   decoding the next LAZ chunk on a second thread while the one before was binned: measured,
     +0.5 CPU s and no wall time (lazrs already decodes on both cores), left out
   cells: at 0.25 m this stand's cells hold 0.63 points each, most empty or holding one
