@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
@@ -60,7 +59,7 @@ from forestfuel_core.io.summary import REPORT_FILE, SUMMARY_FILE, versions, writ
 from forestfuel_core.offload import Offload
 from forestfuel_core.progress import Progress
 from forestfuel_core.reconstruction.readers import read_reconstruction
-from forestfuel_core.trees.metrics import MIN_BAND_CELLS
+from forestfuel_core.trees.metrics import tracing_processes
 
 log = logging.getLogger(__name__)
 
@@ -428,10 +427,9 @@ def _trees_and_summary(
     # are traced and trees.gpkg written (both hold the GIL most of the time), on one core;
     # on a large grid a child process (started now, so it is ready when needed) traces half
     # the crowns and then draws the report while trees.gpkg is written
-    processes = (os.cpu_count() or 1) if chm_m.size >= MIN_BAND_CELLS else 1
     with (
         ThreadPoolExecutor(max_workers=1) as pool,
-        Offload(processes, preload=HELPER_MODULES) as offload,
+        Offload(tracing_processes(chm_m.size), preload=HELPER_MODULES) as offload,
     ):
         labels_written: list[Future] = []
 

@@ -111,9 +111,8 @@ def test_the_helper_process_changes_no_output(stand_laz, stand_run, tmp_path, mo
     forced here on the small stand, every output is byte for byte the one-process run's."""
     from forestfuel_core.trees import metrics
 
-    monkeypatch.setattr(pipeline, "MIN_BAND_CELLS", 0)
     monkeypatch.setattr(metrics, "MIN_BAND_CELLS", 0)
-    monkeypatch.setattr(pipeline.os, "cpu_count", lambda: 2)  # whatever machine runs it
+    monkeypatch.setattr(metrics.os, "cpu_count", lambda: 2)  # whatever machine runs it
     started = []
     monkeypatch.setattr(pipeline.Offload, "__enter__", lambda self: started.append(self) or self)
     out = tmp_path / "helped"

@@ -210,13 +210,22 @@ def test_segment_command_on_kootenay(data_dir, tmp_path, capsys):
     assert np.allclose(crowns.lai[crowns.species == "conifer"], 2.55)
 
 
-def test_segment_gives_the_crowns_of_run_chm(data_dir, tmp_path):
+@pytest.mark.parametrize("helper", [False, True])
+def test_segment_gives_the_crowns_of_run_chm(data_dir, tmp_path, monkeypatch, helper):
+    """With or without the helper process (forced here: the CHM is small), `segment` writes
+    what `run --chm` does in one process."""
+    from forestfuel_core.trees import metrics
+
     chm = str(data_dir / KOOTENAY_CHM)
+    assert main(["--progress", "none", "run", "--chm", chm, "--out", str(tmp_path / "run")]) == 0
+    if helper:
+        monkeypatch.setattr(metrics, "MIN_BAND_CELLS", 0)
+        monkeypatch.setattr(metrics.os, "cpu_count", lambda: 2)
+        assert metrics.tracing_processes(1) == 2
     assert (
         main(["--progress", "none", "segment", "--chm", chm, "--out", str(tmp_path / "segment")])
         == 0
     )
-    assert main(["--progress", "none", "run", "--chm", chm, "--out", str(tmp_path / "run")]) == 0
     for name in ("trees.gpkg", "labels.tif"):
         assert (tmp_path / "segment" / name).read_bytes() == (tmp_path / "run" / name).read_bytes()
 

@@ -14,7 +14,9 @@ import logging
 from forestfuel_core.atomic import atomic_output_dir, check_output
 from forestfuel_core.cli.options import add_config_options, config_from_args
 from forestfuel_core.fuel.inventory import delineate_trees, write_tree_outputs
+from forestfuel_core.offload import Offload
 from forestfuel_core.pipeline import load_chm
+from forestfuel_core.trees.metrics import tracing_processes
 
 log = logging.getLogger(__name__)
 
@@ -47,9 +49,15 @@ def run(args: argparse.Namespace, progress) -> int:
     check_output(args.out, "dir", inputs=(args.chm, args.config))
     config = config_from_args(args)
     chm, grid, _ = load_chm(args.chm, config.raster)
-    inventory = delineate_trees(
-        chm, grid, latitude_deg=args.latitude, config=config, on_progress=progress.start("segment")
-    )
+    with Offload(tracing_processes(chm.size), preload=["forestfuel_core.io.outlines"]) as helper:
+        inventory = delineate_trees(
+            chm,
+            grid,
+            latitude_deg=args.latitude,
+            config=config,
+            on_progress=progress.start("segment"),
+            offload=helper,
+        )
     with atomic_output_dir(args.out) as stage:
         write_tree_outputs(inventory, stage)
     totals = inventory.totals

@@ -6,6 +6,8 @@ one polygon per crown, traced from the label raster.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import shapely
 
@@ -18,6 +20,12 @@ from forestfuel_core.trees.crowns import CircleOffsets, Crowns
 MIN_BAND_CELLS = 1 << 20
 """`crown_polygons` traces a smaller raster in one band: a child process costs more than
 it saves there (about 0.3 s to start and import)."""
+
+
+def tracing_processes(cells: int) -> int:
+    """How many processes to trace the crowns of a grid of `cells` with (`crown_polygons`,
+    an `offload.Offload`'s `processes`): every core where the grid pays for a helper."""
+    return (os.cpu_count() or 1) if cells >= MIN_BAND_CELLS else 1
 
 
 def crown_statistics(crowns: Crowns, cell_size_m: float) -> dict[str, np.ndarray]:
