@@ -67,8 +67,9 @@ class Offload:
 
     def submit(self, function: Callable[..., T], *args: Any) -> Future[T]:
         """`function(*args)` in the child (inline without one), returning once the child has
-        the arguments; the Future raises what it raised. `function` must be importable by
-        name (module level), as pickle requires."""
+        the arguments (so after the task before it has finished: the child runs one at a
+        time); the Future raises what it raised. `function` must be importable by name
+        (module level), as pickle requires."""
         if self._pool is None:
             future: Future[T] = Future()
             try:
