@@ -435,6 +435,11 @@ def test_crowns_traced_in_two_bands_are_those_traced_whole(monkeypatch):
     assert helper.children == 1
     assert whole[2].geom_type == "MultiPolygon" and any(len(p.interiors) for p in whole[3:])
     assert (shapely.to_wkb(banded) == shapely.to_wkb(whole)).all()
+    one = np.zeros((4, 4), np.int32)
+    one[1:3, 1:3] = 1  # one crown: nothing for a second band
+    assert metrics._bands(one) is None
+    with Offload(2) as helper:
+        assert crown_polygons(one, grid, helper)[0].area == 4 * 0.25
 
 
 def test_labels_overviews_hold_real_ids(tmp_path):

@@ -122,10 +122,11 @@ def crown_polygons(
     out = np.array([shapely.Polygon()] * count, dtype=object)
     if count == 0:
         return out
-    if offload is not None and offload.children and labels.size >= MIN_BAND_CELLS:
-        first, second = _bands(labels)
-        pending = offload.submit(trace_pieces, *second)
-        pieces = [trace_pieces(*first), pending.result()]
+    helped = offload is not None and offload.children and labels.size >= MIN_BAND_CELLS
+    bands = _bands(labels) if helped else None
+    if offload is not None and bands is not None:
+        pending = offload.submit(trace_pieces, *bands[1])
+        pieces = [trace_pieces(*bands[0]), pending.result()]
     else:
         pieces = [trace_pieces(labels)]
     part_id = np.concatenate([p.part_ids for p in pieces])
@@ -152,15 +153,18 @@ def crown_polygons(
     return out
 
 
-def _bands(labels: np.ndarray) -> tuple[tuple[np.ndarray, int], tuple[np.ndarray, int]]:
+def _bands(labels: np.ndarray) -> tuple[tuple[np.ndarray, int], tuple[np.ndarray, int]] | None:
     """(labels, first row) of two bands: the crowns up to the id that splits the crown cells
-    in half, and the others, each over the rows its crowns span, other crowns set to 0."""
+    in half, and the others, each over the rows its crowns span, other crowns set to 0;
+    None where every crown falls in the first."""
     cells = np.cumsum(np.bincount(labels.ravel())[1:])
     split = int(np.searchsorted(cells, cells[-1] / 2)) + 1  # ids <= split: the first band
-    lowest = (labels - 1).view(np.uint32).min(axis=1)  # 0 (no crown) wraps to the largest
-    end = int(np.flatnonzero(lowest < split)[-1]) + 1
     beyond = np.flatnonzero(labels.max(axis=1) > split)
-    begin = int(beyond[0]) if len(beyond) else labels.shape[0]
+    if len(beyond) == 0:
+        return None
+    lowest = np.where(labels > 0, labels, split + 1).min(axis=1)
+    end = int(np.flatnonzero(lowest <= split)[-1]) + 1
+    begin = int(beyond[0])
     first = np.where(labels[:end] <= split, labels[:end], 0)
     second = np.where(labels[begin:] > split, labels[begin:], 0)
     return (first, 0), (second, begin)
