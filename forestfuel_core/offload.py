@@ -11,12 +11,15 @@ batch script without a ``__main__`` guard does not survive.
 
 `Offload(processes=1)` runs every function inline (in `submit`, before it returns), so a
 caller writes one code path for both; so does an interpreter that cannot start itself again
-(an embedded Python whose ``sys.executable`` is the host application).
+(an embedded Python whose ``sys.executable`` is the host application). Exceptions a function
+raises in the child reach the caller; a child that ends (killed for memory, a module it
+cannot import) is only a warning: its task and every later one run in this process.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import pickle
 import subprocess
@@ -30,8 +33,10 @@ from typing import Any, BinaryIO, TypeVar
 
 T = TypeVar("T")
 
+log = logging.getLogger(__name__)
+
 STDERR_TAIL_CHARS = 2000
-"""How much of a failed child's stderr its error quotes."""
+"""How much of a failed child's stderr its warning quotes."""
 _BOOTSTRAP = (
     f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r}); "
     "from forestfuel_core.offload import _serve; _serve(sys.argv[1:])"
@@ -70,7 +75,7 @@ class Offload:
         the arguments (so after the task before it has finished: the child runs one at a
         time); the Future raises what it raised. `function` must be importable by name
         (module level), as pickle requires."""
-        if self._pool is None:
+        if self._pool is None or not self.children:
             future: Future[T] = Future()
             try:
                 future.set_result(function(*args))
@@ -94,14 +99,18 @@ class Offload:
                 sent.set()
             ok, value = _receive(child.stdout)
         except (EOFError, OSError, pickle.UnpicklingError) as exc:
+            # the helper only saves time: a run one process can do goes on without it
+            self.children = 0
             child.kill()
             child.wait()
             self._stderr.seek(0)
             tail = self._stderr.read().decode(errors="replace")[-STDERR_TAIL_CHARS:]
-            raise RuntimeError(
-                f"the helper process for {function.__qualname__} failed "
-                f"(exit status {child.returncode}): {tail.strip() or repr(exc)}"
-            ) from exc
+            log.warning(
+                f"the helper process ended (exit status {child.returncode}) before "
+                f"{function.__qualname__} was done; going on in this process: "
+                f"{tail.strip() or repr(exc)}"
+            )
+            return function(*args)
         if not ok:
             raise value
         return value

@@ -4,6 +4,7 @@ output, and the inline fallback."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import threading
@@ -61,19 +62,26 @@ def test_what_the_child_prints_does_not_corrupt_its_answers():
         assert helper.submit(math.hypot, 6.0, 8.0).result() == 10.0
 
 
-def test_a_child_that_dies_fails_its_task_naming_its_exit_status():
-    died = r"helper process for _exit failed \(exit status 3\)"
-    with Offload(2) as helper, pytest.raises(RuntimeError, match=died):
-        helper.submit(os._exit, 3).result()
+def test_a_child_that_ends_leaves_its_tasks_to_this_process(caplog):
+    """Killed for memory, say: the helper only saves time, so the run goes on without it."""
+    with Offload(2) as helper:
+        assert helper.submit(os.getpid).result() != os.getpid()
+        helper._child.kill()
+        helper._child.wait()
+        with caplog.at_level(logging.WARNING, logger="forestfuel_core.offload"):
+            assert helper.submit(os.getpid).result() == os.getpid()
+        assert "helper process ended (exit status -9) before getpid was done" in caplog.text
+        assert helper.children == 0
+        assert helper.submit(math.hypot, 3.0, 4.0).result() == 5.0  # inline from now on
 
 
-def test_a_module_the_child_cannot_import_fails_the_first_task_with_its_error():
-    missing = "No module named 'no_such_module_of_forestfuel'"
+def test_a_module_the_child_cannot_import_is_a_warning_naming_it(caplog):
     with (
+        caplog.at_level(logging.WARNING, logger="forestfuel_core.offload"),
         Offload(2, preload=["no_such_module_of_forestfuel"]) as helper,
-        pytest.raises(RuntimeError, match=missing),
     ):
-        helper.submit(os.getpid).result()
+        assert helper.submit(os.getpid).result() == os.getpid()
+    assert "No module named 'no_such_module_of_forestfuel'" in caplog.text
 
 
 def test_the_current_folder_does_not_shadow_the_childs_libraries(tmp_path, monkeypatch):
