@@ -22,6 +22,7 @@ import contextlib
 import logging
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import tempfile
@@ -135,6 +136,10 @@ def _serve(preload: Sequence[str]) -> None:
     a library print goes to stderr, not into the answers."""
     import importlib
 
+    # Ctrl-C reaches the whole process group: the caller is interrupted and ends this child
+    # (closing its stdin) once the task under way is done; interrupted here, the child
+    # would look to the caller like one that died
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     answers = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
     sys.stdout = sys.stderr

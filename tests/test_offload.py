@@ -7,7 +7,9 @@ import json
 import logging
 import math
 import os
+import signal
 import threading
+import time
 
 import pytest
 
@@ -73,6 +75,17 @@ def test_a_child_that_ends_leaves_its_tasks_to_this_process(caplog):
         assert "helper process ended (exit status -9) before getpid was done" in caplog.text
         assert helper.children == 0
         assert helper.submit(math.hypot, 3.0, 4.0).result() == 5.0  # inline from now on
+
+
+def test_ctrl_c_is_the_callers_to_act_on_not_the_childs(caplog):
+    """Ctrl-C reaches the whole process group; the child goes on with its task, and the
+    interrupted caller ends it when it leaves the `with`."""
+    with Offload(2) as helper:
+        child = helper.submit(os.getpid).result()
+        os.kill(child, signal.SIGINT)
+        time.sleep(0.2)
+        assert helper.submit(os.getpid).result() == child
+    assert helper._child.returncode == 0 and "helper process ended" not in caplog.text
 
 
 def test_a_module_the_child_cannot_import_is_a_warning_naming_it(caplog):
