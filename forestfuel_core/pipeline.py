@@ -473,7 +473,7 @@ def _trees_and_summary(
             stage / REPORT_FILE,
             report.map_rasters(chm_m, inventory.labels, grid),
             grid,
-            np.c_[inventory.tops.geometry.x.to_numpy(), inventory.tops.geometry.y.to_numpy()],
+            report.points_xy(inventory.tops),
             summary,
         )
         write_trees_gpkg(inventory, stage / TREES_FILE)

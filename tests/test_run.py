@@ -643,8 +643,7 @@ def test_report_draws_a_large_grid_decimated(monkeypatch):
     labels[8:24, 8:24], labels[20:36, 30:46] = 1, 2
     tops = gpd.GeoDataFrame(geometry=gpd.points_from_xy([500016.0], [5000024.0]), crs=UTM33)
     ax = Figure().add_subplot()
-    tops_xy = np.c_[tops.geometry.x, tops.geometry.y]
-    report._draw_map(ax, report.map_rasters(chm, labels, grid), grid, tops_xy)
+    report._draw_map(ax, report.map_rasters(chm, labels, grid), grid, report.points_xy(tops))
     heights, outlines = ax.images[0], ax.images[1]
     assert heights.get_array().shape == (10, 13)
     assert outlines.get_array().shape[:2] == (10, 13)  # 16 // 13 = 1: not refined

@@ -61,8 +61,12 @@ def write_report(
     """Draw the report, atomically: the CHM (metres, on `grid`) with the crown outlines of
     `labels` (crown ids on `grid`, 0 = none) and the `tops` (a GeoDataFrame of points), and
     the stand totals of `summary` (summary.json's content)."""
-    tops_xy = np.c_[tops.geometry.x.to_numpy(), tops.geometry.y.to_numpy()]
-    return draw_report(path, map_rasters(chm_m, labels, grid), grid, tops_xy, summary)
+    return draw_report(path, map_rasters(chm_m, labels, grid), grid, points_xy(tops), summary)
+
+
+def points_xy(points) -> np.ndarray:
+    """(n, 2) x, y of a GeoDataFrame of points, as `draw_report` takes the treetops."""
+    return np.c_[points.geometry.x.to_numpy(), points.geometry.y.to_numpy()]
 
 
 def draw_report(
