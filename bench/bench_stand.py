@@ -189,13 +189,11 @@ def laz_path(points: int) -> Path:
 class MemorySampler:
     """Samples the resident memory of this process and its children (the helper process
     that traces half the crowns and draws the report) every few milliseconds; `take_peak`
-    returns the highest sum since the last call, so each step gets its own peak, and
-    `overall` the highest of the run."""
+    returns the highest sum since the last call, so each step gets its own peak."""
 
     def __init__(self, interval_s: float = 0.01):
         self._process = psutil.Process()
         self._peak = 0
-        self.overall = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, args=(interval_s,), daemon=True)
@@ -213,13 +211,11 @@ class MemorySampler:
             rss = self._rss()
             with self._lock:
                 self._peak = max(self._peak, rss)
-                self.overall = max(self.overall, rss)
 
     def take_peak(self) -> int:
         rss = self._rss()
         with self._lock:
             peak, self._peak = max(self._peak, rss), rss
-            self.overall = max(self.overall, peak)
         return peak
 
     def stop(self) -> None:
@@ -292,7 +288,7 @@ def main() -> None:
     helper_cpu = children_cpu_s() - helper_start
     table = clock.table()
     memory.stop()
-    peak = memory.overall
+    peak = max(mark[3] for mark in clock.marks)  # every step's peak, the last at "end"
     print(
         f"stand: 1 km x 1 km, {summary['inputs']['point_count'] / 1e6:.1f} M points, "
         f"{bench_stand().x.size} true trees, cells {args.cell_size} m, "

@@ -122,16 +122,17 @@ def crown_polygons(
     out = np.array([shapely.Polygon()] * count, dtype=object)
     if count == 0:
         return out
-    helped = offload is not None and offload.children and labels.size >= MIN_BAND_CELLS
-    bands = _bands(labels) if helped else None
-    if offload is not None and bands is not None:
+    if (
+        offload is None
+        or not offload.children
+        or labels.size < MIN_BAND_CELLS
+        or (bands := _bands(labels)) is None
+    ):
+        pieces = [trace_pieces(labels)]
+    else:
         pending = offload.submit(trace_pieces, *bands[1])
         pieces = [trace_pieces(*bands[0]), pending.result()]
-    else:
-        pieces = [trace_pieces(labels)]
-    part_id = np.concatenate([p.part_ids for p in pieces])
-    if len(part_id) == 0:
-        return out
+    part_id = np.concatenate([p.part_ids for p in pieces])  # count > 0: some piece
     t = grid.transform
     cols, rows = np.concatenate([p.corners for p in pieces]).T.astype(np.float64)
     # the same sums in the same order as GDAL's geotransform, so the coordinates do not
