@@ -154,7 +154,8 @@ def demo_row(folder: Path) -> str:
         f"({evaluation['tree_count']['error']:+.1%}) | every tree: F1 {every['f1']:.3f} "
         f"({every['precision']:.3f} / {every['recall']:.3f}), area "
         f"{evaluation['forest_area_m2']['error']:+.1%}, fuel "
-        f"{evaluation['fuel_load_t']['error']:+.1%} | - |"
+        f"{evaluation['fuel_load_t']['error']:+.1%}, on the true CHM: F1 "
+        f"{evaluation['detection_true_surface']['f1']:.3f} | - |"
     )
 
 

@@ -165,6 +165,7 @@ def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
         "fuel load (t)",
         "detection F1",
         "against every tree",
+        "on the true surface",
         "trees seen from above",
         "Sim(3) scale",
         str(out),
@@ -176,6 +177,7 @@ def test_cli_demo_prints_found_versus_truth(tmp_path, capsys, monkeypatch):
     visible = int(evaluation["visible_tree_count"]["truth"])
     assert evaluation["detection"]["reference"] == visible <= 6
     assert evaluation["detection_all_trees"]["reference"] == 6
+    assert evaluation["detection_true_surface"]["reference"] == visible
     assert format_evaluation(evaluation, out).splitlines()[1].split()[0] == "trees"
     # the cloud was matched from the frames: each cell's top is its quarters' mean highest
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))

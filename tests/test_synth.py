@@ -12,7 +12,9 @@ from PIL import Image
 
 from forestfuel_core.acquisition.ges import read_track
 from forestfuel_core.cli import main
+from forestfuel_core.config import Config
 from forestfuel_core.errors import InputError
+from forestfuel_core.evaluation.matching import match_treetops
 from forestfuel_core.synthetic.scene import (
     CONIFER,
     OrbitSpec,
@@ -20,6 +22,7 @@ from forestfuel_core.synthetic.scene import (
     StandSpec,
     build_scene,
     read_truth,
+    true_surface_treetops,
     write_synthetic_export,
 )
 
@@ -107,6 +110,19 @@ def test_truth_matches_the_stand(small_export):
     assert truth.crowns.geometry.area.sum() == pytest.approx(canopy)
     with rasterio.open(small_export / "truth" / "chm.tif") as src:
         assert src.crs.to_epsg() == 32610 and src.res == (0.25, 0.25)
+
+
+def test_true_surface_treetops_are_the_segmentation_of_the_true_chm(small_export):
+    """The demo's "on the true surface": the run's own segmentation on the truth's CHM and
+    DTM finds the tops seen from above (here 20 tops for the 19 visible), and takes the
+    segmentation settings it is given."""
+    truth = read_truth(small_export)
+    found = true_surface_treetops(truth, Config())
+    reference = truth.trees[["top_x", "top_y"]].to_numpy()[truth.visible]
+    assert match_treetops(found, reference, 3.0).f1 >= 0.95
+    tall_only = Config()
+    tall_only.segmentation.min_tree_height_m = truth.trees["height_m"].max() + 1.0
+    assert len(true_surface_treetops(truth, tall_only)) == 0
 
 
 def test_same_seed_same_files(small_export, tmp_path):

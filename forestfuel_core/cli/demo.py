@@ -12,7 +12,9 @@ crown) and against every tree, and the tree count against every tree.
   DIR/                    everything `forestfuel run` writes (rasters, trees.gpkg,
                           summary.json, report.png, cloud.laz, alignment.json)
   DIR/reconstruction/     the reconstruction (Pi-Long layout, see `forestfuel reconstruct`)
-  DIR/evaluation.json     found versus true: trees, detection F1, forest area, fuel load
+  DIR/evaluation.json     found versus true: trees, detection F1, forest area, fuel load;
+                          and the F1 of the same segmentation on the scene's true CHM
+                          and DTM, which tells the reconstruction's share of the error
   DIR/evaluation/         `forestfuel evaluate`'s scores and layers (matched, missed,
                           false_detections) against the tops seen from above
 """
@@ -51,6 +53,7 @@ from forestfuel_core.synthetic.scene import (
     Truth,
     compare_inventory,
     read_truth,
+    true_surface_treetops,
     write_synthetic_export,
 )
 
@@ -150,6 +153,7 @@ def run_demo(
             truth,
             summary["latitude_deg"],
             config.fuel,
+            true_surface_xy=true_surface_treetops(truth, config),
         )
         evaluation.update(
             {
@@ -223,6 +227,11 @@ def format_evaluation(evaluation: dict, out_dir: str | Path) -> str:
             f"{evaluation['detection']['max_distance_m']:g} m",
         ),
         detection("  against every tree", "detection_all_trees", "hidden tops included"),
+        detection(
+            "  on the true surface",
+            "detection_true_surface",
+            "the same segmentation on the scene's true CHM and DTM, no reconstruction error",
+        ),
         f"  {'Sim(3) scale':<22}{evaluation['sim3_scale']:>12.6f}   "
         f"(RMSE {evaluation['sim3_rmse_m']:.3f} m, backend {evaluation['backend']})",
         "  seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in evaluation["seconds"].items()),

@@ -45,10 +45,11 @@ from forestfuel_core.acquisition.cameras import Intrinsics
 from forestfuel_core.acquisition.ges import write_tracking_json
 from forestfuel_core.acquisition.orbit import orbit_c2w
 from forestfuel_core.atomic import atomic_output_dir
-from forestfuel_core.config import FuelConfig
+from forestfuel_core.config import Config, FuelConfig
 from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation.matching import match_treetops
 from forestfuel_core.evaluation.scores import detection_scores, versus
+from forestfuel_core.fuel.inventory import delineate_trees
 from forestfuel_core.fuel.load import corrected_areas, fuel_load_kg
 from forestfuel_core.geodesy import LocalFrame
 from forestfuel_core.grid import GridSpec
@@ -924,6 +925,15 @@ def truth_fuel_t(truth: Truth, latitude_deg: float, config: FuelConfig | None = 
     return float(fuel_kg.sum()) / 1000.0
 
 
+def true_surface_treetops(truth: Truth, config: Config) -> np.ndarray:
+    """Treetops (n, 2; the truth's CRS) that the segmentation of `config` finds on the scene's
+    true CHM and DTM: the detection a run would score without any reconstruction error, so
+    that a run's shortfall can be split between the reconstruction and the segmentation."""
+    inventory = delineate_trees(truth.chm_m, truth.grid, config=config, terrain_m=truth.dtm_m)
+    tops = inventory.tops.geometry
+    return np.c_[tops.x.to_numpy(), tops.y.to_numpy()]
+
+
 def compare_inventory(
     summary: dict,
     treetops_xy: np.ndarray,
@@ -931,20 +941,23 @@ def compare_inventory(
     latitude_deg: float,
     config: FuelConfig | None = None,
     max_distance_m: float = 3.0,
+    true_surface_xy: np.ndarray | None = None,
 ) -> dict:
     """A run's totals (its summary.json) and treetops (n, 2; the truth's CRS) against the
     truth: tree count (against every tree, and against those visible from above), treetop
     detection (one-to-one matching within `max_distance_m`) against the trees whose top is
     visible from above (`Stand.visible`, the reference of the synthetic stands in
     bench/accuracy.py: a top under a taller neighbour's crown is in no canopy surface) and
-    against every tree, forest area and fuel load, each with the relative error."""
+    against every tree, forest area and fuel load, each with the relative error.
+    `true_surface_xy` (`true_surface_treetops`) adds their detection against the same tops
+    as "detection_true_surface"."""
     trees = truth.trees
     visible = truth.visible
     reference = trees[["top_x", "top_y"]].to_numpy()  # the tops, off the stem on bumps
     true_fuel = truth_fuel_t(truth, latitude_deg, config)
 
-    def detection(tops: np.ndarray) -> dict:
-        matching = match_treetops(treetops_xy, tops, max_distance_m)
+    def detection(tops: np.ndarray, found_xy: np.ndarray = treetops_xy) -> dict:
+        matching = match_treetops(found_xy, tops, max_distance_m)
         return {"max_distance_m": max_distance_m, **detection_scores(matching)}
 
     return {
@@ -954,5 +967,10 @@ def compare_inventory(
         "fuel_load_t": versus(summary["fuel_load_t"], true_fuel),
         "detection": detection(reference[visible]),
         "detection_all_trees": detection(reference),
+        **(
+            {"detection_true_surface": detection(reference[visible], true_surface_xy)}
+            if true_surface_xy is not None
+            else {}
+        ),
         "truth_canopy_cover_area_m2": round(truth.canopy_cover_area_m2, 3),
     }
