@@ -7,7 +7,11 @@ point) chunk by chunk, then in fresh child processes (so each peak RSS is its ow
 1. streams it with `iter_xyz_chunks` (float64 chunks, colours) and sums the coordinates;
 2. opens it with `read_cloud` (the memory map readers keep) and reduces it the same way;
 3. runs `forestfuel align` on a Pi-Long folder with --align-points points (Sim3, ENU ->
-   WGS84 -> UTM through PROJ, LAZ writing) when --align-points > 0.
+   WGS84 -> UTM through PROJ, LAZ writing) when --align-points > 0;
+4. writes a LAZ 1.4 point format 6 file of --laz-points points with a survey's attributes
+   (intensity, GPS time, scan angle, classes) and times decoding every layer (laspy's
+   default) against `iter_xyz_chunks` decoding the coordinates alone, as `run` reads a cloud
+   (LAZ 1.4 compresses each attribute in a layer of its own, which is then left undecoded).
 Prints file size, peak RSS (VmHWM of each child), its ratio to the file size, and points per
 second. Linux only (reads /proc/self/status).
 """
@@ -38,6 +42,41 @@ def synthetic_chunks(n_points: int, seed: int = 0):
         n = min(WRITE_CHUNK, n_points - start)
         xyz = rng.normal(size=(n, 3)) * [40.0, 40.0, 8.0]
         yield CloudChunk(xyz, rng.integers(0, 256, (n, 3), dtype=np.uint8))
+
+
+def write_survey_laz(path: Path, n_points: int, seed: int = 0) -> None:
+    """LAZ 1.4, point format 6, with attributes that vary as a survey's do."""
+    import laspy
+
+    rng = np.random.default_rng(seed)
+    las = laspy.LasData(laspy.LasHeader(point_format=6, version="1.4"))
+    las.header.scales, las.header.offsets = [0.01] * 3, [500_000.0, 4_000_000.0, 0.0]
+    # in the order a scanner records them: line after line across a 1 km strip
+    x, y = rng.uniform(0, 1000, (2, n_points))
+    order = np.lexsort((x, np.floor(y / 0.5)))
+    las.x, las.y = 500_000.0 + x[order], 4_000_000.0 + y[order]
+    las.z = 20.0 + 5.0 * np.sin(las.x / 7.0) + rng.normal(0, 0.3, n_points)
+    las.intensity = rng.integers(0, 4000, n_points)
+    las.gps_time = 3e8 + np.cumsum(rng.exponential(1e-5, n_points))
+    las.scan_angle = rng.integers(-3000, 3000, n_points)
+    las.classification = rng.choice([1, 2, 5], n_points)
+    las.write(path)
+
+
+def decoding_seconds(path: Path, attributes: tuple[str, ...] | None) -> float:
+    """Seconds to stream `path` through `iter_xyz_chunks` with `attributes`, or (None) to
+    decode every layer with laspy, as a reader that selects none does."""
+    import laspy
+
+    start = time.perf_counter()
+    if attributes is None:
+        with laspy.open(path) as reader:
+            for points in reader.chunk_iterator(cloud_io.DEFAULT_CHUNK_POINTS):
+                np.asarray(points.x)
+    else:
+        for _ in cloud_io.iter_xyz_chunks(path, attributes=attributes):
+            pass
+    return time.perf_counter() - start
 
 
 def child_baseline(_: str) -> None:
@@ -140,6 +179,7 @@ def main() -> None:
     )
     parser.add_argument("--points", type=int, default=50_000_000)
     parser.add_argument("--align-points", type=int, default=5_000_000)
+    parser.add_argument("--laz-points", type=int, default=5_000_000)
     parser.add_argument("--dir", default=tempfile.gettempdir())
     parser.add_argument("--child", choices=CHILDREN, help=argparse.SUPPRESS)
     parser.add_argument("path", nargs="?", help=argparse.SUPPRESS)
@@ -187,6 +227,20 @@ def main() -> None:
                 f"{peak / 1e6:,.0f} MB = {peak / size:.2f} x the PLY, "
                 f"{(peak - baseline) / size:.2f} x above the baseline; cloud.laz "
                 f"{laz / 1e6:,.0f} MB",
+                flush=True,
+            )
+
+        if args.laz_points > 0:
+            laz_path = tmp / "survey.laz"
+            write_survey_laz(laz_path, args.laz_points)
+            every = decoding_seconds(laz_path, None)
+            xyz = decoding_seconds(laz_path, ())
+            classes = decoding_seconds(laz_path, ("classification",))
+            print(
+                f"LAZ 1.4 format 6, {args.laz_points:,} points with a survey's attributes: "
+                f"every layer decoded (laspy's default) {every:.2f} s; iter_xyz_chunks with "
+                f"the coordinates alone (what `run` reads) {xyz:.2f} s, {every / xyz:.1f} x "
+                f"faster; with the classes (the ground-class terrain) {classes:.2f} s",
                 flush=True,
             )
 

@@ -246,7 +246,7 @@ def cloud_source(
         bounds = (float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1]))
 
     def chunks() -> Iterator[np.ndarray]:
-        for chunk in clouds.iter_xyz_chunks(path):
+        for chunk in clouds.iter_xyz_chunks(path, attributes=()):
             yield chunk.xyz if reprojection is None else reprojection.apply(chunk.xyz)
 
     return chunks, info, bounds
@@ -256,7 +256,7 @@ def ground_class_source(path: Path, reprojection: Reprojection | None = None) ->
     """A re-iterable chunk source over the points of a LAS/LAZ file classified as ground."""
 
     def chunks() -> Iterator[np.ndarray]:
-        for chunk in clouds.iter_xyz_chunks(path):
+        for chunk in clouds.iter_xyz_chunks(path, attributes=("classification",)):
             ground = chunk.xyz[chunk.classification == GROUND_CLASS]
             yield ground if reprojection is None else reprojection.apply(ground)
 

@@ -243,6 +243,53 @@ def test_laz_round_trip_keeps_mm_and_crs(tmp_path, cloud):
     np.testing.assert_allclose(maxs, utm.max(axis=0), atol=0.001)
 
 
+def laz14_with_attributes(path, cloud):
+    """A LAZ 1.4 point format 7 file (layered compression) with the attributes of a survey:
+    intensity, GPS time, scan angle, classes, colours."""
+    import laspy
+
+    xyz, colors, _ = cloud
+    rng = np.random.default_rng(3)
+    las = laspy.LasData(laspy.LasHeader(point_format=7, version="1.4"))
+    las.header.scales, las.header.offsets = [0.001] * 3, [0.0] * 3
+    las.x, las.y, las.z = xyz.T
+    las.intensity = rng.integers(0, 4000, len(xyz))
+    las.gps_time = 3e8 + np.cumsum(rng.exponential(1e-5, len(xyz)))
+    las.scan_angle = rng.integers(-3000, 3000, len(xyz))
+    las.classification = rng.choice([1, 2, 5], len(xyz))
+    las.red, las.green, las.blue = colors.T.astype(np.uint16) * 257
+    las.write(path)
+    return las
+
+
+def test_laz14_decodes_only_the_attributes_asked_for(tmp_path, cloud):
+    """A run reads the coordinates alone (and the ground source the classes): the other
+    layers of a LAZ 1.4 file are not decoded, and what is decoded equals the full read."""
+    las = laz14_with_attributes(tmp_path / "c.laz", cloud)
+    full, _ = read_all(tmp_path / "c.laz")
+    np.testing.assert_array_equal(full.classification, las.classification)
+    np.testing.assert_array_equal(full.colors, cloud[1])
+    for attributes in [(), ("classification",), ("colors",)]:
+        chunks = list(cloud_io.iter_xyz_chunks(tmp_path / "c.laz", 300, attributes))
+        np.testing.assert_array_equal(np.concatenate([c.xyz for c in chunks]), full.xyz)
+        for name in cloud_io.ATTRIBUTES:
+            if name in attributes:
+                got = np.concatenate([getattr(c, name) for c in chunks])
+                np.testing.assert_array_equal(got, getattr(full, name))
+            else:
+                assert all(getattr(c, name) is None for c in chunks), name
+    with pytest.raises(ValueError, match="unknown point attributes"):
+        list(cloud_io.iter_xyz_chunks(tmp_path / "c.laz", attributes=("intensity",)))
+
+
+def test_truncated_laz14_read_without_attributes_is_an_error(tmp_path, cloud):
+    laz14_with_attributes(tmp_path / "c.laz", cloud)
+    data = (tmp_path / "c.laz").read_bytes()
+    (tmp_path / "cut.laz").write_bytes(data[: len(data) * 2 // 3])
+    with pytest.raises(InputError, match=r"cut\.laz: "):
+        list(cloud_io.iter_xyz_chunks(tmp_path / "cut.laz", attributes=()))
+
+
 def test_laz_other_readers_see_wkt_crs(tmp_path, cloud):
     import laspy
 

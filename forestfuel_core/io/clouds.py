@@ -18,7 +18,7 @@ import itertools
 import math
 import re
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Collection, Iterable, Iterator
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +63,10 @@ _PLY_TYPES = {
 }
 _PLY_ENCODINGS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
 _MAX_PLY_HEADER_BYTES = 1 << 20
+
+
+ATTRIBUTES = ("colors", "confidence", "classification")
+"""The per-point attributes a `CloudChunk` may carry beside its coordinates."""
 
 
 class CloudChunk(NamedTuple):
@@ -338,11 +342,11 @@ def _parse_ascii_rows(
     return rows
 
 
-def _ply_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
+def _ply_chunks(path: Path, chunk_points: int, attributes: Collection[str]) -> Iterator[CloudChunk]:
     layout = _parse_ply_header(path)
     _require_points(path, layout.vertex_count)
-    color_names = _color_names(layout.names)
-    conf_name = _confidence_name(layout.names)
+    color_names = _color_names(layout.names) if "colors" in attributes else None
+    conf_name = _confidence_name(layout.names) if "confidence" in attributes else None
     for records in _iter_ply_records(path, layout, chunk_points):
         xyz = recfunctions.structured_to_unstructured(records[["x", "y", "z"]], dtype=np.float64)
         colors = None
@@ -366,20 +370,46 @@ except ImportError:  # laspy then decodes LAZ with another backend, or not at al
     _LAZ_ERRORS = ()
 
 
-def _open_las(path: Path) -> laspy.LasReader:
+_EVERY_LAYER = laspy.DecompressionSelection.all()
+
+
+def _open_las(
+    path: Path, selection: laspy.DecompressionSelection = _EVERY_LAYER
+) -> laspy.LasReader:
     try:
-        return laspy.open(path)
+        return laspy.open(path, decompression_selection=selection)
     except (laspy.LaspyException, OSError, ValueError, *_LAZ_ERRORS) as exc:
         raise InputError(f"cannot read LAS/LAZ: {exc}", path) from exc
 
 
-def _las_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
-    with _open_las(path) as reader:
+def _decompression_selection(attributes: Collection[str]) -> laspy.DecompressionSelection:
+    """The LAZ layers that hold the coordinates and `attributes`: LAZ 1.4 point formats (6-10)
+    compress each field in a layer of its own, and a layer not selected is not decoded (5 M
+    points with a survey's GPS times, intensities and scan angles: 1.7 times faster,
+    bench/bench_cloud_io.py); other formats decode every field."""
+    layers = laspy.DecompressionSelection
+    selection = layers.base() | layers.Z  # base: x, y, return numbers, scanner channel
+    for name, layer in (
+        ("classification", layers.CLASSIFICATION),
+        ("colors", layers.RGB),
+        ("confidence", layers.ALL_EXTRA_BYTES),
+    ):
+        if name in attributes:
+            selection |= layer
+    return selection
+
+
+def _las_chunks(path: Path, chunk_points: int, attributes: Collection[str]) -> Iterator[CloudChunk]:
+    with _open_las(path, _decompression_selection(attributes)) as reader:
         header = reader.header
         _require_points(path, header.point_count)
         dims = set(header.point_format.dimension_names)
-        has_rgb = {"red", "green", "blue"} <= dims
-        conf_name = next((n for n in CONFIDENCE_NAMES if n in dims), None)
+        has_rgb = "colors" in attributes and {"red", "green", "blue"} <= dims
+        conf_name = (
+            next((n for n in CONFIDENCE_NAMES if n in dims), None)
+            if "confidence" in attributes
+            else None
+        )
         done = 0
         try:
             for points in reader.chunk_iterator(chunk_points):
@@ -397,7 +427,11 @@ def _las_chunks(path: Path, chunk_points: int) -> Iterator[CloudChunk]:
                 confidence = (
                     None if conf_name is None else np.asarray(points[conf_name], dtype=np.float32)
                 )
-                classification = np.asarray(points.classification, dtype=np.uint8)
+                classification = (
+                    np.asarray(points.classification, dtype=np.uint8)
+                    if "classification" in attributes
+                    else None
+                )
                 yield CloudChunk(xyz, colors, confidence, classification)
         except (laspy.LaspyException, *_LAZ_ERRORS) as exc:
             raise InputError(
@@ -603,20 +637,27 @@ def _ply_crs(path: Path, layout: _PlyLayout) -> pyproj.CRS | None:
 
 
 def iter_xyz_chunks(
-    path: str | Path, chunk_points: int = DEFAULT_CHUNK_POINTS
+    path: str | Path,
+    chunk_points: int = DEFAULT_CHUNK_POINTS,
+    attributes: Collection[str] = ATTRIBUTES,
 ) -> Iterator[CloudChunk]:
-    """Stream a PLY (binary or ASCII), LAS or LAZ cloud as chunks of at most `chunk_points`.
+    """Stream a PLY (binary or ASCII), LAS or LAZ cloud as chunks of at most `chunk_points`,
+    with those of `attributes` (ATTRIBUTES) that the file holds; the others are None, and a
+    LAZ 1.4 file does not decode them (`_decompression_selection`).
 
     Points with a NaN or infinite coordinate are dropped. Raises `InputError` naming the file
     when it is missing, unreadable, empty, or has no finite point at all (that last one after
     the final chunk, so consumers must not commit output before the iterator is exhausted;
     the writers here do not).
     """
+    unknown = set(attributes) - set(ATTRIBUTES)
+    if unknown:
+        raise ValueError(f"unknown point attributes {sorted(unknown)}; known: {ATTRIBUTES}")
     path = _existing(path)
     chunks = (
-        _ply_chunks(path, chunk_points)
+        _ply_chunks(path, chunk_points, attributes)
         if path.suffix.lower() == ".ply"
-        else _las_chunks(path, chunk_points)
+        else _las_chunks(path, chunk_points, attributes)
     )
     total = finite = 0
     for chunk in chunks:
@@ -650,7 +691,7 @@ def cloud_bounds(
             _require_points(path, reader.header.point_count)
             return np.array(reader.header.mins), np.array(reader.header.maxs)
     mins, maxs = np.full(3, np.inf), np.full(3, -np.inf)
-    for chunk in iter_xyz_chunks(path, chunk_points):
+    for chunk in iter_xyz_chunks(path, chunk_points, attributes=()):
         mins = np.minimum(mins, chunk.xyz.min(axis=0))
         maxs = np.maximum(maxs, chunk.xyz.max(axis=0))
     return mins, maxs
@@ -686,7 +727,7 @@ def read_cloud(path: str | Path, chunk_points: int = DEFAULT_CHUNK_POINTS) -> Cl
         return CloudArrays(mapped.xyz, mapped.colors, mapped.confidence, np.zeros(3))
     parts: list[CloudChunk] = []
     shift = None
-    for chunk in iter_xyz_chunks(path, chunk_points):
+    for chunk in iter_xyz_chunks(path, chunk_points, attributes=("colors", "confidence")):
         if shift is None:
             big = np.abs(chunk.xyz).max() > FLOAT32_SAFE_M
             shift = np.round(chunk.xyz.mean(axis=0)) if big else np.zeros(3)

@@ -38,7 +38,8 @@ def window_source(
 
     def chunks() -> Iterator[np.ndarray]:
         for path in files:
-            for chunk in clouds.iter_xyz_chunks(path, chunk_points):
+            attributes = ("classification",) if ground_only else ()
+            for chunk in clouds.iter_xyz_chunks(path, chunk_points, attributes):
                 keep = inside(chunk.xyz, bounds)
                 if ground_only:
                     keep &= chunk.classification == GROUND_CLASS
