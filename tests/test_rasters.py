@@ -31,6 +31,7 @@ from forestfuel_core.canopy.terrain import (
     DIRECT_UNKNOWNS,
     GroundFilter,
     _harmonic_direct,
+    _upsample,
     harmonic_fill,
     progressive_morphological_ground,
 )
@@ -346,6 +347,23 @@ def test_canopy_mask_rules():
     assert canopy_mask(chm, relative).tolist() == [[False, False, False], [False, False, True]]
     with pytest.raises(InputError, match="raster.canopy_threshold"):
         canopy_mask(chm, RasterConfig(canopy_threshold="median"))
+
+
+@pytest.mark.parametrize(
+    ("shape", "factor"), [((4001, 403), 4), ((7, 5), 4), ((1, 9), 4), ((13, 1), 3), ((6, 6), 1)]
+)
+def test_upsample_is_scipys_bilinear_resampling(shape, factor):
+    """The DTM's resampling to the fine grid, one axis at a time, equals map_coordinates
+    (order 1, mode "nearest": the edge value beyond the outer cell centres)."""
+    coarse = np.random.default_rng(4).normal(
+        700.0, 20.0, (-(-shape[0] // factor), -(-shape[1] // factor))
+    )
+    rows = (np.arange(shape[0]) + 0.5) / factor - 0.5
+    cols = (np.arange(shape[1]) + 0.5) / factor - 0.5
+    expected = ndimage.map_coordinates(
+        coarse, np.meshgrid(rows, cols, indexing="ij"), order=1, mode="nearest"
+    )
+    np.testing.assert_allclose(_upsample(coarse, factor, shape), expected, rtol=0, atol=1e-9)
 
 
 def test_harmonic_fill_is_exact_on_planes_and_bounded_at_edges():

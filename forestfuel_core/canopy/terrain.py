@@ -14,7 +14,7 @@ grid (`SurfaceCells`). Out: a gap-free terrain grid. Models:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Protocol
+from typing import ClassVar, NamedTuple, Protocol
 
 import numpy as np
 from scipy import ndimage, sparse
@@ -233,12 +233,34 @@ def _block_mean(values: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def _upsample(coarse: np.ndarray, factor: int, shape: tuple[int, int]) -> np.ndarray:
-    """Bilinear resampling of a grid `factor` times coarser (cell centres aligned)."""
-    rows = (np.arange(shape[0]) + 0.5) / factor - 0.5
-    cols = (np.arange(shape[1]) + 0.5) / factor - 0.5
-    return ndimage.map_coordinates(
-        coarse, np.meshgrid(rows, cols, indexing="ij"), order=1, mode="nearest"
-    )
+    """Bilinear resampling of a grid `factor` times coarser (cell centres aligned; beyond
+    the outer centres, the edge value), one axis at a time: as scipy's map_coordinates
+    (order 1, mode "nearest") but without its two grids of coordinates (on 16 M cells 1 s
+    and 256 MB against 0.2 s), equal to it to rounding."""
+    rows = _linear_weights(shape[0], coarse.shape[0], factor)
+    cols = _linear_weights(shape[1], coarse.shape[1], factor)
+    along_rows = coarse[rows.low] * (1.0 - rows.share)[:, None]
+    along_rows += coarse[rows.high] * rows.share[:, None]
+    out = along_rows[:, cols.low]
+    out *= 1.0 - cols.share
+    high = along_rows[:, cols.high]
+    high *= cols.share
+    out += high
+    return out
+
+
+class _Weights(NamedTuple):
+    low: np.ndarray
+    high: np.ndarray
+    share: np.ndarray
+    """Of `high` in each fine cell's value."""
+
+
+def _linear_weights(fine: int, coarse: int, factor: int) -> _Weights:
+    """The two coarse cells each of `fine` cells lies between, and its share of the second."""
+    at = np.clip((np.arange(fine) + 0.5) / factor - 0.5, 0.0, coarse - 1)
+    low = np.minimum(np.floor(at).astype(np.intp), max(coarse - 2, 0))
+    return _Weights(low, np.minimum(low + 1, coarse - 1), at - low)
 
 
 def _harmonic_direct(values: np.ndarray, known: np.ndarray) -> np.ndarray:
