@@ -9,7 +9,11 @@ forestfuel_core/synthetic/forest.py: open, closed, broadleaf, paper; a photogram
 of their top surface through `run --cloud`, against the trees visible from above, with
 species accuracy over the matched trees and the canopy area against the true CHM >= 2 m).
 --demo reads the evaluation.json of a finished `forestfuel demo --out DEMO_OUT` (it takes
-minutes, so it is not run here). Prints one Markdown row per stand and preset.
+minutes, so it is not run here). --ges-scenes N renders the demo's scene with seeds 0..N-1
+(seed 0 is the demo's; into --cache, default a temporary folder) and runs the demo on each
+(a minute or two apiece): its F1 beside that of the same segmentation on the scene's true
+CHM, so what the reconstruction costs is measured on more than one scene. Prints one
+Markdown row per stand and preset.
 """
 
 from __future__ import annotations
@@ -159,6 +163,33 @@ def demo_row(folder: Path) -> str:
     )
 
 
+def ges_scene_row(seed: int, cache: Path, scratch: Path) -> str:
+    from forestfuel_core.cli.demo import run_demo
+    from forestfuel_core.config import Config
+    from forestfuel_core.progress import Progress
+    from forestfuel_core.synthetic.scene import SceneSpec, StandSpec
+
+    start = time.perf_counter()
+    evaluation = run_demo(
+        scratch / f"ges-{seed}",
+        Config(),
+        Progress(),
+        spec=SceneSpec(stand=StandSpec(seed=seed)),
+        cache_dir=cache,
+    )
+    detection, true = evaluation["detection"], evaluation["detection_true_surface"]
+    visible = evaluation["visible_tree_count"]
+    return (
+        f"| GES scene, seed {seed} (demo's forest, MVS) | default | {detection['f1']:.3f} | "
+        f"{detection['precision']:.3f} | {detection['recall']:.3f} | "
+        f"{visible['found']:.0f} / {visible['truth']:.0f} seen from above "
+        f"({visible['error']:+.1%}) | on the true CHM: F1 {true['f1']:.3f} "
+        f"({true['precision']:.3f} / {true['recall']:.3f}), area "
+        f"{evaluation['forest_area_m2']['error']:+.1%}, fuel "
+        f"{evaluation['fuel_load_t']['error']:+.1%} | {time.perf_counter() - start:.0f} s |"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -167,6 +198,8 @@ def main() -> None:
     parser.add_argument("--config", help="a --config file passed to every run")
     parser.add_argument("--only", nargs="+", choices=list(STANDS), default=list(STANDS))
     parser.add_argument("--demo", type=Path, help="a finished `forestfuel demo --out` folder")
+    parser.add_argument("--ges-scenes", type=int, default=0, metavar="N")
+    parser.add_argument("--cache", type=Path, help="where --ges-scenes keeps rendered scenes")
     args = parser.parse_args()
     print(
         "| stand | preset | F1 | precision | recall | trees found / reference | other | "
@@ -181,6 +214,9 @@ def main() -> None:
                 start = time.perf_counter()
                 result = run(Path(scratch) / f"{key}-{preset}", options)
                 print(row(name, preset, result, time.perf_counter() - start), flush=True)
+        for seed in range(args.ges_scenes):
+            cache = args.cache or Path(scratch) / "scenes"
+            print(ges_scene_row(seed, cache, Path(scratch)), flush=True)
     if args.demo:
         print(demo_row(args.demo))
 
