@@ -10,8 +10,8 @@ point) chunk by chunk, then in fresh child processes (so each peak RSS is its ow
    WGS84 -> UTM through PROJ, LAZ writing) when --align-points > 0;
 4. writes a LAZ 1.4 point format 6 file of --laz-points points with a survey's attributes
    (intensity, GPS time, scan angle, classes) and times decoding every layer (laspy's
-   default) against `iter_xyz_chunks` decoding the coordinates alone, as `run` reads a cloud
-   (LAZ 1.4 compresses each attribute in a layer of its own, which is then left undecoded).
+   default) against `iter_xyz_chunks` decoding what `run` reads (LAZ 1.4 compresses each
+   attribute in a layer of its own; those a run does not need are left undecoded).
 Prints file size, peak RSS (VmHWM of each child), its ratio to the file size, and points per
 second. Linux only (reads /proc/self/status).
 """
@@ -234,13 +234,13 @@ def main() -> None:
             laz_path = tmp / "survey.laz"
             write_survey_laz(laz_path, args.laz_points)
             every = decoding_seconds(laz_path, None)
+            run = decoding_seconds(laz_path, cloud_io.NoiseFilter().attributes)
             xyz = decoding_seconds(laz_path, ())
-            classes = decoding_seconds(laz_path, ("classification",))
             print(
                 f"LAZ 1.4 format 6, {args.laz_points:,} points with a survey's attributes: "
                 f"every layer decoded (laspy's default) {every:.2f} s; iter_xyz_chunks with "
-                f"the coordinates alone (what `run` reads) {xyz:.2f} s, {every / xyz:.1f} x "
-                f"faster; with the classes (the ground-class terrain) {classes:.2f} s",
+                f"what `run` reads (coordinates, classes and flags, for raster.drop_noise) "
+                f"{run:.2f} s, {every / run:.1f} x faster; the coordinates alone {xyz:.2f} s",
                 flush=True,
             )
 

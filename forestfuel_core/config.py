@@ -232,6 +232,11 @@ class RasterConfig(Section):
     ground hidden beside a crown stays ground (rasters.fill_holes)."""
     fill_max_distance_m: float = 2.0
     """Cells farther than this from any point stay no-data (outside the survey)."""
+    drop_noise: bool = True
+    """Leave out the points a LAS/LAZ file classifies as noise (ASPRS classes 7, low noise,
+    and 18, high noise) or flags as withheld, as a survey's own surface models do: a bird or a
+    multipath return would otherwise stand in the DSM as a tree, a low point under the ground
+    pull the DTM down (how many: summary.json rasters.noise_points_dropped)."""
 
 
 @dataclass

@@ -234,29 +234,41 @@ def make_canopy(
 
 
 def cloud_source(
-    path: Path, reprojection: Reprojection | None = None
+    path: Path,
+    reprojection: Reprojection | None = None,
+    noise: clouds.NoiseFilter | None = None,
 ) -> tuple[ChunkSource, clouds.CloudInfo, tuple | None]:
     """A re-iterable chunk source over a cloud file, its header facts, and its bounds when the
     header holds them (LAS/LAZ) and no `reprojection` applies, so the rasteriser needs one pass
-    instead of two. `reprojection` is applied to each chunk as it is read (bounded memory)."""
+    instead of two. `reprojection` is applied to each chunk as it is read (bounded memory);
+    `noise` takes out the points a LAS/LAZ file marks as noise, counting those of each pass."""
     info = clouds.read_cloud_info(path)
     bounds = None
     if info.format in ("las", "laz") and reprojection is None:
         mins, maxs = clouds.cloud_bounds(path)
         bounds = (float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1]))
+    noise = noise or clouds.NoiseFilter(active=False)
 
     def chunks() -> Iterator[np.ndarray]:
-        for chunk in clouds.iter_xyz_chunks(path, attributes=()):
-            yield chunk.xyz if reprojection is None else reprojection.apply(chunk.xyz)
+        noise.dropped = 0
+        for chunk in clouds.iter_xyz_chunks(path, attributes=noise.attributes):
+            xyz = noise.clean(chunk).xyz
+            yield xyz if reprojection is None else reprojection.apply(xyz)
 
     return chunks, info, bounds
 
 
-def ground_class_source(path: Path, reprojection: Reprojection | None = None) -> ChunkSource:
-    """A re-iterable chunk source over the points of a LAS/LAZ file classified as ground."""
+def ground_class_source(
+    path: Path, reprojection: Reprojection | None = None, drop_noise: bool = False
+) -> ChunkSource:
+    """A re-iterable chunk source over the points of a LAS/LAZ file classified as ground
+    (with `drop_noise`, not those flagged withheld)."""
+    noise = clouds.NoiseFilter(active=drop_noise)
+    attributes = ("classification", *noise.attributes)
 
     def chunks() -> Iterator[np.ndarray]:
-        for chunk in clouds.iter_xyz_chunks(path, attributes=("classification",)):
+        for chunk in clouds.iter_xyz_chunks(path, attributes=attributes):
+            chunk = noise.clean(chunk)
             ground = chunk.xyz[chunk.classification == GROUND_CLASS]
             yield ground if reprojection is None else reprojection.apply(ground)
 
@@ -283,11 +295,16 @@ def _rasterize(
                 logging.WARNING if reprojection.warning else logging.INFO,
                 f"{cloud.name}: {reprojection.message}",
             )
-        chunks, info, bounds = cloud_source(cloud, reprojection)
+        noise = clouds.NoiseFilter(active=config.raster.drop_noise)
+        chunks, info, bounds = cloud_source(cloud, reprojection, noise)
         raster_crs = projected_crs(
             reprojection.target if reprojection is not None else cloud_crs, "crs", cloud
         )
-        ground = ground_class_source(cloud, reprojection) if info.has_classification else None
+        ground = (
+            ground_class_source(cloud, reprojection, config.raster.drop_noise)
+            if info.has_classification
+            else None
+        )
         rasters = canopy_rasters(
             chunks,
             raster_crs,
@@ -299,6 +316,12 @@ def _rasterize(
             on_progress=on_progress,
             on_density=on_density,
             reconstructed=reconstructed,
+        )
+    rasters.info["noise_points_dropped"] = noise.dropped
+    if noise.dropped:
+        log.info(
+            f"{cloud.name}: left out {noise.dropped:,} points classified as noise (classes "
+            f"{', '.join(map(str, clouds.NOISE_CLASSES))}) or flagged withheld"
         )
     cell = rasters.info["cell_size"]
     if cell["rule"] != "explicit":

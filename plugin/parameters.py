@@ -62,6 +62,7 @@ WORDING = {
     "raster.min_relative_density": "No data below this share of the median density",
     "raster.fill_holes": "Fill empty CHM cells before finding trees",
     "raster.fill_max_distance_m": "No data farther than this from any point",
+    "raster.drop_noise": "Leave out LAS noise (classes 7, 18) and withheld points",
     "segmentation.treetops": "Treetop detector",
     "segmentation.crowns": "Crown grower",
     "segmentation.min_tree_height_m": "Minimum tree height",

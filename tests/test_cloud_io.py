@@ -258,6 +258,8 @@ def laz14_with_attributes(path, cloud):
     las.scan_angle = rng.integers(-3000, 3000, len(xyz))
     las.classification = rng.choice([1, 2, 5], len(xyz))
     las.red, las.green, las.blue = colors.T.astype(np.uint16) * 257
+    las.classification[:5] = [7, 18, 7, 18, 7]
+    las.withheld = rng.random(len(xyz)) < 0.05
     las.write(path)
     return las
 
@@ -269,7 +271,8 @@ def test_laz14_decodes_only_the_attributes_asked_for(tmp_path, cloud):
     full, _ = read_all(tmp_path / "c.laz")
     np.testing.assert_array_equal(full.classification, las.classification)
     np.testing.assert_array_equal(full.colors, cloud[1])
-    for attributes in [(), ("classification",), ("colors",)]:
+    np.testing.assert_array_equal(full.withheld, las.withheld)
+    for attributes in [(), ("classification",), ("withheld",), ("colors",)]:
         chunks = list(cloud_io.iter_xyz_chunks(tmp_path / "c.laz", 300, attributes))
         np.testing.assert_array_equal(np.concatenate([c.xyz for c in chunks]), full.xyz)
         for name in cloud_io.ATTRIBUTES:
@@ -280,6 +283,26 @@ def test_laz14_decodes_only_the_attributes_asked_for(tmp_path, cloud):
                 assert all(getattr(c, name) is None for c in chunks), name
     with pytest.raises(ValueError, match="unknown point attributes"):
         list(cloud_io.iter_xyz_chunks(tmp_path / "c.laz", attributes=("intensity",)))
+
+
+def test_noise_filter_takes_out_noise_classes_and_withheld_points(tmp_path, cloud):
+    las = laz14_with_attributes(tmp_path / "c.laz", cloud)
+    noise = np.isin(las.classification, [7, 18]) | np.asarray(las.withheld, dtype=bool)
+    assert 5 <= noise.sum() < len(noise)
+    active = cloud_io.NoiseFilter()
+    chunks = [
+        active.clean(c)
+        for c in cloud_io.iter_xyz_chunks(tmp_path / "c.laz", 300, active.attributes)
+    ]
+    assert active.dropped == noise.sum()
+    kept = np.concatenate([c.xyz for c in chunks])
+    full, _ = read_all(tmp_path / "c.laz")
+    np.testing.assert_array_equal(kept, full.xyz[~noise])
+    assert not np.isin(np.concatenate([c.classification for c in chunks]), [7, 18]).any()
+    idle = cloud_io.NoiseFilter(active=False)
+    assert idle.attributes == ()
+    chunk = next(cloud_io.iter_xyz_chunks(tmp_path / "c.laz", 300, cloud_io.ATTRIBUTES))
+    assert idle.clean(chunk) is chunk and idle.dropped == 0
 
 
 def test_truncated_laz14_read_without_attributes_is_an_error(tmp_path, cloud):

@@ -365,10 +365,17 @@ def classified_lidar(path):
 def test_terrain_from_the_files_ground_class(tmp_path):
     stand, cloud = classified_lidar(tmp_path / "tile.laz")
     worst_error = {}
-    for terrain in ("ground_class", "ground_filter"):
-        config = tmp_path / f"{terrain}.toml"
-        config.write_text(f'[raster]\nterrain = "{terrain}"\ncell_size_m = 0.5\n')
-        out = tmp_path / terrain
+    for terrain, drop_noise in (
+        ("ground_class", "true"),
+        ("ground_filter", "true"),
+        ("ground_filter", "false"),
+    ):
+        name = f"{terrain}-{drop_noise}"
+        config = tmp_path / f"{name}.toml"
+        config.write_text(
+            f'[raster]\nterrain = "{terrain}"\ncell_size_m = 0.5\ndrop_noise = {drop_noise}\n'
+        )
+        out = tmp_path / name
         assert (
             main(
                 [
@@ -390,13 +397,50 @@ def test_terrain_from_the_files_ground_class(tmp_path):
             rows, cols = np.nonzero(~heights.mask)
             x, y = dtm.xy(rows, cols)
         error = heights.compressed() - stand.terrain(np.array(x), np.array(y))
-        worst_error[terrain] = np.abs(error).max()
+        worst_error[name] = np.abs(error).max()
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["rasters"]["noise_points_dropped"] == (400 if drop_noise == "true" else 0)
         if terrain == "ground_class":
             assert np.median(np.abs(error)) < 0.1
-            summary = json.loads((out / "summary.json").read_text())
             assert summary["rasters"]["ground_class_points"] > 0
-    assert worst_error["ground_class"] < 1.0
-    assert worst_error["ground_filter"] > 2.0  # the noise patch passed for ground
+    assert worst_error["ground_class-true"] < 1.0
+    # the low noise (class 7) is left out by default; kept, it passes for ground
+    assert worst_error["ground_filter-true"] < 1.0
+    assert worst_error["ground_filter-false"] > 2.0
+
+
+def test_high_noise_and_withheld_points_are_left_out(tmp_path, capsys):
+    """A bird or a multipath return (class 18) 25 m above the canopy and points the provider
+    flagged withheld make no DSM cell and no tree; kept (raster.drop_noise false), they do."""
+    stand = make_stand(size_m=40.0, seed=31)
+    xyz = sample_points(stand, points_per_m2=10.0, seed=32)
+    top = float(xyz[:, 2].max())
+    spike = np.array([[ORIGIN_E + 20.0, ORIGIN_N + 20.0, top + 25.0]] * 3)
+    withheld = np.array([[ORIGIN_E + 10.0, ORIGIN_N + 30.0, top + 20.0]] * 2)
+    path = write_las(
+        tmp_path / "noisy.laz",
+        np.vstack([xyz, spike, withheld]),
+        classification=np.r_[np.ones(len(xyz), int), np.full(3, 18), np.ones(2, int)],
+    )
+    las = laspy.read(path)
+    las.withheld = np.r_[np.zeros(len(xyz) + 3, bool), np.ones(2, bool)]
+    las.write(path)
+    highest = {}
+    for drop_noise in ("true", "false"):
+        config = tmp_path / f"{drop_noise}.toml"
+        config.write_text(f"[raster]\ndrop_noise = {drop_noise}\n")
+        out = tmp_path / drop_noise
+        args = ["run", "--cloud", str(path), "--config", str(config), "--out", str(out)]
+        assert main(["--progress", "none", *args]) == 0
+        with rasterio.open(out / "dsm.tif") as dsm:
+            highest[drop_noise] = float(dsm.read(1, masked=True).max())
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["rasters"]["noise_points_dropped"] == (5 if drop_noise == "true" else 0)
+    assert highest["true"] == pytest.approx(top, abs=0.01)
+    assert highest["false"] >= top + 24.0
+    assert "left out 5 points classified as noise (classes 7, 18) or flagged withheld" in (
+        capsys.readouterr().err
+    )
 
 
 def test_ground_class_terrain_needs_classified_ground(tmp_path, capsys):

@@ -446,3 +446,28 @@ def test_run_tiles_in_the_public_api(stand_area, scheduler, tmp_path):
     assert isinstance(result, ff.RunResult)
     assert result.tree_count == len(result.crowns()) == len(result.treetops()) > 0
     assert result.path("chm.tif").is_file() and result.summary["failed_chunks"] == []
+
+
+def test_a_chunks_window_leaves_out_noise_and_withheld_points(tmp_path):
+    """Each chunk of a tiled run reads its window as a one-file run reads its cloud
+    (raster.drop_noise): noise classes and withheld points stay out, ground-only or not."""
+    import laspy
+
+    from forestfuel_core.tiling.source import window_source
+
+    xyz = np.column_stack([ORIGIN_E + np.arange(6.0), ORIGIN_N + np.arange(6.0), np.full(6, 5.0)])
+    path = write_points(tmp_path / "tile.las", xyz)
+    las = laspy.read(path)
+    las.classification = [2, 7, 18, 2, 1, 2]
+    las.withheld = [False, False, False, True, False, False]
+    las.write(path)
+    bounds = (ORIGIN_E - 1.0, ORIGIN_N - 1.0, ORIGIN_E + 10.0, ORIGIN_N + 10.0)
+
+    def east_offsets(**options) -> list[float]:
+        points = np.concatenate(list(window_source([str(path)], bounds, **options)()))
+        return sorted((points[:, 0] - ORIGIN_E).round(3).tolist())
+
+    assert east_offsets() == [0, 1, 2, 3, 4, 5]
+    assert east_offsets(drop_noise=True) == [0, 4, 5]
+    assert east_offsets(ground_only=True) == [0, 3, 5]
+    assert east_offsets(ground_only=True, drop_noise=True) == [0, 5]

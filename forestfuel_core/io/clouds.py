@@ -65,8 +65,11 @@ _PLY_ENCODINGS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian
 _MAX_PLY_HEADER_BYTES = 1 << 20
 
 
-ATTRIBUTES = ("colors", "confidence", "classification")
+ATTRIBUTES = ("colors", "confidence", "classification", "withheld")
 """The per-point attributes a `CloudChunk` may carry beside its coordinates."""
+NOISE_CLASSES = (7, 18)
+"""ASPRS classes of noise: 7 low point (noise), 18 high noise (LAS 1.4: birds, haze, a
+multipath return high above the canopy)."""
 
 
 class CloudChunk(NamedTuple):
@@ -80,6 +83,42 @@ class CloudChunk(NamedTuple):
     """(n,) float32."""
     classification: np.ndarray | None = None
     """(n,) uint8 ASPRS classes (LAS/LAZ only; 2 is ground)."""
+    withheld: np.ndarray | None = None
+    """(n,) bool: the LAS withheld flag, a point its provider says not to use (LAS/LAZ only)."""
+
+
+@dataclass
+class NoiseFilter:
+    """Takes the points `noise_points` marks out of chunks, where `active`, counting them."""
+
+    active: bool = True
+    dropped: int = 0
+    """Points taken out since `dropped` was last set to 0 (a source resets it per pass)."""
+
+    @property
+    def attributes(self) -> tuple[str, ...]:
+        """What `iter_xyz_chunks` must read for it."""
+        return ("classification", "withheld") if self.active else ()
+
+    def clean(self, chunk: CloudChunk) -> CloudChunk:
+        if not self.active:
+            return chunk
+        noise = noise_points(chunk)
+        if not noise.any():
+            return chunk
+        self.dropped += int(np.count_nonzero(noise))
+        return CloudChunk(*(None if a is None else a[~noise] for a in chunk))
+
+
+def noise_points(chunk: CloudChunk) -> np.ndarray:
+    """bool per point: classified as noise (NOISE_CLASSES) or flagged withheld, as far as the
+    chunk carries those attributes (none: no point is noise)."""
+    noise = np.zeros(len(chunk.xyz), dtype=bool)
+    if chunk.classification is not None:
+        noise |= np.isin(chunk.classification, NOISE_CLASSES)
+    if chunk.withheld is not None:
+        noise |= chunk.withheld
+    return noise
 
 
 @dataclass(frozen=True)
@@ -385,12 +424,13 @@ def _open_las(
 def _decompression_selection(attributes: Collection[str]) -> laspy.DecompressionSelection:
     """The LAZ layers that hold the coordinates and `attributes`: LAZ 1.4 point formats (6-10)
     compress each field in a layer of its own, and a layer not selected is not decoded (5 M
-    points with a survey's GPS times, intensities and scan angles: 1.7 times faster,
-    bench/bench_cloud_io.py); other formats decode every field."""
+    points with a survey's GPS times, intensities and scan angles, read as `run` reads them:
+    1.5-1.6 times faster, bench/bench_cloud_io.py); other formats decode every field."""
     layers = laspy.DecompressionSelection
     selection = layers.base() | layers.Z  # base: x, y, return numbers, scanner channel
     for name, layer in (
         ("classification", layers.CLASSIFICATION),
+        ("withheld", layers.FLAGS),
         ("colors", layers.RGB),
         ("confidence", layers.ALL_EXTRA_BYTES),
     ):
@@ -432,7 +472,10 @@ def _las_chunks(path: Path, chunk_points: int, attributes: Collection[str]) -> I
                     if "classification" in attributes
                     else None
                 )
-                yield CloudChunk(xyz, colors, confidence, classification)
+                withheld = (
+                    np.asarray(points.withheld, dtype=bool) if "withheld" in attributes else None
+                )
+                yield CloudChunk(xyz, colors, confidence, classification, withheld)
         except (laspy.LaspyException, *_LAZ_ERRORS) as exc:
             raise InputError(
                 f"cannot read LAS/LAZ points (truncated or damaged file?): {exc}", path, "points"

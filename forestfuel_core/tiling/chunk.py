@@ -142,13 +142,20 @@ def _process(task: ChunkTask, stage: Path) -> dict[str, Any]:
     classified = config.raster.terrain == "ground_class" and not config.raster.height_normalized
     try:
         rasters = canopy_rasters(
-            window_source(chunk.files, chunk.buffered),
+            window_source(chunk.files, chunk.buffered, drop_noise=config.raster.drop_noise),
             grid.crs,
             config.raster,
             # bounds half a cell inside the window, so that the covering grid is the window
             bounds=(bx0, by0 + half, bx1 - half, by1),
             ground_chunks=(
-                window_source(chunk.files, chunk.buffered, ground_only=True) if classified else None
+                window_source(
+                    chunk.files,
+                    chunk.buffered,
+                    ground_only=True,
+                    drop_noise=config.raster.drop_noise,
+                )
+                if classified
+                else None
             ),
         )
     except InputError as exc:

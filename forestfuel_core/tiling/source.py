@@ -31,15 +31,21 @@ def window_source(
     bounds: Bounds,
     *,
     ground_only: bool = False,
+    drop_noise: bool = False,
     chunk_points: int = clouds.DEFAULT_CHUNK_POINTS,
 ) -> ChunkSource:
     """A re-iterable source of the points of `files` inside `bounds` (with `ground_only`,
-    only those classified as ground)."""
+    only those classified as ground; with `drop_noise`, none that LAS/LAZ marks as noise or
+    withheld, `io.clouds.noise_points`)."""
+    noise = clouds.NoiseFilter(active=drop_noise)
+    attributes = tuple(
+        dict.fromkeys((*(("classification",) if ground_only else ()), *noise.attributes))
+    )
 
     def chunks() -> Iterator[np.ndarray]:
         for path in files:
-            attributes = ("classification",) if ground_only else ()
             for chunk in clouds.iter_xyz_chunks(path, chunk_points, attributes):
+                chunk = noise.clean(chunk)
                 keep = inside(chunk.xyz, bounds)
                 if ground_only:
                     keep &= chunk.classification == GROUND_CLASS
