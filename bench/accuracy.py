@@ -148,19 +148,7 @@ def row(name: str, preset: str, result: dict, seconds: float) -> str:
 
 def demo_row(folder: Path) -> str:
     evaluation = json.loads((folder / "evaluation.json").read_text(encoding="utf-8"))
-    detection, every = evaluation["detection"], evaluation["detection_all_trees"]
-    visible = evaluation["visible_tree_count"]
-    return (
-        f"| forestfuel demo | default | {detection['f1']:.3f} | "
-        f"{detection['precision']:.3f} | {detection['recall']:.3f} | "
-        f"{evaluation['tree_count']['found']:.0f} / {visible['truth']:.0f} seen from above "
-        f"({visible['error']:+.1%}), {evaluation['tree_count']['truth']:.0f} in all "
-        f"({evaluation['tree_count']['error']:+.1%}) | every tree: F1 {every['f1']:.3f} "
-        f"({every['precision']:.3f} / {every['recall']:.3f}), area "
-        f"{evaluation['forest_area_m2']['error']:+.1%}, fuel "
-        f"{evaluation['fuel_load_t']['error']:+.1%}, on the true CHM: F1 "
-        f"{evaluation['detection_true_surface']['f1']:.3f} | - |"
-    )
+    return evaluation_row("forestfuel demo", evaluation, "-")
 
 
 def ges_scene_row(seed: int, cache: Path, scratch: Path) -> str:
@@ -177,16 +165,25 @@ def ges_scene_row(seed: int, cache: Path, scratch: Path) -> str:
         spec=SceneSpec(stand=StandSpec(seed=seed)),
         cache_dir=cache,
     )
-    detection, true = evaluation["detection"], evaluation["detection_true_surface"]
-    visible = evaluation["visible_tree_count"]
+    name = f"GES scene, seed {seed} (the demo's forest, MVS)"
+    return evaluation_row(name, evaluation, f"{time.perf_counter() - start:.0f} s")
+
+
+def evaluation_row(name: str, evaluation: dict, seconds: str) -> str:
+    """A row of the demo's evaluation.json: detection against the tops seen from above, the
+    count against them and every tree, every tree's F1, area, fuel, and the true CHM's F1."""
+    detection, every = evaluation["detection"], evaluation["detection_all_trees"]
+    true, visible = evaluation["detection_true_surface"], evaluation["visible_tree_count"]
     return (
-        f"| GES scene, seed {seed} (demo's forest, MVS) | default | {detection['f1']:.3f} | "
+        f"| {name} | default | {detection['f1']:.3f} | "
         f"{detection['precision']:.3f} | {detection['recall']:.3f} | "
-        f"{visible['found']:.0f} / {visible['truth']:.0f} seen from above "
-        f"({visible['error']:+.1%}) | on the true CHM: F1 {true['f1']:.3f} "
-        f"({true['precision']:.3f} / {true['recall']:.3f}), area "
+        f"{evaluation['tree_count']['found']:.0f} / {visible['truth']:.0f} seen from above "
+        f"({visible['error']:+.1%}), {evaluation['tree_count']['truth']:.0f} in all "
+        f"({evaluation['tree_count']['error']:+.1%}) | every tree: F1 {every['f1']:.3f} "
+        f"({every['precision']:.3f} / {every['recall']:.3f}), area "
         f"{evaluation['forest_area_m2']['error']:+.1%}, fuel "
-        f"{evaluation['fuel_load_t']['error']:+.1%} | {time.perf_counter() - start:.0f} s |"
+        f"{evaluation['fuel_load_t']['error']:+.1%}, on the true CHM: F1 {true['f1']:.3f} "
+        f"({true['precision']:.3f} / {true['recall']:.3f}) | {seconds} |"
     )
 
 
