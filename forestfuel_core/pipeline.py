@@ -305,18 +305,28 @@ def _rasterize(
             if info.has_classification
             else None
         )
-        rasters = canopy_rasters(
-            chunks,
-            raster_crs,
-            config.raster,
-            bounds=bounds,
-            point_count=info.point_count,
-            first_returns=info.first_return_count,
-            ground_chunks=ground,
-            on_progress=on_progress,
-            on_density=on_density,
-            reconstructed=reconstructed,
-        )
+        try:
+            rasters = canopy_rasters(
+                chunks,
+                raster_crs,
+                config.raster,
+                bounds=bounds,
+                point_count=info.point_count,
+                first_returns=info.first_return_count,
+                ground_chunks=ground,
+                on_progress=on_progress,
+                on_density=on_density,
+                reconstructed=reconstructed,
+            )
+        except InputError as exc:
+            if exc.field != "points" or not noise.dropped:
+                raise
+            raise type(exc)(
+                f"{exc.message} once its {noise.dropped:,} points classified as noise "
+                f"(classes {', '.join(map(str, clouds.NOISE_CLASSES))}) or flagged withheld "
+                "are left out (raster.drop_noise = false keeps them)",
+                field="points",
+            ) from exc
     rasters.info["noise_points_dropped"] = noise.dropped
     if noise.dropped:
         log.info(

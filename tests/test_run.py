@@ -615,10 +615,17 @@ def bad_clouds(tmp_path):
             write_las(tmp_path / "nocrs.laz", near, crs=None),
             "declares no CRS and there is no GES track",
         ),
+        "all noise": (
+            write_las(tmp_path / "noise.laz", near, classification=[18, 7, 18]),
+            "no points once its 3 points classified as noise (classes 7, 18) or flagged withheld "
+            "are left out (raster.drop_noise = false keeps them)",
+        ),
     }
 
 
-@pytest.mark.parametrize("case", ["empty", "nan", "one point", "absurd extent", "no crs"])
+@pytest.mark.parametrize(
+    "case", ["empty", "nan", "one point", "absurd extent", "no crs", "all noise"]
+)
 @pytest.mark.parametrize("command", ["canopy", "run"])
 def test_bad_clouds_fail_clearly_and_write_nothing(tmp_path, capsys, case, command):
     cloud, message = bad_clouds(tmp_path)[case]

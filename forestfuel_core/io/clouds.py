@@ -101,6 +101,7 @@ class NoiseFilter:
         return ("classification", "withheld") if self.active else ()
 
     def clean(self, chunk: CloudChunk) -> CloudChunk:
+        """The chunk without its noise points (every point where not `active`)."""
         if not self.active:
             return chunk
         noise = noise_points(chunk)
