@@ -21,6 +21,7 @@ from forestfuel_core.errors import InputError
 from forestfuel_core.evaluation.matching import match_treetops
 from forestfuel_core.trees.crowns import (
     PLATEAU_RING_M,
+    ROUGHNESS_ROWS,
     Prominence,
     Watershed,
     core_markers,
@@ -81,6 +82,28 @@ def _rough_chm_with_gaps(shape=(61, 67), seed=3):
     chm = (np.round(bumps / 0.05) * 0.05).astype(np.float32)
     chm[rng.random(shape) < 0.02] = np.nan
     return chm
+
+
+def test_roughness_in_bands_of_rows_equals_the_whole_grid_filter():
+    """roughness_m takes ROUGHNESS_ROWS rows at a time: over several bands, one of them
+    without a cell, and a last one shorter, it is scipy's whole-grid median filter's; the
+    cells are the rows on either side of each band's edges, each of which moves the median."""
+    rows = 3 * ROUGHNESS_ROWS + 45
+    rng = np.random.default_rng(5)
+    chm = rng.normal(15.0, 3.0, (rows, 67)).astype(np.float32)
+    chm[rng.random(chm.shape) < 0.02] = np.nan
+    edges = [0, ROUGHNESS_ROWS - 1, ROUGHNESS_ROWS, 3 * ROUGHNESS_ROWS - 1, 3 * ROUGHNESS_ROWS]
+    cells = np.zeros(chm.shape, dtype=bool)
+    cells[[*edges, rows - 1]] = True
+    cells &= np.isfinite(chm)
+    filled = np.where(np.isfinite(chm), chm, 0.0)
+    noise = np.abs(filled - ndi.median_filter(filled, size=3))
+    for row in range(rows):
+        others = cells.copy()
+        others[row] = False
+        if cells[row].any():  # each row of cells decides the median
+            assert np.median(noise[others]) != np.median(noise[cells])
+    assert roughness_m(chm, cells) == float(np.median(noise[cells]))
 
 
 def test_detector_filters_at_cells_equal_the_whole_grid_filters():

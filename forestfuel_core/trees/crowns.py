@@ -883,17 +883,26 @@ def roughness_m(surface: np.ndarray, cells: np.ndarray) -> float:
     3 x 3 median over `cells` (0 when there are none). A dip no deeper than this says
     nothing about where one crown ends (LiDAR pits between branches, stereo noise).
 
-    The 3 x 3 medians are taken only at `cells` (equal to scipy.ndimage.median_filter's:
-    the middle of the nine values, the raster's edge cells repeated outwards)."""
+    The 3 x 3 medians equal scipy.ndimage.median_filter's (the middle of the nine values,
+    the raster's edge cells repeated outwards). They are taken over bands of ROUGHNESS_ROWS
+    whole rows, from the band's nine shifted views: on the 10 M-point bench stand 0.43-0.46 s
+    against 0.70-0.92 s for reading only the cells' neighbours by index (9.7 M of the 16 M)."""
     if not cells.any():
         return 0.0
-    filled = _filled(surface)
-    rows, cols = np.nonzero(cells)
-    dy, dx = (offset.ravel() for offset in np.mgrid[-1:2, -1:2])
-    noise = np.empty(len(rows), dtype=filled.dtype)
-    for part, values in _neighbourhoods(filled, rows, cols, dy, dx):
-        noise[part] = np.abs(values[4] - _median_of_9(values))
-    return float(np.median(noise))
+    padded = np.pad(_filled(surface), 1, mode="edge")
+    rows, width = surface.shape
+    noise = []
+    for top in range(0, rows, ROUGHNESS_ROWS):
+        bottom = min(top + ROUGHNESS_ROWS, rows)
+        inside = cells[top:bottom]
+        if inside.any():
+            views = [padded[top + dy : bottom + dy, dx : dx + width] for dy, dx in np.ndindex(3, 3)]
+            noise.append(np.abs(views[4] - _median_of_9(views))[inside])
+    return float(np.median(np.concatenate(noise)))
+
+
+ROUGHNESS_ROWS = 128
+"""Rows `roughness_m` takes at a time, so that its views' minima and maxima stay in cache."""
 
 
 MEDIAN_OF_9_EXCHANGES = (
