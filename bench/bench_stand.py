@@ -61,8 +61,9 @@ NOTES = """why the dearer steps cost what they do:
     filled heights, the nearest basin, a 10 m halo), two stages cost as much;
     the variable-window maxima 1 s (3 x 3 peaks, plateau tops at the 0.63 M peaks only, each
     peak's circle read a ring at a time up to its first higher cell: 73 % stop within 24
-    cells); the CHM roughness 0.4-0.5 s (3 x 3 medians at the 4.8 M candidate cells only,
-    from a median-of-9 network); saddles 0.2-0.3 s (one sort of the basin pairs);
+    cells); the CHM roughness 0.4-0.5 s (a median-of-9 network over bands of 128 whole
+    rows, kept at the 9.7 M candidate cells: reading only their neighbours by index took
+    0.7-0.9 s and 150 MB of indices); saddles 0.2-0.3 s (one sort of the basin pairs);
     the step's CPU also includes dsm/dtm/chm.tif, written meanwhile (see below)
   rasters, the point counts: mostly LAZ decoding (lazrs, on every core)
   sparse cells: the mean point counts over 5 m (41 x 41 cells, 0.5 s) and their median

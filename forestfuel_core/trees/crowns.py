@@ -886,7 +886,8 @@ def roughness_m(surface: np.ndarray, cells: np.ndarray) -> float:
     The 3 x 3 medians equal scipy.ndimage.median_filter's (the middle of the nine values,
     the raster's edge cells repeated outwards). They are taken over bands of ROUGHNESS_ROWS
     whole rows, from the band's nine shifted views: on the 10 M-point bench stand 0.43-0.46 s
-    against 0.70-0.92 s for reading only the cells' neighbours by index (9.7 M of the 16 M)."""
+    against 0.70-0.92 s for reading only the cells' neighbours by index (9.7 M of the 16 M,
+    whose indices alone took 150 MB)."""
     if not cells.any():
         return 0.0
     padded = np.pad(_filled(surface), 1, mode="edge")
