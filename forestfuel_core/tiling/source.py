@@ -38,9 +38,7 @@ def window_source(
     only those classified as ground; with `drop_noise`, none that LAS/LAZ marks as noise or
     withheld, `io.clouds.noise_points`)."""
     noise = clouds.NoiseFilter(active=drop_noise)
-    attributes = tuple(
-        dict.fromkeys((*(("classification",) if ground_only else ()), *noise.attributes))
-    )
+    attributes = {*noise.attributes, *(["classification"] if ground_only else [])}
 
     def chunks() -> Iterator[np.ndarray]:
         for path in files:
