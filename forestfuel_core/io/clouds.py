@@ -108,7 +108,7 @@ class NoiseFilter:
         if not noise.any():
             return chunk
         self.dropped += int(np.count_nonzero(noise))
-        return CloudChunk(*(None if a is None else a[~noise] for a in chunk))
+        return selected(chunk, ~noise)
 
 
 def noise_points(chunk: CloudChunk) -> np.ndarray:
@@ -720,7 +720,11 @@ def finite_points(chunk: CloudChunk) -> CloudChunk:
     """The chunk without the points that have a NaN or infinite coordinate."""
     if np.isfinite(chunk.xyz).all():  # the usual case, 8 times faster than the rows' test
         return chunk
-    keep = np.isfinite(chunk.xyz).all(axis=1)
+    return selected(chunk, np.isfinite(chunk.xyz).all(axis=1))
+
+
+def selected(chunk: CloudChunk, keep: np.ndarray) -> CloudChunk:
+    """The chunk's points where `keep` (bool per point), every attribute with them."""
     return CloudChunk(*(None if a is None else a[keep] for a in chunk))
 
 
