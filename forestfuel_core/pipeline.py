@@ -322,17 +322,13 @@ def _rasterize(
             if exc.field != "points" or not noise.dropped:
                 raise
             raise type(exc)(
-                f"{exc.message} once its {noise.dropped:,} points classified as noise "
-                f"(classes {', '.join(map(str, clouds.NOISE_CLASSES))}) or flagged withheld "
+                f"{exc.message} once its {noise.dropped:,} points {clouds.NOISE_WORDS} "
                 "are left out (raster.drop_noise = false keeps them)",
                 field="points",
             ) from exc
     rasters.info["noise_points_dropped"] = noise.dropped
     if noise.dropped:
-        log.info(
-            f"{cloud.name}: left out {noise.dropped:,} points classified as noise (classes "
-            f"{', '.join(map(str, clouds.NOISE_CLASSES))}) or flagged withheld"
-        )
+        log.info(f"{cloud.name}: left out {noise.dropped:,} points {clouds.NOISE_WORDS}")
     cell = rasters.info["cell_size"]
     if cell["rule"] != "explicit":
         log.info(

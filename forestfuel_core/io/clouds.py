@@ -70,6 +70,10 @@ ATTRIBUTES = ("colors", "confidence", "classification", "withheld")
 NOISE_CLASSES = (7, 18)
 """ASPRS classes of noise: 7 low point (noise), 18 high noise (LAS 1.4: birds, haze, a
 multipath return high above the canopy)."""
+NOISE_WORDS = (
+    f"classified as noise (classes {', '.join(map(str, NOISE_CLASSES))}) or flagged withheld"
+)
+"""What `noise_points` takes out, as messages say it."""
 
 
 class CloudChunk(NamedTuple):
